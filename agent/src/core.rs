@@ -1,0 +1,319 @@
+//! One agent's decision state and its per-tick step: efficiency and bias from what the
+//! robot sensed, waypoints from its own seeded RNG, the opinion integrated over the tick
+//! with the measured position as x, and the velocity command of the coupled model.
+
+use nalgebra::Vector2;
+use nodswarm_protocol::{JoinGrant, ModelParams, Observation, PatchGeometry, PatchId, Telemetry};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::model::{self, Coupled};
+
+/// The RNG stream of agent `id` in a run with `seed`: independent of every other agent's
+/// stream and of the world's, and the same on every platform.
+pub fn agent_rng(seed: u64, id: u32) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Stream 0 is the world's; agent streams start at 1.
+    rng.set_stream(u64::from(id) + 1);
+    rng
+}
+
+/// What the agent decided for one tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    pub velocity: Vector2<f64>,
+    pub telemetry: Telemetry,
+}
+
+/// The decision state of one agent.
+#[derive(Debug, Clone)]
+pub struct AgentCore {
+    id: u32,
+    params: ModelParams,
+    patches: PatchGeometry,
+    rng: ChaCha8Rng,
+    z: f64,
+    u: f64,
+    /// +1 after entering patch 1, -1 after entering patch 2, 0 before any patch.
+    s: f64,
+    /// The patch entered last; q and s reset when the robot enters the other one.
+    last_patch: Option<PatchId>,
+    collected_in_patch: u64,
+    distance_in_patch_m: f64,
+    /// Position and patch at the previous observation, for the distance travelled.
+    previous: Option<(Vector2<f64>, Option<PatchId>)>,
+    picked_seen: u64,
+    /// The waypoint draw (rho = |r_x|, r_y).
+    rho_m: f64,
+    y_bar_m: f64,
+    opinion_switches: u64,
+}
+
+impl AgentCore {
+    /// A fresh agent at the pose the world granted, with sign(z(0)) = sign(x(0)).
+    pub fn new(grant: &JoinGrant) -> Self {
+        let p = &grant.model;
+        let x0 = grant.position.x;
+        let z = if x0 > 0.0 {
+            p.z0_abs
+        } else if x0 < 0.0 {
+            -p.z0_abs
+        } else {
+            0.0
+        };
+        let mut core = Self {
+            id: grant.agent,
+            params: *p,
+            patches: grant.patches,
+            rng: agent_rng(grant.seed, grant.agent),
+            z,
+            u: p.u,
+            s: 0.0,
+            last_patch: None,
+            collected_in_patch: 0,
+            distance_in_patch_m: 0.0,
+            previous: None,
+            picked_seen: 0,
+            rho_m: 0.0,
+            y_bar_m: 0.0,
+            opinion_switches: 0,
+        };
+        core.draw_waypoint();
+        core
+    }
+
+    pub fn z(&self) -> f64 {
+        self.z
+    }
+
+    fn draw_waypoint(&mut self) {
+        let g = &self.patches;
+        self.rho_m = self.rng.random_range(g.inner_x_m..=g.outer_x_m);
+        self.y_bar_m = self.rng.random_range(-g.half_height_m..=g.half_height_m);
+    }
+
+    fn efficiency(&self) -> f64 {
+        model::efficiency(
+            self.collected_in_patch,
+            self.distance_in_patch_m,
+            self.params.q0,
+            self.params.eps,
+        )
+    }
+
+    /// The current waypoint (x_bar(z), y_bar).
+    pub fn waypoint(&self) -> Vector2<f64> {
+        let l = self.patches.outer_x_m;
+        Vector2::new(
+            model::waypoint_x(self.z, self.rho_m / l, self.params.k),
+            self.y_bar_m,
+        )
+    }
+
+    /// Updates the agent from the observation of one tick and returns its command for
+    /// that tick. The opinion is advanced over the tick with x held at the measured x.
+    pub fn step(&mut self, obs: &Observation) -> Decision {
+        let p = self.params;
+        if let Some(u) = obs.u_signal {
+            self.u = u;
+        }
+        let picked = obs.picked_total.saturating_sub(self.picked_seen);
+        self.picked_seen = self.picked_seen.max(obs.picked_total);
+        let position = obs.position;
+
+        if let Some(patch) = obs.patch {
+            if self.last_patch != Some(patch) {
+                // Entering a patch after a switch (or for the first time): a new task.
+                self.last_patch = Some(patch);
+                self.s = patch.sign();
+                self.collected_in_patch = 0;
+                self.distance_in_patch_m = 0.0;
+            } else if let Some((prev, Some(prev_patch))) = self.previous {
+                if prev_patch == patch {
+                    self.distance_in_patch_m += (position - prev).norm();
+                }
+            }
+            self.collected_in_patch += picked;
+        }
+        self.previous = Some((position, obs.patch));
+
+        let q = self.efficiency();
+        let b = model::bias(q, self.s, p.q_min);
+
+        if (position - self.waypoint()).norm() < p.arrive_radius_m {
+            self.draw_waypoint();
+        }
+        let waypoint = self.waypoint();
+        let dynamics = Coupled {
+            d: p.d,
+            u: self.u,
+            b,
+            kz: p.kz,
+            kx: p.kx,
+            k: p.k,
+            sigma: p.sigma,
+            rho_over_l: self.rho_m / self.patches.outer_x_m,
+        };
+        let velocity = Vector2::new(
+            dynamics.h(self.z, position.x),
+            p.ky * (self.y_bar_m - position.y),
+        );
+        let telemetry = Telemetry {
+            agent: self.id,
+            tick: obs.tick,
+            t_s: obs.t_s,
+            z: self.z,
+            b,
+            u: self.u,
+            q,
+            s: self.s,
+            target: PatchId::favoured_by(self.z),
+            waypoint,
+            position,
+            opinion_switches: self.opinion_switches,
+        };
+
+        let z_next = dynamics.integrate_z(self.z, position.x, obs.dt_s, p.substeps);
+        assert!(z_next.is_finite(), "agent {}: z became {z_next}", self.id);
+        if z_next * self.z < 0.0 {
+            self.opinion_switches += 1;
+        }
+        self.z = z_next;
+        Decision {
+            velocity,
+            telemetry,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grant(x0: f64) -> JoinGrant {
+        JoinGrant {
+            agent: 0,
+            session: 1,
+            seed: 42,
+            dt_s: 0.05,
+            tick: 0,
+            position: Vector2::new(x0, 0.0),
+            patches: PatchGeometry {
+                inner_x_m: 0.5,
+                outer_x_m: 1.0,
+                half_height_m: 0.5,
+            },
+            model: ModelParams {
+                d: 1.0,
+                u: 1.3,
+                k: 10.0,
+                sigma: 0.1,
+                kx: 0.11,
+                ky: 0.15,
+                kz: 2.0,
+                q0: 1.0,
+                eps: 0.01,
+                q_min: 1.5,
+                z0_abs: 1.0,
+                arrive_radius_m: 0.05,
+                substeps: 4,
+            },
+            telemetry_every: 1,
+        }
+    }
+
+    /// Closed loop of one agent with an unobstructed single-integrator robot and no trash:
+    /// the agent only ever sees its measured position, as on the bus.
+    fn closed_loop(dt_s: f64, duration_s: f64, speed_max_mps: f64) -> Vec<(f64, f64, f64)> {
+        let g = grant(0.75);
+        let mut agent = AgentCore::new(&g);
+        let mut p = g.position;
+        let ticks = (duration_s / dt_s).round() as u64;
+        let mut out = Vec::new();
+        for tick in 0..ticks {
+            let obs = Observation {
+                agent: 0,
+                session: 1,
+                tick,
+                t_s: tick as f64 * dt_s,
+                dt_s,
+                position: p,
+                picked: 0,
+                picked_total: 0,
+                patch: g.patches.patch_at(p),
+                u_signal: None,
+                finished: false,
+            };
+            let d = agent.step(&obs);
+            out.push((obs.t_s, d.telemetry.z, p.x));
+            let v = d.velocity;
+            let v = if v.norm() > speed_max_mps {
+                v * (speed_max_mps / v.norm())
+            } else {
+                v
+            };
+            p += v * dt_s;
+        }
+        out
+    }
+
+    /// The first time z changes sign.
+    fn first_switch_s(traj: &[(f64, f64, f64)]) -> Option<f64> {
+        traj.windows(2)
+            .find(|w| w[0].1 * w[1].1 < 0.0)
+            .map(|w| w[1].0)
+    }
+
+    #[test]
+    fn an_agent_with_no_trash_loses_efficiency_and_switches_patch() {
+        let traj = closed_loop(0.05, 120.0, 0.2);
+        let t = first_switch_s(&traj).expect("no switch in 120 s without any trash");
+        assert!(t > 5.0, "switched at {t} s, before q could fall");
+        // After the switch the robot really travels to patch 2 and works there.
+        let after: Vec<_> = traj.iter().filter(|s| s.0 > t).collect();
+        let in_patch_2 = after.iter().filter(|s| s.2 < -0.5).count();
+        assert!(in_patch_2 > 100, "only {in_patch_2} ticks in patch 2 after the switch");
+    }
+
+    #[test]
+    fn halving_dt_changes_the_trajectory_by_less_than_the_stated_tolerance() {
+        // Tolerance: 0.05 in z and x at every common time before and through the first
+        // switch, and the switch time within 2 coarse ticks. Measured: see the README.
+        let coarse = closed_loop(0.05, 60.0, 0.2);
+        let fine = closed_loop(0.025, 60.0, 0.2);
+        let t_c = first_switch_s(&coarse).expect("coarse switches");
+        let t_f = first_switch_s(&fine).expect("fine switches");
+        assert!((t_c - t_f).abs() <= 0.1, "switch at {t_c} vs {t_f}");
+        let mut worst = (0.0f64, 0.0f64);
+        for (i, &(t, z, x)) in coarse.iter().enumerate() {
+            let (tf, zf, xf) = fine[2 * i];
+            assert!((t - tf).abs() < 1e-9);
+            worst = (worst.0.max((z - zf).abs()), worst.1.max((x - xf).abs()));
+        }
+        assert!(worst.0 < 0.05 && worst.1 < 0.05, "worst |dz|, |dx| = {worst:?}");
+    }
+
+    #[test]
+    fn a_robot_that_cannot_move_never_switches() {
+        // Speed limit zero: x stays in patch 1, and the coupling K_z eta (z - x) holds z
+        // on the patch-1 side even when the bias favours patch 2. This is the paper's
+        // point: physical constraints enter the decision through x.
+        let traj = closed_loop(0.05, 120.0, 0.0);
+        assert_eq!(first_switch_s(&traj), None);
+    }
+
+    #[test]
+    fn the_initial_opinion_has_the_sign_of_the_initial_position() {
+        assert!(AgentCore::new(&grant(0.7)).z() > 0.0);
+        assert!(AgentCore::new(&grant(-0.7)).z() < 0.0);
+        assert_eq!(AgentCore::new(&grant(0.0)).z(), 0.0);
+    }
+
+    #[test]
+    fn agent_streams_differ_by_id_and_repeat_by_seed() {
+        let draw = |seed, id| agent_rng(seed, id).random::<u64>();
+        assert_eq!(draw(1, 3), draw(1, 3));
+        assert_ne!(draw(1, 3), draw(1, 4));
+        assert_ne!(draw(1, 3), draw(2, 3));
+    }
+}

@@ -1,0 +1,341 @@
+//! The one place that turns messages into bytes and back. Every frame is
+//! `MAGIC (2 bytes) | PROTOCOL_VERSION (u16 LE) | kind (u8) | bincode body`, so a foreign,
+//! truncated or wrong-kind payload is an error value, never a panic, and a later change of
+//! serializer stays inside this file.
+
+use serde::{de::DeserializeOwned, Serialize};
+
+use crate::messages::{
+    Command, JoinReply, JoinRequest, Observation, Telemetry, WorldEvent, WorldState,
+};
+
+pub const PROTOCOL_VERSION: u16 = 1;
+const MAGIC: [u8; 2] = *b"NS";
+const HEADER_LEN: usize = 5;
+/// No message may claim more than this many bytes of allocation while decoding: a hostile
+/// length prefix cannot make the decoder reserve gigabytes.
+const DECODE_LIMIT_BYTES: usize = 16 << 20;
+
+/// Why bytes could not be decoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CodecError {
+    #[error("frame of {len} bytes is shorter than the {HEADER_LEN}-byte header")]
+    Truncated { len: usize },
+    #[error("not a nodswarm frame (bad magic)")]
+    BadMagic,
+    #[error("protocol version {got} is not the supported version {PROTOCOL_VERSION}")]
+    Version { got: u16 },
+    #[error("expected a {expected} message, got kind {got}")]
+    WrongKind { expected: &'static str, got: u8 },
+    #[error("malformed {kind} body: {reason}")]
+    Body { kind: &'static str, reason: String },
+    #[error("{kind} body has {extra} trailing bytes")]
+    Trailing { kind: &'static str, extra: usize },
+    #[error("cannot encode {kind}: {reason}")]
+    Encode { kind: &'static str, reason: String },
+}
+
+/// A type that travels on the bus, with its kind byte.
+pub trait WireMessage: Serialize + DeserializeOwned {
+    const KIND: u8;
+    const NAME: &'static str;
+}
+
+macro_rules! wire {
+    ($($ty:ty => $kind:expr),* $(,)?) => {
+        $(impl WireMessage for $ty {
+            const KIND: u8 = $kind;
+            const NAME: &'static str = stringify!($ty);
+        })*
+    };
+}
+
+wire! {
+    JoinRequest => 1,
+    JoinReply => 2,
+    Observation => 3,
+    Command => 4,
+    Telemetry => 5,
+    WorldState => 6,
+    WorldEvent => 7,
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<DECODE_LIMIT_BYTES>()
+}
+
+pub fn encode<M: WireMessage>(msg: &M) -> Result<Vec<u8>, CodecError> {
+    let mut out = Vec::with_capacity(64);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    out.push(M::KIND);
+    let body = bincode::serde::encode_to_vec(msg, config()).map_err(|e| CodecError::Encode {
+        kind: M::NAME,
+        reason: e.to_string(),
+    })?;
+    out.extend_from_slice(&body);
+    Ok(out)
+}
+
+pub fn decode<M: WireMessage>(bytes: &[u8]) -> Result<M, CodecError> {
+    if bytes.len() < HEADER_LEN {
+        return Err(CodecError::Truncated { len: bytes.len() });
+    }
+    if bytes[..2] != MAGIC {
+        return Err(CodecError::BadMagic);
+    }
+    let version = u16::from_le_bytes([bytes[2], bytes[3]]);
+    if version != PROTOCOL_VERSION {
+        return Err(CodecError::Version { got: version });
+    }
+    if bytes[4] != M::KIND {
+        return Err(CodecError::WrongKind {
+            expected: M::NAME,
+            got: bytes[4],
+        });
+    }
+    let body = &bytes[HEADER_LEN..];
+    let (msg, used) =
+        bincode::serde::decode_from_slice(body, config()).map_err(|e| CodecError::Body {
+            kind: M::NAME,
+            reason: e.to_string(),
+        })?;
+    if used != body.len() {
+        return Err(CodecError::Trailing {
+            kind: M::NAME,
+            extra: body.len() - used,
+        });
+    }
+    Ok(msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::*;
+    use nalgebra::Vector2;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn model() -> ModelParams {
+        ModelParams {
+            d: 1.0,
+            u: 1.3,
+            k: 10.0,
+            sigma: 0.1,
+            kx: 0.11,
+            ky: 0.15,
+            kz: 2.0,
+            q0: 1.0,
+            eps: 0.01,
+            q_min: 1.5,
+            z0_abs: 1.0,
+            arrive_radius_m: 0.05,
+            substeps: 4,
+        }
+    }
+
+    fn samples() -> Vec<Vec<u8>> {
+        let state = WorldState {
+            tick: 12,
+            t_s: 0.6,
+            ticks_total: 100,
+            dt_s: 0.05,
+            finished: false,
+            patches: [
+                PatchTrash {
+                    initial: 40,
+                    added: 0,
+                    collected: 3,
+                    remaining: 37,
+                },
+                PatchTrash::default(),
+            ],
+            robots: vec![RobotSnapshot {
+                id: 0,
+                position: Vector2::new(0.7, -0.2),
+                velocity: Vector2::new(0.01, 0.0),
+                alive: true,
+                pid: Some(4242),
+                patch: Some(PatchId::One),
+                collected: 3,
+                distance_m: 0.25,
+                switches: 1,
+                time_in_patch_s: [0.5, 0.1],
+            }],
+            deaths: vec![Death {
+                agent: 2,
+                t_s: 0.3,
+                tick: 6,
+            }],
+            counters: WorldCounters::default(),
+        };
+        vec![
+            roundtrip(&JoinRequest {
+                agent: 3,
+                pid: 99,
+                host: "h".into(),
+            }),
+            roundtrip(&JoinReply::Accepted(JoinGrant {
+                agent: 3,
+                session: u64::MAX,
+                seed: 7,
+                dt_s: 0.05,
+                tick: 0,
+                position: Vector2::new(-0.8, 0.1),
+                patches: PatchGeometry {
+                    inner_x_m: 0.5,
+                    outer_x_m: 1.0,
+                    half_height_m: 0.5,
+                },
+                model: model(),
+                telemetry_every: 1,
+            })),
+            roundtrip(&JoinReply::Refused {
+                reason: "no such robot".into(),
+            }),
+            roundtrip(&Observation {
+                agent: 1,
+                session: 5,
+                tick: 9,
+                t_s: 0.45,
+                dt_s: 0.05,
+                position: Vector2::new(0.1, 0.2),
+                picked: 2,
+                picked_total: 10,
+                patch: None,
+                u_signal: Some(1.05),
+                finished: false,
+            }),
+            roundtrip(&Command {
+                agent: 1,
+                session: 5,
+                tick: 9,
+                velocity: Vector2::new(-0.1, 0.05),
+            }),
+            roundtrip(&Telemetry {
+                agent: 1,
+                tick: 9,
+                t_s: 0.45,
+                z: -0.3,
+                b: 0.09,
+                u: 1.3,
+                q: 4.0,
+                s: 1.0,
+                target: Some(PatchId::Two),
+                waypoint: Vector2::new(-0.7, 0.3),
+                position: Vector2::new(0.1, 0.2),
+                opinion_switches: 1,
+            }),
+            roundtrip(&state),
+            roundtrip(&WorldEvent {
+                tick: 1,
+                t_s: 0.05,
+                kind: EventKind::Pickup {
+                    agent: 1,
+                    patch: PatchId::Two,
+                    count: 2,
+                },
+            }),
+        ]
+    }
+
+    fn roundtrip<M: WireMessage + PartialEq + std::fmt::Debug>(msg: &M) -> Vec<u8> {
+        let bytes = encode(msg).expect("encodes");
+        let back: M = decode(&bytes).expect("decodes");
+        assert_eq!(&back, msg, "{} did not round-trip", M::NAME);
+        bytes
+    }
+
+    fn decode_all_kinds(bytes: &[u8]) -> usize {
+        [
+            decode::<JoinRequest>(bytes).is_ok(),
+            decode::<JoinReply>(bytes).is_ok(),
+            decode::<Observation>(bytes).is_ok(),
+            decode::<Command>(bytes).is_ok(),
+            decode::<Telemetry>(bytes).is_ok(),
+            decode::<WorldState>(bytes).is_ok(),
+            decode::<WorldEvent>(bytes).is_ok(),
+        ]
+        .iter()
+        .filter(|ok| **ok)
+        .count()
+    }
+
+    #[test]
+    fn every_message_round_trips_and_decodes_as_its_own_kind_only() {
+        for bytes in samples() {
+            assert_eq!(decode_all_kinds(&bytes), 1);
+        }
+    }
+
+    #[test]
+    fn every_truncation_is_an_error() {
+        for bytes in samples() {
+            for len in 0..bytes.len() {
+                assert_eq!(decode_all_kinds(&bytes[..len]), 0, "prefix {len} decoded");
+            }
+        }
+    }
+
+    #[test]
+    fn empty_foreign_and_wrong_version_bytes_are_errors() {
+        assert_eq!(
+            decode::<Command>(&[]),
+            Err(CodecError::Truncated { len: 0 })
+        );
+        assert_eq!(
+            decode::<Command>(b"{\"json\": true}"),
+            Err(CodecError::BadMagic)
+        );
+        let mut bytes = samples()[4].clone();
+        bytes[2] = 9;
+        assert_eq!(decode::<Command>(&bytes), Err(CodecError::Version { got: 9 }));
+        let mut bytes = samples()[4].clone();
+        bytes.push(0);
+        assert!(matches!(
+            decode::<Command>(&bytes),
+            Err(CodecError::Trailing { .. })
+        ));
+    }
+
+    #[test]
+    fn random_bytes_never_panic() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let valid = samples();
+        for round in 0..20_000 {
+            let mut bytes = if round % 2 == 0 {
+                let len = rng.random_range(0..256);
+                (0..len).map(|_| rng.random()).collect::<Vec<u8>>()
+            } else {
+                // Valid header, random body: exercises the bincode paths, including huge
+                // length prefixes, which the decode limit must refuse.
+                valid[round % valid.len()].clone()
+            };
+            if round % 2 == 1 {
+                let n = bytes.len();
+                for _ in 0..rng.random_range(1..8) {
+                    let i = rng.random_range(HEADER_LEN.min(n - 1)..n);
+                    bytes[i] = rng.random();
+                }
+            }
+            let _ = decode_all_kinds(&bytes);
+        }
+    }
+
+    #[test]
+    fn a_huge_length_prefix_is_refused_without_allocating_it() {
+        // JoinRequest body: varint agent, varint pid, varint string length, bytes. Claim a
+        // host name of 2^63 bytes; bincode's 0xFD prefix introduces a u64 length.
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+        bytes.push(JoinRequest::KIND);
+        bytes.extend_from_slice(&[3, 99, 0xFD]);
+        bytes.extend_from_slice(&(1u64 << 63).to_le_bytes());
+        bytes.extend_from_slice(b"abc");
+        assert!(matches!(
+            decode::<JoinRequest>(&bytes),
+            Err(CodecError::Body { .. })
+        ));
+    }
+}

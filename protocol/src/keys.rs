@@ -1,0 +1,153 @@
+//! The key space. Every key lives under `nodswarm/<run>/`; these functions are the only
+//! place that spells a key, so that the README's table and the code cannot drift apart.
+
+use std::fmt;
+
+/// A validated run name: the namespace segment of every key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunName(String);
+
+/// Why a run name was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("run name {name:?} is invalid: {reason}")]
+pub struct RunNameError {
+    pub name: String,
+    pub reason: &'static str,
+}
+
+impl RunName {
+    /// A run name must be one non-empty key segment of `[A-Za-z0-9_-]`, at most 64 bytes,
+    /// so that it can never widen a key expression (`*`, `$`, `/`) or collide with another run.
+    pub fn new(name: &str) -> Result<Self, RunNameError> {
+        let err = |reason| RunNameError {
+            name: name.to_owned(),
+            reason,
+        };
+        if name.is_empty() {
+            return Err(err("it is empty"));
+        }
+        if name.len() > 64 {
+            return Err(err("it is longer than 64 bytes"));
+        }
+        if !name
+            .bytes()
+            .all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_')
+        {
+            return Err(err("only ASCII letters, digits, '-' and '_' are allowed"));
+        }
+        Ok(Self(name.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for RunName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Builds every key of one run.
+#[derive(Debug, Clone)]
+pub struct Keys {
+    root: String,
+}
+
+impl Keys {
+    pub fn new(run: &RunName) -> Self {
+        Self {
+            root: format!("nodswarm/{run}"),
+        }
+    }
+
+    /// World to agent `id`: the observation of one tick (bincode).
+    pub fn observation(&self, id: u32) -> String {
+        format!("{}/agent/{id}/obs", self.root)
+    }
+    /// Agent `id` to world: its velocity command for one tick (bincode).
+    pub fn command(&self, id: u32) -> String {
+        format!("{}/agent/{id}/cmd", self.root)
+    }
+    /// Every agent's command key, for the world's one subscriber.
+    pub fn commands_all(&self) -> String {
+        format!("{}/agent/*/cmd", self.root)
+    }
+    /// Agent `id` to monitor: its internal state (bincode).
+    pub fn telemetry(&self, id: u32) -> String {
+        format!("{}/agent/{id}/telemetry", self.root)
+    }
+    pub fn telemetry_all(&self) -> String {
+        format!("{}/agent/*/telemetry", self.root)
+    }
+    /// Queryable of the world through which agent `id` joins.
+    pub fn join(&self, id: u32) -> String {
+        format!("{}/world/join/{id}", self.root)
+    }
+    pub fn join_all(&self) -> String {
+        format!("{}/world/join/*", self.root)
+    }
+    /// The world's authoritative snapshot, once per tick (bincode).
+    pub fn world_state(&self) -> String {
+        format!("{}/world/state", self.root)
+    }
+    /// The world's events: joins, deaths, pickups, trash added, start, finish (bincode).
+    pub fn world_events(&self) -> String {
+        format!("{}/world/events", self.root)
+    }
+    /// The monitor's aggregated statistics (JSON, for any Zenoh client).
+    pub fn monitor_stats(&self) -> String {
+        format!("{}/monitor/stats", self.root)
+    }
+    pub fn alive_world(&self) -> String {
+        format!("{}/alive/world", self.root)
+    }
+    pub fn alive_monitor(&self) -> String {
+        format!("{}/alive/monitor", self.root)
+    }
+    pub fn alive_agent(&self, id: u32) -> String {
+        format!("{}/alive/agent/{id}", self.root)
+    }
+    pub fn alive_agents_all(&self) -> String {
+        format!("{}/alive/agent/*", self.root)
+    }
+
+    /// The agent id in a per-agent key (`.../agent/<id>/...` or `.../alive/agent/<id>`,
+    /// `.../world/join/<id>`), or `None` for a key that is not one of this run's.
+    pub fn agent_id_of(&self, key: &str) -> Option<u32> {
+        let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?;
+        let mut parts = rest.split('/');
+        let id = match (parts.next()?, parts.next()?) {
+            ("agent", id) => id,
+            ("alive", "agent") | ("world", "join") => parts.next()?,
+            _ => return None,
+        };
+        id.parse().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_names_that_could_widen_a_key_are_refused() {
+        for bad in ["", "a/b", "*", "**", "a$b", "é", &"x".repeat(65)] {
+            assert!(RunName::new(bad).is_err(), "{bad:?} accepted");
+        }
+        assert!(RunName::new("fig5_seed-3").is_ok());
+    }
+
+    #[test]
+    fn agent_ids_are_recovered_from_every_per_agent_key() {
+        let keys = Keys::new(&RunName::new("r1").expect("valid"));
+        assert_eq!(keys.agent_id_of(&keys.command(17)), Some(17));
+        assert_eq!(keys.agent_id_of(&keys.telemetry(3)), Some(3));
+        assert_eq!(keys.agent_id_of(&keys.alive_agent(999)), Some(999));
+        assert_eq!(keys.agent_id_of(&keys.join(5)), Some(5));
+        assert_eq!(keys.agent_id_of("nodswarm/r1/agent/x/cmd"), None);
+        assert_eq!(keys.agent_id_of("nodswarm/r2/agent/1/cmd"), None);
+        assert_eq!(keys.agent_id_of(&keys.world_state()), None);
+    }
+}

@@ -1,0 +1,266 @@
+//! Message types. Positions and velocities are `nalgebra::Vector2<f64>` in metres and
+//! metres per second, world frame: patch 1 lies at x > 0, patch 2 at x < 0.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+/// Which patch: 1 (x > 0, favoured by z > 0) or 2 (x < 0, favoured by z < 0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum PatchId {
+    One,
+    Two,
+}
+
+impl PatchId {
+    pub const ALL: [PatchId; 2] = [PatchId::One, PatchId::Two];
+
+    /// The sign `s` of the paper: +1 for patch 1, -1 for patch 2.
+    pub fn sign(self) -> f64 {
+        match self {
+            PatchId::One => 1.0,
+            PatchId::Two => -1.0,
+        }
+    }
+    /// 0 for patch 1, 1 for patch 2: an index into per-patch arrays.
+    pub fn index(self) -> usize {
+        match self {
+            PatchId::One => 0,
+            PatchId::Two => 1,
+        }
+    }
+    /// The patch's number as users write it (1 or 2).
+    pub fn number(self) -> u8 {
+        self.index() as u8 + 1
+    }
+    pub fn from_number(n: u8) -> Option<Self> {
+        match n {
+            1 => Some(PatchId::One),
+            2 => Some(PatchId::Two),
+            _ => None,
+        }
+    }
+    /// The patch an opinion favours; `None` for the neutral z = 0.
+    pub fn favoured_by(z: f64) -> Option<Self> {
+        if z > 0.0 {
+            Some(PatchId::One)
+        } else if z < 0.0 {
+            Some(PatchId::Two)
+        } else {
+            None
+        }
+    }
+}
+
+/// The two patches: mirror-image rectangles about x = 0, as the model assumes.
+/// Patch 1 spans x in [inner_x_m, outer_x_m], patch 2 the mirror; both span
+/// y in [-half_height_m, half_height_m]. `outer_x_m` is the paper's `l`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PatchGeometry {
+    pub inner_x_m: f64,
+    pub outer_x_m: f64,
+    pub half_height_m: f64,
+}
+
+impl PatchGeometry {
+    /// The patch containing `p` (edges included), if any.
+    pub fn patch_at(&self, p: Vector2<f64>) -> Option<PatchId> {
+        let ax = p.x.abs();
+        if p.y.abs() > self.half_height_m || ax < self.inner_x_m || ax > self.outer_x_m {
+            return None;
+        }
+        if p.x > 0.0 {
+            Some(PatchId::One)
+        } else {
+            Some(PatchId::Two)
+        }
+    }
+}
+
+/// The parameters of one agent's decision model (see MODEL.md). Per-robot overrides
+/// are already applied when the world hands these to an agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ModelParams {
+    /// Damping d > 0.
+    pub d: f64,
+    /// Attention u > 0 (an environment signal may change it during a run).
+    pub u: f64,
+    /// Waypoint gain k > 0 of x_bar(z) = (rho / l) tanh(k z).
+    pub k: f64,
+    /// Width sigma > 0 of the switch eta(z) = exp(-z^2 / (2 sigma^2)).
+    pub sigma: f64,
+    pub kx: f64,
+    pub ky: f64,
+    pub kz: f64,
+    /// Efficiency offset q0 (q0 >> eps > 0).
+    pub q0: f64,
+    pub eps: f64,
+    pub q_min: f64,
+    /// |z(0)|; sign(z(0)) = sign(x(0)).
+    pub z0_abs: f64,
+    /// A waypoint counts as reached within this distance.
+    pub arrive_radius_m: f64,
+    /// RK4 sub-steps of z per tick.
+    pub substeps: u32,
+}
+
+/// Query payload of an agent asking to join.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JoinRequest {
+    pub agent: u32,
+    pub pid: u32,
+    pub host: String,
+}
+
+/// The world's answer to a join: everything the agent needs, since the scenario file
+/// lives with the world only.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum JoinReply {
+    Accepted(JoinGrant),
+    Refused { reason: String },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JoinGrant {
+    pub agent: u32,
+    /// Handed to this agent only; the world drops commands that do not carry it.
+    pub session: u64,
+    pub seed: u64,
+    pub dt_s: f64,
+    /// The tick the world will run next.
+    pub tick: u64,
+    pub position: Vector2<f64>,
+    pub patches: PatchGeometry,
+    pub model: ModelParams,
+    /// Publish telemetry every n-th tick (n >= 1).
+    pub telemetry_every: u32,
+}
+
+/// World to one agent, each tick. Everything an agent senses; nothing about other robots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    pub agent: u32,
+    pub session: u64,
+    pub tick: u64,
+    pub t_s: f64,
+    pub dt_s: f64,
+    /// The robot's measured position.
+    pub position: Vector2<f64>,
+    /// Pieces this robot picked up during the previous step.
+    pub picked: u32,
+    /// Pieces this robot has picked up since it joined (so a lost observation loses nothing).
+    pub picked_total: u64,
+    /// The patch the robot is in, if any.
+    pub patch: Option<PatchId>,
+    /// The attention the environment currently signals to this robot, if any.
+    pub u_signal: Option<f64>,
+    /// The run is over: the agent should stop.
+    pub finished: bool,
+}
+
+/// One agent's velocity command for one tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    pub agent: u32,
+    pub session: u64,
+    pub tick: u64,
+    pub velocity: Vector2<f64>,
+}
+
+/// Agent to monitor: the agent's decision state after a tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    pub agent: u32,
+    pub tick: u64,
+    pub t_s: f64,
+    pub z: f64,
+    pub b: f64,
+    pub u: f64,
+    pub q: f64,
+    pub s: f64,
+    pub target: Option<PatchId>,
+    pub waypoint: Vector2<f64>,
+    pub position: Vector2<f64>,
+    /// Sign changes of z since this agent process started.
+    pub opinion_switches: u64,
+}
+
+/// Trash accounting of one patch. `initial + added = collected + remaining` always.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct PatchTrash {
+    pub initial: u64,
+    pub added: u64,
+    pub collected: u64,
+    pub remaining: u64,
+}
+
+/// One robot in the world's snapshot. Counters are cumulative over the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotSnapshot {
+    pub id: u32,
+    pub position: Vector2<f64>,
+    /// Velocity applied in the last step (after clipping).
+    pub velocity: Vector2<f64>,
+    pub alive: bool,
+    /// OS process id of the agent that last joined as this robot.
+    pub pid: Option<u32>,
+    pub patch: Option<PatchId>,
+    pub collected: u64,
+    pub distance_m: f64,
+    /// Entries into a patch other than the last one visited.
+    pub switches: u64,
+    pub time_in_patch_s: [f64; 2],
+}
+
+/// The world's authoritative state after a step (or before tick 0).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldState {
+    /// Ticks completed.
+    pub tick: u64,
+    pub t_s: f64,
+    pub ticks_total: u64,
+    pub dt_s: f64,
+    pub finished: bool,
+    pub patches: [PatchTrash; 2],
+    pub robots: Vec<RobotSnapshot>,
+    pub deaths: Vec<Death>,
+    pub counters: WorldCounters,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Death {
+    pub agent: u32,
+    pub t_s: f64,
+    pub tick: u64,
+}
+
+/// What the world dropped or waited for, by kind. Cumulative.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct WorldCounters {
+    /// (agent, tick) pairs where a live agent's command missed the deadline.
+    pub missed_commands: u64,
+    pub malformed: u64,
+    pub non_finite: u64,
+    pub unknown_agent: u64,
+    pub wrong_session: u64,
+    pub stale_tick: u64,
+    pub rejoins: u64,
+}
+
+/// Something that happened in the world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldEvent {
+    pub tick: u64,
+    pub t_s: f64,
+    pub kind: EventKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum EventKind {
+    Joined { agent: u32, pid: u32, rejoin: bool },
+    Died { agent: u32 },
+    Pickup { agent: u32, patch: PatchId, count: u32 },
+    TrashAdded { patch: PatchId, count: u32 },
+    Signal { agent: u32, u: f64 },
+    Started { agents: u32 },
+    Finished,
+}
