@@ -55,6 +55,7 @@ impl PatchId {
 /// Patch 1 spans x in [inner_x_m, outer_x_m], patch 2 the mirror; both span
 /// y in [-half_height_m, half_height_m]. `outer_x_m` is the paper's `l`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PatchGeometry {
     pub inner_x_m: f64,
     pub outer_x_m: f64,
@@ -79,6 +80,7 @@ impl PatchGeometry {
 /// The parameters of one agent's decision model (see MODEL.md). Per-robot overrides
 /// are already applied when the world hands these to an agent.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelParams {
     /// Damping d > 0.
     pub d: f64,

@@ -1,0 +1,647 @@
+//! The world's simulation core: trash, robots' positions, kinematics and accounting, one
+//! lockstep tick at a time. A tick is `begin_tick` (scheduled trash and signals), the
+//! observations, then `end_tick` with every robot's command, applied in robot-id order.
+//! Nothing here reads a clock, touches the bus or draws from an RNG it does not own.
+
+use nalgebra::Vector2;
+use nodswarm_protocol::{
+    Command, Death, EventKind, JoinGrant, Observation, PatchGeometry, PatchId, PatchTrash,
+    RobotSnapshot, WorldCounters, WorldEvent, WorldState,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::scenario::{RobotPlacement, Scenario, TrashPlacement};
+
+/// Why the world refused a command. Expected situations, not errors: the shell counts them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandRejection {
+    UnknownAgent,
+    WrongSession,
+    StaleTick,
+    FutureTick,
+    NonFinite,
+}
+
+#[derive(Debug, Clone)]
+struct Robot {
+    position: Vector2<f64>,
+    velocity: Vector2<f64>,
+    speed_max_mps: f64,
+    /// Joined and not seen dead since.
+    alive: bool,
+    session: Option<u64>,
+    pid: Option<u32>,
+    ever_joined: bool,
+    patch: Option<PatchId>,
+    last_patch: Option<PatchId>,
+    collected: u64,
+    picked_since_join: u64,
+    picked_last_step: u32,
+    distance_m: f64,
+    switches: u64,
+    time_in_patch_s: [f64; 2],
+    u_signal: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Scheduled {
+    Trash { patch: PatchId, count: u32 },
+    Signal { robot: u32, u: f64 },
+}
+
+/// The whole simulated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    scenario: Scenario,
+    rng: ChaCha8Rng,
+    tick: u64,
+    ticks_total: u64,
+    robots: Vec<Robot>,
+    trash: [Vec<Vector2<f64>>; 2],
+    accounting: [PatchTrash; 2],
+    /// Sorted by tick; `next_scheduled` indexes the first not yet applied.
+    schedule: Vec<(u64, Scheduled)>,
+    next_scheduled: usize,
+    deaths: Vec<Death>,
+    counters: WorldCounters,
+}
+
+fn uniform_in_patch(rng: &mut ChaCha8Rng, g: &PatchGeometry, patch: PatchId) -> Vector2<f64> {
+    let x = rng.random_range(g.inner_x_m..=g.outer_x_m);
+    let y = rng.random_range(-g.half_height_m..=g.half_height_m);
+    Vector2::new(patch.sign() * x, y)
+}
+
+/// `n` points on a regular grid filling the patch, row-major from the inner bottom corner.
+fn grid_in_patch(g: &PatchGeometry, patch: PatchId, n: u32) -> Vec<Vector2<f64>> {
+    if n == 0 {
+        return Vec::new();
+    }
+    let w = g.outer_x_m - g.inner_x_m;
+    let h = 2.0 * g.half_height_m;
+    let cols = ((f64::from(n) * w / h).sqrt().ceil() as u32).max(1);
+    let rows = n.div_ceil(cols);
+    (0..n)
+        .map(|i| {
+            let (c, r) = (i % cols, i / cols);
+            let x = g.inner_x_m + w * (f64::from(c) + 0.5) / f64::from(cols);
+            let y = -g.half_height_m + h * (f64::from(r) + 0.5) / f64::from(rows);
+            Vector2::new(patch.sign() * x, y)
+        })
+        .collect()
+}
+
+impl World {
+    /// The world at t = 0: trash placed, robots at their initial poses, no agent joined.
+    pub fn new(scenario: &Scenario) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
+        rng.set_stream(0);
+        let g = scenario.patches;
+        let mut trash: [Vec<Vector2<f64>>; 2] = [Vec::new(), Vec::new()];
+        let mut accounting = [PatchTrash::default(); 2];
+        for patch in PatchId::ALL {
+            let n = scenario.trash.initial[patch.index()];
+            trash[patch.index()] = place(&mut rng, scenario.trash.placement, &g, patch, n);
+            accounting[patch.index()].initial = u64::from(n);
+            accounting[patch.index()].remaining = u64::from(n);
+        }
+        let robots = (0..scenario.robots.count)
+            .map(|id| {
+                let home = match scenario.robots.placement {
+                    RobotPlacement::Alternate if id % 2 == 1 => PatchId::Two,
+                    RobotPlacement::Alternate | RobotPlacement::Patch1 => PatchId::One,
+                    RobotPlacement::Patch2 => PatchId::Two,
+                };
+                let mut position = uniform_in_patch(&mut rng, &g, home);
+                if let Some(o) = scenario.override_for(id) {
+                    position.x = o.x_m.unwrap_or(position.x);
+                    position.y = o.y_m.unwrap_or(position.y);
+                }
+                let patch = g.patch_at(position);
+                Robot {
+                    position,
+                    velocity: Vector2::zeros(),
+                    speed_max_mps: scenario.speed_max_for(id),
+                    alive: false,
+                    session: None,
+                    pid: None,
+                    ever_joined: false,
+                    patch,
+                    last_patch: patch,
+                    collected: 0,
+                    picked_since_join: 0,
+                    picked_last_step: 0,
+                    distance_m: 0.0,
+                    switches: 0,
+                    time_in_patch_s: [0.0; 2],
+                    u_signal: None,
+                }
+            })
+            .collect();
+        let mut schedule: Vec<(u64, Scheduled)> = scenario
+            .trash
+            .events
+            .iter()
+            .map(|e| {
+                let patch = PatchId::from_number(e.patch).expect("validated patch number");
+                (
+                    scenario.tick_at(e.t_s),
+                    Scheduled::Trash {
+                        patch,
+                        count: e.count,
+                    },
+                )
+            })
+            .chain(scenario.signals.iter().map(|s| {
+                (
+                    scenario.tick_at(s.t_s),
+                    Scheduled::Signal {
+                        robot: s.robot,
+                        u: s.u,
+                    },
+                )
+            }))
+            .collect();
+        // Stable: events of the same tick keep their order in the file.
+        schedule.sort_by_key(|(tick, _)| *tick);
+        Self {
+            scenario: scenario.clone(),
+            rng,
+            tick: 0,
+            ticks_total: scenario.ticks(),
+            robots,
+            trash,
+            accounting,
+            schedule,
+            next_scheduled: 0,
+            deaths: Vec::new(),
+            counters: WorldCounters::default(),
+        }
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+    /// The tick about to run (equal to the number of ticks completed).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+    pub fn t_s(&self) -> f64 {
+        self.tick as f64 * self.scenario.dt_s
+    }
+    pub fn is_finished(&self) -> bool {
+        self.tick >= self.ticks_total
+    }
+    pub fn robot_count(&self) -> u32 {
+        self.robots.len() as u32
+    }
+    pub fn counters_mut(&mut self) -> &mut WorldCounters {
+        &mut self.counters
+    }
+    pub fn is_alive(&self, id: u32) -> bool {
+        self.robot(id).is_some_and(|r| r.alive)
+    }
+    /// Ids of robots whose agent has joined and has not been seen dead since.
+    pub fn live_agents(&self) -> impl Iterator<Item = u32> + '_ {
+        self.robots
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.alive)
+            .map(|(i, _)| i as u32)
+    }
+
+    fn robot(&self, id: u32) -> Option<&Robot> {
+        self.robots.get(id as usize)
+    }
+
+    fn event(&self, kind: EventKind) -> WorldEvent {
+        WorldEvent {
+            tick: self.tick,
+            t_s: self.t_s(),
+            kind,
+        }
+    }
+
+    /// An agent joins as robot `id` with the session token the shell drew for it. A
+    /// repeated request from the same live process keeps its session.
+    pub fn join(
+        &mut self,
+        id: u32,
+        pid: u32,
+        session: u64,
+    ) -> Result<(JoinGrant, Option<WorldEvent>), String> {
+        let n = self.robots.len();
+        let tick = self.tick;
+        let Some(robot) = self.robots.get_mut(id as usize) else {
+            return Err(format!("no robot {id}: this run has robots 0 to {}", n - 1));
+        };
+        let mut event = None;
+        let session = match (robot.alive, robot.pid, robot.session) {
+            (true, Some(p), Some(s)) if p == pid => s,
+            _ => {
+                let rejoin = robot.ever_joined;
+                robot.alive = true;
+                robot.ever_joined = true;
+                robot.session = Some(session);
+                robot.pid = Some(pid);
+                robot.picked_since_join = 0;
+                robot.picked_last_step = 0;
+                event = Some(EventKind::Joined {
+                    agent: id,
+                    pid,
+                    rejoin,
+                });
+                if rejoin {
+                    self.counters.rejoins += 1;
+                }
+                session
+            }
+        };
+        let robot = &self.robots[id as usize];
+        let grant = JoinGrant {
+            agent: id,
+            session,
+            seed: self.scenario.seed,
+            dt_s: self.scenario.dt_s,
+            tick,
+            position: robot.position,
+            patches: self.scenario.patches,
+            model: self.scenario.model_for(id),
+            telemetry_every: self.scenario.telemetry_every,
+        };
+        Ok((grant, event.map(|k| self.event(k))))
+    }
+
+    /// The agent of robot `id` is gone: its robot stops where it is.
+    pub fn mark_dead(&mut self, id: u32) -> Option<WorldEvent> {
+        let tick = self.tick;
+        let t_s = self.t_s();
+        let robot = self.robots.get_mut(id as usize)?;
+        if !robot.alive {
+            return None;
+        }
+        robot.alive = false;
+        robot.session = None;
+        robot.velocity = Vector2::zeros();
+        self.deaths.push(Death {
+            agent: id,
+            t_s,
+            tick,
+        });
+        Some(self.event(EventKind::Died { agent: id }))
+    }
+
+    /// Applies the trash events and environment signals scheduled for this tick.
+    pub fn begin_tick(&mut self) -> Vec<WorldEvent> {
+        let mut events = Vec::new();
+        while let Some(&(tick, what)) = self.schedule.get(self.next_scheduled) {
+            if tick > self.tick {
+                break;
+            }
+            self.next_scheduled += 1;
+            match what {
+                Scheduled::Trash { patch, count } => {
+                    let placed = place(
+                        &mut self.rng,
+                        self.scenario.trash.placement,
+                        &self.scenario.patches,
+                        patch,
+                        count,
+                    );
+                    self.trash[patch.index()].extend(placed);
+                    let acc = &mut self.accounting[patch.index()];
+                    acc.added += u64::from(count);
+                    acc.remaining += u64::from(count);
+                    events.push(self.event(EventKind::TrashAdded { patch, count }));
+                }
+                Scheduled::Signal { robot, u } => {
+                    self.robots[robot as usize].u_signal = Some(u);
+                    events.push(self.event(EventKind::Signal { agent: robot, u }));
+                }
+            }
+        }
+        events
+    }
+
+    /// What robot `id` senses at the start of this tick, if its agent is live.
+    pub fn observation(&self, id: u32) -> Option<Observation> {
+        let r = self.robot(id)?;
+        Some(Observation {
+            agent: id,
+            session: r.session?,
+            tick: self.tick,
+            t_s: self.t_s(),
+            dt_s: self.scenario.dt_s,
+            position: r.position,
+            picked: r.picked_last_step,
+            picked_total: r.picked_since_join,
+            patch: r.patch,
+            u_signal: r.u_signal,
+            finished: self.is_finished(),
+        })
+    }
+
+    /// Whether `cmd` may drive its robot in this tick.
+    pub fn check_command(&self, cmd: &Command) -> Result<(), CommandRejection> {
+        let robot = self.robot(cmd.agent).ok_or(CommandRejection::UnknownAgent)?;
+        if robot.session != Some(cmd.session) {
+            return Err(CommandRejection::WrongSession);
+        }
+        if cmd.tick < self.tick {
+            return Err(CommandRejection::StaleTick);
+        }
+        if cmd.tick > self.tick {
+            return Err(CommandRejection::FutureTick);
+        }
+        if !(cmd.velocity.x.is_finite() && cmd.velocity.y.is_finite()) {
+            return Err(CommandRejection::NonFinite);
+        }
+        Ok(())
+    }
+
+    /// Moves every robot by its command (`None`: stand still), in robot-id order, then
+    /// lets each pick up the trash within reach, and advances the clock by one tick.
+    pub fn end_tick(&mut self, commands: &[Option<Vector2<f64>>]) -> Vec<WorldEvent> {
+        assert_eq!(commands.len(), self.robots.len(), "one command slot per robot");
+        let dt_s = self.scenario.dt_s;
+        let g = self.scenario.patches;
+        let (wx, wy) = (
+            self.scenario.arena.half_width_m,
+            self.scenario.arena.half_height_m,
+        );
+        let radius2 = self.scenario.trash.pickup_radius_m.powi(2);
+        let mut pickups = Vec::new();
+        for (id, (robot, cmd)) in self.robots.iter_mut().zip(commands).enumerate() {
+            let cmd = if robot.alive { *cmd } else { None };
+            let mut v = cmd.unwrap_or_else(Vector2::zeros);
+            let speed = v.norm();
+            if speed > robot.speed_max_mps {
+                v *= robot.speed_max_mps / speed;
+            }
+            let before = robot.position;
+            let mut after = before + v * dt_s;
+            after.x = after.x.clamp(-wx, wx);
+            after.y = after.y.clamp(-wy, wy);
+            robot.velocity = (after - before) / dt_s;
+            robot.position = after;
+            robot.distance_m += (after - before).norm();
+            robot.patch = g.patch_at(after);
+            robot.picked_last_step = 0;
+            if let Some(p) = robot.patch {
+                if robot.last_patch.is_some_and(|last| last != p) {
+                    robot.switches += 1;
+                }
+                robot.last_patch = Some(p);
+                robot.time_in_patch_s[p.index()] += dt_s;
+                if robot.alive {
+                    let pieces = &mut self.trash[p.index()];
+                    let n_before = pieces.len();
+                    pieces.retain(|piece| (piece - after).norm_squared() > radius2);
+                    let got = (n_before - pieces.len()) as u32;
+                    if got > 0 {
+                        robot.picked_last_step = got;
+                        robot.picked_since_join += u64::from(got);
+                        robot.collected += u64::from(got);
+                        let acc = &mut self.accounting[p.index()];
+                        acc.collected += u64::from(got);
+                        acc.remaining -= u64::from(got);
+                        pickups.push((id as u32, p, got));
+                    }
+                }
+            }
+        }
+        let events = pickups
+            .into_iter()
+            .map(|(agent, patch, count)| {
+                self.event(EventKind::Pickup {
+                    agent,
+                    patch,
+                    count,
+                })
+            })
+            .collect();
+        self.tick += 1;
+        events
+    }
+
+    /// The authoritative snapshot after the last completed tick.
+    pub fn snapshot(&self) -> WorldState {
+        WorldState {
+            tick: self.tick,
+            t_s: self.t_s(),
+            ticks_total: self.ticks_total,
+            dt_s: self.scenario.dt_s,
+            finished: self.is_finished(),
+            patches: self.accounting,
+            robots: self
+                .robots
+                .iter()
+                .enumerate()
+                .map(|(id, r)| RobotSnapshot {
+                    id: id as u32,
+                    position: r.position,
+                    velocity: r.velocity,
+                    alive: r.alive,
+                    pid: r.pid,
+                    patch: r.patch,
+                    collected: r.collected,
+                    distance_m: r.distance_m,
+                    switches: r.switches,
+                    time_in_patch_s: r.time_in_patch_s,
+                })
+                .collect(),
+            deaths: self.deaths.clone(),
+            counters: self.counters,
+        }
+    }
+
+    /// Pieces still lying in `patch`, in placement order.
+    pub fn trash(&self, patch: PatchId) -> &[Vector2<f64>] {
+        &self.trash[patch.index()]
+    }
+}
+
+fn place(
+    rng: &mut ChaCha8Rng,
+    placement: TrashPlacement,
+    g: &PatchGeometry,
+    patch: PatchId,
+    n: u32,
+) -> Vec<Vector2<f64>> {
+    match placement {
+        TrashPlacement::Uniform => (0..n).map(|_| uniform_in_patch(rng, g, patch)).collect(),
+        TrashPlacement::Grid => grid_in_patch(g, patch, n),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario::default_scenario()
+    }
+
+    fn joined_world(s: &Scenario) -> World {
+        let mut w = World::new(s);
+        for id in 0..w.robot_count() {
+            w.join(id, 1000 + id, u64::from(id) + 77).expect("joins");
+        }
+        w
+    }
+
+    fn conserved(state: &WorldState) -> bool {
+        state
+            .patches
+            .iter()
+            .all(|p| p.initial + p.added == p.collected + p.remaining)
+    }
+
+    #[test]
+    fn trash_is_conserved_and_counted_once_under_random_motion() {
+        let s = scenario();
+        let mut w = joined_world(&s);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut picked_events = 0u64;
+        while !w.is_finished() {
+            w.begin_tick();
+            let cmds: Vec<_> = (0..w.robot_count())
+                .map(|_| {
+                    Some(Vector2::new(
+                        rng.random_range(-0.3..0.3),
+                        rng.random_range(-0.3..0.3),
+                    ))
+                })
+                .collect();
+            for e in w.end_tick(&cmds) {
+                if let EventKind::Pickup { count, .. } = e.kind {
+                    picked_events += u64::from(count);
+                }
+            }
+            assert!(conserved(&w.snapshot()), "tick {}", w.tick());
+        }
+        let state = w.snapshot();
+        let by_patch: u64 = state.patches.iter().map(|p| p.collected).sum();
+        let by_robot: u64 = state.robots.iter().map(|r| r.collected).sum();
+        assert!(by_patch > 0, "random motion over 120 s picked nothing");
+        assert_eq!(by_patch, by_robot);
+        assert_eq!(by_patch, picked_events);
+        assert_eq!(state.patches[1].added, 30);
+        let left: usize = PatchId::ALL.iter().map(|p| w.trash(*p).len()).sum();
+        assert_eq!(left as u64, state.patches.iter().map(|p| p.remaining).sum());
+    }
+
+    #[test]
+    fn commands_are_clipped_to_the_speed_limit_and_the_arena() {
+        let s = scenario();
+        let mut w = joined_world(&s);
+        let mut cmds = vec![None; w.robot_count() as usize];
+        cmds[0] = Some(Vector2::new(100.0, 0.0));
+        for _ in 0..400 {
+            w.begin_tick();
+            w.end_tick(&cmds);
+            let r = &w.snapshot().robots[0];
+            assert!(r.velocity.norm() <= s.robots.speed_max_mps + 1e-12);
+        }
+        let r = &w.snapshot().robots[0];
+        assert_eq!(r.position.x, s.arena.half_width_m);
+        // Robots without a command did not move.
+        assert_eq!(w.snapshot().robots[1].distance_m, 0.0);
+    }
+
+    #[test]
+    fn a_piece_within_reach_of_two_robots_goes_to_the_lower_id() {
+        let mut s = scenario();
+        s.trash.initial = [1, 0];
+        s.trash.events.clear();
+        s.trash.placement = TrashPlacement::Grid;
+        s.robots.count = 2;
+        let mut w = joined_world(&s);
+        let piece = w.trash(PatchId::One)[0];
+        w.robots[0].position = piece + Vector2::new(0.01, 0.0);
+        w.robots[1].position = piece - Vector2::new(0.01, 0.0);
+        w.begin_tick();
+        w.end_tick(&[None, None]);
+        let state = w.snapshot();
+        assert_eq!(state.robots[0].collected, 1);
+        assert_eq!(state.robots[1].collected, 0);
+    }
+
+    #[test]
+    fn a_dead_agent_stops_its_robot_and_its_commands_are_refused() {
+        let s = scenario();
+        let mut w = joined_world(&s);
+        let cmd = Command {
+            agent: 3,
+            session: 3 + 77,
+            tick: 0,
+            velocity: Vector2::new(0.1, 0.0),
+        };
+        assert_eq!(w.check_command(&cmd), Ok(()));
+        assert!(w.mark_dead(3).is_some());
+        assert!(w.mark_dead(3).is_none(), "a death is recorded once");
+        assert_eq!(w.check_command(&cmd), Err(CommandRejection::WrongSession));
+        assert!(w.observation(3).is_none());
+        assert_eq!(w.snapshot().deaths.len(), 1);
+        let p = w.snapshot().robots[3].position;
+        let mut cmds = vec![None; w.robot_count() as usize];
+        cmds[3] = Some(Vector2::new(0.1, 0.0));
+        w.begin_tick();
+        w.end_tick(&cmds);
+        assert_eq!(w.snapshot().robots[3].position, p);
+    }
+
+    #[test]
+    fn commands_for_other_ticks_sessions_or_non_finite_are_refused() {
+        let s = scenario();
+        let mut w = joined_world(&s);
+        let ok = Command {
+            agent: 1,
+            session: 78,
+            tick: 0,
+            velocity: Vector2::new(0.0, 0.1),
+        };
+        let reject = |c: Command| w.check_command(&c).expect_err("accepted");
+        assert_eq!(reject(Command { agent: 99, ..ok.clone() }), CommandRejection::UnknownAgent);
+        assert_eq!(reject(Command { session: 1, ..ok.clone() }), CommandRejection::WrongSession);
+        assert_eq!(reject(Command { tick: 1, ..ok.clone() }), CommandRejection::FutureTick);
+        assert_eq!(
+            reject(Command {
+                velocity: Vector2::new(f64::NAN, 0.0),
+                ..ok.clone()
+            }),
+            CommandRejection::NonFinite
+        );
+        w.begin_tick();
+        w.end_tick(&vec![None; w.robot_count() as usize]);
+        assert_eq!(w.check_command(&ok), Err(CommandRejection::StaleTick));
+    }
+
+    #[test]
+    fn the_same_seed_places_the_same_world_and_another_seed_does_not() {
+        let s = scenario();
+        let a = World::new(&s).snapshot();
+        let b = World::new(&s).snapshot();
+        assert_eq!(a, b);
+        let c = World::new(&Scenario { seed: 2, ..s }).snapshot();
+        assert_ne!(a.robots[0].position, c.robots[0].position);
+    }
+
+    #[test]
+    fn scheduled_signals_reach_the_observation_from_their_tick_on() {
+        let mut s = scenario();
+        s.signals.push(crate::scenario::Signal {
+            t_s: 0.1,
+            robot: 0,
+            u: 1.05,
+        });
+        let mut w = joined_world(&s);
+        let none = vec![None; w.robot_count() as usize];
+        for expected in [None, None, Some(1.05), Some(1.05)] {
+            w.begin_tick();
+            assert_eq!(w.observation(0).expect("live").u_signal, expected);
+            w.end_tick(&none);
+        }
+    }
+}
