@@ -1,1 +1,522 @@
+//! The world's Zenoh shell: serves each live agent its observation, collects commands,
+//! answers joins, tracks agents' liveliness and publishes state and events. All world
+//! state lives in the `World` core; this file only moves bytes and keeps time.
+//!
+//! Zenoh callbacks never block: they decode and hand inputs to the main loop over one
+//! bounded channel (an input that does not fit is dropped and counted).
 
+use std::collections::BTreeSet;
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use nodswarm_protocol::keys::Keys;
+use nodswarm_protocol::{
+    codec, Command, DropCounter, EventKind, JoinReply, JoinRequest, WorldEvent, WorldState,
+};
+use rand::TryRngCore;
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, info, warn};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Query;
+use zenoh::sample::SampleKind;
+use zenoh::Session;
+
+use crate::core::{CommandRejection, World};
+
+/// How the world keeps time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// Tick k waits until every live agent's command for tick k is in, or `deadline`.
+    /// Observations are re-sent every `resend` to agents that have not answered.
+    Lockstep { deadline: Duration, resend: Duration },
+    /// Fixed wall-clock ticks of `dt_s`, using each agent's latest command if it is at most
+    /// `max_age_ticks` old.
+    Realtime { max_age_ticks: u64 },
+}
+
+#[derive(Debug, Clone)]
+pub struct WorldOptions {
+    pub keys: Keys,
+    pub clock: Clock,
+    /// How long to wait for every robot's agent (and the monitor) before tick 0.
+    pub join_timeout: Duration,
+    pub wait_for_monitor: bool,
+    /// Publish the state every n-th tick (and always the last).
+    pub state_every: u32,
+    /// After the last tick, keep the session up this long so the final messages flush.
+    pub linger: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error("zenoh failed to {what}: {source}")]
+    Zenoh {
+        what: &'static str,
+        source: zenoh::Error,
+    },
+    #[error("encoding a {0} failed")]
+    Encode(#[from] codec::CodecError),
+    #[error("interrupted before the run finished")]
+    Interrupted,
+}
+
+fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> WorldError {
+    move |source| WorldError::Zenoh { what, source }
+}
+
+enum Input {
+    Command(Command),
+    BadCommand(&'static str),
+    Join(Query),
+    StateQuery(Query),
+    AgentToken { id: u32, alive: bool },
+    MonitorToken { alive: bool },
+}
+
+/// Bus handles the main loop writes to.
+struct Outputs {
+    keys: Keys,
+    state: Publisher<'static>,
+    events: Publisher<'static>,
+    observations: Vec<Publisher<'static>>,
+    latest_state: Vec<u8>,
+}
+
+impl Outputs {
+    async fn observe(&self, world: &World, id: u32) -> Result<(), WorldError> {
+        if let Some(obs) = world.observation(id) {
+            let bytes = codec::encode(&obs)?;
+            self.observations[id as usize]
+                .put(bytes)
+                .await
+                .map_err(zenoh_err("publish an observation"))?;
+        }
+        Ok(())
+    }
+
+    async fn events(&self, events: Vec<WorldEvent>) -> Result<(), WorldError> {
+        for e in events {
+            if !matches!(e.kind, EventKind::Pickup { .. }) {
+                info!(tick = e.tick, event = ?e.kind, "world event");
+            }
+            self.events
+                .put(codec::encode(&e)?)
+                .await
+                .map_err(zenoh_err("publish an event"))?;
+        }
+        Ok(())
+    }
+
+    async fn state(&mut self, state: &WorldState) -> Result<(), WorldError> {
+        self.latest_state = codec::encode(state)?;
+        self.state
+            .put(self.latest_state.clone())
+            .await
+            .map_err(zenoh_err("publish the state"))
+    }
+}
+
+/// Runs the world until its last tick (or `shutdown`), and returns its final state.
+pub async fn run(
+    mut world: World,
+    session: Session,
+    opts: WorldOptions,
+    shutdown: CancellationToken,
+) -> Result<WorldState, WorldError> {
+    let keys = opts.keys.clone();
+    let n = world.robot_count();
+    let capacity = 4 * n as usize + 1024;
+    let (tx, mut rx) = mpsc::channel::<Input>(capacity);
+
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive_world())
+        .await
+        .map_err(zenoh_err("declare the world's liveliness token"))?;
+
+    let cmd_tx = tx.clone();
+    let _commands = session
+        .declare_subscriber(keys.commands_all())
+        .callback(move |sample| {
+            let input = match codec::decode::<Command>(&sample.payload().to_bytes()) {
+                Ok(cmd) => Input::Command(cmd),
+                Err(_) => Input::BadCommand("malformed"),
+            };
+            // A full channel means the loop is far behind; dropping is the bounded choice.
+            let _ = cmd_tx.try_send(input);
+        })
+        .await
+        .map_err(zenoh_err("subscribe to commands"))?;
+
+    let tok_tx = tx.clone();
+    let tok_keys = keys.clone();
+    let _agent_tokens = session
+        .liveliness()
+        .declare_subscriber(keys.alive_agents_all())
+        .history(true)
+        .callback(move |sample| {
+            if let Some(id) = tok_keys.agent_id_of(sample.key_expr().as_str()) {
+                let alive = sample.kind() == SampleKind::Put;
+                let _ = tok_tx.try_send(Input::AgentToken { id, alive });
+            }
+        })
+        .await
+        .map_err(zenoh_err("subscribe to agents' liveliness"))?;
+
+    let mon_tx = tx.clone();
+    let _monitor_token = session
+        .liveliness()
+        .declare_subscriber(keys.alive_monitor())
+        .history(true)
+        .callback(move |sample| {
+            let alive = sample.kind() == SampleKind::Put;
+            let _ = mon_tx.try_send(Input::MonitorToken { alive });
+        })
+        .await
+        .map_err(zenoh_err("subscribe to the monitor's liveliness"))?;
+
+    let join_tx = tx.clone();
+    let _join = session
+        .declare_queryable(keys.join_all())
+        .callback(move |query| {
+            let _ = join_tx.try_send(Input::Join(query));
+        })
+        .await
+        .map_err(zenoh_err("declare the join queryable"))?;
+
+    let state_tx = tx.clone();
+    let _state_queryable = session
+        .declare_queryable(keys.world_state())
+        .callback(move |query| {
+            let _ = state_tx.try_send(Input::StateQuery(query));
+        })
+        .await
+        .map_err(zenoh_err("declare the state queryable"))?;
+    drop(tx);
+
+    let mut observations = Vec::with_capacity(n as usize);
+    for id in 0..n {
+        observations.push(
+            session
+                .declare_publisher(keys.observation(id))
+                .congestion_control(CongestionControl::Block)
+                .priority(Priority::InteractiveHigh)
+                .express(true)
+                .await
+                .map_err(zenoh_err("declare an observation publisher"))?,
+        );
+    }
+    let mut out = Outputs {
+        state: session
+            .declare_publisher(keys.world_state())
+            .congestion_control(CongestionControl::Drop)
+            .await
+            .map_err(zenoh_err("declare the state publisher"))?,
+        events: session
+            .declare_publisher(keys.world_events())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(zenoh_err("declare the event publisher"))?,
+        keys: keys.clone(),
+        observations,
+        latest_state: Vec::new(),
+    };
+    let mut loop_state = LoopState {
+        latest: vec![None; n as usize],
+        max_age_ticks: match opts.clock {
+            Clock::Lockstep { .. } => 0,
+            Clock::Realtime { max_age_ticks } => max_age_ticks,
+        },
+        ..LoopState::default()
+    };
+
+    // Before tick 0: wait for every robot's agent (and the monitor), so that a run does not
+    // depend on how fast processes start.
+    out.state(&world.snapshot()).await?;
+    let start_by = Instant::now() + opts.join_timeout;
+    info!(robots = n, "waiting for agents to join");
+    loop {
+        let joined = world.live_agents().count() as u32;
+        if joined == n && (loop_state.monitor_alive || !opts.wait_for_monitor) {
+            break;
+        }
+        tokio::select! {
+            _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+            _ = tokio::time::sleep_until(start_by) => {
+                warn!(joined, robots = n, monitor = loop_state.monitor_alive,
+                    "join timeout: starting with the agents present");
+                break;
+            }
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                handle(&mut world, &mut out, &mut loop_state, input, None).await?;
+            }
+        }
+    }
+    let started = world.live_agents().count() as u32;
+    out.events(vec![WorldEvent {
+        tick: world.tick(),
+        t_s: world.t_s(),
+        kind: EventKind::Started { agents: started },
+    }])
+    .await?;
+    info!(agents = started, ticks = world.snapshot().ticks_total, "run started");
+
+    let dt = Duration::from_secs_f64(world.scenario().dt_s);
+    let mut next_tick_at = Instant::now();
+    while !world.is_finished() {
+        let begin = world.begin_tick();
+        out.events(begin).await?;
+        let mut commands: Vec<Option<Vector2<f64>>> = vec![None; n as usize];
+        match opts.clock {
+            Clock::Lockstep { deadline, resend } => {
+                let mut pending: BTreeSet<u32> = world.live_agents().collect();
+                for &id in &pending {
+                    out.observe(&world, id).await?;
+                }
+                let deadline_at = Instant::now() + deadline;
+                let mut resend_at = Instant::now() + resend;
+                while !pending.is_empty() {
+                    tokio::select! {
+                        biased;
+                        _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+                        input = rx.recv() => {
+                            let Some(input) = input else { break };
+                            let slot = Slot { commands: &mut commands, pending: &mut pending };
+                            handle(&mut world, &mut out, &mut loop_state, input, Some(slot)).await?;
+                        }
+                        _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
+                            if Instant::now() >= deadline_at {
+                                let missed = pending.len() as u64;
+                                world.counters_mut().missed_commands += missed;
+                                warn!(tick = world.tick(), missed, agents = ?pending, "command deadline passed");
+                                break;
+                            }
+                            for &id in &pending {
+                                out.observe(&world, id).await?;
+                            }
+                            resend_at += resend;
+                        }
+                    }
+                }
+            }
+            Clock::Realtime { max_age_ticks } => {
+                for id in world.live_agents().collect::<Vec<_>>() {
+                    out.observe(&world, id).await?;
+                }
+                next_tick_at += dt;
+                let tick_end = next_tick_at;
+                loop {
+                    tokio::select! {
+                        biased;
+                        _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+                        _ = tokio::time::sleep_until(tick_end) => break,
+                        input = rx.recv() => {
+                            let Some(input) = input else { break };
+                            handle(&mut world, &mut out, &mut loop_state, input, None).await?;
+                        }
+                    }
+                }
+                let k = world.tick();
+                for (id, latest) in loop_state.latest.iter().enumerate() {
+                    if let Some((tick, v)) = latest {
+                        if k.saturating_sub(*tick) <= max_age_ticks && world.is_alive(id as u32) {
+                            commands[id] = Some(*v);
+                        }
+                    }
+                }
+                let live = world.live_agents().count() as u64;
+                let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
+                world.counters_mut().missed_commands += live.saturating_sub(fresh);
+            }
+        }
+        let events = world.end_tick(&commands);
+        out.events(events).await?;
+        if world.tick() % u64::from(opts.state_every) == 0 || world.is_finished() {
+            out.state(&world.snapshot()).await?;
+        }
+    }
+
+    // The end: the final state, a finish event, and a last observation telling each agent
+    // to stop. Then linger so these flush before the session closes.
+    let final_state = world.snapshot();
+    out.state(&final_state).await?;
+    out.events(vec![WorldEvent {
+        tick: world.tick(),
+        t_s: world.t_s(),
+        kind: EventKind::Finished,
+    }])
+    .await?;
+    for id in world.live_agents().collect::<Vec<_>>() {
+        out.observe(&world, id).await?;
+    }
+    info!(ticks = final_state.tick, "run finished");
+    let linger_until = Instant::now() + opts.linger;
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep_until(linger_until) => break,
+            _ = shutdown.cancelled() => break,
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                handle(&mut world, &mut out, &mut loop_state, input, None).await?;
+            }
+        }
+    }
+    Ok(final_state)
+}
+
+/// Where an accepted command goes during a lockstep tick.
+struct Slot<'a> {
+    commands: &'a mut Vec<Option<Vector2<f64>>>,
+    pending: &'a mut BTreeSet<u32>,
+}
+
+#[derive(Default)]
+struct LoopState {
+    monitor_alive: bool,
+    drops: DropCounter,
+    /// Each robot's latest accepted command and its tick (the realtime clock uses them).
+    latest: Vec<Option<(u64, Vector2<f64>)>>,
+    /// How many ticks old a command may be and still be accepted (0 in lockstep).
+    max_age_ticks: u64,
+}
+
+impl LoopState {
+    fn drop_input(&mut self, world: &mut World, kind: &'static str, detail: &str) {
+        let c = world.counters_mut();
+        match kind {
+            "malformed" => c.malformed += 1,
+            "non-finite" => c.non_finite += 1,
+            "unknown-agent" => c.unknown_agent += 1,
+            "wrong-session" => c.wrong_session += 1,
+            "stale-tick" => c.stale_tick += 1,
+            _ => {}
+        }
+        if self.drops.record(kind) {
+            warn!(kind, detail, "dropped input (logged once per kind, counted always)");
+        } else {
+            debug!(kind, detail, "dropped input");
+        }
+    }
+}
+
+async fn handle(
+    world: &mut World,
+    out: &mut Outputs,
+    st: &mut LoopState,
+    input: Input,
+    slot: Option<Slot<'_>>,
+) -> Result<(), WorldError> {
+    match input {
+        Input::Command(cmd) => {
+            let check = match world.check_command(&cmd) {
+                Err(CommandRejection::StaleTick)
+                    if world.tick() - cmd.tick <= st.max_age_ticks =>
+                {
+                    Ok(())
+                }
+                other => other,
+            };
+            match check {
+                Ok(()) => {
+                    st.latest[cmd.agent as usize] = Some((cmd.tick, cmd.velocity));
+                    if let Some(slot) = slot {
+                        if cmd.tick == world.tick() {
+                            slot.commands[cmd.agent as usize] = Some(cmd.velocity);
+                            slot.pending.remove(&cmd.agent);
+                        }
+                    }
+                }
+                // Future ticks cannot come from an honest agent; duplicates of the current
+                // tick after a resend are harmless and accepted above.
+                Err(rejection) => {
+                    let kind = match rejection {
+                        CommandRejection::UnknownAgent => "unknown-agent",
+                        CommandRejection::WrongSession => "wrong-session",
+                        CommandRejection::StaleTick | CommandRejection::FutureTick => "stale-tick",
+                        CommandRejection::NonFinite => "non-finite",
+                    };
+                    let detail = format!("agent {} tick {}", cmd.agent, cmd.tick);
+                    st.drop_input(world, kind, &detail);
+                }
+            }
+        }
+        Input::BadCommand(kind) => st.drop_input(world, kind, "undecodable command"),
+        Input::AgentToken { id, alive } => {
+            if !alive {
+                if let Some(event) = world.mark_dead(id) {
+                    if let Some(slot) = slot {
+                        slot.pending.remove(&id);
+                    }
+                    out.events(vec![event]).await?;
+                }
+            }
+        }
+        Input::MonitorToken { alive } => st.monitor_alive = alive,
+        Input::Join(query) => {
+            let reply = match query.payload().map(|p| p.to_bytes()) {
+                None => JoinReply::Refused {
+                    reason: "join query without a JoinRequest payload".into(),
+                },
+                Some(bytes) => match codec::decode::<JoinRequest>(&bytes) {
+                    Err(e) => {
+                        st.drop_input(world, "malformed", "undecodable join request");
+                        JoinReply::Refused {
+                            reason: format!("bad join request: {e}"),
+                        }
+                    }
+                    Ok(req) => {
+                        let key_id = out.keys.agent_id_of(query.key_expr().as_str());
+                        if key_id != Some(req.agent) {
+                            JoinReply::Refused {
+                                reason: format!(
+                                    "join request for agent {} on key {}",
+                                    req.agent,
+                                    query.key_expr()
+                                ),
+                            }
+                        } else {
+                            match world.join(req.agent, req.pid, session_token()) {
+                                Ok((grant, event)) => {
+                                    if let Some(event) = event {
+                                        out.events(vec![event]).await?;
+                                    }
+                                    JoinReply::Accepted(grant)
+                                }
+                                Err(reason) => JoinReply::Refused { reason },
+                            }
+                        }
+                    }
+                },
+            };
+            let bytes = codec::encode(&reply)?;
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                warn!("could not answer a join query: {e}");
+            }
+        }
+        Input::StateQuery(query) => {
+            if let Err(e) = query
+                .reply(out.keys.world_state(), out.latest_state.clone())
+                .await
+            {
+                warn!("could not answer a state query: {e}");
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A fresh session token from the OS's random source. Tokens never enter the
+/// simulation, so they cannot break determinism.
+fn session_token() -> u64 {
+    rand::rngs::OsRng.try_next_u64().unwrap_or_else(|_| {
+        // Without an OS random source, fall back to the clock: tokens stay distinct,
+        // only unpredictability is lost.
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(1, |d| d.as_nanos() as u64)
+    })
+}

@@ -1,0 +1,214 @@
+//! The monitor's Zenoh shell: feeds the aggregator from the world's state and events and
+//! the agents' telemetry, publishes statistics as JSON about once a second of wall time,
+//! and writes `summary.json`, `timeseries.csv` and `agents.csv` when the run ends.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use nodswarm_protocol::keys::Keys;
+use nodswarm_protocol::{codec, DropCounter, Telemetry, WorldEvent, WorldState};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use tracing::{info, warn};
+use zenoh::qos::CongestionControl;
+use zenoh::Session;
+
+use crate::aggregate::{Aggregator, Summary, WallClock};
+
+#[derive(Debug, Clone)]
+pub struct MonitorOptions {
+    pub keys: Keys,
+    pub out_dir: PathBuf,
+    /// Simulated-time interval of `timeseries.csv` rows.
+    pub sample_every_s: f64,
+    /// Wall-time interval of the JSON statistics.
+    pub publish_every: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum MonitorError {
+    #[error("zenoh failed to {what}: {source}")]
+    Zenoh {
+        what: &'static str,
+        source: zenoh::Error,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the run ended before the monitor saw any world state")]
+    NoState,
+}
+
+enum Input {
+    State(WorldState),
+    Event(WorldEvent),
+    Telemetry(Telemetry),
+    Bad(&'static str),
+}
+
+/// Runs until the world's final state arrives (or `shutdown`), writes the files and
+/// returns the summary. Files are written on shutdown too, with `finished: false`.
+pub async fn run(
+    session: Session,
+    opts: MonitorOptions,
+    shutdown: CancellationToken,
+) -> Result<Summary, MonitorError> {
+    let keys = &opts.keys;
+    let zerr = |what: &'static str| move |source| MonitorError::Zenoh { what, source };
+    let (tx, mut rx) = mpsc::channel::<Input>(4096);
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive_monitor())
+        .await
+        .map_err(zerr("declare its liveliness token"))?;
+    let state_tx = tx.clone();
+    let _state = session
+        .declare_subscriber(keys.world_state())
+        .callback(move |s| {
+            let input = codec::decode(&s.payload().to_bytes())
+                .map_or(Input::Bad("malformed-state"), Input::State);
+            let _ = state_tx.try_send(input);
+        })
+        .await
+        .map_err(zerr("subscribe to the world state"))?;
+    let event_tx = tx.clone();
+    let _events = session
+        .declare_subscriber(keys.world_events())
+        .callback(move |s| {
+            let input = codec::decode(&s.payload().to_bytes())
+                .map_or(Input::Bad("malformed-event"), Input::Event);
+            let _ = event_tx.try_send(input);
+        })
+        .await
+        .map_err(zerr("subscribe to world events"))?;
+    let tel_tx = tx.clone();
+    let _telemetry = session
+        .declare_subscriber(keys.telemetry_all())
+        .callback(move |s| {
+            let input = codec::decode(&s.payload().to_bytes())
+                .map_or(Input::Bad("malformed-telemetry"), Input::Telemetry);
+            let _ = tel_tx.try_send(input);
+        })
+        .await
+        .map_err(zerr("subscribe to telemetry"))?;
+    drop(tx);
+    let stats_pub = session
+        .declare_publisher(keys.monitor_stats())
+        .congestion_control(CongestionControl::Drop)
+        .await
+        .map_err(zerr("declare the statistics publisher"))?;
+
+    let mut agg = Aggregator::new(opts.sample_every_s);
+    let mut drops = DropCounter::default();
+    let mut publish = tokio::time::interval(opts.publish_every);
+    // Ticks/s over the last publish interval, from the world's own tick counter.
+    let mut rate_mark: Option<(Instant, u64)> = None;
+    let mut ticks_per_s = 0.0;
+    let mut first: Option<(Instant, u64)> = None;
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = publish.tick() => {
+                let tick = agg.state().map_or(0, |s| s.tick);
+                let now = Instant::now();
+                if let Some((t0, k0)) = rate_mark {
+                    let dt = now.duration_since(t0).as_secs_f64();
+                    if dt > 0.0 { ticks_per_s = (tick - k0.min(tick)) as f64 / dt; }
+                }
+                rate_mark = Some((now, tick));
+                publish_stats(&stats_pub, &agg, ticks_per_s).await;
+            }
+            input = rx.recv() => {
+                match input {
+                    None => break,
+                    Some(Input::State(s)) => {
+                        if first.is_none() && s.tick > 0 {
+                            first = Some((Instant::now(), s.tick));
+                        }
+                        let finished = s.finished;
+                        agg.on_state(s);
+                        if finished { break; }
+                    }
+                    Some(Input::Event(e)) => agg.on_event(e),
+                    Some(Input::Telemetry(t)) => agg.on_telemetry(t),
+                    Some(Input::Bad(kind)) => {
+                        if drops.record(kind) { warn!(kind, "dropped undecodable input"); }
+                    }
+                }
+            }
+        }
+    }
+    // Telemetry of the last tick may still be in flight behind the final state: drain
+    // what is already queued, without waiting.
+    while let Ok(input) = rx.try_recv() {
+        match input {
+            Input::Telemetry(t) => agg.on_telemetry(t),
+            Input::Event(e) => agg.on_event(e),
+            Input::State(s) => agg.on_state(s),
+            Input::Bad(_) => {}
+        }
+    }
+    let wall = match (first, agg.state()) {
+        (Some((t0, k0)), Some(s)) => {
+            let elapsed_s = t0.elapsed().as_secs_f64();
+            WallClock {
+                elapsed_s,
+                ticks_per_s: if elapsed_s > 0.0 {
+                    (s.tick - k0.min(s.tick)) as f64 / elapsed_s
+                } else {
+                    0.0
+                },
+            }
+        }
+        _ => WallClock::default(),
+    };
+    publish_stats(&stats_pub, &agg, wall.ticks_per_s).await;
+    let summary = agg.summary(wall).ok_or(MonitorError::NoState)?;
+    write_outputs(&opts.out_dir, &agg, &summary)?;
+    info!(out = %opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
+    Ok(summary)
+}
+
+async fn publish_stats(publisher: &zenoh::pubsub::Publisher<'_>, agg: &Aggregator, tps: f64) {
+    if let Some(stats) = agg.stats(tps) {
+        match serde_json::to_vec(&stats) {
+            Ok(json) => {
+                if let Err(e) = publisher.put(json).await {
+                    warn!("statistics not published: {e}");
+                }
+            }
+            Err(e) => warn!("statistics not serializable: {e}"),
+        }
+    }
+}
+
+fn write(path: &Path, contents: &[u8]) -> Result<(), MonitorError> {
+    // Write then rename, so a reader never sees half a file.
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, contents)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|source| MonitorError::Write {
+            path: path.to_owned(),
+            source,
+        })
+}
+
+pub fn write_outputs(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<(), MonitorError> {
+    std::fs::create_dir_all(dir).map_err(|source| MonitorError::Write {
+        path: dir.to_owned(),
+        source,
+    })?;
+    let json = serde_json::to_vec_pretty(summary).expect("a summary always serializes");
+    write(&dir.join("summary.json"), &json)?;
+    write(&dir.join("timeseries.csv"), agg.timeseries_csv().as_bytes())?;
+    write(&dir.join("agents.csv"), agg.agents_csv().as_bytes())?;
+    let mut events = String::from("tick,t_s,event\n");
+    for e in agg.events() {
+        events.push_str(&format!("{},{},\"{:?}\"\n", e.tick, e.t_s, e.kind));
+    }
+    write(&dir.join("events.csv"), events.as_bytes())?;
+    Ok(())
+}
