@@ -1,1 +1,53 @@
-fn main() {}
+//! `nodswarm`: parse flags, start the role, report errors on one line.
+
+use std::io::IsTerminal;
+use std::process::ExitCode;
+
+use clap::Parser;
+use nodswarm::cli::{Cli, Command};
+use nodswarm::UsageError;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let default_filter = match cli.command {
+        Command::Run(_) => "warn,nodswarm=info",
+        _ => "warn,nodswarm=info,nodswarm_world=info,nodswarm_agent=info,nodswarm_monitor=info",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("nodswarm: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(async move {
+        match cli.command {
+            Command::Run(args) => nodswarm::launcher::run(args).await,
+            Command::World(args) => nodswarm::roles::world(args).await,
+            Command::Agent(args) => nodswarm::roles::agent(args).await,
+            Command::Monitor(args) => nodswarm::roles::monitor(args).await,
+        }
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("nodswarm: {e:#}");
+            if e.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

@@ -360,8 +360,12 @@ pub async fn run(
             _ = tokio::time::sleep_until(linger_until) => break,
             _ = shutdown.cancelled() => break,
             input = rx.recv() => {
-                let Some(input) = input else { break };
-                handle(&mut world, &mut out, &mut loop_state, input, None).await?;
+                match input {
+                    None => break,
+                    // Agents leave once told the run is over: not deaths.
+                    Some(Input::AgentToken { .. }) => {}
+                    Some(input) => handle(&mut world, &mut out, &mut loop_state, input, None).await?,
+                }
             }
         }
     }

@@ -1,0 +1,175 @@
+//! Command-line flags. Raw flags become a validated scenario or options here, before any
+//! process or session starts; a bad value is a `UsageError` naming the flag or field.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use nodswarm_world::Scenario;
+
+use crate::zenoh_cfg::ZenohArgs;
+use crate::UsageError;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "nodswarm",
+    version,
+    about = "Robot swarm task allocation with nonlinear opinion dynamics over Zenoh"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run a whole swarm on this machine: a world, a monitor and one process per agent.
+    Run(RunArgs),
+    /// Run the world (embeds the Zenoh router).
+    World(WorldArgs),
+    /// Run one robot agent.
+    Agent(AgentArgs),
+    /// Run the monitor, which aggregates statistics and writes the run's files.
+    Monitor(MonitorArgs),
+}
+
+/// The scenario and the flags that override it.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScenarioArgs {
+    /// Scenario file (TOML). Default: the built-in deploy/scenarios/default.toml.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Number of robots (overrides robots.count).
+    #[arg(long, value_name = "N")]
+    pub agents: Option<u32>,
+    /// Simulated seconds to run (overrides duration_s).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Seed of every random stream (overrides seed).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+}
+
+impl ScenarioArgs {
+    /// The scenario with the flags applied, validated as a whole.
+    pub fn resolve(&self) -> Result<Scenario> {
+        let mut s = match &self.scenario {
+            Some(path) => {
+                Scenario::from_file(path).map_err(|e| UsageError(format!("scenario: {e}")))?
+            }
+            None => Scenario::default_scenario(),
+        };
+        if let Some(n) = self.agents {
+            s.robots.count = n;
+        }
+        if let Some(d) = self.duration {
+            s.duration_s = d;
+        }
+        if let Some(seed) = self.seed {
+            s.seed = seed;
+        }
+        s.validate().map_err(|e| {
+            let flag = match &e {
+                nodswarm_world::ScenarioError::Invalid { field, .. } => match field.as_str() {
+                    "robots.count" if self.agents.is_some() => " (from --agents)",
+                    "duration_s" if self.duration.is_some() => " (from --duration)",
+                    _ => "",
+                },
+                _ => "",
+            };
+            UsageError(format!("scenario: {e}{flag}"))
+        })?;
+        Ok(s)
+    }
+}
+
+/// How the world keeps time, shared by `run` and `world`.
+#[derive(Args, Debug, Clone)]
+pub struct ClockArgs {
+    /// Fixed wall-clock ticks of dt_s using each agent's latest command, instead of lockstep.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Lockstep: how long a tick waits for a live agent's command before moving on.
+    #[arg(long, value_name = "MS", default_value_t = 2000)]
+    pub deadline_ms: u64,
+    /// How long the world waits for every agent (and the monitor) before tick 0.
+    #[arg(long, value_name = "S", default_value_t = 120.0)]
+    pub join_timeout_s: f64,
+}
+
+impl ClockArgs {
+    pub fn validate(&self) -> Result<()> {
+        if self.deadline_ms == 0 || self.deadline_ms > 600_000 {
+            return Err(UsageError("--deadline-ms: must be 1 to 600000".into()).into());
+        }
+        if !(self.join_timeout_s.is_finite() && self.join_timeout_s > 0.0) {
+            return Err(UsageError("--join-timeout-s: must be a number > 0".into()).into());
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    pub clock: ClockArgs,
+    /// Output folder. Default: out/<scenario>-seed<seed>-<unix time>.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Name of the run's key space (default: derived from the scenario, pid and time).
+    #[arg(long, value_name = "NAME")]
+    pub run: Option<String>,
+    /// Agents' Zenoh lease: a hung agent counts as dead after about this long.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    pub lease_ms: u64,
+    /// No progress bar (also off when stderr is not a terminal).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct WorldArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    pub clock: ClockArgs,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Do not start tick 0 before a monitor is up.
+    #[arg(long)]
+    pub wait_monitor: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct AgentArgs {
+    /// The robot this agent drives (0-based).
+    #[arg(long, value_name = "N")]
+    pub id: u32,
+    /// Zenoh lease announced by this agent: if it hangs, the world counts it as dead after
+    /// about this long.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    pub lease_ms: u64,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct MonitorArgs {
+    /// Folder for summary.json, timeseries.csv, agents.csv and events.csv.
+    #[arg(long, value_name = "DIR", default_value = "out/monitor")]
+    pub out: PathBuf,
+    /// Simulated seconds between rows of timeseries.csv.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub sample_s: f64,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn check_lease(lease_ms: u64) -> Result<()> {
+    if !(100..=600_000).contains(&lease_ms) {
+        return Err(UsageError("--lease-ms: must be 100 to 600000".into()).into());
+    }
+    Ok(())
+}
