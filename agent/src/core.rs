@@ -272,7 +272,10 @@ mod tests {
         // After the switch the robot really travels to patch 2 and works there.
         let after: Vec<_> = traj.iter().filter(|s| s.0 > t).collect();
         let in_patch_2 = after.iter().filter(|s| s.2 < -0.5).count();
-        assert!(in_patch_2 > 100, "only {in_patch_2} ticks in patch 2 after the switch");
+        assert!(
+            in_patch_2 > 100,
+            "only {in_patch_2} ticks in patch 2 after the switch"
+        );
     }
 
     #[test]
@@ -290,7 +293,10 @@ mod tests {
             assert!((t - tf).abs() < 1e-9);
             worst = (worst.0.max((z - zf).abs()), worst.1.max((x - xf).abs()));
         }
-        assert!(worst.0 < 0.05 && worst.1 < 0.05, "worst |dz|, |dx| = {worst:?}");
+        assert!(
+            worst.0 < 0.05 && worst.1 < 0.05,
+            "worst |dz|, |dx| = {worst:?}"
+        );
     }
 
     #[test]

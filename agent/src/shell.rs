@@ -136,7 +136,10 @@ pub async fn run(
         };
         if obs.agent != id || obs.session != grant.session {
             if drops.record("foreign-observation") {
-                warn!(agent = id, "dropped an observation for another agent or session");
+                warn!(
+                    agent = id,
+                    "dropped an observation for another agent or session"
+                );
             }
             continue;
         }
@@ -159,7 +162,8 @@ pub async fn run(
                     tick: obs.tick,
                     velocity: decision.velocity,
                 };
-                let bytes = codec::encode(&cmd).map_err(|source| AgentError::Encode { id, source })?;
+                let bytes =
+                    codec::encode(&cmd).map_err(|source| AgentError::Encode { id, source })?;
                 if obs.tick % u64::from(grant.telemetry_every.max(1)) == 0 {
                     let t = codec::encode(&decision.telemetry)
                         .map_err(|source| AgentError::Encode { id, source })?;
@@ -217,7 +221,10 @@ async fn join(
                         return Ok(Some(grant));
                     }
                     Ok(JoinReply::Accepted(grant)) => {
-                        warn!(agent = id, "the world granted agent {} instead", grant.agent)
+                        warn!(
+                            agent = id,
+                            "the world granted agent {} instead", grant.agent
+                        )
                     }
                     Ok(JoinReply::Refused { reason }) => {
                         return Err(AgentError::Refused { id, reason })

@@ -77,7 +77,10 @@ impl Proc {
             return;
         }
         self.terminate();
-        if tokio::time::timeout(grace, self.child.wait()).await.is_err() {
+        if tokio::time::timeout(grace, self.child.wait())
+            .await
+            .is_err()
+        {
             warn!(process = self.name, "did not stop on SIGTERM; killing it");
             let _ = self.child.kill().await;
         }
@@ -190,7 +193,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
         if args.clock.realtime {
             world_args.push("--realtime".into());
         }
-        let mut proc = Proc::spawn(&exe, "world".into(), &world_args, logs.join("world.log"), false)?;
+        let mut proc = Proc::spawn(
+            &exe,
+            "world".into(),
+            &world_args,
+            logs.join("world.log"),
+            false,
+        )?;
         let up_by = Instant::now() + Duration::from_secs(60);
         let mut up = false;
         while Instant::now() < up_by {
@@ -220,7 +229,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut world = world.context("world not started")?;
     let common = |extra: &[String]| -> Vec<String> {
         let mut v = extra.to_vec();
-        v.extend(["--connect".into(), endpoint.clone(), "--run".into(), run_name.clone()]);
+        v.extend([
+            "--connect".into(),
+            endpoint.clone(),
+            "--run".into(),
+            run_name.clone(),
+        ]);
         v
     };
     let mut monitor = Proc::spawn(
@@ -239,7 +253,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
             "--lease-ms".into(),
             args.lease_ms.to_string(),
         ]);
-        match Proc::spawn(&exe, format!("agent {id}"), &a, logs.join(format!("agent-{id}.log")), true) {
+        match Proc::spawn(
+            &exe,
+            format!("agent {id}"),
+            &a,
+            logs.join(format!("agent-{id}.log")),
+            true,
+        ) {
             Ok(p) => agents.push(p),
             Err(e) => {
                 warn!("{e:#}");
@@ -259,7 +279,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
         "swarm started"
     );
 
-    let outcome = supervise(&args, &scenario, &out, &endpoint, &run_name, &mut world, &mut monitor, &mut agents).await;
+    let outcome = supervise(
+        &args,
+        &scenario,
+        &out,
+        &endpoint,
+        &run_name,
+        &mut world,
+        &mut monitor,
+        &mut agents,
+    )
+    .await;
     stop_all(&mut world, &mut monitor, &mut agents).await;
     outcome?;
 

@@ -55,7 +55,7 @@ pub async fn world(args: WorldArgs) -> Result<()> {
         join_timeout: Duration::from_secs_f64(args.clock.join_timeout_s),
         wait_for_monitor: args.wait_monitor,
         state_every: 1,
-        linger: Duration::from_millis(500),
+        linger: Duration::from_secs(5),
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;

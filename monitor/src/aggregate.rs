@@ -393,7 +393,11 @@ mod tests {
         assert_eq!(ticks, vec![0, 2, 5, 6, 10]);
         let last = &a.samples()[4];
         assert_eq!(
-            (last.allocation.patch1, last.allocation.patch2, last.allocation.between),
+            (
+                last.allocation.patch1,
+                last.allocation.patch2,
+                last.allocation.between
+            ),
             (1, 1, 1)
         );
     }

@@ -290,7 +290,10 @@ mod tests {
         );
         let mut bytes = samples()[4].clone();
         bytes[2] = 9;
-        assert_eq!(decode::<Command>(&bytes), Err(CodecError::Version { got: 9 }));
+        assert_eq!(
+            decode::<Command>(&bytes),
+            Err(CodecError::Version { got: 9 })
+        );
         let mut bytes = samples()[4].clone();
         bytes.push(0);
         assert!(matches!(

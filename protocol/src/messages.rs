@@ -258,11 +258,29 @@ pub struct WorldEvent {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum EventKind {
-    Joined { agent: u32, pid: u32, rejoin: bool },
-    Died { agent: u32 },
-    Pickup { agent: u32, patch: PatchId, count: u32 },
-    TrashAdded { patch: PatchId, count: u32 },
-    Signal { agent: u32, u: f64 },
-    Started { agents: u32 },
+    Joined {
+        agent: u32,
+        pid: u32,
+        rejoin: bool,
+    },
+    Died {
+        agent: u32,
+    },
+    Pickup {
+        agent: u32,
+        patch: PatchId,
+        count: u32,
+    },
+    TrashAdded {
+        patch: PatchId,
+        count: u32,
+    },
+    Signal {
+        agent: u32,
+        u: f64,
+    },
+    Started {
+        agents: u32,
+    },
     Finished,
 }

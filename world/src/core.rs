@@ -344,7 +344,12 @@ impl World {
 
     /// Whether `cmd` may drive its robot in this tick.
     pub fn check_command(&self, cmd: &Command) -> Result<(), CommandRejection> {
-        let robot = self.robot(cmd.agent).ok_or(CommandRejection::UnknownAgent)?;
+        let robot = self
+            .robot(cmd.agent)
+            .ok_or(CommandRejection::UnknownAgent)?;
+        if !(cmd.velocity.x.is_finite() && cmd.velocity.y.is_finite()) {
+            return Err(CommandRejection::NonFinite);
+        }
         if robot.session != Some(cmd.session) {
             return Err(CommandRejection::WrongSession);
         }
@@ -354,16 +359,17 @@ impl World {
         if cmd.tick > self.tick {
             return Err(CommandRejection::FutureTick);
         }
-        if !(cmd.velocity.x.is_finite() && cmd.velocity.y.is_finite()) {
-            return Err(CommandRejection::NonFinite);
-        }
         Ok(())
     }
 
     /// Moves every robot by its command (`None`: stand still), in robot-id order, then
     /// lets each pick up the trash within reach, and advances the clock by one tick.
     pub fn end_tick(&mut self, commands: &[Option<Vector2<f64>>]) -> Vec<WorldEvent> {
-        assert_eq!(commands.len(), self.robots.len(), "one command slot per robot");
+        assert_eq!(
+            commands.len(),
+            self.robots.len(),
+            "one command slot per robot"
+        );
         let dt_s = self.scenario.dt_s;
         let g = self.scenario.patches;
         let (wx, wy) = (
@@ -603,9 +609,27 @@ mod tests {
             velocity: Vector2::new(0.0, 0.1),
         };
         let reject = |c: Command| w.check_command(&c).expect_err("accepted");
-        assert_eq!(reject(Command { agent: 99, ..ok.clone() }), CommandRejection::UnknownAgent);
-        assert_eq!(reject(Command { session: 1, ..ok.clone() }), CommandRejection::WrongSession);
-        assert_eq!(reject(Command { tick: 1, ..ok.clone() }), CommandRejection::FutureTick);
+        assert_eq!(
+            reject(Command {
+                agent: 99,
+                ..ok.clone()
+            }),
+            CommandRejection::UnknownAgent
+        );
+        assert_eq!(
+            reject(Command {
+                session: 1,
+                ..ok.clone()
+            }),
+            CommandRejection::WrongSession
+        );
+        assert_eq!(
+            reject(Command {
+                tick: 1,
+                ..ok.clone()
+            }),
+            CommandRejection::FutureTick
+        );
         assert_eq!(
             reject(Command {
                 velocity: Vector2::new(f64::NAN, 0.0),

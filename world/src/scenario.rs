@@ -194,14 +194,20 @@ impl Scenario {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(invalid(field, format!("must be a finite number > 0 (got {v})")))
+                Err(invalid(
+                    field,
+                    format!("must be a finite number > 0 (got {v})"),
+                ))
             }
         };
         let non_negative = |field: &str, v: f64| -> Result<(), ScenarioError> {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(invalid(field, format!("must be a finite number >= 0 (got {v})")))
+                Err(invalid(
+                    field,
+                    format!("must be a finite number >= 0 (got {v})"),
+                ))
             }
         };
         if self.name.is_empty() || self.name.len() > 64 {
@@ -209,7 +215,10 @@ impl Scenario {
         }
         positive("dt_s", self.dt_s)?;
         if self.dt_s > 1.0 {
-            return Err(invalid("dt_s", format!("must be at most 1 s (got {})", self.dt_s)));
+            return Err(invalid(
+                "dt_s",
+                format!("must be at most 1 s (got {})", self.dt_s),
+            ));
         }
         positive("duration_s", self.duration_s)?;
         if self.duration_s / self.dt_s > 1e8 {
@@ -272,7 +281,10 @@ impl Scenario {
         if m.eps >= m.q0 {
             return Err(invalid(
                 "model.eps",
-                format!("must be much smaller than model.q0 = {} (got {})", m.q0, m.eps),
+                format!(
+                    "must be much smaller than model.q0 = {} (got {})",
+                    m.q0, m.eps
+                ),
             ));
         }
         positive("model.q_min", m.q_min)?;

@@ -31,7 +31,10 @@ use crate::core::{CommandRejection, World};
 pub enum Clock {
     /// Tick k waits until every live agent's command for tick k is in, or `deadline`.
     /// Observations are re-sent every `resend` to agents that have not answered.
-    Lockstep { deadline: Duration, resend: Duration },
+    Lockstep {
+        deadline: Duration,
+        resend: Duration,
+    },
     /// Fixed wall-clock ticks of `dt_s`, using each agent's latest command if it is at most
     /// `max_age_ticks` old.
     Realtime { max_age_ticks: u64 },
@@ -46,7 +49,8 @@ pub struct WorldOptions {
     pub wait_for_monitor: bool,
     /// Publish the state every n-th tick (and always the last).
     pub state_every: u32,
-    /// After the last tick, keep the session up this long so the final messages flush.
+    /// After the last tick, re-send the final observation for at most this long, until
+    /// every agent has left.
     pub linger: Duration,
 }
 
@@ -263,7 +267,11 @@ pub async fn run(
         kind: EventKind::Started { agents: started },
     }])
     .await?;
-    info!(agents = started, ticks = world.snapshot().ticks_total, "run started");
+    info!(
+        agents = started,
+        ticks = world.snapshot().ticks_total,
+        "run started"
+    );
 
     let dt = Duration::from_secs_f64(world.scenario().dt_s);
     let mut next_tick_at = Instant::now();
@@ -340,8 +348,7 @@ pub async fn run(
         }
     }
 
-    // The end: the final state, a finish event, and a last observation telling each agent
-    // to stop. Then linger so these flush before the session closes.
+    // The end: the final state, a finish event, then the final observation.
     let final_state = world.snapshot();
     out.state(&final_state).await?;
     out.events(vec![WorldEvent {
@@ -350,25 +357,35 @@ pub async fn run(
         kind: EventKind::Finished,
     }])
     .await?;
-    for id in world.live_agents().collect::<Vec<_>>() {
-        out.observe(&world, id).await?;
-    }
     info!(ticks = final_state.tick, "run finished");
+    // Tell every agent to stop, again and again until its token is gone (an agent leaves
+    // when told) or the linger time is up: one lost or overwritten observation must not
+    // leave an agent waiting for a world that has ended.
     let linger_until = Instant::now() + opts.linger;
-    loop {
+    let mut staying: BTreeSet<u32> = world.live_agents().collect();
+    let mut resend = tokio::time::interval(Duration::from_millis(100));
+    while !staying.is_empty() {
         tokio::select! {
             _ = tokio::time::sleep_until(linger_until) => break,
             _ = shutdown.cancelled() => break,
+            _ = resend.tick() => {
+                for &id in &staying {
+                    out.observe(&world, id).await?;
+                }
+            }
             input = rx.recv() => {
                 match input {
                     None => break,
                     // Agents leave once told the run is over: not deaths.
+                    Some(Input::AgentToken { id, alive: false }) => { staying.remove(&id); }
                     Some(Input::AgentToken { .. }) => {}
                     Some(input) => handle(&mut world, &mut out, &mut loop_state, input, None).await?,
                 }
             }
         }
     }
+    // A last moment for the final messages to flush before the session closes.
+    tokio::time::sleep(Duration::from_millis(100)).await;
     Ok(final_state)
 }
 
@@ -400,7 +417,10 @@ impl LoopState {
             _ => {}
         }
         if self.drops.record(kind) {
-            warn!(kind, detail, "dropped input (logged once per kind, counted always)");
+            warn!(
+                kind,
+                detail, "dropped input (logged once per kind, counted always)"
+            );
         } else {
             debug!(kind, detail, "dropped input");
         }
@@ -417,9 +437,7 @@ async fn handle(
     match input {
         Input::Command(cmd) => {
             let check = match world.check_command(&cmd) {
-                Err(CommandRejection::StaleTick)
-                    if world.tick() - cmd.tick <= st.max_age_ticks =>
-                {
+                Err(CommandRejection::StaleTick) if world.tick() - cmd.tick <= st.max_age_ticks => {
                     Ok(())
                 }
                 other => other,

@@ -1,0 +1,165 @@
+//! Roles started by hand, as on several machines, and a hostile client on the same bus:
+//! garbage, NaN velocities, unknown ids, forged sessions and past ticks must be dropped and
+//! counted while the run finishes normally.
+
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use nodswarm_protocol::keys::{Keys, RunName};
+use nodswarm_protocol::{codec, Command};
+
+use crate::harness::*;
+
+fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::process::Command {
+    let mut c = nodswarm();
+    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let run = format!("hostile-{}", std::process::id());
+    let scenario = scenario("empty-start.toml");
+    let scenario = scenario.to_str().expect("utf-8");
+
+    let mut world = spawn_logged(
+        role(
+            &[
+                "world",
+                "--scenario",
+                scenario,
+                "--agents",
+                "2",
+                "--duration",
+                "100",
+                "--wait-monitor",
+            ],
+            "--listen",
+            &endpoint,
+            &run,
+        ),
+        out,
+        "world",
+    );
+    let monitor = spawn_logged(
+        role(
+            &["monitor", "--out", out.to_str().expect("utf-8")],
+            "--connect",
+            &endpoint,
+            &run,
+        ),
+        out,
+        "monitor",
+    );
+    let agents: Vec<_> = (0..2)
+        .map(|id| {
+            spawn_logged(
+                role(
+                    &["agent", "--id", &id.to_string()],
+                    "--connect",
+                    &endpoint,
+                    &run,
+                ),
+                out,
+                &format!("agent-{id}"),
+            )
+        })
+        .collect();
+
+    // The hostile client: a plain Zenoh client that never joined.
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"client\"".to_owned()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+        ("connect/timeout_ms", "-1".into()),
+    ] {
+        config.insert_json5(k, &v).expect("config");
+    }
+    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("connect in time")
+        .expect("session");
+    let keys = Keys::new(&RunName::new(&run).expect("run name"));
+    let cmd = |agent, session, tick, vx: f64| {
+        codec::encode(&Command {
+            agent,
+            session,
+            tick,
+            velocity: Vector2::new(vx, 0.0),
+        })
+        .expect("encodes")
+    };
+    let until = tokio::time::Instant::now() + Duration::from_secs(120);
+    let mut rounds = 0u32;
+    while world.try_wait().expect("poll").is_none() && tokio::time::Instant::now() < until {
+        let puts = [
+            (keys.command(0), b"\xde\xad\xbe\xef garbage".to_vec()),
+            (keys.command(1), Vec::new()),
+            (keys.command(0), cmd(0, 1, 1, f64::NAN)),
+            (keys.command(99), cmd(99, 1, 1, 0.1)),
+            (keys.command(1), cmd(1, 12345, 1, 0.2)),
+            (keys.observation(0), b"not an observation".to_vec()),
+            (keys.world_state(), b"fake state".to_vec()),
+        ];
+        for (key, bytes) in puts {
+            let _ = session.put(key, bytes).await;
+        }
+        rounds += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let _ = session.close().await;
+    assert!(
+        rounds > 10,
+        "the hostile client hardly ran ({rounds} rounds)"
+    );
+
+    let status = wait_bounded(&mut world, Duration::from_secs(120), "world");
+    assert!(status.success(), "world failed");
+    let m = finish(monitor, out, "monitor", Duration::from_secs(60));
+    assert!(m.status.success(), "monitor failed: {}", m.stderr);
+    for (id, a) in agents.into_iter().enumerate() {
+        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(30));
+        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
+    }
+
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 2000);
+    assert_trash_conserved(&s);
+    let dropped = &s["dropped"];
+    for kind in ["malformed", "non_finite", "unknown_agent", "wrong_session"] {
+        assert!(u(dropped, kind) > 0, "no {kind} input counted: {dropped}");
+    }
+    assert_eq!(u(&s, "missed_commands"), 0);
+    assert!(s["deaths"].as_array().expect("deaths").is_empty());
+
+    // Each kind of bad input is logged once, not once per message.
+    let log = std::fs::read_to_string(out.join("world.stderr")).expect("world log");
+    let once = log.matches("kind=\"malformed\"").count() + log.matches("kind=malformed").count();
+    assert_eq!(once, 1, "malformed input logged {once} times");
+
+    // The forgeries changed nothing: the same run without the hostile client gives the
+    // same summary, apart from the drop counters.
+    let clean_dir = tempfile::tempdir().expect("tempdir");
+    let r = run_swarm(
+        &["--scenario", scenario, "--agents", "2", "--duration", "100"],
+        clean_dir.path(),
+        Duration::from_secs(240),
+    );
+    assert!(r.status.success(), "clean run failed: {}", r.stderr);
+    let clean = summary(clean_dir.path());
+    for key in [
+        "switches_total",
+        "trash_collected_total",
+        "patches",
+        "sim_time_s",
+        "deaths",
+    ] {
+        assert_eq!(s[key], clean[key], "{key} differs from the clean run");
+    }
+}

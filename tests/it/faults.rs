@@ -1,0 +1,77 @@
+//! Faults injected into a running swarm.
+
+use std::time::Duration;
+
+use crate::harness::*;
+
+#[test]
+fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run_name = format!("kill-{}", std::process::id());
+    // Long enough in simulated time that the kill lands mid-run.
+    let mut cmd = nodswarm();
+    cmd.args([
+        "run",
+        "--agents",
+        "8",
+        "--duration",
+        "600",
+        "--run",
+        &run_name,
+        "--quiet",
+    ])
+    .arg("--out")
+    .arg(out);
+    let launcher = spawn_logged(cmd, out, "launcher");
+
+    let victim = find_process(&["agent", "--id 3 ", &run_name], Duration::from_secs(60))
+        .expect("agent 3 process found");
+    assert!(
+        wait_for_text(
+            &out.join("logs/world.log"),
+            "run started",
+            Duration::from_secs(120)
+        ),
+        "the world never started"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let status = std::process::Command::new("kill")
+        .args(["-9", &victim.to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+
+    let r = finish(launcher, out, "launcher", Duration::from_secs(600));
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 12_000);
+    let deaths = s["deaths"].as_array().expect("deaths");
+    assert_eq!(deaths.len(), 1, "deaths: {deaths:?}");
+    assert_eq!(u(&deaths[0], "agent"), 3);
+    let t = deaths[0]["t_s"].as_f64().expect("t_s");
+    assert!(t > 0.0 && t < 600.0, "death at {t}");
+    assert_eq!(u(&s, "agents_alive"), 7);
+    // Liveliness told the world at once: no tick after the death waited out the 2 s
+    // deadline for the dead agent (11 000+ ticks would have taken hours).
+    assert!(
+        u(&s, "missed_commands") <= 1,
+        "missed {}",
+        u(&s, "missed_commands")
+    );
+    assert_trash_conserved(&s);
+    // The dead robot stood still: everyone else travelled on after the death.
+    let agents = csv_rows(&out.join("agents.csv"));
+    let dist = |i: usize| agents[i]["distance_m"].parse::<f64>().expect("distance");
+    assert!(agents[3]["alive"] == "false");
+    let others_min = (0..8)
+        .filter(|i| *i != 3)
+        .map(dist)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        dist(3) < others_min,
+        "dead robot 3 travelled {} m, others at least {others_min}",
+        dist(3)
+    );
+}

@@ -1,0 +1,161 @@
+//! Starting the binary with a bounded wait, and reading what a run wrote.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub fn nodswarm() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_nodswarm"));
+    c.stdin(Stdio::null());
+    c
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/scenarios")
+        .join(name)
+}
+
+/// What a finished command printed, and how it ended.
+#[derive(Debug)]
+pub struct Finished {
+    pub status: ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Spawns `cmd` with stdout and stderr in files under `dir` (so that a chatty child can
+/// never block on a full pipe).
+pub fn spawn_logged(mut cmd: Command, dir: &Path, name: &str) -> Child {
+    std::fs::create_dir_all(dir).expect("create the log folder");
+    let out = std::fs::File::create(dir.join(format!("{name}.stdout"))).expect("stdout file");
+    let err = std::fs::File::create(dir.join(format!("{name}.stderr"))).expect("stderr file");
+    cmd.stdout(out).stderr(err).spawn().expect("start nodswarm")
+}
+
+/// Waits for `child` at most `limit`, killing it if it runs over (then panics).
+pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("poll child") {
+            return status;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn finish(mut child: Child, dir: &Path, name: &str, limit: Duration) -> Finished {
+    let status = wait_bounded(&mut child, limit, name);
+    let read =
+        |ext: &str| std::fs::read_to_string(dir.join(format!("{name}.{ext}"))).unwrap_or_default();
+    Finished {
+        status,
+        stdout: read("stdout"),
+        stderr: read("stderr"),
+    }
+}
+
+/// Runs `nodswarm run ARGS --out DIR --quiet` to completion.
+pub fn run_swarm(args: &[&str], out: &Path, limit: Duration) -> Finished {
+    let mut cmd = nodswarm();
+    cmd.arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet");
+    let child = spawn_logged(cmd, out, "launcher");
+    finish(child, out, "launcher", limit)
+}
+
+pub fn summary(out: &Path) -> Value {
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json exists");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+pub fn u(v: &Value, key: &str) -> u64 {
+    v[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{key} is not an unsigned integer in {v}"))
+}
+
+/// initial + added = collected + remaining, in total and per patch.
+pub fn assert_trash_conserved(s: &Value) {
+    assert_eq!(
+        u(s, "trash_initial_total") + u(s, "trash_added_total"),
+        u(s, "trash_collected_total") + u(s, "trash_remaining_total"),
+        "trash not conserved: {s}"
+    );
+    for p in s["patches"].as_array().expect("patches") {
+        assert_eq!(
+            u(p, "initial") + u(p, "added"),
+            u(p, "collected") + u(p, "remaining"),
+            "patch {p} does not balance"
+        );
+    }
+}
+
+/// Rows of a CSV file as maps from column name to value.
+pub fn csv_rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).expect("csv exists");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .zip(l.split(','))
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+/// A loopback port nobody listens on right now.
+pub fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    l.local_addr().expect("addr").port()
+}
+
+/// The pid of the process whose command line contains every one of `needles`.
+pub fn find_process(needles: &[&str], limit: Duration) -> Option<u32> {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+            let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
+            let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+                continue;
+            };
+            let args: Vec<String> = cmdline
+                .split(|b| *b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            let joined = args.join(" ");
+            if needles.iter().all(|n| joined.contains(n)) {
+                return Some(pid);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+/// Waits until `path` contains `needle`.
+pub fn wait_for_text(path: &Path, needle: &str, limit: Duration) -> bool {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if std::fs::read_to_string(path).is_ok_and(|t| t.contains(needle)) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}

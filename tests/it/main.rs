@@ -1,0 +1,9 @@
+//! Integration tests: each starts real `nodswarm` processes (world, monitor, one process
+//! per agent) talking over Zenoh on a free loopback port, and checks what a user of the
+//! swarm cares about: allocations, conservation of trash, determinism, recovery.
+
+mod bus;
+mod cli;
+mod faults;
+mod harness;
+mod swarm;

@@ -1,0 +1,111 @@
+//! Whole swarms through `nodswarm run`: allocation, determinism, scale of process count.
+
+use std::time::Duration;
+
+use crate::harness::*;
+
+const LIMIT: Duration = Duration::from_secs(240);
+
+#[test]
+fn eight_agent_processes_allocate_themselves_and_conserve_trash() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let scenario = scenario("empty-start.toml");
+    let r = run_swarm(
+        &[
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--agents",
+            "8",
+            "--duration",
+            "30",
+        ],
+        out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 600);
+    assert_eq!(u(&s, "agents"), 8);
+
+    // Eight distinct OS processes drove the eight robots.
+    let mut pids: Vec<u64> = s["agent_pids"]
+        .as_array()
+        .expect("agent_pids")
+        .iter()
+        .map(|p| p.as_u64().expect("every robot had an agent"))
+        .collect();
+    pids.sort_unstable();
+    pids.dedup();
+    assert_eq!(
+        pids.len(),
+        8,
+        "agent pids not distinct: {}",
+        s["agent_pids"]
+    );
+
+    assert_trash_conserved(&s);
+    assert!(u(&s, "trash_collected_total") > 0, "nothing collected");
+    // Everyone starts in the empty patch 2; robots must find out and move to patch 1.
+    assert!(u(&s, "switches_total") >= 1, "no robot switched patch");
+    let rows = csv_rows(&out.join("timeseries.csv"));
+    let both = rows
+        .iter()
+        .any(|r| r["agents_patch1"] != "0" && r["agents_patch2"] != "0");
+    assert!(both, "never were agents in both patches at once");
+    assert_eq!(
+        u(&s, "missed_commands"),
+        0,
+        "a lockstep tick waited out its deadline"
+    );
+    // The summary table names the folder it wrote.
+    assert!(
+        r.stdout.contains(&out.display().to_string()),
+        "{}",
+        r.stdout
+    );
+    assert!(r.stdout.contains("collected"), "{}", r.stdout);
+    // One log file per process.
+    for name in ["world.log", "monitor.log", "agent-0.log", "agent-7.log"] {
+        assert!(out.join("logs").join(name).exists(), "no {name}");
+    }
+}
+
+/// The summary without the fields that legitimately differ between identical runs.
+fn comparable(mut s: serde_json::Value) -> serde_json::Value {
+    let o = s.as_object_mut().expect("object");
+    o.remove("agent_pids");
+    o.remove("wall");
+    s
+}
+
+#[test]
+fn the_same_seed_gives_the_same_summary_and_another_seed_does_not() {
+    let scenario = scenario("empty-start.toml");
+    let scenario = scenario.to_str().expect("utf-8");
+    let run = |seed: &str| {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let r = run_swarm(
+            &[
+                "--scenario",
+                scenario,
+                "--agents",
+                "6",
+                "--duration",
+                "30",
+                "--seed",
+                seed,
+            ],
+            dir.path(),
+            LIMIT,
+        );
+        assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+        comparable(summary(dir.path()))
+    };
+    let a = run("11");
+    let b = run("11");
+    assert_eq!(a, b, "two runs with seed 11 differ");
+    let c = run("12");
+    assert_ne!(a, c, "seed 12 gave the same summary as seed 11");
+}
