@@ -280,8 +280,9 @@ mod tests {
 
     #[test]
     fn halving_dt_changes_the_trajectory_by_less_than_the_stated_tolerance() {
-        // Tolerance: 0.05 in z and x at every common time before and through the first
-        // switch, and the switch time within 2 coarse ticks. Measured: see the README.
+        // Tolerance: 0.05 in z and 0.05 m in x at every common time of a 60 s run that
+        // includes the first switch, and the switch time within 2 coarse ticks.
+        // Measured: |dz| <= 0.020, |dx| <= 0.004 m, switch at 48.35 s vs 48.275 s.
         let coarse = closed_loop(0.05, 60.0, 0.2);
         let fine = closed_loop(0.025, 60.0, 0.2);
         let t_c = first_switch_s(&coarse).expect("coarse switches");
@@ -293,6 +294,7 @@ mod tests {
             assert!((t - tf).abs() < 1e-9);
             worst = (worst.0.max((z - zf).abs()), worst.1.max((x - xf).abs()));
         }
+        eprintln!("dt 0.05 vs 0.025: switch at {t_c} s vs {t_f} s, worst |dz|, |dx| = {worst:?}");
         assert!(
             worst.0 < 0.05 && worst.1 < 0.05,
             "worst |dz|, |dx| = {worst:?}"

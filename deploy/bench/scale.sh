@@ -15,7 +15,7 @@ for n in "${sizes[@]}"; do
   # About the same wall time per size: fewer simulated seconds for bigger swarms.
   if [ "$n" -le 20 ]; then d=120; elif [ "$n" -le 100 ]; then d=60; else d=20; fi
   out="$tmp/n$n"
-  ./target/release/nodswarm run --agents "$n" --duration "$d" --out "$out" --quiet >/dev/null
+  ./target/release/nodswarm run --agents "$n" --duration "$d" --out "$out" --quiet >/dev/null 2>"$tmp/n$n.stderr"
   python3 - "$out" "$n" "$d" <<'PY'
 import json, sys
 out, n, d = sys.argv[1], sys.argv[2], sys.argv[3]
