@@ -75,3 +75,91 @@ fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
         dist(3)
     );
 }
+
+/// The command line of a running process, as its arguments.
+fn cmdline(pid: u32) -> Vec<String> {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .expect("process exists")
+        .split(|b| *b == 0)
+        .filter(|a| !a.is_empty())
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect()
+}
+
+#[test]
+fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run_name = format!("rejoin-{}", std::process::id());
+    let mut cmd = nodswarm();
+    cmd.args([
+        "run",
+        "--agents",
+        "4",
+        "--duration",
+        "900",
+        "--run",
+        &run_name,
+        "--quiet",
+    ])
+    .arg("--out")
+    .arg(out);
+    let launcher = spawn_logged(cmd, out, "launcher");
+    let victim = find_process(&["agent", "--id 2 ", &run_name], Duration::from_secs(60))
+        .expect("agent 2 process found");
+    // Restart it exactly as the launcher started it (same endpoint and run name).
+    let args = cmdline(victim);
+    assert!(
+        wait_for_text(
+            &out.join("logs/world.log"),
+            "run started",
+            Duration::from_secs(120)
+        ),
+        "the world never started"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(std::process::Command::new("kill")
+        .args(["-9", &victim.to_string()])
+        .status()
+        .expect("kill runs")
+        .success());
+    assert!(
+        wait_for_text(
+            &out.join("logs/world.log"),
+            "Died { agent: 2 }",
+            Duration::from_secs(30)
+        ),
+        "the world did not notice the death"
+    );
+    let mut again = nodswarm();
+    again.args(&args[1..]);
+    let restarted = spawn_logged(again, out, "agent-2-restarted");
+
+    let r = finish(launcher, out, "launcher", Duration::from_secs(600));
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let a = finish(restarted, out, "agent-2-restarted", Duration::from_secs(30));
+    assert!(a.status.success(), "restarted agent failed: {}", a.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(s["deaths"].as_array().expect("deaths").len(), 1);
+    assert_eq!(u(&s, "rejoins"), 1);
+    assert_eq!(
+        u(&s, "agents_alive"),
+        4,
+        "the restarted agent is not live at the end"
+    );
+    let pid = s["agent_pids"][2].as_u64().expect("pid");
+    assert_ne!(
+        pid,
+        u64::from(victim),
+        "robot 2 still attributed to the killed process"
+    );
+    // The new process answered every tick after it joined (lockstep would otherwise have
+    // waited out the deadline on each of thousands of ticks).
+    assert!(
+        u(&s, "missed_commands") <= 2,
+        "missed {}",
+        u(&s, "missed_commands")
+    );
+    assert_trash_conserved(&s);
+}
