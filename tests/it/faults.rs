@@ -1,32 +1,38 @@
 //! Faults injected into a running swarm.
 
+use std::path::Path;
+use std::process::Child;
 use std::time::Duration;
 
 use crate::harness::*;
 
-#[test]
-fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path();
-    let run_name = format!("kill-{}", std::process::id());
-    // Long enough in simulated time that the kill lands mid-run.
-    let mut cmd = nodswarm();
-    cmd.args([
-        "run",
-        "--agents",
-        "8",
-        "--duration",
-        "600",
-        "--run",
-        &run_name,
-        "--quiet",
-    ])
-    .arg("--out")
-    .arg(out);
-    let launcher = spawn_logged(cmd, out, "launcher");
+/// A `nodswarm run` whose agent `victim` was SIGKILLed mid-run.
+struct KilledRun {
+    launcher: Child,
+    /// The killed agent's pid and command line (to start it again the same way).
+    victim_pid: u32,
+    victim_args: Vec<String>,
+}
 
-    let victim = find_process(&["agent", "--id 3 ", &run_name], Duration::from_secs(60))
-        .expect("agent 3 process found");
+/// Starts `nodswarm run --agents N --duration S` into `out`, waits until the world has
+/// started ticking, then kills agent `victim` with SIGKILL.
+fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32) -> KilledRun {
+    let run_name = format!("{tag}-{}", std::process::id());
+    let mut cmd = nodswarm();
+    cmd.args(["run", "--run", &run_name, "--quiet"])
+        .args([
+            "--agents",
+            &agents.to_string(),
+            "--duration",
+            &duration_s.to_string(),
+        ])
+        .arg("--out")
+        .arg(out);
+    let launcher = spawn_logged(cmd, out, "launcher");
+    let id_flag = format!("--id {victim} ");
+    let victim_pid = find_process(&["agent", &id_flag, &run_name], Duration::from_secs(60))
+        .unwrap_or_else(|| panic!("agent {victim} process not found"));
+    let victim_args = cmdline(victim_pid);
     assert!(
         wait_for_text(
             &out.join("logs/world.log"),
@@ -35,14 +41,36 @@ fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
         ),
         "the world never started"
     );
-    std::thread::sleep(Duration::from_millis(500));
+    std::thread::sleep(Duration::from_millis(300));
     let status = std::process::Command::new("kill")
-        .args(["-9", &victim.to_string()])
+        .args(["-9", &victim_pid.to_string()])
         .status()
         .expect("kill runs");
-    assert!(status.success());
+    assert!(status.success(), "kill -9 {victim_pid} failed");
+    KilledRun {
+        launcher,
+        victim_pid,
+        victim_args,
+    }
+}
 
-    let r = finish(launcher, out, "launcher", Duration::from_secs(600));
+/// The command line of a running process, as its arguments.
+fn cmdline(pid: u32) -> Vec<String> {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .expect("process exists")
+        .split(|b| *b == 0)
+        .filter(|a| !a.is_empty())
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect()
+}
+
+#[test]
+fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    // Long enough in simulated time that the kill lands mid-run.
+    let killed = run_and_kill(out, "kill", 8, 600, 3);
+    let r = finish(killed.launcher, out, "launcher", Duration::from_secs(600));
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let s = summary(out);
     assert_eq!(s["finished"], true);
@@ -76,53 +104,11 @@ fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
     );
 }
 
-/// The command line of a running process, as its arguments.
-fn cmdline(pid: u32) -> Vec<String> {
-    std::fs::read(format!("/proc/{pid}/cmdline"))
-        .expect("process exists")
-        .split(|b| *b == 0)
-        .filter(|a| !a.is_empty())
-        .map(|a| String::from_utf8_lossy(a).into_owned())
-        .collect()
-}
-
 #[test]
 fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let run_name = format!("rejoin-{}", std::process::id());
-    let mut cmd = nodswarm();
-    cmd.args([
-        "run",
-        "--agents",
-        "4",
-        "--duration",
-        "900",
-        "--run",
-        &run_name,
-        "--quiet",
-    ])
-    .arg("--out")
-    .arg(out);
-    let launcher = spawn_logged(cmd, out, "launcher");
-    let victim = find_process(&["agent", "--id 2 ", &run_name], Duration::from_secs(60))
-        .expect("agent 2 process found");
-    // Restart it exactly as the launcher started it (same endpoint and run name).
-    let args = cmdline(victim);
-    assert!(
-        wait_for_text(
-            &out.join("logs/world.log"),
-            "run started",
-            Duration::from_secs(120)
-        ),
-        "the world never started"
-    );
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(std::process::Command::new("kill")
-        .args(["-9", &victim.to_string()])
-        .status()
-        .expect("kill runs")
-        .success());
+    let killed = run_and_kill(out, "rejoin", 4, 900, 2);
     assert!(
         wait_for_text(
             &out.join("logs/world.log"),
@@ -132,10 +118,10 @@ fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
         "the world did not notice the death"
     );
     let mut again = nodswarm();
-    again.args(&args[1..]);
+    again.args(&killed.victim_args[1..]);
     let restarted = spawn_logged(again, out, "agent-2-restarted");
 
-    let r = finish(launcher, out, "launcher", Duration::from_secs(600));
+    let r = finish(killed.launcher, out, "launcher", Duration::from_secs(600));
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let a = finish(restarted, out, "agent-2-restarted", Duration::from_secs(30));
     assert!(a.status.success(), "restarted agent failed: {}", a.stderr);
@@ -151,7 +137,7 @@ fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
     let pid = s["agent_pids"][2].as_u64().expect("pid");
     assert_ne!(
         pid,
-        u64::from(victim),
+        u64::from(killed.victim_pid),
         "robot 2 still attributed to the killed process"
     );
     // The new process answered every tick after it joined (lockstep would otherwise have

@@ -109,3 +109,28 @@ fn the_same_seed_gives_the_same_summary_and_another_seed_does_not() {
     let c = run("12");
     assert_ne!(a, c, "seed 12 gave the same summary as seed 11");
 }
+
+#[test]
+fn a_realtime_run_paces_ticks_by_the_wall_clock() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let r = run_swarm(
+        &["--realtime", "--agents", "3", "--duration", "3"],
+        out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 60);
+    assert_trash_conserved(&s);
+    // 60 ticks of 50 ms cannot take less than 3 s of wall time (a lower bound only: a
+    // loaded machine may take longer).
+    let elapsed = s["wall"]["elapsed_s"].as_f64().expect("elapsed_s");
+    assert!(elapsed >= 2.8, "60 realtime ticks took only {elapsed} s");
+    // Agents' commands arrived and moved the robots.
+    let agents = csv_rows(&out.join("agents.csv"));
+    assert!(agents
+        .iter()
+        .all(|a| a["distance_m"].parse::<f64>().expect("f64") > 0.0));
+}
