@@ -365,11 +365,11 @@ async fn supervise(
     let mut dead_agents = vec![false; agents.len()];
     let mut monitor_done = false;
     let mut refresh = tokio::time::interval(Duration::from_millis(200));
-    let ctrl_c = tokio::signal::ctrl_c();
-    tokio::pin!(ctrl_c);
+    // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
+    let interrupted = crate::roles::shutdown_on_signals()?;
     let result = loop {
         tokio::select! {
-            _ = &mut ctrl_c => break Err(anyhow::anyhow!("interrupted (Ctrl-C): stopped every process")),
+            _ = interrupted.cancelled() => break Err(anyhow::anyhow!("interrupted: stopped every process")),
             status = world.child.wait() => {
                 match status {
                     Ok(s) if s.success() => break Ok(()),

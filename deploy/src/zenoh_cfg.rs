@@ -99,3 +99,74 @@ impl ZenohArgs {
         Ok(c)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("deploy/zenoh")
+            .join(name)
+    }
+
+    fn get(c: &zenoh::Config, key: &str) -> String {
+        c.get_json(key).expect("key exists")
+    }
+
+    #[test]
+    fn roles_get_their_mode_and_scouting_is_always_off() {
+        let args = ZenohArgs::default();
+        let world = args.config(Role::World).expect("world config");
+        assert_eq!(get(&world, "mode"), "\"router\"");
+        assert_eq!(
+            get(&world, "listen/endpoints"),
+            format!("[\"{DEFAULT_ENDPOINT}\"]")
+        );
+        assert_eq!(get(&world, "scouting/multicast/enabled"), "false");
+        let agent = args
+            .config(Role::Agent { lease_ms: 1500 })
+            .expect("agent config");
+        assert_eq!(get(&agent, "mode"), "\"client\"");
+        assert_eq!(get(&agent, "connect/timeout_ms"), "-1");
+        assert_eq!(get(&agent, "transport/link/tx/lease"), "1500");
+        assert_eq!(get(&agent, "scouting/multicast/enabled"), "false");
+    }
+
+    #[test]
+    fn the_shipped_files_are_the_base_and_flags_override_them() {
+        let world = ZenohArgs {
+            config: Some(shipped("world-router.json5")),
+            ..ZenohArgs::default()
+        }
+        .config(Role::World)
+        .expect("world config");
+        assert_eq!(get(&world, "listen/endpoints"), "[\"tcp/0.0.0.0:7447\"]");
+        let agent = ZenohArgs {
+            config: Some(shipped("agent-client.json5")),
+            connect: vec!["tcp/10.1.2.3:7447".into()],
+            ..ZenohArgs::default()
+        }
+        .config(Role::Agent { lease_ms: 3000 })
+        .expect("agent config");
+        assert_eq!(get(&agent, "connect/endpoints"), "[\"tcp/10.1.2.3:7447\"]");
+    }
+
+    #[test]
+    fn a_bad_config_file_or_run_name_is_a_usage_error() {
+        let e = ZenohArgs {
+            config: Some(PathBuf::from("/nonexistent/z.json5")),
+            ..ZenohArgs::default()
+        }
+        .config(Role::Client)
+        .expect_err("missing file accepted");
+        assert!(e.downcast_ref::<crate::UsageError>().is_some(), "{e:#}");
+        let e = ZenohArgs {
+            run: "a*".into(),
+            ..ZenohArgs::default()
+        }
+        .keys()
+        .expect_err("wildcard run name accepted");
+        assert!(e.to_string().contains("--run"), "{e:#}");
+    }
+}

@@ -85,6 +85,11 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
         .expect("connect in time")
         .expect("session");
     let keys = Keys::new(&RunName::new(&run).expect("run name"));
+    // Any Zenoh client can read the monitor's statistics: they are JSON.
+    let stats = session
+        .declare_subscriber(keys.monitor_stats())
+        .await
+        .expect("subscribe to statistics");
     let cmd = |agent, session, tick, vx: f64| {
         codec::encode(&Command {
             agent,
@@ -112,7 +117,19 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
         rounds += 1;
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+    let mut last_stats = None;
+    while let Ok(Some(sample)) = stats.try_recv() {
+        last_stats = Some(sample.payload().to_bytes().into_owned());
+    }
     let _ = session.close().await;
+    let last_stats: serde_json::Value =
+        serde_json::from_slice(&last_stats.expect("no statistics were published"))
+            .expect("statistics are JSON");
+    assert_eq!(last_stats["agents"], 2, "{last_stats}");
+    assert!(
+        last_stats["tick"].as_u64().expect("tick") > 0,
+        "{last_stats}"
+    );
     assert!(
         rounds > 10,
         "the hostile client hardly ran ({rounds} rounds)"

@@ -149,3 +149,52 @@ fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
     );
     assert_trash_conserved(&s);
 }
+
+#[test]
+fn interrupting_the_launcher_stops_every_child_and_keeps_the_partial_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run_name = format!("sigint-{}", std::process::id());
+    let mut cmd = nodswarm();
+    cmd.args([
+        "run",
+        "--agents",
+        "4",
+        "--duration",
+        "100000",
+        "--run",
+        &run_name,
+        "--quiet",
+    ])
+    .arg("--out")
+    .arg(out);
+    let launcher = spawn_logged(cmd, out, "launcher");
+    assert!(
+        wait_for_text(
+            &out.join("logs/world.log"),
+            "run started",
+            Duration::from_secs(120)
+        ),
+        "the world never started"
+    );
+    let pid = launcher.id().to_string();
+    assert!(std::process::Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .expect("kill runs")
+        .success());
+    let r = finish(launcher, out, "launcher", Duration::from_secs(60));
+    assert!(!r.status.success(), "an interrupted run reported success");
+    assert!(r.stderr.contains("interrupted"), "{}", r.stderr);
+    // No process of this run is left behind.
+    assert_eq!(
+        find_process(&[&run_name], Duration::from_millis(200)),
+        None,
+        "a child of the interrupted run is still running"
+    );
+    // The monitor wrote what it had, marked unfinished, and the totals still balance.
+    let s = summary(out);
+    assert_eq!(s["finished"], false);
+    assert!(u(&s, "ticks") > 0);
+    assert_trash_conserved(&s);
+}

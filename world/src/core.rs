@@ -535,7 +535,10 @@ mod tests {
         assert_eq!(by_patch, picked_events);
         assert_eq!(state.patches[1].added, 30);
         let left: usize = PatchId::ALL.iter().map(|p| w.trash(*p).len()).sum();
-        assert_eq!(left as u64, state.patches.iter().map(|p| p.remaining).sum());
+        assert_eq!(
+            left as u64,
+            state.patches.iter().map(|p| p.remaining).sum::<u64>()
+        );
     }
 
     #[test]
