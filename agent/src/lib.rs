@@ -3,6 +3,7 @@
 //! clock, no I/O and no RNG it was not handed, so the same code runs in one process with
 //! the world (reference runs, analysis) and in an agent process on the bus.
 
+pub mod analysis;
 pub mod core;
 pub mod model;
 pub mod shell;

@@ -31,6 +31,9 @@ pub enum Command {
     Agent(AgentArgs),
     /// Run the monitor, which aggregates statistics and writes the run's files.
     Monitor(MonitorArgs),
+    /// Bifurcation analysis of one agent's coupled model.
+    #[command(subcommand)]
+    Analyze(crate::analyze::AnalyzeCommand),
 }
 
 /// The scenario and the flags that override it.

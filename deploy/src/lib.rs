@@ -1,8 +1,10 @@
 //! The `nodswarm` command: one binary for every role (world, agent, monitor) and the
 //! launcher that runs a whole swarm on this machine.
 
+pub mod analyze;
 pub mod cli;
 pub mod launcher;
+pub mod plots;
 pub mod roles;
 pub mod zenoh_cfg;
 

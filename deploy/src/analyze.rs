@@ -1,0 +1,344 @@
+//! `nodswarm analyze ...`: the bifurcation analysis of one agent's coupled model, on the
+//! agent's own model code (`nodswarm_agent::analysis`). Tables on stdout, or one JSON
+//! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use nodswarm_agent::analysis::{self, Params, PitchforkKind};
+use serde_json::json;
+
+use crate::UsageError;
+
+#[derive(Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Damping d.
+    #[arg(long, default_value_t = 1.0)]
+    pub d: f64,
+    /// Attention u.
+    #[arg(long, default_value_t = 1.3)]
+    pub u: f64,
+    /// Bias b (diagram over u or kx only).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub b: f64,
+    /// Physical gain K_x.
+    #[arg(long, default_value_t = 3.0)]
+    pub kx: f64,
+    /// Coupling weight K_z.
+    #[arg(long, default_value_t = 2.0)]
+    pub kz: f64,
+    /// Waypoint gain k.
+    #[arg(long, default_value_t = 10.0)]
+    pub k: f64,
+    /// Switch width sigma.
+    #[arg(long, default_value_t = 0.1)]
+    pub sigma: f64,
+    /// Waypoint scale rho / l.
+    #[arg(long, default_value_t = 0.5)]
+    pub rho: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write CSV (and plots) into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    fn params(&self) -> Result<Params> {
+        for (name, v) in [
+            ("--d", self.d),
+            ("--u", self.u),
+            ("--kx", self.kx),
+            ("--kz", self.kz),
+            ("--k", self.k),
+            ("--sigma", self.sigma),
+            ("--rho", self.rho),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(
+                    UsageError(format!("{name}: must be a finite number > 0 (got {v})")).into(),
+                );
+            }
+        }
+        if !self.b.is_finite() {
+            return Err(UsageError(format!("--b: must be finite (got {})", self.b)).into());
+        }
+        Ok(Params {
+            d: self.d,
+            u: self.u,
+            kx: self.kx,
+            kz: self.kz,
+            k: self.k,
+            sigma: self.sigma,
+            rho: self.rho,
+        })
+    }
+}
+
+#[derive(Subcommand, Debug)]
+pub enum AnalyzeCommand {
+    /// Fold (saddle-node) points of the equilibrium curve in b, and which is the switch.
+    Thresholds(ModelArgs),
+    /// The pitchfork at u* = d: its cubic coefficient and type.
+    Pitchfork(ModelArgs),
+    /// Branches of equilibria with stability over one parameter, as CSV and plots.
+    Diagram(DiagramArgs),
+    /// db*/du and db*/dK_x at the switching fold, two ways.
+    Sensitivity(ModelArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DiagramParam {
+    U,
+    B,
+    Kx,
+}
+
+#[derive(Args, Debug)]
+pub struct DiagramArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// The parameter on the horizontal axis.
+    #[arg(long, value_enum)]
+    pub param: DiagramParam,
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    pub from: f64,
+    #[arg(long, value_name = "B", allow_negative_numbers = true)]
+    pub to: f64,
+    /// Grid points along the parameter.
+    #[arg(long, default_value_t = 400)]
+    pub steps: usize,
+}
+
+pub fn run(cmd: AnalyzeCommand) -> Result<()> {
+    match cmd {
+        AnalyzeCommand::Thresholds(a) => thresholds(&a),
+        AnalyzeCommand::Pitchfork(a) => pitchfork(&a),
+        AnalyzeCommand::Sensitivity(a) => sensitivity(&a),
+        AnalyzeCommand::Diagram(a) => diagram(&a),
+    }
+}
+
+fn write_file(dir: &Path, name: &str, text: &str) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(name);
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn thresholds(a: &ModelArgs) -> Result<()> {
+    let p = a.params()?;
+    let t = analysis::thresholds(&p);
+    let value = json!({
+        "params": params_json(&p),
+        "folds": t.folds.iter().map(|f| json!({"z": f.z, "b": f.b})).collect::<Vec<_>>(),
+        "switch_down_b": t.switch_down_b,
+        "switch_up_b": t.switch_up_b,
+    });
+    if let Some(dir) = &a.out {
+        let mut csv = String::from("z,b,switch\n");
+        for f in &t.folds {
+            let sw = Some(f.b) == t.switch_down_b || Some(f.b) == t.switch_up_b;
+            csv.push_str(&format!("{},{},{}\n", f.z, f.b, sw));
+        }
+        write_file(dir, "folds.csv", &csv)?;
+    }
+    if a.json {
+        println!("{value}");
+        return Ok(());
+    }
+    println!("fold points of b = B(z) ({}):", describe(&p));
+    println!("{:>14} {:>14}", "z", "b");
+    for f in &t.folds {
+        let tag = if Some(f.b) == t.switch_down_b {
+            "switch down (z > 0 -> z < 0 as b decreases)"
+        } else if Some(f.b) == t.switch_up_b {
+            "switch up (z < 0 -> z > 0 as b increases)"
+        } else {
+            ""
+        };
+        println!("{:>14.9} {:>14.9}  {tag}", f.z, f.b);
+    }
+    let show = |v: Option<f64>| v.map_or("none (no switch)".to_owned(), |b| format!("{b:.9}"));
+    println!("switch_down_b = {}", show(t.switch_down_b));
+    println!("switch_up_b   = {}", show(t.switch_up_b));
+    Ok(())
+}
+
+fn params_json(p: &Params) -> serde_json::Value {
+    json!({"d": p.d, "u": p.u, "kx": p.kx, "kz": p.kz, "k": p.k, "sigma": p.sigma, "rho": p.rho})
+}
+
+fn describe(p: &Params) -> String {
+    format!(
+        "d {}, u {}, K_x {}, K_z {}, k {}, sigma {}, rho {}",
+        p.d, p.u, p.kx, p.kz, p.k, p.sigma, p.rho
+    )
+}
+
+fn kind_name(k: PitchforkKind) -> &'static str {
+    match k {
+        PitchforkKind::Supercritical => "supercritical",
+        PitchforkKind::Subcritical => "subcritical",
+        PitchforkKind::Degenerate => "degenerate",
+    }
+}
+
+fn pitchfork(a: &ModelArgs) -> Result<()> {
+    let p = a.params()?;
+    let pf = analysis::pitchfork(&p);
+    let value = json!({
+        "params": params_json(&p),
+        "u_star": pf.u_star,
+        "cubic": pf.cubic,
+        "cubic_closed_form": pf.cubic_closed_form,
+        "cubic_paper_printed": pf.cubic_paper_printed,
+        "kind": kind_name(pf.kind),
+    });
+    if let Some(dir) = &a.out {
+        write_file(
+            dir,
+            "pitchfork.json",
+            &serde_json::to_string_pretty(&value)?,
+        )?;
+    }
+    if a.json {
+        println!("{value}");
+        return Ok(());
+    }
+    println!(
+        "pitchfork of (0, 0) at u* = d = {} ({})",
+        pf.u_star,
+        describe(&p)
+    );
+    println!("g_zzz (numerical, from g)            {:>14.6}", pf.cubic);
+    println!(
+        "-2d/K_z - 3K_x(1 - k rho)/sigma^2    {:>14.6}",
+        pf.cubic_closed_form
+    );
+    println!(
+        "paper's printed form (.../sigma)     {:>14.6}",
+        pf.cubic_paper_printed
+    );
+    println!("kind: {}", kind_name(pf.kind));
+    Ok(())
+}
+
+fn sensitivity(a: &ModelArgs) -> Result<()> {
+    let p = a.params()?;
+    let t = analysis::thresholds(&p);
+    let Some(b_star) = t.switch_down_b else {
+        return Err(UsageError(format!("no switching fold for {}", describe(&p))).into());
+    };
+    let fold = *t
+        .folds
+        .iter()
+        .find(|f| f.b == b_star)
+        .context("switching fold among the folds")?;
+    let switch_of = |q: Params| analysis::thresholds(&q).switch_down_b;
+    let fd = |lo: Option<f64>, hi: Option<f64>, h: f64| match (lo, hi) {
+        (Some(l), Some(h2)) => Some((h2 - l) / (2.0 * h)),
+        _ => None,
+    };
+    let hu = 1e-5 * p.u;
+    let hk = 1e-5 * p.kx;
+    let du_fd = fd(
+        switch_of(Params { u: p.u - hu, ..p }),
+        switch_of(Params { u: p.u + hu, ..p }),
+        hu,
+    );
+    let dk_fd = fd(
+        switch_of(Params { kx: p.kx - hk, ..p }),
+        switch_of(Params { kx: p.kx + hk, ..p }),
+        hk,
+    );
+    let du_ift = analysis::db_du_at_fold(&fold);
+    let dk_ift = analysis::db_dkx_at_fold(&p, &fold);
+    let value = json!({
+        "params": params_json(&p),
+        "switch_fold": {"z": fold.z, "b": fold.b},
+        "db_du": {"finite_difference": du_fd, "implicit_function": du_ift},
+        "db_dkx": {"finite_difference": dk_fd, "implicit_function": dk_ift},
+    });
+    if a.json {
+        println!("{value}");
+        return Ok(());
+    }
+    println!(
+        "switching fold z* = {:.9}, b* = {:.9} ({})",
+        fold.z,
+        fold.b,
+        describe(&p)
+    );
+    let show = |v: Option<f64>| v.map_or("n/a".to_owned(), |x| format!("{x:.9}"));
+    println!(
+        "{:<8} {:>18} {:>18}",
+        "", "finite difference", "implicit function"
+    );
+    println!("{:<8} {:>18} {:>18.9}", "db*/du", show(du_fd), du_ift);
+    println!("{:<8} {:>18} {:>18.9}", "db*/dKx", show(dk_fd), dk_ift);
+    Ok(())
+}
+
+fn diagram(a: &DiagramArgs) -> Result<()> {
+    let p = a.model.params()?;
+    if !(a.from.is_finite() && a.to.is_finite() && a.from < a.to) {
+        return Err(UsageError("--from/--to: need finite numbers with from < to".into()).into());
+    }
+    if !(2..=100_000).contains(&a.steps) {
+        return Err(UsageError("--steps: must be 2 to 100000".into()).into());
+    }
+    if a.param != DiagramParam::B && a.from <= 0.0 {
+        return Err(UsageError("--from: u and kx must stay > 0".into()).into());
+    }
+    let mut rows = Vec::new();
+    for i in 0..a.steps {
+        let v = a.from + (a.to - a.from) * i as f64 / (a.steps - 1) as f64;
+        let (q, b) = match a.param {
+            DiagramParam::U => (Params { u: v, ..p }, a.model.b),
+            DiagramParam::Kx => (Params { kx: v, ..p }, a.model.b),
+            DiagramParam::B => (p, v),
+        };
+        for e in analysis::equilibria_at(&q, b) {
+            rows.push((v, e));
+        }
+    }
+    let name = match a.param {
+        DiagramParam::U => "u",
+        DiagramParam::B => "b",
+        DiagramParam::Kx => "kx",
+    };
+    let mut csv = format!("{name},z,x,stable,eig1_re,eig2_re\n");
+    for (v, e) in &rows {
+        csv.push_str(&format!(
+            "{v},{},{},{},{},{}\n",
+            e.z, e.x, e.stable, e.eig_re[0], e.eig_re[1]
+        ));
+    }
+    if let Some(dir) = &a.model.out {
+        write_file(dir, &format!("diagram-{name}.csv"), &csv)?;
+        crate::plots::diagram(dir, name, &rows, p.d, a.param == DiagramParam::U)?;
+    }
+    if a.model.json {
+        let v = json!({
+            "params": params_json(&p),
+            "param": name,
+            "points": rows.iter().map(|(v, e)| json!({"param": v, "z": e.z, "x": e.x, "stable": e.stable})).collect::<Vec<_>>(),
+        });
+        println!("{v}");
+    } else {
+        let stable = rows.iter().filter(|r| r.1.stable).count();
+        println!(
+            "{} equilibria over {name} in [{}, {}] ({stable} stable){}",
+            rows.len(),
+            a.from,
+            a.to,
+            a.model
+                .out
+                .as_ref()
+                .map_or(String::new(), |d| format!("; wrote {}", d.display()))
+        );
+    }
+    Ok(())
+}

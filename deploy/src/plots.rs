@@ -1,0 +1,124 @@
+//! Plots, as SVG and PNG side by side (plotters). Only drawing lives here: every number
+//! drawn was computed elsewhere.
+
+use std::path::Path;
+
+use anyhow::{anyhow, Result};
+use nodswarm_agent::analysis::Equilibrium;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+pub(crate) fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("plotting failed: {e:?}")
+}
+
+/// Runs the generic drawing expression `$draw` (a function of the drawing area) once
+/// into `<dir>/<stem>.svg` and once into `<dir>/<stem>.png`.
+macro_rules! save_both {
+    ($dir:expr, $stem:expr, $size:expr, |$root:ident| $draw:expr) => {{
+        let dir: &std::path::Path = $dir;
+        std::fs::create_dir_all(dir)?;
+        {
+            let path = dir.join(format!("{}.svg", $stem));
+            let $root = SVGBackend::new(&path, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(plot_err)?;
+            $draw?;
+            $root.present().map_err(plot_err)?;
+        }
+        {
+            let path = dir.join(format!("{}.png", $stem));
+            let $root = BitMapBackend::new(&path, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(plot_err)?;
+            $draw?;
+            $root.present().map_err(plot_err)?;
+        }
+        Ok::<(), anyhow::Error>(())
+    }};
+}
+
+/// A bifurcation diagram: z of every equilibrium against the parameter; stable ones as a
+/// dense black trace, unstable ones as a sparse red dotted trace; u* marked for u.
+pub fn diagram(
+    dir: &Path,
+    param: &str,
+    rows: &[(f64, Equilibrium)],
+    u_star: f64,
+    mark_u_star: bool,
+) -> Result<()> {
+    save_both!(dir, format!("diagram-{param}"), (900, 560), |root| {
+        draw_diagram(&root, param, rows, mark_u_star.then_some(u_star))
+    })
+}
+
+fn draw_diagram<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    param: &str,
+    rows: &[(f64, Equilibrium)],
+    u_star: Option<f64>,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1) = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (v, _)| {
+            (a.min(*v), b.max(*v))
+        });
+    if rows.is_empty() || x0 >= x1 {
+        return Err(anyhow!("no equilibria to plot"));
+    }
+    let zmax = rows.iter().fold(0.1f64, |m, (_, e)| m.max(e.z.abs())) * 1.1;
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!("equilibria of z against {param}"),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, -zmax..zmax)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(param)
+        .y_desc("z")
+        .draw()
+        .map_err(plot_err)?;
+    chart
+        .draw_series(
+            rows.iter()
+                .filter(|(_, e)| e.stable)
+                .map(|(v, e)| Circle::new((*v, e.z), 1, BLACK.filled())),
+        )
+        .map_err(plot_err)?
+        .label("stable")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    chart
+        .draw_series(
+            rows.iter()
+                .filter(|(_, e)| !e.stable)
+                .enumerate()
+                .filter(|(i, _)| i % 3 == 0)
+                .map(|(_, (v, e))| Circle::new((*v, e.z), 1, RED.filled())),
+        )
+        .map_err(plot_err)?
+        .label("unstable")
+        .legend(|(x, y)| Circle::new((x + 10, y), 2, RED.filled()));
+    if let Some(u) = u_star.filter(|u| x0 <= *u && *u <= x1) {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(u, -zmax), (u, zmax)],
+                BLUE.stroke_width(1),
+            ))
+            .map_err(plot_err)?
+            .label("u* = d")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
