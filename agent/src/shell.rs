@@ -82,7 +82,8 @@ pub async fn run(
         .map_err(zerr("declare its command publisher"))?;
     let telemetry = session
         .declare_publisher(keys.telemetry(id))
-        .congestion_control(CongestionControl::Drop)
+        // Block: the monitor records the opinion trajectories from telemetry.
+        .congestion_control(CongestionControl::Block)
         .await
         .map_err(zerr("declare its telemetry publisher"))?;
 

@@ -31,6 +31,8 @@ pub enum Command {
     Agent(AgentArgs),
     /// Run the monitor, which aggregates statistics and writes the run's files.
     Monitor(MonitorArgs),
+    /// Run a scenario in one process, without the bus: the reference the swarm must equal.
+    Sim(SimArgs),
     /// Bifurcation analysis of one agent's coupled model.
     #[command(subcommand)]
     Analyze(crate::analyze::AnalyzeCommand),
@@ -130,6 +132,9 @@ pub struct RunArgs {
     /// No progress bar (also off when stderr is not a terminal).
     #[arg(long)]
     pub quiet: bool,
+    /// Ticks between rows of trajectories.csv.
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trajectory_every: u64,
 }
 
 #[derive(Args, Debug)]
@@ -166,8 +171,23 @@ pub struct MonitorArgs {
     /// Simulated seconds between rows of timeseries.csv.
     #[arg(long, value_name = "S", default_value_t = 1.0)]
     pub sample_s: f64,
+    /// Ticks between rows of trajectories.csv.
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trajectory_every: u64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Output folder. Default: out/<scenario>-seed<seed>-sim-<unix time>.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Ticks between rows of trajectories.csv.
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trajectory_every: u64,
 }
 
 pub fn check_lease(lease_ms: u64) -> Result<()> {

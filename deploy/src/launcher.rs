@@ -240,7 +240,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut monitor = Proc::spawn(
         &exe,
         "monitor".into(),
-        &common(&["monitor".into(), "--out".into(), out.display().to_string()]),
+        &common(&[
+            "monitor".into(),
+            "--out".into(),
+            out.display().to_string(),
+            "--trajectory-every".into(),
+            args.trajectory_every.to_string(),
+        ]),
         logs.join("monitor.log"),
         false,
     )?;
@@ -466,7 +472,7 @@ fn write_resources(out: &Path, state: &WorldState, world: &Proc, monitor: &Proc,
     }
 }
 
-fn print_summary(s: &Summary, out: &Path) {
+pub fn print_summary(s: &Summary, out: &Path) {
     println!(
         "\nnodswarm: {} ticks, {:.1} s simulated in {:.1} s wall ({:.0} ticks/s){}",
         s.ticks,

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod launcher;
 pub mod plots;
 pub mod roles;
+pub mod sim;
 pub mod zenoh_cfg;
 
 use std::fmt;

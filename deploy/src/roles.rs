@@ -111,6 +111,7 @@ pub async fn monitor(args: MonitorArgs) -> Result<()> {
         keys,
         out_dir: args.out,
         sample_every_s: args.sample_s,
+        trajectory_every_ticks: args.trajectory_every,
         publish_every: Duration::from_secs(1),
     };
     let shutdown = shutdown_on_signals()?;

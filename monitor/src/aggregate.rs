@@ -107,13 +107,39 @@ pub struct Aggregator {
     sample_every_s: f64,
     next_sample_t_s: f64,
     events: Vec<WorldEvent>,
+    /// Trajectories: every `trajectory_every_ticks`-th tick, the world's positions and the
+    /// agents' telemetry of that tick, joined by tick when written.
+    trajectory_every_ticks: u64,
+    positions: BTreeMap<u64, Vec<(f64, f64, Option<PatchId>, bool)>>,
+    opinions: BTreeMap<(u64, u32), Telemetry>,
+}
+
+/// One row of `trajectories.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryRow {
+    pub tick: u64,
+    pub t_s: f64,
+    pub agent: u32,
+    pub x: f64,
+    pub y: f64,
+    pub patch: Option<PatchId>,
+    pub alive: bool,
+    /// The agent's telemetry of the same tick, when it published one.
+    pub telemetry: Option<Telemetry>,
 }
 
 impl Aggregator {
-    pub fn new(sample_every_s: f64) -> Self {
+    /// Samples the time series every `sample_every_s` of simulated time and the
+    /// trajectories every `trajectory_every_ticks` ticks.
+    pub fn new(sample_every_s: f64, trajectory_every_ticks: u64) -> Self {
         assert!(sample_every_s > 0.0, "sample interval must be positive");
+        assert!(
+            trajectory_every_ticks > 0,
+            "trajectory interval must be positive"
+        );
         Self {
             sample_every_s,
+            trajectory_every_ticks,
             ..Self::default()
         }
     }
@@ -134,6 +160,16 @@ impl Aggregator {
             return;
         }
         let due = state.t_s + 1e-9 >= self.next_sample_t_s || state.finished;
+        if state.tick % self.trajectory_every_ticks == 0 || state.finished {
+            self.positions.insert(
+                state.tick,
+                state
+                    .robots
+                    .iter()
+                    .map(|r| (r.position.x, r.position.y, r.patch, r.alive))
+                    .collect(),
+            );
+        }
         self.state = Some(state);
         if due {
             let sample = self.sample();
@@ -150,6 +186,9 @@ impl Aggregator {
     }
 
     pub fn on_telemetry(&mut self, t: Telemetry) {
+        if t.tick % self.trajectory_every_ticks == 0 {
+            self.opinions.insert((t.tick, t.agent), t.clone());
+        }
         let newer = self
             .telemetry
             .get(&t.agent)
@@ -282,6 +321,44 @@ impl Aggregator {
         })
     }
 
+    /// The recorded trajectories, by tick then agent.
+    pub fn trajectories(&self) -> Vec<TrajectoryRow> {
+        let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
+        let mut rows = Vec::new();
+        for (&tick, robots) in &self.positions {
+            for (agent, &(x, y, patch, alive)) in robots.iter().enumerate() {
+                let agent = agent as u32;
+                rows.push(TrajectoryRow {
+                    tick,
+                    t_s: tick as f64 * dt_s,
+                    agent,
+                    x,
+                    y,
+                    patch,
+                    alive,
+                    telemetry: self.opinions.get(&(tick, agent)).cloned(),
+                });
+            }
+        }
+        rows
+    }
+
+    pub fn trajectories_csv(&self) -> String {
+        let mut out = String::from("t_s,tick,agent,x,y,patch,alive,z,b,u,q,s\n");
+        for r in self.trajectories() {
+            let patch = r.patch.map_or(String::new(), |p| p.number().to_string());
+            let tel = r.telemetry.as_ref().map_or(",,,,".to_owned(), |t| {
+                format!("{},{},{},{},{}", t.z, t.b, t.u, t.q, t.s)
+            });
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{patch},{},{tel}",
+                r.t_s, r.tick, r.agent, r.x, r.y, r.alive
+            );
+        }
+        out
+    }
+
     pub fn timeseries_csv(&self) -> String {
         let mut out = String::from(
             "t_s,tick,agents_patch1,agents_patch2,agents_between,z_positive,z_negative,collected,remaining,switches,alive\n",
@@ -383,7 +460,7 @@ mod tests {
 
     #[test]
     fn samples_follow_simulated_time_not_arrival() {
-        let mut a = Aggregator::new(1.0);
+        let mut a = Aggregator::new(1.0, 1);
         let p = [Some(PatchId::One), Some(PatchId::Two), None];
         for tick in [0, 1, 2, 3, 5, 4, 6, 10] {
             a.on_state(state(tick, p));
@@ -404,7 +481,7 @@ mod tests {
 
     #[test]
     fn the_summary_totals_balance_and_come_from_the_world() {
-        let mut a = Aggregator::new(1.0);
+        let mut a = Aggregator::new(1.0, 1);
         a.on_state(state(10, [Some(PatchId::One), Some(PatchId::One), None]));
         let s = a.summary(WallClock::default()).expect("has state");
         assert_eq!(
@@ -420,7 +497,7 @@ mod tests {
 
     #[test]
     fn opinions_count_by_the_newest_telemetry_of_each_agent() {
-        let mut a = Aggregator::new(1.0);
+        let mut a = Aggregator::new(1.0, 1);
         let t = |agent, tick, z| Telemetry {
             agent,
             tick,

@@ -3,6 +3,8 @@
 //! and writes `summary.json`, `timeseries.csv` and `agents.csv` when the run ends.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use nodswarm_protocol::keys::Keys;
@@ -22,6 +24,8 @@ pub struct MonitorOptions {
     pub out_dir: PathBuf,
     /// Simulated-time interval of `timeseries.csv` rows.
     pub sample_every_s: f64,
+    /// Tick interval of `trajectories.csv` rows.
+    pub trajectory_every_ticks: u64,
     /// Wall-time interval of the JSON statistics.
     pub publish_every: Duration,
 }
@@ -58,50 +62,63 @@ pub async fn run(
 ) -> Result<Summary, MonitorError> {
     let keys = &opts.keys;
     let zerr = |what: &'static str| move |source| MonitorError::Zenoh { what, source };
-    let (tx, mut rx) = mpsc::channel::<Input>(4096);
-    let _token = session
-        .liveliness()
-        .declare_token(keys.alive_monitor())
-        .await
-        .map_err(zerr("declare its liveliness token"))?;
+    let (tx, mut rx) = mpsc::channel::<Input>(1 << 16);
+    // Inputs that did not fit the channel: the files would then miss rows, so say so.
+    let lost = Arc::new(AtomicU64::new(0));
     let state_tx = tx.clone();
+    let state_lost = lost.clone();
     let _state = session
         .declare_subscriber(keys.world_state())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
                 .map_or(Input::Bad("malformed-state"), Input::State);
-            let _ = state_tx.try_send(input);
+            if state_tx.try_send(input).is_err() {
+                state_lost.fetch_add(1, Ordering::Relaxed);
+            }
         })
         .await
         .map_err(zerr("subscribe to the world state"))?;
     let event_tx = tx.clone();
+    let event_lost = lost.clone();
     let _events = session
         .declare_subscriber(keys.world_events())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
                 .map_or(Input::Bad("malformed-event"), Input::Event);
-            let _ = event_tx.try_send(input);
+            if event_tx.try_send(input).is_err() {
+                event_lost.fetch_add(1, Ordering::Relaxed);
+            }
         })
         .await
         .map_err(zerr("subscribe to world events"))?;
     let tel_tx = tx.clone();
+    let tel_lost = lost.clone();
     let _telemetry = session
         .declare_subscriber(keys.telemetry_all())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
                 .map_or(Input::Bad("malformed-telemetry"), Input::Telemetry);
-            let _ = tel_tx.try_send(input);
+            if tel_tx.try_send(input).is_err() {
+                tel_lost.fetch_add(1, Ordering::Relaxed);
+            }
         })
         .await
         .map_err(zerr("subscribe to telemetry"))?;
     drop(tx);
+    // The token last: the world starts when it sees it, and every subscription must be in
+    // place by then.
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive_monitor())
+        .await
+        .map_err(zerr("declare its liveliness token"))?;
     let stats_pub = session
         .declare_publisher(keys.monitor_stats())
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(zerr("declare the statistics publisher"))?;
 
-    let mut agg = Aggregator::new(opts.sample_every_s);
+    let mut agg = Aggregator::new(opts.sample_every_s, opts.trajectory_every_ticks);
     let mut drops = DropCounter::default();
     let mut publish = tokio::time::interval(opts.publish_every);
     // Ticks/s over the last publish interval, from the world's own tick counter.
@@ -166,6 +183,13 @@ pub async fn run(
         _ => WallClock::default(),
     };
     publish_stats(&stats_pub, &agg, wall.ticks_per_s).await;
+    let lost = lost.load(Ordering::Relaxed);
+    if lost > 0 {
+        warn!(
+            lost,
+            "inputs were lost (monitor too slow): time series may miss rows"
+        );
+    }
     let summary = agg.summary(wall).ok_or(MonitorError::NoState)?;
     write_outputs(&opts.out_dir, &agg, &summary)?;
     info!(out = %opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
@@ -205,6 +229,10 @@ pub fn write_outputs(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<
     write(&dir.join("summary.json"), &json)?;
     write(&dir.join("timeseries.csv"), agg.timeseries_csv().as_bytes())?;
     write(&dir.join("agents.csv"), agg.agents_csv().as_bytes())?;
+    write(
+        &dir.join("trajectories.csv"),
+        agg.trajectories_csv().as_bytes(),
+    )?;
     let mut events = String::from("tick,t_s,event\n");
     for e in agg.events() {
         events.push_str(&format!("{},{},\"{:?}\"\n", e.tick, e.t_s, e.kind));

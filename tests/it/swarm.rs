@@ -134,3 +134,56 @@ fn a_realtime_run_paces_ticks_by_the_wall_clock() {
         .iter()
         .all(|a| a["distance_m"].parse::<f64>().expect("f64") > 0.0));
 }
+
+#[test]
+fn the_distributed_run_equals_the_one_process_reference() {
+    let scenario = scenario("empty-start.toml");
+    let scenario = scenario.to_str().expect("utf-8");
+    let args = [
+        "--scenario",
+        scenario,
+        "--agents",
+        "6",
+        "--duration",
+        "30",
+        "--seed",
+        "5",
+    ];
+    let run_dir = tempfile::tempdir().expect("tempdir");
+    let r = run_swarm(&args, run_dir.path(), LIMIT);
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let sim_dir = tempfile::tempdir().expect("tempdir");
+    let mut cmd = nodswarm();
+    cmd.arg("sim").args(args).arg("--out").arg(sim_dir.path());
+    let child = spawn_logged(cmd, sim_dir.path(), "sim");
+    let s = finish(child, sim_dir.path(), "sim", LIMIT);
+    assert!(s.status.success(), "sim failed: {}", s.stderr);
+
+    assert_eq!(
+        comparable(summary(run_dir.path())),
+        comparable(summary(sim_dir.path())),
+        "summaries differ"
+    );
+    // Positions from the world and z, b, u, q, s from the agents, every 5 ticks: the
+    // same bytes from six processes over Zenoh as from one loop.
+    let read = |d: &std::path::Path, f: &str| std::fs::read_to_string(d.join(f)).expect(f);
+    let (rt, st) = (
+        read(run_dir.path(), "trajectories.csv"),
+        read(sim_dir.path(), "trajectories.csv"),
+    );
+    assert_eq!(rt.lines().count(), 1 + 6 * (600 / 5 + 1));
+    assert!(rt == st, "trajectories differ");
+    // The world-derived columns of the time series too (the z-sign counts depend on
+    // telemetry arriving before the state that follows it, which the bus does not order).
+    let world_columns = |d: &std::path::Path| {
+        csv_rows(&d.join("timeseries.csv"))
+            .into_iter()
+            .map(|mut r| {
+                r.remove("z_positive");
+                r.remove("z_negative");
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(world_columns(run_dir.path()), world_columns(sim_dir.path()));
+}

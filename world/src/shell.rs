@@ -216,7 +216,9 @@ pub async fn run(
     let mut out = Outputs {
         state: session
             .declare_publisher(keys.world_state())
-            .congestion_control(CongestionControl::Drop)
+            // Block: the monitor's trajectories need every snapshot; a slow monitor slows
+            // the world rather than losing rows.
+            .congestion_control(CongestionControl::Block)
             .await
             .map_err(zenoh_err("declare the state publisher"))?,
         events: session
@@ -239,7 +241,6 @@ pub async fn run(
 
     // Before tick 0: wait for every robot's agent (and the monitor), so that a run does not
     // depend on how fast processes start.
-    out.state(&world.snapshot()).await?;
     let start_by = Instant::now() + opts.join_timeout;
     info!(robots = n, "waiting for agents to join");
     loop {
@@ -261,6 +262,8 @@ pub async fn run(
         }
     }
     let started = world.live_agents().count() as u32;
+    // The state at t = 0, everyone joined: the first row of every time series.
+    out.state(&world.snapshot()).await?;
     out.events(vec![WorldEvent {
         tick: world.tick(),
         t_s: world.t_s(),
