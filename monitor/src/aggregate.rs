@@ -110,8 +110,17 @@ pub struct Aggregator {
     /// Trajectories: every `trajectory_every_ticks`-th tick, the world's positions and the
     /// agents' telemetry of that tick, joined by tick when written.
     trajectory_every_ticks: u64,
-    positions: BTreeMap<u64, Vec<(f64, f64, Option<PatchId>, bool)>>,
+    positions: BTreeMap<u64, Vec<Pose>>,
     opinions: BTreeMap<(u64, u32), Telemetry>,
+}
+
+/// Where a robot was at a recorded tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pose {
+    x: f64,
+    y: f64,
+    patch: Option<PatchId>,
+    alive: bool,
 }
 
 /// One row of `trajectories.csv`.
@@ -166,7 +175,12 @@ impl Aggregator {
                 state
                     .robots
                     .iter()
-                    .map(|r| (r.position.x, r.position.y, r.patch, r.alive))
+                    .map(|r| Pose {
+                        x: r.position.x,
+                        y: r.position.y,
+                        patch: r.patch,
+                        alive: r.alive,
+                    })
                     .collect(),
             );
         }
@@ -326,16 +340,16 @@ impl Aggregator {
         let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
         let mut rows = Vec::new();
         for (&tick, robots) in &self.positions {
-            for (agent, &(x, y, patch, alive)) in robots.iter().enumerate() {
+            for (agent, pose) in robots.iter().enumerate() {
                 let agent = agent as u32;
                 rows.push(TrajectoryRow {
                     tick,
                     t_s: tick as f64 * dt_s,
                     agent,
-                    x,
-                    y,
-                    patch,
-                    alive,
+                    x: pose.x,
+                    y: pose.y,
+                    patch: pose.patch,
+                    alive: pose.alive,
                     telemetry: self.opinions.get(&(tick, agent)).cloned(),
                 });
             }
