@@ -34,6 +34,9 @@ pub fn simulate(
         }
         agents.push(AgentCore::new(&grant));
     }
+    for e in world.initial_trash_events() {
+        agg.on_event(e);
+    }
     agg.on_state(world.snapshot());
     let started = Instant::now();
     let mut commands = vec![None; agents.len()];

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use nodswarm_protocol::{PatchId, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{EventKind, PatchId, Telemetry, WorldEvent, WorldState};
 use serde::{Deserialize, Serialize};
 
 /// Agents per patch, by position and by sign of z.
@@ -112,6 +112,20 @@ pub struct Aggregator {
     trajectory_every_ticks: u64,
     positions: BTreeMap<u64, Vec<Pose>>,
     opinions: BTreeMap<(u64, u32), Telemetry>,
+    /// Every piece of trash, followed from the world's placement and pickup events.
+    pieces: Vec<Piece>,
+    /// Unpicked pieces by exact position (the world reports the same bits it placed).
+    lying: std::collections::HashMap<(u64, u64), Vec<usize>>,
+}
+
+/// One piece of trash over the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Piece {
+    pub x: f64,
+    pub y: f64,
+    pub patch: PatchId,
+    pub placed_t_s: f64,
+    pub picked: Option<(f64, u32)>,
 }
 
 /// Where a robot was at a recorded tick.
@@ -213,7 +227,98 @@ impl Aggregator {
     }
 
     pub fn on_event(&mut self, e: WorldEvent) {
+        match &e.kind {
+            EventKind::TrashPlaced { patch, pieces, .. } => {
+                for p in pieces {
+                    self.lying
+                        .entry((p.x.to_bits(), p.y.to_bits()))
+                        .or_default()
+                        .push(self.pieces.len());
+                    self.pieces.push(Piece {
+                        x: p.x,
+                        y: p.y,
+                        patch: *patch,
+                        placed_t_s: e.t_s,
+                        picked: None,
+                    });
+                }
+            }
+            EventKind::Pickup { agent, pieces, .. } => {
+                for p in pieces {
+                    let key = (p.x.to_bits(), p.y.to_bits());
+                    if let Some(i) = self.lying.get_mut(&key).and_then(|v| v.pop()) {
+                        self.pieces[i].picked = Some((e.t_s, *agent));
+                    }
+                }
+            }
+            _ => {}
+        }
         self.events.push(e);
+    }
+
+    /// Every piece of trash seen placed, with when and by whom it was picked up.
+    pub fn pieces(&self) -> &[Piece] {
+        &self.pieces
+    }
+
+    pub fn trash_csv(&self) -> String {
+        let mut out = String::from("x,y,patch,placed_t_s,picked_t_s,picked_by\n");
+        for p in &self.pieces {
+            let (t, by) = p.picked.map_or((String::new(), String::new()), |(t, a)| {
+                (t.to_string(), a.to_string())
+            });
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{t},{by}",
+                p.x,
+                p.y,
+                p.patch.number(),
+                p.placed_t_s
+            );
+        }
+        out
+    }
+
+    pub fn events_csv(&self) -> String {
+        let mut out = String::from("tick,t_s,event,agent,detail\n");
+        for e in &self.events {
+            let (name, agent, detail) = match &e.kind {
+                EventKind::Joined { agent, pid, rejoin } => (
+                    if *rejoin { "rejoined" } else { "joined" },
+                    Some(*agent),
+                    format!("pid {pid}"),
+                ),
+                EventKind::Died { agent } => ("died", Some(*agent), String::new()),
+                EventKind::Pickup {
+                    agent,
+                    patch,
+                    pieces,
+                } => (
+                    "pickup",
+                    Some(*agent),
+                    format!("{} in patch {}", pieces.len(), patch.number()),
+                ),
+                EventKind::TrashPlaced {
+                    patch,
+                    initial,
+                    pieces,
+                } => (
+                    if *initial {
+                        "trash-initial"
+                    } else {
+                        "trash-added"
+                    },
+                    None,
+                    format!("{} in patch {}", pieces.len(), patch.number()),
+                ),
+                EventKind::Signal { agent, u } => ("signal", Some(*agent), format!("u = {u}")),
+                EventKind::Started { agents } => ("started", None, format!("{agents} agents")),
+                EventKind::Finished => ("finished", None, String::new()),
+            };
+            let agent = agent.map_or(String::new(), |a| a.to_string());
+            let _ = writeln!(out, "{},{},{name},{agent},{detail}", e.tick, e.t_s);
+        }
+        out
     }
 
     pub fn allocation(&self) -> Allocation {

@@ -233,10 +233,7 @@ pub fn write_outputs(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<
         &dir.join("trajectories.csv"),
         agg.trajectories_csv().as_bytes(),
     )?;
-    let mut events = String::from("tick,t_s,event\n");
-    for e in agg.events() {
-        events.push_str(&format!("{},{},\"{:?}\"\n", e.tick, e.t_s, e.kind));
-    }
-    write(&dir.join("events.csv"), events.as_bytes())?;
+    write(&dir.join("events.csv"), agg.events_csv().as_bytes())?;
+    write(&dir.join("trash.csv"), agg.trash_csv().as_bytes())?;
     Ok(())
 }

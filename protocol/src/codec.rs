@@ -234,7 +234,7 @@ mod tests {
                 kind: EventKind::Pickup {
                     agent: 1,
                     patch: PatchId::Two,
-                    count: 2,
+                    pieces: vec![Vector2::new(-0.7, 0.1), Vector2::new(-0.72, 0.12)],
                 },
             }),
         ]

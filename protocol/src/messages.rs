@@ -266,14 +266,17 @@ pub enum EventKind {
     Died {
         agent: u32,
     },
+    /// `pieces` are the positions of the pieces picked up (their count is the length).
     Pickup {
         agent: u32,
         patch: PatchId,
-        count: u32,
+        pieces: Vec<Vector2<f64>>,
     },
-    TrashAdded {
+    /// Pieces placed at t = 0 (`initial`) or by a scheduled trash event.
+    TrashPlaced {
         patch: PatchId,
-        count: u32,
+        initial: bool,
+        pieces: Vec<Vector2<f64>>,
     },
     Signal {
         agent: u32,

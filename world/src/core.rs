@@ -309,11 +309,15 @@ impl World {
                         patch,
                         count,
                     );
-                    self.trash[patch.index()].extend(placed);
+                    self.trash[patch.index()].extend(placed.iter().copied());
                     let acc = &mut self.accounting[patch.index()];
                     acc.added += u64::from(count);
                     acc.remaining += u64::from(count);
-                    events.push(self.event(EventKind::TrashAdded { patch, count }));
+                    events.push(self.event(EventKind::TrashPlaced {
+                        patch,
+                        initial: false,
+                        pieces: placed,
+                    }));
                 }
                 Scheduled::Signal { robot, u } => {
                     self.robots[robot as usize].u_signal = Some(u);
@@ -402,9 +406,15 @@ impl World {
                 robot.time_in_patch_s[p.index()] += dt_s;
                 if robot.alive {
                     let pieces = &mut self.trash[p.index()];
-                    let n_before = pieces.len();
-                    pieces.retain(|piece| (piece - after).norm_squared() > radius2);
-                    let got = (n_before - pieces.len()) as u32;
+                    let mut taken = Vec::new();
+                    pieces.retain(|piece| {
+                        let keep = (piece - after).norm_squared() > radius2;
+                        if !keep {
+                            taken.push(*piece);
+                        }
+                        keep
+                    });
+                    let got = taken.len() as u32;
                     if got > 0 {
                         robot.picked_last_step = got;
                         robot.picked_since_join += u64::from(got);
@@ -412,18 +422,18 @@ impl World {
                         let acc = &mut self.accounting[p.index()];
                         acc.collected += u64::from(got);
                         acc.remaining -= u64::from(got);
-                        pickups.push((id as u32, p, got));
+                        pickups.push((id as u32, p, taken));
                     }
                 }
             }
         }
         let events = pickups
             .into_iter()
-            .map(|(agent, patch, count)| {
+            .map(|(agent, patch, pieces)| {
                 self.event(EventKind::Pickup {
                     agent,
                     patch,
-                    count,
+                    pieces,
                 })
             })
             .collect();
@@ -460,6 +470,21 @@ impl World {
             deaths: self.deaths.clone(),
             counters: self.counters,
         }
+    }
+
+    /// Events that describe the trash placed at t = 0, so that a listener can follow every
+    /// piece from these, `TrashPlaced` and `Pickup` events alone.
+    pub fn initial_trash_events(&self) -> Vec<WorldEvent> {
+        PatchId::ALL
+            .iter()
+            .map(|&patch| {
+                self.event(EventKind::TrashPlaced {
+                    patch,
+                    initial: true,
+                    pieces: self.trash[patch.index()].clone(),
+                })
+            })
+            .collect()
     }
 
     /// Pieces still lying in `patch`, in placement order.
@@ -521,8 +546,8 @@ mod tests {
                 })
                 .collect();
             for e in w.end_tick(&cmds) {
-                if let EventKind::Pickup { count, .. } = e.kind {
-                    picked_events += u64::from(count);
+                if let EventKind::Pickup { pieces, .. } = e.kind {
+                    picked_events += pieces.len() as u64;
                 }
             }
             assert!(conserved(&w.snapshot()), "tick {}", w.tick());

@@ -103,7 +103,10 @@ impl Outputs {
 
     async fn events(&self, events: Vec<WorldEvent>) -> Result<(), WorldError> {
         for e in events {
-            if !matches!(e.kind, EventKind::Pickup { .. }) {
+            if !matches!(
+                e.kind,
+                EventKind::Pickup { .. } | EventKind::TrashPlaced { .. }
+            ) {
                 info!(tick = e.tick, event = ?e.kind, "world event");
             }
             self.events
@@ -262,6 +265,7 @@ pub async fn run(
         }
     }
     let started = world.live_agents().count() as u32;
+    out.events(world.initial_trash_events()).await?;
     // The state at t = 0, everyone joined: the first row of every time series.
     out.state(&world.snapshot()).await?;
     out.events(vec![WorldEvent {
