@@ -302,6 +302,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let text = std::fs::read_to_string(out.join("summary.json"))
         .with_context(|| format!("reading {}", out.join("summary.json").display()))?;
     let summary: Summary = serde_json::from_str(&text).context("parsing summary.json")?;
+    crate::report::write(&out, &scenario, &summary).context("writing the report")?;
     print_summary(&summary, &out);
     if !summary.finished {
         bail!("the run did not finish; see {}", logs.display());

@@ -5,6 +5,7 @@ pub mod analyze;
 pub mod cli;
 pub mod launcher;
 pub mod plots;
+pub mod report;
 pub mod roles;
 pub mod sim;
 pub mod zenoh_cfg;

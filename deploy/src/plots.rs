@@ -35,6 +35,7 @@ macro_rules! save_both {
         Ok::<(), anyhow::Error>(())
     }};
 }
+pub(crate) use save_both;
 
 /// A bifurcation diagram: z of every equilibrium against the parameter; stable ones as a
 /// dense black trace, unstable ones as a sparse red dotted trace; u* marked for u.

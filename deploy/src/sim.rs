@@ -93,6 +93,7 @@ pub fn run(args: SimArgs) -> Result<()> {
     let (agg, wall) = simulate(&scenario, 1.0, args.trajectory_every)?;
     let summary = agg.summary(wall).context("no state")?;
     nodswarm_monitor::shell::write_outputs(&out, &agg, &summary)?;
+    crate::report::write(&out, &scenario, &summary).context("writing the report")?;
     crate::launcher::print_summary(&summary, &out);
     Ok(())
 }

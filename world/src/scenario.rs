@@ -45,6 +45,20 @@ pub struct Scenario {
     pub robots: Robots,
     #[serde(default)]
     pub signals: Vec<Signal>,
+    /// What the run's report shows.
+    #[serde(default)]
+    pub report: Report,
+}
+
+/// The report's choices: when to draw the arena and whose z, x, b to plot. Empty lists
+/// mean "start, middle and end" and "the first three robots".
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Report {
+    #[serde(default)]
+    pub snapshot_times_s: Vec<f64>,
+    #[serde(default)]
+    pub robots: Vec<u32>,
 }
 
 fn one() -> u32 {
@@ -329,6 +343,25 @@ impl Scenario {
             }
             if let Some(v) = o.speed_max_mps {
                 non_negative(&f("speed_max_mps"), v)?;
+            }
+        }
+        for (i, t) in self.report.snapshot_times_s.iter().enumerate() {
+            if !(t.is_finite() && *t >= 0.0 && *t <= self.duration_s) {
+                return Err(invalid(
+                    format!("report.snapshot_times_s[{i}]"),
+                    format!(
+                        "{t} is not within the run (0 to duration_s = {})",
+                        self.duration_s
+                    ),
+                ));
+            }
+        }
+        for (i, id) in self.report.robots.iter().enumerate() {
+            if *id >= r.count {
+                return Err(invalid(
+                    format!("report.robots[{i}]"),
+                    format!("no robot {id} among {} robots", r.count),
+                ));
             }
         }
         for (i, s) in self.signals.iter().enumerate() {

@@ -1,0 +1,368 @@
+//! The run's report: plots (arena snapshots with robots, trash and trajectories; z, x and
+//! b against time for chosen robots; agents per patch against time) and `report.md`,
+//! made from the files a run wrote, so that `run` and `sim` report the same way.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use nodswarm_monitor::Summary;
+use nodswarm_world::Scenario;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::plots::{plot_err, save_both};
+
+/// A CSV file of ours as rows of named columns.
+fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .context("empty CSV")?
+        .split(',')
+        .map(str::to_owned)
+        .collect();
+    Ok(lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(str::to_owned))
+                .collect()
+        })
+        .collect())
+}
+
+fn num(row: &BTreeMap<String, String>, key: &str) -> Option<f64> {
+    row.get(key).and_then(|v| v.parse().ok())
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TrajPoint {
+    t: f64,
+    x: f64,
+    y: f64,
+    z: Option<f64>,
+    b: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    x: f64,
+    y: f64,
+    placed: f64,
+    picked: Option<f64>,
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn color(id: usize) -> RGBColor {
+    PALETTE[id % PALETTE.len()]
+}
+
+/// Writes the plots and `report.md` into `out`, from the files already there.
+pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
+    let mut traj: BTreeMap<usize, Vec<TrajPoint>> = BTreeMap::new();
+    for r in read_csv(&out.join("trajectories.csv"))? {
+        let (Some(t), Some(x), Some(y), Some(agent)) =
+            (num(&r, "t_s"), num(&r, "x"), num(&r, "y"), num(&r, "agent"))
+        else {
+            continue;
+        };
+        traj.entry(agent as usize).or_default().push(TrajPoint {
+            t,
+            x,
+            y,
+            z: num(&r, "z"),
+            b: num(&r, "b"),
+        });
+    }
+    let pieces: Vec<Piece> = read_csv(&out.join("trash.csv"))?
+        .iter()
+        .filter_map(|r| {
+            Some(Piece {
+                x: num(r, "x")?,
+                y: num(r, "y")?,
+                placed: num(r, "placed_t_s")?,
+                picked: num(r, "picked_t_s"),
+            })
+        })
+        .collect();
+    let series = read_csv(&out.join("timeseries.csv"))?;
+    let end = summary.sim_time_s;
+    let times: Vec<f64> = if scenario.report.snapshot_times_s.is_empty() {
+        vec![0.0, end / 2.0, end]
+    } else {
+        scenario.report.snapshot_times_s.clone()
+    };
+    let robots: Vec<usize> = if scenario.report.robots.is_empty() {
+        (0..traj.len().min(3)).collect()
+    } else {
+        scenario.report.robots.iter().map(|r| *r as usize).collect()
+    };
+
+    let mut images = Vec::new();
+    for &t in &times {
+        let stem = format!("arena-t{t:.0}");
+        save_both!(out, &stem, (960, 620), |root| draw_arena(
+            &root, scenario, &traj, &pieces, t
+        ))?;
+        images.push((format!("Arena at t = {t:.1} s"), stem));
+    }
+    save_both!(out, "opinions", (960, 820), |root| draw_opinions(
+        &root, &traj, &robots
+    ))?;
+    images.push(("z, x and b against time".to_owned(), "opinions".to_owned()));
+    save_both!(out, "allocation", (960, 480), |root| draw_allocation(
+        &root, &series
+    ))?;
+    images.push((
+        "Agents per patch against time".to_owned(),
+        "allocation".to_owned(),
+    ));
+
+    let mut md = String::new();
+    let _ = writeln!(md, "# nodswarm run: {}\n", scenario.name);
+    let _ = writeln!(
+        md,
+        "Seed {}, {} robots, {:.1} s simulated in {} ticks of {} s ({}).\n",
+        scenario.seed,
+        summary.agents,
+        summary.sim_time_s,
+        summary.ticks,
+        scenario.dt_s,
+        if summary.finished {
+            "finished"
+        } else {
+            "NOT finished"
+        }
+    );
+    let _ = writeln!(
+        md,
+        "| patch | agents at end | initial | added | collected | remaining |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for p in &summary.patches {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} |",
+            p.id, p.agents_at_end, p.initial, p.added, p.collected, p.remaining
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\nPatch switches: {}. Deaths: {}. Missed commands: {}.\n",
+        summary.switches_total,
+        summary.deaths.len(),
+        summary.missed_commands
+    );
+    for (title, stem) in &images {
+        let _ = writeln!(md, "## {title}\n\n![{title}]({stem}.png)\n");
+    }
+    let _ = writeln!(
+        md,
+        "Files: `summary.json`, `timeseries.csv`, `trajectories.csv`, `agents.csv`, `trash.csv`, `events.csv`; every plot also as SVG."
+    );
+    std::fs::write(out.join("report.md"), md).context("writing report.md")?;
+    Ok(())
+}
+
+fn draw_arena<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    s: &Scenario,
+    traj: &BTreeMap<usize, Vec<TrajPoint>>,
+    pieces: &[Piece],
+    t: f64,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (w, h) = (s.arena.half_width_m, s.arena.half_height_m);
+    let mut chart = ChartBuilder::on(root)
+        .caption(format!("t = {t:.1} s"), ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(-w..w, -h..h)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()
+        .map_err(plot_err)?;
+    let g = s.patches;
+    for sign in [1.0, -1.0] {
+        let (a, b) = (sign * g.inner_x_m, sign * g.outer_x_m);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(a.min(b), -g.half_height_m), (a.max(b), g.half_height_m)],
+                BLACK.stroke_width(2),
+            )))
+            .map_err(plot_err)?;
+    }
+    chart
+        .draw_series(
+            pieces
+                .iter()
+                .filter(|p| p.placed <= t + 1e-9 && p.picked.is_none_or(|pt| pt > t + 1e-9))
+                .map(|p| Circle::new((p.x, p.y), 2, BLACK.filled())),
+        )
+        .map_err(plot_err)?;
+    for (&id, points) in traj {
+        let c = color(id);
+        let path: Vec<(f64, f64)> = points
+            .iter()
+            .filter(|p| p.t <= t + 1e-9)
+            .map(|p| (p.x, p.y))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                path.iter().copied(),
+                c.mix(0.5).stroke_width(1),
+            ))
+            .map_err(plot_err)?;
+        if let Some(&last) = path.last() {
+            chart
+                .draw_series(std::iter::once(Circle::new(last, 6, c.filled())))
+                .map_err(plot_err)?;
+        }
+    }
+    Ok(())
+}
+
+fn draw_opinions<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    traj: &BTreeMap<usize, Vec<TrajPoint>>,
+    robots: &[usize],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let panels = root.split_evenly((3, 1));
+    let t_end = traj
+        .values()
+        .filter_map(|v| v.last())
+        .map(|p| p.t)
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    type Getter = fn(&TrajPoint) -> Option<f64>;
+    let quantities: [(&str, Getter); 3] =
+        [("z", |p| p.z), ("x (m)", |p| Some(p.x)), ("b", |p| p.b)];
+    for (panel, (name, get)) in panels.iter().zip(quantities) {
+        let values: Vec<f64> = robots
+            .iter()
+            .filter_map(|r| traj.get(r))
+            .flatten()
+            .filter_map(get)
+            .collect();
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            let pad = 0.05 * (hi - lo);
+            (lo - pad, hi + pad)
+        } else {
+            (-1.0, 1.0)
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(name)
+            .draw()
+            .map_err(plot_err)?;
+        for &r in robots {
+            let Some(points) = traj.get(&r) else { continue };
+            let c = color(r);
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().filter_map(|p| get(p).map(|v| (p.t, v))),
+                    c.stroke_width(2),
+                ))
+                .map_err(plot_err)?
+                .label(format!("robot {r}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_err)?;
+    }
+    Ok(())
+}
+
+fn draw_allocation<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    series: &[BTreeMap<String, String>],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let t_end = series
+        .iter()
+        .filter_map(|r| num(r, "t_s"))
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    let n_max = series
+        .iter()
+        .filter_map(|r| Some(num(r, "agents_patch1")?.max(num(r, "agents_patch2")?)))
+        .fold(1.0f64, f64::max);
+    let mut chart = ChartBuilder::on(root)
+        .caption("agents per patch", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(0.0..t_end, 0.0..n_max * 1.1)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("agents")
+        .draw()
+        .map_err(plot_err)?;
+    for (col, label, c) in [
+        ("agents_patch1", "patch 1", color(0)),
+        ("agents_patch2", "patch 2", color(1)),
+        ("agents_between", "between", RGBColor(120, 120, 120)),
+    ] {
+        chart
+            .draw_series(LineSeries::new(
+                series
+                    .iter()
+                    .filter_map(|r| Some((num(r, "t_s")?, num(r, col)?))),
+                c.stroke_width(2),
+            ))
+            .map_err(plot_err)?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
