@@ -691,4 +691,34 @@ mod tests {
             degenerate.cubic
         );
     }
+
+    #[test]
+    fn db_dkx_by_the_implicit_function_formula_matches_finite_differences() {
+        for p in [
+            Params::paper(),
+            Params {
+                kx: 0.11,
+                rho: 0.75,
+                ..Params::paper()
+            },
+            Params {
+                u: 1.2,
+                kx: 0.05,
+                rho: 0.8,
+                ..Params::paper()
+            },
+        ] {
+            let h = 1e-6 * p.kx;
+            let lo = folds(&Params { kx: p.kx - h, ..p });
+            let hi = folds(&Params { kx: p.kx + h, ..p });
+            for (i, f) in folds(&p).iter().enumerate() {
+                let fd = (hi[i].b - lo[i].b) / (2.0 * h);
+                let ift = db_dkx_at_fold(&p, f);
+                assert!(
+                    (fd - ift).abs() < 1e-6 * (1.0 + ift.abs()),
+                    "{p:?} fold {i}: finite difference {fd} vs formula {ift}"
+                );
+            }
+        }
+    }
 }

@@ -3,6 +3,7 @@
 
 pub mod analyze;
 pub mod cli;
+pub mod experiment;
 pub mod launcher;
 pub mod plots;
 pub mod report;

@@ -186,4 +186,21 @@ fn the_distributed_run_equals_the_one_process_reference() {
             .collect::<Vec<_>>()
     };
     assert_eq!(world_columns(run_dir.path()), world_columns(sim_dir.path()));
+    // Both write the same report.
+    for d in [run_dir.path(), sim_dir.path()] {
+        for f in [
+            "report.md",
+            "opinions.png",
+            "opinions.svg",
+            "allocation.png",
+            "arena-t0.png",
+            "arena-t30.svg",
+        ] {
+            assert!(d.join(f).exists(), "{} has no {f}", d.display());
+        }
+    }
+    // Every piece of trash is followed: those never picked up are the remaining ones.
+    let trash = csv_rows(&run_dir.path().join("trash.csv"));
+    let lying = trash.iter().filter(|r| r["picked_t_s"].is_empty()).count() as u64;
+    assert_eq!(lying, u(&summary(run_dir.path()), "trash_remaining_total"));
 }

@@ -1,0 +1,305 @@
+//! `nodswarm experiment ...`: the paper's Section IV claims measured over many seeds in the
+//! one-process reference (`sim`), and the controlled experiment that separates the
+//! bifurcation from the task. Prints a table, or one JSON object with `--json`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use nodswarm_agent::analysis::{self, Params};
+use nodswarm_world::Scenario;
+use serde_json::json;
+
+use crate::UsageError;
+
+#[derive(Subcommand, Debug)]
+pub enum ExperimentCommand {
+    /// Fig. 5: after its u drops, does robot 0 (red) switch before robot 1 (blue)?
+    Fig5(SeedArgs),
+    /// Fig. 6, full task: does the fast robot 0 switch before the slow robot 1?
+    Fig6(SeedArgs),
+    /// Fig. 6, bifurcation alone: both robots get the same b(t); only K_x differs.
+    Fig6Bifurcation(BifurcationArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SeedArgs {
+    /// Scenario file. Default: the shipped deploy/scenarios file of the figure.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Seeds 1..=N.
+    #[arg(long, default_value_t = 50)]
+    pub seeds: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BifurcationArgs {
+    /// K_x of the fast and of the slow robot.
+    #[arg(long, default_value_t = 0.15)]
+    pub kx_fast: f64,
+    #[arg(long, default_value_t = 0.11)]
+    pub kx_slow: f64,
+    #[arg(long, default_value_t = 1.3)]
+    pub u: f64,
+    /// The shared bias falls from b(0) = 1 - tanh(q_min) at this rate (per second).
+    #[arg(long, default_value_t = 0.005)]
+    pub rate: f64,
+    /// Trials, each with its own waypoint rho/l drawn uniformly in [0.5, 1].
+    #[arg(long, default_value_t = 50)]
+    pub seeds: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: ExperimentCommand) -> Result<()> {
+    match cmd {
+        ExperimentCommand::Fig5(a) => {
+            race(&a, include_str!("../scenarios/adaptive-u.toml"), "fig5")
+        }
+        ExperimentCommand::Fig6(a) => {
+            race(&a, include_str!("../scenarios/fast-vs-slow.toml"), "fig6")
+        }
+        ExperimentCommand::Fig6Bifurcation(a) => bifurcation(&a),
+    }
+}
+
+/// First time each robot is in the other patch than the one it started in.
+fn first_switch_times(scenario: &Scenario) -> Result<Vec<Option<f64>>> {
+    let (agg, _) = crate::sim::simulate(scenario, 1.0, 1)?;
+    let n = scenario.robots.count as usize;
+    let mut start = vec![None; n];
+    let mut first = vec![None; n];
+    for row in agg.trajectories() {
+        let i = row.agent as usize;
+        if row.tick == 0 {
+            start[i] = row.patch;
+        } else if first[i].is_none() && row.patch.is_some() && row.patch != start[i] {
+            first[i] = Some(row.t_s);
+        }
+    }
+    Ok(first)
+}
+
+/// Wilson 95 % interval of a proportion k/n.
+fn wilson(k: u64, n: u64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.96);
+    let p = k / n;
+    let den = 1.0 + z * z / n;
+    let mid = (p + z * z / (2.0 * n)) / den;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / den;
+    ((mid - half).max(0.0), (mid + half).min(1.0))
+}
+
+fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    Some(sorted[i])
+}
+
+fn race(a: &SeedArgs, default_toml: &str, name: &str) -> Result<()> {
+    if a.seeds == 0 || a.seeds > 100_000 {
+        return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+    }
+    let base = match &a.scenario {
+        Some(p) => Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?,
+        None => Scenario::from_toml(default_toml).context("the shipped scenario")?,
+    };
+    if base.robots.count < 2 {
+        return Err(UsageError("scenario: robots.count must be at least 2".into()).into());
+    }
+    let (mut first0, mut first1, mut neither) = (0u64, 0u64, 0u64);
+    let mut lead_s = Vec::new();
+    for seed in 1..=a.seeds {
+        let s = Scenario {
+            seed,
+            ..base.clone()
+        };
+        let t = first_switch_times(&s)?;
+        match (t[0], t[1]) {
+            (Some(t0), Some(t1)) => {
+                if t0 < t1 {
+                    first0 += 1;
+                } else {
+                    first1 += 1;
+                }
+                lead_s.push(t1 - t0);
+            }
+            (Some(_), None) => first0 += 1,
+            (None, Some(_)) => first1 += 1,
+            (None, None) => neither += 1,
+        }
+    }
+    let decided = first0 + first1;
+    let frac = if decided > 0 {
+        first0 as f64 / decided as f64
+    } else {
+        0.0
+    };
+    let (lo, hi) = wilson(first0, decided);
+    lead_s.sort_by(f64::total_cmp);
+    let value = json!({
+        "experiment": name,
+        "scenario": base.name,
+        "seeds": a.seeds,
+        "robot0_first": first0,
+        "robot1_first": first1,
+        "no_switch": neither,
+        "fraction_robot0_first": frac,
+        "wilson95": [lo, hi],
+        "lead_s_median": quantile(&lead_s, 0.5),
+        "lead_s_q25": quantile(&lead_s, 0.25),
+        "lead_s_q75": quantile(&lead_s, 0.75),
+        "both_switched": lead_s.len(),
+    });
+    if a.json {
+        println!("{value}");
+    } else {
+        println!("{name} ({}), seeds 1..={}:", base.name, a.seeds);
+        println!(
+            "robot 0 switched first in {first0} runs, robot 1 in {first1}, neither in {neither}"
+        );
+        println!("fraction robot 0 first: {frac:.2} (95 % Wilson interval {lo:.2} to {hi:.2})");
+        if let (Some(m), Some(q1), Some(q3)) = (
+            quantile(&lead_s, 0.5),
+            quantile(&lead_s, 0.25),
+            quantile(&lead_s, 0.75),
+        ) {
+            println!(
+                "when both switched ({} runs): t1 - t0 median {m:.1} s, quartiles {q1:.1} to {q3:.1} s",
+                lead_s.len()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Time at which z changes sign in the 2-D model when b(t) = b0 - rate t.
+fn ramp_switch_time(p: &Params, b0: f64, rate: f64) -> Option<f64> {
+    let start = analysis::equilibria_at(p, b0)
+        .into_iter()
+        .filter(|e| e.stable && e.z > 0.0)
+        .max_by(|x, y| x.z.total_cmp(&y.z))?;
+    let (mut z, mut x) = (start.z, start.x);
+    let dt = 0.005;
+    let mut t = 0.0;
+    while t < 2000.0 {
+        let m = p.field(b0 - rate * t);
+        let (dz, dx) = (m.f(z, x), m.h(z, x));
+        // Semi-implicit in nothing, just small steps: dt is far below every time scale.
+        let (z2, x2) = (z + 0.5 * dt * dz, x + 0.5 * dt * dx);
+        let m2 = p.field(b0 - rate * (t + 0.5 * dt));
+        let z_next = z + dt * m2.f(z2, x2);
+        x += dt * m2.h(z2, x2);
+        if z_next < 0.0 {
+            return Some(t);
+        }
+        z = z_next;
+        t += dt;
+    }
+    None
+}
+
+fn bifurcation(a: &BifurcationArgs) -> Result<()> {
+    for (flag, v) in [
+        ("--kx-fast", a.kx_fast),
+        ("--kx-slow", a.kx_slow),
+        ("--u", a.u),
+        ("--rate", a.rate),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(UsageError(format!("{flag}: must be a number > 0 (got {v})")).into());
+        }
+    }
+    let base = Params {
+        u: a.u,
+        ..Params::paper()
+    };
+    let b0 = 1.0 - 1.5f64.tanh();
+    let (mut fast_first, mut slow_first, mut ties) = (0u64, 0u64, 0u64);
+    let mut lead = Vec::new();
+    let mut thresholds = Vec::new();
+    for i in 0..a.seeds {
+        // A deterministic spread of waypoints over the patch: rho/l in [0.5, 1].
+        let rho = 0.5 + 0.5 * (i as f64 + 0.5) / a.seeds as f64;
+        let fast = Params {
+            kx: a.kx_fast,
+            rho,
+            ..base
+        };
+        let slow = Params {
+            kx: a.kx_slow,
+            rho,
+            ..base
+        };
+        let tf = ramp_switch_time(&fast, b0, a.rate);
+        let ts = ramp_switch_time(&slow, b0, a.rate);
+        thresholds.push((
+            rho,
+            analysis::thresholds(&fast).switch_down_b,
+            analysis::thresholds(&slow).switch_down_b,
+        ));
+        match (tf, ts) {
+            (Some(f), Some(s)) if (f - s).abs() < 1e-9 => ties += 1,
+            (Some(f), Some(s)) => {
+                if f < s {
+                    fast_first += 1;
+                } else {
+                    slow_first += 1;
+                }
+                lead.push(s - f);
+            }
+            (Some(_), None) => fast_first += 1,
+            (None, Some(_)) => slow_first += 1,
+            (None, None) => ties += 1,
+        }
+    }
+    lead.sort_by(f64::total_cmp);
+    let fast_smaller_threshold = thresholds
+        .iter()
+        .filter(|(_, f, s)| matches!((f, s), (Some(f), Some(s)) if f.abs() < s.abs() - 1e-9))
+        .count();
+    let value = json!({
+        "experiment": "fig6-bifurcation",
+        "kx_fast": a.kx_fast,
+        "kx_slow": a.kx_slow,
+        "u": a.u,
+        "rate_per_s": a.rate,
+        "trials": a.seeds,
+        "fast_first": fast_first,
+        "slow_first": slow_first,
+        "ties": ties,
+        "lead_s_median": quantile(&lead, 0.5),
+        "lead_s_q25": quantile(&lead, 0.25),
+        "lead_s_q75": quantile(&lead, 0.75),
+        "trials_fast_threshold_closer_to_0": fast_smaller_threshold,
+        "thresholds": thresholds.iter().map(|(r, f, s)| json!({"rho": r, "fast": f, "slow": s})).collect::<Vec<_>>(),
+    });
+    if a.json {
+        println!("{value}");
+    } else {
+        println!(
+            "same b(t) = {b0:.4} - {} t for both; K_x {} (fast) vs {} (slow), u {}, rho/l over [0.5, 1] in {} trials:",
+            a.rate, a.kx_fast, a.kx_slow, a.u, a.seeds
+        );
+        println!("fast first {fast_first}, slow first {slow_first}, ties {ties}");
+        if let Some(m) = quantile(&lead, 0.5) {
+            println!(
+                "t_slow - t_fast median {m:.2} s, quartiles {:.2} to {:.2} s",
+                quantile(&lead, 0.25).unwrap_or(m),
+                quantile(&lead, 0.75).unwrap_or(m)
+            );
+        }
+        println!(
+            "static switch thresholds: the fast robot's is closer to 0 in {fast_smaller_threshold} of {} trials",
+            a.seeds
+        );
+    }
+    Ok(())
+}
