@@ -143,6 +143,29 @@ fn thresholds(a: &ModelArgs) -> Result<()> {
             csv.push_str(&format!("{},{},{}\n", f.z, f.b, sw));
         }
         write_file(dir, "folds.csv", &csv)?;
+        let zmax = t.folds.iter().fold(1.0f64, |m, f| m.max(2.0 * f.z.abs()));
+        let curve: Vec<(f64, f64)> = (0..=4000)
+            .map(|i| {
+                let z = -zmax + 2.0 * zmax * f64::from(i) / 4000.0;
+                (p.b_of_z(z), z)
+            })
+            .collect();
+        let mut csv = String::from("b,z\n");
+        for (b, z) in &curve {
+            csv.push_str(&format!("{b},{z}\n"));
+        }
+        write_file(dir, "curve.csv", &csv)?;
+        crate::plots::lines(
+            dir,
+            "thresholds",
+            &format!("equilibrium curve b = B(z), {}", describe(&p)),
+            ("b", "z"),
+            &[crate::plots::Curve {
+                label: "b = B(z)",
+                points: curve,
+            }],
+            &t.folds.iter().map(|f| (f.b, f.z)).collect::<Vec<_>>(),
+        )?;
     }
     if a.json {
         println!("{value}");
@@ -199,9 +222,27 @@ fn pitchfork(a: &ModelArgs) -> Result<()> {
     if let Some(dir) = &a.out {
         write_file(
             dir,
-            "pitchfork.json",
-            &serde_json::to_string_pretty(&value)?,
+            "pitchfork.csv",
+            &format!(
+                "u_star,cubic,cubic_closed_form,cubic_paper_printed,kind\n{},{},{},{},{}\n",
+                pf.u_star,
+                pf.cubic,
+                pf.cubic_closed_form,
+                pf.cubic_paper_printed,
+                kind_name(pf.kind)
+            ),
         )?;
+        // The equilibria around u*, where the type shows.
+        let mut rows = Vec::new();
+        for i in 0..400 {
+            let u = p.d * (0.8 + 0.4 * f64::from(i) / 399.0);
+            for e in analysis::equilibria_at(&Params { u, ..p }, 0.0) {
+                if e.z.abs() < 5.0 * p.sigma {
+                    rows.push((u, e));
+                }
+            }
+        }
+        crate::plots::diagram(dir, "u-near-pitchfork", &rows, p.d, true)?;
     }
     if a.json {
         println!("{value}");
@@ -261,6 +302,42 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
         "db_du": {"finite_difference": du_fd, "implicit_function": du_ift},
         "db_dkx": {"finite_difference": dk_fd, "implicit_function": dk_ift},
     });
+    if let Some(dir) = &a.out {
+        // Fig. 4 style: the implicit-function db*/dK_x evaluated along z.
+        let zmax = 1.0f64.max(2.0 * fold.z.abs());
+        let curve: Vec<(f64, f64)> = (0..=2000)
+            .map(|i| {
+                let z = -zmax + 2.0 * zmax * f64::from(i) / 2000.0;
+                let f = analysis::Fold { z, b: p.b_of_z(z) };
+                (z, analysis::db_dkx_at_fold(&p, &f))
+            })
+            .collect();
+        let mut csv = String::from("z,db_dkx\n");
+        for (z, v) in &curve {
+            csv.push_str(&format!("{z},{v}\n"));
+        }
+        write_file(dir, "db_dkx.csv", &csv)?;
+        write_file(
+            dir,
+            "sensitivity.csv",
+            &format!(
+                "quantity,finite_difference,implicit_function\ndb_du,{},{du_ift}\ndb_dkx,{},{dk_ift}\n",
+                du_fd.map_or(String::new(), |v| v.to_string()),
+                dk_fd.map_or(String::new(), |v| v.to_string())
+            ),
+        )?;
+        crate::plots::lines(
+            dir,
+            "db_dkx",
+            &format!("db*/dK_x along z, {}", describe(&p)),
+            ("z", "db*/dK_x"),
+            &[crate::plots::Curve {
+                label: "db*/dK_x",
+                points: curve,
+            }],
+            &[(fold.z, dk_ift)],
+        )?;
+    }
     if a.json {
         println!("{value}");
         return Ok(());

@@ -123,3 +123,96 @@ where
         .map_err(plot_err)?;
     Ok(())
 }
+
+/// One named curve of an x-y plot.
+#[derive(Debug)]
+pub struct Curve<'a> {
+    pub label: &'a str,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Curves against a common x axis, with labelled markers (for example fold points).
+pub fn lines(
+    dir: &Path,
+    stem: &str,
+    title: &str,
+    axes: (&str, &str),
+    curves: &[Curve<'_>],
+    markers: &[(f64, f64)],
+) -> Result<()> {
+    save_both!(dir, stem, (900, 560), |root| draw_lines(
+        &root, title, axes, curves, markers
+    ))
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    axes: (&str, &str),
+    curves: &[Curve<'_>],
+    markers: &[(f64, f64)],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let all = curves.iter().flat_map(|c| c.points.iter()).chain(markers);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in all {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 >= x1 {
+        return Err(anyhow!("nothing to plot"));
+    }
+    let pad = 0.05 * (y1 - y0).max(1e-9);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(axes.0)
+        .y_desc(axes.1)
+        .draw()
+        .map_err(plot_err)?;
+    let colors = [BLACK, BLUE, RED, GREEN];
+    for (i, c) in curves.iter().enumerate() {
+        let color = colors[i % colors.len()];
+        chart
+            .draw_series(LineSeries::new(
+                c.points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(plot_err)?
+            .label(c.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    if !markers.is_empty() {
+        chart
+            .draw_series(markers.iter().map(|&p| Circle::new(p, 5, RED.filled())))
+            .map_err(plot_err)?
+            .label("folds")
+            .legend(|(x, y)| Circle::new((x + 10, y), 4, RED.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
