@@ -234,28 +234,38 @@ pub fn settle(p: &Params, b: f64, mut z: f64, mut x: f64, t_max: f64) -> (f64, f
     let dt = 0.01;
     let steps = (t_max / dt) as usize;
     for _ in 0..steps {
-        let (k1z, k1x) = (m.f(z, x), m.h(z, x));
-        let (k2z, k2x) = (
-            m.f(z + 0.5 * dt * k1z, x + 0.5 * dt * k1x),
-            m.h(z + 0.5 * dt * k1z, x + 0.5 * dt * k1x),
-        );
-        let (k3z, k3x) = (
-            m.f(z + 0.5 * dt * k2z, x + 0.5 * dt * k2x),
-            m.h(z + 0.5 * dt * k2z, x + 0.5 * dt * k2x),
-        );
-        let (k4z, k4x) = (
-            m.f(z + dt * k3z, x + dt * k3x),
-            m.h(z + dt * k3z, x + dt * k3x),
-        );
-        let dz = dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z);
-        let dx = dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
-        z += dz;
-        x += dx;
-        if dz.abs() < 1e-12 && dx.abs() < 1e-12 {
+        let (z1, x1) = m.rk4_step(z, x, dt);
+        let settled = (z1 - z).abs() < 1e-12 && (x1 - x).abs() < 1e-12;
+        (z, x) = (z1, x1);
+        if settled {
             break;
         }
     }
     (z, x)
+}
+
+/// Integrates the 2-D model from (z, x) while b(t) = b0 + rate t, until z changes sign
+/// (returns that time and b) or `t_max`. RK4 with b frozen over each step of `dt`.
+pub fn ramp_until_sign_change(
+    p: &Params,
+    (mut z, mut x): (f64, f64),
+    b0: f64,
+    rate: f64,
+    dt: f64,
+    t_max: f64,
+) -> Option<(f64, f64)> {
+    let sign = z.signum();
+    let mut t = 0.0;
+    while t < t_max {
+        let b = b0 + rate * t;
+        let (z1, x1) = p.field(b).rk4_step(z, x, dt);
+        if z1 * sign < 0.0 {
+            return Some((t, b));
+        }
+        (z, x) = (z1, x1);
+        t += dt;
+    }
+    None
 }
 
 /// The switching thresholds: following the stable branch an agent sits on, as b changes
@@ -478,35 +488,8 @@ mod tests {
             .into_iter()
             .filter(|e| e.stable && e.z * sign > 0.0)
             .max_by(|a, b| (a.z * sign).total_cmp(&(b.z * sign)))?;
-        let (mut z, mut x) = (start.z, start.x);
-        let dt = 0.01;
-        let mut t = 0.0;
-        while t * rate.abs() < 0.6 {
-            let b = rate * t;
-            // RK4 with b frozen over the step (b changes by rate*dt, far below tolerance).
-            let m = p.field(b);
-            let k1 = (m.f(z, x), m.h(z, x));
-            let k2 = (
-                m.f(z + 0.5 * dt * k1.0, x + 0.5 * dt * k1.1),
-                m.h(z + 0.5 * dt * k1.0, x + 0.5 * dt * k1.1),
-            );
-            let k3 = (
-                m.f(z + 0.5 * dt * k2.0, x + 0.5 * dt * k2.1),
-                m.h(z + 0.5 * dt * k2.0, x + 0.5 * dt * k2.1),
-            );
-            let k4 = (
-                m.f(z + dt * k3.0, x + dt * k3.1),
-                m.h(z + dt * k3.0, x + dt * k3.1),
-            );
-            let z_next = z + dt / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
-            x += dt / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
-            if z_next * sign < 0.0 {
-                return Some(b);
-            }
-            z = z_next;
-            t += dt;
-        }
-        None
+        ramp_until_sign_change(p, (start.z, start.x), 0.0, rate, 0.01, 0.6 / rate.abs())
+            .map(|(_, b)| b)
     }
 
     #[test]

@@ -50,6 +50,23 @@ impl Coupled {
         (1.0 - e) * self.kx * (x_bar - x) - e * (x - z)
     }
 
+    /// One classical RK4 step of the full 2-D system (z, x) over `dt`, with b and u fixed:
+    /// the model on its own, as the analysis integrates it (an agent on the bus never
+    /// integrates x: the world measures it).
+    pub fn rk4_step(&self, z: f64, x: f64, dt: f64) -> (f64, f64) {
+        let k1 = (self.f(z, x), self.h(z, x));
+        let (z2, x2) = (z + 0.5 * dt * k1.0, x + 0.5 * dt * k1.1);
+        let k2 = (self.f(z2, x2), self.h(z2, x2));
+        let (z3, x3) = (z + 0.5 * dt * k2.0, x + 0.5 * dt * k2.1);
+        let k3 = (self.f(z3, x3), self.h(z3, x3));
+        let (z4, x4) = (z + dt * k3.0, x + dt * k3.1);
+        let k4 = (self.f(z4, x4), self.h(z4, x4));
+        (
+            z + dt / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0),
+            x + dt / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1),
+        )
+    }
+
     /// Integrates dz/dt = f(z, x) over `dt_s` with x held at the measured position (the
     /// robot's position is sampled once per tick), by `substeps` classical RK4 steps.
     pub fn integrate_z(&self, z: f64, x: f64, dt_s: f64, substeps: u32) -> f64 {

@@ -180,30 +180,15 @@ fn race(a: &SeedArgs, default_toml: &str, name: &str) -> Result<()> {
     Ok(())
 }
 
-/// Time at which z changes sign in the 2-D model when b(t) = b0 - rate t.
+/// Time at which z changes sign in the 2-D model when b(t) = b0 - rate t, starting on
+/// the committed z > 0 equilibrium at b0.
 fn ramp_switch_time(p: &Params, b0: f64, rate: f64) -> Option<f64> {
     let start = analysis::equilibria_at(p, b0)
         .into_iter()
         .filter(|e| e.stable && e.z > 0.0)
         .max_by(|x, y| x.z.total_cmp(&y.z))?;
-    let (mut z, mut x) = (start.z, start.x);
-    let dt = 0.005;
-    let mut t = 0.0;
-    while t < 2000.0 {
-        let m = p.field(b0 - rate * t);
-        let (dz, dx) = (m.f(z, x), m.h(z, x));
-        // Semi-implicit in nothing, just small steps: dt is far below every time scale.
-        let (z2, x2) = (z + 0.5 * dt * dz, x + 0.5 * dt * dx);
-        let m2 = p.field(b0 - rate * (t + 0.5 * dt));
-        let z_next = z + dt * m2.f(z2, x2);
-        x += dt * m2.h(z2, x2);
-        if z_next < 0.0 {
-            return Some(t);
-        }
-        z = z_next;
-        t += dt;
-    }
-    None
+    analysis::ramp_until_sign_change(p, (start.z, start.x), b0, -rate, 0.005, 2000.0)
+        .map(|(t, _)| t)
 }
 
 fn bifurcation(a: &BifurcationArgs) -> Result<()> {

@@ -142,12 +142,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let stamp = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!(
-            "out/{}-seed{}-{stamp}",
-            scenario.name, scenario.seed
-        ))
-    });
+    let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "");
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let scenario_path = out.join("scenario.toml");

@@ -12,7 +12,7 @@ use nodswarm_world::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::plots::{plot_err, save_both};
+use crate::plots::{legend, plot_err, save_both};
 
 /// A CSV file of ours as rows of named columns.
 fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>> {
@@ -303,12 +303,7 @@ where
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_err)?;
+        legend(&mut chart)?;
     }
     Ok(())
 }
@@ -358,11 +353,6 @@ where
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(plot_err)?;
+    legend(&mut chart)?;
     Ok(())
 }

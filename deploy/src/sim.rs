@@ -3,8 +3,7 @@
 //! steps on all commands, exactly as the lockstep world does over Zenoh; the same
 //! aggregator writes the same files. It is the reference that `run` must equal.
 
-use std::path::PathBuf;
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use nodswarm_agent::AgentCore;
@@ -75,15 +74,7 @@ pub fn simulate(
 
 pub fn run(args: SimArgs) -> Result<()> {
     let scenario = args.scenario.resolve()?;
-    let stamp = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!(
-            "out/{}-seed{}-sim-{stamp}",
-            scenario.name, scenario.seed
-        ))
-    });
+    let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "-sim");
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(
         out.join("scenario.toml"),
