@@ -1,0 +1,495 @@
+//! The collision-avoidance safety filter: control barrier functions for single
+//! integrators (Wang, Ames and Egerstedt 2017, as on the Robotarium). For each pair,
+//! h_ij = |p_i - p_j|^2 - r^2 must satisfy dh_ij/dt >= -gamma alpha(h_ij), with
+//! alpha(h) = h^3 (cubic, the default) or h (linear). Decentralised: each robot takes half
+//! of each pairwise constraint, 2 (p_i - p_j) . v_i >= -gamma alpha(h_ij) / 2, considers only
+//! neighbours within the sensing radius (found with a uniform grid, so a step costs O(N) at
+//! bounded density), adds its speed limit |v_i| <= s_i and, if an arena is given, the walls
+//! (h = W - |x| etc.), and solves its own two-variable QP
+//!     minimise |v_i - v_cmd_i|^2  subject to those constraints
+//! exactly: in two dimensions the optimum of a strictly convex objective has at most two
+//! active constraints, so it is the best feasible point among the command itself, its
+//! projections onto each constraint boundary, and the boundaries' pairwise intersections.
+//! When no point satisfies every constraint (robots already closer than r), the robot takes
+//! the candidate that violates the constraints least and the solve counts as infeasible.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+/// The class-K function of the barrier condition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClassK {
+    /// alpha(h) = h^3, as the Robotarium's barrier certificates.
+    #[default]
+    Cubic,
+    /// alpha(h) = h.
+    Linear,
+}
+
+impl ClassK {
+    fn alpha(self, h: f64) -> f64 {
+        match self {
+            ClassK::Cubic => h * h * h,
+            ClassK::Linear => h,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SafetyParams {
+    pub safety_radius_m: f64,
+    pub barrier_gain: f64,
+    pub class_k: ClassK,
+    /// Only robots closer than this constrain each other.
+    pub sensing_radius_m: f64,
+    /// Walls at |x| = half width, |y| = half height, if any.
+    pub arena: Option<(f64, f64)>,
+}
+
+/// A linear constraint a . v <= c.
+#[derive(Debug, Clone, Copy)]
+struct Half {
+    a: Vector2<f64>,
+    c: f64,
+}
+
+/// The constraint set of one robot's QP.
+#[derive(Debug, Clone, Default)]
+struct Constraints {
+    halves: Vec<Half>,
+    speed_max: f64,
+}
+
+impl Constraints {
+    /// The largest violation at v (0 when feasible).
+    fn violation(&self, v: Vector2<f64>) -> f64 {
+        let lin = self
+            .halves
+            .iter()
+            .map(|h| h.a.dot(&v) - h.c)
+            .fold(0.0f64, f64::max);
+        lin.max(v.norm() - self.speed_max)
+    }
+}
+
+/// Solves min |v - v_cmd|^2 over the constraints; returns v and whether it was feasible.
+fn solve(cons: &Constraints, v_cmd: Vector2<f64>) -> (Vector2<f64>, bool) {
+    const TOL: f64 = 1e-9;
+    let s = cons.speed_max;
+    let clip = |v: Vector2<f64>| {
+        let n = v.norm();
+        if n > s && n > 0.0 {
+            v * (s / n)
+        } else {
+            v
+        }
+    };
+    let mut candidates = vec![clip(v_cmd)];
+    // Projections onto each line, and onto each line's part inside the speed disc.
+    for h in &cons.halves {
+        let n2 = h.a.norm_squared();
+        if n2 == 0.0 {
+            continue;
+        }
+        let p = v_cmd - h.a * ((h.a.dot(&v_cmd) - h.c) / n2);
+        candidates.push(p);
+        // Where the line meets the circle |v| = s.
+        let d = h.c / n2.sqrt();
+        if d.abs() <= s {
+            let u = h.a / n2.sqrt();
+            let t = Vector2::new(-u.y, u.x);
+            let w = (s * s - d * d).max(0.0).sqrt();
+            candidates.push(u * d + t * w);
+            candidates.push(u * d - t * w);
+        }
+    }
+    // Pairwise intersections of lines.
+    for (i, h1) in cons.halves.iter().enumerate() {
+        for h2 in &cons.halves[i + 1..] {
+            let det = h1.a.x * h2.a.y - h1.a.y * h2.a.x;
+            if det.abs() < 1e-14 {
+                continue;
+            }
+            candidates.push(Vector2::new(
+                (h1.c * h2.a.y - h2.c * h1.a.y) / det,
+                (h1.a.x * h2.c - h2.a.x * h1.c) / det,
+            ));
+        }
+    }
+    let scale = 1.0 + v_cmd.norm() + s;
+    let best_feasible = candidates
+        .iter()
+        .filter(|v| cons.violation(**v) <= TOL * scale)
+        .min_by(|a, b| {
+            (*a - v_cmd)
+                .norm_squared()
+                .total_cmp(&(*b - v_cmd).norm_squared())
+        });
+    match best_feasible {
+        Some(v) => (*v, true),
+        None => {
+            let least = candidates
+                .iter()
+                .map(|v| clip(*v))
+                .min_by(|a, b| cons.violation(*a).total_cmp(&cons.violation(*b)))
+                .unwrap_or_else(Vector2::zeros);
+            (least, false)
+        }
+    }
+}
+
+/// The result of filtering one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Filtered {
+    pub velocities: Vec<Vector2<f64>>,
+    /// Robots whose QP had no feasible point.
+    pub infeasible: u32,
+}
+
+/// Cell of the uniform neighbour grid.
+fn cell(p: Vector2<f64>, size: f64) -> (i64, i64) {
+    ((p.x / size).floor() as i64, (p.y / size).floor() as i64)
+}
+
+/// Filters every robot's commanded velocity. `active[i]` false: robot i does not move
+/// (it still constrains the others, and takes the whole of each constraint it shares).
+pub fn filter(
+    p: &SafetyParams,
+    positions: &[Vector2<f64>],
+    v_cmd: &[Vector2<f64>],
+    speed_max: &[f64],
+    active: &[bool],
+) -> Filtered {
+    let n = positions.len();
+    assert!(v_cmd.len() == n && speed_max.len() == n && active.len() == n);
+    let size = p.sensing_radius_m.max(p.safety_radius_m).max(1e-6);
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(n);
+    for (i, &q) in positions.iter().enumerate() {
+        grid.entry(cell(q, size)).or_default().push(i);
+    }
+    let r2 = p.safety_radius_m * p.safety_radius_m;
+    let mut velocities = vec![Vector2::zeros(); n];
+    let mut infeasible = 0;
+    for i in 0..n {
+        if !active[i] {
+            continue;
+        }
+        let pi = positions[i];
+        let (cx, cy) = cell(pi, size);
+        let mut cons = Constraints {
+            halves: Vec::new(),
+            speed_max: speed_max[i],
+        };
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                let Some(members) = grid.get(&(cx + dx, cy + dy)) else {
+                    continue;
+                };
+                for &j in members {
+                    if j == i {
+                        continue;
+                    }
+                    let d = pi - positions[j];
+                    if d.norm() > p.sensing_radius_m {
+                        continue;
+                    }
+                    let h = d.norm_squared() - r2;
+                    // A robot that does not move cannot take its half.
+                    let share = if active[j] { 0.5 } else { 1.0 };
+                    // 2 d . v_i >= -share gamma alpha(h)  <=>  -2 d . v_i <= share gamma alpha(h)
+                    cons.halves.push(Half {
+                        a: -2.0 * d,
+                        c: share * p.barrier_gain * p.class_k.alpha(h),
+                    });
+                }
+            }
+        }
+        if let Some((w, hh)) = p.arena {
+            let margin = p.safety_radius_m / 2.0;
+            for (a, h) in [
+                (Vector2::new(1.0, 0.0), w - margin - pi.x),
+                (Vector2::new(-1.0, 0.0), pi.x + w - margin),
+                (Vector2::new(0.0, 1.0), hh - margin - pi.y),
+                (Vector2::new(0.0, -1.0), pi.y + hh - margin),
+            ] {
+                // h = distance to the wall, dh/dt = -a . v >= -gamma alpha(h).
+                cons.halves.push(Half {
+                    a,
+                    c: p.barrier_gain * p.class_k.alpha(h),
+                });
+            }
+        }
+        let (v, ok) = solve(&cons, v_cmd[i]);
+        if !ok {
+            infeasible += 1;
+        }
+        velocities[i] = v;
+    }
+    Filtered {
+        velocities,
+        infeasible,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn params() -> SafetyParams {
+        SafetyParams {
+            safety_radius_m: 0.15,
+            barrier_gain: 100.0,
+            class_k: ClassK::Cubic,
+            sensing_radius_m: 0.5,
+            arena: None,
+        }
+    }
+
+    /// A crowded random scene: n robots in a square at about `spacing` apart, commands
+    /// pointing at the centre (the worst case for collisions).
+    fn scene(
+        rng: &mut ChaCha8Rng,
+        n: usize,
+        spacing: f64,
+    ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+        let side = (n as f64).sqrt().ceil() as usize;
+        let mut p = Vec::new();
+        for k in 0..n {
+            let (i, j) = (k % side, k / side);
+            p.push(Vector2::new(
+                i as f64 * spacing + rng.random_range(-0.2..0.2) * (spacing - 0.15),
+                j as f64 * spacing + rng.random_range(-0.2..0.2) * (spacing - 0.15),
+            ));
+        }
+        let centre = p.iter().sum::<Vector2<f64>>() / n as f64;
+        let v = p
+            .iter()
+            .map(|q| {
+                let d = centre - q;
+                let n = d.norm().max(1e-9);
+                d / n * 0.2
+                    + Vector2::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
+            })
+            .collect();
+        (p, v)
+    }
+
+    fn min_distance(p: &[Vector2<f64>]) -> f64 {
+        let mut m = f64::INFINITY;
+        for i in 0..p.len() {
+            for j in i + 1..p.len() {
+                m = m.min((p[i] - p[j]).norm());
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn the_filter_keeps_every_pair_apart_in_crowded_random_scenes() {
+        // Tolerance: 0.5 mm below the safety radius, for the continuous-time condition
+        // applied over 20 ms steps.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let p = params();
+        let dt = 0.02;
+        for trial in 0..20 {
+            let (mut pos, cmd) = scene(&mut rng, 30, 0.2);
+            let n = pos.len();
+            let before = min_distance(&pos);
+            assert!(
+                before >= p.safety_radius_m,
+                "scene {trial} starts too close"
+            );
+            let speed = vec![0.2; n];
+            let active = vec![true; n];
+            for _ in 0..300 {
+                let f = filter(&p, &pos, &cmd, &speed, &active);
+                assert_eq!(f.infeasible, 0, "scene {trial}: infeasible solve");
+                for (q, v) in pos.iter_mut().zip(&f.velocities) {
+                    assert!(v.norm() <= 0.2 + 1e-9);
+                    *q += v * dt;
+                }
+                let m = min_distance(&pos);
+                assert!(
+                    m >= p.safety_radius_m - 5e-4,
+                    "scene {trial}: pair at {m} m"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_free_robot_keeps_its_command_and_a_blocked_one_slides() {
+        let p = params();
+        // Far apart: unchanged (within the speed limit).
+        let f = filter(
+            &p,
+            &[Vector2::new(0.0, 0.0), Vector2::new(2.0, 0.0)],
+            &[Vector2::new(0.1, 0.05), Vector2::new(-0.1, 0.0)],
+            &[0.2, 0.2],
+            &[true, true],
+        );
+        assert_eq!(f.velocities[0], Vector2::new(0.1, 0.05));
+        // Head-on at 0.16 m: the approach speed is cut, the tangential part survives.
+        let f = filter(
+            &p,
+            &[Vector2::new(0.0, 0.0), Vector2::new(0.16, 0.0)],
+            &[Vector2::new(0.2, 0.1), Vector2::new(0.0, 0.0)],
+            &[0.3, 0.3],
+            &[true, false],
+        );
+        let v = f.velocities[0];
+        assert!(v.x < 0.01, "still closing at {v:?}");
+        assert!((v.y - 0.1).abs() < 1e-9, "tangential motion lost: {v:?}");
+    }
+
+    /// The centralised QP over all robots with the full pairwise constraints, solved by
+    /// Clarabel: min sum |v_i - v_cmd_i|^2 s.t. 2 d_ij . (v_i - v_j) >= -gamma alpha(h_ij)
+    /// for pairs within the sensing radius, |v_i| <= s_i (second-order cones).
+    fn centralised(
+        p: &SafetyParams,
+        pos: &[Vector2<f64>],
+        cmd: &[Vector2<f64>],
+        speed: &[f64],
+    ) -> Vec<Vector2<f64>> {
+        use clarabel::algebra::CscMatrix;
+        use clarabel::solver::{
+            DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+        };
+        let n = pos.len();
+        let nv = 2 * n;
+        let pm = CscMatrix::new_from_triplets(
+            nv,
+            nv,
+            (0..nv).collect(),
+            (0..nv).collect(),
+            vec![2.0; nv],
+        );
+        let q: Vec<f64> = cmd.iter().flat_map(|v| [-2.0 * v.x, -2.0 * v.y]).collect();
+        let (mut ri, mut ci, mut vals, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut row = 0;
+        let r2 = p.safety_radius_m.powi(2);
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = pos[i] - pos[j];
+                if d.norm() > p.sensing_radius_m {
+                    continue;
+                }
+                let h = d.norm_squared() - r2;
+                // -2 d . v_i + 2 d . v_j <= gamma alpha(h)
+                for (col, coef) in [
+                    (2 * i, -2.0 * d.x),
+                    (2 * i + 1, -2.0 * d.y),
+                    (2 * j, 2.0 * d.x),
+                    (2 * j + 1, 2.0 * d.y),
+                ] {
+                    ri.push(row);
+                    ci.push(col);
+                    vals.push(coef);
+                }
+                b.push(p.barrier_gain * p.class_k.alpha(h));
+                row += 1;
+            }
+        }
+        let n_lin = row;
+        let mut cones = vec![SupportedConeT::NonnegativeConeT(n_lin)];
+        for (i, &s) in speed.iter().enumerate() {
+            // s = (s_i, v_x, v_y) in the second-order cone: rows 0, -I.
+            b.push(s);
+            row += 1;
+            for k in 0..2 {
+                ri.push(row);
+                ci.push(2 * i + k);
+                vals.push(-1.0);
+                b.push(0.0);
+                row += 1;
+            }
+            cones.push(SupportedConeT::SecondOrderConeT(3));
+        }
+        let a = CscMatrix::new_from_triplets(row, nv, ri, ci, vals);
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(1e-10)
+            .tol_gap_rel(1e-10)
+            .tol_feas(1e-10)
+            .build()
+            .expect("settings");
+        let mut solver =
+            DefaultSolver::new(&pm, &q, &a, &b, &cones, settings).expect("valid problem");
+        solver.solve();
+        assert_eq!(solver.solution.status, SolverStatus::Solved);
+        let x = &solver.solution.x;
+        (0..n)
+            .map(|i| Vector2::new(x[2 * i], x[2 * i + 1]))
+            .collect()
+    }
+
+    /// The worst violation of the full pairwise barrier conditions and speed limits.
+    fn worst_violation(
+        p: &SafetyParams,
+        pos: &[Vector2<f64>],
+        v: &[Vector2<f64>],
+        speed: &[f64],
+    ) -> f64 {
+        let mut worst = 0.0f64;
+        let r2 = p.safety_radius_m.powi(2);
+        for i in 0..pos.len() {
+            worst = worst.max(v[i].norm() - speed[i]);
+            for j in i + 1..pos.len() {
+                let d = pos[i] - pos[j];
+                if d.norm() > p.sensing_radius_m {
+                    continue;
+                }
+                let h = d.norm_squared() - r2;
+                worst =
+                    worst.max(-2.0 * d.dot(&(v[i] - v[j])) - p.barrier_gain * p.class_k.alpha(h));
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn the_decentralised_filter_is_safe_and_close_to_the_centralised_optimum() {
+        // Stated gap: in these crowded scenes (30 robots, ~0.2 m apart, all heading for
+        // the centre at 0.2 m/s) the decentralised velocities stay within 0.06 m/s of the
+        // centralised optimum, per robot, and within 0.02 m/s on average. Measured: worst
+        // 0.040 m/s, mean 0.014 m/s (the decentralised halves are more conservative).
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let p = params();
+        let mut worst_gap = 0.0f64;
+        let mut mean_gap = 0.0;
+        let mut count = 0.0;
+        for _ in 0..20 {
+            let (pos, cmd) = scene(&mut rng, 30, 0.2);
+            let speed = vec![0.2; pos.len()];
+            let dec = filter(&p, &pos, &cmd, &speed, &vec![true; pos.len()]);
+            let cen = centralised(&p, &pos, &cmd, &speed);
+            assert!(worst_violation(&p, &pos, &dec.velocities, &speed) <= 1e-9);
+            assert!(worst_violation(&p, &pos, &cen, &speed) <= 1e-6);
+            for (a, b) in dec.velocities.iter().zip(&cen) {
+                let g = (a - b).norm();
+                worst_gap = worst_gap.max(g);
+                mean_gap += g;
+                count += 1.0;
+            }
+            // The centralised optimum is the best: the filter's cost cannot be lower.
+            let cost = |v: &[Vector2<f64>]| {
+                v.iter()
+                    .zip(&cmd)
+                    .map(|(a, b)| (a - b).norm_squared())
+                    .sum::<f64>()
+            };
+            assert!(cost(&dec.velocities) >= cost(&cen) - 1e-6);
+        }
+        mean_gap /= count;
+        eprintln!("decentralised vs centralised: worst {worst_gap:.4} m/s, mean {mean_gap:.4} m/s");
+        assert!(
+            worst_gap < 0.06 && mean_gap < 0.015,
+            "gap worst {worst_gap}, mean {mean_gap}"
+        );
+    }
+}
