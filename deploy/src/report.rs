@@ -105,7 +105,14 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
     let times: Vec<f64> = if scenario.report.snapshot_times_s.is_empty() {
         vec![0.0, end / 2.0, end]
     } else {
-        scenario.report.snapshot_times_s.clone()
+        // Times after the end (a shortened run) are skipped.
+        scenario
+            .report
+            .snapshot_times_s
+            .iter()
+            .copied()
+            .filter(|t| *t <= end + 1e-9)
+            .collect()
     };
     let robots: Vec<usize> = if scenario.report.robots.is_empty() {
         (0..traj.len().min(3)).collect()

@@ -73,6 +73,12 @@ pub struct Summary {
     pub deaths: Vec<DeathSummary>,
     pub missed_commands: u64,
     pub rejoins: u64,
+    /// Closest two robots came over the run (among pairs within the neighbour range).
+    pub min_pair_distance_m: Option<f64>,
+    /// Ticks after which some pair was closer than the safety radius.
+    pub safety_violations: u64,
+    /// Robot-steps whose safety QP was infeasible.
+    pub infeasible_solves: u64,
     /// Inputs the world dropped, by kind.
     pub dropped: BTreeMap<String, u64>,
     pub wall: WallClock,
@@ -435,6 +441,9 @@ impl Aggregator {
                 .collect(),
             missed_commands: c.missed_commands,
             rejoins: c.rejoins,
+            min_pair_distance_m: s.safety.min_pair_distance_m,
+            safety_violations: s.safety.violation_ticks,
+            infeasible_solves: s.safety.infeasible_solves,
             dropped,
             wall,
         })
@@ -574,6 +583,7 @@ mod tests {
                 .collect(),
             deaths: Vec::new(),
             counters: WorldCounters::default(),
+            safety: Default::default(),
         }
     }
 

@@ -169,6 +169,7 @@ mod tests {
                 tick: 6,
             }],
             counters: WorldCounters::default(),
+            safety: SafetyStats::default(),
         };
         vec![
             roundtrip(&JoinRequest {

@@ -226,6 +226,19 @@ pub struct WorldState {
     pub robots: Vec<RobotSnapshot>,
     pub deaths: Vec<Death>,
     pub counters: WorldCounters,
+    pub safety: SafetyStats,
+}
+
+/// Physical safety over the run so far, cumulative.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SafetyStats {
+    /// The smallest distance between two robots seen so far among pairs within the
+    /// neighbour range (None: no two robots were ever that close).
+    pub min_pair_distance_m: Option<f64>,
+    /// Ticks after which some pair was closer than the safety radius.
+    pub violation_ticks: u64,
+    /// Robot-steps whose safety QP had no feasible point.
+    pub infeasible_solves: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

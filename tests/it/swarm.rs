@@ -204,3 +204,51 @@ fn the_distributed_run_equals_the_one_process_reference() {
     let lying = trash.iter().filter(|r| r["picked_t_s"].is_empty()).count() as u64;
     assert_eq!(lying, u(&summary(run_dir.path()), "trash_remaining_total"));
 }
+
+/// Runs the shipped declustering scenario for 30 s over the bus, with the filter as given.
+fn declustering(safety_on: bool) -> serde_json::Value {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/declustering.toml"),
+    )
+    .expect("shipped scenario");
+    let text = if safety_on {
+        text
+    } else {
+        text.replace("enabled = true", "enabled = false")
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("declustering.toml");
+    std::fs::write(&path, text).expect("write");
+    let out = dir.path().join("out");
+    let r = run_swarm(
+        &[
+            "--scenario",
+            path.to_str().expect("utf-8"),
+            "--duration",
+            "30",
+        ],
+        &out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    summary(&out)
+}
+
+#[test]
+fn collision_avoidance_keeps_the_declustering_run_free_of_violations() {
+    // Tolerance: 0.5 mm below the 0.15 m safety radius (the barrier condition is
+    // continuous-time, applied over 20 ms ticks).
+    let on = declustering(true);
+    assert_eq!(u(&on, "ticks"), 1500);
+    assert_eq!(u(&on, "safety_violations"), 0, "{on}");
+    let min = on["min_pair_distance_m"]
+        .as_f64()
+        .expect("robots came within range");
+    assert!(min >= 0.15 - 5e-4, "closest pair {min} m");
+    assert_eq!(u(&on, "infeasible_solves"), 0);
+    assert_trash_conserved(&on);
+    // The same run without the filter collides: the check can fail.
+    let off = declustering(false);
+    assert!(u(&off, "safety_violations") > 0, "{off}");
+    assert!(off["min_pair_distance_m"].as_f64().expect("min") < 0.15);
+}

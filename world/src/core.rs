@@ -6,7 +6,7 @@
 use nalgebra::Vector2;
 use nodswarm_protocol::{
     Command, Death, EventKind, JoinGrant, Observation, PatchGeometry, PatchId, PatchTrash,
-    RobotSnapshot, WorldCounters, WorldEvent, WorldState,
+    RobotSnapshot, SafetyStats, WorldCounters, WorldEvent, WorldState,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -65,6 +65,7 @@ pub struct World {
     next_scheduled: usize,
     deaths: Vec<Death>,
     counters: WorldCounters,
+    safety: SafetyStats,
 }
 
 fn uniform_in_patch(rng: &mut ChaCha8Rng, g: &PatchGeometry, patch: PatchId) -> Vector2<f64> {
@@ -177,6 +178,7 @@ impl World {
             next_scheduled: 0,
             deaths: Vec::new(),
             counters: WorldCounters::default(),
+            safety: SafetyStats::default(),
         }
     }
 
@@ -381,14 +383,46 @@ impl World {
             self.scenario.arena.half_height_m,
         );
         let radius2 = self.scenario.trash.pickup_radius_m.powi(2);
+        // Commanded velocities within each robot's speed limit; a robot without a live
+        // agent or without a command this tick stands still.
+        let mut velocities: Vec<Vector2<f64>> = self
+            .robots
+            .iter()
+            .zip(commands)
+            .map(|(robot, cmd)| {
+                let mut v = if robot.alive { *cmd } else { None }.unwrap_or_else(Vector2::zeros);
+                let speed = v.norm();
+                if speed > robot.speed_max_mps {
+                    v *= robot.speed_max_mps / speed;
+                }
+                v
+            })
+            .collect();
+        let safety = self.scenario.safety;
+        if safety.enabled {
+            let positions: Vec<_> = self.robots.iter().map(|r| r.position).collect();
+            let speeds: Vec<_> = self.robots.iter().map(|r| r.speed_max_mps).collect();
+            let active: Vec<bool> = self
+                .robots
+                .iter()
+                .zip(commands)
+                .map(|(r, c)| r.alive && c.is_some())
+                .collect();
+            let params = crate::safety::SafetyParams {
+                safety_radius_m: safety.safety_radius_m,
+                barrier_gain: safety.barrier_gain,
+                class_k: safety.class_k,
+                sensing_radius_m: safety.sensing_radius_m,
+                arena: Some((wx, wy)),
+            };
+            let filtered =
+                crate::safety::filter(&params, &positions, &velocities, &speeds, &active);
+            self.safety.infeasible_solves += u64::from(filtered.infeasible);
+            velocities = filtered.velocities;
+        }
         let mut pickups = Vec::new();
-        for (id, (robot, cmd)) in self.robots.iter_mut().zip(commands).enumerate() {
-            let cmd = if robot.alive { *cmd } else { None };
-            let mut v = cmd.unwrap_or_else(Vector2::zeros);
-            let speed = v.norm();
-            if speed > robot.speed_max_mps {
-                v *= robot.speed_max_mps / speed;
-            }
+        for (id, (robot, v)) in self.robots.iter_mut().zip(&velocities).enumerate() {
+            let v = *v;
             let before = robot.position;
             let mut after = before + v * dt_s;
             after.x = after.x.clamp(-wx, wx);
@@ -425,6 +459,14 @@ impl World {
                         pickups.push((id as u32, p, taken));
                     }
                 }
+            }
+        }
+        let positions: Vec<_> = self.robots.iter().map(|r| r.position).collect();
+        if let Some(d) = crate::safety::closest_pair(&positions, safety.sensing_radius_m) {
+            let m = &mut self.safety.min_pair_distance_m;
+            *m = Some(m.map_or(d, |old: f64| old.min(d)));
+            if d < safety.safety_radius_m {
+                self.safety.violation_ticks += 1;
             }
         }
         let events = pickups
@@ -469,6 +511,7 @@ impl World {
                 .collect(),
             deaths: self.deaths.clone(),
             counters: self.counters,
+            safety: self.safety,
         }
     }
 

@@ -154,6 +154,32 @@ fn cell(p: Vector2<f64>, size: f64) -> (i64, i64) {
     ((p.x / size).floor() as i64, (p.y / size).floor() as i64)
 }
 
+/// The distance of the closest pair among pairs closer than `range` (None if none is).
+pub fn closest_pair(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
+    let size = range.max(1e-6);
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(positions.len());
+    for (i, &q) in positions.iter().enumerate() {
+        grid.entry(cell(q, size)).or_default().push(i);
+    }
+    let mut best: Option<f64> = None;
+    for (i, &pi) in positions.iter().enumerate() {
+        let (cx, cy) = cell(pi, size);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for &j in grid.get(&(cx + dx, cy + dy)).into_iter().flatten() {
+                    if j > i {
+                        let d = (pi - positions[j]).norm();
+                        if d <= range {
+                            best = Some(best.map_or(d, |b| b.min(d)));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    best
+}
+
 /// Filters every robot's commanded velocity. `active[i]` false: robot i does not move
 /// (it still constrains the others, and takes the whole of each constraint it shares).
 pub fn filter(

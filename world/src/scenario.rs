@@ -48,6 +48,51 @@ pub struct Scenario {
     /// What the run's report shows.
     #[serde(default)]
     pub report: Report,
+    /// Collision avoidance (off unless the scenario turns it on).
+    #[serde(default)]
+    pub safety: Safety,
+}
+
+/// The world's collision-avoidance filter (control barrier functions, see `safety.rs`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safety {
+    #[serde(default)]
+    pub enabled: bool,
+    /// Robots closer than this are in violation; the filter keeps them apart.
+    #[serde(default = "Safety::default_radius")]
+    pub safety_radius_m: f64,
+    #[serde(default = "Safety::default_gain")]
+    pub barrier_gain: f64,
+    #[serde(default)]
+    pub class_k: crate::safety::ClassK,
+    /// Only robots within this range constrain each other (and count for the distance).
+    #[serde(default = "Safety::default_sensing")]
+    pub sensing_radius_m: f64,
+}
+
+impl Safety {
+    fn default_radius() -> f64 {
+        0.15
+    }
+    fn default_gain() -> f64 {
+        100.0
+    }
+    fn default_sensing() -> f64 {
+        0.5
+    }
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            safety_radius_m: Self::default_radius(),
+            barrier_gain: Self::default_gain(),
+            class_k: crate::safety::ClassK::default(),
+            sensing_radius_m: Self::default_sensing(),
+        }
+    }
 }
 
 /// The report's choices: when to draw the arena and whose z, x, b to plot. Empty lists
@@ -345,16 +390,18 @@ impl Scenario {
                 non_negative(&f("speed_max_mps"), v)?;
             }
         }
+        positive("safety.safety_radius_m", self.safety.safety_radius_m)?;
+        positive("safety.barrier_gain", self.safety.barrier_gain)?;
+        positive("safety.sensing_radius_m", self.safety.sensing_radius_m)?;
+        if self.safety.sensing_radius_m < self.safety.safety_radius_m {
+            return Err(invalid(
+                "safety.sensing_radius_m",
+                "must be at least safety.safety_radius_m",
+            ));
+        }
         for (i, t) in self.report.snapshot_times_s.iter().enumerate() {
-            if !(t.is_finite() && *t >= 0.0 && *t <= self.duration_s) {
-                return Err(invalid(
-                    format!("report.snapshot_times_s[{i}]"),
-                    format!(
-                        "{t} is not within the run (0 to duration_s = {})",
-                        self.duration_s
-                    ),
-                ));
-            }
+            // Times after the end (a shortened run) are skipped by the report.
+            non_negative(&format!("report.snapshot_times_s[{i}]"), *t)?;
         }
         for (i, id) in self.report.robots.iter().enumerate() {
             if *id >= r.count {
