@@ -704,4 +704,50 @@ mod tests {
             }
         }
     }
+
+    /// Time at which z changes sign when b steps from b0 = 1 - tanh(q_min) (a fresh patch)
+    /// to -0.3 (efficiency collapsed) at t = 0, with the robot's speed limited to
+    /// `speed_max` (dx/dt clipped, as the world clips a command).
+    fn switch_time_with_speed_limit(p: &Params, speed_max: f64) -> f64 {
+        let b0 = 1.0 - 1.5f64.tanh();
+        let start = equilibria_at(p, b0)
+            .into_iter()
+            .filter(|e| e.stable && e.z > 0.0)
+            .max_by(|a, b| a.z.total_cmp(&b.z))
+            .expect("committed branch");
+        let (mut z, mut x) = (start.z, start.x);
+        let dt = 0.001;
+        let mut t = 0.0;
+        while t < 500.0 {
+            let m = p.field(-0.3);
+            let dz = m.f(z, x);
+            let dx = m.h(z, x).clamp(-speed_max, speed_max);
+            z += dt * dz;
+            x += dt * dx;
+            if z < 0.0 {
+                return t;
+            }
+            t += dt;
+        }
+        panic!("no switch within 500 s at speed limit {speed_max}");
+    }
+
+    #[test]
+    fn a_robot_with_half_the_speed_limit_switches_later_under_the_same_bias() {
+        // Twins: same parameters and the same b(t); only the speed limit differs. The slow
+        // one's measured x lags, and K_z eta (z - x) holds its opinion back. Measured:
+        // z changes sign at 10.04 s (0.2 m/s) and 10.46 s (0.1 m/s).
+        let p = Params {
+            kx: 0.11,
+            rho: 0.75,
+            ..Params::paper()
+        };
+        let fast = switch_time_with_speed_limit(&p, 0.2);
+        let slow = switch_time_with_speed_limit(&p, 0.1);
+        eprintln!("switch at {fast:.2} s (0.2 m/s) vs {slow:.2} s (0.1 m/s)");
+        assert!(
+            slow > fast + 0.1,
+            "slow twin switched at {slow} s, fast at {fast} s"
+        );
+    }
 }

@@ -87,6 +87,128 @@ pub enum AnalyzeCommand {
     Diagram(DiagramArgs),
     /// db*/du and db*/dK_x at the switching fold, two ways.
     Sensitivity(ModelArgs),
+    /// Apply the world's collision-avoidance filter to one scene (JSON) and print the
+    /// safe velocities.
+    SafetyFilter(SafetyFilterArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SafetyFilterArgs {
+    /// The scene: {"safety_radius_m", "barrier_gain", "robots": [{"p": [x, y],
+    /// "v_cmd": [vx, vy], "speed_max_mps": s}], optional "arena": {"half_width_m",
+    /// "half_height_m"}, "class_k": "cubic"|"linear", "sensing_radius_m"}.
+    #[arg(long, value_name = "FILE")]
+    pub scene: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Scene {
+    safety_radius_m: f64,
+    barrier_gain: f64,
+    robots: Vec<SceneRobot>,
+    #[serde(default)]
+    arena: Option<SceneArena>,
+    #[serde(default)]
+    class_k: nodswarm_world::safety::ClassK,
+    /// Default: every pair counts.
+    #[serde(default)]
+    sensing_radius_m: Option<f64>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneRobot {
+    p: [f64; 2],
+    v_cmd: [f64; 2],
+    speed_max_mps: f64,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneArena {
+    half_width_m: f64,
+    half_height_m: f64,
+}
+
+fn safety_filter(a: &SafetyFilterArgs) -> Result<()> {
+    use nalgebra::Vector2;
+    let text = std::fs::read_to_string(&a.scene)
+        .map_err(|e| UsageError(format!("--scene {}: {e}", a.scene.display())))?;
+    let scene: Scene = serde_json::from_str(&text)
+        .map_err(|e| UsageError(format!("--scene {}: {e}", a.scene.display())))?;
+    let bad = |field: String, why: &str| -> anyhow::Error {
+        UsageError(format!("scene: {field}: {why}")).into()
+    };
+    let pos = |v: f64| v.is_finite() && v > 0.0;
+    if !pos(scene.safety_radius_m) {
+        return Err(bad("safety_radius_m".into(), "must be a finite number > 0"));
+    }
+    if !pos(scene.barrier_gain) {
+        return Err(bad("barrier_gain".into(), "must be a finite number > 0"));
+    }
+    for (i, r) in scene.robots.iter().enumerate() {
+        if !(r.p.iter().chain(&r.v_cmd).all(|v| v.is_finite())) {
+            return Err(bad(format!("robots[{i}]"), "p and v_cmd must be finite"));
+        }
+        if !(r.speed_max_mps.is_finite() && r.speed_max_mps >= 0.0) {
+            return Err(bad(
+                format!("robots[{i}].speed_max_mps"),
+                "must be a finite number >= 0",
+            ));
+        }
+    }
+    let sensing = scene.sensing_radius_m.unwrap_or(1e9);
+    if sensing.is_nan() || sensing < scene.safety_radius_m {
+        return Err(bad(
+            "sensing_radius_m".into(),
+            "must be at least safety_radius_m",
+        ));
+    }
+    let params = nodswarm_world::safety::SafetyParams {
+        safety_radius_m: scene.safety_radius_m,
+        barrier_gain: scene.barrier_gain,
+        class_k: scene.class_k,
+        sensing_radius_m: sensing,
+        arena: scene.arena.map(|a| (a.half_width_m, a.half_height_m)),
+    };
+    let positions: Vec<_> = scene
+        .robots
+        .iter()
+        .map(|r| Vector2::new(r.p[0], r.p[1]))
+        .collect();
+    let cmds: Vec<_> = scene
+        .robots
+        .iter()
+        .map(|r| Vector2::new(r.v_cmd[0], r.v_cmd[1]))
+        .collect();
+    let speeds: Vec<_> = scene.robots.iter().map(|r| r.speed_max_mps).collect();
+    let f = nodswarm_world::safety::filter(
+        &params,
+        &positions,
+        &cmds,
+        &speeds,
+        &vec![true; positions.len()],
+    );
+    let value = json!({
+        "v_safe": f.velocities.iter().map(|v| [v.x, v.y]).collect::<Vec<_>>(),
+        "infeasible": f.infeasible,
+    });
+    if a.json {
+        println!("{value}");
+    } else {
+        println!("{:>5} {:>22} {:>22}", "robot", "v_cmd", "v_safe");
+        for (i, (c, v)) in cmds.iter().zip(&f.velocities).enumerate() {
+            println!(
+                "{i:>5} {:>10.5} {:>10.5}  {:>10.5} {:>10.5}",
+                c.x, c.y, v.x, v.y
+            );
+        }
+        println!("infeasible solves: {}", f.infeasible);
+    }
+    Ok(())
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -118,6 +240,7 @@ pub fn run(cmd: AnalyzeCommand) -> Result<()> {
         AnalyzeCommand::Pitchfork(a) => pitchfork(&a),
         AnalyzeCommand::Sensitivity(a) => sensitivity(&a),
         AnalyzeCommand::Diagram(a) => diagram(&a),
+        AnalyzeCommand::SafetyFilter(a) => safety_filter(&a),
     }
 }
 

@@ -50,3 +50,47 @@ fn bad_flags_are_refused_with_exit_code_2() {
     assert_eq!(r.status.code(), Some(2));
     assert!(r.stderr.contains("/nonexistent/x.toml"), "{}", r.stderr);
 }
+
+#[test]
+fn the_safety_filter_can_be_checked_scene_by_scene() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("scene.json");
+    std::fs::write(
+        &scene,
+        r#"{"safety_radius_m": 0.15, "barrier_gain": 100, "robots": [
+            {"p": [0, 0], "v_cmd": [0.2, 0.0], "speed_max_mps": 0.2},
+            {"p": [0.17, 0.0], "v_cmd": [-0.2, 0.0], "speed_max_mps": 0.2},
+            {"p": [1, 1], "v_cmd": [0.05, 0.01], "speed_max_mps": 0.2}]}"#,
+    )
+    .expect("write");
+    let mut cmd = nodswarm();
+    cmd.args(["analyze", "safety-filter", "--json", "--scene"])
+        .arg(&scene);
+    let child = spawn_logged(cmd, dir.path(), "filter");
+    let r = finish(child, dir.path(), "filter", Duration::from_secs(30));
+    assert!(r.status.success(), "{}", r.stderr);
+    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).expect("one JSON object");
+    assert_eq!(v["infeasible"], 0);
+    let safe = v["v_safe"].as_array().expect("v_safe");
+    assert_eq!(safe.len(), 3);
+    let x = |i: usize, k: usize| safe[i][k].as_f64().expect("number");
+    // The head-on pair: dh/dt = 2 d . (v0 - v1) >= -gamma h^3 with d = p0 - p1.
+    let h = 0.17f64.powi(2) - 0.15f64.powi(2);
+    let dh = 2.0 * (-0.17) * (x(0, 0) - x(1, 0));
+    assert!(dh >= -100.0 * h.powi(3) - 1e-12, "dh/dt = {dh}");
+    // The free robot keeps its command.
+    assert_eq!((x(2, 0), x(2, 1)), (0.05, 0.01));
+    // A scene with a bad value names it.
+    std::fs::write(
+        &scene,
+        r#"{"safety_radius_m": -1, "barrier_gain": 1, "robots": []}"#,
+    )
+    .expect("write");
+    let mut cmd = nodswarm();
+    cmd.args(["analyze", "safety-filter", "--scene"])
+        .arg(&scene);
+    let child = spawn_logged(cmd, dir.path(), "bad-scene");
+    let r = finish(child, dir.path(), "bad-scene", Duration::from_secs(30));
+    assert_eq!(r.status.code(), Some(2));
+    assert!(r.stderr.contains("safety_radius_m"), "{}", r.stderr);
+}
