@@ -46,8 +46,15 @@ pub struct AgentCore {
     /// The waypoint draw (rho = |r_x|, r_y).
     rho_m: f64,
     y_bar_m: f64,
+    /// Progress toward the current waypoint: the closest distance so far and when it last
+    /// improved by at least `PROGRESS_M`.
+    waypoint_best_m: f64,
+    waypoint_best_t_s: f64,
     opinion_switches: u64,
 }
+
+/// What counts as progress toward a waypoint.
+const PROGRESS_M: f64 = 0.01;
 
 impl AgentCore {
     /// A fresh agent at the pose the world granted, with sign(z(0)) = sign(x(0)).
@@ -76,6 +83,8 @@ impl AgentCore {
             picked_seen: 0,
             rho_m: 0.0,
             y_bar_m: 0.0,
+            waypoint_best_m: f64::INFINITY,
+            waypoint_best_t_s: grant.tick as f64 * grant.dt_s,
             opinion_switches: 0,
         };
         core.draw_waypoint();
@@ -87,6 +96,7 @@ impl AgentCore {
     }
 
     fn draw_waypoint(&mut self) {
+        self.waypoint_best_m = f64::INFINITY;
         let g = &self.patches;
         self.rho_m = self.rng.random_range(g.inner_x_m..=g.outer_x_m);
         self.y_bar_m = self.rng.random_range(-g.half_height_m..=g.half_height_m);
@@ -140,8 +150,15 @@ impl AgentCore {
         let q = self.efficiency();
         let b = model::bias(q, self.s, p.q_min);
 
-        if (position - self.waypoint()).norm() < p.arrive_radius_m {
+        let to_waypoint = (position - self.waypoint()).norm();
+        if to_waypoint < self.waypoint_best_m - PROGRESS_M {
+            self.waypoint_best_m = to_waypoint;
+            self.waypoint_best_t_s = obs.t_s;
+        }
+        // Arrived, or no progress for stall_s (the way is blocked): a new waypoint.
+        if to_waypoint < p.arrive_radius_m || obs.t_s - self.waypoint_best_t_s > p.stall_s {
             self.draw_waypoint();
+            self.waypoint_best_t_s = obs.t_s;
         }
         let waypoint = self.waypoint();
         let dynamics = Coupled {
@@ -217,6 +234,7 @@ mod tests {
                 z0_abs: 1.0,
                 arrive_radius_m: 0.05,
                 substeps: 4,
+                stall_s: 10.0,
             },
             telemetry_every: 1,
         }

@@ -33,6 +33,9 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Run a scenario in one process, without the bus: the reference the swarm must equal.
     Sim(SimArgs),
+    /// Benchmarks that print figures.
+    #[command(subcommand)]
+    Bench(crate::bench::BenchCommand),
     /// The paper's Section IV claims measured over many seeds.
     #[command(subcommand)]
     Experiment(crate::experiment::ExperimentCommand),

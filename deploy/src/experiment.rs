@@ -20,6 +20,9 @@ pub enum ExperimentCommand {
     Fig6(SeedArgs),
     /// Fig. 6, bifurcation alone: both robots get the same b(t); only K_x differs.
     Fig6Bifurcation(BifurcationArgs),
+    /// Fig. 1: how fast the cluster disperses, whether the most slowed robot is among the
+    /// last to switch, and whether any run had a safety violation.
+    Declustering(SeedArgs),
 }
 
 #[derive(Args, Debug)]
@@ -62,6 +65,7 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
             race(&a, include_str!("../scenarios/fast-vs-slow.toml"), "fig6")
         }
         ExperimentCommand::Fig6Bifurcation(a) => bifurcation(&a),
+        ExperimentCommand::Declustering(a) => declustering(&a),
     }
 }
 
@@ -285,6 +289,129 @@ fn bifurcation(a: &BifurcationArgs) -> Result<()> {
             "static switch thresholds: the fast robot's is closer to 0 in {fast_smaller_threshold} of {} trials",
             a.seeds
         );
+    }
+    Ok(())
+}
+
+/// Dispersal: the first time no robot has more than `MAX_NEIGHBOURS` others within
+/// `NEIGHBOUR_RADIUS_M`. The most slowed robot: the one that travelled least in the first
+/// 25 s (the filter's doing, since every robot starts with the same gains).
+const NEIGHBOUR_RADIUS_M: f64 = 0.25;
+const MAX_NEIGHBOURS: usize = 2;
+
+fn declustering(a: &SeedArgs) -> Result<()> {
+    if a.seeds == 0 || a.seeds > 100_000 {
+        return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+    }
+    let base = match &a.scenario {
+        Some(p) => Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?,
+        None => Scenario::from_toml(include_str!("../scenarios/declustering.toml"))
+            .context("the shipped scenario")?,
+    };
+    let n = base.robots.count as usize;
+    let mut dispersal = Vec::new();
+    let (mut never_dispersed, mut slowed_last, mut slowed_switched, mut violating) = (0, 0, 0, 0);
+    for seed in 1..=a.seeds {
+        let s = Scenario {
+            seed,
+            ..base.clone()
+        };
+        let (agg, _) = crate::sim::simulate(&s, 1.0, 1)?;
+        let summary = agg.summary(Default::default()).context("no state")?;
+        if summary.safety_violations > 0 {
+            violating += 1;
+        }
+        let rows = agg.trajectories();
+        let mut by_tick: std::collections::BTreeMap<u64, Vec<(f64, f64, Option<u8>)>> =
+            Default::default();
+        for r in &rows {
+            by_tick
+                .entry(r.tick)
+                .or_default()
+                .push((r.x, r.y, r.patch.map(|p| p.number())));
+        }
+        let dt = s.dt_s;
+        let t_disp = by_tick.iter().find_map(|(tick, ps)| {
+            let crowded = ps.iter().any(|a| {
+                ps.iter()
+                    .filter(|b| {
+                        ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt() < NEIGHBOUR_RADIUS_M
+                    })
+                    .count()
+                    - 1
+                    > MAX_NEIGHBOURS
+            });
+            (!crowded).then_some(*tick as f64 * dt)
+        });
+        match t_disp {
+            Some(t) => dispersal.push(t),
+            None => never_dispersed += 1,
+        }
+        // Distance in the first 25 s, and the first switch time, per robot.
+        let mut dist = vec![0.0; n];
+        let mut last: Vec<Option<(f64, f64)>> = vec![None; n];
+        let mut first_switch: Vec<Option<f64>> = vec![None; n];
+        let mut start: Vec<Option<u8>> = vec![None; n];
+        for (tick, ps) in &by_tick {
+            let t = *tick as f64 * dt;
+            for (i, p) in ps.iter().enumerate() {
+                if t <= 25.0 {
+                    if let Some(q) = last[i] {
+                        dist[i] += ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt();
+                    }
+                    last[i] = Some((p.0, p.1));
+                }
+                if *tick == 0 {
+                    start[i] = p.2;
+                } else if first_switch[i].is_none() && p.2.is_some() && p.2 != start[i] {
+                    first_switch[i] = Some(t);
+                }
+            }
+        }
+        let slowed = (0..n)
+            .min_by(|x, y| dist[*x].total_cmp(&dist[*y]))
+            .unwrap_or(0);
+        // Among the last three to switch (a robot that never switched ranks last).
+        let key = |i: usize| first_switch[i].unwrap_or(f64::INFINITY);
+        let later = (0..n).filter(|j| key(*j) > key(slowed)).count();
+        if first_switch[slowed].is_some() {
+            slowed_switched += 1;
+        }
+        if later < 3 {
+            slowed_last += 1;
+        }
+    }
+    dispersal.sort_by(f64::total_cmp);
+    let value = json!({
+        "experiment": "declustering",
+        "seeds": a.seeds,
+        "dispersal_definition": format!("no robot with more than {MAX_NEIGHBOURS} others within {NEIGHBOUR_RADIUS_M} m"),
+        "dispersal_s_median": quantile(&dispersal, 0.5),
+        "dispersal_s_q25": quantile(&dispersal, 0.25),
+        "dispersal_s_q75": quantile(&dispersal, 0.75),
+        "never_dispersed": never_dispersed,
+        "most_slowed_among_last_three_to_switch": slowed_last,
+        "most_slowed_switched_at_all": slowed_switched,
+        "runs_with_safety_violations": violating,
+    });
+    if a.json {
+        println!("{value}");
+    } else {
+        println!("declustering ({}), seeds 1..={}:", base.name, a.seeds);
+        if let Some(m) = quantile(&dispersal, 0.5) {
+            println!(
+                "cluster dispersed (no robot with more than {MAX_NEIGHBOURS} others within {NEIGHBOUR_RADIUS_M} m) after {m:.1} s median, quartiles {:.1} to {:.1} s; never in {never_dispersed} runs",
+                quantile(&dispersal, 0.25).unwrap_or(m),
+                quantile(&dispersal, 0.75).unwrap_or(m)
+            );
+        } else {
+            println!("the cluster never dispersed ({never_dispersed} runs)");
+        }
+        println!(
+            "the most slowed robot (least distance in the first 25 s) was among the last three to switch in {slowed_last} of {} runs (it switched at all in {slowed_switched})",
+            a.seeds
+        );
+        println!("runs with a safety violation: {violating}");
     }
     Ok(())
 }

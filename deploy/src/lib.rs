@@ -2,6 +2,7 @@
 //! launcher that runs a whole swarm on this machine.
 
 pub mod analyze;
+pub mod bench;
 pub mod cli;
 pub mod experiment;
 pub mod launcher;

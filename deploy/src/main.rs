@@ -10,9 +10,11 @@ use nodswarm::UsageError;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let default_filter = match cli.command {
-        Command::Run(_) | Command::Analyze(_) | Command::Sim(_) | Command::Experiment(_) => {
-            "warn,nodswarm=info"
-        }
+        Command::Run(_)
+        | Command::Analyze(_)
+        | Command::Sim(_)
+        | Command::Experiment(_)
+        | Command::Bench(_) => "warn,nodswarm=info",
         _ => "warn,nodswarm=info,nodswarm_world=info,nodswarm_agent=info,nodswarm_monitor=info",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
             Command::Analyze(cmd) => nodswarm::analyze::run(cmd),
             Command::Sim(args) => nodswarm::sim::run(args),
             Command::Experiment(cmd) => nodswarm::experiment::run(cmd),
+            Command::Bench(cmd) => nodswarm::bench::run(cmd),
         }
     });
     match result {

@@ -132,6 +132,7 @@ mod tests {
             z0_abs: 1.0,
             arrive_radius_m: 0.05,
             substeps: 4,
+            stall_s: 10.0,
         }
     }
 

@@ -103,6 +103,15 @@ pub struct ModelParams {
     pub arrive_radius_m: f64,
     /// RK4 sub-steps of z per tick.
     pub substeps: u32,
+    /// A waypoint the robot has not come 1 cm closer to for this long is redrawn (ours: a
+    /// waypoint inside another robot's safety zone would otherwise hold a collision-avoiding
+    /// robot forever).
+    #[serde(default = "default_stall_s")]
+    pub stall_s: f64,
+}
+
+fn default_stall_s() -> f64 {
+    10.0
 }
 
 /// Query payload of an agent asking to join.

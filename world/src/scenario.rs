@@ -349,6 +349,7 @@ impl Scenario {
         positive("model.q_min", m.q_min)?;
         positive("model.z0_abs", m.z0_abs)?;
         positive("model.arrive_radius_m", m.arrive_radius_m)?;
+        positive("model.stall_s", m.stall_s)?;
         if m.substeps == 0 || m.substeps > 1000 {
             return Err(invalid("model.substeps", "must be 1 to 1000"));
         }
