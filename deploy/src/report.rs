@@ -175,6 +175,17 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
         summary.deaths.len(),
         summary.missed_commands
     );
+    let _ = writeln!(
+        md,
+        "Safety: collision avoidance {}; closest pair {}; {} ticks with a pair closer than {} m; {} infeasible filter solves.\n",
+        if scenario.safety.enabled { "on" } else { "off" },
+        summary
+            .min_pair_distance_m
+            .map_or("never within range".to_owned(), |d| format!("{d:.4} m")),
+        summary.safety_violations,
+        scenario.safety.safety_radius_m,
+        summary.infeasible_solves
+    );
     for (title, stem) in &images {
         let _ = writeln!(md, "## {title}\n\n![{title}]({stem}.png)\n");
     }

@@ -405,6 +405,8 @@ struct Slot<'a> {
 #[derive(Default)]
 struct LoopState {
     monitor_alive: bool,
+    /// Live liveliness tokens per agent id.
+    tokens: std::collections::HashMap<u32, u32>,
     drops: DropCounter,
     /// Each robot's latest accepted command and its tick (the realtime clock uses them).
     latest: Vec<Option<(u64, Vector2<f64>)>>,
@@ -475,12 +477,20 @@ async fn handle(
         }
         Input::BadCommand(kind) => st.drop_input(world, kind, "undecodable command"),
         Input::AgentToken { id, alive } => {
-            if !alive {
-                if let Some(event) = world.mark_dead(id) {
-                    if let Some(slot) = slot {
-                        slot.pending.remove(&id);
+            // Tokens are counted per id: a restarted agent's new token may be seen before
+            // the old process's token is gone, and only the last one leaving is a death.
+            let count = st.tokens.entry(id).or_insert(0);
+            if alive {
+                *count += 1;
+            } else {
+                *count = count.saturating_sub(1);
+                if *count == 0 {
+                    if let Some(event) = world.mark_dead(id) {
+                        if let Some(slot) = slot {
+                            slot.pending.remove(&id);
+                        }
+                        out.events(vec![event]).await?;
                     }
-                    out.events(vec![event]).await?;
                 }
             }
         }
