@@ -37,6 +37,21 @@ pub struct SeedArgs {
     pub json: bool,
 }
 
+impl SeedArgs {
+    /// The scenario to repeat over the seeds: `--scenario`, or the shipped one.
+    fn base_scenario(&self, shipped_toml: &str) -> Result<Scenario> {
+        if self.seeds == 0 || self.seeds > 100_000 {
+            return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+        }
+        match &self.scenario {
+            Some(p) => {
+                Ok(Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?)
+            }
+            None => Scenario::from_toml(shipped_toml).context("the shipped scenario"),
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct BifurcationArgs {
     /// K_x of the fast and of the slow robot.
@@ -108,13 +123,7 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
 }
 
 fn race(a: &SeedArgs, default_toml: &str, name: &str) -> Result<()> {
-    if a.seeds == 0 || a.seeds > 100_000 {
-        return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
-    }
-    let base = match &a.scenario {
-        Some(p) => Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?,
-        None => Scenario::from_toml(default_toml).context("the shipped scenario")?,
-    };
+    let base = a.base_scenario(default_toml)?;
     if base.robots.count < 2 {
         return Err(UsageError("scenario: robots.count must be at least 2".into()).into());
     }
@@ -300,14 +309,7 @@ const NEIGHBOUR_RADIUS_M: f64 = 0.25;
 const MAX_NEIGHBOURS: usize = 2;
 
 fn declustering(a: &SeedArgs) -> Result<()> {
-    if a.seeds == 0 || a.seeds > 100_000 {
-        return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
-    }
-    let base = match &a.scenario {
-        Some(p) => Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?,
-        None => Scenario::from_toml(include_str!("../scenarios/declustering.toml"))
-            .context("the shipped scenario")?,
-    };
+    let base = a.base_scenario(include_str!("../scenarios/declustering.toml"))?;
     let n = base.robots.count as usize;
     let mut dispersal = Vec::new();
     let (mut never_dispersed, mut slowed_last, mut slowed_switched, mut violating) = (0, 0, 0, 0);
