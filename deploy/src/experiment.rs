@@ -302,16 +302,11 @@ fn bifurcation(a: &BifurcationArgs) -> Result<()> {
     Ok(())
 }
 
-/// Dispersal: the first time no robot has more than `MAX_NEIGHBOURS` others within
-/// `NEIGHBOUR_RADIUS_M`. The most slowed robot: the one that travelled least in the first
-/// 25 s (the filter's doing, since every robot starts with the same gains).
-const NEIGHBOUR_RADIUS_M: f64 = 0.25;
-const MAX_NEIGHBOURS: usize = 2;
-
 fn declustering(a: &SeedArgs) -> Result<()> {
+    use crate::declustering::{run_stats, Sample, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M};
     let base = a.base_scenario(include_str!("../scenarios/declustering.toml"))?;
-    let n = base.robots.count as usize;
     let mut dispersal = Vec::new();
+    let mut spearman = Vec::new();
     let (mut never_dispersed, mut slowed_last, mut slowed_switched, mut violating) = (0, 0, 0, 0);
     for seed in 1..=a.seeds {
         let s = Scenario {
@@ -323,67 +318,33 @@ fn declustering(a: &SeedArgs) -> Result<()> {
         if summary.safety_violations > 0 {
             violating += 1;
         }
-        let rows = agg.trajectories();
-        let mut by_tick: std::collections::BTreeMap<u64, Vec<(f64, f64, Option<u8>)>> =
-            Default::default();
-        for r in &rows {
-            by_tick
-                .entry(r.tick)
-                .or_default()
-                .push((r.x, r.y, r.patch.map(|p| p.number())));
-        }
-        let dt = s.dt_s;
-        let t_disp = by_tick.iter().find_map(|(tick, ps)| {
-            let crowded = ps.iter().any(|a| {
-                ps.iter()
-                    .filter(|b| {
-                        ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt() < NEIGHBOUR_RADIUS_M
-                    })
-                    .count()
-                    - 1
-                    > MAX_NEIGHBOURS
+        let mut frames: std::collections::BTreeMap<u64, Vec<Sample>> = Default::default();
+        for r in agg.trajectories() {
+            frames.entry(r.tick).or_default().push(Sample {
+                x: r.x,
+                y: r.y,
+                patch: r.patch.map(|p| p.number()),
+                held_back_m: r.held_back_m,
+                z: r.telemetry.as_ref().map(|t| t.z),
             });
-            (!crowded).then_some(*tick as f64 * dt)
-        });
-        match t_disp {
+        }
+        let stats = run_stats(&frames, s.dt_s).context("no trajectories")?;
+        match stats.dispersal_s {
             Some(t) => dispersal.push(t),
             None => never_dispersed += 1,
         }
-        // Distance in the first 25 s, and the first switch time, per robot.
-        let mut dist = vec![0.0; n];
-        let mut last: Vec<Option<(f64, f64)>> = vec![None; n];
-        let mut first_switch: Vec<Option<f64>> = vec![None; n];
-        let mut start: Vec<Option<u8>> = vec![None; n];
-        for (tick, ps) in &by_tick {
-            let t = *tick as f64 * dt;
-            for (i, p) in ps.iter().enumerate() {
-                if t <= 25.0 {
-                    if let Some(q) = last[i] {
-                        dist[i] += ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt();
-                    }
-                    last[i] = Some((p.0, p.1));
-                }
-                if *tick == 0 {
-                    start[i] = p.2;
-                } else if first_switch[i].is_none() && p.2.is_some() && p.2 != start[i] {
-                    first_switch[i] = Some(t);
-                }
-            }
-        }
-        let slowed = (0..n)
-            .min_by(|x, y| dist[*x].total_cmp(&dist[*y]))
-            .unwrap_or(0);
-        // Among the last three to switch (a robot that never switched ranks last).
-        let key = |i: usize| first_switch[i].unwrap_or(f64::INFINITY);
-        let later = (0..n).filter(|j| key(*j) > key(slowed)).count();
-        if first_switch[slowed].is_some() {
+        if stats.first_switch_s[stats.most_slowed].is_some() {
             slowed_switched += 1;
         }
-        if later < 3 {
+        if let Some(r) = stats.spearman_held_back_vs_switch {
+            spearman.push(r);
+        }
+        if stats.most_slowed_among_last(3) {
             slowed_last += 1;
         }
     }
     dispersal.sort_by(f64::total_cmp);
+    spearman.sort_by(f64::total_cmp);
     let value = json!({
         "experiment": "declustering",
         "seeds": a.seeds,
@@ -394,6 +355,8 @@ fn declustering(a: &SeedArgs) -> Result<()> {
         "never_dispersed": never_dispersed,
         "most_slowed_among_last_three_to_switch": slowed_last,
         "most_slowed_switched_at_all": slowed_switched,
+        "spearman_held_back_vs_switch_median": quantile(&spearman, 0.5),
+        "spearman_runs": spearman.len(),
         "runs_with_safety_violations": violating,
     });
     if a.json {
@@ -410,9 +373,17 @@ fn declustering(a: &SeedArgs) -> Result<()> {
             println!("the cluster never dispersed ({never_dispersed} runs)");
         }
         println!(
-            "the most slowed robot (least distance in the first 25 s) was among the last three to switch in {slowed_last} of {} runs (it switched at all in {slowed_switched})",
+            "the most slowed robot (held back most by the filter in the first 25 s) was among the last three to switch in {slowed_last} of {} runs (it switched at all in {slowed_switched})",
             a.seeds
         );
+        if let Some(m) = quantile(&spearman, 0.5) {
+            println!(
+                "rank correlation of held back (first 25 s) with switching late, per run: median {m:.2}, quartiles {:.2} to {:.2} ({} runs)",
+                quantile(&spearman, 0.25).unwrap_or(m),
+                quantile(&spearman, 0.75).unwrap_or(m),
+                spearman.len()
+            );
+        }
         println!("runs with a safety violation: {violating}");
     }
     Ok(())

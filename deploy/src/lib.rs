@@ -4,6 +4,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod cli;
+pub mod declustering;
 pub mod experiment;
 pub mod launcher;
 pub mod plots;

@@ -12,6 +12,9 @@ use nodswarm_world::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::declustering::{
+    run_stats, RunStats, Sample, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M, SLOWED_WINDOW_S,
+};
 use crate::plots::{legend, plot_err, save_both};
 
 /// A CSV file of ours as rows of named columns.
@@ -75,12 +78,22 @@ fn color(id: usize) -> RGBColor {
 /// Writes the plots and `report.md` into `out`, from the files already there.
 pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
     let mut traj: BTreeMap<usize, Vec<TrajPoint>> = BTreeMap::new();
+    let mut frames: BTreeMap<u64, Vec<Sample>> = BTreeMap::new();
     for r in read_csv(&out.join("trajectories.csv"))? {
         let (Some(t), Some(x), Some(y), Some(agent)) =
             (num(&r, "t_s"), num(&r, "x"), num(&r, "y"), num(&r, "agent"))
         else {
             continue;
         };
+        if let Some(tick) = num(&r, "tick") {
+            frames.entry(tick as u64).or_default().push(Sample {
+                x,
+                y,
+                patch: num(&r, "patch").map(|p| p as u8),
+                held_back_m: num(&r, "held_back_m").unwrap_or(0.0),
+                z: num(&r, "z"),
+            });
+        }
         traj.entry(agent as usize).or_default().push(TrajPoint {
             t,
             x,
@@ -186,6 +199,11 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
         scenario.safety.safety_radius_m,
         summary.infeasible_solves
     );
+    if scenario.safety.enabled {
+        if let Some(s) = run_stats(&frames, scenario.dt_s) {
+            write_declustering(&mut md, &s);
+        }
+    }
     for (title, stem) in &images {
         let _ = writeln!(md, "## {title}\n\n![{title}]({stem}.png)\n");
     }
@@ -195,6 +213,23 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
     );
     std::fs::write(out.join("report.md"), md).context("writing report.md")?;
     Ok(())
+}
+
+/// The run's Fig. 1 figures; `experiment declustering` gives them over many seeds.
+fn write_declustering(md: &mut String, s: &RunStats) {
+    let _ = writeln!(
+        md,
+        "Declustering: the cluster {} (no robot with more than {MAX_NEIGHBOURS} others within {NEIGHBOUR_RADIUS_M} m). \
+         The robot held back most by the filter in the first {SLOWED_WINDOW_S} s is robot {} ({:.3} m held back); it {}, and {} of the other {} robots switched later or never.\n",
+        s.dispersal_s
+            .map_or("never dispersed".to_owned(), |t| format!("dispersed at {t:.1} s")),
+        s.most_slowed,
+        s.most_slowed_held_back_m,
+        s.first_switch_s[s.most_slowed]
+            .map_or("never switched opinion".to_owned(), |t| format!("switched opinion at {t:.1} s")),
+        s.switched_later,
+        s.first_switch_s.len() - 1,
+    );
 }
 
 fn draw_arena<DB: DrawingBackend>(

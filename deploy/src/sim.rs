@@ -88,3 +88,102 @@ pub fn run(args: SimArgs) -> Result<()> {
     crate::launcher::print_summary(&summary, &out);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One robot, alone in an arena, in a scenario where its bias is fixed: no trash, and
+    /// q0 and eps so large that q = (0 + q0) / (distance + eps) stays at 1 whatever the
+    /// robot travels, so b = tanh(1) - tanh(3) = -0.23 from the first tick in patch 1.
+    /// Only the speed limit is a parameter.
+    fn lone_robot(speed_max_mps: f64) -> Scenario {
+        Scenario::from_toml(&format!(
+            r#"
+            name = "twin"
+            seed = 7
+            duration_s = 40.0
+            dt_s = 0.05
+            telemetry_every = 1
+            [arena]
+            half_width_m = 1.6
+            half_height_m = 1.0
+            [patches]
+            inner_x_m = 0.5
+            outer_x_m = 1.0
+            half_height_m = 0.6
+            [trash]
+            initial = [0, 0]
+            pickup_radius_m = 0.05
+            placement = "uniform"
+            [model]
+            d = 1.0
+            u = 1.3
+            k = 10.0
+            sigma = 0.1
+            kx = 0.11
+            ky = 0.15
+            kz = 2.0
+            q_min = 3.0
+            q0 = 1.000001e9
+            eps = 1.0e9
+            z0_abs = 1.0
+            arrive_radius_m = 0.05
+            substeps = 4
+            [robots]
+            count = 1
+            speed_max_mps = {speed_max_mps}
+            placement = "alternate"
+            [[robots.overrides]]
+            id = 0
+            x_m = 0.75
+            y_m = 0.0
+            "#
+        ))
+        .expect("valid scenario")
+    }
+
+    /// (first time z < 0, b over the run) for the lone robot at `speed_max_mps`.
+    fn switch_time(speed_max_mps: f64) -> (f64, Vec<f64>) {
+        let (agg, _) = simulate(&lone_robot(speed_max_mps), 1.0, 1).expect("runs");
+        let telemetry: Vec<_> = agg
+            .trajectories()
+            .into_iter()
+            .filter_map(|r| r.telemetry)
+            .collect();
+        let b = telemetry.iter().map(|t| t.b).collect();
+        let t = telemetry
+            .iter()
+            .find(|t| t.z < 0.0)
+            .map(|t| t.t_s)
+            .expect("the robot switches within 40 s");
+        (t, b)
+    }
+
+    #[test]
+    fn a_robot_with_half_the_speed_limit_switches_later_than_its_twin_in_the_world() {
+        // Twins: the same robot (same id, seed, start and waypoint draws) in two worlds that
+        // differ only in its speed limit. The world clips the slow twin's velocity, so its
+        // measured x lags its command, and through x in f(z, x) its opinion crosses zero
+        // later. The agent core is the same code in both; nothing in it knows the limit.
+        let (fast, b_fast) = switch_time(0.2);
+        let (slow, b_slow) = switch_time(0.1);
+        eprintln!("z < 0 at {fast:.2} s (0.2 m/s) and {slow:.2} s (0.1 m/s)");
+        // The same b for both, tick by tick, until both have switched (after that the fast
+        // twin reaches patch 2 first, where b changes sign).
+        let ticks = (slow / 0.05).round() as usize;
+        for (i, (f, s)) in b_fast.iter().zip(&b_slow).take(ticks).enumerate() {
+            assert!((f - s).abs() < 1e-6, "tick {i}: b {f} vs {s}");
+            assert!(
+                (f + 0.234).abs() < 0.001,
+                "tick {i}: b = {f}, expected -0.234"
+            );
+        }
+        // The robot hardly moves until z nears 0 (x_bar(z) is flat on the committed
+        // branch), so the lag acts only at the end: measured 17.60 s against 17.70 s.
+        assert!(
+            slow > fast + 1.5 * 0.05,
+            "slow twin switched at {slow} s, fast twin at {fast} s"
+        );
+    }
+}

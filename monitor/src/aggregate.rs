@@ -141,6 +141,7 @@ struct Pose {
     y: f64,
     patch: Option<PatchId>,
     alive: bool,
+    held_back_m: f64,
 }
 
 /// One row of `trajectories.csv`.
@@ -153,6 +154,8 @@ pub struct TrajectoryRow {
     pub y: f64,
     pub patch: Option<PatchId>,
     pub alive: bool,
+    /// Distance the safety filter has taken away from this robot so far.
+    pub held_back_m: f64,
     /// The agent's telemetry of the same tick, when it published one.
     pub telemetry: Option<Telemetry>,
 }
@@ -200,6 +203,7 @@ impl Aggregator {
                         y: r.position.y,
                         patch: r.patch,
                         alive: r.alive,
+                        held_back_m: r.held_back_m,
                     })
                     .collect(),
             );
@@ -464,6 +468,7 @@ impl Aggregator {
                     y: pose.y,
                     patch: pose.patch,
                     alive: pose.alive,
+                    held_back_m: pose.held_back_m,
                     telemetry: self.opinions.get(&(tick, agent)).cloned(),
                 });
             }
@@ -472,7 +477,7 @@ impl Aggregator {
     }
 
     pub fn trajectories_csv(&self) -> String {
-        let mut out = String::from("t_s,tick,agent,x,y,patch,alive,z,b,u,q,s\n");
+        let mut out = String::from("t_s,tick,agent,x,y,patch,alive,held_back_m,z,b,u,q,s\n");
         for r in self.trajectories() {
             let patch = r.patch.map_or(String::new(), |p| p.number().to_string());
             let tel = r.telemetry.as_ref().map_or(",,,,".to_owned(), |t| {
@@ -480,8 +485,8 @@ impl Aggregator {
             });
             let _ = writeln!(
                 out,
-                "{},{},{},{},{},{patch},{},{tel}",
-                r.t_s, r.tick, r.agent, r.x, r.y, r.alive
+                "{},{},{},{},{},{patch},{},{},{tel}",
+                r.t_s, r.tick, r.agent, r.x, r.y, r.alive, r.held_back_m
             );
         }
         out
@@ -514,14 +519,14 @@ impl Aggregator {
 
     pub fn agents_csv(&self) -> String {
         let mut out = String::from(
-            "agent,pid,alive,switches,opinion_switches,collected,distance_m,time_patch1_s,time_patch2_s,final_z\n",
+            "agent,pid,alive,switches,opinion_switches,collected,distance_m,held_back_m,time_patch1_s,time_patch2_s,final_z\n",
         );
         let Some(s) = &self.state else { return out };
         for r in &s.robots {
             let tel = self.telemetry.get(&r.id);
             let _ = writeln!(
                 out,
-                "{},{},{},{},{},{},{:.6},{:.3},{:.3},{}",
+                "{},{},{},{},{},{},{:.6},{:.6},{:.3},{:.3},{}",
                 r.id,
                 r.pid.map_or(String::new(), |p| p.to_string()),
                 r.alive,
@@ -529,6 +534,7 @@ impl Aggregator {
                 tel.map_or(String::new(), |t| t.opinion_switches.to_string()),
                 r.collected,
                 r.distance_m,
+                r.held_back_m,
                 r.time_in_patch_s[0],
                 r.time_in_patch_s[1],
                 tel.map_or(String::new(), |t| format!("{:.6}", t.z)),
@@ -577,6 +583,7 @@ mod tests {
                     patch: *p,
                     collected: 0,
                     distance_m: 0.0,
+                    held_back_m: 0.0,
                     switches: u64::from(i == 2),
                     time_in_patch_s: [0.0; 2],
                 })

@@ -161,6 +161,7 @@ mod tests {
                 patch: Some(PatchId::One),
                 collected: 3,
                 distance_m: 0.25,
+                held_back_m: 0.0,
                 switches: 1,
                 time_in_patch_s: [0.5, 0.1],
             }],

@@ -217,6 +217,9 @@ pub struct RobotSnapshot {
     pub patch: Option<PatchId>,
     pub collected: u64,
     pub distance_m: f64,
+    /// Distance the safety filter took away: the sum over steps of (speed commanded,
+    /// within the limit) minus (speed applied), times dt.
+    pub held_back_m: f64,
     /// Entries into a patch other than the last one visited.
     pub switches: u64,
     pub time_in_patch_s: [f64; 2],

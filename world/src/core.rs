@@ -39,6 +39,7 @@ struct Robot {
     picked_since_join: u64,
     picked_last_step: u32,
     distance_m: f64,
+    held_back_m: f64,
     switches: u64,
     time_in_patch_s: [f64; 2],
     u_signal: Option<f64>,
@@ -134,6 +135,7 @@ impl World {
                     picked_since_join: 0,
                     picked_last_step: 0,
                     distance_m: 0.0,
+                    held_back_m: 0.0,
                     switches: 0,
                     time_in_patch_s: [0.0; 2],
                     u_signal: None,
@@ -418,6 +420,14 @@ impl World {
             let filtered =
                 crate::safety::filter(&params, &positions, &velocities, &speeds, &active);
             self.safety.infeasible_solves += u64::from(filtered.infeasible);
+            for ((robot, before), after) in self
+                .robots
+                .iter_mut()
+                .zip(&velocities)
+                .zip(&filtered.velocities)
+            {
+                robot.held_back_m += (before.norm() - after.norm()).max(0.0) * dt_s;
+            }
             velocities = filtered.velocities;
         }
         let mut pickups = Vec::new();
@@ -505,6 +515,7 @@ impl World {
                     patch: r.patch,
                     collected: r.collected,
                     distance_m: r.distance_m,
+                    held_back_m: r.held_back_m,
                     switches: r.switches,
                     time_in_patch_s: r.time_in_patch_s,
                 })
