@@ -25,10 +25,12 @@ pub struct Decision {
     pub telemetry: Telemetry,
 }
 
-/// The decision state of one agent.
-#[derive(Debug, Clone)]
+/// The decision state of one agent. It serializes whole (RNG included): an agent with a
+/// state folder saves it after every step and resumes from it after a restart.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AgentCore {
     id: u32,
+    seed: u64,
     params: ModelParams,
     patches: PatchGeometry,
     rng: ChaCha8Rng,
@@ -70,6 +72,7 @@ impl AgentCore {
         };
         let mut core = Self {
             id: grant.agent,
+            seed: grant.seed,
             params: *p,
             patches: grant.patches,
             rng: agent_rng(grant.seed, grant.agent),
@@ -93,6 +96,15 @@ impl AgentCore {
 
     pub fn z(&self) -> f64 {
         self.z
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// Whether this saved state can drive the robot of `grant` (same robot, same run seed).
+    pub fn fits(&self, grant: &JoinGrant) -> bool {
+        self.id == grant.agent && self.seed == grant.seed
     }
 
     fn draw_waypoint(&mut self) {

@@ -27,6 +27,37 @@ pub struct AgentOptions {
     /// After this long without an observation the agent asks the world whether it still
     /// knows it (a re-join with the same pid keeps the session when it does).
     pub silence_before_rejoin: Duration,
+    /// The robot's own disk: the agent saves its decision state here after every step and
+    /// resumes from it when restarted. Without it, a restarted agent starts afresh from its
+    /// position (sign z(0) = sign x(0)).
+    pub state_dir: Option<std::path::PathBuf>,
+}
+
+const STATE_KIND: u8 = 3;
+
+fn state_path(opts: &AgentOptions) -> Option<std::path::PathBuf> {
+    opts.state_dir
+        .as_ref()
+        .map(|d| d.join(format!("agent-{}.snap", opts.id)))
+}
+
+/// The saved state if it fits the grant, else a fresh core.
+fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> AgentCore {
+    let id = opts.id;
+    if let Some(path) = state_path(opts) {
+        match nodswarm_protocol::snapshot::load::<AgentCore>(&path, STATE_KIND, "agent state") {
+            Ok(Some(core)) if core.fits(grant) => {
+                info!(agent = id, z = core.z(), "resumed from its saved state");
+                return core;
+            }
+            Ok(Some(_)) => {
+                warn!(agent = id, path = %path.display(), "saved state is for another robot or run: starting afresh")
+            }
+            Ok(None) => {}
+            Err(e) => warn!(agent = id, "saved state unusable, starting afresh: {e}"),
+        }
+    }
+    AgentCore::new(grant)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -90,7 +121,14 @@ pub async fn run(
     let Some(mut grant) = join(&session, &opts, &shutdown).await? else {
         return Ok(AgentExit::Interrupted);
     };
-    let mut core = AgentCore::new(&grant);
+    if let Some(dir) = &opts.state_dir {
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            warn!(agent = id, dir = %dir.display(), "cannot create the state folder: {e}");
+        }
+    }
+    let save_to = state_path(&opts);
+    let mut core = initial_core(&opts, &grant);
+    let mut rolled_back_warned = false;
     // The last command sent: a repeated observation of the same tick gets the same bytes.
     let mut last: Option<(u64, Vec<u8>)> = None;
     let mut drops = DropCounter::default();
@@ -119,7 +157,11 @@ pub async fn run(
                 };
                 if g.session != grant.session {
                     info!(agent = id, tick = g.tick, "re-joined with a new session");
-                    core = AgentCore::new(&g);
+                    // With its own saved state the robot keeps its opinion; without, it
+                    // starts afresh from where it stands.
+                    if save_to.is_none() {
+                        core = AgentCore::new(&g);
+                    }
                     last = None;
                     grant = g;
                 }
@@ -150,13 +192,32 @@ pub async fn run(
             return Ok(AgentExit::Finished);
         }
         let bytes = match &last {
+            // Asked again for a tick it answered (a resend, or a world resumed from its
+            // checkpoint of that tick): the same command, without stepping twice.
             Some((tick, bytes)) if *tick == obs.tick => bytes.clone(),
-            Some((tick, _)) if *tick > obs.tick => {
-                debug!(agent = id, tick = obs.tick, "ignored an old observation");
-                continue;
-            }
             _ => {
+                if let Some((tick, _)) = &last {
+                    if *tick > obs.tick && !rolled_back_warned {
+                        // Only a world resumed from an older checkpoint (its state lost in
+                        // a power cut) asks for an earlier tick: the opinion cannot rewind,
+                        // so the agent steps on, and the run is no longer reproducible.
+                        warn!(
+                            agent = id,
+                            answered = *tick,
+                            asked = obs.tick,
+                            "the world went back in time"
+                        );
+                        rolled_back_warned = true;
+                    }
+                }
                 let decision = core.step(&obs);
+                if let Some(path) = &save_to {
+                    if let Err(e) =
+                        nodswarm_protocol::snapshot::save(path, STATE_KIND, &core, false)
+                    {
+                        warn!(agent = id, "state not saved: {e}");
+                    }
+                }
                 let cmd = Command {
                     agent: id,
                     session: grant.session,

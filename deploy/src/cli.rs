@@ -154,6 +154,37 @@ pub struct RunArgs {
     /// Ticks between rows of trajectories.csv.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub trajectory_every: u64,
+    /// Faults to inject: a file, or an inline plan such as
+    /// "kill world at 8s, restart after 1s; stop agent 5 at 50s, cont after 3s".
+    #[arg(long, value_name = "PLAN")]
+    pub chaos: Option<String>,
+    /// Give every agent its own state folder (under OUT/agent-state), so that a restarted
+    /// agent resumes its opinion instead of starting afresh.
+    #[arg(long)]
+    pub agent_state: bool,
+    /// fsync the world's state after every tick (survives a power loss; slower).
+    #[arg(long)]
+    pub durable: bool,
+    /// A restarted world waits this long for the live agents to reconnect.
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub resume_grace_s: f64,
+}
+
+impl RunArgs {
+    /// The chaos plan: the file named by --chaos if there is one, else the text itself.
+    pub fn chaos_plan(&self) -> Result<Vec<crate::chaos::Fault>> {
+        let Some(plan) = &self.chaos else {
+            return Ok(Vec::new());
+        };
+        let path = std::path::Path::new(plan);
+        let text = if path.is_file() {
+            std::fs::read_to_string(path)
+                .map_err(|e| UsageError(format!("--chaos: cannot read {plan}: {e}")))?
+        } else {
+            plan.clone()
+        };
+        crate::chaos::parse(&text).map_err(|e| UsageError(format!("--chaos: {e}")).into())
+    }
 }
 
 #[derive(Args, Debug)]
@@ -164,9 +195,24 @@ pub struct WorldArgs {
     pub clock: ClockArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Do not start tick 0 before a monitor is up.
+    /// Do not start tick 0 before a monitor is up; in lockstep, also pause while it is
+    /// gone (a restarted monitor then misses nothing but what its last snapshot lacked).
     #[arg(long)]
     pub wait_monitor: bool,
+    /// Persist every completed tick (a checkpoint and the event log) in DIR, so that a
+    /// killed world can be restarted with --resume DIR.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// Continue the run persisted in DIR from its last completed tick (the scenario comes
+    /// from the checkpoint).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["scenario", "agents", "duration", "seed", "state_dir"])]
+    pub resume: Option<PathBuf>,
+    /// fsync every commit: the state also survives a power loss, at a cost per tick.
+    #[arg(long)]
+    pub durable: bool,
+    /// A resumed world waits this long for the agents live at its checkpoint to reconnect.
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub resume_grace_s: f64,
 }
 
 #[derive(Args, Debug)]
@@ -178,6 +224,10 @@ pub struct AgentArgs {
     /// about this long.
     #[arg(long, value_name = "MS", default_value_t = 3000)]
     pub lease_ms: u64,
+    /// The robot's own disk: save the decision state here after every step and resume
+    /// from it when restarted (default: a restarted agent starts afresh from its position).
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -193,6 +243,10 @@ pub struct MonitorArgs {
     /// Ticks between rows of trajectories.csv.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub trajectory_every: u64,
+    /// Continue from the snapshot a killed monitor of this run left in --out: the time
+    /// series and files continue, the time it was down is marked as a gap.
+    #[arg(long)]
+    pub resume: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }

@@ -36,9 +36,22 @@ struct Proc {
 }
 
 impl Proc {
-    fn spawn(exe: &Path, name: String, args: &[String], log: PathBuf, agent: bool) -> Result<Self> {
-        let file = std::fs::File::create(&log)
-            .with_context(|| format!("creating log file {}", log.display()))?;
+    /// Starts `exe args`; its output goes to `log`, appended to when `append` (a restart).
+    fn spawn(
+        exe: &Path,
+        name: String,
+        args: &[String],
+        log: PathBuf,
+        agent: bool,
+        append: bool,
+    ) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log)
+            .with_context(|| format!("opening log file {}", log.display()))?;
         let err = file.try_clone().context("duplicating a log file handle")?;
         let mut cmd = Command::new(exe);
         cmd.args(args)
@@ -64,11 +77,16 @@ impl Proc {
         })
     }
 
-    /// SIGTERM, unless the child was reaped already (its pid may then belong to another).
-    fn terminate(&self) {
+    /// Sends `signal`, unless the child was reaped already (its pid may then belong to
+    /// another process).
+    fn signal(&self, signal: Signal) {
         if let Some(Ok(pid)) = self.child.id().map(i32::try_from) {
-            let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
+            let _ = kill(Pid::from_raw(pid), signal);
         }
+    }
+
+    fn terminate(&self) {
+        self.signal(Signal::SIGTERM);
     }
 
     /// SIGTERM, then SIGKILL after `grace`.
@@ -135,16 +153,170 @@ struct Resources {
     sampled_at_tick: u64,
 }
 
+/// Starts the run's processes as children of this executable, each logging to its own
+/// file (appended to on a restart).
+struct Spawner {
+    exe: PathBuf,
+    logs: PathBuf,
+    out: PathBuf,
+    endpoint: String,
+    run_name: String,
+    scenario_path: PathBuf,
+    world_state: PathBuf,
+    agent_state: Option<PathBuf>,
+    deadline_ms: u64,
+    join_timeout_s: f64,
+    resume_grace_s: f64,
+    realtime: bool,
+    durable: bool,
+    lease_ms: u64,
+    trajectory_every: u64,
+}
+
+impl Spawner {
+    fn common(&self, mut v: Vec<String>) -> Vec<String> {
+        v.extend([
+            "--connect".into(),
+            self.endpoint.clone(),
+            "--run".into(),
+            self.run_name.clone(),
+        ]);
+        v
+    }
+
+    fn world(&self, resume: bool) -> Result<Proc> {
+        let mut a = vec!["world".to_owned()];
+        if resume {
+            a.extend(["--resume".into(), self.world_state.display().to_string()]);
+        } else {
+            a.extend([
+                "--scenario".into(),
+                self.scenario_path.display().to_string(),
+                "--state-dir".into(),
+                self.world_state.display().to_string(),
+            ]);
+        }
+        a.extend([
+            "--listen".into(),
+            self.endpoint.clone(),
+            "--run".into(),
+            self.run_name.clone(),
+            "--wait-monitor".into(),
+            "--deadline-ms".into(),
+            self.deadline_ms.to_string(),
+            "--join-timeout-s".into(),
+            self.join_timeout_s.to_string(),
+            "--resume-grace-s".into(),
+            self.resume_grace_s.to_string(),
+        ]);
+        if self.realtime {
+            a.push("--realtime".into());
+        }
+        if self.durable {
+            a.push("--durable".into());
+        }
+        Proc::spawn(
+            &self.exe,
+            "world".into(),
+            &a,
+            self.logs.join("world.log"),
+            false,
+            resume,
+        )
+    }
+
+    fn monitor(&self, resume: bool) -> Result<Proc> {
+        let mut a = vec![
+            "monitor".to_owned(),
+            "--out".into(),
+            self.out.display().to_string(),
+            "--trajectory-every".into(),
+            self.trajectory_every.to_string(),
+        ];
+        if resume {
+            a.push("--resume".into());
+        }
+        Proc::spawn(
+            &self.exe,
+            "monitor".into(),
+            &self.common(a),
+            self.logs.join("monitor.log"),
+            false,
+            resume,
+        )
+    }
+
+    fn agent(&self, id: u32, restart: bool) -> Result<Proc> {
+        let mut a = vec![
+            "agent".to_owned(),
+            "--id".into(),
+            id.to_string(),
+            "--lease-ms".into(),
+            self.lease_ms.to_string(),
+        ];
+        if let Some(dir) = &self.agent_state {
+            a.extend(["--state-dir".into(), dir.display().to_string()]);
+        }
+        Proc::spawn(
+            &self.exe,
+            format!("agent {id}"),
+            &self.common(a),
+            self.logs.join(format!("agent-{id}.log")),
+            true,
+            restart,
+        )
+    }
+
+    /// Waits until the world accepts connections on its port, or its process ends.
+    async fn world_up(&self, proc: &mut Proc, within: Duration) -> bool {
+        let port = self
+            .endpoint
+            .rsplit(':')
+            .next()
+            .and_then(|p| p.parse::<u16>().ok())
+            .unwrap_or(0);
+        let up_by = Instant::now() + within;
+        while Instant::now() < up_by {
+            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+                return true;
+            }
+            if let Ok(Some(status)) = proc.child.try_wait() {
+                warn!(%status, "world exited before listening");
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        false
+    }
+}
+
 pub async fn run(args: RunArgs) -> Result<()> {
     let scenario = args.scenario.resolve()?;
     args.clock.validate()?;
     check_lease(args.lease_ms)?;
+    if !(args.resume_grace_s.is_finite()
+        && args.resume_grace_s > 0.0
+        && args.resume_grace_s <= 3600.0)
+    {
+        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
+    }
+    let faults = args.chaos_plan()?;
+    crate::chaos::check(&faults, scenario.robots.count, scenario.duration_s)
+        .map_err(|e| UsageError(format!("--chaos: {e}")))?;
     let stamp = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "");
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let world_state = out.join("world-state");
+    if world_state.join("world.snap").exists() {
+        return Err(UsageError(format!(
+            "--out {}: holds a previous run's world state; choose another folder",
+            out.display()
+        ))
+        .into());
+    }
     let scenario_path = out.join("scenario.toml");
     std::fs::write(
         &scenario_path,
@@ -162,105 +334,51 @@ pub async fn run(args: RunArgs) -> Result<()> {
         format!("{base}-{}-{stamp}", std::process::id())
     });
     RunName::new(&run_name).map_err(|e| UsageError(format!("--run: {e}")))?;
-    let exe = std::env::current_exe().context("locating the nodswarm executable")?;
+    let mut spawner = Spawner {
+        exe: std::env::current_exe().context("locating the nodswarm executable")?,
+        logs: logs.clone(),
+        out: out.clone(),
+        endpoint: String::new(),
+        run_name: run_name.clone(),
+        scenario_path,
+        world_state,
+        agent_state: args.agent_state.then(|| out.join("agent-state")),
+        deadline_ms: args.clock.deadline_ms,
+        join_timeout_s: args.clock.join_timeout_s,
+        resume_grace_s: args.resume_grace_s,
+        realtime: args.clock.realtime,
+        durable: args.durable,
+        lease_ms: args.lease_ms,
+        trajectory_every: args.trajectory_every,
+    };
 
     // The world listens on a free loopback port; if another process takes the port
     // between our probe and the world's bind, try another.
     let mut world = None;
-    let mut endpoint = String::new();
     for attempt in 1..=3 {
         let port = free_loopback_port()?;
-        endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut world_args = vec![
-            "world".to_owned(),
-            "--scenario".into(),
-            scenario_path.display().to_string(),
-            "--listen".into(),
-            endpoint.clone(),
-            "--run".into(),
-            run_name.clone(),
-            "--wait-monitor".into(),
-            "--deadline-ms".into(),
-            args.clock.deadline_ms.to_string(),
-            "--join-timeout-s".into(),
-            args.clock.join_timeout_s.to_string(),
-        ];
-        if args.clock.realtime {
-            world_args.push("--realtime".into());
-        }
-        let mut proc = Proc::spawn(
-            &exe,
-            "world".into(),
-            &world_args,
-            logs.join("world.log"),
-            false,
-        )?;
-        let up_by = Instant::now() + Duration::from_secs(60);
-        let mut up = false;
-        while Instant::now() < up_by {
-            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-                up = true;
-                break;
-            }
-            if let Ok(Some(status)) = proc.child.try_wait() {
-                warn!(attempt, %status, "world exited before listening");
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        if up {
+        spawner.endpoint = format!("tcp/127.0.0.1:{port}");
+        let _ = std::fs::remove_dir_all(&spawner.world_state);
+        let mut proc = spawner.world(false)?;
+        if spawner.world_up(&mut proc, Duration::from_secs(60)).await {
             world = Some(proc);
             break;
         }
         proc.stop(Duration::from_secs(2)).await;
         if attempt == 3 {
             bail!(
-                "the world did not come up on {endpoint}; last lines of {}:\n{}",
+                "the world did not come up on {}; last lines of {}:\n{}",
+                spawner.endpoint,
                 proc.log.display(),
                 tail(&proc.log, 15)
             );
         }
     }
     let mut world = world.context("world not started")?;
-    let common = |extra: &[String]| -> Vec<String> {
-        let mut v = extra.to_vec();
-        v.extend([
-            "--connect".into(),
-            endpoint.clone(),
-            "--run".into(),
-            run_name.clone(),
-        ]);
-        v
-    };
-    let mut monitor = Proc::spawn(
-        &exe,
-        "monitor".into(),
-        &common(&[
-            "monitor".into(),
-            "--out".into(),
-            out.display().to_string(),
-            "--trajectory-every".into(),
-            args.trajectory_every.to_string(),
-        ]),
-        logs.join("monitor.log"),
-        false,
-    )?;
+    let mut monitor = spawner.monitor(false)?;
     let mut agents = Vec::with_capacity(scenario.robots.count as usize);
     for id in 0..scenario.robots.count {
-        let a = common(&[
-            "agent".into(),
-            "--id".into(),
-            id.to_string(),
-            "--lease-ms".into(),
-            args.lease_ms.to_string(),
-        ]);
-        match Proc::spawn(
-            &exe,
-            format!("agent {id}"),
-            &a,
-            logs.join(format!("agent-{id}.log")),
-            true,
-        ) {
+        match spawner.agent(id, false) {
             Ok(p) => agents.push(p),
             Err(e) => {
                 warn!("{e:#}");
@@ -277,21 +395,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
         agents = agents.len(),
         out = %out.display(),
         run = run_name,
+        faults = faults.len(),
         "swarm started"
     );
 
-    let outcome = supervise(
-        &args,
-        &scenario,
-        &out,
-        &endpoint,
-        &run_name,
-        &mut world,
-        &mut monitor,
-        &mut agents,
-    )
-    .await;
-    stop_all(&mut world, &mut monitor, &mut agents).await;
+    let mut procs = Procs {
+        world,
+        monitor,
+        agents,
+    };
+    let outcome = supervise(&args, &scenario, &out, &spawner, &mut procs, faults).await;
+    stop_all(&mut procs.world, &mut procs.monitor, &mut procs.agents).await;
     outcome?;
 
     let text = std::fs::read_to_string(out.join("summary.json"))
@@ -305,7 +419,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+struct Procs {
+    world: Proc,
+    monitor: Proc,
+    agents: Vec<Proc>,
+}
+
 async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
+    // A stopped (SIGSTOP) process cannot act on SIGTERM: continue everyone first.
+    for p in agents.iter().chain([&*world, &*monitor]) {
+        p.signal(Signal::SIGCONT);
+    }
     // Agents first (they only hold still without a world), then the world, then the
     // monitor, which writes its files on SIGTERM.
     for a in agents.iter() {
@@ -322,20 +446,248 @@ async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
     monitor.stop(Duration::from_secs(10)).await;
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What a fault does when its `after` has passed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Recovery {
+    Restart(Who),
+    Cont(Who),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Who {
+    World,
+    Monitor,
+    Agent(u32),
+}
+
+impl std::fmt::Display for Who {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Who::World => write!(f, "world"),
+            Who::Monitor => write!(f, "monitor"),
+            Who::Agent(id) => write!(f, "agent {id}"),
+        }
+    }
+}
+
+fn now_ms() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+/// The fault plan as it unfolds: faults not yet due, recoveries not yet due, and the
+/// reports the world has not yet acknowledged (it logs each as an event).
+struct Chaos {
+    faults: std::collections::VecDeque<crate::chaos::Fault>,
+    recoveries: Vec<(Instant, Recovery)>,
+    reports: std::collections::VecDeque<nodswarm_protocol::FaultReport>,
+    rng: rand_chacha::ChaCha8Rng,
+    world_down: bool,
+    monitor_down: bool,
+    /// Agents the launcher itself killed or stopped (their exit is not news).
+    agents_down: std::collections::BTreeSet<u32>,
+}
+
+impl Chaos {
+    fn report(&mut self, what: String, agents: Vec<u32>) {
+        info!(fault = what, ?agents, "chaos");
+        self.reports.push_back(nodswarm_protocol::FaultReport {
+            what,
+            agents,
+            wall_ms: now_ms(),
+        });
+    }
+
+    /// Injects every fault due at simulated time `t_s`.
+    fn inject_due(&mut self, t_s: f64, procs: &mut Procs) {
+        use crate::chaos::{Action, Target};
+        use rand::seq::IndexedRandom as _;
+        while self.faults.front().is_some_and(|f| f.at_s <= t_s + 1e-9) {
+            let Some(f) = self.faults.pop_front() else {
+                break;
+            };
+            let whos: Vec<Who> = match f.target {
+                Target::World => vec![Who::World],
+                Target::Monitor => vec![Who::Monitor],
+                Target::Agent(id) => vec![Who::Agent(id)],
+                Target::Agents(_) | Target::Percent(_) => {
+                    let up: Vec<u32> = (0..procs.agents.len() as u32)
+                        .filter(|id| !self.agents_down.contains(id))
+                        .collect();
+                    let k = crate::chaos::count_of(f.target, procs.agents.len()).min(up.len());
+                    let mut chosen: Vec<u32> =
+                        up.choose_multiple(&mut self.rng, k).copied().collect();
+                    chosen.sort_unstable();
+                    chosen.into_iter().map(Who::Agent).collect()
+                }
+            };
+            let signal = match f.action {
+                Action::Kill => Signal::SIGKILL,
+                Action::Stop => Signal::SIGSTOP,
+            };
+            let mut hit = Vec::new();
+            for who in &whos {
+                let proc = match who {
+                    Who::World => {
+                        self.world_down = true;
+                        &procs.world
+                    }
+                    Who::Monitor => {
+                        self.monitor_down = true;
+                        &procs.monitor
+                    }
+                    Who::Agent(id) => {
+                        self.agents_down.insert(*id);
+                        hit.push(*id);
+                        &procs.agents[*id as usize]
+                    }
+                };
+                proc.signal(signal);
+                if let Some(after) = f.recover_after_s {
+                    let at = Instant::now() + Duration::from_secs_f64(after);
+                    self.recoveries.push((
+                        at,
+                        match f.action {
+                            Action::Kill => Recovery::Restart(*who),
+                            Action::Stop => Recovery::Cont(*who),
+                        },
+                    ));
+                }
+            }
+            let what = match (&f.target, whos.as_slice()) {
+                (Target::Agents(_) | Target::Percent(_), _) => format!("{} {}", f.action, f.target),
+                (_, [who]) => format!("{} {who}", f.action),
+                _ => f.text.clone(),
+            };
+            self.report(format!("{what} at t = {t_s:.2} s"), hit);
+        }
+    }
+
+    /// Restarts or continues whatever is due.
+    async fn recover_due(&mut self, spawner: &Spawner, procs: &mut Procs) -> Result<()> {
+        let now = Instant::now();
+        let due: Vec<Recovery> = self
+            .recoveries
+            .iter()
+            .filter(|(at, _)| *at <= now)
+            .map(|(_, r)| *r)
+            .collect();
+        self.recoveries.retain(|(at, _)| *at > now);
+        for r in due {
+            match r {
+                Recovery::Cont(who) => {
+                    let proc = match who {
+                        Who::World => &procs.world,
+                        Who::Monitor => &procs.monitor,
+                        Who::Agent(id) => &procs.agents[id as usize],
+                    };
+                    proc.signal(Signal::SIGCONT);
+                    match who {
+                        Who::World => self.world_down = false,
+                        Who::Monitor => self.monitor_down = false,
+                        Who::Agent(id) => {
+                            self.agents_down.remove(&id);
+                        }
+                    }
+                    self.report(format!("cont {who}"), agent_list(who));
+                }
+                Recovery::Restart(Who::World) => {
+                    let _ = procs.world.child.wait().await;
+                    // The port may be briefly unavailable after the kill: retry.
+                    let mut attempt = 0;
+                    loop {
+                        attempt += 1;
+                        let mut proc = spawner.world(true)?;
+                        if spawner.world_up(&mut proc, Duration::from_secs(10)).await {
+                            procs.world = proc;
+                            break;
+                        }
+                        proc.stop(Duration::from_secs(2)).await;
+                        if attempt == 10 {
+                            bail!(
+                                "the restarted world did not come up; last lines of {}:\n{}",
+                                proc.log.display(),
+                                tail(&proc.log, 15)
+                            );
+                        }
+                        tokio::time::sleep(Duration::from_millis(200)).await;
+                    }
+                    self.world_down = false;
+                    self.report("restart world (resume)".into(), Vec::new());
+                }
+                Recovery::Restart(Who::Monitor) => {
+                    let _ = procs.monitor.child.wait().await;
+                    procs.monitor = spawner.monitor(true)?;
+                    self.monitor_down = false;
+                    self.report("restart monitor (resume)".into(), Vec::new());
+                }
+                Recovery::Restart(Who::Agent(id)) => {
+                    let _ = procs.agents[id as usize].child.wait().await;
+                    procs.agents[id as usize] = spawner.agent(id, true)?;
+                    self.agents_down.remove(&id);
+                    self.report(format!("restart agent {id}"), vec![id]);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Hands the world the reports it has not acknowledged yet, in order.
+    async fn deliver(&mut self, session: &zenoh::Session, keys: &nodswarm_protocol::keys::Keys) {
+        while let Some(report) = self.reports.front() {
+            if self.world_down {
+                return;
+            }
+            let Ok(bytes) = codec::encode(report) else {
+                self.reports.pop_front();
+                continue;
+            };
+            let Ok(replies) = session
+                .get(keys.world_fault())
+                .payload(bytes)
+                .timeout(Duration::from_secs(1))
+                .await
+            else {
+                return;
+            };
+            let acked = match replies.recv_async().await {
+                Ok(reply) => reply
+                    .result()
+                    .ok()
+                    .and_then(|s| {
+                        codec::decode::<nodswarm_protocol::FaultAck>(&s.payload().to_bytes()).ok()
+                    })
+                    .is_some(),
+                Err(_) => false,
+            };
+            if !acked {
+                return;
+            }
+            self.reports.pop_front();
+        }
+    }
+}
+
+fn agent_list(who: Who) -> Vec<u32> {
+    match who {
+        Who::Agent(id) => vec![id],
+        _ => Vec::new(),
+    }
+}
+
 async fn supervise(
     args: &RunArgs,
     scenario: &nodswarm_world::Scenario,
     out: &Path,
-    endpoint: &str,
-    run_name: &str,
-    world: &mut Proc,
-    monitor: &mut Proc,
-    agents: &mut [Proc],
+    spawner: &Spawner,
+    procs: &mut Procs,
+    faults: Vec<crate::chaos::Fault>,
 ) -> Result<()> {
+    use rand::SeedableRng as _;
     let observer = ZenohArgs {
-        connect: vec![endpoint.to_owned()],
-        run: run_name.to_owned(),
+        connect: vec![spawner.endpoint.clone()],
+        run: spawner.run_name.clone(),
         ..ZenohArgs::default()
     };
     let keys = observer.keys()?;
@@ -361,27 +713,38 @@ async fn supervise(
             .expect("static template")
             .progress_chars("=> "),
     );
+    let mut chaos = Chaos {
+        faults: faults.into(),
+        recoveries: Vec::new(),
+        reports: Default::default(),
+        // Which agents "kill 20% agents" hits: the run's seed decides.
+        rng: rand_chacha::ChaCha8Rng::seed_from_u64(scenario.seed ^ 0x00c4_a05e),
+        world_down: false,
+        monitor_down: false,
+        agents_down: Default::default(),
+    };
     let mut rate: Option<(Instant, u64)> = None;
     let mut ticks_per_s = 0.0f64;
     let mut resources_written = false;
-    let mut dead_agents = vec![false; agents.len()];
+    let mut dead_agents = vec![false; procs.agents.len()];
     let mut monitor_done = false;
-    let mut refresh = tokio::time::interval(Duration::from_millis(200));
+    let mut refresh = tokio::time::interval(Duration::from_millis(50));
+    let mut last_bar = Instant::now();
     // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
     let interrupted = crate::roles::shutdown_on_signals()?;
     let result = loop {
         tokio::select! {
             _ = interrupted.cancelled() => break Err(anyhow::anyhow!("interrupted: stopped every process")),
-            status = world.child.wait() => {
+            status = procs.world.child.wait(), if !chaos.world_down => {
                 match status {
                     Ok(s) if s.success() => break Ok(()),
                     Ok(s) => break Err(anyhow::anyhow!(
                         "the world exited with {s}; last lines of {}:\n{}",
-                        world.log.display(), tail(&world.log, 15))),
+                        procs.world.log.display(), tail(&procs.world.log, 15))),
                     Err(e) => break Err(anyhow::anyhow!("waiting for the world: {e}")),
                 }
             }
-            status = monitor.child.wait(), if !monitor_done => {
+            status = procs.monitor.child.wait(), if !monitor_done && !chaos.monitor_down => {
                 match status {
                     // The monitor ends when it has the world's final state; the world
                     // lingers a moment after that.
@@ -389,22 +752,13 @@ async fn supervise(
                     other => break Err(anyhow::anyhow!(
                         "the monitor exited early ({}); last lines of {}:\n{}",
                         other.map_or("unknown status".to_owned(), |s| s.to_string()),
-                        monitor.log.display(), tail(&monitor.log, 15))),
+                        procs.monitor.log.display(), tail(&procs.monitor.log, 15))),
                 }
             }
-            _ = refresh.tick() => {
-                for (i, a) in agents.iter_mut().enumerate() {
-                    if !dead_agents[i] {
-                        if let Ok(Some(status)) = a.child.try_wait() {
-                            dead_agents[i] = true;
-                            if !status.success() {
-                                warn!(agent = i, %status, log = %a.log.display(), "agent process ended");
-                            }
-                        }
-                    }
-                }
-                let Ok(Some(sample)) = states.try_recv() else { continue };
+            sample = states.recv_async() => {
+                let Ok(sample) = sample else { continue };
                 let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) else { continue };
+                chaos.inject_due(state.t_s, procs);
                 let now = Instant::now();
                 match rate {
                     Some((t0, k0)) if now.duration_since(t0) >= Duration::from_secs(1) => {
@@ -414,16 +768,40 @@ async fn supervise(
                     None => rate = Some((now, state.tick)),
                     _ => {}
                 }
-                let alive = state.robots.iter().filter(|r| r.alive).count();
-                let collected: u64 = state.patches.iter().map(|p| p.collected).sum();
-                bar.set_position(state.tick);
-                bar.set_message(format!(
-                    "t {:.1}/{:.1} s | {:.0} ticks/s | alive {}/{} | collected {}",
-                    state.t_s, scenario.duration_s, ticks_per_s, alive, state.robots.len(), collected
-                ));
+                if now.duration_since(last_bar) >= Duration::from_millis(200) || state.finished {
+                    last_bar = now;
+                    let alive = state.robots.iter().filter(|r| r.alive).count();
+                    let collected: u64 = state.patches.iter().map(|p| p.collected).sum();
+                    bar.set_position(state.tick);
+                    bar.set_message(format!(
+                        "t {:.1}/{:.1} s | {:.0} ticks/s | alive {}/{} | collected {}",
+                        state.t_s, scenario.duration_s, ticks_per_s, alive, state.robots.len(), collected
+                    ));
+                }
                 if !resources_written && state.tick * 2 >= ticks_total {
                     resources_written = true;
-                    write_resources(out, &state, world, monitor, agents);
+                    write_resources(out, &state, &procs.world, &procs.monitor, &procs.agents);
+                }
+            }
+            _ = refresh.tick() => {
+                if let Err(e) = chaos.recover_due(spawner, procs).await {
+                    break Err(e);
+                }
+                chaos.deliver(&session, &keys).await;
+                for (i, a) in procs.agents.iter_mut().enumerate() {
+                    if chaos.agents_down.contains(&(i as u32)) {
+                        continue;
+                    }
+                    match a.child.try_wait() {
+                        Ok(Some(status)) if !dead_agents[i] => {
+                            dead_agents[i] = true;
+                            if !status.success() {
+                                warn!(agent = i, %status, log = %a.log.display(), "agent process ended");
+                            }
+                        }
+                        Ok(None) => dead_agents[i] = false,
+                        _ => {}
+                    }
                 }
             }
         }
@@ -435,6 +813,7 @@ async fn supervise(
         return Ok(());
     }
     // The world is done: the monitor writes its files on the final state.
+    let monitor = &mut procs.monitor;
     match tokio::time::timeout(Duration::from_secs(30), monitor.child.wait()).await {
         Ok(Ok(s)) if s.success() => Ok(()),
         Ok(Ok(s)) => bail!(

@@ -3,6 +3,7 @@
 
 pub mod analyze;
 pub mod bench;
+pub mod chaos;
 pub mod cli;
 pub mod declustering;
 pub mod experiment;

@@ -36,8 +36,30 @@ async fn open(config: zenoh::Config) -> Result<zenoh::Session> {
 }
 
 pub async fn world(args: WorldArgs) -> Result<()> {
-    let scenario = args.scenario.resolve()?;
     args.clock.validate()?;
+    if !(args.resume_grace_s.is_finite()
+        && args.resume_grace_s > 0.0
+        && args.resume_grace_s <= 3600.0)
+    {
+        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
+    }
+    let (world, store, resumed) = match &args.resume {
+        Some(dir) => {
+            let (world, store) = nodswarm_world::persist::Store::resume(dir, args.durable)
+                .map_err(|e| UsageError(format!("--resume: {e}")))?;
+            (world, store, true)
+        }
+        None => {
+            let scenario = args.scenario.resolve()?;
+            let store = match &args.state_dir {
+                Some(dir) => nodswarm_world::persist::Store::create(dir, args.durable)
+                    .map_err(|e| UsageError(format!("--state-dir: {e}")))?,
+                None => nodswarm_world::persist::Store::in_memory(),
+            };
+            (nodswarm_world::World::new(&scenario), store, false)
+        }
+    };
+    let scenario = world.scenario().clone();
     let keys = args.zenoh.keys()?;
     let config = args.zenoh.config(Role::World)?;
     let clock = if args.clock.realtime {
@@ -56,6 +78,7 @@ pub async fn world(args: WorldArgs) -> Result<()> {
         wait_for_monitor: args.wait_monitor,
         state_every: 1,
         linger: Duration::from_secs(5),
+        resume_grace: Duration::from_secs_f64(args.resume_grace_s),
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;
@@ -63,10 +86,12 @@ pub async fn world(args: WorldArgs) -> Result<()> {
         scenario = scenario.name,
         robots = scenario.robots.count,
         seed = scenario.seed,
+        resumed,
+        tick = world.tick(),
         "world up"
     );
-    let world = nodswarm_world::World::new(&scenario);
-    let result = nodswarm_world::shell::run(world, session.clone(), opts, shutdown).await;
+    let result =
+        nodswarm_world::shell::run(world, store, resumed, session.clone(), opts, shutdown).await;
     let _ = session.close().await;
     let state = result.context("world")?;
     info!(ticks = state.tick, "world done");
@@ -83,7 +108,10 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
         keys,
         id: args.id,
         join_timeout: Duration::from_secs(2),
-        silence_before_rejoin: Duration::from_secs(5),
+        // Short: asking a live world costs one query, and an agent continued after a hang
+        // (SIGSTOP) learns within this long that it was declared dead.
+        silence_before_rejoin: Duration::from_secs(1),
+        state_dir: args.state_dir,
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;
@@ -113,6 +141,7 @@ pub async fn monitor(args: MonitorArgs) -> Result<()> {
         sample_every_s: args.sample_s,
         trajectory_every_ticks: args.trajectory_every,
         publish_every: Duration::from_secs(1),
+        resume: args.resume,
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;

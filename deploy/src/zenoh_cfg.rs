@@ -91,6 +91,12 @@ impl ZenohArgs {
                 }
                 // Retry until the router is there: one attempt fails under start-up storms.
                 set("connect/timeout_ms", "-1".into())?;
+                // After losing the router (a world restart), try again soon: the resumed
+                // world waits for every live agent to be back.
+                set(
+                    "connect/retry",
+                    "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}".into(),
+                )?;
                 if let Role::Agent { lease_ms } = role {
                     set("transport/link/tx/lease", lease_ms.to_string())?;
                 }

@@ -81,7 +81,18 @@ pub struct Summary {
     pub infeasible_solves: u64,
     /// Inputs the world dropped, by kind.
     pub dropped: BTreeMap<String, u64>,
+    /// Simulated-time spans the monitor missed because it was down (restarted with
+    /// `--resume`): the time series has no rows and the trajectories no telemetry there;
+    /// every total above comes from the world's cumulative counters and is complete.
+    pub monitor_gaps: Vec<Gap>,
     pub wall: WallClock,
+}
+
+/// A span of simulated time the monitor did not see.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gap {
+    pub from_t_s: f64,
+    pub to_t_s: f64,
 }
 
 /// The live statistics published as JSON on the bus.
@@ -105,7 +116,9 @@ pub struct Stats {
     pub missed_commands: u64,
 }
 
-#[derive(Debug, Default, Clone)]
+/// Everything the monitor knows; it serializes whole, so that a restarted monitor continues
+/// from its last snapshot.
+#[derive(Debug, Default, Clone, Serialize, Deserialize)]
 pub struct Aggregator {
     state: Option<WorldState>,
     telemetry: BTreeMap<u32, Telemetry>,
@@ -122,10 +135,15 @@ pub struct Aggregator {
     pieces: Vec<Piece>,
     /// Unpicked pieces by exact position (the world reports the same bits it placed).
     lying: std::collections::HashMap<(u64, u64), Vec<usize>>,
+    /// The seq of the next event expected: events arrive in order, duplicates are dropped.
+    next_event_seq: u64,
+    gaps: Vec<Gap>,
+    /// Set by a resume: the gap ends at the next state.
+    gap_open_from_t_s: Option<f64>,
 }
 
 /// One piece of trash over the run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Piece {
     pub x: f64,
     pub y: f64,
@@ -135,7 +153,7 @@ pub struct Piece {
 }
 
 /// Where a robot was at a recorded tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct Pose {
     x: f64,
     y: f64,
@@ -191,6 +209,12 @@ impl Aggregator {
         if self.state.as_ref().is_some_and(|s| s.tick > state.tick) {
             return;
         }
+        if let Some(from_t_s) = self.gap_open_from_t_s.take() {
+            self.gaps.push(Gap {
+                from_t_s,
+                to_t_s: state.t_s,
+            });
+        }
         let due = state.t_s + 1e-9 >= self.next_sample_t_s || state.finished;
         if state.tick % self.trajectory_every_ticks == 0 || state.finished {
             self.positions.insert(
@@ -236,7 +260,23 @@ impl Aggregator {
         }
     }
 
+    /// The seq of the next event this aggregate needs.
+    pub fn next_event_seq(&self) -> u64 {
+        self.next_event_seq
+    }
+
+    /// A restarted monitor: what happens until the next state is a gap.
+    pub fn mark_resumed(&mut self) {
+        self.gap_open_from_t_s = Some(self.state.as_ref().map_or(0.0, |s| s.t_s));
+    }
+
+    /// Takes the next event in seq order; an event seen before is ignored. The caller
+    /// fetches missing events from the world's log before handing over a later one.
     pub fn on_event(&mut self, e: WorldEvent) {
+        if e.seq < self.next_event_seq {
+            return;
+        }
+        self.next_event_seq = e.seq + 1;
         match &e.kind {
             EventKind::TrashPlaced { patch, pieces, .. } => {
                 for p in pieces {
@@ -290,7 +330,7 @@ impl Aggregator {
     }
 
     pub fn events_csv(&self) -> String {
-        let mut out = String::from("tick,t_s,event,agent,detail\n");
+        let mut out = String::from("seq,tick,t_s,wall_ms,event,agent,detail\n");
         for e in &self.events {
             let (name, agent, detail) = match &e.kind {
                 EventKind::Joined { agent, pid, rejoin } => (
@@ -324,9 +364,35 @@ impl Aggregator {
                 EventKind::Signal { agent, u } => ("signal", Some(*agent), format!("u = {u}")),
                 EventKind::Started { agents } => ("started", None, format!("{agents} agents")),
                 EventKind::Finished => ("finished", None, String::new()),
+                EventKind::Fault {
+                    what,
+                    agents,
+                    wall_ms,
+                } => (
+                    "fault",
+                    (agents.len() == 1).then(|| agents[0]),
+                    format!(
+                        "{} (done at wall_ms {wall_ms}{})",
+                        what.replace(',', ";"),
+                        if agents.len() > 1 {
+                            format!("; agents {agents:?}").replace(',', "")
+                        } else {
+                            String::new()
+                        }
+                    ),
+                ),
+                EventKind::Resumed { ticks } => (
+                    "resumed",
+                    None,
+                    format!("world restarted after {ticks} ticks"),
+                ),
             };
             let agent = agent.map_or(String::new(), |a| a.to_string());
-            let _ = writeln!(out, "{},{},{name},{agent},{detail}", e.tick, e.t_s);
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{name},{agent},{detail}",
+                e.seq, e.tick, e.t_s, e.wall_ms
+            );
         }
         out
     }
@@ -449,6 +515,7 @@ impl Aggregator {
             safety_violations: s.safety.violation_ticks,
             infeasible_solves: s.safety.infeasible_solves,
             dropped,
+            monitor_gaps: self.gaps.clone(),
             wall,
         })
     }

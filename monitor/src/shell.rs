@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nodswarm_protocol::keys::Keys;
-use nodswarm_protocol::{codec, DropCounter, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{codec, DropCounter, EventLogChunk, Telemetry, WorldEvent, WorldState};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -26,9 +26,16 @@ pub struct MonitorOptions {
     pub sample_every_s: f64,
     /// Tick interval of `trajectories.csv` rows.
     pub trajectory_every_ticks: u64,
-    /// Wall-time interval of the JSON statistics.
+    /// Wall-time interval of the JSON statistics and of the monitor's own snapshot.
     pub publish_every: Duration,
+    /// Continue from the snapshot a previous monitor of this run left in `out_dir`.
+    pub resume: bool,
 }
+
+/// The monitor's snapshot in its output folder, replaced every `publish_every`.
+pub const SNAPSHOT_FILE: &str = "monitor.snap";
+const SNAPSHOT_KIND: u8 = 2;
+const SNAPSHOT_EVERY: Duration = Duration::from_millis(200);
 
 #[derive(Debug, thiserror::Error)]
 pub enum MonitorError {
@@ -44,6 +51,70 @@ pub enum MonitorError {
     },
     #[error("the run ended before the monitor saw any world state")]
     NoState,
+    #[error("cannot resume: {0}")]
+    Resume(#[from] nodswarm_protocol::snapshot::SnapshotError),
+}
+
+/// Feeds events to the aggregate strictly in seq order: later ones wait in `pending`
+/// until the world's log has filled the hole.
+#[derive(Default)]
+struct EventOrder {
+    pending: std::collections::BTreeMap<u64, WorldEvent>,
+}
+
+impl EventOrder {
+    /// Takes a live event; returns whether a hole now needs the log.
+    fn offer(&mut self, agg: &mut Aggregator, e: WorldEvent) -> bool {
+        if e.seq >= agg.next_event_seq() {
+            self.pending.insert(e.seq, e);
+        }
+        self.drain(agg);
+        !self.pending.is_empty()
+    }
+
+    fn drain(&mut self, agg: &mut Aggregator) {
+        while let Some(e) = self.pending.remove(&agg.next_event_seq()) {
+            agg.on_event(e);
+        }
+        // Anything below the next seq is a duplicate.
+        let next = agg.next_event_seq();
+        self.pending = self.pending.split_off(&next);
+    }
+
+    /// Asks the world's log for everything from the aggregate's next seq on. Returns
+    /// false if the world did not answer (it may be restarting); the caller tries later.
+    async fn fill_from_log(
+        &mut self,
+        agg: &mut Aggregator,
+        session: &Session,
+        keys: &Keys,
+    ) -> bool {
+        loop {
+            let from = agg.next_event_seq();
+            let selector = format!("{}?from={from}", keys.world_event_log());
+            let Ok(replies) = session.get(selector).timeout(Duration::from_secs(2)).await else {
+                return false;
+            };
+            let Ok(reply) = replies.recv_async().await else {
+                return false;
+            };
+            let Ok(sample) = reply.result() else {
+                return false;
+            };
+            let Ok(chunk) = codec::decode::<EventLogChunk>(&sample.payload().to_bytes()) else {
+                warn!("undecodable event-log chunk");
+                return false;
+            };
+            let got = chunk.events.len();
+            for e in chunk.events {
+                self.pending.insert(e.seq, e);
+            }
+            self.drain(agg);
+            if got == 0 || agg.next_event_seq() >= chunk.log_len {
+                return true;
+            }
+        }
+    }
 }
 
 enum Input {
@@ -118,14 +189,59 @@ pub async fn run(
         .await
         .map_err(zerr("declare the statistics publisher"))?;
 
+    let snapshot_path = opts.out_dir.join(SNAPSHOT_FILE);
     let mut agg = Aggregator::new(opts.sample_every_s, opts.trajectory_every_ticks);
+    if opts.resume {
+        match nodswarm_protocol::snapshot::load::<Aggregator>(
+            &snapshot_path,
+            SNAPSHOT_KIND,
+            "monitor snapshot",
+        )? {
+            Some(saved) => {
+                agg = saved;
+                agg.mark_resumed();
+                info!(
+                    tick = agg.state().map_or(0, |s| s.tick),
+                    events = agg.next_event_seq(),
+                    "resumed from the monitor snapshot"
+                );
+            }
+            None => warn!(path = %snapshot_path.display(), "no monitor snapshot: starting afresh"),
+        }
+    }
+    std::fs::create_dir_all(&opts.out_dir).map_err(|source| MonitorError::Write {
+        path: opts.out_dir.clone(),
+        source,
+    })?;
+    // The latest state, for a monitor that starts (or restarts) after the world did.
+    if let Ok(replies) = session
+        .get(keys.world_state())
+        .timeout(Duration::from_secs(2))
+        .await
+    {
+        if let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                if let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) {
+                    agg.on_state(state);
+                }
+            }
+        }
+    }
+    let mut order = EventOrder::default();
+    // Events from before this monitor's subscriptions (a late start or a restart).
+    let mut log_behind = !order.fill_from_log(&mut agg, &session, keys).await;
     let mut drops = DropCounter::default();
     let mut publish = tokio::time::interval(opts.publish_every);
     // Ticks/s over the last publish interval, from the world's own tick counter.
     let mut rate_mark: Option<(Instant, u64)> = None;
     let mut ticks_per_s = 0.0;
     let mut first: Option<(Instant, u64)> = None;
+    let mut next_snapshot = Instant::now() + SNAPSHOT_EVERY;
     loop {
+        if agg.state().is_some_and(|s| s.finished) {
+            // Started (or restarted) after the end: nothing more will come.
+            break;
+        }
         tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = publish.tick() => {
@@ -137,6 +253,18 @@ pub async fn run(
                 }
                 rate_mark = Some((now, tick));
                 publish_stats(&stats_pub, &agg, ticks_per_s).await;
+                if log_behind {
+                    log_behind = !order.fill_from_log(&mut agg, &session, keys).await;
+                }
+            }
+            _ = tokio::time::sleep_until(next_snapshot) => {
+                // Often (what a restart loses is what came after the last snapshot), but
+                // never more than a tenth of the time on saving.
+                let t0 = Instant::now();
+                if let Err(e) = nodswarm_protocol::snapshot::save(&snapshot_path, SNAPSHOT_KIND, &agg, false) {
+                    warn!("monitor snapshot not saved: {e}");
+                }
+                next_snapshot = Instant::now() + SNAPSHOT_EVERY.max(t0.elapsed() * 10);
             }
             input = rx.recv() => {
                 match input {
@@ -149,7 +277,11 @@ pub async fn run(
                         agg.on_state(s);
                         if finished { break; }
                     }
-                    Some(Input::Event(e)) => agg.on_event(e),
+                    Some(Input::Event(e)) => {
+                        if order.offer(&mut agg, e) {
+                            log_behind = !order.fill_from_log(&mut agg, &session, keys).await;
+                        }
+                    }
                     Some(Input::Telemetry(t)) => agg.on_telemetry(t),
                     Some(Input::Bad(kind)) => {
                         if drops.record(kind) { warn!(kind, "dropped undecodable input"); }
@@ -163,10 +295,17 @@ pub async fn run(
     while let Ok(input) = rx.try_recv() {
         match input {
             Input::Telemetry(t) => agg.on_telemetry(t),
-            Input::Event(e) => agg.on_event(e),
+            Input::Event(e) => {
+                order.offer(&mut agg, e);
+            }
             Input::State(s) => agg.on_state(s),
             Input::Bad(_) => {}
         }
+    }
+    // The finish event follows the final state; the log has every event (the world
+    // lingers after the end, so it still answers).
+    if !order.fill_from_log(&mut agg, &session, keys).await {
+        warn!("the world's event log did not answer at the end: events.csv may miss events");
     }
     let wall = match (first, agg.state()) {
         (Some((t0, k0)), Some(s)) => {
@@ -192,6 +331,10 @@ pub async fn run(
     }
     let summary = agg.summary(wall).ok_or(MonitorError::NoState)?;
     write_outputs(&opts.out_dir, &agg, &summary)?;
+    if summary.finished {
+        // The run is complete: nothing left to resume.
+        let _ = std::fs::remove_file(&snapshot_path);
+    }
     info!(out = %opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
     Ok(summary)
 }

@@ -6,7 +6,8 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 use crate::messages::{
-    Command, JoinReply, JoinRequest, Observation, Telemetry, WorldEvent, WorldState,
+    Command, EventLogChunk, FaultAck, FaultReport, JoinReply, JoinRequest, Observation, Telemetry,
+    WorldEvent, WorldState,
 };
 
 pub const PROTOCOL_VERSION: u16 = 1;
@@ -58,6 +59,9 @@ wire! {
     Telemetry => 5,
     WorldState => 6,
     WorldEvent => 7,
+    FaultReport => 8,
+    FaultAck => 9,
+    EventLogChunk => 10,
 }
 
 fn config() -> impl bincode::config::Config {
@@ -232,8 +236,10 @@ mod tests {
             }),
             roundtrip(&state),
             roundtrip(&WorldEvent {
+                seq: 3,
                 tick: 1,
                 t_s: 0.05,
+                wall_ms: 1_765_000_000_000,
                 kind: EventKind::Pickup {
                     agent: 1,
                     patch: PatchId::Two,

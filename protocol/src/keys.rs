@@ -96,6 +96,14 @@ impl Keys {
     pub fn world_events(&self) -> String {
         format!("{}/world/events", self.root)
     }
+    /// Queryable: the world's event log from `?from=<seq>` on, in chunks (bincode).
+    pub fn world_event_log(&self) -> String {
+        format!("{}/world/events/log", self.root)
+    }
+    /// Queryable: an injector reports a fault; the world logs it as an event (bincode).
+    pub fn world_fault(&self) -> String {
+        format!("{}/world/fault", self.root)
+    }
     /// The monitor's aggregated statistics (JSON, for any Zenoh client).
     pub fn monitor_stats(&self) -> String {
         format!("{}/monitor/stats", self.root)

@@ -1,9 +1,11 @@
 //! The wire contract shared by the world, the agents and the monitor: key expressions,
-//! message types and the codec. No Zenoh session code and no I/O live here.
+//! message types and the codec, and the snapshot file format every role saves its state
+//! in. No Zenoh session code lives here; the only I/O is `snapshot`'s atomic file write.
 
 pub mod codec;
 pub mod keys;
 pub mod messages;
+pub mod snapshot;
 
 pub use codec::{decode, encode, CodecError, WireMessage, PROTOCOL_VERSION};
 pub use messages::*;

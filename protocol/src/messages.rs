@@ -276,8 +276,14 @@ pub struct WorldCounters {
 /// Something that happened in the world.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldEvent {
+    /// Position in the world's event log, from 0 without gaps: a listener that sees a
+    /// jump asks the log for what it missed, and one that sees a number again drops it.
+    pub seq: u64,
     pub tick: u64,
     pub t_s: f64,
+    /// Wall-clock time (ms since the Unix epoch) at which the world logged it; 0 inside
+    /// the core, stamped by the shell. The only field that differs between identical runs.
+    pub wall_ms: u64,
     pub kind: EventKind,
 }
 
@@ -311,4 +317,40 @@ pub enum EventKind {
         agents: u32,
     },
     Finished,
+    /// A fault injected from outside (`nodswarm run --chaos`), as reported by the injector:
+    /// `what` is the action as done ("kill world", "restart agent 3", ...), `agents` the
+    /// agents it hit, `wall_ms` when it was done.
+    Fault {
+        what: String,
+        agents: Vec<u32>,
+        wall_ms: u64,
+    },
+    /// A restarted world resumed from its persisted state after `ticks` completed ticks.
+    Resumed {
+        ticks: u64,
+    },
+}
+
+/// A fault report from an injector to the world, which logs it as an event and answers
+/// with `FaultAck`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultReport {
+    pub what: String,
+    pub agents: Vec<u32>,
+    pub wall_ms: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultAck {
+    /// The event's position in the log.
+    pub seq: u64,
+}
+
+/// A slice of the world's event log, answering a query for events from some `seq` on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventLogChunk {
+    pub events: Vec<WorldEvent>,
+    /// The log's length when the chunk was cut: the caller has everything when its next
+    /// wanted seq reaches it.
+    pub log_len: u64,
 }

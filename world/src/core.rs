@@ -10,6 +10,7 @@ use nodswarm_protocol::{
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::scenario::{RobotPlacement, Scenario, TrashPlacement};
 
@@ -23,7 +24,7 @@ pub enum CommandRejection {
     NonFinite,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Robot {
     position: Vector2<f64>,
     velocity: Vector2<f64>,
@@ -45,14 +46,15 @@ struct Robot {
     u_signal: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 enum Scheduled {
     Trash { patch: PatchId, count: u32 },
     Signal { robot: u32, u: f64 },
 }
 
-/// The whole simulated world.
-#[derive(Debug, Clone)]
+/// The whole simulated world. It serializes whole (RNG included), so that a world
+/// restored from its bytes continues exactly as the original would have.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct World {
     scenario: Scenario,
     rng: ChaCha8Rng,
@@ -67,6 +69,8 @@ pub struct World {
     deaths: Vec<Death>,
     counters: WorldCounters,
     safety: SafetyStats,
+    /// The seq of the next event.
+    next_event_seq: u64,
 }
 
 fn uniform_in_patch(rng: &mut ChaCha8Rng, g: &PatchGeometry, patch: PatchId) -> Vector2<f64> {
@@ -181,6 +185,7 @@ impl World {
             deaths: Vec::new(),
             counters: WorldCounters::default(),
             safety: SafetyStats::default(),
+            next_event_seq: 0,
         }
     }
 
@@ -219,10 +224,15 @@ impl World {
         self.robots.get(id as usize)
     }
 
-    fn event(&self, kind: EventKind) -> WorldEvent {
+    /// Logs an event at the current tick: it takes the next seq.
+    pub fn event(&mut self, kind: EventKind) -> WorldEvent {
+        let seq = self.next_event_seq;
+        self.next_event_seq += 1;
         WorldEvent {
+            seq,
             tick: self.tick,
             t_s: self.t_s(),
+            wall_ms: 0,
             kind,
         }
     }
@@ -528,17 +538,23 @@ impl World {
 
     /// Events that describe the trash placed at t = 0, so that a listener can follow every
     /// piece from these, `TrashPlaced` and `Pickup` events alone.
-    pub fn initial_trash_events(&self) -> Vec<WorldEvent> {
+    pub fn initial_trash_events(&mut self) -> Vec<WorldEvent> {
         PatchId::ALL
             .iter()
             .map(|&patch| {
+                let pieces = self.trash[patch.index()].clone();
                 self.event(EventKind::TrashPlaced {
                     patch,
                     initial: true,
-                    pieces: self.trash[patch.index()].clone(),
+                    pieces,
                 })
             })
             .collect()
+    }
+
+    /// The seq the next event will take: the length of the event log.
+    pub fn events_logged(&self) -> u64 {
+        self.next_event_seq
     }
 
     /// Pieces still lying in `patch`, in placement order.

@@ -4,6 +4,7 @@
 //! RNG it was not handed.
 
 pub mod core;
+pub mod persist;
 pub mod safety;
 pub mod scenario;
 pub mod shell;

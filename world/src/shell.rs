@@ -11,7 +11,8 @@ use std::time::Duration;
 use nalgebra::Vector2;
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{
-    codec, Command, DropCounter, EventKind, JoinReply, JoinRequest, WorldEvent, WorldState,
+    codec, Command, DropCounter, EventKind, EventLogChunk, FaultAck, FaultReport, JoinReply,
+    JoinRequest, WorldEvent, WorldState,
 };
 use rand::TryRngCore;
 use tokio::sync::mpsc;
@@ -25,6 +26,7 @@ use zenoh::sample::SampleKind;
 use zenoh::Session;
 
 use crate::core::{CommandRejection, World};
+use crate::persist::{PersistError, Store};
 
 /// How the world keeps time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,7 +54,13 @@ pub struct WorldOptions {
     /// After the last tick, re-send the final observation for at most this long, until
     /// every agent has left.
     pub linger: Duration,
+    /// A resumed world waits this long for the agents that were live at its checkpoint to
+    /// reconnect; those that do not are dead.
+    pub resume_grace: Duration,
 }
+
+/// Events per answer to an event-log query.
+const LOG_CHUNK: usize = 4096;
 
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
@@ -65,6 +73,8 @@ pub enum WorldError {
     Encode(#[from] codec::CodecError),
     #[error("interrupted before the run finished")]
     Interrupted,
+    #[error("persisting the world's state failed: {0}")]
+    Persist(#[from] PersistError),
 }
 
 fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> WorldError {
@@ -76,17 +86,26 @@ enum Input {
     BadCommand(&'static str),
     Join(Query),
     StateQuery(Query),
+    LogQuery(Query),
+    Fault(Query),
     AgentToken { id: u32, alive: bool },
     MonitorToken { alive: bool },
 }
 
-/// Bus handles the main loop writes to.
+/// Bus handles the main loop writes to, and the store every event goes through first.
 struct Outputs {
     keys: Keys,
     state: Publisher<'static>,
     events: Publisher<'static>,
     observations: Vec<Publisher<'static>>,
     latest_state: Vec<u8>,
+    store: Store,
+}
+
+fn now_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 impl Outputs {
@@ -101,13 +120,25 @@ impl Outputs {
         Ok(())
     }
 
-    async fn events(&self, events: Vec<WorldEvent>) -> Result<(), WorldError> {
+    /// Commits the world as it is now with `events` (the events emitted since the last
+    /// commit), then publishes the events: nothing is published that a resumed world
+    /// would not know.
+    async fn commit(
+        &mut self,
+        world: &World,
+        mut events: Vec<WorldEvent>,
+    ) -> Result<(), WorldError> {
+        let wall_ms = now_ms();
+        for e in &mut events {
+            e.wall_ms = wall_ms;
+        }
+        self.store.commit(world, &events)?;
         for e in events {
             if !matches!(
                 e.kind,
                 EventKind::Pickup { .. } | EventKind::TrashPlaced { .. }
             ) {
-                info!(tick = e.tick, event = ?e.kind, "world event");
+                info!(seq = e.seq, tick = e.tick, event = ?e.kind, "world event");
             }
             self.events
                 .put(codec::encode(&e)?)
@@ -127,8 +158,12 @@ impl Outputs {
 }
 
 /// Runs the world until its last tick (or `shutdown`), and returns its final state.
+/// `store` holds the event log; `resumed` says that `world` and `store` come from a
+/// checkpoint, so that the run continues instead of starting.
 pub async fn run(
     mut world: World,
+    store: Store,
+    resumed: bool,
     session: Session,
     opts: WorldOptions,
     shutdown: CancellationToken,
@@ -202,6 +237,24 @@ pub async fn run(
         })
         .await
         .map_err(zenoh_err("declare the state queryable"))?;
+
+    let log_tx = tx.clone();
+    let _log_queryable = session
+        .declare_queryable(keys.world_event_log())
+        .callback(move |query| {
+            let _ = log_tx.try_send(Input::LogQuery(query));
+        })
+        .await
+        .map_err(zenoh_err("declare the event-log queryable"))?;
+
+    let fault_tx = tx.clone();
+    let _fault_queryable = session
+        .declare_queryable(keys.world_fault())
+        .callback(move |query| {
+            let _ = fault_tx.try_send(Input::Fault(query));
+        })
+        .await
+        .map_err(zenoh_err("declare the fault queryable"))?;
     drop(tx);
 
     let mut observations = Vec::with_capacity(n as usize);
@@ -232,6 +285,7 @@ pub async fn run(
         keys: keys.clone(),
         observations,
         latest_state: Vec::new(),
+        store,
     };
     let mut loop_state = LoopState {
         latest: vec![None; n as usize],
@@ -242,49 +296,53 @@ pub async fn run(
         ..LoopState::default()
     };
 
-    // Before tick 0: wait for every robot's agent (and the monitor), so that a run does not
-    // depend on how fast processes start.
-    let start_by = Instant::now() + opts.join_timeout;
-    info!(robots = n, "waiting for agents to join");
-    loop {
-        let joined = world.live_agents().count() as u32;
-        if joined == n && (loop_state.monitor_alive || !opts.wait_for_monitor) {
-            break;
-        }
-        tokio::select! {
-            _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
-            _ = tokio::time::sleep_until(start_by) => {
-                warn!(joined, robots = n, monitor = loop_state.monitor_alive,
-                    "join timeout: starting with the agents present");
-                break;
-            }
-            input = rx.recv() => {
-                let Some(input) = input else { break };
-                handle(&mut world, &mut out, &mut loop_state, input, None).await?;
-            }
-        }
+    if resumed {
+        resume(
+            &mut world,
+            &mut out,
+            &mut loop_state,
+            &mut rx,
+            &opts,
+            &shutdown,
+        )
+        .await?;
+    } else {
+        start(
+            &mut world,
+            &mut out,
+            &mut loop_state,
+            &mut rx,
+            &opts,
+            &shutdown,
+        )
+        .await?;
     }
-    let started = world.live_agents().count() as u32;
-    out.events(world.initial_trash_events()).await?;
-    // The state at t = 0, everyone joined: the first row of every time series.
-    out.state(&world.snapshot()).await?;
-    out.events(vec![WorldEvent {
-        tick: world.tick(),
-        t_s: world.t_s(),
-        kind: EventKind::Started { agents: started },
-    }])
-    .await?;
-    info!(
-        agents = started,
-        ticks = world.snapshot().ticks_total,
-        "run started"
-    );
 
     let dt = Duration::from_secs_f64(world.scenario().dt_s);
     let mut next_tick_at = Instant::now();
     while !world.is_finished() {
+        if matches!(opts.clock, Clock::Lockstep { .. })
+            && opts.wait_for_monitor
+            && !loop_state.monitor_alive
+        {
+            // In lockstep the monitor is a participant: without it the time series would
+            // lose rows, so the world waits for it to come back (a restarted monitor).
+            warn!(tick = world.tick(), "the monitor is gone: waiting for it");
+            while !loop_state.monitor_alive {
+                tokio::select! {
+                    _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+                    input = rx.recv() => {
+                        let Some(input) = input else { break };
+                        handle(&mut world, &mut out, &mut loop_state, input, None).await?;
+                    }
+                }
+            }
+            info!(tick = world.tick(), "the monitor is back");
+        }
         let begin = world.begin_tick();
-        out.events(begin).await?;
+        if !begin.is_empty() {
+            out.commit(&world, begin).await?;
+        }
         let mut commands: Vec<Option<Vector2<f64>>> = vec![None; n as usize];
         match opts.clock {
             Clock::Lockstep { deadline, resend } => {
@@ -349,7 +407,8 @@ pub async fn run(
             }
         }
         let events = world.end_tick(&commands);
-        out.events(events).await?;
+        // The checkpoint of the completed tick, with its events.
+        out.commit(&world, events).await?;
         if world.tick() % u64::from(opts.state_every) == 0 || world.is_finished() {
             out.state(&world.snapshot()).await?;
         }
@@ -358,12 +417,10 @@ pub async fn run(
     // The end: the final state, a finish event, then the final observation.
     let final_state = world.snapshot();
     out.state(&final_state).await?;
-    out.events(vec![WorldEvent {
-        tick: world.tick(),
-        t_s: world.t_s(),
-        kind: EventKind::Finished,
-    }])
-    .await?;
+    if !out.store.ends_with_finished() {
+        let finished = world.event(EventKind::Finished);
+        out.commit(&world, vec![finished]).await?;
+    }
     info!(ticks = final_state.tick, "run finished");
     // Tell every agent to stop, again and again until its token is gone (an agent leaves
     // when told) or the linger time is up: one lost or overwritten observation must not
@@ -396,6 +453,101 @@ pub async fn run(
     Ok(final_state)
 }
 
+/// Before tick 0: waits for every robot's agent (and the monitor), so that a run does not
+/// depend on how fast processes start; then logs the initial trash and the start.
+async fn start(
+    world: &mut World,
+    out: &mut Outputs,
+    st: &mut LoopState,
+    rx: &mut mpsc::Receiver<Input>,
+    opts: &WorldOptions,
+    shutdown: &CancellationToken,
+) -> Result<(), WorldError> {
+    let n = world.robot_count();
+    let start_by = Instant::now() + opts.join_timeout;
+    info!(robots = n, "waiting for agents to join");
+    loop {
+        let joined = world.live_agents().count() as u32;
+        if joined == n && (st.monitor_alive || !opts.wait_for_monitor) {
+            break;
+        }
+        tokio::select! {
+            _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+            _ = tokio::time::sleep_until(start_by) => {
+                warn!(joined, robots = n, monitor = st.monitor_alive,
+                    "join timeout: starting with the agents present");
+                break;
+            }
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                handle(world, out, st, input, None).await?;
+            }
+        }
+    }
+    let started = world.live_agents().count() as u32;
+    let mut events = world.initial_trash_events();
+    events.push(world.event(EventKind::Started { agents: started }));
+    out.commit(world, events).await?;
+    // The state at t = 0, everyone joined: the first row of every time series.
+    out.state(&world.snapshot()).await?;
+    info!(
+        agents = started,
+        ticks = world.snapshot().ticks_total,
+        "run started"
+    );
+    Ok(())
+}
+
+/// A restarted world: waits for the agents that were live at the checkpoint to reconnect
+/// (their Zenoh clients do so by themselves) and for the monitor, marks the missing ones
+/// dead after `resume_grace`, and logs the resume.
+async fn resume(
+    world: &mut World,
+    out: &mut Outputs,
+    st: &mut LoopState,
+    rx: &mut mpsc::Receiver<Input>,
+    opts: &WorldOptions,
+    shutdown: &CancellationToken,
+) -> Result<(), WorldError> {
+    let expected: BTreeSet<u32> = world.live_agents().collect();
+    info!(
+        tick = world.tick(),
+        agents = expected.len(),
+        "resuming: waiting for the live agents to reconnect"
+    );
+    let give_up_at = Instant::now() + opts.resume_grace;
+    loop {
+        let back = expected
+            .iter()
+            .all(|id| st.tokens.get(id).copied().unwrap_or(0) > 0);
+        if back && (st.monitor_alive || !opts.wait_for_monitor) {
+            break;
+        }
+        tokio::select! {
+            _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+            _ = tokio::time::sleep_until(give_up_at) => break,
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                handle(world, out, st, input, None).await?;
+            }
+        }
+    }
+    let mut events = Vec::new();
+    for id in expected {
+        if st.tokens.get(&id).copied().unwrap_or(0) == 0 {
+            warn!(agent = id, "did not reconnect after the restart: dead");
+            events.extend(world.mark_dead(id));
+        }
+    }
+    events.push(world.event(EventKind::Resumed {
+        ticks: world.tick(),
+    }));
+    out.commit(world, events).await?;
+    out.state(&world.snapshot()).await?;
+    info!(tick = world.tick(), "resumed");
+    Ok(())
+}
+
 /// Where an accepted command goes during a lockstep tick.
 struct Slot<'a> {
     commands: &'a mut Vec<Option<Vector2<f64>>>,
@@ -405,6 +557,7 @@ struct Slot<'a> {
 #[derive(Default)]
 struct LoopState {
     monitor_alive: bool,
+    monitor_tokens: u32,
     /// Live liveliness tokens per agent id.
     tokens: std::collections::HashMap<u32, u32>,
     drops: DropCounter,
@@ -489,12 +642,21 @@ async fn handle(
                         if let Some(slot) = slot {
                             slot.pending.remove(&id);
                         }
-                        out.events(vec![event]).await?;
+                        out.commit(world, vec![event]).await?;
                     }
                 }
             }
         }
-        Input::MonitorToken { alive } => st.monitor_alive = alive,
+        Input::MonitorToken { alive } => {
+            // Counted, like agents' tokens: a restarted monitor may be seen before the old
+            // one is gone.
+            if alive {
+                st.monitor_tokens += 1;
+            } else {
+                st.monitor_tokens = st.monitor_tokens.saturating_sub(1);
+            }
+            st.monitor_alive = st.monitor_tokens > 0;
+        }
         Input::Join(query) => {
             let reply = match query.payload().map(|p| p.to_bytes()) {
                 None => JoinReply::Refused {
@@ -521,7 +683,7 @@ async fn handle(
                             match world.join(req.agent, req.pid, session_token()) {
                                 Ok((grant, event)) => {
                                     if let Some(event) = event {
-                                        out.events(vec![event]).await?;
+                                        out.commit(world, vec![event]).await?;
                                     }
                                     JoinReply::Accepted(grant)
                                 }
@@ -534,6 +696,45 @@ async fn handle(
             let bytes = codec::encode(&reply)?;
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 warn!("could not answer a join query: {e}");
+            }
+        }
+        Input::LogQuery(query) => {
+            let from = query
+                .parameters()
+                .get("from")
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0);
+            let chunk = EventLogChunk {
+                events: out.store.since(from, LOG_CHUNK).to_vec(),
+                log_len: out.store.len(),
+            };
+            let bytes = codec::encode(&chunk)?;
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                warn!("could not answer an event-log query: {e}");
+            }
+        }
+        Input::Fault(query) => {
+            let report = query
+                .payload()
+                .map(|p| codec::decode::<FaultReport>(&p.to_bytes()));
+            match report {
+                Some(Ok(r)) => {
+                    let what: String = r.what.chars().take(200).collect();
+                    let mut agents = r.agents;
+                    agents.retain(|a| *a < world.robot_count());
+                    let event = world.event(EventKind::Fault {
+                        what,
+                        agents,
+                        wall_ms: r.wall_ms,
+                    });
+                    let seq = event.seq;
+                    out.commit(world, vec![event]).await?;
+                    let bytes = codec::encode(&FaultAck { seq })?;
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                        warn!("could not answer a fault report: {e}");
+                    }
+                }
+                _ => st.drop_input(world, "malformed", "undecodable fault report"),
             }
         }
         Input::StateQuery(query) => {

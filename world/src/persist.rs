@@ -1,0 +1,308 @@
+//! The world's durable state, so that a killed world can be restarted where it stopped:
+//! an append-only event log (`events.log`) and a checkpoint of the whole `World` after the
+//! last commit (`world.snap`, written atomically). The shell commits after every tick and
+//! after every other change that emits events, and publishes events only once they are
+//! committed: whatever a listener has seen, a resumed world has too.
+//!
+//! Order within a commit: the new events are appended to the log first, then the
+//! checkpoint (which records how many events it covers) replaces the old one. A kill
+//! between the two leaves log entries beyond the checkpoint; resuming drops them, and the
+//! resumed world logs them again under the same seqs (they were never published).
+//!
+//! Without `durable` nothing is fsynced: a process kill loses nothing (the kernel holds the
+//! written pages), a power loss can lose the last few seconds of commits.
+
+use std::fs::{File, OpenOptions};
+use std::io::{Read as _, Seek as _, SeekFrom, Write as _};
+use std::path::{Path, PathBuf};
+
+use nodswarm_protocol::snapshot::{self, SnapshotError};
+use nodswarm_protocol::{codec, WorldEvent};
+use serde::{Deserialize, Serialize};
+
+use crate::core::World;
+
+const CHECKPOINT: &str = "world.snap";
+const LOG: &str = "events.log";
+const CHECKPOINT_KIND: u8 = 1;
+/// An event frame larger than this is corruption, not an event.
+const MAX_EVENT_BYTES: u32 = 16 << 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PersistError {
+    #[error("cannot {what} {path}: {source}")]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Snapshot(#[from] SnapshotError),
+    #[error("{0} already holds a world's state: resume it (--resume) or choose another folder")]
+    NotEmpty(PathBuf),
+    #[error("{0} holds no world checkpoint ({CHECKPOINT}) to resume from")]
+    NothingToResume(PathBuf),
+    #[error(
+        "{path}: the checkpoint covers {want} events but the log holds only {have} intact ones"
+    )]
+    ShortLog { path: PathBuf, want: u64, have: u64 },
+}
+
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError {
+    let path = path.to_owned();
+    move |source| PersistError::Io { what, path, source }
+}
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    world: World,
+}
+
+#[derive(Debug)]
+struct Disk {
+    dir: PathBuf,
+    log: File,
+    durable: bool,
+}
+
+/// The event log, in memory (for listeners that ask for what they missed) and, with a
+/// state folder, on disk with the checkpoint.
+#[derive(Debug, Default)]
+pub struct Store {
+    events: Vec<WorldEvent>,
+    disk: Option<Disk>,
+}
+
+impl Store {
+    /// A log in memory only: the world cannot be resumed.
+    pub fn in_memory() -> Self {
+        Self::default()
+    }
+
+    /// A fresh state folder for a new run (created if missing; refused if it holds a
+    /// checkpoint already, which a new run would silently destroy).
+    pub fn create(dir: &Path, durable: bool) -> Result<Self, PersistError> {
+        std::fs::create_dir_all(dir).map_err(io("create", dir))?;
+        if dir.join(CHECKPOINT).exists() {
+            return Err(PersistError::NotEmpty(dir.to_owned()));
+        }
+        let log_path = dir.join(LOG);
+        let log = File::create(&log_path).map_err(io("create", &log_path))?;
+        Ok(Self {
+            events: Vec::new(),
+            disk: Some(Disk {
+                dir: dir.to_owned(),
+                log,
+                durable,
+            }),
+        })
+    }
+
+    /// The world and its event log as of the last commit in `dir`.
+    pub fn resume(dir: &Path, durable: bool) -> Result<(World, Self), PersistError> {
+        let Some(cp) = snapshot::load::<Checkpoint>(
+            &dir.join(CHECKPOINT),
+            CHECKPOINT_KIND,
+            "world checkpoint",
+        )?
+        else {
+            return Err(PersistError::NothingToResume(dir.to_owned()));
+        };
+        let want = cp.world.events_logged();
+        let log_path = dir.join(LOG);
+        let mut log = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&log_path)
+            .map_err(io("open", &log_path))?;
+        let mut bytes = Vec::new();
+        log.read_to_end(&mut bytes).map_err(io("read", &log_path))?;
+        let (events, used) = read_frames(&bytes, want);
+        if (events.len() as u64) < want {
+            return Err(PersistError::ShortLog {
+                path: log_path,
+                want,
+                have: events.len() as u64,
+            });
+        }
+        // Entries past the checkpoint were never published: drop them.
+        log.set_len(used as u64)
+            .map_err(io("truncate", &log_path))?;
+        log.seek(SeekFrom::End(0)).map_err(io("seek", &log_path))?;
+        Ok((
+            cp.world,
+            Self {
+                events,
+                disk: Some(Disk {
+                    dir: dir.to_owned(),
+                    log,
+                    durable,
+                }),
+            },
+        ))
+    }
+
+    /// Records `new` (the events emitted since the last commit, in seq order) and the
+    /// world as it is now.
+    pub fn commit(&mut self, world: &World, new: &[WorldEvent]) -> Result<(), PersistError> {
+        if let Some(d) = &mut self.disk {
+            if !new.is_empty() {
+                let mut buf = Vec::new();
+                for e in new {
+                    let body = codec::encode(e).expect("events always encode");
+                    buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
+                    buf.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+                    buf.extend_from_slice(&body);
+                }
+                let path = d.dir.join(LOG);
+                d.log.write_all(&buf).map_err(io("append to", &path))?;
+                if d.durable {
+                    d.log.sync_data().map_err(io("fsync", &path))?;
+                }
+            }
+            snapshot::save(
+                &d.dir.join(CHECKPOINT),
+                CHECKPOINT_KIND,
+                &CheckpointRef { world },
+                d.durable,
+            )?;
+        }
+        self.events.extend_from_slice(new);
+        Ok(())
+    }
+
+    /// Events from `from` on, at most `max` of them.
+    pub fn since(&self, from: u64, max: usize) -> &[WorldEvent] {
+        let start = (from as usize).min(self.events.len());
+        let end = start.saturating_add(max).min(self.events.len());
+        &self.events[start..end]
+    }
+
+    /// Whether the last event logged is the end of the run (a world resumed after it had
+    /// finished must not log the end twice).
+    pub fn ends_with_finished(&self) -> bool {
+        self.events
+            .last()
+            .is_some_and(|e| matches!(e.kind, nodswarm_protocol::EventKind::Finished))
+    }
+
+    pub fn len(&self) -> u64 {
+        self.events.len() as u64
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.events.is_empty()
+    }
+}
+
+/// Serializes like `Checkpoint` without cloning the world.
+#[derive(Serialize)]
+struct CheckpointRef<'a> {
+    world: &'a World,
+}
+
+/// Up to `max` intact frames from the start of `bytes`, and the bytes they span. A torn
+/// or corrupt frame ends the log.
+fn read_frames(bytes: &[u8], max: u64) -> (Vec<WorldEvent>, usize) {
+    let mut events = Vec::new();
+    let mut at = 0usize;
+    while (events.len() as u64) < max && bytes.len() - at >= 8 {
+        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"));
+        let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
+        if len > MAX_EVENT_BYTES || bytes.len() - at - 8 < len as usize {
+            break;
+        }
+        let body = &bytes[at + 8..at + 8 + len as usize];
+        if crc32fast::hash(body) != crc {
+            break;
+        }
+        let Ok(event) = codec::decode::<WorldEvent>(body) else {
+            break;
+        };
+        if event.seq != events.len() as u64 {
+            break;
+        }
+        events.push(event);
+        at += 8 + len as usize;
+    }
+    (events, at)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Scenario;
+
+    #[test]
+    fn a_resumed_world_continues_exactly_where_the_last_commit_left_it() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let scenario = Scenario::default_scenario();
+        let mut world = World::new(&scenario);
+        let mut store = Store::create(dir.path(), false).expect("created");
+        for id in 0..world.robot_count() {
+            let (_, event) = world.join(id, 100 + id, 7 + u64::from(id)).expect("joins");
+            store
+                .commit(&world, &event.into_iter().collect::<Vec<_>>())
+                .expect("commit");
+        }
+        let initial = world.initial_trash_events();
+        store.commit(&world, &initial).expect("commit");
+        let step = |w: &mut World| {
+            let begin = w.begin_tick();
+            let cmds: Vec<_> = (0..w.robot_count())
+                .map(|id| {
+                    let o = w.observation(id).expect("live");
+                    Some(nalgebra::Vector2::new(-o.position.x, 0.3 - o.position.y))
+                })
+                .collect();
+            let mut events = begin;
+            events.extend(w.end_tick(&cmds));
+            events
+        };
+        for _ in 0..300 {
+            let events = step(&mut world);
+            store.commit(&world, &events).expect("commit");
+        }
+        // A kill after the log append but before the checkpoint: one tick more in the log.
+        let mut ahead = world.clone();
+        let extra = step(&mut ahead);
+        if let Some(d) = &mut store.disk {
+            for e in &extra {
+                let body = codec::encode(e).expect("encodes");
+                d.log
+                    .write_all(&(body.len() as u32).to_le_bytes())
+                    .expect("w");
+                d.log
+                    .write_all(&crc32fast::hash(&body).to_le_bytes())
+                    .expect("w");
+                d.log.write_all(&body).expect("w");
+            }
+        }
+        let logged = store.len();
+        drop(store);
+
+        let (mut resumed, store) = Store::resume(dir.path(), false).expect("resumes");
+        assert_eq!(resumed, world, "the checkpoint restores the whole world");
+        assert_eq!(
+            store.len(),
+            logged,
+            "log entries beyond the checkpoint are dropped"
+        );
+        let mut original = world;
+        for _ in 0..300 {
+            assert_eq!(step(&mut resumed), step(&mut original));
+        }
+        assert_eq!(resumed, original);
+        assert!(
+            Store::create(dir.path(), false).is_err(),
+            "a new run refuses a used folder"
+        );
+    }
+
+    #[test]
+    fn a_folder_without_a_checkpoint_cannot_be_resumed() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let err = Store::resume(dir.path(), false).expect_err("resumed nothing");
+        assert!(err.to_string().contains("no world checkpoint"), "{err}");
+    }
+}
