@@ -52,6 +52,30 @@ fn bad_flags_are_refused_with_exit_code_2() {
 }
 
 #[test]
+fn a_chaos_plan_that_does_not_parse_or_fit_the_run_is_refused_before_anything_starts() {
+    let r = run_bad(&[
+        "run",
+        "--chaos",
+        "kill world at 8s, restart after 1s; kill agnet 3 at 30s",
+    ]);
+    assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("chaos fault 2") && r.stderr.contains("`agnet`"),
+        "{}",
+        r.stderr
+    );
+    let r = run_bad(&["run", "--agents", "4", "--chaos", "kill agent 4 at 1s"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(r.stderr.contains("no agent 4"), "{}", r.stderr);
+    let r = run_bad(&["run", "--chaos", "kill monitor at 5s"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(r.stderr.contains("restart after"), "{}", r.stderr);
+    let r = run_bad(&["world", "--resume", "/nonexistent/state"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(r.stderr.contains("--resume"), "{}", r.stderr);
+}
+
+#[test]
 fn the_safety_filter_can_be_checked_scene_by_scene() {
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dir.path().join("scene.json");

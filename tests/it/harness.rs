@@ -159,3 +159,12 @@ pub fn wait_for_text(path: &Path, needle: &str, limit: Duration) -> bool {
     }
     false
 }
+
+/// The summary without the fields that legitimately differ between identical runs: the
+/// agents' OS pids and the wall-clock figures.
+pub fn comparable(mut s: Value) -> Value {
+    let o = s.as_object_mut().expect("object");
+    o.remove("agent_pids");
+    o.remove("wall");
+    s
+}

@@ -3,6 +3,7 @@
 //! swarm cares about: allocations, conservation of trash, determinism, recovery.
 
 mod bus;
+mod chaos;
 mod cli;
 mod faults;
 mod harness;

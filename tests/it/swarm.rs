@@ -72,14 +72,6 @@ fn eight_agent_processes_allocate_themselves_and_conserve_trash() {
     }
 }
 
-/// The summary without the fields that legitimately differ between identical runs.
-fn comparable(mut s: serde_json::Value) -> serde_json::Value {
-    let o = s.as_object_mut().expect("object");
-    o.remove("agent_pids");
-    o.remove("wall");
-    s
-}
-
 #[test]
 fn the_same_seed_gives_the_same_summary_and_another_seed_does_not() {
     let scenario = scenario("empty-start.toml");

@@ -1,0 +1,190 @@
+//! `nodswarm run --chaos`: faults injected by the launcher itself, and what the swarm does
+//! about them, read back from `summary.json`, `events.csv` and the world's own state.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+use crate::harness::*;
+
+const LIMIT: Duration = Duration::from_secs(300);
+
+type Row = BTreeMap<String, String>;
+
+fn events(out: &Path) -> Vec<Row> {
+    csv_rows(&out.join("events.csv"))
+}
+
+fn wall_ms(r: &Row) -> i64 {
+    r["wall_ms"].parse().expect("wall_ms is a number")
+}
+
+/// The first row with `event` (for `agent`, if given) whose detail starts with `detail`.
+fn find<'a>(rows: &'a [Row], event: &str, agent: Option<u32>, detail: &str) -> Option<&'a Row> {
+    rows.iter().find(|r| {
+        r["event"] == event
+            && agent.is_none_or(|a| r["agent"] == a.to_string())
+            && r["detail"].starts_with(detail)
+    })
+}
+
+#[test]
+fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
+    let plain = tempfile::tempdir().expect("tempdir");
+    let chaos = tempfile::tempdir().expect("tempdir");
+    let args = ["--agents", "8", "--duration", "40", "--seed", "5"];
+    let r = run_swarm(&args, plain.path(), LIMIT);
+    assert!(r.status.success(), "plain run failed: {}", r.stderr);
+    let mut with_kills = args.to_vec();
+    with_kills.extend([
+        "--chaos",
+        "kill world at 8s, restart after 1s; kill world at 25s, restart after 1s",
+    ]);
+    let r = run_swarm(&with_kills, chaos.path(), LIMIT);
+    assert!(r.status.success(), "chaos run failed: {}", r.stderr);
+
+    let rows = events(chaos.path());
+    let resumed: Vec<_> = rows.iter().filter(|r| r["event"] == "resumed").collect();
+    assert_eq!(resumed.len(), 2, "two restarts: {resumed:?}");
+    for at in ["8.00", "25.00"] {
+        assert!(
+            find(&rows, "fault", None, &format!("kill world at t = {at} s")).is_some(),
+            "no fault row for the kill at {at} s"
+        );
+    }
+    let s = summary(chaos.path());
+    assert_eq!(s["finished"], true);
+    assert_trash_conserved(&s);
+    // Nobody died or rejoined: the agents held still and waited for the world.
+    assert_eq!(u(&s, "rejoins"), 0);
+    assert_eq!(s["deaths"].as_array().expect("deaths").len(), 0);
+    assert_eq!(
+        comparable(s),
+        comparable(summary(plain.path())),
+        "the world kills changed the outcome"
+    );
+}
+
+#[test]
+fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_record() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let lease_ms = 1000;
+    let r = run_swarm(
+        &[
+            "--agents",
+            "10",
+            "--duration",
+            "100",
+            "--lease-ms",
+            &lease_ms.to_string(),
+            "--agent-state",
+            "--chaos",
+            "kill world at 8s, restart after 1s; kill agent 3 at 30s, restart after 2s; \
+             stop agent 5 at 50s, cont after 3s; kill monitor at 70s, restart after 1s; \
+             kill 20% agents at 80s",
+        ],
+        out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 2000);
+    assert_trash_conserved(&s);
+    let rows = events(out);
+
+    // The world restart.
+    assert!(find(&rows, "fault", None, "kill world at t = 8.00 s").is_some());
+    assert!(
+        find(&rows, "resumed", None, "").is_some(),
+        "no resume event"
+    );
+
+    // A killed agent: noticed within the bound, restarted, rejoined, resumed its opinion
+    // from its own saved state.
+    let kill3 = find(&rows, "fault", Some(3), "kill agent 3").expect("kill agent 3 logged");
+    let died3 = find(&rows, "died", Some(3), "").expect("agent 3's death noticed");
+    let detect = wall_ms(died3) - wall_ms(kill3);
+    assert!(
+        (-50..1000).contains(&detect),
+        "agent 3's death noticed {detect} ms after the kill"
+    );
+    let restart3 = find(&rows, "fault", Some(3), "restart agent 3").expect("restart logged");
+    let rejoin3 = find(&rows, "rejoined", Some(3), "").expect("agent 3 rejoined");
+    assert!(wall_ms(rejoin3) >= wall_ms(restart3));
+    let log3 = std::fs::read_to_string(out.join("logs/agent-3.log")).expect("agent 3 log");
+    assert!(
+        log3.contains("resumed from its saved state"),
+        "restarted agent 3 did not resume its state"
+    );
+
+    // A hung agent: dead after about its lease, back after SIGCONT.
+    let stop5 = find(&rows, "fault", Some(5), "stop agent 5").expect("stop logged");
+    let died5 = rows
+        .iter()
+        .find(|r| r["event"] == "died" && r["agent"] == "5" && wall_ms(r) >= wall_ms(stop5))
+        .expect("hung agent 5 declared dead");
+    let detect = wall_ms(died5) - wall_ms(stop5);
+    assert!(
+        detect >= lease_ms / 2 && detect < lease_ms + 2000,
+        "hung agent 5 declared dead {detect} ms after SIGSTOP (lease {lease_ms} ms)"
+    );
+    let cont5 = find(&rows, "fault", Some(5), "cont agent 5").expect("cont logged");
+    assert!(
+        rows.iter()
+            .any(|r| r["event"] == "rejoined" && r["agent"] == "5" && wall_ms(r) >= wall_ms(cont5)),
+        "agent 5 did not rejoin after SIGCONT"
+    );
+    assert!(
+        u(&s["dropped"], "wrong_session") <= 2,
+        "stale commands: {}",
+        s["dropped"]
+    );
+
+    // The monitor restart: one gap, around 70 s, and totals that agree with the world's.
+    let gaps = s["monitor_gaps"].as_array().expect("monitor_gaps");
+    assert_eq!(gaps.len(), 1, "gaps: {gaps:?}");
+    let (from, to) = (
+        gaps[0]["from_t_s"].as_f64().expect("from"),
+        gaps[0]["to_t_s"].as_f64().expect("to"),
+    );
+    assert!(
+        from <= 70.5 && to >= 70.0 && to - from < 10.0,
+        "gap {from}..{to}"
+    );
+    let (world, _) = nodswarm_world::persist::Store::resume(&out.join("world-state"), false)
+        .expect("the world's final checkpoint");
+    let w = world.snapshot();
+    assert!(w.finished);
+    let collected: u64 = w.patches.iter().map(|p| p.collected).sum();
+    assert_eq!(u(&s, "trash_collected_total"), collected);
+    assert_eq!(
+        u(&s, "switches_total"),
+        w.robots.iter().map(|r| r.switches).sum::<u64>()
+    );
+    assert_eq!(
+        s["deaths"].as_array().expect("deaths").len(),
+        w.deaths.len()
+    );
+    // Every pickup reached trash.csv, including those while the monitor was down (it
+    // caught up from the world's event log).
+    let picked = csv_rows(&out.join("trash.csv"))
+        .iter()
+        .filter(|r| !r["picked_t_s"].is_empty())
+        .count() as u64;
+    assert_eq!(picked, collected, "trash.csv misses pickups");
+    // Events are complete and in order: seq 0, 1, 2, ... without a hole or a repeat.
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r["seq"], i.to_string(), "events.csv row {i}");
+    }
+
+    // 20 % of 10 agents: two more deaths at 80 s.
+    let kill20 = find(&rows, "fault", None, "kill 20% agents").expect("mass kill logged");
+    let after: Vec<_> = rows
+        .iter()
+        .filter(|r| r["event"] == "died" && wall_ms(r) >= wall_ms(kill20) - 50)
+        .collect();
+    assert_eq!(after.len(), 2, "deaths after the mass kill: {after:?}");
+    assert_eq!(u(&s, "agents_alive"), 8);
+}
