@@ -16,6 +16,24 @@ use crate::UsageError;
 pub enum BenchCommand {
     /// Filter steps per second for swarms of several sizes at one density.
     Filter(FilterBenchArgs),
+    /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
+    /// against the tick itself, for the default scenario at several swarm sizes.
+    Checkpoint(CheckpointBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CheckpointBenchArgs {
+    #[arg(long, value_delimiter = ',', default_values_t = [12u32, 50, 200])]
+    pub robots: Vec<u32>,
+    /// Ticks measured per size.
+    #[arg(long, default_value_t = 2000)]
+    pub ticks: u64,
+    /// fsync every commit, as `--durable` does.
+    #[arg(long)]
+    pub durable: bool,
+    /// Folder for the state files (default: a fresh folder under the system temp dir).
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<std::path::PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -34,7 +52,79 @@ pub struct FilterBenchArgs {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Filter(a) => filter_bench(&a),
+        BenchCommand::Checkpoint(a) => checkpoint_bench(&a),
     }
+}
+
+fn median_us(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
+    use nodswarm_agent::AgentCore;
+    use nodswarm_world::persist::Store;
+    use nodswarm_world::{Scenario, World};
+    if a.robots
+        .iter()
+        .any(|n| *n == 0 || *n > nodswarm_world::scenario::MAX_ROBOTS)
+        || a.ticks == 0
+    {
+        return Err(UsageError("--robots: 1 to 10000 each; --ticks: at least 1".into()).into());
+    }
+    let base = a.dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("nodswarm-bench-{}", std::process::id()))
+    });
+    println!(
+        "{:>8} {:>14} {:>14} {:>16} {:>8}",
+        "robots", "tick us", "commit us", "checkpoint KiB", "ratio"
+    );
+    for &n in &a.robots {
+        let mut scenario = Scenario::default_scenario();
+        scenario.robots.count = n;
+        let mut world = World::new(&scenario);
+        let dir = base.join(format!("robots-{n}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut store = Store::create(&dir, a.durable).map_err(anyhow::Error::msg)?;
+        let mut agents: Vec<AgentCore> = (0..n)
+            .map(|id| {
+                let (grant, _) = world
+                    .join(id, id, u64::from(id) + 1)
+                    .map_err(anyhow::Error::msg)?;
+                Ok(AgentCore::new(&grant))
+            })
+            .collect::<Result<_>>()?;
+        let (mut tick_us, mut commit_us) = (Vec::new(), Vec::new());
+        for _ in 0..a.ticks.min(scenario.ticks()) {
+            let t0 = Instant::now();
+            let mut events = world.begin_tick();
+            let commands: Vec<_> = agents
+                .iter_mut()
+                .enumerate()
+                .map(|(id, agent)| {
+                    world
+                        .observation(id as u32)
+                        .map(|o| agent.step(&o).velocity)
+                })
+                .collect();
+            events.extend(world.end_tick(&commands));
+            let t1 = Instant::now();
+            store.commit(&world, &events).map_err(anyhow::Error::msg)?;
+            let t2 = Instant::now();
+            tick_us.push((t1 - t0).as_secs_f64() * 1e6);
+            commit_us.push((t2 - t1).as_secs_f64() * 1e6);
+        }
+        let size = std::fs::metadata(dir.join("world-a.snap")).map_or(0, |m| m.len());
+        let (t, c) = (median_us(tick_us), median_us(commit_us));
+        println!(
+            "{n:>8} {t:>14.1} {c:>14.1} {:>16.1} {:>8.2}",
+            size as f64 / 1024.0,
+            c / t
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let _ = std::fs::remove_dir_all(&base);
+    Ok(())
 }
 
 fn filter_bench(a: &FilterBenchArgs) -> Result<()> {

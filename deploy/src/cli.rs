@@ -163,8 +163,12 @@ pub struct RunArgs {
     #[arg(long)]
     pub agent_state: bool,
     /// fsync the world's state after every tick (survives a power loss; slower).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_checkpoint")]
     pub durable: bool,
+    /// Do not persist the world's state (a little faster; a killed world cannot resume,
+    /// so chaos plans that kill the world are refused).
+    #[arg(long)]
+    pub no_checkpoint: bool,
     /// A restarted world waits this long for the live agents to reconnect.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub resume_grace_s: f64,

@@ -162,7 +162,8 @@ struct Spawner {
     endpoint: String,
     run_name: String,
     scenario_path: PathBuf,
-    world_state: PathBuf,
+    /// The world's state folder, unless `--no-checkpoint`.
+    world_state: Option<PathBuf>,
     agent_state: Option<PathBuf>,
     deadline_ms: u64,
     join_timeout_s: f64,
@@ -186,15 +187,18 @@ impl Spawner {
 
     fn world(&self, resume: bool) -> Result<Proc> {
         let mut a = vec!["world".to_owned()];
-        if resume {
-            a.extend(["--resume".into(), self.world_state.display().to_string()]);
-        } else {
-            a.extend([
-                "--scenario".into(),
-                self.scenario_path.display().to_string(),
-                "--state-dir".into(),
-                self.world_state.display().to_string(),
-            ]);
+        match (&self.world_state, resume) {
+            (Some(dir), true) => a.extend(["--resume".into(), dir.display().to_string()]),
+            (None, true) => bail!("cannot resume a world run with --no-checkpoint"),
+            (state, false) => {
+                a.extend([
+                    "--scenario".into(),
+                    self.scenario_path.display().to_string(),
+                ]);
+                if let Some(dir) = state {
+                    a.extend(["--state-dir".into(), dir.display().to_string()]);
+                }
+            }
         }
         a.extend([
             "--listen".into(),
@@ -309,8 +313,18 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "");
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    if args.no_checkpoint
+        && faults.iter().any(|f| {
+            f.target == crate::chaos::Target::World && f.action == crate::chaos::Action::Kill
+        })
+    {
+        return Err(UsageError(
+            "--chaos: killing the world needs its checkpoint; drop --no-checkpoint".into(),
+        )
+        .into());
+    }
     let world_state = out.join("world-state");
-    if world_state.join("world.snap").exists() {
+    if nodswarm_world::persist::has_checkpoint(&world_state) {
         return Err(UsageError(format!(
             "--out {}: holds a previous run's world state; choose another folder",
             out.display()
@@ -341,7 +355,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         endpoint: String::new(),
         run_name: run_name.clone(),
         scenario_path,
-        world_state,
+        world_state: (!args.no_checkpoint).then_some(world_state),
         agent_state: args.agent_state.then(|| out.join("agent-state")),
         deadline_ms: args.clock.deadline_ms,
         join_timeout_s: args.clock.join_timeout_s,
@@ -358,7 +372,9 @@ pub async fn run(args: RunArgs) -> Result<()> {
     for attempt in 1..=3 {
         let port = free_loopback_port()?;
         spawner.endpoint = format!("tcp/127.0.0.1:{port}");
-        let _ = std::fs::remove_dir_all(&spawner.world_state);
+        if let Some(dir) = &spawner.world_state {
+            let _ = std::fs::remove_dir_all(dir);
+        }
         let mut proc = spawner.world(false)?;
         if spawner.world_up(&mut proc, Duration::from_secs(60)).await {
             world = Some(proc);

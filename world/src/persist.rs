@@ -1,6 +1,10 @@
 //! The world's durable state, so that a killed world can be restarted where it stopped:
 //! an append-only event log (`events.log`) and a checkpoint of the whole `World` after the
-//! last commit (`world.snap`, written atomically). The shell commits after every tick and
+//! last commit. Checkpoints alternate between two files (`world-a.snap`, `world-b.snap`),
+//! rewritten in place: each carries a commit number and a checksum, so a torn write can
+//! only spoil the file being written, and resuming takes the intact one with the higher
+//! number. (In-place writes avoid a file creation and a rename per tick, which cost more
+//! than the tick itself.) The shell commits after every tick and
 //! after every other change that emits events, and publishes events only once they are
 //! committed: whatever a listener has seen, a resumed world has too.
 //!
@@ -22,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::World;
 
-const CHECKPOINT: &str = "world.snap";
+const CHECKPOINTS: [&str; 2] = ["world-a.snap", "world-b.snap"];
 const LOG: &str = "events.log";
 const CHECKPOINT_KIND: u8 = 1;
 /// An event frame larger than this is corruption, not an event.
@@ -40,7 +44,7 @@ pub enum PersistError {
     Snapshot(#[from] SnapshotError),
     #[error("{0} already holds a world's state: resume it (--resume) or choose another folder")]
     NotEmpty(PathBuf),
-    #[error("{0} holds no world checkpoint ({CHECKPOINT}) to resume from")]
+    #[error("{0} holds no intact world checkpoint (world-a.snap or world-b.snap) to resume from")]
     NothingToResume(PathBuf),
     #[error(
         "{path}: the checkpoint covers {want} events but the log holds only {have} intact ones"
@@ -55,6 +59,7 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> Persist
 
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
+    commit: u64,
     world: World,
 }
 
@@ -62,7 +67,31 @@ struct Checkpoint {
 struct Disk {
     dir: PathBuf,
     log: File,
+    checkpoints: [File; 2],
+    /// Commits so far; commit k goes to file k % 2.
+    commits: u64,
     durable: bool,
+}
+
+fn open_checkpoints(dir: &Path) -> Result<[File; 2], PersistError> {
+    let open = |name: &str| {
+        let path = dir.join(name);
+        OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(io("open", &path))
+    };
+    Ok([open(CHECKPOINTS[0])?, open(CHECKPOINTS[1])?])
+}
+
+/// Whether `dir` holds a checkpoint (intact or not).
+pub fn has_checkpoint(dir: &Path) -> bool {
+    CHECKPOINTS
+        .iter()
+        .any(|n| std::fs::metadata(dir.join(n)).is_ok_and(|m| m.len() > 0))
 }
 
 /// The event log, in memory (for listeners that ask for what they missed) and, with a
@@ -83,7 +112,7 @@ impl Store {
     /// checkpoint already, which a new run would silently destroy).
     pub fn create(dir: &Path, durable: bool) -> Result<Self, PersistError> {
         std::fs::create_dir_all(dir).map_err(io("create", dir))?;
-        if dir.join(CHECKPOINT).exists() {
+        if has_checkpoint(dir) {
             return Err(PersistError::NotEmpty(dir.to_owned()));
         }
         let log_path = dir.join(LOG);
@@ -93,6 +122,8 @@ impl Store {
             disk: Some(Disk {
                 dir: dir.to_owned(),
                 log,
+                checkpoints: open_checkpoints(dir)?,
+                commits: 0,
                 durable,
             }),
         })
@@ -100,12 +131,31 @@ impl Store {
 
     /// The world and its event log as of the last commit in `dir`.
     pub fn resume(dir: &Path, durable: bool) -> Result<(World, Self), PersistError> {
-        let Some(cp) = snapshot::load::<Checkpoint>(
-            &dir.join(CHECKPOINT),
-            CHECKPOINT_KIND,
-            "world checkpoint",
-        )?
-        else {
+        // The intact checkpoint with the higher commit number.
+        let mut best: Option<Checkpoint> = None;
+        let mut damaged = Vec::new();
+        for name in CHECKPOINTS {
+            let path = dir.join(name);
+            let Ok(bytes) = std::fs::read(&path) else {
+                continue;
+            };
+            if bytes.is_empty() {
+                continue;
+            }
+            match snapshot::from_bytes::<Checkpoint>(CHECKPOINT_KIND, &bytes) {
+                Ok(cp) if best.as_ref().is_none_or(|b| cp.commit > b.commit) => best = Some(cp),
+                Ok(_) => {}
+                Err(reason) => damaged.push(format!("{name}: {reason}")),
+            }
+        }
+        let Some(cp) = best else {
+            if !damaged.is_empty() {
+                return Err(PersistError::Snapshot(SnapshotError::Invalid {
+                    path: dir.to_owned(),
+                    expected: "world checkpoint",
+                    reason: damaged.join("; "),
+                }));
+            }
             return Err(PersistError::NothingToResume(dir.to_owned()));
         };
         let want = cp.world.events_logged();
@@ -136,6 +186,8 @@ impl Store {
                 disk: Some(Disk {
                     dir: dir.to_owned(),
                     log,
+                    checkpoints: open_checkpoints(dir)?,
+                    commits: cp.commit + 1,
                     durable,
                 }),
             },
@@ -160,12 +212,24 @@ impl Store {
                     d.log.sync_data().map_err(io("fsync", &path))?;
                 }
             }
-            snapshot::save(
-                &d.dir.join(CHECKPOINT),
+            let slot = (d.commits % 2) as usize;
+            let bytes = snapshot::to_bytes(
                 CHECKPOINT_KIND,
-                &CheckpointRef { world },
-                d.durable,
-            )?;
+                &CheckpointRef {
+                    commit: d.commits,
+                    world,
+                },
+            );
+            let path = d.dir.join(CHECKPOINTS[slot]);
+            let f = &mut d.checkpoints[slot];
+            f.seek(SeekFrom::Start(0)).map_err(io("seek", &path))?;
+            f.write_all(&bytes).map_err(io("write", &path))?;
+            f.set_len(bytes.len() as u64)
+                .map_err(io("truncate", &path))?;
+            if d.durable {
+                f.sync_data().map_err(io("fsync", &path))?;
+            }
+            d.commits += 1;
         }
         self.events.extend_from_slice(new);
         Ok(())
@@ -198,6 +262,7 @@ impl Store {
 /// Serializes like `Checkpoint` without cloning the world.
 #[derive(Serialize)]
 struct CheckpointRef<'a> {
+    commit: u64,
     world: &'a World,
 }
 
@@ -300,9 +365,32 @@ mod tests {
     }
 
     #[test]
+    fn a_torn_checkpoint_falls_back_to_the_other_one() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut world = World::new(&Scenario::default_scenario());
+        let mut store = Store::create(dir.path(), false).expect("created");
+        store.commit(&world, &[]).expect("commit 0");
+        let first = world.clone();
+        let events = world.initial_trash_events();
+        store.commit(&world, &events).expect("commit 1");
+        drop(store);
+        // Commit 1 went to world-b.snap; tear it.
+        let b = dir.path().join(CHECKPOINTS[1]);
+        let len = std::fs::metadata(&b).expect("b").len();
+        let f = OpenOptions::new().write(true).open(&b).expect("open");
+        f.set_len(len / 2).expect("tear");
+        let (resumed, store) = Store::resume(dir.path(), false).expect("falls back");
+        assert_eq!(resumed, first);
+        assert_eq!(store.len(), 0, "the events of the torn commit are dropped");
+    }
+
+    #[test]
     fn a_folder_without_a_checkpoint_cannot_be_resumed() {
         let dir = tempfile::tempdir().expect("temp dir");
         let err = Store::resume(dir.path(), false).expect_err("resumed nothing");
-        assert!(err.to_string().contains("no world checkpoint"), "{err}");
+        assert!(
+            err.to_string().contains("no intact world checkpoint"),
+            "{err}"
+        );
     }
 }
