@@ -42,6 +42,9 @@ pub enum Command {
     /// Bifurcation analysis of one agent's coupled model.
     #[command(subcommand)]
     Analyze(crate::analyze::AnalyzeCommand),
+    /// Access control for a bus beyond loopback: TLS, one user per process, ACL rules.
+    #[command(subcommand)]
+    Secure(crate::secure::SecureCommand),
 }
 
 /// The scenario and the flags that override it.
@@ -172,6 +175,10 @@ pub struct RunArgs {
     /// A restarted world waits this long for the live agents to reconnect.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub resume_grace_s: f64,
+    /// Run on the secure configuration in DIR (from `nodswarm secure init`): TLS links,
+    /// one user per process, access control. Used on loopback too.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
 }
 
 impl RunArgs {

@@ -172,6 +172,8 @@ struct Spawner {
     durable: bool,
     lease_ms: u64,
     trajectory_every: u64,
+    /// The `secure init` folder: every process gets its own configuration from it.
+    secure: Option<PathBuf>,
 }
 
 impl Spawner {
@@ -219,6 +221,12 @@ impl Spawner {
         if self.durable {
             a.push("--durable".into());
         }
+        if let Some(dir) = &self.secure {
+            a.extend([
+                "--config".into(),
+                crate::secure::world_config(dir).display().to_string(),
+            ]);
+        }
         Proc::spawn(
             &self.exe,
             "world".into(),
@@ -240,6 +248,12 @@ impl Spawner {
         if resume {
             a.push("--resume".into());
         }
+        if let Some(dir) = &self.secure {
+            a.extend([
+                "--config".into(),
+                crate::secure::monitor_config(dir).display().to_string(),
+            ]);
+        }
         Proc::spawn(
             &self.exe,
             "monitor".into(),
@@ -260,6 +274,12 @@ impl Spawner {
         ];
         if let Some(dir) = &self.agent_state {
             a.extend(["--state-dir".into(), dir.display().to_string()]);
+        }
+        if let Some(dir) = &self.secure {
+            a.extend([
+                "--config".into(),
+                crate::secure::agent_config(dir, id).display().to_string(),
+            ]);
         }
         Proc::spawn(
             &self.exe,
@@ -305,6 +325,22 @@ pub async fn run(args: RunArgs) -> Result<()> {
         return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
     }
     let faults = args.chaos_plan()?;
+    let secure = match &args.secure {
+        Some(dir) => {
+            let m = crate::secure::manifest(dir)?;
+            if m.agents < scenario.robots.count {
+                return Err(UsageError(format!(
+                    "--secure {}: has users for {} agents, the run needs {}",
+                    dir.display(),
+                    m.agents,
+                    scenario.robots.count
+                ))
+                .into());
+            }
+            Some(std::fs::canonicalize(dir).context("resolving --secure")?)
+        }
+        None => None,
+    };
     crate::chaos::check(&faults, scenario.robots.count, scenario.duration_s)
         .map_err(|e| UsageError(format!("--chaos: {e}")))?;
     let stamp = SystemTime::now()
@@ -364,6 +400,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         durable: args.durable,
         lease_ms: args.lease_ms,
         trajectory_every: args.trajectory_every,
+        secure: secure.clone(),
     };
 
     // The world listens on a free loopback port; if another process takes the port
@@ -371,7 +408,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut world = None;
     for attempt in 1..=3 {
         let port = free_loopback_port()?;
-        spawner.endpoint = format!("tcp/127.0.0.1:{port}");
+        let link = if spawner.secure.is_some() {
+            "tls"
+        } else {
+            "tcp"
+        };
+        spawner.endpoint = format!("{link}/127.0.0.1:{port}");
         if let Some(dir) = &spawner.world_state {
             let _ = std::fs::remove_dir_all(dir);
         }
@@ -704,6 +746,10 @@ async fn supervise(
     let observer = ZenohArgs {
         connect: vec![spawner.endpoint.clone()],
         run: spawner.run_name.clone(),
+        config: spawner
+            .secure
+            .as_deref()
+            .map(crate::secure::operator_config),
         ..ZenohArgs::default()
     };
     let keys = observer.keys()?;

@@ -11,6 +11,7 @@ pub mod launcher;
 pub mod plots;
 pub mod report;
 pub mod roles;
+pub mod secure;
 pub mod sim;
 pub mod zenoh_cfg;
 

@@ -14,7 +14,8 @@ fn main() -> ExitCode {
         | Command::Analyze(_)
         | Command::Sim(_)
         | Command::Experiment(_)
-        | Command::Bench(_) => "warn,nodswarm=info",
+        | Command::Bench(_)
+        | Command::Secure(_) => "warn,nodswarm=info",
         _ => "warn,nodswarm=info,nodswarm_world=info,nodswarm_agent=info,nodswarm_monitor=info",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -45,6 +46,7 @@ fn main() -> ExitCode {
             Command::Sim(args) => nodswarm::sim::run(args),
             Command::Experiment(cmd) => nodswarm::experiment::run(cmd),
             Command::Bench(cmd) => nodswarm::bench::run(cmd),
+            Command::Secure(cmd) => nodswarm::secure::run(cmd),
         }
     });
     match result {

@@ -7,4 +7,5 @@ mod chaos;
 mod cli;
 mod faults;
 mod harness;
+mod secure;
 mod swarm;

@@ -1,0 +1,464 @@
+//! `nodswarm secure init`: the configuration that closes the bus to processes that do not
+//! belong. It writes, into one folder:
+//!
+//! - a certificate authority (`ca.pem`; its key is not kept) and the router's TLS
+//!   certificate and key (`router-cert.pem`, `router-key.pem`) for the names and addresses
+//!   given with `--host` (always `localhost` and `127.0.0.1`);
+//! - one user and a random password per agent, for the world, the monitor and the operator
+//!   (the launcher's own view), in the router's dictionary `users.txt`;
+//! - `world.json5`, the router's Zenoh configuration: TLS listener, user/password
+//!   authentication, and access control that denies by default and allows each user only
+//!   its own keys (below); and one client configuration per role (`agent-N.json5`,
+//!   `monitor.json5`, `operator.json5`, `world-client.json5`) with its credentials and the CA;
+//! - `manifest.json`: how many agents the folder serves.
+//!
+//! Agent N may publish only `agent/N/cmd` and `agent/N/telemetry`, subscribe only to
+//! `agent/N/obs`, query only `world/join/N` and hold only the token `alive/agent/N`; the
+//! router sends it nothing else. The monitor may read state, events, the event log and
+//! telemetry and publish its statistics; the operator may read state and statistics and
+//! report faults. Keys are matched under any run name (`nodswarm/*/...`). Secrets are
+//! written with mode 0600.
+
+use std::io::Write as _;
+use std::os::unix::fs::OpenOptionsExt as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use rand::TryRngCore as _;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::UsageError;
+
+#[derive(Subcommand, Debug)]
+pub enum SecureCommand {
+    /// Generate certificates, users and access-control rules for a swarm of N agents.
+    Init(InitArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InitArgs {
+    /// Number of agent users (agent-0 .. agent-(N-1)).
+    #[arg(long, value_name = "N")]
+    pub agents: u32,
+    /// Folder to write (created; refused if it already holds a configuration).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Extra DNS name or IP address the router's certificate is valid for (repeatable).
+    #[arg(long = "host", value_name = "NAME")]
+    pub hosts: Vec<String>,
+}
+
+/// What `run --secure` reads back.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    pub agents: u32,
+}
+
+pub const MANIFEST: &str = "manifest.json";
+
+pub fn run(cmd: SecureCommand) -> Result<()> {
+    match cmd {
+        SecureCommand::Init(a) => init(&a),
+    }
+}
+
+pub fn agent_config(dir: &Path, id: u32) -> PathBuf {
+    dir.join(format!("agent-{id}.json5"))
+}
+pub fn world_config(dir: &Path) -> PathBuf {
+    dir.join("world.json5")
+}
+pub fn monitor_config(dir: &Path) -> PathBuf {
+    dir.join("monitor.json5")
+}
+pub fn operator_config(dir: &Path) -> PathBuf {
+    dir.join("operator.json5")
+}
+
+/// Reads and checks the manifest of a `secure init` folder.
+pub fn manifest(dir: &Path) -> Result<Manifest> {
+    let path = dir.join(MANIFEST);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        UsageError(format!(
+            "--secure {}: no {MANIFEST} ({e}); create the folder with `nodswarm secure init`",
+            dir.display()
+        ))
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        UsageError(format!(
+            "--secure: {} is not a manifest: {e}",
+            path.display()
+        ))
+        .into()
+    })
+}
+
+fn password() -> Result<String> {
+    const ALPHABET: &[u8] = b"ABCDEFGHJKLMNPQRSTUVWXYZabcdefghijkmnopqrstuvwxyz23456789";
+    let mut bytes = [0u8; 24];
+    rand::rngs::OsRng
+        .try_fill_bytes(&mut bytes)
+        .context("reading the OS random source")?;
+    Ok(bytes
+        .iter()
+        .map(|b| ALPHABET[*b as usize % ALPHABET.len()] as char)
+        .collect())
+}
+
+fn write_file(path: &Path, contents: &[u8], secret: bool) -> Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .create_new(true)
+        .write(true)
+        .mode(if secret { 0o600 } else { 0o644 })
+        .open(path)
+        .with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(contents)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// An ACL rule allowing `messages` in `flows` on `keys` (relative to `nodswarm/<run>/`).
+fn rule(id: &str, messages: &[&str], flows: &[&str], keys: &[String]) -> Value {
+    json!({
+        "id": id,
+        "permission": "allow",
+        "messages": messages,
+        "flows": flows,
+        "key_exprs": keys.iter().map(|k| format!("nodswarm/*/{k}")).collect::<Vec<_>>(),
+    })
+}
+
+/// The access-control section for `agents` agents.
+pub fn access_control(agents: u32) -> Value {
+    let mut rules = Vec::new();
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    let mut grant = |user: &str, user_rules: Vec<Value>| {
+        let ids: Vec<String> = user_rules
+            .iter()
+            .map(|r| r["id"].as_str().expect("rule id").to_owned())
+            .collect();
+        rules.extend(user_rules);
+        subjects.push(json!({ "id": user, "usernames": [user] }));
+        policies.push(json!({ "id": format!("{user}-policy"), "rules": ids, "subjects": [user] }));
+    };
+    for n in 0..agents {
+        let own = |k: &str| vec![format!("agent/{n}/{k}")];
+        let join = vec![format!("world/join/{n}")];
+        let u = format!("agent-{n}");
+        grant(
+            &u,
+            vec![
+                rule(
+                    &format!("{u}-publish"),
+                    &["put"],
+                    &["ingress"],
+                    &[own("cmd"), own("telemetry")].concat(),
+                ),
+                // Routes: the world and the monitor subscribe with wildcards (`agent/*/cmd`);
+                // telling agent N that they exist is what lets its puts flow, and grants
+                // nothing (its puts are limited above).
+                rule(
+                    &format!("{u}-publish-routes"),
+                    &["declare_subscriber"],
+                    &["egress"],
+                    &[
+                        own("cmd"),
+                        own("telemetry"),
+                        vec!["agent/*/cmd".into(), "agent/*/telemetry".into()],
+                    ]
+                    .concat(),
+                ),
+                rule(
+                    &format!("{u}-observe"),
+                    &["declare_subscriber"],
+                    &["ingress"],
+                    &own("obs"),
+                ),
+                rule(
+                    &format!("{u}-observations"),
+                    &["put"],
+                    &["egress"],
+                    &own("obs"),
+                ),
+                rule(&format!("{u}-join"), &["query"], &["ingress"], &join),
+                rule(
+                    &format!("{u}-join-routes"),
+                    &["declare_queryable"],
+                    &["egress"],
+                    &[join.clone(), vec!["world/join/*".into()]].concat(),
+                ),
+                rule(&format!("{u}-join-reply"), &["reply"], &["egress"], &join),
+                rule(
+                    &format!("{u}-token"),
+                    &["liveliness_token"],
+                    &["ingress"],
+                    &[format!("alive/agent/{n}")],
+                ),
+            ],
+        );
+    }
+    let s = |v: &[&str]| v.iter().map(|k| (*k).to_owned()).collect::<Vec<_>>();
+    grant(
+        "monitor",
+        vec![
+            rule(
+                "monitor-read",
+                &["declare_subscriber"],
+                &["ingress"],
+                &s(&["world/state", "world/events", "agent/*/telemetry"]),
+            ),
+            rule(
+                "monitor-receive",
+                &["put"],
+                &["egress"],
+                &s(&["world/state", "world/events", "agent/*/telemetry"]),
+            ),
+            rule(
+                "monitor-ask",
+                &["query"],
+                &["ingress"],
+                &s(&["world/state", "world/events/log"]),
+            ),
+            rule(
+                "monitor-ask-routes",
+                &["declare_queryable"],
+                &["egress"],
+                &s(&["world/state", "world/events/log"]),
+            ),
+            rule(
+                "monitor-answers",
+                &["reply"],
+                &["egress"],
+                &s(&["world/state", "world/events/log"]),
+            ),
+            rule(
+                "monitor-stats",
+                &["put"],
+                &["ingress"],
+                &s(&["monitor/stats"]),
+            ),
+            rule(
+                "monitor-stats-routes",
+                &["declare_subscriber"],
+                &["egress"],
+                &s(&["monitor/stats"]),
+            ),
+            rule(
+                "monitor-token",
+                &["liveliness_token"],
+                &["ingress"],
+                &s(&["alive/monitor"]),
+            ),
+        ],
+    );
+    grant(
+        "operator",
+        vec![
+            rule(
+                "operator-read",
+                &["declare_subscriber"],
+                &["ingress"],
+                &s(&["world/state", "monitor/stats"]),
+            ),
+            rule(
+                "operator-receive",
+                &["put"],
+                &["egress"],
+                &s(&["world/state", "monitor/stats"]),
+            ),
+            rule(
+                "operator-ask",
+                &["query"],
+                &["ingress"],
+                &s(&["world/state", "world/fault"]),
+            ),
+            rule(
+                "operator-ask-routes",
+                &["declare_queryable"],
+                &["egress"],
+                &s(&["world/state", "world/fault"]),
+            ),
+            rule(
+                "operator-answers",
+                &["reply"],
+                &["egress"],
+                &s(&["world/state", "world/fault"]),
+            ),
+        ],
+    );
+    // A world that is not the router itself (behind a zenohd) needs all of the run's keys.
+    let all = [
+        "put",
+        "delete",
+        "declare_subscriber",
+        "query",
+        "declare_queryable",
+        "reply",
+        "liveliness_token",
+        "declare_liveliness_subscriber",
+        "liveliness_query",
+    ];
+    grant(
+        "world",
+        vec![rule("world-all", &all, &["ingress", "egress"], &s(&["**"]))],
+    );
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+fn init(a: &InitArgs) -> Result<()> {
+    if a.agents == 0 || a.agents > nodswarm_world::scenario::MAX_ROBOTS {
+        return Err(UsageError(format!(
+            "--agents: must be 1 to {}",
+            nodswarm_world::scenario::MAX_ROBOTS
+        ))
+        .into());
+    }
+    if a.out.join(MANIFEST).exists() {
+        return Err(UsageError(format!(
+            "--out {}: already holds a secure configuration",
+            a.out.display()
+        ))
+        .into());
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let dir = std::fs::canonicalize(&a.out).context("resolving --out")?;
+    let p = |name: &str| dir.join(name).display().to_string();
+
+    // The CA signs the router's certificate; clients trust only the CA.
+    let mut names = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
+    names.extend(a.hosts.iter().cloned());
+    let ca_key = rcgen::KeyPair::generate().context("generating the CA key")?;
+    let mut ca_params =
+        rcgen::CertificateParams::new(Vec::<String>::new()).context("CA parameters")?;
+    ca_params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    ca_params
+        .distinguished_name
+        .push(rcgen::DnType::CommonName, "nodswarm CA");
+    ca_params.key_usages = vec![
+        rcgen::KeyUsagePurpose::KeyCertSign,
+        rcgen::KeyUsagePurpose::CrlSign,
+    ];
+    let ca = ca_params.self_signed(&ca_key).context("signing the CA")?;
+    let router_key = rcgen::KeyPair::generate().context("generating the router key")?;
+    let mut router_params = rcgen::CertificateParams::new(names.clone())
+        .map_err(|e| UsageError(format!("--host: {e}")))?;
+    router_params
+        .distinguished_name
+        .push(rcgen::DnType::CommonName, "nodswarm router");
+    let router = router_params
+        .signed_by(&router_key, &ca, &ca_key)
+        .context("signing the router certificate")?;
+    write_file(&dir.join("ca.pem"), ca.pem().as_bytes(), false)?;
+    write_file(&dir.join("router-cert.pem"), router.pem().as_bytes(), false)?;
+    write_file(
+        &dir.join("router-key.pem"),
+        router_key.serialize_pem().as_bytes(),
+        true,
+    )?;
+
+    let mut users: Vec<(String, String)> = (0..a.agents)
+        .map(|n| Ok((format!("agent-{n}"), password()?)))
+        .collect::<Result<_>>()?;
+    for u in ["world", "monitor", "operator"] {
+        users.push((u.to_owned(), password()?));
+    }
+    let dictionary: String = users.iter().map(|(u, pw)| format!("{u}:{pw}\n")).collect();
+    write_file(&dir.join("users.txt"), dictionary.as_bytes(), true)?;
+
+    let router = json!({
+        "mode": "router",
+        "listen": { "endpoints": ["tls/127.0.0.1:7447"] },
+        "scouting": { "multicast": { "enabled": false } },
+        "transport": {
+            "link": { "tls": {
+                "listen_certificate": p("router-cert.pem"),
+                "listen_private_key": p("router-key.pem"),
+                "root_ca_certificate": p("ca.pem"),
+            } },
+            "auth": { "usrpwd": { "dictionary_file": p("users.txt") } },
+        },
+        "access_control": access_control(a.agents),
+    });
+    write_file(
+        &world_config(&dir),
+        serde_json::to_string_pretty(&router)?.as_bytes(),
+        true,
+    )?;
+    for (user, pw) in &users {
+        let client = json!({
+            "mode": "client",
+            "connect": { "endpoints": ["tls/127.0.0.1:7447"] },
+            "scouting": { "multicast": { "enabled": false } },
+            "transport": {
+                "link": { "tls": { "root_ca_certificate": p("ca.pem") } },
+                "auth": { "usrpwd": { "user": user, "password": pw } },
+            },
+        });
+        let file = match user.as_str() {
+            "world" => dir.join("world-client.json5"),
+            other => dir.join(format!("{other}.json5")),
+        };
+        write_file(
+            &file,
+            serde_json::to_string_pretty(&client)?.as_bytes(),
+            true,
+        )?;
+    }
+    write_file(
+        &dir.join(MANIFEST),
+        serde_json::to_string_pretty(&Manifest { agents: a.agents })?.as_bytes(),
+        false,
+    )?;
+    println!(
+        "wrote a secure configuration for {} agents to {} (certificate for {})",
+        a.agents,
+        dir.display(),
+        names.join(", ")
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_agent_is_allowed_only_its_own_keys() {
+        let acl = access_control(3);
+        assert_eq!(acl["default_permission"], "deny");
+        let rules = acl["rules"].as_array().expect("rules");
+        let keys_of = |prefix: &str| -> Vec<String> {
+            rules
+                .iter()
+                .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with(prefix)))
+                .flat_map(|r| r["key_exprs"].as_array().expect("keys").clone())
+                .map(|k| k.as_str().expect("key").to_owned())
+                .collect()
+        };
+        let agent1 = keys_of("agent-1-");
+        assert!(!agent1.is_empty());
+        for k in &agent1 {
+            assert!(
+                k.contains("/agent/1/") || k.ends_with("/join/1"),
+                "agent 1 may touch {k}"
+            );
+        }
+        // Every rule allows, and every policy binds its own user only.
+        assert!(rules.iter().all(|r| r["permission"] == "allow"));
+        for p in acl["policies"].as_array().expect("policies") {
+            assert_eq!(p["subjects"].as_array().expect("subjects").len(), 1);
+        }
+        // The configuration is what Zenoh itself accepts.
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &acl.to_string())
+            .expect("zenoh accepts the access-control section");
+    }
+}
