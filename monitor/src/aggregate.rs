@@ -364,18 +364,14 @@ impl Aggregator {
                 EventKind::Signal { agent, u } => ("signal", Some(*agent), format!("u = {u}")),
                 EventKind::Started { agents } => ("started", None, format!("{agents} agents")),
                 EventKind::Finished => ("finished", None, String::new()),
-                EventKind::Fault {
-                    what,
-                    agents,
-                    wall_ms,
-                } => (
+                EventKind::Fault { what, agents, .. } => (
                     "fault",
                     (agents.len() == 1).then(|| agents[0]),
                     format!(
-                        "{} (done at wall_ms {wall_ms}{})",
+                        "{}{}",
                         what.replace(',', ";"),
                         if agents.len() > 1 {
-                            format!("; agents {agents:?}").replace(',', "")
+                            format!(" (agents {agents:?})").replace(',', "")
                         } else {
                             String::new()
                         }
@@ -388,10 +384,15 @@ impl Aggregator {
                 ),
             };
             let agent = agent.map_or(String::new(), |a| a.to_string());
+            // A fault's time is when it was done, not when the world heard of it.
+            let wall_ms = match &e.kind {
+                EventKind::Fault { wall_ms, .. } => *wall_ms,
+                _ => e.wall_ms,
+            };
             let _ = writeln!(
                 out,
-                "{},{},{},{},{name},{agent},{detail}",
-                e.seq, e.tick, e.t_s, e.wall_ms
+                "{},{},{},{wall_ms},{name},{agent},{detail}",
+                e.seq, e.tick, e.t_s
             );
         }
         out

@@ -265,6 +265,9 @@ mod tests {
             decode::<Telemetry>(bytes).is_ok(),
             decode::<WorldState>(bytes).is_ok(),
             decode::<WorldEvent>(bytes).is_ok(),
+            decode::<FaultReport>(bytes).is_ok(),
+            decode::<FaultAck>(bytes).is_ok(),
+            decode::<EventLogChunk>(bytes).is_ok(),
         ]
         .iter()
         .filter(|ok| **ok)
@@ -349,5 +352,74 @@ mod tests {
             decode::<JoinRequest>(&bytes),
             Err(CodecError::Body { .. })
         ));
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn finite() -> impl Strategy<Value = f64> {
+            -1e12f64..1e12
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+            /// No input makes any decoder panic; whatever decodes re-encodes to itself.
+            #[test]
+            fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+                let _ = decode_all_kinds(&bytes);
+                let _ = crate::snapshot::from_bytes::<WorldState>(1, &bytes);
+            }
+
+            /// A valid header in front of arbitrary bytes reaches the body decoders.
+            #[test]
+            fn arbitrary_bodies_never_panic(
+                kind in 1u8..=10,
+                body in proptest::collection::vec(any::<u8>(), 0..512),
+            ) {
+                let mut bytes = MAGIC.to_vec();
+                bytes.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+                bytes.push(kind);
+                bytes.extend_from_slice(&body);
+                prop_assert!(decode_all_kinds(&bytes) <= 1);
+            }
+
+            /// Valid frames with a few bytes flipped: errors or other valid values, never a
+            /// panic.
+            #[test]
+            fn mutated_frames_never_panic(
+                which in 0usize..16,
+                flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+            ) {
+                let valid = samples();
+                let mut bytes = valid[which % valid.len()].clone();
+                let n = bytes.len();
+                for (i, b) in flips {
+                    bytes[i % n] = b;
+                }
+                let _ = decode_all_kinds(&bytes);
+            }
+
+            #[test]
+            fn commands_round_trip(
+                agent in any::<u32>(),
+                session in any::<u64>(),
+                tick in any::<u64>(),
+                vx in finite(),
+                vy in finite(),
+            ) {
+                let cmd = Command { agent, session, tick, velocity: Vector2::new(vx, vy) };
+                let back: Command = decode(&encode(&cmd).expect("encodes")).expect("decodes");
+                prop_assert_eq!(back, cmd);
+            }
+
+            #[test]
+            fn fault_reports_round_trip(what in ".{0,64}", agents in proptest::collection::vec(any::<u32>(), 0..8), wall_ms in any::<u64>()) {
+                let r = FaultReport { what, agents, wall_ms };
+                let back: FaultReport = decode(&encode(&r).expect("encodes")).expect("decodes");
+                prop_assert_eq!(back, r);
+            }
+        }
     }
 }

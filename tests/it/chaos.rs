@@ -75,13 +75,13 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
             "--agents",
             "10",
             "--duration",
-            "100",
+            "400",
             "--lease-ms",
             &lease_ms.to_string(),
             "--agent-state",
             "--chaos",
             "kill world at 8s, restart after 1s; kill agent 3 at 30s, restart after 2s; \
-             stop agent 5 at 50s, cont after 3s; kill monitor at 70s, restart after 1s; \
+             stop agent 5 at 50s, cont after 1s; kill monitor at 70s, restart after 1s; \
              kill 20% agents at 80s",
         ],
         out,
@@ -90,7 +90,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let s = summary(out);
     assert_eq!(s["finished"], true);
-    assert_eq!(u(&s, "ticks"), 2000);
+    assert_eq!(u(&s, "ticks"), 8000);
     assert_trash_conserved(&s);
     let rows = events(out);
 
@@ -107,7 +107,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     let died3 = find(&rows, "died", Some(3), "").expect("agent 3's death noticed");
     let detect = wall_ms(died3) - wall_ms(kill3);
     assert!(
-        (-50..1000).contains(&detect),
+        (0..1000).contains(&detect),
         "agent 3's death noticed {detect} ms after the kill"
     );
     let restart3 = find(&rows, "fault", Some(3), "restart agent 3").expect("restart logged");
@@ -149,9 +149,16 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         gaps[0]["from_t_s"].as_f64().expect("from"),
         gaps[0]["to_t_s"].as_f64().expect("to"),
     );
+    // The kill's simulated time, as the launcher saw it ("kill monitor at t = 70.05 s").
+    let kill_monitor = find(&rows, "fault", None, "kill monitor").expect("monitor kill logged");
+    let t_kill: f64 = kill_monitor["detail"]
+        .trim_start_matches("kill monitor at t = ")
+        .trim_end_matches(" s")
+        .parse()
+        .expect("time in the fault detail");
     assert!(
-        from <= 70.5 && to >= 70.0 && to - from < 10.0,
-        "gap {from}..{to}"
+        from <= t_kill + 1e-9 && to >= t_kill - 1e-9 && to - from < 10.0,
+        "gap {from}..{to} around the kill at {t_kill} s"
     );
     let (world, _) = nodswarm_world::persist::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");
@@ -183,7 +190,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     let kill20 = find(&rows, "fault", None, "kill 20% agents").expect("mass kill logged");
     let after: Vec<_> = rows
         .iter()
-        .filter(|r| r["event"] == "died" && wall_ms(r) >= wall_ms(kill20) - 50)
+        .filter(|r| r["event"] == "died" && wall_ms(r) >= wall_ms(kill20))
         .collect();
     assert_eq!(after.len(), 2, "deaths after the mass kill: {after:?}");
     assert_eq!(u(&s, "agents_alive"), 8);
