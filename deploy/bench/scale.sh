@@ -2,6 +2,7 @@
 # Scale benchmark: lockstep ticks per second and memory per agent process for swarms of
 # several sizes, each a real `nodswarm run` (one OS process per agent) in release mode.
 # Usage: deploy/bench/scale.sh [N ...]   (default: 12 50 200)
+# Extra flags for every run in NODSWARM_RUN_FLAGS (e.g. "--no-checkpoint").
 # Prints one row per size; figures come from each run's summary.json (ticks/s over the
 # run) and resources.json (PSS/RSS of every agent process, sampled mid-run).
 set -euo pipefail
@@ -15,7 +16,8 @@ for n in "${sizes[@]}"; do
   # About the same wall time per size: fewer simulated seconds for bigger swarms.
   if [ "$n" -le 20 ]; then d=120; elif [ "$n" -le 100 ]; then d=60; else d=20; fi
   out="$tmp/n$n"
-  ./target/release/nodswarm run --agents "$n" --duration "$d" --out "$out" --quiet >/dev/null 2>"$tmp/n$n.stderr"
+  # shellcheck disable=SC2086
+  ./target/release/nodswarm run --agents "$n" --duration "$d" --out "$out" --quiet ${NODSWARM_RUN_FLAGS:-} >/dev/null 2>"$tmp/n$n.stderr"
   python3 - "$out" "$n" "$d" <<'PY'
 import json, sys
 out, n, d = sys.argv[1], sys.argv[2], sys.argv[3]

@@ -819,9 +819,15 @@ async fn supervise(
             }
             sample = states.recv_async() => {
                 let Ok(sample) = sample else { continue };
+                let now = Instant::now();
+                // Decoding a big state every tick costs the world CPU on a small machine:
+                // only when a fault is pending (its time must be hit closely) or the bar
+                // is due.
+                if chaos.faults.is_empty() && now.duration_since(last_bar) < Duration::from_millis(200) {
+                    continue;
+                }
                 let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) else { continue };
                 chaos.inject_due(state.t_s, procs);
-                let now = Instant::now();
                 match rate {
                     Some((t0, k0)) if now.duration_since(t0) >= Duration::from_secs(1) => {
                         ticks_per_s = (state.tick.saturating_sub(k0)) as f64 / now.duration_since(t0).as_secs_f64();

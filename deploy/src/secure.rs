@@ -435,10 +435,16 @@ mod tests {
         let acl = access_control(3);
         assert_eq!(acl["default_permission"], "deny");
         let rules = acl["rules"].as_array().expect("rules");
+        // What agent 1 may send, and the data it may be sent (route declarations aside,
+        // which carry no data).
         let keys_of = |prefix: &str| -> Vec<String> {
             rules
                 .iter()
                 .filter(|r| r["id"].as_str().is_some_and(|id| id.starts_with(prefix)))
+                .filter(|r| {
+                    let m = &r["messages"][0];
+                    r["flows"][0] == "ingress" || m == "put" || m == "reply"
+                })
                 .flat_map(|r| r["key_exprs"].as_array().expect("keys").clone())
                 .map(|k| k.as_str().expect("key").to_owned())
                 .collect()
@@ -447,9 +453,20 @@ mod tests {
         assert!(!agent1.is_empty());
         for k in &agent1 {
             assert!(
-                k.contains("/agent/1/") || k.ends_with("/join/1"),
+                k.contains("/agent/1/") || k.ends_with("/join/1") || k.ends_with("/alive/agent/1"),
                 "agent 1 may touch {k}"
             );
+        }
+        // Route declarations are the only egress rules with wildcards.
+        for r in rules {
+            let keys = r["key_exprs"].to_string();
+            if keys.contains("agent/*") || keys.contains("join/*") {
+                let id = r["id"].as_str().expect("id");
+                assert!(
+                    id.ends_with("-routes") || id.starts_with("monitor-") || id == "world-all",
+                    "wildcard in {id}"
+                );
+            }
         }
         // Every rule allows, and every policy binds its own user only.
         assert!(rules.iter().all(|r| r["permission"] == "allow"));

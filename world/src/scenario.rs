@@ -249,13 +249,36 @@ impl Scenario {
 
     /// Checks every value against its range. The first problem found is returned.
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        // Every positive quantity has an upper end too: beyond it a value is a typo, and it
+        // would only overflow or stall the simulation. Names with their own, tighter range:
+        let upper = |field: &str| -> f64 {
+            match field {
+                "arena.half_width_m"
+                | "arena.half_height_m"
+                | "patches.inner_x_m"
+                | "patches.half_height_m" => 1_000.0,
+                f if f.ends_with("speed_max_mps") => 100.0,
+                "trash.pickup_radius_m" | "model.arrive_radius_m" | "safety.safety_radius_m" => {
+                    10.0
+                }
+                "safety.sensing_radius_m" => 100.0,
+                "model.q_min" | "model.z0_abs" => 100.0,
+                f if f.starts_with("model.q0") || f.starts_with("model.eps") => 1e12,
+                "model.stall_s" => 1e6,
+                // Bounded by the tick count below.
+                "duration_s" | "dt_s" => 1e9,
+                "safety.barrier_gain" => 1e9,
+                _ => 1e4,
+            }
+        };
         let positive = |field: &str, v: f64| -> Result<(), ScenarioError> {
-            if v.is_finite() && v > 0.0 {
+            let hi = upper(field);
+            if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())
             } else {
                 Err(invalid(
                     field,
-                    format!("must be a finite number > 0 (got {v})"),
+                    format!("must be a finite number in (0, {hi}] (got {v})"),
                 ))
             }
         };
@@ -389,6 +412,12 @@ impl Scenario {
             }
             if let Some(v) = o.speed_max_mps {
                 non_negative(&f("speed_max_mps"), v)?;
+                if v > 100.0 {
+                    return Err(invalid(
+                        f("speed_max_mps"),
+                        format!("must be at most 100 (got {v})"),
+                    ));
+                }
             }
         }
         positive("safety.safety_radius_m", self.safety.safety_radius_m)?;
@@ -453,6 +482,28 @@ mod tests {
     fn the_default_scenario_is_valid() {
         let s = Scenario::default_scenario();
         assert_eq!(s.ticks(), 2400);
+    }
+
+    #[test]
+    fn values_beyond_their_upper_end_are_refused_with_their_field() {
+        assert_eq!(
+            field_of(with(|t| {
+                section(t, "model").insert("k".into(), 1e9.into());
+            })),
+            "model.k"
+        );
+        assert_eq!(
+            field_of(with(|t| {
+                section(t, "robots").insert("speed_max_mps".into(), 3e8.into());
+            })),
+            "robots.speed_max_mps"
+        );
+        assert_eq!(
+            field_of(with(|t| {
+                section(t, "arena").insert("half_width_m".into(), 1e7.into());
+            })),
+            "arena.half_width_m"
+        );
     }
 
     #[test]
