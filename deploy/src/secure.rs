@@ -473,6 +473,11 @@ mod tests {
         for p in acl["policies"].as_array().expect("policies") {
             assert_eq!(p["subjects"].as_array().expect("subjects").len(), 1);
         }
+        // The shipped example is what the generator writes.
+        let shipped: Value =
+            serde_json::from_str(include_str!("../zenoh/secure-example/world.json5"))
+                .expect("the shipped example is JSON");
+        assert_eq!(shipped["access_control"], access_control(2));
         // The configuration is what Zenoh itself accepts.
         let mut c = zenoh::Config::default();
         c.insert_json5("access_control", &acl.to_string())
