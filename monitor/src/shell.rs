@@ -214,18 +214,8 @@ pub async fn run(
         source,
     })?;
     // The latest state, for a monitor that starts (or restarts) after the world did.
-    if let Ok(replies) = session
-        .get(keys.world_state())
-        .timeout(Duration::from_secs(2))
-        .await
-    {
-        if let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) {
-                    agg.on_state(state);
-                }
-            }
-        }
+    if let Some(state) = query_state(&session, keys).await {
+        agg.on_state(state);
     }
     let mut order = EventOrder::default();
     // Events from before this monitor's subscriptions (a late start or a restart).
@@ -237,6 +227,7 @@ pub async fn run(
     let mut ticks_per_s = 0.0;
     let mut first: Option<(Instant, u64)> = None;
     let mut next_snapshot = Instant::now() + SNAPSHOT_EVERY;
+    let mut last_state_at = Instant::now();
     loop {
         if agg.state().is_some_and(|s| s.finished) {
             // Started (or restarted) after the end: nothing more will come.
@@ -253,6 +244,18 @@ pub async fn run(
                 }
                 rate_mark = Some((now, tick));
                 publish_stats(&stats_pub, &agg, ticks_per_s).await;
+                if now.duration_since(last_state_at) > Duration::from_secs(2) {
+                    // Nothing for a while (this monitor was hung, or the final state was
+                    // lost): ask for the latest state.
+                    if let Some(state) = query_state(&session, keys).await {
+                        last_state_at = Instant::now();
+                        let finished = state.finished;
+                        agg.on_state(state);
+                        if finished {
+                            break;
+                        }
+                    }
+                }
                 if log_behind {
                     log_behind = !order.fill_from_log(&mut agg, &session, keys).await;
                 }
@@ -270,6 +273,7 @@ pub async fn run(
                 match input {
                     None => break,
                     Some(Input::State(s)) => {
+                        last_state_at = Instant::now();
                         if first.is_none() && s.tick > 0 {
                             first = Some((Instant::now(), s.tick));
                         }
@@ -337,6 +341,18 @@ pub async fn run(
     }
     info!(out = %opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
     Ok(summary)
+}
+
+/// The world's latest state, if it answers within 2 s.
+async fn query_state(session: &Session, keys: &Keys) -> Option<WorldState> {
+    let replies = session
+        .get(keys.world_state())
+        .timeout(Duration::from_secs(2))
+        .await
+        .ok()?;
+    let reply = replies.recv_async().await.ok()?;
+    let sample = reply.result().ok()?;
+    codec::decode::<WorldState>(&sample.payload().to_bytes()).ok()
 }
 
 async fn publish_stats(publisher: &zenoh::pubsub::Publisher<'_>, agg: &Aggregator, tps: f64) {

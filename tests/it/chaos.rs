@@ -195,3 +195,40 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     assert_eq!(after.len(), 2, "deaths after the mass kill: {after:?}");
     assert_eq!(u(&s, "agents_alive"), 8);
 }
+
+#[test]
+fn a_hung_world_and_a_hung_monitor_continue_and_the_run_ends_complete() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let r = run_swarm(
+        &[
+            "--agents",
+            "6",
+            "--duration",
+            "30",
+            "--chaos",
+            "stop world at 5s, cont after 2s; stop monitor at 10s, cont after 2s",
+        ],
+        out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    // The monitor, hung while the world finished, still took the final state.
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "ticks"), 600);
+    assert_trash_conserved(&s);
+    let rows = events(out);
+    for what in ["stop world", "cont world", "stop monitor", "cont monitor"] {
+        assert!(
+            find(&rows, "fault", None, what).is_some(),
+            "no fault row for {what}"
+        );
+    }
+    assert!(find(&rows, "finished", None, "").is_some());
+    let (world, _) = nodswarm_world::persist::Store::resume(&out.join("world-state"), false)
+        .expect("the world's final checkpoint");
+    let w = world.snapshot();
+    let collected: u64 = w.patches.iter().map(|p| p.collected).sum();
+    assert_eq!(u(&s, "trash_collected_total"), collected);
+}

@@ -59,6 +59,9 @@ pub struct WorldOptions {
     pub resume_grace: Duration,
 }
 
+/// How long a finished world waits at most for a late monitor to take the final state.
+const MONITOR_LINGER: Duration = Duration::from_secs(30);
+
 /// Events per answer to an event-log query.
 const LOG_CHUNK: usize = 4096;
 
@@ -425,12 +428,27 @@ pub async fn run(
     // Tell every agent to stop, again and again until its token is gone (an agent leaves
     // when told) or the linger time is up: one lost or overwritten observation must not
     // leave an agent waiting for a world that has ended.
+    // The monitor leaves once it has the final state; one that is late (hung, restarting)
+    // may still ask for the state and the event log, so wait for it too, longer.
     let linger_until = Instant::now() + opts.linger;
+    let monitor_until = Instant::now() + opts.linger.max(MONITOR_LINGER);
     let mut staying: BTreeSet<u32> = world.live_agents().collect();
     let mut resend = tokio::time::interval(Duration::from_millis(100));
-    while !staying.is_empty() {
+    loop {
+        let now = Instant::now();
+        let agents_done = staying.is_empty() || now >= linger_until;
+        let monitor_done =
+            !opts.wait_for_monitor || !loop_state.monitor_alive || now >= monitor_until;
+        if agents_done && monitor_done {
+            break;
+        }
+        let until = if agents_done {
+            monitor_until
+        } else {
+            linger_until
+        };
         tokio::select! {
-            _ = tokio::time::sleep_until(linger_until) => break,
+            _ = tokio::time::sleep_until(until) => {}
             _ = shutdown.cancelled() => break,
             _ = resend.tick() => {
                 for &id in &staying {
@@ -443,6 +461,9 @@ pub async fn run(
                     // Agents leave once told the run is over: not deaths.
                     Some(Input::AgentToken { id, alive: false }) => { staying.remove(&id); }
                     Some(Input::AgentToken { .. }) => {}
+                    Some(Input::MonitorToken { alive }) => {
+                        handle(&mut world, &mut out, &mut loop_state, Input::MonitorToken { alive }, None).await?;
+                    }
                     Some(input) => handle(&mut world, &mut out, &mut loop_state, input, None).await?,
                 }
             }
