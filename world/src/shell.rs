@@ -223,41 +223,29 @@ pub async fn run(
         .await
         .map_err(zenoh_err("subscribe to the monitor's liveliness"))?;
 
-    let join_tx = tx.clone();
-    let _join = session
-        .declare_queryable(keys.join_all())
-        .callback(move |query| {
-            let _ = join_tx.try_send(Input::Join(query));
-        })
-        .await
-        .map_err(zenoh_err("declare the join queryable"))?;
-
-    let state_tx = tx.clone();
-    let _state_queryable = session
-        .declare_queryable(keys.world_state())
-        .callback(move |query| {
-            let _ = state_tx.try_send(Input::StateQuery(query));
-        })
-        .await
-        .map_err(zenoh_err("declare the state queryable"))?;
-
-    let log_tx = tx.clone();
-    let _log_queryable = session
-        .declare_queryable(keys.world_event_log())
-        .callback(move |query| {
-            let _ = log_tx.try_send(Input::LogQuery(query));
-        })
-        .await
-        .map_err(zenoh_err("declare the event-log queryable"))?;
-
-    let fault_tx = tx.clone();
-    let _fault_queryable = session
-        .declare_queryable(keys.world_fault())
-        .callback(move |query| {
-            let _ = fault_tx.try_send(Input::Fault(query));
-        })
-        .await
-        .map_err(zenoh_err("declare the fault queryable"))?;
+    let routes: [(String, QueryInput, &'static str); 4] = [
+        (keys.join_all(), Input::Join, "declare the join queryable"),
+        (
+            keys.world_state(),
+            Input::StateQuery,
+            "declare the state queryable",
+        ),
+        (
+            keys.world_event_log(),
+            Input::LogQuery,
+            "declare the event-log queryable",
+        ),
+        (
+            keys.world_fault(),
+            Input::Fault,
+            "declare the fault queryable",
+        ),
+    ];
+    // Kept alive until the run returns.
+    let mut queryables = Vec::with_capacity(routes.len());
+    for (key, wrap, what) in routes {
+        queryables.push(queryable(&session, key, &tx, wrap, what).await?);
+    }
     drop(tx);
 
     let mut observations = Vec::with_capacity(n as usize);
@@ -472,6 +460,27 @@ pub async fn run(
     // A last moment for the final messages to flush before the session closes.
     tokio::time::sleep(Duration::from_millis(100)).await;
     Ok(final_state)
+}
+
+/// How a query enters the main loop.
+type QueryInput = fn(Query) -> Input;
+
+/// A queryable on `key` whose queries go to the main loop as `wrap(query)`.
+async fn queryable(
+    session: &Session,
+    key: String,
+    tx: &mpsc::Sender<Input>,
+    wrap: QueryInput,
+    what: &'static str,
+) -> Result<zenoh::query::Queryable<()>, WorldError> {
+    let tx = tx.clone();
+    session
+        .declare_queryable(key)
+        .callback(move |query| {
+            let _ = tx.try_send(wrap(query));
+        })
+        .await
+        .map_err(zenoh_err(what))
 }
 
 /// Before tick 0: waits for every robot's agent (and the monitor), so that a run does not
