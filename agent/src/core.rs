@@ -30,6 +30,7 @@ pub struct Decision {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AgentCore {
     id: u32,
+    run_id: u64,
     seed: u64,
     params: ModelParams,
     patches: PatchGeometry,
@@ -72,6 +73,7 @@ impl AgentCore {
         };
         let mut core = Self {
             id: grant.agent,
+            run_id: grant.run_id,
             seed: grant.seed,
             params: *p,
             patches: grant.patches,
@@ -98,13 +100,17 @@ impl AgentCore {
         self.z
     }
 
-    pub fn id(&self) -> u32 {
-        self.id
+    /// Whether this saved state can drive the robot of `grant`: the same robot in the same
+    /// run.
+    pub fn fits(&self, grant: &JoinGrant) -> bool {
+        self.id == grant.agent && self.run_id == grant.run_id && self.seed == grant.seed
     }
 
-    /// Whether this saved state can drive the robot of `grant` (same robot, same run seed).
-    pub fn fits(&self, grant: &JoinGrant) -> bool {
-        self.id == grant.agent && self.seed == grant.seed
+    /// Continues this state under a new session: the world counts pickups from zero for
+    /// each session, so the pickups seen so far start over too.
+    pub fn rebind(&mut self, grant: &JoinGrant) {
+        self.picked_seen = 0;
+        self.waypoint_best_t_s = grant.tick as f64 * grant.dt_s;
     }
 
     fn draw_waypoint(&mut self) {
@@ -223,6 +229,7 @@ mod tests {
         JoinGrant {
             agent: 0,
             session: 1,
+            run_id: 9,
             seed: 42,
             dt_s: 0.05,
             tick: 0,

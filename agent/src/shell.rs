@@ -46,8 +46,9 @@ fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> AgentCore {
     let id = opts.id;
     if let Some(path) = state_path(opts) {
         match nodswarm_protocol::snapshot::load::<AgentCore>(&path, STATE_KIND, "agent state") {
-            Ok(Some(core)) if core.fits(grant) => {
+            Ok(Some(mut core)) if core.fits(grant) => {
                 info!(agent = id, z = core.z(), "resumed from its saved state");
+                core.rebind(grant);
                 return core;
             }
             Ok(Some(_)) => {
@@ -161,6 +162,8 @@ pub async fn run(
                     // starts afresh from where it stands.
                     if save_to.is_none() {
                         core = AgentCore::new(&g);
+                    } else {
+                        core.rebind(&g);
                     }
                     last = None;
                     grant = g;

@@ -297,7 +297,8 @@ pub fn count_of(target: Target, n: usize) -> usize {
         Target::World | Target::Monitor => 0,
         Target::Agent(_) => 1,
         Target::Agents(k) => (k as usize).min(n),
-        Target::Percent(p) => ((p / 100.0 * n as f64).ceil() as usize).min(n),
+        // Rounded up, without the float error that makes 7% of 100 come out as 8.
+        Target::Percent(p) => ((p * n as f64 / 100.0 - 1e-9).ceil().max(0.0) as usize).min(n),
     }
 }
 
@@ -330,6 +331,9 @@ mod tests {
             (Target::Percent(20.0), None)
         );
         assert_eq!(count_of(f[4].target, 12), 3);
+        assert_eq!(count_of(Target::Percent(7.0), 100), 7);
+        assert_eq!(count_of(Target::Percent(28.0), 25), 7);
+        assert_eq!(count_of(Target::Percent(1.0), 10), 1);
     }
 
     #[test]

@@ -545,12 +545,16 @@ struct Chaos {
     monitor_down: bool,
     /// Agents the launcher itself killed or stopped (their exit is not news).
     agents_down: std::collections::BTreeSet<u32>,
+    /// Report ids: a random base (a restarted launcher would not collide), then +1.
+    next_report_id: u64,
 }
 
 impl Chaos {
     fn report(&mut self, what: String, agents: Vec<u32>) {
         info!(fault = what, ?agents, "chaos");
+        self.next_report_id += 1;
         self.reports.push_back(nodswarm_protocol::FaultReport {
+            id: self.next_report_id,
             what,
             agents,
             wall_ms: now_ms(),
@@ -566,6 +570,11 @@ impl Chaos {
                 break;
             };
             let whos: Vec<Who> = match f.target {
+                // A target that is down already (killed or stopped, its recovery pending)
+                // is skipped: one fault at a time per process.
+                Target::World if self.world_down => vec![],
+                Target::Monitor if self.monitor_down => vec![],
+                Target::Agent(id) if self.agents_down.contains(&id) => vec![],
                 Target::World => vec![Who::World],
                 Target::Monitor => vec![Who::Monitor],
                 Target::Agent(id) => vec![Who::Agent(id)],
@@ -614,6 +623,10 @@ impl Chaos {
                 }
             }
             let what = match (&f.target, whos.as_slice()) {
+                (_, []) => {
+                    warn!(fault = f.text, "target already down: skipped");
+                    format!("skipped (target already down): {}", f.text)
+                }
                 (Target::Agents(_) | Target::Percent(_), _) => format!("{} {}", f.action, f.target),
                 (_, [who]) => format!("{} {who}", f.action),
                 _ => f.text.clone(),
@@ -784,6 +797,7 @@ async fn supervise(
         world_down: false,
         monitor_down: false,
         agents_down: Default::default(),
+        next_report_id: nodswarm_world::shell::session_token() >> 16,
     };
     let mut rate: Option<(Instant, u64)> = None;
     let mut ticks_per_s = 0.0f64;
@@ -827,7 +841,10 @@ async fn supervise(
                     continue;
                 }
                 let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) else { continue };
-                chaos.inject_due(state.t_s, procs);
+                // Faults hit a running run only (check() keeps them before the end).
+                if !state.finished {
+                    chaos.inject_due(state.t_s, procs);
+                }
                 match rate {
                     Some((t0, k0)) if now.duration_since(t0) >= Duration::from_secs(1) => {
                         ticks_per_s = (state.tick.saturating_sub(k0)) as f64 / now.duration_since(t0).as_secs_f64();

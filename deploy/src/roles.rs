@@ -56,7 +56,9 @@ pub async fn world(args: WorldArgs) -> Result<()> {
                     .map_err(|e| UsageError(format!("--state-dir: {e}")))?,
                 None => nodswarm_world::persist::Store::in_memory(),
             };
-            (nodswarm_world::World::new(&scenario), store, false)
+            let mut world = nodswarm_world::World::new(&scenario);
+            world.set_run_id(nodswarm_world::shell::session_token());
+            (world, store, false)
         }
     };
     let scenario = world.scenario().clone();

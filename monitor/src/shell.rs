@@ -206,7 +206,11 @@ pub async fn run(
                     "resumed from the monitor snapshot"
                 );
             }
-            None => warn!(path = %snapshot_path.display(), "no monitor snapshot: starting afresh"),
+            None => {
+                // Killed before its first snapshot: everything before now is a gap.
+                warn!(path = %snapshot_path.display(), "no monitor snapshot: starting afresh");
+                agg.mark_resumed();
+            }
         }
     }
     std::fs::create_dir_all(&opts.out_dir).map_err(|source| MonitorError::Write {
@@ -282,7 +286,9 @@ pub async fn run(
                         if finished { break; }
                     }
                     Some(Input::Event(e)) => {
-                        if order.offer(&mut agg, e) {
+                        // A new hole asks the log at once; while the log does not answer,
+                        // the once-a-second retry is enough.
+                        if order.offer(&mut agg, e) && !log_behind {
                             log_behind = !order.fill_from_log(&mut agg, &session, keys).await;
                         }
                     }

@@ -186,6 +186,7 @@ mod tests {
             roundtrip(&JoinReply::Accepted(JoinGrant {
                 agent: 3,
                 session: u64::MAX,
+                run_id: 5,
                 seed: 7,
                 dt_s: 0.05,
                 tick: 0,
@@ -415,8 +416,8 @@ mod tests {
             }
 
             #[test]
-            fn fault_reports_round_trip(what in ".{0,64}", agents in proptest::collection::vec(any::<u32>(), 0..8), wall_ms in any::<u64>()) {
-                let r = FaultReport { what, agents, wall_ms };
+            fn fault_reports_round_trip(id in any::<u64>(), what in ".{0,64}", agents in proptest::collection::vec(any::<u32>(), 0..8), wall_ms in any::<u64>()) {
+                let r = FaultReport { id, what, agents, wall_ms };
                 let back: FaultReport = decode(&encode(&r).expect("encodes")).expect("decodes");
                 prop_assert_eq!(back, r);
             }

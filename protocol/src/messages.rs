@@ -135,6 +135,9 @@ pub struct JoinGrant {
     pub agent: u32,
     /// Handed to this agent only; the world drops commands that do not carry it.
     pub session: u64,
+    /// Names this run (drawn when the world first started, kept across its restarts): an
+    /// agent's saved state is only used in the run that saved it.
+    pub run_id: u64,
     pub seed: u64,
     pub dt_s: f64,
     /// The tick the world will run next.
@@ -321,6 +324,8 @@ pub enum EventKind {
     /// `what` is the action as done ("kill world", "restart agent 3", ...), `agents` the
     /// agents it hit, `wall_ms` when it was done.
     Fault {
+        /// The injector's id for the report (a retried report is logged once).
+        id: u64,
         what: String,
         agents: Vec<u32>,
         wall_ms: u64,
@@ -335,6 +340,8 @@ pub enum EventKind {
 /// with `FaultAck`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FaultReport {
+    /// Unique per injector and report: the world logs a retried report once.
+    pub id: u64,
     pub what: String,
     pub agents: Vec<u32>,
     pub wall_ms: u64,

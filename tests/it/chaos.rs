@@ -28,6 +28,21 @@ fn find<'a>(rows: &'a [Row], event: &str, agent: Option<u32>, detail: &str) -> O
     })
 }
 
+/// The simulated times at which faults whose detail starts with `what` were done (the
+/// launcher writes "kill world at t = 8.05 s": the state it acted on may be a tick late).
+fn fault_times(rows: &[Row], what: &str) -> Vec<f64> {
+    let prefix = format!("{what} at t = ");
+    rows.iter()
+        .filter(|r| r["event"] == "fault" && r["detail"].starts_with(&prefix))
+        .map(|r| {
+            r["detail"][prefix.len()..]
+                .trim_end_matches(" s")
+                .parse()
+                .expect("a time in the fault detail")
+        })
+        .collect()
+}
+
 #[test]
 fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
     let plain = tempfile::tempdir().expect("tempdir");
@@ -46,10 +61,12 @@ fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
     let rows = events(chaos.path());
     let resumed: Vec<_> = rows.iter().filter(|r| r["event"] == "resumed").collect();
     assert_eq!(resumed.len(), 2, "two restarts: {resumed:?}");
-    for at in ["8.00", "25.00"] {
+    let kills = fault_times(&rows, "kill world");
+    assert_eq!(kills.len(), 2, "kills: {kills:?}");
+    for (t, at) in kills.iter().zip([8.0, 25.0]) {
         assert!(
-            find(&rows, "fault", None, &format!("kill world at t = {at} s")).is_some(),
-            "no fault row for the kill at {at} s"
+            *t >= at && *t < at + 1.0,
+            "the kill due at {at} s came at {t} s"
         );
     }
     let s = summary(chaos.path());
@@ -95,7 +112,11 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     let rows = events(out);
 
     // The world restart.
-    assert!(find(&rows, "fault", None, "kill world at t = 8.00 s").is_some());
+    let kills = fault_times(&rows, "kill world");
+    assert!(
+        kills.len() == 1 && kills[0] >= 8.0 && kills[0] < 9.0,
+        "kills: {kills:?}"
+    );
     assert!(
         find(&rows, "resumed", None, "").is_some(),
         "no resume event"
@@ -149,13 +170,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         gaps[0]["from_t_s"].as_f64().expect("from"),
         gaps[0]["to_t_s"].as_f64().expect("to"),
     );
-    // The kill's simulated time, as the launcher saw it ("kill monitor at t = 70.05 s").
-    let kill_monitor = find(&rows, "fault", None, "kill monitor").expect("monitor kill logged");
-    let t_kill: f64 = kill_monitor["detail"]
-        .trim_start_matches("kill monitor at t = ")
-        .trim_end_matches(" s")
-        .parse()
-        .expect("time in the fault detail");
+    let t_kill = fault_times(&rows, "kill monitor")[0];
     assert!(
         from <= t_kill + 1e-9 && to >= t_kill - 1e-9 && to - from < 10.0,
         "gap {from}..{to} around the kill at {t_kill} s"

@@ -71,6 +71,8 @@ pub struct World {
     safety: SafetyStats,
     /// The seq of the next event.
     next_event_seq: u64,
+    /// See `JoinGrant::run_id`; 0 until the shell names the run.
+    run_id: u64,
 }
 
 fn uniform_in_patch(rng: &mut ChaCha8Rng, g: &PatchGeometry, patch: PatchId) -> Vector2<f64> {
@@ -186,11 +188,17 @@ impl World {
             counters: WorldCounters::default(),
             safety: SafetyStats::default(),
             next_event_seq: 0,
+            run_id: 0,
         }
     }
 
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
+    }
+    /// Names the run (the shell draws it once; a resumed world keeps it). Not part of the
+    /// simulation: only agents' saved state is checked against it.
+    pub fn set_run_id(&mut self, run_id: u64) {
+        self.run_id = run_id;
     }
     /// The tick about to run (equal to the number of ticks completed).
     pub fn tick(&self) -> u64 {
@@ -276,6 +284,7 @@ impl World {
         let grant = JoinGrant {
             agent: id,
             session,
+            run_id: self.run_id,
             seed: self.scenario.seed,
             dt_s: self.scenario.dt_s,
             tick,

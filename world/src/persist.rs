@@ -131,8 +131,8 @@ impl Store {
 
     /// The world and its event log as of the last commit in `dir`.
     pub fn resume(dir: &Path, durable: bool) -> Result<(World, Self), PersistError> {
-        // The intact checkpoint with the higher commit number.
-        let mut best: Option<Checkpoint> = None;
+        // The intact checkpoints, newest first.
+        let mut intact: Vec<Checkpoint> = Vec::new();
         let mut damaged = Vec::new();
         for name in CHECKPOINTS {
             let path = dir.join(name);
@@ -143,12 +143,11 @@ impl Store {
                 continue;
             }
             match snapshot::from_bytes::<Checkpoint>(CHECKPOINT_KIND, &bytes) {
-                Ok(cp) if best.as_ref().is_none_or(|b| cp.commit > b.commit) => best = Some(cp),
-                Ok(_) => {}
+                Ok(cp) => intact.push(cp),
                 Err(reason) => damaged.push(format!("{name}: {reason}")),
             }
         }
-        let Some(cp) = best else {
+        if intact.is_empty() {
             if !damaged.is_empty() {
                 return Err(PersistError::Snapshot(SnapshotError::Invalid {
                     path: dir.to_owned(),
@@ -157,8 +156,8 @@ impl Store {
                 }));
             }
             return Err(PersistError::NothingToResume(dir.to_owned()));
-        };
-        let want = cp.world.events_logged();
+        }
+        intact.sort_by_key(|cp| std::cmp::Reverse(cp.commit));
         let log_path = dir.join(LOG);
         let mut log = OpenOptions::new()
             .read(true)
@@ -167,14 +166,23 @@ impl Store {
             .map_err(io("open", &log_path))?;
         let mut bytes = Vec::new();
         log.read_to_end(&mut bytes).map_err(io("read", &log_path))?;
-        let (events, used) = read_frames(&bytes, want);
-        if (events.len() as u64) < want {
+        let (all, _) = read_frames(&bytes, u64::MAX);
+        // The newest checkpoint whose events the log holds intact (after a power loss the
+        // newest checkpoint can be on disk while the log's tail is not).
+        let have = all.len() as u64;
+        let Some(pos) = intact
+            .iter()
+            .position(|cp| cp.world.events_logged() <= have)
+        else {
             return Err(PersistError::ShortLog {
                 path: log_path,
-                want,
-                have: events.len() as u64,
+                want: intact[intact.len() - 1].world.events_logged(),
+                have,
             });
-        }
+        };
+        let cp = intact.swap_remove(pos);
+        let want = cp.world.events_logged();
+        let (events, used) = read_frames(&bytes, want);
         // Entries past the checkpoint were never published: drop them.
         log.set_len(used as u64)
             .map_err(io("truncate", &log_path))?;
@@ -242,12 +250,21 @@ impl Store {
         &self.events[start..end]
     }
 
-    /// Whether the last event logged is the end of the run (a world resumed after it had
-    /// finished must not log the end twice).
-    pub fn ends_with_finished(&self) -> bool {
+    /// Whether the end of the run is logged (a world resumed after it had finished must
+    /// not log the end twice).
+    pub fn has_finished(&self) -> bool {
         self.events
-            .last()
-            .is_some_and(|e| matches!(e.kind, nodswarm_protocol::EventKind::Finished))
+            .iter()
+            .rev()
+            .any(|e| matches!(e.kind, nodswarm_protocol::EventKind::Finished))
+    }
+
+    /// The seq of the fault event logged for report `id`, if any.
+    pub fn fault_seq(&self, id: u64) -> Option<u64> {
+        self.events.iter().rev().find_map(|e| match e.kind {
+            nodswarm_protocol::EventKind::Fault { id: f, .. } if f == id => Some(e.seq),
+            _ => None,
+        })
     }
 
     pub fn len(&self) -> u64 {
@@ -382,6 +399,28 @@ mod tests {
         let (resumed, store) = Store::resume(dir.path(), false).expect("falls back");
         assert_eq!(resumed, first);
         assert_eq!(store.len(), 0, "the events of the torn commit are dropped");
+    }
+
+    #[test]
+    fn a_checkpoint_ahead_of_a_lost_log_tail_falls_back_to_the_older_one() {
+        // A power loss can leave the newest checkpoint on disk but not its log entries.
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut world = World::new(&Scenario::default_scenario());
+        let mut store = Store::create(dir.path(), false).expect("created");
+        store.commit(&world, &[]).expect("commit 0");
+        let first = world.clone();
+        let events = world.initial_trash_events();
+        store.commit(&world, &events).expect("commit 1");
+        drop(store);
+        OpenOptions::new()
+            .write(true)
+            .open(dir.path().join(LOG))
+            .expect("log")
+            .set_len(0)
+            .expect("lose the log");
+        let (resumed, store) = Store::resume(dir.path(), false).expect("falls back");
+        assert_eq!(resumed, first);
+        assert_eq!(store.len(), 0);
     }
 
     #[test]

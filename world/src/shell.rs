@@ -319,16 +319,23 @@ pub async fn run(
             // In lockstep the monitor is a participant: without it the time series would
             // lose rows, so the world waits for it to come back (a restarted monitor).
             warn!(tick = world.tick(), "the monitor is gone: waiting for it");
+            let give_up_at = Instant::now() + opts.join_timeout;
             while !loop_state.monitor_alive {
                 tokio::select! {
                     _ = shutdown.cancelled() => return Err(WorldError::Interrupted),
+                    _ = tokio::time::sleep_until(give_up_at) => {
+                        warn!(tick = world.tick(), "no monitor within the join timeout: going on without it");
+                        break;
+                    }
                     input = rx.recv() => {
                         let Some(input) = input else { break };
                         handle(&mut world, &mut out, &mut loop_state, input, None).await?;
                     }
                 }
             }
-            info!(tick = world.tick(), "the monitor is back");
+            if loop_state.monitor_alive {
+                info!(tick = world.tick(), "the monitor is back");
+            }
         }
         let begin = world.begin_tick();
         if !begin.is_empty() {
@@ -408,7 +415,7 @@ pub async fn run(
     // The end: the final state, a finish event, then the final observation.
     let final_state = world.snapshot();
     out.state(&final_state).await?;
-    if !out.store.ends_with_finished() {
+    if !out.store.has_finished() {
         let finished = world.event(EventKind::Finished);
         out.commit(&world, vec![finished]).await?;
     }
@@ -449,9 +456,6 @@ pub async fn run(
                     // Agents leave once told the run is over: not deaths.
                     Some(Input::AgentToken { id, alive: false }) => { staying.remove(&id); }
                     Some(Input::AgentToken { .. }) => {}
-                    Some(Input::MonitorToken { alive }) => {
-                        handle(&mut world, &mut out, &mut loop_state, Input::MonitorToken { alive }, None).await?;
-                    }
                     Some(input) => handle(&mut world, &mut out, &mut loop_state, input, None).await?,
                 }
             }
@@ -539,6 +543,13 @@ async fn resume(
     opts: &WorldOptions,
     shutdown: &CancellationToken,
 ) -> Result<(), WorldError> {
+    if world.is_finished() {
+        // Killed while lingering after the end: nothing to resume, only the final state
+        // to serve again (the agents have left).
+        out.state(&world.snapshot()).await?;
+        info!(tick = world.tick(), "restarted after the end");
+        return Ok(());
+    }
     let expected: BTreeSet<u32> = world.live_agents().collect();
     info!(
         tick = world.tick(),
@@ -748,11 +759,20 @@ async fn handle(
                 .payload()
                 .map(|p| codec::decode::<FaultReport>(&p.to_bytes()));
             match report {
+                Some(Ok(r)) if out.store.fault_seq(r.id).is_some() => {
+                    // A retry whose first ack was lost: logged already.
+                    let seq = out.store.fault_seq(r.id).unwrap_or_default();
+                    let bytes = codec::encode(&FaultAck { seq })?;
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                        warn!("could not answer a fault report: {e}");
+                    }
+                }
                 Some(Ok(r)) => {
                     let what: String = r.what.chars().take(200).collect();
                     let mut agents = r.agents;
                     agents.retain(|a| *a < world.robot_count());
                     let event = world.event(EventKind::Fault {
+                        id: r.id,
                         what,
                         agents,
                         wall_ms: r.wall_ms,
@@ -779,9 +799,9 @@ async fn handle(
     Ok(())
 }
 
-/// A fresh session token from the OS's random source. Tokens never enter the
+/// A fresh session token (or run id) from the OS's random source. Tokens never enter the
 /// simulation, so they cannot break determinism.
-fn session_token() -> u64 {
+pub fn session_token() -> u64 {
     rand::rngs::OsRng.try_next_u64().unwrap_or_else(|_| {
         // Without an OS random source, fall back to the clock: tokens stay distinct,
         // only unpredictability is lost.
