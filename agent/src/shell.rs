@@ -16,6 +16,8 @@ use zenoh::handlers::RingChannel;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
+use nodswarm_protocol::snapshot::Slots;
+
 use crate::core::AgentCore;
 
 #[derive(Debug, Clone)]
@@ -35,30 +37,45 @@ pub struct AgentOptions {
 
 const STATE_KIND: u8 = 3;
 
-fn state_path(opts: &AgentOptions) -> Option<std::path::PathBuf> {
-    opts.state_dir
-        .as_ref()
-        .map(|d| d.join(format!("agent-{}.snap", opts.id)))
-}
-
-/// The saved state if it fits the grant, else a fresh core.
-fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> AgentCore {
+/// The saved state if one fits the grant, else a fresh core; and where to save from now
+/// on (two files rewritten in turn, `agent-N-a.snap` and `agent-N-b.snap`).
+fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> (AgentCore, Option<Slots>) {
     let id = opts.id;
-    if let Some(path) = state_path(opts) {
-        match nodswarm_protocol::snapshot::load::<AgentCore>(&path, STATE_KIND, "agent state") {
-            Ok(Some(mut core)) if core.fits(grant) => {
-                info!(agent = id, z = core.z(), "resumed from its saved state");
-                core.rebind(grant);
-                return core;
-            }
-            Ok(Some(_)) => {
-                warn!(agent = id, path = %path.display(), "saved state is for another robot or run: starting afresh")
-            }
-            Ok(None) => {}
-            Err(e) => warn!(agent = id, "saved state unusable, starting afresh: {e}"),
-        }
+    let Some(dir) = &opts.state_dir else {
+        return (AgentCore::new(grant), None);
+    };
+    let stem = format!("agent-{id}");
+    if let Err(e) = std::fs::create_dir_all(dir) {
+        warn!(agent = id, dir = %dir.display(), "cannot create the state folder: {e}");
     }
-    AgentCore::new(grant)
+    let (saved, damaged) = Slots::load::<AgentCore>(dir, &stem, STATE_KIND);
+    for d in damaged {
+        warn!(agent = id, "unusable saved state: {d}");
+    }
+    let next_commit = saved.first().map_or(0, |(c, _)| c + 1);
+    let core = match saved.into_iter().next() {
+        Some((_, mut core)) if core.fits(grant) => {
+            info!(agent = id, z = core.z(), "resumed from its saved state");
+            core.rebind(grant);
+            core
+        }
+        Some(_) => {
+            warn!(
+                agent = id,
+                "saved state is for another robot or run: starting afresh"
+            );
+            AgentCore::new(grant)
+        }
+        None => AgentCore::new(grant),
+    };
+    let slots = match Slots::open(dir, &stem, STATE_KIND, next_commit, false) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            warn!(agent = id, "cannot save its state: {e}");
+            None
+        }
+    };
+    (core, slots)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -122,13 +139,7 @@ pub async fn run(
     let Some(mut grant) = join(&session, &opts, &shutdown).await? else {
         return Ok(AgentExit::Interrupted);
     };
-    if let Some(dir) = &opts.state_dir {
-        if let Err(e) = std::fs::create_dir_all(dir) {
-            warn!(agent = id, dir = %dir.display(), "cannot create the state folder: {e}");
-        }
-    }
-    let save_to = state_path(&opts);
-    let mut core = initial_core(&opts, &grant);
+    let (mut core, mut save_to) = initial_core(&opts, &grant);
     let mut rolled_back_warned = false;
     // The last command sent: a repeated observation of the same tick gets the same bytes.
     let mut last: Option<(u64, Vec<u8>)> = None;
@@ -160,7 +171,7 @@ pub async fn run(
                     info!(agent = id, tick = g.tick, "re-joined with a new session");
                     // With its own saved state the robot keeps its opinion; without, it
                     // starts afresh from where it stands.
-                    if save_to.is_none() {
+                    if opts.state_dir.is_none() {
                         core = AgentCore::new(&g);
                     } else {
                         core.rebind(&g);
@@ -214,10 +225,8 @@ pub async fn run(
                     }
                 }
                 let decision = core.step(&obs);
-                if let Some(path) = &save_to {
-                    if let Err(e) =
-                        nodswarm_protocol::snapshot::save(path, STATE_KIND, &core, false)
-                    {
+                if let Some(slots) = &mut save_to {
+                    if let Err(e) = slots.save(&core) {
                         warn!(agent = id, "state not saved: {e}");
                     }
                 }

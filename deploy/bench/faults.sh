@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fault detection benchmark: runs the full chaos plan several times (release, 10 agents,
-# lease 1000 ms) and prints, from each run's events.csv, how long the world took to notice
+# lease 1000 ms, agents with their own state folders) and prints, from each run's events.csv, how long the world took to notice
 # a SIGKILLed agent and a SIGSTOPped one, how long a world restart left the swarm without
 # a world (kill to resumed), and how long a restarted agent took to rejoin.
 # Usage: deploy/bench/faults.sh [REPEATS]   (default 5)
@@ -11,7 +11,7 @@ repeats=${1:-5}
 tmp=$(mktemp -d)
 plan="kill world at 8s, restart after 1s; kill agent 3 at 30s, restart after 2s; stop agent 5 at 50s, cont after 3s; kill monitor at 70s, restart after 1s; kill 20% agents at 80s"
 for i in $(seq 1 "$repeats"); do
-  ./target/release/nodswarm run --agents 10 --duration 100 --lease-ms 1000 --seed "$i" \
+  ./target/release/nodswarm run --agents 10 --duration 100 --lease-ms 1000 --seed "$i" --agent-state \
     --chaos "$plan" --out "$tmp/r$i" --quiet >/dev/null 2>"$tmp/r$i.stderr"
 done
 python3 - "$tmp" "$repeats" <<'PY'

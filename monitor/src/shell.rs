@@ -16,6 +16,8 @@ use tracing::{info, warn};
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
+use nodswarm_protocol::snapshot::Slots;
+
 use crate::aggregate::{Aggregator, Summary, WallClock};
 
 #[derive(Debug, Clone)]
@@ -26,14 +28,15 @@ pub struct MonitorOptions {
     pub sample_every_s: f64,
     /// Tick interval of `trajectories.csv` rows.
     pub trajectory_every_ticks: u64,
-    /// Wall-time interval of the JSON statistics and of the monitor's own snapshot.
+    /// Wall-time interval of the JSON statistics.
     pub publish_every: Duration,
     /// Continue from the snapshot a previous monitor of this run left in `out_dir`.
     pub resume: bool,
 }
 
-/// The monitor's snapshot in its output folder, replaced every `publish_every`.
-pub const SNAPSHOT_FILE: &str = "monitor.snap";
+/// The monitor's snapshot in its output folder (`monitor-a.snap`, `monitor-b.snap`, saved
+/// in turn), every `SNAPSHOT_EVERY` (longer if saving takes more than a tenth of that).
+pub const SNAPSHOT_STEM: &str = "monitor";
 const SNAPSHOT_KIND: u8 = 2;
 const SNAPSHOT_EVERY: Duration = Duration::from_millis(200);
 
@@ -51,7 +54,7 @@ pub enum MonitorError {
     },
     #[error("the run ended before the monitor saw any world state")]
     NoState,
-    #[error("cannot resume: {0}")]
+    #[error("monitor snapshot: {0}")]
     Resume(#[from] nodswarm_protocol::snapshot::SnapshotError),
 }
 
@@ -189,34 +192,40 @@ pub async fn run(
         .await
         .map_err(zerr("declare the statistics publisher"))?;
 
-    let snapshot_path = opts.out_dir.join(SNAPSHOT_FILE);
+    std::fs::create_dir_all(&opts.out_dir).map_err(|source| MonitorError::Write {
+        path: opts.out_dir.clone(),
+        source,
+    })?;
     let mut agg = Aggregator::new(opts.sample_every_s, opts.trajectory_every_ticks);
+    let mut next_commit = 0;
     if opts.resume {
-        match nodswarm_protocol::snapshot::load::<Aggregator>(
-            &snapshot_path,
-            SNAPSHOT_KIND,
-            "monitor snapshot",
-        )? {
-            Some(saved) => {
+        let (saved, damaged) =
+            Slots::load::<Aggregator>(&opts.out_dir, SNAPSHOT_STEM, SNAPSHOT_KIND);
+        for d in damaged {
+            warn!("unusable monitor snapshot: {d}");
+        }
+        match saved.into_iter().next() {
+            Some((commit, saved)) => {
                 agg = saved;
-                agg.mark_resumed();
+                next_commit = commit + 1;
                 info!(
                     tick = agg.state().map_or(0, |s| s.tick),
                     events = agg.next_event_seq(),
                     "resumed from the monitor snapshot"
                 );
             }
-            None => {
-                // Killed before its first snapshot: everything before now is a gap.
-                warn!(path = %snapshot_path.display(), "no monitor snapshot: starting afresh");
-                agg.mark_resumed();
-            }
+            // Killed before its first snapshot: everything before now is a gap.
+            None => warn!("no monitor snapshot: starting afresh"),
         }
+        agg.mark_resumed();
     }
-    std::fs::create_dir_all(&opts.out_dir).map_err(|source| MonitorError::Write {
-        path: opts.out_dir.clone(),
-        source,
-    })?;
+    let mut snapshots = Slots::open(
+        &opts.out_dir,
+        SNAPSHOT_STEM,
+        SNAPSHOT_KIND,
+        next_commit,
+        false,
+    )?;
     // The latest state, for a monitor that starts (or restarts) after the world did.
     if let Some(state) = query_state(&session, keys).await {
         agg.on_state(state);
@@ -268,7 +277,7 @@ pub async fn run(
                 // Often (what a restart loses is what came after the last snapshot), but
                 // never more than a tenth of the time on saving.
                 let t0 = Instant::now();
-                if let Err(e) = nodswarm_protocol::snapshot::save(&snapshot_path, SNAPSHOT_KIND, &agg, false) {
+                if let Err(e) = snapshots.save(&agg) {
                     warn!("monitor snapshot not saved: {e}");
                 }
                 next_snapshot = Instant::now() + SNAPSHOT_EVERY.max(t0.elapsed() * 10);
@@ -343,7 +352,10 @@ pub async fn run(
     write_outputs(&opts.out_dir, &agg, &summary)?;
     if summary.finished {
         // The run is complete: nothing left to resume.
-        let _ = std::fs::remove_file(&snapshot_path);
+        drop(snapshots);
+        for path in Slots::paths(&opts.out_dir, SNAPSHOT_STEM) {
+            let _ = std::fs::remove_file(path);
+        }
     }
     info!(out = %opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
     Ok(summary)

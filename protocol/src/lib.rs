@@ -1,6 +1,6 @@
 //! The wire contract shared by the world, the agents and the monitor: key expressions,
-//! message types and the codec, and the snapshot file format every role saves its state
-//! in. No Zenoh session code lives here; the only I/O is `snapshot`'s atomic file write.
+//! message types and the codec, and the snapshot frame every role saves its state in. No
+//! Zenoh session code lives here; the only I/O is `snapshot`'s save and load of a file.
 
 pub mod codec;
 pub mod keys;

@@ -69,7 +69,16 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
     let run_name = format!("secure-{}", std::process::id());
     let mut cmd = nodswarm();
     cmd.args(["run", "--run", &run_name, "--quiet", "--realtime"])
-        .args(["--agents", "4", "--duration", "30", "--secure"])
+        // A long lease: on a loaded machine a starved agent must not count as a victim.
+        .args([
+            "--agents",
+            "4",
+            "--duration",
+            "30",
+            "--lease-ms",
+            "10000",
+            "--secure",
+        ])
         .arg(&sec)
         .arg("--out")
         .arg(&out);

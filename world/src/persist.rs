@@ -1,10 +1,10 @@
 //! The world's durable state, so that a killed world can be restarted where it stopped:
 //! an append-only event log (`events.log`) and a checkpoint of the whole `World` after the
-//! last commit. Checkpoints alternate between two files (`world-a.snap`, `world-b.snap`),
-//! rewritten in place: each carries a commit number and a checksum, so a torn write can
-//! only spoil the file being written, and resuming takes the intact one with the higher
-//! number. (In-place writes avoid a file creation and a rename per tick, which cost more
-//! than the tick itself.) The shell commits after every tick and
+//! last commit. Checkpoints alternate between two files (`world-a.snap`, `world-b.snap`,
+//! `snapshot::Slots`), rewritten in place: each carries a commit number and a checksum, so
+//! a torn write can only spoil the file being written, and resuming takes the newest
+//! intact one the log can back. (In-place writes avoid a file creation and a rename per
+//! tick, which cost more than the tick itself.) The shell commits after every tick and
 //! after every other change that emits events, and publishes events only once they are
 //! committed: whatever a listener has seen, a resumed world has too.
 //!
@@ -20,13 +20,13 @@ use std::fs::{File, OpenOptions};
 use std::io::{Read as _, Seek as _, SeekFrom, Write as _};
 use std::path::{Path, PathBuf};
 
-use nodswarm_protocol::snapshot::{self, SnapshotError};
+use nodswarm_protocol::snapshot::{Slots, SnapshotError};
 use nodswarm_protocol::{codec, WorldEvent};
 use serde::{Deserialize, Serialize};
 
 use crate::core::World;
 
-const CHECKPOINTS: [&str; 2] = ["world-a.snap", "world-b.snap"];
+const CHECKPOINT_STEM: &str = "world";
 const LOG: &str = "events.log";
 const CHECKPOINT_KIND: u8 = 1;
 /// An event frame larger than this is corruption, not an event.
@@ -59,7 +59,6 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> Persist
 
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
-    commit: u64,
     world: World,
 }
 
@@ -67,31 +66,13 @@ struct Checkpoint {
 struct Disk {
     dir: PathBuf,
     log: File,
-    checkpoints: [File; 2],
-    /// Commits so far; commit k goes to file k % 2.
-    commits: u64,
+    checkpoints: Slots,
     durable: bool,
-}
-
-fn open_checkpoints(dir: &Path) -> Result<[File; 2], PersistError> {
-    let open = |name: &str| {
-        let path = dir.join(name);
-        OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .read(true)
-            .write(true)
-            .open(&path)
-            .map_err(io("open", &path))
-    };
-    Ok([open(CHECKPOINTS[0])?, open(CHECKPOINTS[1])?])
 }
 
 /// Whether `dir` holds a checkpoint (intact or not).
 pub fn has_checkpoint(dir: &Path) -> bool {
-    CHECKPOINTS
-        .iter()
-        .any(|n| std::fs::metadata(dir.join(n)).is_ok_and(|m| m.len() > 0))
+    Slots::exist(dir, CHECKPOINT_STEM)
 }
 
 /// The event log, in memory (for listeners that ask for what they missed) and, with a
@@ -122,8 +103,7 @@ impl Store {
             disk: Some(Disk {
                 dir: dir.to_owned(),
                 log,
-                checkpoints: open_checkpoints(dir)?,
-                commits: 0,
+                checkpoints: Slots::open(dir, CHECKPOINT_STEM, CHECKPOINT_KIND, 0, durable)?,
                 durable,
             }),
         })
@@ -132,21 +112,7 @@ impl Store {
     /// The world and its event log as of the last commit in `dir`.
     pub fn resume(dir: &Path, durable: bool) -> Result<(World, Self), PersistError> {
         // The intact checkpoints, newest first.
-        let mut intact: Vec<Checkpoint> = Vec::new();
-        let mut damaged = Vec::new();
-        for name in CHECKPOINTS {
-            let path = dir.join(name);
-            let Ok(bytes) = std::fs::read(&path) else {
-                continue;
-            };
-            if bytes.is_empty() {
-                continue;
-            }
-            match snapshot::from_bytes::<Checkpoint>(CHECKPOINT_KIND, &bytes) {
-                Ok(cp) => intact.push(cp),
-                Err(reason) => damaged.push(format!("{name}: {reason}")),
-            }
-        }
+        let (intact, damaged) = Slots::load::<Checkpoint>(dir, CHECKPOINT_STEM, CHECKPOINT_KIND);
         if intact.is_empty() {
             if !damaged.is_empty() {
                 return Err(PersistError::Snapshot(SnapshotError::Invalid {
@@ -157,7 +123,6 @@ impl Store {
             }
             return Err(PersistError::NothingToResume(dir.to_owned()));
         }
-        intact.sort_by_key(|cp| std::cmp::Reverse(cp.commit));
         let log_path = dir.join(LOG);
         let mut log = OpenOptions::new()
             .read(true)
@@ -170,17 +135,17 @@ impl Store {
         // The newest checkpoint whose events the log holds intact (after a power loss the
         // newest checkpoint can be on disk while the log's tail is not).
         let have = all.len() as u64;
-        let Some(pos) = intact
-            .iter()
-            .position(|cp| cp.world.events_logged() <= have)
+        let oldest_wants = intact.last().map_or(0, |(_, cp)| cp.world.events_logged());
+        let Some((commit, cp)) = intact
+            .into_iter()
+            .find(|(_, cp)| cp.world.events_logged() <= have)
         else {
             return Err(PersistError::ShortLog {
                 path: log_path,
-                want: intact[intact.len() - 1].world.events_logged(),
+                want: oldest_wants,
                 have,
             });
         };
-        let cp = intact.swap_remove(pos);
         let want = cp.world.events_logged();
         let (events, used) = read_frames(&bytes, want);
         // Entries past the checkpoint were never published: drop them.
@@ -194,8 +159,13 @@ impl Store {
                 disk: Some(Disk {
                     dir: dir.to_owned(),
                     log,
-                    checkpoints: open_checkpoints(dir)?,
-                    commits: cp.commit + 1,
+                    checkpoints: Slots::open(
+                        dir,
+                        CHECKPOINT_STEM,
+                        CHECKPOINT_KIND,
+                        commit + 1,
+                        durable,
+                    )?,
                     durable,
                 }),
             },
@@ -220,24 +190,7 @@ impl Store {
                     d.log.sync_data().map_err(io("fsync", &path))?;
                 }
             }
-            let slot = (d.commits % 2) as usize;
-            let bytes = snapshot::to_bytes(
-                CHECKPOINT_KIND,
-                &CheckpointRef {
-                    commit: d.commits,
-                    world,
-                },
-            );
-            let path = d.dir.join(CHECKPOINTS[slot]);
-            let f = &mut d.checkpoints[slot];
-            f.seek(SeekFrom::Start(0)).map_err(io("seek", &path))?;
-            f.write_all(&bytes).map_err(io("write", &path))?;
-            f.set_len(bytes.len() as u64)
-                .map_err(io("truncate", &path))?;
-            if d.durable {
-                f.sync_data().map_err(io("fsync", &path))?;
-            }
-            d.commits += 1;
+            d.checkpoints.save(&CheckpointRef { world })?;
         }
         self.events.extend_from_slice(new);
         Ok(())
@@ -279,7 +232,6 @@ impl Store {
 /// Serializes like `Checkpoint` without cloning the world.
 #[derive(Serialize)]
 struct CheckpointRef<'a> {
-    commit: u64,
     world: &'a World,
 }
 
@@ -392,9 +344,9 @@ mod tests {
         store.commit(&world, &events).expect("commit 1");
         drop(store);
         // Commit 1 went to world-b.snap; tear it.
-        let b = dir.path().join(CHECKPOINTS[1]);
-        let len = std::fs::metadata(&b).expect("b").len();
-        let f = OpenOptions::new().write(true).open(&b).expect("open");
+        let b = &Slots::paths(dir.path(), CHECKPOINT_STEM)[1];
+        let len = std::fs::metadata(b).expect("b").len();
+        let f = OpenOptions::new().write(true).open(b).expect("open");
         f.set_len(len / 2).expect("tear");
         let (resumed, store) = Store::resume(dir.path(), false).expect("falls back");
         assert_eq!(resumed, first);
