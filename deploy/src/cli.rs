@@ -274,6 +274,13 @@ pub struct SimArgs {
     pub trajectory_every: u64,
 }
 
+pub fn check_resume_grace(s: f64) -> Result<()> {
+    if !(s.is_finite() && s > 0.0 && s <= 3600.0) {
+        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
+    }
+    Ok(())
+}
+
 pub fn check_lease(lease_ms: u64) -> Result<()> {
     if !(100..=600_000).contains(&lease_ms) {
         return Err(UsageError("--lease-ms: must be 100 to 600000".into()).into());

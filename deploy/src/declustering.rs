@@ -16,8 +16,6 @@ pub const SLOWED_WINDOW_S: f64 = 25.0;
 pub struct Sample {
     pub x: f64,
     pub y: f64,
-    /// Patch number (1 or 2), if inside one.
-    pub patch: Option<u8>,
     /// Distance the safety filter has taken away so far.
     pub held_back_m: f64,
     /// The agent's opinion at this tick, if its telemetry arrived.
@@ -136,7 +134,6 @@ mod tests {
         Sample {
             x,
             y: 0.0,
-            patch: None,
             held_back_m,
             z: Some(z),
         }

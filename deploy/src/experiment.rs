@@ -323,7 +323,6 @@ fn declustering(a: &SeedArgs) -> Result<()> {
             frames.entry(r.tick).or_default().push(Sample {
                 x: r.x,
                 y: r.y,
-                patch: r.patch.map(|p| p.number()),
                 held_back_m: r.held_back_m,
                 z: r.telemetry.as_ref().map(|t| t.z),
             });

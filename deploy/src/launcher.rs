@@ -318,12 +318,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let scenario = args.scenario.resolve()?;
     args.clock.validate()?;
     check_lease(args.lease_ms)?;
-    if !(args.resume_grace_s.is_finite()
-        && args.resume_grace_s > 0.0
-        && args.resume_grace_s <= 3600.0)
-    {
-        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
-    }
+    crate::cli::check_resume_grace(args.resume_grace_s)?;
     let faults = args.chaos_plan()?;
     let secure = match &args.secure {
         Some(dir) => {
@@ -528,12 +523,6 @@ impl std::fmt::Display for Who {
     }
 }
 
-fn now_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
-}
-
 /// The fault plan as it unfolds: faults not yet due, recoveries not yet due, and the
 /// reports the world has not yet acknowledged (it logs each as an event).
 struct Chaos {
@@ -557,7 +546,7 @@ impl Chaos {
             id: self.next_report_id,
             what,
             agents,
-            wall_ms: now_ms(),
+            wall_ms: nodswarm_world::shell::now_ms(),
         });
     }
 

@@ -89,7 +89,6 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
             frames.entry(tick as u64).or_default().push(Sample {
                 x,
                 y,
-                patch: num(&r, "patch").map(|p| p as u8),
                 held_back_m: num(&r, "held_back_m").unwrap_or(0.0),
                 z: num(&r, "z"),
             });

@@ -37,12 +37,7 @@ async fn open(config: zenoh::Config) -> Result<zenoh::Session> {
 
 pub async fn world(args: WorldArgs) -> Result<()> {
     args.clock.validate()?;
-    if !(args.resume_grace_s.is_finite()
-        && args.resume_grace_s > 0.0
-        && args.resume_grace_s <= 3600.0)
-    {
-        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
-    }
+    crate::cli::check_resume_grace(args.resume_grace_s)?;
     let (world, store, resumed) = match &args.resume {
         Some(dir) => {
             let (world, store) = nodswarm_world::persist::Store::resume(dir, args.durable)
