@@ -1,12 +1,12 @@
 //! `nodswarm analyze ...`: the bifurcation analysis of one agent's coupled model, on the
-//! agent's own model code (`nodswarm_agent::analysis`). Tables on stdout, or one JSON
+//! agent's own model code (`nodswarm_agent_core::analysis`). Tables on stdout, or one JSON
 //! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use nodswarm_agent::analysis::{self, Params, PitchforkKind};
+use nodswarm_agent_core::analysis::{self, Params, PitchforkKind};
 use serde_json::json;
 
 use crate::UsageError;
@@ -112,7 +112,7 @@ struct Scene {
     #[serde(default)]
     arena: Option<SceneArena>,
     #[serde(default)]
-    class_k: nodswarm_world::safety::ClassK,
+    class_k: nodswarm_world_core::safety::ClassK,
     /// Default: every pair counts.
     #[serde(default)]
     sensing_radius_m: Option<f64>,
@@ -167,7 +167,7 @@ fn safety_filter(a: &SafetyFilterArgs) -> Result<()> {
             "must be at least safety_radius_m",
         ));
     }
-    let params = nodswarm_world::safety::SafetyParams {
+    let params = nodswarm_world_core::safety::SafetyParams {
         safety_radius_m: scene.safety_radius_m,
         barrier_gain: scene.barrier_gain,
         class_k: scene.class_k,
@@ -185,7 +185,7 @@ fn safety_filter(a: &SafetyFilterArgs) -> Result<()> {
         .map(|r| Vector2::new(r.v_cmd[0], r.v_cmd[1]))
         .collect();
     let speeds: Vec<_> = scene.robots.iter().map(|r| r.speed_max_mps).collect();
-    let f = nodswarm_world::safety::filter(
+    let f = nodswarm_world_core::safety::filter(
         &params,
         &positions,
         &cmds,

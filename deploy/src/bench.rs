@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use nalgebra::Vector2;
-use nodswarm_world::safety::{filter, ClassK, SafetyParams};
+use nodswarm_world_core::safety::{filter, ClassK, SafetyParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -62,12 +62,12 @@ fn median_us(mut v: Vec<f64>) -> f64 {
 }
 
 fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
-    use nodswarm_agent::AgentCore;
-    use nodswarm_world::persist::Store;
-    use nodswarm_world::{Scenario, World};
+    use nodswarm_agent_core::AgentCore;
+    use nodswarm_world_bus::persist::Store;
+    use nodswarm_world_core::{Scenario, World};
     if a.robots
         .iter()
-        .any(|n| *n == 0 || *n > nodswarm_world::scenario::MAX_ROBOTS)
+        .any(|n| *n == 0 || *n > nodswarm_world_core::scenario::MAX_ROBOTS)
         || a.ticks == 0
     {
         return Err(UsageError("--robots: 1 to 10000 each; --ticks: at least 1".into()).into());

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use nodswarm_world::Scenario;
+use nodswarm_world_core::Scenario;
 
 use crate::zenoh_cfg::ZenohArgs;
 use crate::UsageError;
@@ -64,13 +64,22 @@ pub struct ScenarioArgs {
     pub seed: Option<u64>,
 }
 
+/// The scenario in the file at `path`, validated.
+pub fn read_scenario(path: &std::path::Path) -> Result<Scenario> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        UsageError(format!(
+            "scenario: cannot read scenario {}: {e}",
+            path.display()
+        ))
+    })?;
+    Ok(Scenario::from_toml(&text).map_err(|e| UsageError(format!("scenario: {e}")))?)
+}
+
 impl ScenarioArgs {
     /// The scenario with the flags applied, validated as a whole.
     pub fn resolve(&self) -> Result<Scenario> {
         let mut s = match &self.scenario {
-            Some(path) => {
-                Scenario::from_file(path).map_err(|e| UsageError(format!("scenario: {e}")))?
-            }
+            Some(path) => crate::cli::read_scenario(path)?,
             None => Scenario::default_scenario(),
         };
         if let Some(n) = self.agents {
@@ -84,7 +93,7 @@ impl ScenarioArgs {
         }
         s.validate().map_err(|e| {
             let flag = match &e {
-                nodswarm_world::ScenarioError::Invalid { field, .. } => match field.as_str() {
+                nodswarm_world_core::ScenarioError::Invalid { field, .. } => match field.as_str() {
                     "robots.count" if self.agents.is_some() => " (from --agents)",
                     "duration_s" if self.duration.is_some() => " (from --duration)",
                     _ => "",

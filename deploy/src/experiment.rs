@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use nodswarm_agent::analysis::{self, Params};
-use nodswarm_world::Scenario;
+use nodswarm_agent_core::analysis::{self, Params};
+use nodswarm_world_core::Scenario;
 use serde_json::json;
 
 use crate::UsageError;
@@ -44,9 +44,7 @@ impl SeedArgs {
             return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
         }
         match &self.scenario {
-            Some(p) => {
-                Ok(Scenario::from_file(p).map_err(|e| UsageError(format!("scenario: {e}")))?)
-            }
+            Some(p) => crate::cli::read_scenario(p),
             None => Scenario::from_toml(shipped_toml).context("the shipped scenario"),
         }
     }

@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use nodswarm_monitor::Summary;
+use nodswarm_monitor_core::Summary;
 use nodswarm_protocol::keys::RunName;
 use nodswarm_protocol::{codec, WorldState};
 use serde::Serialize;
@@ -355,7 +355,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         .into());
     }
     let world_state = out.join("world-state");
-    if nodswarm_world::persist::has_checkpoint(&world_state) {
+    if nodswarm_world_bus::persist::has_checkpoint(&world_state) {
         return Err(UsageError(format!(
             "--out {}: holds a previous run's world state; choose another folder",
             out.display()
@@ -546,7 +546,7 @@ impl Chaos {
             id: self.next_report_id,
             what,
             agents,
-            wall_ms: nodswarm_world::shell::now_ms(),
+            wall_ms: nodswarm_world_bus::shell::now_ms(),
         });
     }
 
@@ -738,7 +738,7 @@ fn agent_list(who: Who) -> Vec<u32> {
 
 async fn supervise(
     args: &RunArgs,
-    scenario: &nodswarm_world::Scenario,
+    scenario: &nodswarm_world_core::Scenario,
     out: &Path,
     spawner: &Spawner,
     procs: &mut Procs,
@@ -786,7 +786,7 @@ async fn supervise(
         world_down: false,
         monitor_down: false,
         agents_down: Default::default(),
-        next_report_id: nodswarm_world::shell::session_token() >> 16,
+        next_report_id: nodswarm_world_bus::shell::session_token() >> 16,
     };
     let mut rate: Option<(Instant, u64)> = None;
     let mut ticks_per_s = 0.0f64;

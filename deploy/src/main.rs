@@ -16,7 +16,7 @@ fn main() -> ExitCode {
         | Command::Experiment(_)
         | Command::Bench(_)
         | Command::Secure(_) => "warn,nodswarm=info",
-        _ => "warn,nodswarm=info,nodswarm_world=info,nodswarm_agent=info,nodswarm_monitor=info",
+        _ => "warn,nodswarm=info,nodswarm_world_bus=info,nodswarm_agent_bus=info,nodswarm_monitor_bus=info",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));

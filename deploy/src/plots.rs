@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{anyhow, Result};
-use nodswarm_agent::analysis::Equilibrium;
+use nodswarm_agent_core::analysis::Equilibrium;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;

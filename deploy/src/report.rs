@@ -7,8 +7,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nodswarm_monitor::Summary;
-use nodswarm_world::Scenario;
+use nodswarm_monitor_core::Summary;
+use nodswarm_world_core::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

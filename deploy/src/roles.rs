@@ -40,19 +40,19 @@ pub async fn world(args: WorldArgs) -> Result<()> {
     crate::cli::check_resume_grace(args.resume_grace_s)?;
     let (world, store, resumed) = match &args.resume {
         Some(dir) => {
-            let (world, store) = nodswarm_world::persist::Store::resume(dir, args.durable)
+            let (world, store) = nodswarm_world_bus::persist::Store::resume(dir, args.durable)
                 .map_err(|e| UsageError(format!("--resume: {e}")))?;
             (world, store, true)
         }
         None => {
             let scenario = args.scenario.resolve()?;
             let store = match &args.state_dir {
-                Some(dir) => nodswarm_world::persist::Store::create(dir, args.durable)
+                Some(dir) => nodswarm_world_bus::persist::Store::create(dir, args.durable)
                     .map_err(|e| UsageError(format!("--state-dir: {e}")))?,
-                None => nodswarm_world::persist::Store::in_memory(),
+                None => nodswarm_world_bus::persist::Store::in_memory(),
             };
-            let mut world = nodswarm_world::World::new(&scenario);
-            world.set_run_id(nodswarm_world::shell::session_token());
+            let mut world = nodswarm_world_core::World::new(&scenario);
+            world.set_run_id(nodswarm_world_bus::shell::session_token());
             (world, store, false)
         }
     };
@@ -60,15 +60,15 @@ pub async fn world(args: WorldArgs) -> Result<()> {
     let keys = args.zenoh.keys()?;
     let config = args.zenoh.config(Role::World)?;
     let clock = if args.clock.realtime {
-        nodswarm_world::shell::Clock::Realtime { max_age_ticks: 5 }
+        nodswarm_world_bus::shell::Clock::Realtime { max_age_ticks: 5 }
     } else {
         let deadline = Duration::from_millis(args.clock.deadline_ms);
-        nodswarm_world::shell::Clock::Lockstep {
+        nodswarm_world_bus::shell::Clock::Lockstep {
             deadline,
             resend: (deadline / 4).max(Duration::from_millis(50)),
         }
     };
-    let opts = nodswarm_world::shell::WorldOptions {
+    let opts = nodswarm_world_bus::shell::WorldOptions {
         keys,
         clock,
         join_timeout: Duration::from_secs_f64(args.clock.join_timeout_s),
@@ -88,7 +88,8 @@ pub async fn world(args: WorldArgs) -> Result<()> {
         "world up"
     );
     let result =
-        nodswarm_world::shell::run(world, store, resumed, session.clone(), opts, shutdown).await;
+        nodswarm_world_bus::shell::run(world, store, resumed, session.clone(), opts, shutdown)
+            .await;
     let _ = session.close().await;
     let state = result.context("world")?;
     info!(ticks = state.tick, "world done");
@@ -101,7 +102,7 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
     let config = args.zenoh.config(Role::Agent {
         lease_ms: args.lease_ms,
     })?;
-    let opts = nodswarm_agent::shell::AgentOptions {
+    let opts = nodswarm_agent_bus::shell::AgentOptions {
         keys,
         id: args.id,
         join_timeout: Duration::from_secs(2),
@@ -112,14 +113,14 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;
-    let result = nodswarm_agent::shell::run(session.clone(), opts, shutdown).await;
+    let result = nodswarm_agent_bus::shell::run(session.clone(), opts, shutdown).await;
     let _ = session.close().await;
     match result {
         Ok(exit) => {
             info!(agent = args.id, ?exit, "agent done");
             Ok(())
         }
-        Err(e @ nodswarm_agent::shell::AgentError::Refused { .. }) => {
+        Err(e @ nodswarm_agent_bus::shell::AgentError::Refused { .. }) => {
             Err(UsageError(e.to_string()).into())
         }
         Err(e) => Err(e.into()),
@@ -132,7 +133,7 @@ pub async fn monitor(args: MonitorArgs) -> Result<()> {
     }
     let keys = args.zenoh.keys()?;
     let config = args.zenoh.config(Role::Client)?;
-    let opts = nodswarm_monitor::shell::MonitorOptions {
+    let opts = nodswarm_monitor_bus::shell::MonitorOptions {
         keys,
         out_dir: args.out,
         sample_every_s: args.sample_s,
@@ -142,7 +143,7 @@ pub async fn monitor(args: MonitorArgs) -> Result<()> {
     };
     let shutdown = shutdown_on_signals()?;
     let session = open(config).await?;
-    let result = nodswarm_monitor::shell::run(session.clone(), opts, shutdown).await;
+    let result = nodswarm_monitor_bus::shell::run(session.clone(), opts, shutdown).await;
     let _ = session.close().await;
     let summary = result.context("monitor")?;
     info!(finished = summary.finished, "monitor done");

@@ -314,10 +314,10 @@ pub fn access_control(agents: u32) -> Value {
 }
 
 fn init(a: &InitArgs) -> Result<()> {
-    if a.agents == 0 || a.agents > nodswarm_world::scenario::MAX_ROBOTS {
+    if a.agents == 0 || a.agents > nodswarm_world_core::scenario::MAX_ROBOTS {
         return Err(UsageError(format!(
             "--agents: must be 1 to {}",
-            nodswarm_world::scenario::MAX_ROBOTS
+            nodswarm_world_core::scenario::MAX_ROBOTS
         ))
         .into());
     }

@@ -6,10 +6,10 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use nodswarm_agent::AgentCore;
-use nodswarm_monitor::aggregate::WallClock;
-use nodswarm_monitor::Aggregator;
-use nodswarm_world::{Scenario, World};
+use nodswarm_agent_core::AgentCore;
+use nodswarm_monitor_core::aggregate::WallClock;
+use nodswarm_monitor_core::Aggregator;
+use nodswarm_world_core::{Scenario, World};
 
 use crate::cli::SimArgs;
 
@@ -83,7 +83,7 @@ pub fn run(args: SimArgs) -> Result<()> {
     .context("writing scenario.toml")?;
     let (agg, wall) = simulate(&scenario, 1.0, args.trajectory_every)?;
     let summary = agg.summary(wall).context("no state")?;
-    nodswarm_monitor::shell::write_outputs(&out, &agg, &summary)?;
+    nodswarm_monitor_bus::shell::write_outputs(&out, &agg, &summary)?;
     crate::report::write(&out, &scenario, &summary).context("writing the report")?;
     crate::launcher::print_summary(&summary, &out);
     Ok(())

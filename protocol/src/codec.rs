@@ -370,7 +370,7 @@ mod tests {
             #[test]
             fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
                 let _ = decode_all_kinds(&bytes);
-                let _ = crate::snapshot::from_bytes::<WorldState>(1, &bytes);
+                let _ = crate::snapshot::from_bytes::<WorldState>(crate::snapshot::SnapshotKind::WorldCheckpoint, &bytes);
             }
 
             /// A valid header in front of arbitrary bytes reaches the body decoders.

@@ -276,6 +276,34 @@ pub struct WorldCounters {
     pub rejoins: u64,
 }
 
+impl WorldCounters {
+    /// Counts one dropped input of a kind the world counts; other kinds are not the
+    /// world's and leave the counters as they are.
+    pub fn count_drop(&mut self, kind: crate::DropKind) {
+        if let Some(n) = self.drop_count_mut(kind) {
+            *n += 1;
+        }
+    }
+
+    /// How many inputs of `kind` the world dropped (0 for kinds it does not count).
+    pub fn drops(&self, kind: crate::DropKind) -> u64 {
+        let mut c = *self;
+        c.drop_count_mut(kind).map_or(0, |n| *n)
+    }
+
+    fn drop_count_mut(&mut self, kind: crate::DropKind) -> Option<&mut u64> {
+        use crate::DropKind as K;
+        match kind {
+            K::Malformed => Some(&mut self.malformed),
+            K::NonFinite => Some(&mut self.non_finite),
+            K::UnknownAgent => Some(&mut self.unknown_agent),
+            K::WrongSession => Some(&mut self.wrong_session),
+            K::StaleTick => Some(&mut self.stale_tick),
+            _ => None,
+        }
+    }
+}
+
 /// Something that happened in the world.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldEvent {

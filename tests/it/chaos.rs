@@ -175,7 +175,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         from <= t_kill + 1e-9 && to >= t_kill - 1e-9 && to - from < 10.0,
         "gap {from}..{to} around the kill at {t_kill} s"
     );
-    let (world, _) = nodswarm_world::persist::Store::resume(&out.join("world-state"), false)
+    let (world, _) = nodswarm_world_bus::persist::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");
     let w = world.snapshot();
     assert!(w.finished);
@@ -241,7 +241,7 @@ fn a_hung_world_and_a_hung_monitor_continue_and_the_run_ends_complete() {
         );
     }
     assert!(find(&rows, "finished", None, "").is_some());
-    let (world, _) = nodswarm_world::persist::Store::resume(&out.join("world-state"), false)
+    let (world, _) = nodswarm_world_bus::persist::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");
     let w = world.snapshot();
     let collected: u64 = w.patches.iter().map(|p| p.collected).sum();

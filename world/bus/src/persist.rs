@@ -1,7 +1,7 @@
 //! The world's durable state, so that a killed world can be restarted where it stopped:
 //! an append-only event log (`events.log`) and a checkpoint of the whole `World` after the
 //! last commit. Checkpoints alternate between two files (`world-a.snap`, `world-b.snap`,
-//! `snapshot::Slots`), rewritten in place: each carries a commit number and a checksum, so
+//! `slots::Slots`), rewritten in place: each carries a commit number and a checksum, so
 //! a torn write can only spoil the file being written, and resuming takes the newest
 //! intact one the log can back. (In-place writes avoid a file creation and a rename per
 //! tick, which cost more than the tick itself.) The shell commits after every tick and
@@ -20,15 +20,16 @@ use std::fs::{File, OpenOptions};
 use std::io::{Read as _, Seek as _, SeekFrom, Write as _};
 use std::path::{Path, PathBuf};
 
-use nodswarm_protocol::snapshot::{Slots, SnapshotError};
+use nodswarm_protocol::slots::{Slots, SnapshotError};
+use nodswarm_protocol::snapshot::SnapshotKind;
 use nodswarm_protocol::{codec, WorldEvent};
 use serde::{Deserialize, Serialize};
 
-use crate::core::World;
+use nodswarm_world_core::World;
 
 const CHECKPOINT_STEM: &str = "world";
 const LOG: &str = "events.log";
-const CHECKPOINT_KIND: u8 = 1;
+const CHECKPOINT_KIND: SnapshotKind = SnapshotKind::WorldCheckpoint;
 /// An event frame larger than this is corruption, not an event.
 const MAX_EVENT_BYTES: u32 = 16 << 20;
 
@@ -265,7 +266,7 @@ fn read_frames(bytes: &[u8], max: u64) -> (Vec<WorldEvent>, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Scenario;
+    use nodswarm_world_core::Scenario;
 
     #[test]
     fn a_resumed_world_continues_exactly_where_the_last_commit_left_it() {

@@ -8,7 +8,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nodswarm_protocol::keys::Keys;
-use nodswarm_protocol::{codec, DropCounter, EventLogChunk, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{
+    codec, DropCounter, DropKind, EventLogChunk, Telemetry, WorldEvent, WorldState,
+};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -16,9 +18,10 @@ use tracing::{info, warn};
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
-use nodswarm_protocol::snapshot::Slots;
+use nodswarm_protocol::slots::Slots;
+use nodswarm_protocol::snapshot::SnapshotKind;
 
-use crate::aggregate::{Aggregator, Summary, WallClock};
+use nodswarm_monitor_core::aggregate::{Aggregator, Summary, WallClock};
 
 #[derive(Debug, Clone)]
 pub struct MonitorOptions {
@@ -37,7 +40,7 @@ pub struct MonitorOptions {
 /// The monitor's snapshot in its output folder (`monitor-a.snap`, `monitor-b.snap`, saved
 /// in turn), every `SNAPSHOT_EVERY` (longer if saving takes more than a tenth of that).
 pub const SNAPSHOT_STEM: &str = "monitor";
-const SNAPSHOT_KIND: u8 = 2;
+const SNAPSHOT_KIND: SnapshotKind = SnapshotKind::Monitor;
 const SNAPSHOT_EVERY: Duration = Duration::from_millis(200);
 
 #[derive(Debug, thiserror::Error)]
@@ -55,7 +58,7 @@ pub enum MonitorError {
     #[error("the run ended before the monitor saw any world state")]
     NoState,
     #[error("monitor snapshot: {0}")]
-    Resume(#[from] nodswarm_protocol::snapshot::SnapshotError),
+    Resume(#[from] nodswarm_protocol::slots::SnapshotError),
 }
 
 /// Feeds events to the aggregate strictly in seq order: later ones wait in `pending`
@@ -124,7 +127,7 @@ enum Input {
     State(WorldState),
     Event(WorldEvent),
     Telemetry(Telemetry),
-    Bad(&'static str),
+    Bad(DropKind),
 }
 
 /// Runs until the world's final state arrives (or `shutdown`), writes the files and
@@ -145,7 +148,7 @@ pub async fn run(
         .declare_subscriber(keys.world_state())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
-                .map_or(Input::Bad("malformed-state"), Input::State);
+                .map_or(Input::Bad(DropKind::MalformedState), Input::State);
             if state_tx.try_send(input).is_err() {
                 state_lost.fetch_add(1, Ordering::Relaxed);
             }
@@ -158,7 +161,7 @@ pub async fn run(
         .declare_subscriber(keys.world_events())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
-                .map_or(Input::Bad("malformed-event"), Input::Event);
+                .map_or(Input::Bad(DropKind::MalformedEvent), Input::Event);
             if event_tx.try_send(input).is_err() {
                 event_lost.fetch_add(1, Ordering::Relaxed);
             }
@@ -171,7 +174,7 @@ pub async fn run(
         .declare_subscriber(keys.telemetry_all())
         .callback(move |s| {
             let input = codec::decode(&s.payload().to_bytes())
-                .map_or(Input::Bad("malformed-telemetry"), Input::Telemetry);
+                .map_or(Input::Bad(DropKind::MalformedTelemetry), Input::Telemetry);
             if tel_tx.try_send(input).is_err() {
                 tel_lost.fetch_add(1, Ordering::Relaxed);
             }
@@ -303,7 +306,7 @@ pub async fn run(
                     }
                     Some(Input::Telemetry(t)) => agg.on_telemetry(t),
                     Some(Input::Bad(kind)) => {
-                        if drops.record(kind) { warn!(kind, "dropped undecodable input"); }
+                        if drops.record(kind) { warn!(%kind, "dropped undecodable input"); }
                     }
                 }
             }

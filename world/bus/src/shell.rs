@@ -11,8 +11,8 @@ use std::time::Duration;
 use nalgebra::Vector2;
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{
-    codec, Command, DropCounter, EventKind, EventLogChunk, FaultAck, FaultReport, JoinReply,
-    JoinRequest, WorldEvent, WorldState,
+    codec, Command, DropCounter, DropKind, EventKind, EventLogChunk, FaultAck, FaultReport,
+    JoinReply, JoinRequest, WorldEvent, WorldState,
 };
 use rand::TryRngCore;
 use tokio::sync::mpsc;
@@ -25,8 +25,8 @@ use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 use zenoh::Session;
 
-use crate::core::{CommandRejection, World};
 use crate::persist::{PersistError, Store};
+use nodswarm_world_core::{CommandRejection, World};
 
 /// How the world keeps time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,7 +86,7 @@ fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> WorldError {
 
 enum Input {
     Command(Command),
-    BadCommand(&'static str),
+    BadCommand(DropKind),
     Join(Query),
     StateQuery(Query),
     LogQuery(Query),
@@ -189,7 +189,7 @@ pub async fn run(
         .callback(move |sample| {
             let input = match codec::decode::<Command>(&sample.payload().to_bytes()) {
                 Ok(cmd) => Input::Command(cmd),
-                Err(_) => Input::BadCommand("malformed"),
+                Err(_) => Input::BadCommand(DropKind::Malformed),
             };
             // A full channel means the loop is far behind; dropping is the bounded choice.
             let _ = cmd_tx.try_send(input);
@@ -610,23 +610,15 @@ struct LoopState {
 }
 
 impl LoopState {
-    fn drop_input(&mut self, world: &mut World, kind: &'static str, detail: &str) {
-        let c = world.counters_mut();
-        match kind {
-            "malformed" => c.malformed += 1,
-            "non-finite" => c.non_finite += 1,
-            "unknown-agent" => c.unknown_agent += 1,
-            "wrong-session" => c.wrong_session += 1,
-            "stale-tick" => c.stale_tick += 1,
-            _ => {}
-        }
+    fn drop_input(&mut self, world: &mut World, kind: DropKind, detail: &str) {
+        world.counters_mut().count_drop(kind);
         if self.drops.record(kind) {
             warn!(
-                kind,
+                %kind,
                 detail, "dropped input (logged once per kind, counted always)"
             );
         } else {
-            debug!(kind, detail, "dropped input");
+            debug!(%kind, detail, "dropped input");
         }
     }
 }
@@ -660,10 +652,12 @@ async fn handle(
                 // tick after a resend are harmless and accepted above.
                 Err(rejection) => {
                     let kind = match rejection {
-                        CommandRejection::UnknownAgent => "unknown-agent",
-                        CommandRejection::WrongSession => "wrong-session",
-                        CommandRejection::StaleTick | CommandRejection::FutureTick => "stale-tick",
-                        CommandRejection::NonFinite => "non-finite",
+                        CommandRejection::UnknownAgent => DropKind::UnknownAgent,
+                        CommandRejection::WrongSession => DropKind::WrongSession,
+                        CommandRejection::StaleTick | CommandRejection::FutureTick => {
+                            DropKind::StaleTick
+                        }
+                        CommandRejection::NonFinite => DropKind::NonFinite,
                     };
                     let detail = format!("agent {} tick {}", cmd.agent, cmd.tick);
                     st.drop_input(world, kind, &detail);
@@ -706,7 +700,7 @@ async fn handle(
                 },
                 Some(bytes) => match codec::decode::<JoinRequest>(&bytes) {
                     Err(e) => {
-                        st.drop_input(world, "malformed", "undecodable join request");
+                        st.drop_input(world, DropKind::Malformed, "undecodable join request");
                         JoinReply::Refused {
                             reason: format!("bad join request: {e}"),
                         }
@@ -785,7 +779,7 @@ async fn handle(
                         warn!("could not answer a fault report: {e}");
                     }
                 }
-                _ => st.drop_input(world, "malformed", "undecodable fault report"),
+                _ => st.drop_input(world, DropKind::Malformed, "undecodable fault report"),
             }
         }
         Input::StateQuery(query) => {

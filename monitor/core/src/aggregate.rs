@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use nodswarm_protocol::{EventKind, PatchId, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{DropKind, EventKind, PatchId, Telemetry, WorldEvent, WorldState};
 use serde::{Deserialize, Serialize};
 
 /// Agents per patch, by position and by sign of z.
@@ -465,16 +465,10 @@ impl Aggregator {
     pub fn summary(&self, wall: WallClock) -> Option<Summary> {
         let s = self.state.as_ref()?;
         let c = s.counters;
-        let dropped = [
-            ("malformed", c.malformed),
-            ("non_finite", c.non_finite),
-            ("unknown_agent", c.unknown_agent),
-            ("wrong_session", c.wrong_session),
-            ("stale_tick", c.stale_tick),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_owned(), v))
-        .collect();
+        let dropped = DropKind::WORLD
+            .into_iter()
+            .map(|k| (k.summary_key().to_owned(), c.drops(k)))
+            .collect();
         Some(Summary {
             finished: s.finished,
             sim_time_s: s.t_s,

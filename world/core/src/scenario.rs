@@ -1,24 +1,20 @@
 //! The scenario file (TOML) and its validation. Raw TOML becomes a `Scenario` whose every
 //! value is in range before anything starts; each refusal names the field and the reason.
 
-use std::path::Path;
-
 use nodswarm_protocol::{ModelParams, PatchGeometry, PatchId};
 use serde::{Deserialize, Serialize};
 
-/// The scenario shipped as `deploy/scenarios/default.toml`, compiled in so that `run`
-/// works with no file at all.
-pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../deploy/scenarios/default.toml");
+/// The default scenario (`world/core/scenarios/default.toml`, also shipped as
+/// `deploy/scenarios/default.toml`), compiled in so that `run` works with no file at all.
+pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../scenarios/default.toml");
 
-/// A scenario value that is out of range, or a file that is not a scenario.
+/// A scenario value that is out of range, or text that is not a scenario.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScenarioError {
     #[error("{field}: {reason}")]
     Invalid { field: String, reason: String },
     #[error("scenario is not valid TOML: {0}")]
     Parse(String),
-    #[error("cannot read scenario {path}: {reason}")]
-    Read { path: String, reason: String },
 }
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
@@ -203,14 +199,6 @@ impl Scenario {
             toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
         scenario.validate()?;
         Ok(scenario)
-    }
-
-    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Read {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        Self::from_toml(&text)
     }
 
     pub fn default_scenario() -> Self {

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{
-    codec, Command, DropCounter, JoinGrant, JoinReply, JoinRequest, Observation,
+    codec, Command, DropCounter, DropKind, JoinGrant, JoinReply, JoinRequest, Observation,
 };
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -16,9 +16,10 @@ use zenoh::handlers::RingChannel;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
-use nodswarm_protocol::snapshot::Slots;
+use nodswarm_protocol::slots::Slots;
+use nodswarm_protocol::snapshot::SnapshotKind;
 
-use crate::core::AgentCore;
+use nodswarm_agent_core::AgentCore;
 
 #[derive(Debug, Clone)]
 pub struct AgentOptions {
@@ -35,7 +36,7 @@ pub struct AgentOptions {
     pub state_dir: Option<std::path::PathBuf>,
 }
 
-const STATE_KIND: u8 = 3;
+const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
 
 /// The saved state if one fits the grant, else a fresh core; and where to save from now
 /// on (two files rewritten in turn, `agent-N-a.snap` and `agent-N-b.snap`).
@@ -185,14 +186,14 @@ pub async fn run(
         let obs = match codec::decode::<Observation>(&sample.payload().to_bytes()) {
             Ok(obs) => obs,
             Err(e) => {
-                if drops.record("malformed-observation") {
+                if drops.record(DropKind::MalformedObservation) {
                     warn!(agent = id, "dropped a malformed observation: {e}");
                 }
                 continue;
             }
         };
         if obs.agent != id || obs.session != grant.session {
-            if drops.record("foreign-observation") {
+            if drops.record(DropKind::ForeignObservation) {
                 warn!(
                     agent = id,
                     "dropped an observation for another agent or session"

@@ -1,0 +1,87 @@
+//! The kinds of bad input a role drops, and the counter every shell keeps of them: each
+//! kind is logged the first time it is seen and counted always.
+
+use std::collections::BTreeMap;
+
+/// One kind of dropped input. The world's kinds are counted in `WorldCounters` and reach
+/// `summary.json`'s `dropped` under `summary_key`; the others stay in their role's log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum DropKind {
+    /// A command that does not decode.
+    Malformed,
+    /// A command with a NaN or infinite velocity.
+    NonFinite,
+    /// A command for a robot the scenario does not have.
+    UnknownAgent,
+    /// A command without the session token of the agent's current join.
+    WrongSession,
+    /// A command for a tick that is over (or not yet begun).
+    StaleTick,
+    /// An observation that does not decode (agent).
+    MalformedObservation,
+    /// An observation for another robot or session (agent).
+    ForeignObservation,
+    /// A world state that does not decode (monitor).
+    MalformedState,
+    /// A world event that does not decode (monitor).
+    MalformedEvent,
+    /// Telemetry that does not decode (monitor).
+    MalformedTelemetry,
+}
+
+impl DropKind {
+    /// The kinds the world counts, in the order of `summary.json`'s `dropped`.
+    pub const WORLD: [DropKind; 5] = [
+        DropKind::Malformed,
+        DropKind::NonFinite,
+        DropKind::UnknownAgent,
+        DropKind::WrongSession,
+        DropKind::StaleTick,
+    ];
+
+    /// The name in logs and in `summary.json`'s `dropped`.
+    pub fn summary_key(self) -> &'static str {
+        match self {
+            DropKind::Malformed => "malformed",
+            DropKind::NonFinite => "non_finite",
+            DropKind::UnknownAgent => "unknown_agent",
+            DropKind::WrongSession => "wrong_session",
+            DropKind::StaleTick => "stale_tick",
+            DropKind::MalformedObservation => "malformed_observation",
+            DropKind::ForeignObservation => "foreign_observation",
+            DropKind::MalformedState => "malformed_state",
+            DropKind::MalformedEvent => "malformed_event",
+            DropKind::MalformedTelemetry => "malformed_telemetry",
+        }
+    }
+}
+
+impl std::fmt::Display for DropKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.summary_key())
+    }
+}
+
+/// Counts dropped inputs by kind and says when a kind is seen for the first time, so that
+/// shells log each kind of bad input once and count every occurrence.
+#[derive(Debug, Default, Clone)]
+pub struct DropCounter {
+    counts: BTreeMap<DropKind, u64>,
+}
+
+impl DropCounter {
+    /// Records one drop of `kind`; true the first time this kind is seen.
+    pub fn record(&mut self, kind: DropKind) -> bool {
+        let n = self.counts.entry(kind).or_insert(0);
+        *n += 1;
+        *n == 1
+    }
+
+    pub fn get(&self, kind: DropKind) -> u64 {
+        self.counts.get(&kind).copied().unwrap_or(0)
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = (DropKind, u64)> + '_ {
+        self.counts.iter().map(|(k, v)| (*k, *v))
+    }
+}
