@@ -109,9 +109,7 @@ impl ScenarioArgs {
 /// The output folder: `--out`, or `out/<scenario>-seed<seed>[-<tag>]-<unix time>`.
 pub fn out_dir(out: Option<&PathBuf>, scenario: &Scenario, tag: &str) -> PathBuf {
     out.cloned().unwrap_or_else(|| {
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
+        let stamp = nodswarm_protocol::wall::now_s();
         PathBuf::from(format!(
             "out/{}-seed{}{tag}-{stamp}",
             scenario.name, scenario.seed

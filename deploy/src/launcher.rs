@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -338,9 +338,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     };
     crate::chaos::check(&faults, scenario.robots.count, scenario.duration_s)
         .map_err(|e| UsageError(format!("--chaos: {e}")))?;
-    let stamp = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let stamp = nodswarm_protocol::wall::now_s();
     let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "");
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
@@ -546,7 +544,7 @@ impl Chaos {
             id: self.next_report_id,
             what,
             agents,
-            wall_ms: nodswarm_world_bus::shell::now_ms(),
+            wall_ms: nodswarm_protocol::wall::now_ms(),
         });
     }
 
@@ -786,7 +784,7 @@ async fn supervise(
         world_down: false,
         monitor_down: false,
         agents_down: Default::default(),
-        next_report_id: nodswarm_world_bus::shell::session_token() >> 16,
+        next_report_id: nodswarm_protocol::wall::session_token() >> 16,
     };
     let mut rate: Option<(Instant, u64)> = None;
     let mut ticks_per_s = 0.0f64;

@@ -52,7 +52,7 @@ pub async fn world(args: WorldArgs) -> Result<()> {
                 None => nodswarm_world_bus::persist::Store::in_memory(),
             };
             let mut world = nodswarm_world_core::World::new(&scenario);
-            world.set_run_id(nodswarm_world_bus::shell::session_token());
+            world.set_run_id(nodswarm_protocol::wall::session_token());
             (world, store, false)
         }
     };

@@ -1,4 +1,4 @@
-//! The files that hold snapshot frames (feature `fs`, for the processes' shells only): a
+//! The files that hold snapshot frames (feature `shell`, for the processes' shells only): a
 //! value saved again and again, every tick or step, in two files rewritten in turn. A
 //! process kill can tear only the file being written; a power loss can lose the latest
 //! saves unless `durable` asked for fsync; a torn or foreign file is reported with its

@@ -1,6 +1,6 @@
 //! Snapshot frames: a value in a frame that says what it is and whether it arrived intact:
 //! `MAGIC "NSS" | version u16 LE | kind u8 | body length u64 LE | CRC-32 of body u32 LE | body`.
-//! Pure bytes in, bytes out; the files that hold frames are `crate::slots` (feature `fs`),
+//! Pure bytes in, bytes out; the files that hold frames are `crate::slots` (feature `shell`),
 //! so that a core can depend on this crate without being able to open a file.
 
 use serde::{de::DeserializeOwned, Serialize};

@@ -10,11 +10,11 @@ use std::time::Duration;
 
 use nalgebra::Vector2;
 use nodswarm_protocol::keys::Keys;
+use nodswarm_protocol::wall::{now_ms, session_token};
 use nodswarm_protocol::{
     codec, Command, DropCounter, DropKind, EventKind, EventLogChunk, FaultAck, FaultReport,
     JoinReply, JoinRequest, WorldEvent, WorldState,
 };
-use rand::TryRngCore;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -103,13 +103,6 @@ struct Outputs {
     observations: Vec<Publisher<'static>>,
     latest_state: Vec<u8>,
     store: Store,
-}
-
-/// Wall-clock milliseconds since the Unix epoch (0 if the clock is before it).
-pub fn now_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
 }
 
 impl Outputs {
@@ -792,16 +785,4 @@ async fn handle(
         }
     }
     Ok(())
-}
-
-/// A fresh session token (or run id) from the OS's random source. Tokens never enter the
-/// simulation, so they cannot break determinism.
-pub fn session_token() -> u64 {
-    rand::rngs::OsRng.try_next_u64().unwrap_or_else(|_| {
-        // Without an OS random source, fall back to the clock: tokens stay distinct,
-        // only unpredictability is lost.
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(1, |d| d.as_nanos() as u64)
-    })
 }
