@@ -77,7 +77,7 @@ impl PatchGeometry {
     }
 }
 
-/// The parameters of one agent's decision model (see MODEL.md). Per-robot overrides
+/// The parameters of one agent's decision model (see `docs/model.md`). Per-robot overrides
 /// are already applied when the world hands these to an agent.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -330,7 +330,7 @@ pub enum PitchforkKind {
 }
 
 /// The pitchfork at u* = d: g_zzz(0) computed numerically from g, and the closed form
-/// -2d/K_z - 3 K_x (1 - k rho)/sigma^2 (MODEL.md) for comparison.
+/// -2d/K_z - 3 K_x (1 - k rho)/sigma^2 (`docs/model.md`) for comparison.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pitchfork {
     pub u_star: f64,

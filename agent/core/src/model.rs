@@ -1,4 +1,4 @@
-//! The coupled opinion/physical dynamics of MODEL.md as plain functions. Nothing here
+//! The coupled opinion/physical dynamics of `docs/model.md` as plain functions. Nothing here
 //! knows about ticks, waypoints or the bus.
 
 /// S(z) = tanh(z): the odd saturating function of the NOD.
