@@ -1,35 +1,28 @@
-//! Aggregation of allocation statistics. Everything in `Summary` comes from the world's
-//! authoritative snapshot, so two runs with the same scenario and seed give the same
-//! summary however the processes were scheduled; the telemetry only adds the agents'
-//! opinions to the time series and the live statistics.
+//! The aggregator: everything the monitor knows, composed of the time series (`series`),
+//! the trajectory store (`trajectory`), the trash ledger (`ledger`), the event feed
+//! (`feed`) and the gap tracker (`gaps`), plus the newest world state and telemetry, from
+//! which it computes the allocation, the live statistics and the summary. Everything in
+//! `Summary` comes from the world's authoritative snapshot, so two runs with the same
+//! scenario and seed give the same summary however the processes were scheduled; the
+//! telemetry only adds the agents' opinions to the time series and the live statistics.
+//! No clock, no I/O: what it renders is text (`tables`).
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 
-use nodswarm_protocol::{DropKind, EventKind, PatchId, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{DropKind, PatchId, Telemetry, WorldEvent, WorldState};
 use serde::{Deserialize, Serialize};
 
-/// Agents per patch, by position and by sign of z.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Allocation {
-    pub patch1: u32,
-    pub patch2: u32,
-    pub between: u32,
-    pub z_positive: u32,
-    pub z_negative: u32,
-}
+pub use crate::gaps::Gap;
+pub use crate::ledger::Piece;
+pub use crate::series::{Allocation, Sample};
+pub use crate::trajectory::TrajectoryPoint;
 
-/// One row of `timeseries.csv`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Sample {
-    pub t_s: f64,
-    pub tick: u64,
-    pub allocation: Allocation,
-    pub collected: u64,
-    pub remaining: u64,
-    pub switches: u64,
-    pub alive: u32,
-}
+use crate::feed::EventFeed;
+use crate::gaps::GapTracker;
+use crate::ledger::TrashLedger;
+use crate::series::TimeSeries;
+use crate::tables::{AgentRow, EventRow, Tables, TrajectoryRow};
+use crate::trajectory::Trajectories;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PatchSummary {
@@ -88,13 +81,6 @@ pub struct Summary {
     pub wall: WallClock,
 }
 
-/// A span of simulated time the monitor did not see.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Gap {
-    pub from_t_s: f64,
-    pub to_t_s: f64,
-}
-
 /// The live statistics published as JSON on the bus.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stats {
@@ -121,85 +107,28 @@ pub struct Stats {
 #[derive(Debug, Default, Clone, Serialize, Deserialize)]
 pub struct Aggregator {
     state: Option<WorldState>,
+    /// Each agent's newest telemetry.
     telemetry: BTreeMap<u32, Telemetry>,
-    samples: Vec<Sample>,
-    sample_every_s: f64,
-    next_sample_t_s: f64,
-    events: Vec<WorldEvent>,
-    /// Trajectories: every `trajectory_every_ticks`-th tick, the world's positions and the
-    /// agents' telemetry of that tick, joined by tick when written.
-    trajectory_every_ticks: u64,
-    positions: BTreeMap<u64, Vec<Pose>>,
-    opinions: BTreeMap<(u64, u32), Telemetry>,
-    /// Every piece of trash, followed from the world's placement and pickup events.
-    pieces: Vec<Piece>,
-    /// Unpicked pieces by exact position (the world reports the same bits it placed).
-    lying: std::collections::HashMap<(u64, u64), Vec<usize>>,
-    /// The seq of the next event expected: events arrive in order, duplicates are dropped.
-    next_event_seq: u64,
-    gaps: Vec<Gap>,
-    /// Set by a resume: the gap ends at the next state.
-    gap_open_from_t_s: Option<f64>,
-}
-
-/// One piece of trash over the run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Piece {
-    pub x: f64,
-    pub y: f64,
-    pub patch: PatchId,
-    pub placed_t_s: f64,
-    pub picked: Option<(f64, u32)>,
-}
-
-/// Where a robot was at a recorded tick.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-struct Pose {
-    x: f64,
-    y: f64,
-    patch: Option<PatchId>,
-    alive: bool,
-    held_back_m: f64,
-}
-
-/// One row of `trajectories.csv`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrajectoryRow {
-    pub tick: u64,
-    pub t_s: f64,
-    pub agent: u32,
-    pub x: f64,
-    pub y: f64,
-    pub patch: Option<PatchId>,
-    pub alive: bool,
-    /// Distance the safety filter has taken away from this robot so far.
-    pub held_back_m: f64,
-    /// The agent's telemetry of the same tick, when it published one.
-    pub telemetry: Option<Telemetry>,
+    series: TimeSeries,
+    trajectories: Trajectories,
+    ledger: TrashLedger,
+    feed: EventFeed,
+    gaps: GapTracker,
 }
 
 impl Aggregator {
     /// Samples the time series every `sample_every_s` of simulated time and the
     /// trajectories every `trajectory_every_ticks` ticks.
     pub fn new(sample_every_s: f64, trajectory_every_ticks: u64) -> Self {
-        assert!(sample_every_s > 0.0, "sample interval must be positive");
-        assert!(
-            trajectory_every_ticks > 0,
-            "trajectory interval must be positive"
-        );
         Self {
-            sample_every_s,
-            trajectory_every_ticks,
+            series: TimeSeries::new(sample_every_s),
+            trajectories: Trajectories::new(trajectory_every_ticks),
             ..Self::default()
         }
     }
 
     pub fn state(&self) -> Option<&WorldState> {
         self.state.as_ref()
-    }
-
-    pub fn events(&self) -> &[WorldEvent] {
-        &self.events
     }
 
     /// A newer snapshot replaces the older one; an older one (reordered) is ignored.
@@ -209,48 +138,20 @@ impl Aggregator {
         if self.state.as_ref().is_some_and(|s| s.tick > state.tick) {
             return;
         }
-        if let Some(from_t_s) = self.gap_open_from_t_s.take() {
-            self.gaps.push(Gap {
-                from_t_s,
-                to_t_s: state.t_s,
-            });
-        }
-        let due = state.t_s + 1e-9 >= self.next_sample_t_s || state.finished;
-        if state.tick % self.trajectory_every_ticks == 0 || state.finished {
-            self.positions.insert(
-                state.tick,
-                state
-                    .robots
-                    .iter()
-                    .map(|r| Pose {
-                        x: r.position.x,
-                        y: r.position.y,
-                        patch: r.patch,
-                        alive: r.alive,
-                        held_back_m: r.held_back_m,
-                    })
-                    .collect(),
-            );
-        }
+        self.gaps.close(state.t_s);
+        let due = self.series.is_due(&state);
+        self.trajectories.on_state(&state);
         self.state = Some(state);
         if due {
-            let sample = self.sample();
-            if let Some(s) = sample {
-                if self.samples.last().is_none_or(|last| last.tick != s.tick) {
-                    self.samples.push(s);
-                }
-            }
-            let t = self.state.as_ref().map_or(0.0, |s| s.t_s);
-            while self.next_sample_t_s <= t + 1e-9 {
-                self.next_sample_t_s += self.sample_every_s;
+            let allocation = self.allocation();
+            if let Some(s) = &self.state {
+                self.series.record(s, allocation);
             }
         }
     }
 
     pub fn on_telemetry(&mut self, t: Telemetry) {
-        if t.tick % self.trajectory_every_ticks == 0 {
-            self.opinions.insert((t.tick, t.agent), t.clone());
-        }
+        self.trajectories.on_telemetry(&t);
         let newer = self
             .telemetry
             .get(&t.agent)
@@ -262,140 +163,26 @@ impl Aggregator {
 
     /// The seq of the next event this aggregate needs.
     pub fn next_event_seq(&self) -> u64 {
-        self.next_event_seq
+        self.feed.next_seq()
+    }
+
+    /// Whether an event past a hole is waiting: the caller should fetch the missing ones
+    /// from the world's log and hand them over.
+    pub fn missing_events(&self) -> bool {
+        self.feed.has_hole()
     }
 
     /// A restarted monitor: what happens until the next state is a gap.
     pub fn mark_resumed(&mut self) {
-        self.gap_open_from_t_s = Some(self.state.as_ref().map_or(0.0, |s| s.t_s));
+        self.gaps.open(self.state.as_ref().map_or(0.0, |s| s.t_s));
     }
 
-    /// Takes the next event in seq order; an event seen before is ignored. The caller
-    /// fetches missing events from the world's log before handing over a later one.
+    /// Takes an event in any order: an event seen before is ignored, one past a hole waits
+    /// until the hole is filled (`missing_events`), the rest are taken in seq order.
     pub fn on_event(&mut self, e: WorldEvent) {
-        if e.seq < self.next_event_seq {
-            return;
+        for e in self.feed.offer(e) {
+            self.ledger.on_event(e);
         }
-        self.next_event_seq = e.seq + 1;
-        match &e.kind {
-            EventKind::TrashPlaced { patch, pieces, .. } => {
-                for p in pieces {
-                    self.lying
-                        .entry((p.x.to_bits(), p.y.to_bits()))
-                        .or_default()
-                        .push(self.pieces.len());
-                    self.pieces.push(Piece {
-                        x: p.x,
-                        y: p.y,
-                        patch: *patch,
-                        placed_t_s: e.t_s,
-                        picked: None,
-                    });
-                }
-            }
-            EventKind::Pickup { agent, pieces, .. } => {
-                for p in pieces {
-                    let key = (p.x.to_bits(), p.y.to_bits());
-                    if let Some(i) = self.lying.get_mut(&key).and_then(|v| v.pop()) {
-                        self.pieces[i].picked = Some((e.t_s, *agent));
-                    }
-                }
-            }
-            _ => {}
-        }
-        self.events.push(e);
-    }
-
-    /// Every piece of trash seen placed, with when and by whom it was picked up.
-    pub fn pieces(&self) -> &[Piece] {
-        &self.pieces
-    }
-
-    pub fn trash_csv(&self) -> String {
-        let mut out = String::from("x,y,patch,placed_t_s,picked_t_s,picked_by\n");
-        for p in &self.pieces {
-            let (t, by) = p.picked.map_or((String::new(), String::new()), |(t, a)| {
-                (t.to_string(), a.to_string())
-            });
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{t},{by}",
-                p.x,
-                p.y,
-                p.patch.number(),
-                p.placed_t_s
-            );
-        }
-        out
-    }
-
-    pub fn events_csv(&self) -> String {
-        let mut out = String::from("seq,tick,t_s,wall_ms,event,agent,detail\n");
-        for e in &self.events {
-            let (name, agent, detail) = match &e.kind {
-                EventKind::Joined { agent, pid, rejoin } => (
-                    if *rejoin { "rejoined" } else { "joined" },
-                    Some(*agent),
-                    format!("pid {pid}"),
-                ),
-                EventKind::Died { agent } => ("died", Some(*agent), String::new()),
-                EventKind::Pickup {
-                    agent,
-                    patch,
-                    pieces,
-                } => (
-                    "pickup",
-                    Some(*agent),
-                    format!("{} in patch {}", pieces.len(), patch.number()),
-                ),
-                EventKind::TrashPlaced {
-                    patch,
-                    initial,
-                    pieces,
-                } => (
-                    if *initial {
-                        "trash-initial"
-                    } else {
-                        "trash-added"
-                    },
-                    None,
-                    format!("{} in patch {}", pieces.len(), patch.number()),
-                ),
-                EventKind::Signal { agent, u } => ("signal", Some(*agent), format!("u = {u}")),
-                EventKind::Started { agents } => ("started", None, format!("{agents} agents")),
-                EventKind::Finished => ("finished", None, String::new()),
-                EventKind::Fault { what, agents, .. } => (
-                    "fault",
-                    (agents.len() == 1).then(|| agents[0]),
-                    format!(
-                        "{}{}",
-                        what.replace(',', ";"),
-                        if agents.len() > 1 {
-                            format!(" (agents {agents:?})").replace(',', "")
-                        } else {
-                            String::new()
-                        }
-                    ),
-                ),
-                EventKind::Resumed { ticks } => (
-                    "resumed",
-                    None,
-                    format!("world restarted after {ticks} ticks"),
-                ),
-            };
-            let agent = agent.map_or(String::new(), |a| a.to_string());
-            // A fault's time is when it was done, not when the world heard of it.
-            let wall_ms = match &e.kind {
-                EventKind::Fault { wall_ms, .. } => *wall_ms,
-                _ => e.wall_ms,
-            };
-            let _ = writeln!(
-                out,
-                "{},{},{},{wall_ms},{name},{agent},{detail}",
-                e.seq, e.tick, e.t_s
-            );
-        }
-        out
     }
 
     pub fn allocation(&self) -> Allocation {
@@ -419,21 +206,13 @@ impl Aggregator {
         a
     }
 
-    fn sample(&self) -> Option<Sample> {
-        let s = self.state.as_ref()?;
-        Some(Sample {
-            t_s: s.t_s,
-            tick: s.tick,
-            allocation: self.allocation(),
-            collected: s.patches.iter().map(|p| p.collected).sum(),
-            remaining: s.patches.iter().map(|p| p.remaining).sum(),
-            switches: s.robots.iter().map(|r| r.switches).sum(),
-            alive: s.robots.iter().filter(|r| r.alive).count() as u32,
-        })
+    pub fn samples(&self) -> &[Sample] {
+        self.series.samples()
     }
 
-    pub fn samples(&self) -> &[Sample] {
-        &self.samples
+    /// Every piece of trash seen placed, with when and by whom it was picked up.
+    pub fn pieces(&self) -> &[Piece] {
+        self.ledger.pieces()
     }
 
     pub fn stats(&self, ticks_per_s: f64) -> Option<Stats> {
@@ -510,99 +289,62 @@ impl Aggregator {
             safety_violations: s.safety.violation_ticks,
             infeasible_solves: s.safety.infeasible_solves,
             dropped,
-            monitor_gaps: self.gaps.clone(),
+            monitor_gaps: self.gaps.gaps().to_vec(),
             wall,
         })
     }
 
-    /// The recorded trajectories, by tick then agent.
-    pub fn trajectories(&self) -> Vec<TrajectoryRow> {
+    /// The recorded trajectories, by tick then agent, with each agent's whole telemetry.
+    pub fn trajectories(&self) -> Vec<TrajectoryPoint> {
         let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
-        let mut rows = Vec::new();
-        for (&tick, robots) in &self.positions {
-            for (agent, pose) in robots.iter().enumerate() {
-                let agent = agent as u32;
-                rows.push(TrajectoryRow {
-                    tick,
-                    t_s: tick as f64 * dt_s,
-                    agent,
-                    x: pose.x,
-                    y: pose.y,
-                    patch: pose.patch,
-                    alive: pose.alive,
-                    held_back_m: pose.held_back_m,
-                    telemetry: self.opinions.get(&(tick, agent)).cloned(),
-                });
-            }
-        }
-        rows
+        self.trajectories.points(dt_s)
     }
 
-    pub fn trajectories_csv(&self) -> String {
-        let mut out = String::from("t_s,tick,agent,x,y,patch,alive,held_back_m,z,b,u,q,s\n");
-        for r in self.trajectories() {
-            let patch = r.patch.map_or(String::new(), |p| p.number().to_string());
-            let tel = r.telemetry.as_ref().map_or(",,,,".to_owned(), |t| {
-                format!("{},{},{},{},{}", t.z, t.b, t.u, t.q, t.s)
-            });
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{patch},{},{},{tel}",
-                r.t_s, r.tick, r.agent, r.x, r.y, r.alive, r.held_back_m
-            );
-        }
-        out
+    /// The rows of `trajectories.csv`.
+    pub fn trajectory_rows(&self) -> Vec<TrajectoryRow> {
+        self.trajectories()
+            .iter()
+            .map(TrajectoryPoint::row)
+            .collect()
     }
 
-    pub fn timeseries_csv(&self) -> String {
-        let mut out = String::from(
-            "t_s,tick,agents_patch1,agents_patch2,agents_between,z_positive,z_negative,collected,remaining,switches,alive\n",
-        );
-        for s in &self.samples {
-            let a = s.allocation;
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{},{},{},{},{}",
-                s.t_s,
-                s.tick,
-                a.patch1,
-                a.patch2,
-                a.between,
-                a.z_positive,
-                a.z_negative,
-                s.collected,
-                s.remaining,
-                s.switches,
-                s.alive
-            );
-        }
-        out
+    /// The rows of `agents.csv`: every robot of the newest state.
+    pub fn agent_rows(&self) -> Vec<AgentRow> {
+        let Some(s) = &self.state else {
+            return Vec::new();
+        };
+        s.robots
+            .iter()
+            .map(|r| {
+                let tel = self.telemetry.get(&r.id);
+                AgentRow {
+                    agent: r.id,
+                    pid: r.pid,
+                    alive: r.alive,
+                    switches: r.switches,
+                    opinion_switches: tel.map(|t| t.opinion_switches),
+                    collected: r.collected,
+                    distance_m: r.distance_m,
+                    held_back_m: r.held_back_m,
+                    time_in_patch_s: r.time_in_patch_s,
+                    final_z: tel.map(|t| t.z),
+                }
+            })
+            .collect()
     }
 
-    pub fn agents_csv(&self) -> String {
-        let mut out = String::from(
-            "agent,pid,alive,switches,opinion_switches,collected,distance_m,held_back_m,time_patch1_s,time_patch2_s,final_z\n",
-        );
-        let Some(s) = &self.state else { return out };
-        for r in &s.robots {
-            let tel = self.telemetry.get(&r.id);
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{:.6},{:.6},{:.3},{:.3},{}",
-                r.id,
-                r.pid.map_or(String::new(), |p| p.to_string()),
-                r.alive,
-                r.switches,
-                tel.map_or(String::new(), |t| t.opinion_switches.to_string()),
-                r.collected,
-                r.distance_m,
-                r.held_back_m,
-                r.time_in_patch_s[0],
-                r.time_in_patch_s[1],
-                tel.map_or(String::new(), |t| format!("{:.6}", t.z)),
-            );
+    /// The rows of `events.csv`: every event taken, in seq order.
+    pub fn event_rows(&self) -> Vec<EventRow> {
+        self.feed.events().iter().map(EventRow::new).collect()
+    }
+
+    /// The tables the report draws.
+    pub fn tables(&self) -> Tables {
+        Tables {
+            timeseries: self.samples().to_vec(),
+            trajectories: self.trajectory_rows(),
+            trash: self.pieces().to_vec(),
         }
-        out
     }
 }
 

@@ -1,8 +1,18 @@
 //! Pure aggregation of the world's states and events and the agents' telemetry into a
-//! run's statistics, summary and tables (`aggregate`). No clock, no I/O: the crate depends on
-//! neither zenoh nor tokio, and `.ci/run` checks that it stays so. The monitor process
-//! (`nodswarm-monitor-bus`) and the one-process reference (`sim`) feed it.
+//! run's statistics, summary and tables. The `Aggregator` (`aggregate`) composes the
+//! time series (`series`), the trajectory store (`trajectory`), the trash ledger
+//! (`ledger`), the event feed (`feed`) and the gap tracker (`gaps`); `tables` defines the
+//! columns of every CSV file once, to write and to read back. No clock, no I/O: the crate
+//! depends on neither zenoh nor tokio, and `.ci/run` checks that it stays so. The monitor
+//! process (`nodswarm-monitor-bus`) and the one-process reference (`sim`) feed it.
 
 pub mod aggregate;
+pub mod feed;
+pub mod gaps;
+pub mod ledger;
+pub mod series;
+pub mod tables;
+pub mod trajectory;
 
 pub use aggregate::{Aggregator, Stats, Summary};
+pub use tables::{Tables, TrajectoryRow};

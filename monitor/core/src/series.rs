@@ -1,0 +1,78 @@
+//! The simulated-time series (`timeseries.csv`): one sample of the allocation and the
+//! world's totals every `sample_every_s` of simulated time, and at the end. It owns only
+//! the grid and the samples; the allocation it records is computed by the aggregator.
+
+use nodswarm_protocol::WorldState;
+use serde::{Deserialize, Serialize};
+
+/// Agents per patch, by position and by sign of z.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Allocation {
+    pub patch1: u32,
+    pub patch2: u32,
+    pub between: u32,
+    pub z_positive: u32,
+    pub z_negative: u32,
+}
+
+/// One row of `timeseries.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    pub t_s: f64,
+    pub tick: u64,
+    pub allocation: Allocation,
+    pub collected: u64,
+    pub remaining: u64,
+    pub switches: u64,
+    pub alive: u32,
+}
+
+/// Samples on a fixed simulated-time grid, so that the series does not depend on how
+/// often states arrive.
+#[derive(Debug, Default, Clone, Serialize, Deserialize)]
+pub struct TimeSeries {
+    samples: Vec<Sample>,
+    sample_every_s: f64,
+    next_sample_t_s: f64,
+}
+
+impl TimeSeries {
+    pub fn new(sample_every_s: f64) -> Self {
+        assert!(sample_every_s > 0.0, "sample interval must be positive");
+        Self {
+            sample_every_s,
+            ..Self::default()
+        }
+    }
+
+    /// Whether `state` falls on (or past) the next grid point, or ends the run.
+    pub fn is_due(&self, state: &WorldState) -> bool {
+        state.t_s + 1e-9 >= self.next_sample_t_s || state.finished
+    }
+
+    /// Records the sample of the newest state (once per tick) and moves the grid past it.
+    pub fn record(&mut self, state: &WorldState, allocation: Allocation) {
+        if self
+            .samples
+            .last()
+            .is_none_or(|last| last.tick != state.tick)
+        {
+            self.samples.push(Sample {
+                t_s: state.t_s,
+                tick: state.tick,
+                allocation,
+                collected: state.patches.iter().map(|p| p.collected).sum(),
+                remaining: state.patches.iter().map(|p| p.remaining).sum(),
+                switches: state.robots.iter().map(|r| r.switches).sum(),
+                alive: state.robots.iter().filter(|r| r.alive).count() as u32,
+            });
+        }
+        while self.next_sample_t_s <= state.t_s + 1e-9 {
+            self.next_sample_t_s += self.sample_every_s;
+        }
+    }
+
+    pub fn samples(&self) -> &[Sample] {
+        &self.samples
+    }
+}
