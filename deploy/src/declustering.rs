@@ -1,8 +1,11 @@
-//! Fig. 1's declustering figures for one run, from its trajectories: when the cluster
-//! dispersed, which robot the crowd slowed most, and how late that robot switched
-//! compared with the others. Shared by the run report and `experiment declustering`.
+//! Fig. 1's declustering figures for one run, from the rows of its `trajectories.csv`:
+//! when the cluster dispersed, which robot the crowd slowed most, and how late that robot
+//! switched compared with the others. Shared by the run report and `experiment
+//! declustering`; pure arithmetic on the rows, no files and no plotting.
 
 use std::collections::BTreeMap;
+
+use nodswarm_monitor_core::TrajectoryRow;
 
 /// Dispersal: the first time no robot has more than `MAX_NEIGHBOURS` others within
 /// `NEIGHBOUR_RADIUS_M`.
@@ -10,17 +13,6 @@ pub const NEIGHBOUR_RADIUS_M: f64 = 0.25;
 pub const MAX_NEIGHBOURS: usize = 2;
 /// The crowd's slowing is measured over the first `SLOWED_WINDOW_S` (Fig. 1's t = 25 s).
 pub const SLOWED_WINDOW_S: f64 = 25.0;
-
-/// One robot at one sampled tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    pub x: f64,
-    pub y: f64,
-    /// Distance the safety filter has taken away so far.
-    pub held_back_m: f64,
-    /// The agent's opinion at this tick, if its telemetry arrived.
-    pub z: Option<f64>,
-}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunStats {
@@ -48,11 +40,15 @@ impl RunStats {
     }
 }
 
-/// Statistics of one run from its samples: `frames[tick][robot]`, every robot in every
-/// frame, ticks of `dt_s`. None if there are no frames.
-pub fn run_stats(frames: &BTreeMap<u64, Vec<Sample>>, dt_s: f64) -> Option<RunStats> {
+/// Statistics of one run from its trajectory rows, grouped into frames by tick with
+/// every robot in every frame (as the monitor records them). None if there are no rows.
+pub fn run_stats(rows: &[TrajectoryRow]) -> Option<RunStats> {
+    let mut frames: BTreeMap<u64, Vec<&TrajectoryRow>> = BTreeMap::new();
+    for r in rows {
+        frames.entry(r.tick).or_default().push(r);
+    }
     let n = frames.values().next()?.len();
-    let dispersal_s = frames.iter().find_map(|(tick, ps)| {
+    let dispersal_s = frames.values().find_map(|ps| {
         let crowded = ps.iter().any(|a| {
             let near = ps
                 .iter()
@@ -60,18 +56,20 @@ pub fn run_stats(frames: &BTreeMap<u64, Vec<Sample>>, dt_s: f64) -> Option<RunSt
                 .count();
             near - 1 > MAX_NEIGHBOURS
         });
-        (!crowded).then_some(*tick as f64 * dt_s)
+        (!crowded).then_some(ps[0].t_s)
     });
     let mut held_back = vec![0.0; n];
     let mut start: Vec<Option<f64>> = vec![None; n];
     let mut first_switch_s: Vec<Option<f64>> = vec![None; n];
-    for (tick, ps) in frames {
-        let t = *tick as f64 * dt_s;
+    for ps in frames.values() {
+        let t = ps[0].t_s;
         for (i, p) in ps.iter().enumerate().take(n) {
             if t <= SLOWED_WINDOW_S + 1e-9 {
                 held_back[i] = p.held_back_m;
             }
-            let Some(z) = p.z else { continue };
+            let Some(z) = p.opinion.map(|o| o.z) else {
+                continue;
+            };
             match start[i] {
                 None => start[i] = Some(z),
                 Some(z0) if first_switch_s[i].is_none() && z * z0 < 0.0 => {
@@ -129,14 +127,42 @@ fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nodswarm_monitor_core::tables::Opinion;
 
-    fn at(x: f64, z: f64, held_back_m: f64) -> Sample {
-        Sample {
-            x,
-            y: 0.0,
-            held_back_m,
-            z: Some(z),
-        }
+    /// A robot at `x` with opinion `z`, held back `held_back_m` so far.
+    type At = (f64, f64, f64);
+
+    fn at(x: f64, z: f64, held_back_m: f64) -> At {
+        (x, z, held_back_m)
+    }
+
+    /// Trajectory rows of `frames` (tick, every robot), ticks of 0.05 s.
+    fn rows(frames: Vec<(u64, Vec<At>)>) -> Vec<TrajectoryRow> {
+        frames
+            .into_iter()
+            .flat_map(|(tick, robots)| {
+                robots
+                    .into_iter()
+                    .enumerate()
+                    .map(move |(agent, (x, z, held_back_m))| TrajectoryRow {
+                        t_s: tick as f64 * 0.05,
+                        tick,
+                        agent: agent as u32,
+                        x,
+                        y: 0.0,
+                        patch: None,
+                        alive: true,
+                        held_back_m,
+                        opinion: Some(Opinion {
+                            z,
+                            b: 0.0,
+                            u: 0.0,
+                            q: 0.0,
+                            s: 0.0,
+                        }),
+                    })
+            })
+            .collect()
     }
 
     #[test]
@@ -147,8 +173,8 @@ mod tests {
                 .map(|i| at(x0 + dx * f64::from(i), 1.0, 0.0))
                 .collect()
         };
-        let frames: BTreeMap<u64, Vec<Sample>> = [(0, row(0.6, 0.1)), (20, row(0.1, 0.3))].into();
-        let s = run_stats(&frames, 0.05).expect("frames");
+        let frames = rows(vec![(0, row(0.6, 0.1)), (20, row(0.1, 0.3))]);
+        let s = run_stats(&frames).expect("frames");
         assert_eq!(s.dispersal_s, Some(1.0));
     }
 
@@ -156,17 +182,16 @@ mod tests {
     fn the_most_slowed_robot_is_ranked_by_when_it_switched() {
         // Robot 1 is held back most within 25 s (robot 2 only later); z of robot 0 changes
         // sign at 10 s, robot 1's at 20 s, robot 2's never.
-        let frame = |zs: [f64; 3], held: [f64; 3]| -> Vec<Sample> {
+        let frame = |zs: [f64; 3], held: [f64; 3]| -> Vec<At> {
             (0..3).map(|i| at(0.7, zs[i], held[i])).collect()
         };
-        let frames: BTreeMap<u64, Vec<Sample>> = [
+        let frames = rows(vec![
             (0, frame([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])),
             (200, frame([-0.5, 0.2, 0.9], [0.1, 0.5, 0.2])),
             (400, frame([-0.9, -0.1, 0.9], [0.1, 0.5, 0.2])),
             (1000, frame([-0.9, -0.9, 0.9], [0.1, 0.5, 9.0])),
-        ]
-        .into();
-        let s = run_stats(&frames, 0.05).expect("frames");
+        ]);
+        let s = run_stats(&frames).expect("frames");
         assert_eq!(s.most_slowed, 1);
         assert_eq!(s.first_switch_s, vec![Some(10.0), Some(20.0), None]);
         assert_eq!(s.switched_later, 1);

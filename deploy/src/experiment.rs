@@ -88,7 +88,7 @@ fn first_switch_times(scenario: &Scenario) -> Result<Vec<Option<f64>>> {
     let n = scenario.robots.count as usize;
     let mut start = vec![None; n];
     let mut first = vec![None; n];
-    for row in agg.trajectories() {
+    for row in agg.trajectory_rows() {
         let i = row.agent as usize;
         if row.tick == 0 {
             start[i] = row.patch;
@@ -120,33 +120,61 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
     Some(sorted[i])
 }
 
+/// Who switched first over many trials of two robots, "first" and "second".
+#[derive(Debug, Default)]
+struct Tally {
+    /// Trials the first robot switched first in (or alone).
+    first: u64,
+    /// Trials the second robot switched first in (or alone); an exact tie counts here
+    /// unless `record` is given a tie width.
+    second: u64,
+    /// Trials neither switched in, or both within the tie width.
+    neither: u64,
+    /// Second minus first switch time, over the trials both switched in (ties excluded).
+    lead_s: Vec<f64>,
+}
+
+impl Tally {
+    /// One trial: the two robots' switch times (`None`: never switched). Times closer
+    /// than `tie_s` count as neither.
+    fn record(&mut self, first: Option<f64>, second: Option<f64>, tie_s: Option<f64>) {
+        match (first, second) {
+            (Some(a), Some(b)) if tie_s.is_some_and(|w| (a - b).abs() < w) => self.neither += 1,
+            (Some(a), Some(b)) => {
+                if a < b {
+                    self.first += 1;
+                } else {
+                    self.second += 1;
+                }
+                self.lead_s.push(b - a);
+            }
+            (Some(_), None) => self.first += 1,
+            (None, Some(_)) => self.second += 1,
+            (None, None) => self.neither += 1,
+        }
+    }
+}
+
 fn race(a: &SeedArgs, default_toml: &str, name: &str) -> Result<()> {
     let base = a.base_scenario(default_toml)?;
     if base.robots.count < 2 {
         return Err(UsageError("scenario: robots.count must be at least 2".into()).into());
     }
-    let (mut first0, mut first1, mut neither) = (0u64, 0u64, 0u64);
-    let mut lead_s = Vec::new();
+    let mut tally = Tally::default();
     for seed in 1..=a.seeds {
         let s = Scenario {
             seed,
             ..base.clone()
         };
         let t = first_switch_times(&s)?;
-        match (t[0], t[1]) {
-            (Some(t0), Some(t1)) => {
-                if t0 < t1 {
-                    first0 += 1;
-                } else {
-                    first1 += 1;
-                }
-                lead_s.push(t1 - t0);
-            }
-            (Some(_), None) => first0 += 1,
-            (None, Some(_)) => first1 += 1,
-            (None, None) => neither += 1,
-        }
+        tally.record(t[0], t[1], None);
     }
+    let Tally {
+        first: first0,
+        second: first1,
+        neither,
+        mut lead_s,
+    } = tally;
     let decided = first0 + first1;
     let frac = if decided > 0 {
         first0 as f64 / decided as f64
@@ -218,8 +246,7 @@ fn bifurcation(a: &BifurcationArgs) -> Result<()> {
         ..Params::paper()
     };
     let b0 = 1.0 - 1.5f64.tanh();
-    let (mut fast_first, mut slow_first, mut ties) = (0u64, 0u64, 0u64);
-    let mut lead = Vec::new();
+    let mut tally = Tally::default();
     let mut thresholds = Vec::new();
     for i in 0..a.seeds {
         // A deterministic spread of waypoints over the patch: rho/l in [0.5, 1].
@@ -241,21 +268,14 @@ fn bifurcation(a: &BifurcationArgs) -> Result<()> {
             analysis::thresholds(&fast).switch_down_b,
             analysis::thresholds(&slow).switch_down_b,
         ));
-        match (tf, ts) {
-            (Some(f), Some(s)) if (f - s).abs() < 1e-9 => ties += 1,
-            (Some(f), Some(s)) => {
-                if f < s {
-                    fast_first += 1;
-                } else {
-                    slow_first += 1;
-                }
-                lead.push(s - f);
-            }
-            (Some(_), None) => fast_first += 1,
-            (None, Some(_)) => slow_first += 1,
-            (None, None) => ties += 1,
-        }
+        tally.record(tf, ts, Some(1e-9));
     }
+    let Tally {
+        first: fast_first,
+        second: slow_first,
+        neither: ties,
+        lead_s: mut lead,
+    } = tally;
     lead.sort_by(f64::total_cmp);
     let fast_smaller_threshold = thresholds
         .iter()
@@ -301,7 +321,7 @@ fn bifurcation(a: &BifurcationArgs) -> Result<()> {
 }
 
 fn declustering(a: &SeedArgs) -> Result<()> {
-    use crate::declustering::{run_stats, Sample, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M};
+    use crate::declustering::{run_stats, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M};
     let base = a.base_scenario(include_str!("../scenarios/declustering.toml"))?;
     let mut dispersal = Vec::new();
     let mut spearman = Vec::new();
@@ -316,16 +336,7 @@ fn declustering(a: &SeedArgs) -> Result<()> {
         if summary.safety_violations > 0 {
             violating += 1;
         }
-        let mut frames: std::collections::BTreeMap<u64, Vec<Sample>> = Default::default();
-        for r in agg.trajectories() {
-            frames.entry(r.tick).or_default().push(Sample {
-                x: r.x,
-                y: r.y,
-                held_back_m: r.held_back_m,
-                z: r.telemetry.as_ref().map(|t| t.z),
-            });
-        }
-        let stats = run_stats(&frames, s.dt_s).context("no trajectories")?;
+        let stats = run_stats(&agg.trajectory_rows()).context("no trajectories")?;
         match stats.dispersal_s {
             Some(t) => dispersal.push(t),
             None => never_dispersed += 1,

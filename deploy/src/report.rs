@@ -1,64 +1,27 @@
 //! The run's report: plots (arena snapshots with robots, trash and trajectories; z, x and
-//! b against time for chosen robots; agents per patch against time) and `report.md`,
-//! made from the files a run wrote, so that `run` and `sim` report the same way.
+//! b against time for chosen robots; agents per patch against time) and `report.md`, made
+//! from the run's typed tables: straight from the aggregator in `sim`, read back from the
+//! files after `run`, so that both report the same way. It computes nothing the tables
+//! and the summary do not hold, except the declustering figures (`declustering`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nodswarm_monitor_core::Summary;
+use nodswarm_monitor_core::aggregate::{Allocation, Piece, Sample};
+use nodswarm_monitor_core::{Summary, Tables, TrajectoryRow};
 use nodswarm_world_core::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::declustering::{
-    run_stats, RunStats, Sample, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M, SLOWED_WINDOW_S,
+    run_stats, RunStats, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M, SLOWED_WINDOW_S,
 };
 use crate::plots::{legend, plot_err, save_both};
 
-/// A CSV file of ours as rows of named columns.
-fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .context("empty CSV")?
-        .split(',')
-        .map(str::to_owned)
-        .collect();
-    Ok(lines
-        .map(|l| {
-            header
-                .iter()
-                .cloned()
-                .zip(l.split(',').map(str::to_owned))
-                .collect()
-        })
-        .collect())
-}
-
-fn num(row: &BTreeMap<String, String>, key: &str) -> Option<f64> {
-    row.get(key).and_then(|v| v.parse().ok())
-}
-
-#[derive(Debug, Clone, Copy)]
-struct TrajPoint {
-    t: f64,
-    x: f64,
-    y: f64,
-    z: Option<f64>,
-    b: Option<f64>,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Piece {
-    x: f64,
-    y: f64,
-    placed: f64,
-    picked: Option<f64>,
-}
+/// Each robot's trajectory rows, by robot id.
+type ByRobot<'a> = BTreeMap<usize, Vec<&'a TrajectoryRow>>;
 
 const PALETTE: [RGBColor; 8] = [
     RGBColor(214, 39, 40),
@@ -75,49 +38,42 @@ fn color(id: usize) -> RGBColor {
     PALETTE[id % PALETTE.len()]
 }
 
-/// Writes the plots and `report.md` into `out`, from the files already there.
+/// Writes the plots and `report.md` into `out`, from the files a run (whose monitor was
+/// another process) left there.
 pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
-    let mut traj: BTreeMap<usize, Vec<TrajPoint>> = BTreeMap::new();
-    let mut frames: BTreeMap<u64, Vec<Sample>> = BTreeMap::new();
-    for r in read_csv(&out.join("trajectories.csv"))? {
-        let (Some(t), Some(x), Some(y), Some(agent)) =
-            (num(&r, "t_s"), num(&r, "x"), num(&r, "y"), num(&r, "agent"))
-        else {
-            continue;
-        };
-        if let Some(tick) = num(&r, "tick") {
-            frames.entry(tick as u64).or_default().push(Sample {
-                x,
-                y,
-                held_back_m: num(&r, "held_back_m").unwrap_or(0.0),
-                z: num(&r, "z"),
-            });
-        }
-        traj.entry(agent as usize).or_default().push(TrajPoint {
-            t,
-            x,
-            y,
-            z: num(&r, "z"),
-            b: num(&r, "b"),
-        });
+    let tables = nodswarm_monitor_bus::outputs::read_tables(out)?;
+    write_from_tables(out, scenario, summary, &tables)
+}
+
+/// Writes the plots and `report.md` into `out`, from the run's tables.
+pub fn write_from_tables(
+    out: &Path,
+    scenario: &Scenario,
+    summary: &Summary,
+    tables: &Tables,
+) -> Result<()> {
+    let traj = by_robot(&tables.trajectories);
+    let images = draw_plots(out, scenario, summary, tables, &traj)?;
+    let md = markdown(scenario, summary, tables, &images);
+    std::fs::write(out.join("report.md"), md).context("writing report.md")?;
+    Ok(())
+}
+
+fn by_robot(rows: &[TrajectoryRow]) -> ByRobot<'_> {
+    let mut traj = ByRobot::new();
+    for r in rows {
+        traj.entry(r.agent as usize).or_default().push(r);
     }
-    let pieces: Vec<Piece> = read_csv(&out.join("trash.csv"))?
-        .iter()
-        .filter_map(|r| {
-            Some(Piece {
-                x: num(r, "x")?,
-                y: num(r, "y")?,
-                placed: num(r, "placed_t_s")?,
-                picked: num(r, "picked_t_s"),
-            })
-        })
-        .collect();
-    let series = read_csv(&out.join("timeseries.csv"))?;
+    traj
+}
+
+/// The arena snapshots' times: the scenario's, or start, middle and end. Times after the
+/// end (a shortened run) are skipped.
+fn snapshot_times(scenario: &Scenario, summary: &Summary) -> Vec<f64> {
     let end = summary.sim_time_s;
-    let times: Vec<f64> = if scenario.report.snapshot_times_s.is_empty() {
+    if scenario.report.snapshot_times_s.is_empty() {
         vec![0.0, end / 2.0, end]
     } else {
-        // Times after the end (a shortened run) are skipped.
         scenario
             .report
             .snapshot_times_s
@@ -125,33 +81,62 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
             .copied()
             .filter(|t| *t <= end + 1e-9)
             .collect()
-    };
-    let robots: Vec<usize> = if scenario.report.robots.is_empty() {
-        (0..traj.len().min(3)).collect()
+    }
+}
+
+/// The robots whose z, x and b are plotted: the scenario's, or the first three.
+fn followed_robots(scenario: &Scenario, robots: usize) -> Vec<usize> {
+    if scenario.report.robots.is_empty() {
+        (0..robots.min(3)).collect()
     } else {
         scenario.report.robots.iter().map(|r| *r as usize).collect()
-    };
+    }
+}
 
+/// Draws every plot; returns (title, file stem) of each, in the report's order.
+fn draw_plots(
+    out: &Path,
+    scenario: &Scenario,
+    summary: &Summary,
+    tables: &Tables,
+    traj: &ByRobot<'_>,
+) -> Result<Vec<(String, String)>> {
+    let robots = followed_robots(scenario, traj.len());
     let mut images = Vec::new();
-    for &t in &times {
+    for t in snapshot_times(scenario, summary) {
         let stem = format!("arena-t{t:.0}");
         save_both!(out, &stem, (960, 620), |root| draw_arena(
-            &root, scenario, &traj, &pieces, t
+            &root,
+            scenario,
+            traj,
+            &tables.trash,
+            t
         ))?;
         images.push((format!("Arena at t = {t:.1} s"), stem));
     }
     save_both!(out, "opinions", (960, 820), |root| draw_opinions(
-        &root, &traj, &robots
+        &root, traj, &robots
     ))?;
     images.push(("z, x and b against time".to_owned(), "opinions".to_owned()));
     save_both!(out, "allocation", (960, 480), |root| draw_allocation(
-        &root, &series
+        &root,
+        &tables.timeseries
     ))?;
     images.push((
         "Agents per patch against time".to_owned(),
         "allocation".to_owned(),
     ));
+    Ok(images)
+}
 
+/// `report.md`: the run, the trash per patch, the counts, safety, declustering (with
+/// the filter on), then the plots.
+fn markdown(
+    scenario: &Scenario,
+    summary: &Summary,
+    tables: &Tables,
+    images: &[(String, String)],
+) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# nodswarm run: {}\n", scenario.name);
     let _ = writeln!(
@@ -168,18 +153,7 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
             "NOT finished"
         }
     );
-    let _ = writeln!(
-        md,
-        "| patch | agents at end | initial | added | collected | remaining |"
-    );
-    let _ = writeln!(md, "|---|---|---|---|---|---|");
-    for p in &summary.patches {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {} | {} |",
-            p.id, p.agents_at_end, p.initial, p.added, p.collected, p.remaining
-        );
-    }
+    write_patches(&mut md, summary);
     let _ = writeln!(
         md,
         "\nPatch switches: {}. Deaths: {}. Missed commands: {}.\n",
@@ -199,19 +173,33 @@ pub fn write(out: &Path, scenario: &Scenario, summary: &Summary) -> Result<()> {
         summary.infeasible_solves
     );
     if scenario.safety.enabled {
-        if let Some(s) = run_stats(&frames, scenario.dt_s) {
+        if let Some(s) = run_stats(&tables.trajectories) {
             write_declustering(&mut md, &s);
         }
     }
-    for (title, stem) in &images {
+    for (title, stem) in images {
         let _ = writeln!(md, "## {title}\n\n![{title}]({stem}.png)\n");
     }
     let _ = writeln!(
         md,
         "Files: `summary.json`, `timeseries.csv`, `trajectories.csv`, `agents.csv`, `trash.csv`, `events.csv`; every plot also as SVG."
     );
-    std::fs::write(out.join("report.md"), md).context("writing report.md")?;
-    Ok(())
+    md
+}
+
+fn write_patches(md: &mut String, summary: &Summary) {
+    let _ = writeln!(
+        md,
+        "| patch | agents at end | initial | added | collected | remaining |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for p in &summary.patches {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} |",
+            p.id, p.agents_at_end, p.initial, p.added, p.collected, p.remaining
+        );
+    }
 }
 
 /// The run's Fig. 1 figures; `experiment declustering` gives them over many seeds.
@@ -234,7 +222,7 @@ fn write_declustering(md: &mut String, s: &RunStats) {
 fn draw_arena<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     s: &Scenario,
-    traj: &BTreeMap<usize, Vec<TrajPoint>>,
+    traj: &ByRobot<'_>,
     pieces: &[Piece],
     t: f64,
 ) -> Result<()>
@@ -270,7 +258,9 @@ where
         .draw_series(
             pieces
                 .iter()
-                .filter(|p| p.placed <= t + 1e-9 && p.picked.is_none_or(|pt| pt > t + 1e-9))
+                .filter(|p| {
+                    p.placed_t_s <= t + 1e-9 && p.picked.is_none_or(|(pt, _)| pt > t + 1e-9)
+                })
                 .map(|p| Circle::new((p.x, p.y), 2, BLACK.filled())),
         )
         .map_err(plot_err)?;
@@ -278,7 +268,7 @@ where
         let c = color(id);
         let path: Vec<(f64, f64)> = points
             .iter()
-            .filter(|p| p.t <= t + 1e-9)
+            .filter(|p| p.t_s <= t + 1e-9)
             .map(|p| (p.x, p.y))
             .collect();
         chart
@@ -298,7 +288,7 @@ where
 
 fn draw_opinions<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    traj: &BTreeMap<usize, Vec<TrajPoint>>,
+    traj: &ByRobot<'_>,
     robots: &[usize],
 ) -> Result<()>
 where
@@ -308,18 +298,21 @@ where
     let t_end = traj
         .values()
         .filter_map(|v| v.last())
-        .map(|p| p.t)
+        .map(|p| p.t_s)
         .fold(0.0f64, f64::max)
         .max(1e-9);
-    type Getter = fn(&TrajPoint) -> Option<f64>;
-    let quantities: [(&str, Getter); 3] =
-        [("z", |p| p.z), ("x (m)", |p| Some(p.x)), ("b", |p| p.b)];
+    type Getter = fn(&TrajectoryRow) -> Option<f64>;
+    let quantities: [(&str, Getter); 3] = [
+        ("z", |p| p.opinion.map(|o| o.z)),
+        ("x (m)", |p| Some(p.x)),
+        ("b", |p| p.opinion.map(|o| o.b)),
+    ];
     for (panel, (name, get)) in panels.iter().zip(quantities) {
         let values: Vec<f64> = robots
             .iter()
             .filter_map(|r| traj.get(r))
             .flatten()
-            .filter_map(get)
+            .filter_map(|p| get(p))
             .collect();
         let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -346,7 +339,7 @@ where
             let c = color(r);
             chart
                 .draw_series(LineSeries::new(
-                    points.iter().filter_map(|p| get(p).map(|v| (p.t, v))),
+                    points.iter().filter_map(|p| get(p).map(|v| (p.t_s, v))),
                     c.stroke_width(2),
                 ))
                 .map_err(plot_err)?
@@ -362,19 +355,19 @@ where
 
 fn draw_allocation<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    series: &[BTreeMap<String, String>],
+    series: &[Sample],
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let t_end = series
         .iter()
-        .filter_map(|r| num(r, "t_s"))
+        .map(|r| r.t_s)
         .fold(0.0f64, f64::max)
         .max(1e-9);
     let n_max = series
         .iter()
-        .filter_map(|r| Some(num(r, "agents_patch1")?.max(num(r, "agents_patch2")?)))
+        .map(|r| f64::from(r.allocation.patch1).max(f64::from(r.allocation.patch2)))
         .fold(1.0f64, f64::max);
     let mut chart = ChartBuilder::on(root)
         .caption("agents per patch", ("sans-serif", 22))
@@ -389,16 +382,18 @@ where
         .y_desc("agents")
         .draw()
         .map_err(plot_err)?;
-    for (col, label, c) in [
-        ("agents_patch1", "patch 1", color(0)),
-        ("agents_patch2", "patch 2", color(1)),
-        ("agents_between", "between", RGBColor(120, 120, 120)),
-    ] {
+    type Count = fn(&Allocation) -> u32;
+    let lines: [(Count, &str, RGBColor); 3] = [
+        (|a| a.patch1, "patch 1", color(0)),
+        (|a| a.patch2, "patch 2", color(1)),
+        (|a| a.between, "between", RGBColor(120, 120, 120)),
+    ];
+    for (count, label, c) in lines {
         chart
             .draw_series(LineSeries::new(
                 series
                     .iter()
-                    .filter_map(|r| Some((num(r, "t_s")?, num(r, col)?))),
+                    .map(|r| (r.t_s, f64::from(count(&r.allocation)))),
                 c.stroke_width(2),
             ))
             .map_err(plot_err)?

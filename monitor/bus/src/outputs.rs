@@ -17,7 +17,8 @@ pub enum OutputError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("cannot read {path}: {source}")]
+    /// Worded as the report's reading always was; the I/O error follows in the chain.
+    #[error("reading {}", path.display())]
     Read {
         path: PathBuf,
         source: std::io::Error,
