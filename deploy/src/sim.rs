@@ -84,7 +84,8 @@ pub fn run(args: SimArgs) -> Result<()> {
     let (agg, wall) = simulate(&scenario, 1.0, args.trajectory_every)?;
     let summary = agg.summary(wall).context("no state")?;
     nodswarm_monitor_bus::shell::write_outputs(&out, &agg, &summary)?;
-    crate::report::write(&out, &scenario, &summary).context("writing the report")?;
+    crate::report::write_from_tables(&out, &scenario, &summary, &agg.tables())
+        .context("writing the report")?;
     crate::launcher::print_summary(&summary, &out);
     Ok(())
 }
