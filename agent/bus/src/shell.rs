@@ -1,7 +1,10 @@
 //! The agent's Zenoh shell: joins the world, then answers each observation of its own robot
 //! with one command. It subscribes to nothing but its own observation key: no peer
 //! communication. When the world goes quiet it holds still (it sends nothing) and keeps its
-//! liveliness token, and it re-joins if the world no longer knows it.
+//! liveliness token, and it re-joins if the world no longer knows it. One loop (`Agent`)
+//! owns the state, with one method per input (observation, silence, shutdown); the
+//! decision itself is the pure core's (`nodswarm-agent-core`), and the core's state file
+//! (`--state-dir`) is the only file it writes.
 
 use std::time::Duration;
 
@@ -13,6 +16,7 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 use zenoh::handlers::RingChannel;
+use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
@@ -102,6 +106,16 @@ pub enum AgentExit {
     Interrupted,
 }
 
+/// What the loop waits for.
+enum Input {
+    Observation(zenoh::sample::Sample),
+    /// No observation for `silence_before_rejoin`.
+    Silence,
+    /// The observation subscriber ended.
+    Closed(zenoh::Error),
+    Shutdown,
+}
+
 /// Runs agent `opts.id` until the world finishes the run or `shutdown` fires.
 pub async fn run(
     session: Session,
@@ -137,127 +151,190 @@ pub async fn run(
         .await
         .map_err(zerr("declare its telemetry publisher"))?;
 
-    let Some(mut grant) = join(&session, &opts, &shutdown).await? else {
+    let Some(grant) = join(&session, &opts, &shutdown).await? else {
         return Ok(AgentExit::Interrupted);
     };
-    let (mut core, mut save_to) = initial_core(&opts, &grant);
-    let mut rolled_back_warned = false;
-    // The last command sent: a repeated observation of the same tick gets the same bytes.
-    let mut last: Option<(u64, Vec<u8>)> = None;
-    let mut drops = DropCounter::default();
-    let mut last_seen = Instant::now();
+    let (core, save_to) = initial_core(&opts, &grant);
+    let silence = opts.silence_before_rejoin;
+    let mut agent = Agent {
+        session,
+        opts,
+        commands,
+        telemetry,
+        grant,
+        core,
+        save_to,
+        rolled_back_warned: false,
+        last: None,
+        drops: DropCounter::default(),
+        last_seen: Instant::now(),
+    };
     loop {
-        let sample = tokio::select! {
-            _ = shutdown.cancelled() => return Ok(AgentExit::Interrupted),
-            s = tokio::time::timeout(opts.silence_before_rejoin, observations.recv_async()) => s,
+        let input = tokio::select! {
+            _ = shutdown.cancelled() => Input::Shutdown,
+            s = tokio::time::timeout(silence, observations.recv_async()) => match s {
+                Ok(Ok(sample)) => Input::Observation(sample),
+                Ok(Err(e)) => Input::Closed(e),
+                Err(_elapsed) => Input::Silence,
+            },
         };
-        let sample = match sample {
-            Ok(Ok(sample)) => sample,
-            Ok(Err(e)) => {
-                warn!(agent = id, "observation channel closed: {e}");
-                return Ok(AgentExit::Interrupted);
-            }
-            Err(_elapsed) => {
-                // The world is quiet: hold still (send nothing), keep the token, and check
-                // that the world still counts this agent as live.
-                info!(
-                    agent = id,
-                    silent_s = last_seen.elapsed().as_secs_f64(),
-                    "no observation; asking the world"
-                );
-                let Some(g) = join(&session, &opts, &shutdown).await? else {
-                    return Ok(AgentExit::Interrupted);
-                };
-                if g.session != grant.session {
-                    info!(agent = id, tick = g.tick, "re-joined with a new session");
-                    // With its own saved state the robot keeps its opinion; without, it
-                    // starts afresh from where it stands.
-                    if opts.state_dir.is_none() {
-                        core = AgentCore::new(&g);
-                    } else {
-                        core.rebind(&g);
-                    }
-                    last = None;
-                    grant = g;
-                }
-                continue;
-            }
+        let exit = match input {
+            Input::Observation(sample) => agent.on_observation(&sample).await?,
+            Input::Silence => agent.on_silence(&shutdown).await?,
+            Input::Closed(e) => agent.on_closed(&e),
+            Input::Shutdown => Some(AgentExit::Interrupted),
         };
+        if let Some(exit) = exit {
+            return Ok(exit);
+        }
+    }
+}
+
+/// The agent loop's state: its grant, its decision core and what it last answered.
+struct Agent {
+    session: Session,
+    opts: AgentOptions,
+    commands: Publisher<'static>,
+    telemetry: Publisher<'static>,
+    grant: JoinGrant,
+    core: AgentCore,
+    save_to: Option<Slots>,
+    rolled_back_warned: bool,
+    /// The last command sent: a repeated observation of the same tick gets the same bytes.
+    last: Option<(u64, Vec<u8>)>,
+    drops: DropCounter,
+    last_seen: Instant,
+}
+
+impl Agent {
+    /// One observation in, one command out; `Some` when the world says the run is over.
+    async fn on_observation(
+        &mut self,
+        sample: &zenoh::sample::Sample,
+    ) -> Result<Option<AgentExit>, AgentError> {
+        let id = self.opts.id;
         let obs = match codec::decode::<Observation>(&sample.payload().to_bytes()) {
             Ok(obs) => obs,
             Err(e) => {
-                if drops.record(DropKind::MalformedObservation) {
+                if self.drops.record(DropKind::MalformedObservation) {
                     warn!(agent = id, "dropped a malformed observation: {e}");
                 }
-                continue;
+                return Ok(None);
             }
         };
-        if obs.agent != id || obs.session != grant.session {
-            if drops.record(DropKind::ForeignObservation) {
+        if obs.agent != id || obs.session != self.grant.session {
+            if self.drops.record(DropKind::ForeignObservation) {
                 warn!(
                     agent = id,
                     "dropped an observation for another agent or session"
                 );
             }
-            continue;
+            return Ok(None);
         }
-        last_seen = Instant::now();
+        self.last_seen = Instant::now();
         if obs.finished {
             info!(agent = id, tick = obs.tick, "the world finished the run");
-            return Ok(AgentExit::Finished);
+            return Ok(Some(AgentExit::Finished));
         }
-        let bytes = match &last {
-            // Asked again for a tick it answered (a resend, or a world resumed from its
-            // checkpoint of that tick): the same command, without stepping twice.
-            Some((tick, bytes)) if *tick == obs.tick => bytes.clone(),
-            _ => {
-                if let Some((tick, _)) = &last {
-                    if *tick > obs.tick && !rolled_back_warned {
-                        // Only a world resumed from an older checkpoint (its state lost in
-                        // a power cut) asks for an earlier tick: the opinion cannot rewind,
-                        // so the agent steps on, and the run is no longer reproducible.
-                        warn!(
-                            agent = id,
-                            answered = *tick,
-                            asked = obs.tick,
-                            "the world went back in time"
-                        );
-                        rolled_back_warned = true;
-                    }
-                }
-                let decision = core.step(&obs);
-                if let Some(slots) = &mut save_to {
-                    if let Err(e) = slots.save(&core) {
-                        warn!(agent = id, "state not saved: {e}");
-                    }
-                }
-                let cmd = Command {
-                    agent: id,
-                    session: grant.session,
-                    tick: obs.tick,
-                    velocity: decision.velocity,
-                };
-                let bytes =
-                    codec::encode(&cmd).map_err(|source| AgentError::Encode { id, source })?;
-                if obs.tick % u64::from(grant.telemetry_every.max(1)) == 0 {
-                    let t = codec::encode(&decision.telemetry)
-                        .map_err(|source| AgentError::Encode { id, source })?;
-                    if let Err(e) = telemetry.put(t).await {
-                        debug!(agent = id, "telemetry not sent: {e}");
-                    }
-                }
-                last = Some((obs.tick, bytes.clone()));
-                bytes
-            }
-        };
-        commands
+        let bytes = self.command_for(&obs).await?;
+        self.commands
             .put(bytes)
             .await
-            .map_err(zerr("publish its command"))?;
+            .map_err(|source| AgentError::Zenoh {
+                id,
+                what: "publish its command",
+                source,
+            })?;
+        Ok(None)
+    }
+
+    /// The command bytes for `obs`: the ones already sent for its tick, or a new step of
+    /// the core (saved, and its telemetry published on the telemetry grid).
+    async fn command_for(&mut self, obs: &Observation) -> Result<Vec<u8>, AgentError> {
+        let id = self.opts.id;
+        if let Some((tick, bytes)) = &self.last {
+            // Asked again for a tick it answered (a resend, or a world resumed from its
+            // checkpoint of that tick): the same command, without stepping twice.
+            if *tick == obs.tick {
+                return Ok(bytes.clone());
+            }
+            if *tick > obs.tick && !self.rolled_back_warned {
+                // Only a world resumed from an older checkpoint (its state lost in a power
+                // cut) asks for an earlier tick: the opinion cannot rewind, so the agent
+                // steps on, and the run is no longer reproducible.
+                warn!(
+                    agent = id,
+                    answered = *tick,
+                    asked = obs.tick,
+                    "the world went back in time"
+                );
+                self.rolled_back_warned = true;
+            }
+        }
+        let decision = self.core.step(obs);
+        if let Some(slots) = &mut self.save_to {
+            if let Err(e) = slots.save(&self.core) {
+                warn!(agent = id, "state not saved: {e}");
+            }
+        }
+        let cmd = Command {
+            agent: id,
+            session: self.grant.session,
+            tick: obs.tick,
+            velocity: decision.velocity,
+        };
+        let bytes = codec::encode(&cmd).map_err(|source| AgentError::Encode { id, source })?;
+        if obs.tick % u64::from(self.grant.telemetry_every.max(1)) == 0 {
+            let t = codec::encode(&decision.telemetry)
+                .map_err(|source| AgentError::Encode { id, source })?;
+            if let Err(e) = self.telemetry.put(t).await {
+                debug!(agent = id, "telemetry not sent: {e}");
+            }
+        }
+        self.last = Some((obs.tick, bytes.clone()));
+        Ok(bytes)
+    }
+
+    /// The world is quiet: hold still (send nothing), keep the token, and check that the
+    /// world still counts this agent as live; a new session means it had dropped it.
+    async fn on_silence(
+        &mut self,
+        shutdown: &CancellationToken,
+    ) -> Result<Option<AgentExit>, AgentError> {
+        let id = self.opts.id;
+        info!(
+            agent = id,
+            silent_s = self.last_seen.elapsed().as_secs_f64(),
+            "no observation; asking the world"
+        );
+        let Some(g) = join(&self.session, &self.opts, shutdown).await? else {
+            return Ok(Some(AgentExit::Interrupted));
+        };
+        if g.session != self.grant.session {
+            info!(agent = id, tick = g.tick, "re-joined with a new session");
+            // With its own saved state the robot keeps its opinion; without, it starts
+            // afresh from where it stands.
+            if self.opts.state_dir.is_none() {
+                self.core = AgentCore::new(&g);
+            } else {
+                self.core.rebind(&g);
+            }
+            self.last = None;
+            self.grant = g;
+        }
+        Ok(None)
+    }
+
+    fn on_closed(&self, e: &zenoh::Error) -> Option<AgentExit> {
+        warn!(agent = self.opts.id, "observation channel closed: {e}");
+        Some(AgentExit::Interrupted)
     }
 }
 
-/// Asks the world to join until it answers (or `shutdown`). `None` means interrupted.
+/// Asks the world to join until it accepts or refuses (or `shutdown` fires, `None`). The
+/// number of attempts is not bounded: a robot waits for its world as long as it runs.
+/// Each attempt is bounded (`join_timeout`), and so is the pause between two (at most
+/// 1 s).
 async fn join(
     session: &Session,
     opts: &AgentOptions,
@@ -316,7 +393,7 @@ async fn join(
                 "no world answered yet; retrying"
             );
         }
-        // No world yet (or it is busy): back off a little, bounded.
+        // No world yet (or it is busy): back off, 100 ms more each time, up to 1 s.
         let pause = Duration::from_millis(100 * u64::from(attempt.min(10)));
         tokio::select! {
             _ = shutdown.cancelled() => return Ok(None),
