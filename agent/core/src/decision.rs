@@ -1,6 +1,8 @@
 //! One agent's decision state and its per-tick step: efficiency and bias from what the
 //! robot sensed, waypoints from its own seeded RNG, the opinion integrated over the tick
-//! with the measured position as x, and the velocity command of the coupled model.
+//! with the measured position as x, and the velocity command of the coupled model. It
+//! knows only its own robot's observation: no other agent, no clock, no I/O (the shell
+//! saves this state and sends the command).
 
 use nalgebra::Vector2;
 use nodswarm_protocol::{JoinGrant, ModelParams, Observation, PatchGeometry, PatchId, Telemetry};
