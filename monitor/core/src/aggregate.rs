@@ -436,6 +436,64 @@ mod tests {
     }
 
     #[test]
+    fn the_tables_read_back_from_the_rendered_files_are_the_aggregators() {
+        use crate::tables::{parse, render};
+        use nodswarm_protocol::EventKind;
+        let mut a = Aggregator::new(1.0, 2);
+        let event = |seq, t_s, kind| WorldEvent {
+            seq,
+            tick: 0,
+            t_s,
+            wall_ms: 0,
+            kind,
+        };
+        let pieces = vec![Vector2::new(0.7, 0.1), Vector2::new(0.8, -0.3)];
+        a.on_event(event(
+            0,
+            0.0,
+            EventKind::TrashPlaced {
+                patch: PatchId::One,
+                initial: true,
+                pieces: pieces.clone(),
+            },
+        ));
+        a.on_event(event(
+            1,
+            1.5,
+            EventKind::Pickup {
+                agent: 2,
+                patch: PatchId::One,
+                pieces: pieces[1..].to_vec(),
+            },
+        ));
+        let p = [Some(PatchId::One), None, Some(PatchId::Two)];
+        for tick in 0..=10 {
+            a.on_state(state(tick, p));
+            a.on_telemetry(Telemetry {
+                agent: 1,
+                tick,
+                t_s: tick as f64 * 0.5,
+                z: 0.3 - tick as f64 / 7.0,
+                b: 0.1,
+                u: 1.3,
+                q: 1.0 / 3.0,
+                s: -1.0,
+                target: None,
+                waypoint: Vector2::zeros(),
+                position: Vector2::zeros(),
+                opinion_switches: 0,
+            });
+        }
+        let t = a.tables();
+        assert_eq!(t.trash.len(), 2);
+        assert_eq!(t.trash[1].picked, Some((1.5, 2)));
+        assert!(t.trajectories.iter().any(|r| r.opinion.is_some()));
+        assert_eq!(parse(&render(&t.timeseries)), Ok(t.timeseries.clone()));
+        assert_eq!(parse(&render(&t.trajectories)), Ok(t.trajectories.clone()));
+        assert_eq!(parse(&render(&t.trash)), Ok(t.trash.clone()));
+    }
+
+    #[test]
     fn opinions_count_by_the_newest_telemetry_of_each_agent() {
         let mut a = Aggregator::new(1.0, 1);
         let t = |agent, tick, z| Telemetry {
