@@ -356,7 +356,7 @@ pub async fn run(
                         _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
                             if Instant::now() >= deadline_at {
                                 let missed = pending.len() as u64;
-                                world.counters_mut().missed_commands += missed;
+                                world.count_missed_commands(missed);
                                 warn!(tick = world.tick(), missed, agents = ?pending, "command deadline passed");
                                 break;
                             }
@@ -395,7 +395,7 @@ pub async fn run(
                 }
                 let live = world.live_agents().count() as u64;
                 let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
-                world.counters_mut().missed_commands += live.saturating_sub(fresh);
+                world.count_missed_commands(live.saturating_sub(fresh));
             }
         }
         let events = world.end_tick(&commands);
@@ -604,7 +604,7 @@ struct LoopState {
 
 impl LoopState {
     fn drop_input(&mut self, world: &mut World, kind: DropKind, detail: &str) {
-        world.counters_mut().count_drop(kind);
+        world.count_drop(kind);
         if self.drops.record(kind) {
             warn!(
                 %kind,

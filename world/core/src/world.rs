@@ -5,14 +5,14 @@
 
 use nalgebra::Vector2;
 use nodswarm_protocol::{
-    Command, Death, EventKind, JoinGrant, Observation, PatchGeometry, PatchId, PatchTrash,
-    RobotSnapshot, SafetyStats, WorldCounters, WorldEvent, WorldState,
+    Command, Death, DropKind, EventKind, JoinGrant, Observation, PatchGeometry, PatchId,
+    PatchTrash, RobotSnapshot, SafetyStats, WorldCounters, WorldEvent, WorldState,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{RobotPlacement, Scenario, TrashPlacement};
+use crate::scenario::{RobotPlacement, Safety, Scenario, TrashPlacement};
 
 /// Why the world refused a command. Expected situations, not errors: the shell counts them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -213,8 +213,13 @@ impl World {
     pub fn robot_count(&self) -> u32 {
         self.robots.len() as u32
     }
-    pub fn counters_mut(&mut self) -> &mut WorldCounters {
-        &mut self.counters
+    /// Counts an input the shell dropped, under its kind.
+    pub fn count_drop(&mut self, kind: DropKind) {
+        self.counters.count_drop(kind);
+    }
+    /// Counts `missed` live agents whose command for this tick did not arrive in time.
+    pub fn count_missed_commands(&mut self, missed: u64) {
+        self.counters.missed_commands += missed;
     }
     pub fn is_alive(&self, id: u32) -> bool {
         self.robot(id).is_some_and(|r| r.alive)
@@ -390,121 +395,45 @@ impl World {
     }
 
     /// Moves every robot by its command (`None`: stand still), in robot-id order, then
-    /// lets each pick up the trash within reach, and advances the clock by one tick.
+    /// lets each pick up the trash within reach, and advances the clock by one tick. The
+    /// phases run in this order, each over the state it is handed: clip the commands to
+    /// the speed limits, filter them for safety (if on), integrate, track patch visits,
+    /// pick up, measure the closest pair, log the pickups.
     pub fn end_tick(&mut self, commands: &[Option<Vector2<f64>>]) -> Vec<WorldEvent> {
         assert_eq!(
             commands.len(),
             self.robots.len(),
             "one command slot per robot"
         );
-        let dt_s = self.scenario.dt_s;
-        let g = self.scenario.patches;
-        let (wx, wy) = (
-            self.scenario.arena.half_width_m,
-            self.scenario.arena.half_height_m,
-        );
-        let radius2 = self.scenario.trash.pickup_radius_m.powi(2);
-        // Commanded velocities within each robot's speed limit; a robot without a live
-        // agent or without a command this tick stands still.
-        let mut velocities: Vec<Vector2<f64>> = self
-            .robots
-            .iter()
-            .zip(commands)
-            .map(|(robot, cmd)| {
-                let mut v = if robot.alive { *cmd } else { None }.unwrap_or_else(Vector2::zeros);
-                let speed = v.norm();
-                if speed > robot.speed_max_mps {
-                    v *= robot.speed_max_mps / speed;
-                }
-                v
-            })
-            .collect();
+        let step = StepParams::of(&self.scenario);
         let safety = self.scenario.safety;
+        let mut velocities = clip_commands(&self.robots, commands);
         if safety.enabled {
-            let positions: Vec<_> = self.robots.iter().map(|r| r.position).collect();
-            let speeds: Vec<_> = self.robots.iter().map(|r| r.speed_max_mps).collect();
-            let active: Vec<bool> = self
-                .robots
-                .iter()
-                .zip(commands)
-                .map(|(r, c)| r.alive && c.is_some())
-                .collect();
-            let params = crate::safety::SafetyParams {
-                safety_radius_m: safety.safety_radius_m,
-                barrier_gain: safety.barrier_gain,
-                class_k: safety.class_k,
-                sensing_radius_m: safety.sensing_radius_m,
-                arena: Some((wx, wy)),
-            };
-            let filtered =
-                crate::safety::filter(&params, &positions, &velocities, &speeds, &active);
-            self.safety.infeasible_solves += u64::from(filtered.infeasible);
-            for ((robot, before), after) in self
-                .robots
-                .iter_mut()
-                .zip(&velocities)
-                .zip(&filtered.velocities)
-            {
-                robot.held_back_m += (before.norm() - after.norm()).max(0.0) * dt_s;
-            }
-            velocities = filtered.velocities;
+            velocities = filter_for_safety(
+                &step,
+                &safety,
+                &mut self.robots,
+                commands,
+                velocities,
+                &mut self.safety,
+            );
         }
-        let mut pickups = Vec::new();
-        for (id, (robot, v)) in self.robots.iter_mut().zip(&velocities).enumerate() {
-            let v = *v;
-            let before = robot.position;
-            let mut after = before + v * dt_s;
-            after.x = after.x.clamp(-wx, wx);
-            after.y = after.y.clamp(-wy, wy);
-            robot.velocity = (after - before) / dt_s;
-            robot.position = after;
-            robot.distance_m += (after - before).norm();
-            robot.patch = g.patch_at(after);
-            robot.picked_last_step = 0;
-            if let Some(p) = robot.patch {
-                if robot.last_patch.is_some_and(|last| last != p) {
-                    robot.switches += 1;
-                }
-                robot.last_patch = Some(p);
-                robot.time_in_patch_s[p.index()] += dt_s;
-                if robot.alive {
-                    let pieces = &mut self.trash[p.index()];
-                    let mut taken = Vec::new();
-                    pieces.retain(|piece| {
-                        let keep = (piece - after).norm_squared() > radius2;
-                        if !keep {
-                            taken.push(*piece);
-                        }
-                        keep
-                    });
-                    let got = taken.len() as u32;
-                    if got > 0 {
-                        robot.picked_last_step = got;
-                        robot.picked_since_join += u64::from(got);
-                        robot.collected += u64::from(got);
-                        let acc = &mut self.accounting[p.index()];
-                        acc.collected += u64::from(got);
-                        acc.remaining -= u64::from(got);
-                        pickups.push((id as u32, p, taken));
-                    }
-                }
-            }
-        }
-        let positions: Vec<_> = self.robots.iter().map(|r| r.position).collect();
-        if let Some(d) = crate::safety::closest_pair(&positions, safety.sensing_radius_m) {
-            let m = &mut self.safety.min_pair_distance_m;
-            *m = Some(m.map_or(d, |old: f64| old.min(d)));
-            if d < safety.safety_radius_m {
-                self.safety.violation_ticks += 1;
-            }
-        }
+        integrate(&step, &mut self.robots, &velocities);
+        track_patches(&step, &mut self.robots);
+        let pickups = pick_up(
+            &step,
+            &mut self.robots,
+            &mut self.trash,
+            &mut self.accounting,
+        );
+        measure_closest_pair(&safety, &self.robots, &mut self.safety);
         let events = pickups
             .into_iter()
-            .map(|(agent, patch, pieces)| {
+            .map(|p| {
                 self.event(EventKind::Pickup {
-                    agent,
-                    patch,
-                    pieces,
+                    agent: p.agent,
+                    patch: p.patch,
+                    pieces: p.pieces,
                 })
             })
             .collect();
@@ -582,6 +511,168 @@ fn place(
     match placement {
         TrashPlacement::Uniform => (0..n).map(|_| uniform_in_patch(rng, g, patch)).collect(),
         TrashPlacement::Grid => grid_in_patch(g, patch, n),
+    }
+}
+
+/// What one tick's phases need from the scenario.
+struct StepParams {
+    dt_s: f64,
+    patches: PatchGeometry,
+    /// Half width and half height of the arena.
+    arena_m: (f64, f64),
+    pickup_radius2_m2: f64,
+}
+
+impl StepParams {
+    fn of(scenario: &Scenario) -> Self {
+        Self {
+            dt_s: scenario.dt_s,
+            patches: scenario.patches,
+            arena_m: (scenario.arena.half_width_m, scenario.arena.half_height_m),
+            pickup_radius2_m2: scenario.trash.pickup_radius_m.powi(2),
+        }
+    }
+}
+
+/// The pieces robot `agent` picked up in `patch` this tick.
+struct Pickup {
+    agent: u32,
+    patch: PatchId,
+    pieces: Vec<Vector2<f64>>,
+}
+
+/// Commanded velocities within each robot's speed limit; a robot without a live agent or
+/// without a command this tick stands still.
+fn clip_commands(robots: &[Robot], commands: &[Option<Vector2<f64>>]) -> Vec<Vector2<f64>> {
+    robots
+        .iter()
+        .zip(commands)
+        .map(|(robot, cmd)| {
+            let mut v = if robot.alive { *cmd } else { None }.unwrap_or_else(Vector2::zeros);
+            let speed = v.norm();
+            if speed > robot.speed_max_mps {
+                v *= robot.speed_max_mps / speed;
+            }
+            v
+        })
+        .collect()
+}
+
+/// The collision-avoidance filter over the clipped velocities: returns the safe ones, and
+/// adds to each robot's distance held back and to the count of infeasible solves.
+fn filter_for_safety(
+    step: &StepParams,
+    safety: &Safety,
+    robots: &mut [Robot],
+    commands: &[Option<Vector2<f64>>],
+    velocities: Vec<Vector2<f64>>,
+    stats: &mut SafetyStats,
+) -> Vec<Vector2<f64>> {
+    let positions: Vec<_> = robots.iter().map(|r| r.position).collect();
+    let speeds: Vec<_> = robots.iter().map(|r| r.speed_max_mps).collect();
+    let active: Vec<bool> = robots
+        .iter()
+        .zip(commands)
+        .map(|(r, c)| r.alive && c.is_some())
+        .collect();
+    let params = crate::safety::SafetyParams {
+        safety_radius_m: safety.safety_radius_m,
+        barrier_gain: safety.barrier_gain,
+        class_k: safety.class_k,
+        sensing_radius_m: safety.sensing_radius_m,
+        arena: Some(step.arena_m),
+    };
+    let filtered = crate::safety::filter(&params, &positions, &velocities, &speeds, &active);
+    stats.infeasible_solves += u64::from(filtered.infeasible);
+    for ((robot, before), after) in robots.iter_mut().zip(&velocities).zip(&filtered.velocities) {
+        robot.held_back_m += (before.norm() - after.norm()).max(0.0) * step.dt_s;
+    }
+    filtered.velocities
+}
+
+/// Moves each robot by `velocity * dt_s`, clamped to the arena; its velocity becomes the
+/// one it actually moved at, and its patch the one it is in now.
+fn integrate(step: &StepParams, robots: &mut [Robot], velocities: &[Vector2<f64>]) {
+    let (wx, wy) = step.arena_m;
+    for (robot, v) in robots.iter_mut().zip(velocities) {
+        let v = *v;
+        let before = robot.position;
+        let mut after = before + v * step.dt_s;
+        after.x = after.x.clamp(-wx, wx);
+        after.y = after.y.clamp(-wy, wy);
+        robot.velocity = (after - before) / step.dt_s;
+        robot.position = after;
+        robot.distance_m += (after - before).norm();
+        robot.patch = step.patches.patch_at(after);
+    }
+}
+
+/// Counts a switch for each robot now in another patch than the last one it was in, and
+/// the tick's time in the patch it is in.
+fn track_patches(step: &StepParams, robots: &mut [Robot]) {
+    for robot in robots.iter_mut() {
+        if let Some(p) = robot.patch {
+            if robot.last_patch.is_some_and(|last| last != p) {
+                robot.switches += 1;
+            }
+            robot.last_patch = Some(p);
+            robot.time_in_patch_s[p.index()] += step.dt_s;
+        }
+    }
+}
+
+/// Each live robot in a patch takes the pieces within reach, in robot-id order: of two
+/// robots within reach of one piece, the lower id gets it.
+fn pick_up(
+    step: &StepParams,
+    robots: &mut [Robot],
+    trash: &mut [Vec<Vector2<f64>>; 2],
+    accounting: &mut [PatchTrash; 2],
+) -> Vec<Pickup> {
+    let mut pickups = Vec::new();
+    for (id, robot) in robots.iter_mut().enumerate() {
+        robot.picked_last_step = 0;
+        let Some(p) = robot.patch else { continue };
+        if !robot.alive {
+            continue;
+        }
+        let at = robot.position;
+        let mut taken = Vec::new();
+        trash[p.index()].retain(|piece| {
+            let keep = (piece - at).norm_squared() > step.pickup_radius2_m2;
+            if !keep {
+                taken.push(*piece);
+            }
+            keep
+        });
+        let got = taken.len() as u32;
+        if got > 0 {
+            robot.picked_last_step = got;
+            robot.picked_since_join += u64::from(got);
+            robot.collected += u64::from(got);
+            let acc = &mut accounting[p.index()];
+            acc.collected += u64::from(got);
+            acc.remaining -= u64::from(got);
+            pickups.push(Pickup {
+                agent: id as u32,
+                patch: p,
+                pieces: taken,
+            });
+        }
+    }
+    pickups
+}
+
+/// The closest pair within sensing range after the move: the smallest distance so far, and
+/// a violation tick if it is inside the safety radius.
+fn measure_closest_pair(safety: &Safety, robots: &[Robot], stats: &mut SafetyStats) {
+    let positions: Vec<_> = robots.iter().map(|r| r.position).collect();
+    if let Some(d) = crate::safety::closest_pair(&positions, safety.sensing_radius_m) {
+        let m = &mut stats.min_pair_distance_m;
+        *m = Some(m.map_or(d, |old: f64| old.min(d)));
+        if d < safety.safety_radius_m {
+            stats.violation_ticks += 1;
+        }
     }
 }
 
