@@ -237,71 +237,41 @@ impl Scenario {
 
     /// Checks every value against its range. The first problem found is returned.
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        // Every positive quantity has an upper end too: beyond it a value is a typo, and it
-        // would only overflow or stall the simulation. Names with their own, tighter range:
-        let upper = |field: &str| -> f64 {
-            match field {
-                "arena.half_width_m"
-                | "arena.half_height_m"
-                | "patches.inner_x_m"
-                | "patches.half_height_m" => 1_000.0,
-                f if f.ends_with("speed_max_mps") => 100.0,
-                "trash.pickup_radius_m" | "model.arrive_radius_m" | "safety.safety_radius_m" => {
-                    10.0
-                }
-                "safety.sensing_radius_m" => 100.0,
-                "model.q_min" | "model.z0_abs" => 100.0,
-                f if f.starts_with("model.q0") || f.starts_with("model.eps") => 1e12,
-                "model.stall_s" => 1e6,
-                // Bounded by the tick count below.
-                "duration_s" | "dt_s" => 1e9,
-                "safety.barrier_gain" => 1e9,
-                _ => 1e4,
-            }
-        };
-        let positive = |field: &str, v: f64| -> Result<(), ScenarioError> {
-            let hi = upper(field);
-            if v.is_finite() && v > 0.0 && v <= hi {
-                Ok(())
-            } else {
-                Err(invalid(
-                    field,
-                    format!("must be a finite number in (0, {hi}] (got {v})"),
-                ))
-            }
-        };
-        let non_negative = |field: &str, v: f64| -> Result<(), ScenarioError> {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(invalid(
-                    field,
-                    format!("must be a finite number >= 0 (got {v})"),
-                ))
-            }
-        };
         if self.name.is_empty() || self.name.len() > 64 {
             return Err(invalid("name", "must be 1 to 64 characters"));
         }
-        positive("dt_s", self.dt_s)?;
+        check("dt_s", self.dt_s, Bound::TIME_S)?;
         if self.dt_s > 1.0 {
             return Err(invalid(
                 "dt_s",
                 format!("must be at most 1 s (got {})", self.dt_s),
             ));
         }
-        positive("duration_s", self.duration_s)?;
+        check("duration_s", self.duration_s, Bound::TIME_S)?;
         if self.duration_s / self.dt_s > 1e8 {
             return Err(invalid("duration_s", "more than 10^8 ticks at this dt_s"));
         }
         if self.telemetry_every == 0 {
             return Err(invalid("telemetry_every", "must be at least 1"));
         }
-        positive("arena.half_width_m", self.arena.half_width_m)?;
-        positive("arena.half_height_m", self.arena.half_height_m)?;
+        self.validate_geometry()?;
+        self.validate_trash()?;
+        self.validate_model()?;
+        self.validate_robots()?;
+        self.validate_safety()?;
+        self.validate_report_and_signals()
+    }
+
+    fn validate_geometry(&self) -> Result<(), ScenarioError> {
+        check("arena.half_width_m", self.arena.half_width_m, Bound::SIZE_M)?;
+        check(
+            "arena.half_height_m",
+            self.arena.half_height_m,
+            Bound::SIZE_M,
+        )?;
         let g = &self.patches;
-        positive("patches.inner_x_m", g.inner_x_m)?;
-        positive("patches.half_height_m", g.half_height_m)?;
+        check("patches.inner_x_m", g.inner_x_m, Bound::SIZE_M)?;
+        check("patches.half_height_m", g.half_height_m, Bound::SIZE_M)?;
         if !(g.outer_x_m.is_finite() && g.outer_x_m > g.inner_x_m) {
             return Err(invalid(
                 "patches.outer_x_m",
@@ -314,40 +284,49 @@ impl Scenario {
         if g.outer_x_m > self.arena.half_width_m || g.half_height_m > self.arena.half_height_m {
             return Err(invalid("patches", "the patches must lie inside the arena"));
         }
-        positive("trash.pickup_radius_m", self.trash.pickup_radius_m)?;
-        for (i, n) in self.trash.initial.iter().enumerate() {
-            if *n > 1_000_000 {
+        Ok(())
+    }
+
+    fn validate_trash(&self) -> Result<(), ScenarioError> {
+        let t = &self.trash;
+        check("trash.pickup_radius_m", t.pickup_radius_m, Bound::RADIUS_M)?;
+        for (i, n) in t.initial.iter().enumerate() {
+            if *n > MAX_PIECES {
                 return Err(invalid(
                     format!("trash.initial[{i}]"),
                     "at most 1000000 pieces per patch",
                 ));
             }
         }
-        for (i, e) in self.trash.events.iter().enumerate() {
-            non_negative(&format!("trash.events[{i}].t_s"), e.t_s)?;
+        for (i, e) in t.events.iter().enumerate() {
+            check(&format!("trash.events[{i}].t_s"), e.t_s, Bound::NonNegative)?;
             if PatchId::from_number(e.patch).is_none() {
                 return Err(invalid(
                     format!("trash.events[{i}].patch"),
                     format!("must be 1 or 2 (got {})", e.patch),
                 ));
             }
-            if e.count == 0 || e.count > 1_000_000 {
+            if e.count == 0 || e.count > MAX_PIECES {
                 return Err(invalid(
                     format!("trash.events[{i}].count"),
                     "must be 1 to 1000000",
                 ));
             }
         }
+        Ok(())
+    }
+
+    fn validate_model(&self) -> Result<(), ScenarioError> {
         let m = &self.model;
-        positive("model.d", m.d)?;
-        positive("model.u", m.u)?;
-        positive("model.k", m.k)?;
-        positive("model.sigma", m.sigma)?;
-        positive("model.kx", m.kx)?;
-        positive("model.ky", m.ky)?;
-        positive("model.kz", m.kz)?;
-        positive("model.q0", m.q0)?;
-        positive("model.eps", m.eps)?;
+        check("model.d", m.d, Bound::COEFFICIENT)?;
+        check("model.u", m.u, Bound::COEFFICIENT)?;
+        check("model.k", m.k, Bound::COEFFICIENT)?;
+        check("model.sigma", m.sigma, Bound::COEFFICIENT)?;
+        check("model.kx", m.kx, Bound::COEFFICIENT)?;
+        check("model.ky", m.ky, Bound::COEFFICIENT)?;
+        check("model.kz", m.kz, Bound::COEFFICIENT)?;
+        check("model.q0", m.q0, Bound::EFFICIENCY)?;
+        check("model.eps", m.eps, Bound::EFFICIENCY)?;
         if m.eps >= m.q0 {
             return Err(invalid(
                 "model.eps",
@@ -357,13 +336,17 @@ impl Scenario {
                 ),
             ));
         }
-        positive("model.q_min", m.q_min)?;
-        positive("model.z0_abs", m.z0_abs)?;
-        positive("model.arrive_radius_m", m.arrive_radius_m)?;
-        positive("model.stall_s", m.stall_s)?;
+        check("model.q_min", m.q_min, Bound::MODEL_LEVEL)?;
+        check("model.z0_abs", m.z0_abs, Bound::MODEL_LEVEL)?;
+        check("model.arrive_radius_m", m.arrive_radius_m, Bound::RADIUS_M)?;
+        check("model.stall_s", m.stall_s, Bound::STALL_S)?;
         if m.substeps == 0 || m.substeps > 1000 {
             return Err(invalid("model.substeps", "must be 1 to 1000"));
         }
+        Ok(())
+    }
+
+    fn validate_robots(&self) -> Result<(), ScenarioError> {
         let r = &self.robots;
         if r.count == 0 || r.count > MAX_ROBOTS {
             return Err(invalid(
@@ -371,7 +354,7 @@ impl Scenario {
                 format!("must be 1 to {MAX_ROBOTS} (got {})", r.count),
             ));
         }
-        positive("robots.speed_max_mps", r.speed_max_mps)?;
+        check("robots.speed_max_mps", r.speed_max_mps, Bound::SPEED_MPS)?;
         for (i, o) in r.overrides.iter().enumerate() {
             let f = |name: &str| format!("robots.overrides[{i}].{name}");
             if o.id >= r.count {
@@ -395,51 +378,122 @@ impl Scenario {
             }
             for (name, v) in [("kx", o.kx), ("ky", o.ky), ("u", o.u)] {
                 if let Some(v) = v {
-                    positive(&f(name), v)?;
+                    check(&f(name), v, Bound::COEFFICIENT)?;
                 }
             }
             if let Some(v) = o.speed_max_mps {
-                non_negative(&f("speed_max_mps"), v)?;
-                if v > 100.0 {
-                    return Err(invalid(
-                        f("speed_max_mps"),
-                        format!("must be at most 100 (got {v})"),
-                    ));
-                }
+                // Zero is allowed here: a robot that never moves.
+                check(&f("speed_max_mps"), v, Bound::OVERRIDE_SPEED_MPS)?;
             }
         }
-        positive("safety.safety_radius_m", self.safety.safety_radius_m)?;
-        positive("safety.barrier_gain", self.safety.barrier_gain)?;
-        positive("safety.sensing_radius_m", self.safety.sensing_radius_m)?;
-        if self.safety.sensing_radius_m < self.safety.safety_radius_m {
+        Ok(())
+    }
+
+    fn validate_safety(&self) -> Result<(), ScenarioError> {
+        let s = &self.safety;
+        check("safety.safety_radius_m", s.safety_radius_m, Bound::RADIUS_M)?;
+        check("safety.barrier_gain", s.barrier_gain, Bound::GAIN)?;
+        check(
+            "safety.sensing_radius_m",
+            s.sensing_radius_m,
+            Bound::SENSING_M,
+        )?;
+        if s.sensing_radius_m < s.safety_radius_m {
             return Err(invalid(
                 "safety.sensing_radius_m",
                 "must be at least safety.safety_radius_m",
             ));
         }
+        Ok(())
+    }
+
+    fn validate_report_and_signals(&self) -> Result<(), ScenarioError> {
+        let count = self.robots.count;
         for (i, t) in self.report.snapshot_times_s.iter().enumerate() {
             // Times after the end (a shortened run) are skipped by the report.
-            non_negative(&format!("report.snapshot_times_s[{i}]"), *t)?;
+            check(
+                &format!("report.snapshot_times_s[{i}]"),
+                *t,
+                Bound::NonNegative,
+            )?;
         }
         for (i, id) in self.report.robots.iter().enumerate() {
-            if *id >= r.count {
+            if *id >= count {
                 return Err(invalid(
                     format!("report.robots[{i}]"),
-                    format!("no robot {id} among {} robots", r.count),
+                    format!("no robot {id} among {count} robots"),
                 ));
             }
         }
         for (i, s) in self.signals.iter().enumerate() {
-            non_negative(&format!("signals[{i}].t_s"), s.t_s)?;
-            positive(&format!("signals[{i}].u"), s.u)?;
-            if s.robot >= r.count {
+            check(&format!("signals[{i}].t_s"), s.t_s, Bound::NonNegative)?;
+            check(&format!("signals[{i}].u"), s.u, Bound::COEFFICIENT)?;
+            if s.robot >= count {
                 return Err(invalid(
                     format!("signals[{i}].robot"),
-                    format!("no robot {} among {} robots", s.robot, r.count),
+                    format!("no robot {} among {count} robots", s.robot),
                 ));
             }
         }
         Ok(())
+    }
+}
+
+/// The most pieces a patch may start with, or an event may add.
+const MAX_PIECES: u32 = 1_000_000;
+
+/// The range a number of the scenario must lie in. Every positive quantity has an upper
+/// end too: beyond it a value is a typo, and it would only overflow or stall the
+/// simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Bound {
+    /// Finite, in (0, max].
+    Positive { max: f64 },
+    /// Finite and >= 0.
+    NonNegative,
+    /// Finite, in [0, max].
+    NonNegativeAtMost { max: f64 },
+}
+
+impl Bound {
+    /// Gains, rates and other model coefficients.
+    const COEFFICIENT: Self = Self::Positive { max: 1e4 };
+    /// The arena's and the patches' sizes.
+    const SIZE_M: Self = Self::Positive { max: 1_000.0 };
+    const SPEED_MPS: Self = Self::Positive { max: 100.0 };
+    /// Pickup, arrival and safety radii.
+    const RADIUS_M: Self = Self::Positive { max: 10.0 };
+    const SENSING_M: Self = Self::Positive { max: 100.0 };
+    /// The model's q_min and |z(0)|.
+    const MODEL_LEVEL: Self = Self::Positive { max: 100.0 };
+    /// The efficiency offsets q0 and eps.
+    const EFFICIENCY: Self = Self::Positive { max: 1e12 };
+    const STALL_S: Self = Self::Positive { max: 1e6 };
+    /// Step and duration; the tick count bounds them further.
+    const TIME_S: Self = Self::Positive { max: 1e9 };
+    const GAIN: Self = Self::Positive { max: 1e9 };
+    /// A robot's own speed limit may be 0 (it stands still).
+    const OVERRIDE_SPEED_MPS: Self = Self::NonNegativeAtMost { max: 100.0 };
+}
+
+/// `value` of `field` within `bound`, or the error that names the field and the range.
+fn check(field: &str, value: f64, bound: Bound) -> Result<(), ScenarioError> {
+    let v = value;
+    match bound {
+        Bound::Positive { max } if !(v.is_finite() && v > 0.0 && v <= max) => Err(invalid(
+            field,
+            format!("must be a finite number in (0, {max}] (got {v})"),
+        )),
+        Bound::NonNegative | Bound::NonNegativeAtMost { .. } if !(v.is_finite() && v >= 0.0) => {
+            Err(invalid(
+                field,
+                format!("must be a finite number >= 0 (got {v})"),
+            ))
+        }
+        Bound::NonNegativeAtMost { max } if v > max => {
+            Err(invalid(field, format!("must be at most {max} (got {v})")))
+        }
+        _ => Ok(()),
     }
 }
 
@@ -459,11 +513,27 @@ mod tests {
             .expect("section exists")
     }
 
+    /// The default scenario with `path` ("dt_s" or "section.key") set to `value`.
+    fn with_value(path: &str, value: impl Into<toml::Value>) -> Result<Scenario, ScenarioError> {
+        with(|t| match path.split_once('.') {
+            Some((name, key)) => {
+                section(t, name).insert(key.into(), value.into());
+            }
+            None => {
+                t.insert(path.into(), value.into());
+            }
+        })
+    }
+
     fn field_of(r: Result<Scenario, ScenarioError>) -> String {
         match r {
             Err(ScenarioError::Invalid { field, .. }) => field,
             other => panic!("expected an invalid field, got {other:?}"),
         }
+    }
+
+    fn message_of(r: Result<Scenario, ScenarioError>) -> String {
+        r.expect_err("accepted").to_string()
     }
 
     #[test]
@@ -474,52 +544,67 @@ mod tests {
 
     #[test]
     fn values_beyond_their_upper_end_are_refused_with_their_field() {
+        assert_eq!(field_of(with_value("model.k", 1e9)), "model.k");
         assert_eq!(
-            field_of(with(|t| {
-                section(t, "model").insert("k".into(), 1e9.into());
-            })),
-            "model.k"
-        );
-        assert_eq!(
-            field_of(with(|t| {
-                section(t, "robots").insert("speed_max_mps".into(), 3e8.into());
-            })),
+            field_of(with_value("robots.speed_max_mps", 3e8)),
             "robots.speed_max_mps"
         );
         assert_eq!(
-            field_of(with(|t| {
-                section(t, "arena").insert("half_width_m".into(), 1e7.into());
-            })),
+            field_of(with_value("arena.half_width_m", 1e7)),
             "arena.half_width_m"
         );
     }
 
     #[test]
     fn out_of_range_values_are_refused_with_their_field() {
+        assert_eq!(field_of(with_value("model.sigma", -0.1)), "model.sigma");
+        assert_eq!(field_of(with_value("dt_s", 0.0)), "dt_s");
+        assert_eq!(field_of(with_value("robots.count", 0)), "robots.count");
         assert_eq!(
-            field_of(with(|t| {
-                section(t, "model").insert("sigma".into(), (-0.1).into());
-            })),
-            "model.sigma"
-        );
-        assert_eq!(
-            field_of(with(|t| {
-                t.insert("dt_s".into(), 0.0.into());
-            })),
-            "dt_s"
-        );
-        assert_eq!(
-            field_of(with(|t| {
-                section(t, "robots").insert("count".into(), 0.into());
-            })),
-            "robots.count"
-        );
-        assert_eq!(
-            field_of(with(|t| {
-                section(t, "patches").insert("outer_x_m".into(), 0.2.into());
-            })),
+            field_of(with_value("patches.outer_x_m", 0.2)),
             "patches.outer_x_m"
         );
+    }
+
+    #[test]
+    fn a_refusal_names_the_field_its_range_and_the_value() {
+        assert_eq!(
+            message_of(with_value("model.sigma", -0.1)),
+            "model.sigma: must be a finite number in (0, 10000] (got -0.1)"
+        );
+        assert_eq!(
+            message_of(with_value("model.q0", 2e12)),
+            "model.q0: must be a finite number in (0, 1000000000000] (got 2000000000000)"
+        );
+        assert_eq!(
+            message_of(with_value("arena.half_width_m", 1e7)),
+            "arena.half_width_m: must be a finite number in (0, 1000] (got 10000000)"
+        );
+        assert_eq!(
+            message_of(with_value("dt_s", 2.0)),
+            "dt_s: must be at most 1 s (got 2)"
+        );
+        assert_eq!(
+            message_of(with_value("robots.count", 0)),
+            "robots.count: must be 1 to 10000 (got 0)"
+        );
+        let mut s = Scenario::default_scenario();
+        s.robots.overrides.push(RobotOverride {
+            id: 0,
+            speed_max_mps: Some(-1.0),
+            ..RobotOverride::default()
+        });
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "robots.overrides[0].speed_max_mps: must be a finite number >= 0 (got -1)"
+        );
+        s.robots.overrides[0].speed_max_mps = Some(101.0);
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "robots.overrides[0].speed_max_mps: must be at most 100 (got 101)"
+        );
+        s.robots.overrides[0].speed_max_mps = Some(0.0);
+        assert_eq!(s.validate(), Ok(()), "a robot may be told to stand still");
     }
 
     #[test]
