@@ -1,0 +1,178 @@
+//! How the world keeps time: one tick of the lockstep clock (every live agent's command,
+//! or the deadline) or of the realtime clock (fixed wall-clock ticks, each agent's latest
+//! command), and the lockstep pause while the monitor is gone. The commands go to the core
+//! in robot-id order; nothing here touches the world's state except through its methods.
+
+use std::collections::BTreeSet;
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use tokio::time::Instant;
+use tracing::{info, warn};
+
+use super::world_loop::{TickSlot, Waited, WorldLoop};
+use super::WorldError;
+
+/// How the world keeps time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// Tick k waits until every live agent's command for tick k is in, or `deadline`.
+    /// Observations are re-sent every `resend` to agents that have not answered.
+    Lockstep {
+        deadline: Duration,
+        resend: Duration,
+    },
+    /// Fixed wall-clock ticks of `dt_s`, using each agent's latest command if it is at most
+    /// `max_age_ticks` old.
+    Realtime { max_age_ticks: u64 },
+}
+
+impl WorldLoop {
+    /// One tick: the scheduled trash and signals, the commands as the clock collects them,
+    /// the step, and its commit (and the state, every `state_every` ticks and at the end).
+    pub(super) async fn tick(&mut self) -> Result<(), WorldError> {
+        let begin = self.world.begin_tick();
+        if !begin.is_empty() {
+            self.out.commit(&self.world, begin).await?;
+        }
+        let commands = match self.opts.clock {
+            Clock::Lockstep { deadline, resend } => self.lockstep(deadline, resend).await?,
+            Clock::Realtime { max_age_ticks } => self.realtime(max_age_ticks).await?,
+        };
+        let events = self.world.end_tick(&commands);
+        // The checkpoint of the completed tick, with its events.
+        self.out.commit(&self.world, events).await?;
+        if self.world.tick() % u64::from(self.opts.state_every) == 0 || self.world.is_finished() {
+            self.out.state(&self.world.snapshot()).await?;
+        }
+        Ok(())
+    }
+
+    /// In lockstep the monitor is a participant: without it the time series would lose
+    /// rows, so the world waits for it to come back (a restarted monitor), at most the
+    /// join timeout.
+    pub(super) async fn wait_for_monitor(&mut self) -> Result<(), WorldError> {
+        if !(matches!(self.opts.clock, Clock::Lockstep { .. })
+            && self.opts.wait_for_monitor
+            && !self.monitor_alive)
+        {
+            return Ok(());
+        }
+        warn!(
+            tick = self.world.tick(),
+            "the monitor is gone: waiting for it"
+        );
+        let give_up_at = Instant::now() + self.opts.join_timeout;
+        while !self.monitor_alive {
+            match self.wait_until(give_up_at).await? {
+                Waited::Handled => {}
+                Waited::Closed => break,
+                Waited::TimedOut => {
+                    warn!(
+                        tick = self.world.tick(),
+                        "no monitor within the join timeout: going on without it"
+                    );
+                    break;
+                }
+            }
+        }
+        if self.monitor_alive {
+            info!(tick = self.world.tick(), "the monitor is back");
+        }
+        Ok(())
+    }
+
+    /// Sends every live agent its observation and waits for its command for this tick,
+    /// re-sending every `resend`, until all are in or `deadline` has passed (the missing
+    /// ones are counted and their robots stand still).
+    async fn lockstep(
+        &mut self,
+        deadline: Duration,
+        resend: Duration,
+    ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
+        let pending: BTreeSet<u32> = self.world.live_agents().collect();
+        for &id in &pending {
+            self.out.observe(&self.world, id).await?;
+        }
+        self.slot = Some(TickSlot {
+            commands: vec![None; self.world.robot_count() as usize],
+            pending,
+        });
+        let collected = self.collect_lockstep(deadline, resend).await;
+        let slot = self.slot.take();
+        collected?;
+        Ok(slot.map(|s| s.commands).unwrap_or_default())
+    }
+
+    /// The wait of `lockstep`, with its slot in place.
+    async fn collect_lockstep(
+        &mut self,
+        deadline: Duration,
+        resend: Duration,
+    ) -> Result<(), WorldError> {
+        let deadline_at = Instant::now() + deadline;
+        let mut resend_at = Instant::now() + resend;
+        while self.slot.as_ref().is_some_and(|s| !s.pending.is_empty()) {
+            tokio::select! {
+                biased;
+                _ = self.shutdown.cancelled() => return Err(WorldError::Interrupted),
+                input = self.rx.recv() => {
+                    let Some(input) = input else { break };
+                    self.on_input(input).await?;
+                }
+                _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
+                    let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
+                    if Instant::now() >= deadline_at {
+                        let missed = pending.len() as u64;
+                        self.world.count_missed_commands(missed);
+                        warn!(tick = self.world.tick(), missed, agents = ?pending, "command deadline passed");
+                        break;
+                    }
+                    for &id in &pending {
+                        self.out.observe(&self.world, id).await?;
+                    }
+                    resend_at += resend;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Sends every live agent its observation, handles inputs until the tick's wall-clock
+    /// end, then takes each live robot's latest command if it is at most `max_age_ticks`
+    /// old (the others are counted as missed).
+    async fn realtime(
+        &mut self,
+        max_age_ticks: u64,
+    ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
+        for id in self.world.live_agents().collect::<Vec<_>>() {
+            self.out.observe(&self.world, id).await?;
+        }
+        self.next_tick_at += Duration::from_secs_f64(self.world.scenario().dt_s);
+        let tick_end = self.next_tick_at;
+        loop {
+            tokio::select! {
+                biased;
+                _ = self.shutdown.cancelled() => return Err(WorldError::Interrupted),
+                _ = tokio::time::sleep_until(tick_end) => break,
+                input = self.rx.recv() => {
+                    let Some(input) = input else { break };
+                    self.on_input(input).await?;
+                }
+            }
+        }
+        let k = self.world.tick();
+        let mut commands: Vec<Option<Vector2<f64>>> = vec![None; self.latest.len()];
+        for (id, latest) in self.latest.iter().enumerate() {
+            if let Some((tick, v)) = latest {
+                if k.saturating_sub(*tick) <= max_age_ticks && self.world.is_alive(id as u32) {
+                    commands[id] = Some(*v);
+                }
+            }
+        }
+        let live = self.world.live_agents().count() as u64;
+        let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
+        self.world.count_missed_commands(live.saturating_sub(fresh));
+        Ok(commands)
+    }
+}

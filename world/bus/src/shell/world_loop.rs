@@ -1,0 +1,498 @@
+//! The world's loop: its state in one struct (`WorldLoop`) and one method per input, like
+//! a server's handler applying one command at a time; the wait before tick 0 (`start`),
+//! after a restart (`resume`), and after the last tick (`finish`). It changes the world
+//! only through the core's methods, and publishes only through `Outputs`.
+
+use std::collections::{BTreeSet, HashMap};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use nodswarm_protocol::wall::session_token;
+use nodswarm_protocol::{
+    codec, Command, DropCounter, DropKind, EventKind, EventLogChunk, FaultAck, FaultReport,
+    JoinReply, JoinRequest, WorldState,
+};
+use nodswarm_world_core::{CommandRejection, World};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, info, warn};
+use zenoh::query::Query;
+
+use super::inputs::Input;
+use super::outputs::Outputs;
+use super::{Clock, WorldError, WorldOptions};
+
+/// How long a finished world waits at most for a late monitor to take the final state.
+const MONITOR_LINGER: Duration = Duration::from_secs(30);
+
+/// Events per answer to an event-log query.
+const LOG_CHUNK: usize = 4096;
+
+/// The world, what it writes to, what it reads from, and what the loop knows beyond the
+/// world: liveliness, drops, the latest commands.
+pub(super) struct WorldLoop {
+    pub(super) world: World,
+    pub(super) out: Outputs,
+    pub(super) rx: mpsc::Receiver<Input>,
+    /// Inputs the inbox dropped because the channel was full.
+    lost: Arc<AtomicU64>,
+    lost_warned: bool,
+    pub(super) opts: WorldOptions,
+    pub(super) shutdown: CancellationToken,
+    pub(super) monitor_alive: bool,
+    monitor_tokens: u32,
+    /// Live liveliness tokens per agent id.
+    tokens: HashMap<u32, u32>,
+    drops: DropCounter,
+    /// Each robot's latest accepted command and its tick (the realtime clock uses them).
+    pub(super) latest: Vec<Option<(u64, Vector2<f64>)>>,
+    /// While a lockstep tick collects its commands: where an accepted one goes.
+    pub(super) slot: Option<TickSlot>,
+    /// When the next realtime tick ends.
+    pub(super) next_tick_at: Instant,
+}
+
+/// The commands of the lockstep tick being collected, and the agents still owing one.
+pub(super) struct TickSlot {
+    pub(super) commands: Vec<Option<Vector2<f64>>>,
+    pub(super) pending: BTreeSet<u32>,
+}
+
+/// What a bounded wait for one input ended with.
+pub(super) enum Waited {
+    Handled,
+    TimedOut,
+    /// Every declaration is gone.
+    Closed,
+}
+
+impl WorldLoop {
+    pub(super) fn new(
+        world: World,
+        out: Outputs,
+        rx: mpsc::Receiver<Input>,
+        lost: Arc<AtomicU64>,
+        opts: WorldOptions,
+        shutdown: CancellationToken,
+    ) -> Self {
+        let n = world.robot_count() as usize;
+        Self {
+            world,
+            out,
+            rx,
+            lost,
+            lost_warned: false,
+            opts,
+            shutdown,
+            monitor_alive: false,
+            monitor_tokens: 0,
+            tokens: HashMap::new(),
+            drops: DropCounter::default(),
+            latest: vec![None; n],
+            slot: None,
+            next_tick_at: Instant::now(),
+        }
+    }
+
+    /// Starts or resumes, runs every tick, then ends the run: see `shell::run`.
+    pub(super) async fn run(mut self, resumed: bool) -> Result<WorldState, WorldError> {
+        if resumed {
+            self.resume().await?;
+        } else {
+            self.start().await?;
+        }
+        self.next_tick_at = Instant::now();
+        while !self.world.is_finished() {
+            self.wait_for_monitor().await?;
+            self.tick().await?;
+        }
+        self.finish().await
+    }
+
+    /// Handles the next input, or gives up at `until` or on shutdown.
+    pub(super) async fn wait_until(&mut self, until: Instant) -> Result<Waited, WorldError> {
+        tokio::select! {
+            _ = self.shutdown.cancelled() => Err(WorldError::Interrupted),
+            _ = tokio::time::sleep_until(until) => Ok(Waited::TimedOut),
+            input = self.rx.recv() => match input {
+                None => Ok(Waited::Closed),
+                Some(input) => {
+                    self.on_input(input).await?;
+                    Ok(Waited::Handled)
+                }
+            },
+        }
+    }
+
+    /// Before tick 0: waits for every robot's agent (and the monitor), so that a run does
+    /// not depend on how fast processes start; then logs the initial trash and the start.
+    async fn start(&mut self) -> Result<(), WorldError> {
+        let n = self.world.robot_count();
+        let start_by = Instant::now() + self.opts.join_timeout;
+        info!(robots = n, "waiting for agents to join");
+        loop {
+            let joined = self.world.live_agents().count() as u32;
+            if joined == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
+                break;
+            }
+            match self.wait_until(start_by).await? {
+                Waited::Handled => {}
+                Waited::Closed => break,
+                Waited::TimedOut => {
+                    warn!(
+                        joined,
+                        robots = n,
+                        monitor = self.monitor_alive,
+                        "join timeout: starting with the agents present"
+                    );
+                    break;
+                }
+            }
+        }
+        let started = self.world.live_agents().count() as u32;
+        let mut events = self.world.initial_trash_events();
+        events.push(self.world.event(EventKind::Started { agents: started }));
+        self.out.commit(&self.world, events).await?;
+        // The state at t = 0, everyone joined: the first row of every time series.
+        self.out.state(&self.world.snapshot()).await?;
+        info!(
+            agents = started,
+            ticks = self.world.snapshot().ticks_total,
+            "run started"
+        );
+        Ok(())
+    }
+
+    /// A restarted world: waits for the agents that were live at the checkpoint to
+    /// reconnect (their Zenoh clients do so by themselves) and for the monitor, marks the
+    /// missing ones dead after `resume_grace`, and logs the resume.
+    async fn resume(&mut self) -> Result<(), WorldError> {
+        if self.world.is_finished() {
+            // Killed while lingering after the end: nothing to resume, only the final
+            // state to serve again (the agents have left).
+            self.out.state(&self.world.snapshot()).await?;
+            info!(tick = self.world.tick(), "restarted after the end");
+            return Ok(());
+        }
+        let expected: BTreeSet<u32> = self.world.live_agents().collect();
+        info!(
+            tick = self.world.tick(),
+            agents = expected.len(),
+            "resuming: waiting for the live agents to reconnect"
+        );
+        let give_up_at = Instant::now() + self.opts.resume_grace;
+        loop {
+            let back = expected.iter().all(|id| self.has_token(*id));
+            if back && (self.monitor_alive || !self.opts.wait_for_monitor) {
+                break;
+            }
+            match self.wait_until(give_up_at).await? {
+                Waited::Handled => {}
+                Waited::Closed | Waited::TimedOut => break,
+            }
+        }
+        let mut events = Vec::new();
+        for id in expected {
+            if !self.has_token(id) {
+                warn!(agent = id, "did not reconnect after the restart: dead");
+                events.extend(self.world.mark_dead(id));
+            }
+        }
+        events.push(self.world.event(EventKind::Resumed {
+            ticks: self.world.tick(),
+        }));
+        self.out.commit(&self.world, events).await?;
+        self.out.state(&self.world.snapshot()).await?;
+        info!(tick = self.world.tick(), "resumed");
+        Ok(())
+    }
+
+    /// After the last tick: the final state, a finish event, then the final observation,
+    /// until the agents and a late monitor have left.
+    async fn finish(mut self) -> Result<WorldState, WorldError> {
+        let final_state = self.world.snapshot();
+        self.out.state(&final_state).await?;
+        if !self.out.store.has_finished() {
+            let finished = self.world.event(EventKind::Finished);
+            self.out.commit(&self.world, vec![finished]).await?;
+        }
+        info!(ticks = final_state.tick, "run finished");
+        // Tell every agent to stop, again and again until its token is gone (an agent
+        // leaves when told) or the linger time is up: one lost or overwritten observation
+        // must not leave an agent waiting for a world that has ended.
+        // The monitor leaves once it has the final state; one that is late (hung,
+        // restarting) may still ask for the state and the event log, so wait for it too,
+        // longer.
+        let linger_until = Instant::now() + self.opts.linger;
+        let monitor_until = Instant::now() + self.opts.linger.max(MONITOR_LINGER);
+        let mut staying: BTreeSet<u32> = self.world.live_agents().collect();
+        let mut resend = tokio::time::interval(Duration::from_millis(100));
+        loop {
+            let now = Instant::now();
+            let agents_done = staying.is_empty() || now >= linger_until;
+            let monitor_done =
+                !self.opts.wait_for_monitor || !self.monitor_alive || now >= monitor_until;
+            if agents_done && monitor_done {
+                break;
+            }
+            let until = if agents_done {
+                monitor_until
+            } else {
+                linger_until
+            };
+            tokio::select! {
+                _ = tokio::time::sleep_until(until) => {}
+                _ = self.shutdown.cancelled() => break,
+                _ = resend.tick() => {
+                    for &id in &staying {
+                        self.out.observe(&self.world, id).await?;
+                    }
+                }
+                input = self.rx.recv() => {
+                    match input {
+                        None => break,
+                        // Agents leave once told the run is over: not deaths.
+                        Some(Input::AgentToken { id, alive: false }) => { staying.remove(&id); }
+                        Some(Input::AgentToken { .. }) => {}
+                        Some(input) => self.on_input(input).await?,
+                    }
+                }
+            }
+        }
+        // A last moment for the final messages to flush before the session closes.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        Ok(final_state)
+    }
+
+    /// Dispatches one input to its method.
+    pub(super) async fn on_input(&mut self, input: Input) -> Result<(), WorldError> {
+        self.warn_once_if_inputs_lost();
+        match input {
+            Input::Command(cmd) => self.on_command(cmd),
+            Input::BadCommand(kind) => self.drop_input(kind, "undecodable command"),
+            Input::AgentToken { id, alive } => self.on_agent_token(id, alive).await?,
+            Input::MonitorToken { alive } => self.on_monitor_token(alive),
+            Input::Join(query) => self.on_join(query).await?,
+            Input::StateQuery(query) => self.on_state_query(query).await,
+            Input::LogQuery(query) => self.on_log_query(query).await?,
+            Input::Fault(query) => self.on_fault(query).await?,
+        }
+        Ok(())
+    }
+
+    /// A command: kept as the robot's latest, and, during a lockstep tick, as its command
+    /// for this tick; a refused one is dropped and counted.
+    fn on_command(&mut self, cmd: Command) {
+        let max_age_ticks = match self.opts.clock {
+            Clock::Lockstep { .. } => 0,
+            Clock::Realtime { max_age_ticks } => max_age_ticks,
+        };
+        let tick = self.world.tick();
+        let check = match self.world.check_command(&cmd) {
+            Err(CommandRejection::StaleTick) if tick - cmd.tick <= max_age_ticks => Ok(()),
+            other => other,
+        };
+        match check {
+            Ok(()) => {
+                self.latest[cmd.agent as usize] = Some((cmd.tick, cmd.velocity));
+                if let Some(slot) = &mut self.slot {
+                    if cmd.tick == tick {
+                        slot.commands[cmd.agent as usize] = Some(cmd.velocity);
+                        slot.pending.remove(&cmd.agent);
+                    }
+                }
+            }
+            // Future ticks cannot come from an honest agent; duplicates of the current tick
+            // after a resend are harmless and accepted above.
+            Err(rejection) => {
+                let kind = match rejection {
+                    CommandRejection::UnknownAgent => DropKind::UnknownAgent,
+                    CommandRejection::WrongSession => DropKind::WrongSession,
+                    CommandRejection::StaleTick | CommandRejection::FutureTick => {
+                        DropKind::StaleTick
+                    }
+                    CommandRejection::NonFinite => DropKind::NonFinite,
+                };
+                let detail = format!("agent {} tick {}", cmd.agent, cmd.tick);
+                self.drop_input(kind, &detail);
+            }
+        }
+    }
+
+    /// An agent's liveliness token came or went. Tokens are counted per id: a restarted
+    /// agent's new token may be seen before the old process's token is gone, and only the
+    /// last one leaving is a death.
+    async fn on_agent_token(&mut self, id: u32, alive: bool) -> Result<(), WorldError> {
+        let count = self.tokens.entry(id).or_insert(0);
+        if alive {
+            *count += 1;
+            return Ok(());
+        }
+        *count = count.saturating_sub(1);
+        if *count == 0 {
+            if let Some(event) = self.world.mark_dead(id) {
+                if let Some(slot) = &mut self.slot {
+                    slot.pending.remove(&id);
+                }
+                self.out.commit(&self.world, vec![event]).await?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The monitor's liveliness token came or went. Counted, like agents' tokens: a
+    /// restarted monitor may be seen before the old one is gone.
+    fn on_monitor_token(&mut self, alive: bool) {
+        if alive {
+            self.monitor_tokens += 1;
+        } else {
+            self.monitor_tokens = self.monitor_tokens.saturating_sub(1);
+        }
+        self.monitor_alive = self.monitor_tokens > 0;
+    }
+
+    /// A join request: answered with a grant, or refused with the reason.
+    async fn on_join(&mut self, query: Query) -> Result<(), WorldError> {
+        let reply = match query.payload().map(|p| p.to_bytes()) {
+            None => JoinReply::Refused {
+                reason: "join query without a JoinRequest payload".into(),
+            },
+            Some(bytes) => match codec::decode::<JoinRequest>(&bytes) {
+                Err(e) => {
+                    self.drop_input(DropKind::Malformed, "undecodable join request");
+                    JoinReply::Refused {
+                        reason: format!("bad join request: {e}"),
+                    }
+                }
+                Ok(req) => self.join(&query, req).await?,
+            },
+        };
+        let bytes = codec::encode(&reply)?;
+        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+            warn!("could not answer a join query: {e}");
+        }
+        Ok(())
+    }
+
+    /// A decoded join request on the key of its own agent joins the world.
+    async fn join(&mut self, query: &Query, req: JoinRequest) -> Result<JoinReply, WorldError> {
+        let key_id = self.out.keys.agent_id_of(query.key_expr().as_str());
+        if key_id != Some(req.agent) {
+            return Ok(JoinReply::Refused {
+                reason: format!(
+                    "join request for agent {} on key {}",
+                    req.agent,
+                    query.key_expr()
+                ),
+            });
+        }
+        Ok(match self.world.join(req.agent, req.pid, session_token()) {
+            Ok((grant, event)) => {
+                if let Some(event) = event {
+                    self.out.commit(&self.world, vec![event]).await?;
+                }
+                JoinReply::Accepted(grant)
+            }
+            Err(reason) => JoinReply::Refused { reason },
+        })
+    }
+
+    /// A state query: the last state published.
+    async fn on_state_query(&mut self, query: Query) {
+        if let Err(e) = query
+            .reply(self.out.keys.world_state(), self.out.latest_state.clone())
+            .await
+        {
+            warn!("could not answer a state query: {e}");
+        }
+    }
+
+    /// An event-log query: up to `LOG_CHUNK` events from its `from` seq on.
+    async fn on_log_query(&mut self, query: Query) -> Result<(), WorldError> {
+        let from = query
+            .parameters()
+            .get("from")
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0);
+        let chunk = EventLogChunk {
+            events: self.out.store.since(from, LOG_CHUNK).to_vec(),
+            log_len: self.out.store.len(),
+        };
+        let bytes = codec::encode(&chunk)?;
+        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+            warn!("could not answer an event-log query: {e}");
+        }
+        Ok(())
+    }
+
+    /// A fault report from the launcher: logged as an event once, acknowledged with its
+    /// seq every time it is sent.
+    async fn on_fault(&mut self, query: Query) -> Result<(), WorldError> {
+        let report = query
+            .payload()
+            .map(|p| codec::decode::<FaultReport>(&p.to_bytes()));
+        let Some(Ok(r)) = report else {
+            self.drop_input(DropKind::Malformed, "undecodable fault report");
+            return Ok(());
+        };
+        let seq = match self.out.store.fault_seq(r.id) {
+            // A retry whose first ack was lost: logged already.
+            Some(seq) => seq,
+            None => {
+                let what: String = r.what.chars().take(200).collect();
+                let mut agents = r.agents;
+                agents.retain(|a| *a < self.world.robot_count());
+                let event = self.world.event(EventKind::Fault {
+                    id: r.id,
+                    what,
+                    agents,
+                    wall_ms: r.wall_ms,
+                });
+                let seq = event.seq;
+                self.out.commit(&self.world, vec![event]).await?;
+                seq
+            }
+        };
+        let bytes = codec::encode(&FaultAck { seq })?;
+        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+            warn!("could not answer a fault report: {e}");
+        }
+        Ok(())
+    }
+
+    /// Whether agent `id` holds at least one liveliness token.
+    fn has_token(&self, id: u32) -> bool {
+        self.tokens.get(&id).copied().unwrap_or(0) > 0
+    }
+
+    /// Counts a dropped input in the world, and logs its kind the first time.
+    fn drop_input(&mut self, kind: DropKind, detail: &str) {
+        self.world.count_drop(kind);
+        if self.drops.record(kind) {
+            warn!(
+                %kind,
+                detail, "dropped input (logged once per kind, counted always)"
+            );
+        } else {
+            debug!(%kind, detail, "dropped input");
+        }
+    }
+
+    /// Warns, once per run, that the inbox was full and dropped inputs.
+    fn warn_once_if_inputs_lost(&mut self) {
+        if self.lost_warned {
+            return;
+        }
+        let lost = self.lost.load(Ordering::Relaxed);
+        if lost > 0 {
+            self.lost_warned = true;
+            warn!(
+                lost,
+                "the world's input channel was full: inputs were dropped (warned once)"
+            );
+        }
+    }
+}
