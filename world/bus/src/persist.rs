@@ -15,6 +15,9 @@
 //!
 //! Without `durable` nothing is fsynced: a process kill loses nothing (the kernel holds the
 //! written pages), a power loss can lose the last few seconds of commits.
+//!
+//! This file owns the folder's files and nothing else: it knows no Zenoh, and when to commit
+//! is the shell's choice.
 
 use std::fs::{File, OpenOptions};
 use std::io::{Read as _, Seek as _, SeekFrom, Write as _};
@@ -180,10 +183,7 @@ impl Store {
             if !new.is_empty() {
                 let mut buf = Vec::new();
                 for e in new {
-                    let body = codec::encode(e).expect("events always encode");
-                    buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
-                    buf.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-                    buf.extend_from_slice(&body);
+                    push_frame(&mut buf, e);
                 }
                 let path = d.dir.join(LOG);
                 d.log.write_all(&buf).map_err(io("append to", &path))?;
@@ -234,6 +234,14 @@ impl Store {
 #[derive(Serialize)]
 struct CheckpointRef<'a> {
     world: &'a World,
+}
+
+/// Appends `event` to `buf` as one log frame: length, CRC-32 of the body, body.
+fn push_frame(buf: &mut Vec<u8>, event: &WorldEvent) {
+    let body = codec::encode(event).expect("events always encode");
+    buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
+    buf.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+    buf.extend_from_slice(&body);
 }
 
 /// Up to `max` intact frames from the start of `bytes`, and the bytes they span. A torn
@@ -302,16 +310,11 @@ mod tests {
         let mut ahead = world.clone();
         let extra = step(&mut ahead);
         if let Some(d) = &mut store.disk {
+            let mut buf = Vec::new();
             for e in &extra {
-                let body = codec::encode(e).expect("encodes");
-                d.log
-                    .write_all(&(body.len() as u32).to_le_bytes())
-                    .expect("w");
-                d.log
-                    .write_all(&crc32fast::hash(&body).to_le_bytes())
-                    .expect("w");
-                d.log.write_all(&body).expect("w");
+                push_frame(&mut buf, e);
             }
+            d.log.write_all(&buf).expect("append");
         }
         let logged = store.len();
         drop(store);
@@ -334,16 +337,22 @@ mod tests {
         );
     }
 
-    #[test]
-    fn a_torn_checkpoint_falls_back_to_the_other_one() {
-        let dir = tempfile::tempdir().expect("temp dir");
+    /// A folder with two commits: commit 0 (no events, to world-a.snap) and commit 1 (the
+    /// initial trash events, to world-b.snap). Returns the world as of commit 0.
+    fn two_commits(dir: &Path) -> World {
         let mut world = World::new(&Scenario::default_scenario());
-        let mut store = Store::create(dir.path(), false).expect("created");
+        let mut store = Store::create(dir, false).expect("created");
         store.commit(&world, &[]).expect("commit 0");
         let first = world.clone();
         let events = world.initial_trash_events();
         store.commit(&world, &events).expect("commit 1");
-        drop(store);
+        first
+    }
+
+    #[test]
+    fn a_torn_checkpoint_falls_back_to_the_other_one() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let first = two_commits(dir.path());
         // Commit 1 went to world-b.snap; tear it.
         let b = &Slots::paths(dir.path(), CHECKPOINT_STEM)[1];
         let len = std::fs::metadata(b).expect("b").len();
@@ -358,13 +367,7 @@ mod tests {
     fn a_checkpoint_ahead_of_a_lost_log_tail_falls_back_to_the_older_one() {
         // A power loss can leave the newest checkpoint on disk but not its log entries.
         let dir = tempfile::tempdir().expect("temp dir");
-        let mut world = World::new(&Scenario::default_scenario());
-        let mut store = Store::create(dir.path(), false).expect("created");
-        store.commit(&world, &[]).expect("commit 0");
-        let first = world.clone();
-        let events = world.initial_trash_events();
-        store.commit(&world, &events).expect("commit 1");
-        drop(store);
+        let first = two_commits(dir.path());
         OpenOptions::new()
             .write(true)
             .open(dir.path().join(LOG))

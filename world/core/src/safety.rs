@@ -12,6 +12,8 @@
 //! projections onto each constraint boundary, and the boundaries' pairwise intersections.
 //! When no point satisfies every constraint (robots already closer than r), the robot takes
 //! the candidate that violates the constraints least and the solve counts as infeasible.
+//! A pure function of positions, velocities and limits: it keeps no state between ticks and
+//! has no clock, I/O or randomness; the world calls it once per tick.
 
 use std::collections::HashMap;
 

@@ -1,5 +1,6 @@
 //! The scenario file (TOML) and its validation. Raw TOML becomes a `Scenario` whose every
 //! value is in range before anything starts; each refusal names the field and the reason.
+//! It reads no file: the caller hands in the text (the default one is compiled in).
 
 use nodswarm_protocol::{ModelParams, PatchGeometry, PatchId};
 use serde::{Deserialize, Serialize};
