@@ -427,7 +427,14 @@ impl World {
             &mut self.accounting,
         );
         measure_closest_pair(&safety, &self.robots, &mut self.safety);
-        let events = pickups
+        let events = self.log_pickups(pickups);
+        self.tick += 1;
+        events
+    }
+
+    /// One `Pickup` event per robot that picked something up, in robot-id order.
+    fn log_pickups(&mut self, pickups: Vec<Pickup>) -> Vec<WorldEvent> {
+        pickups
             .into_iter()
             .map(|p| {
                 self.event(EventKind::Pickup {
@@ -436,9 +443,7 @@ impl World {
                     pieces: p.pieces,
                 })
             })
-            .collect();
-        self.tick += 1;
-        events
+            .collect()
     }
 
     /// The authoritative snapshot after the last completed tick.
