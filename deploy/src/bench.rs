@@ -4,50 +4,13 @@
 use std::time::Instant;
 
 use anyhow::Result;
-use clap::{Args, Subcommand};
 use nalgebra::Vector2;
 use nodswarm_world_core::safety::{filter, ClassK, SafetyParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs};
 use crate::UsageError;
-
-#[derive(Subcommand, Debug)]
-pub enum BenchCommand {
-    /// Filter steps per second for swarms of several sizes at one density.
-    Filter(FilterBenchArgs),
-    /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
-    /// against the tick itself, for the default scenario at several swarm sizes.
-    Checkpoint(CheckpointBenchArgs),
-}
-
-#[derive(Args, Debug)]
-pub struct CheckpointBenchArgs {
-    #[arg(long, value_delimiter = ',', default_values_t = [12u32, 50, 200])]
-    pub robots: Vec<u32>,
-    /// Ticks measured per size.
-    #[arg(long, default_value_t = 2000)]
-    pub ticks: u64,
-    /// fsync every commit, as `--durable` does.
-    #[arg(long)]
-    pub durable: bool,
-    /// Folder for the state files (default: a fresh folder under the system temp dir).
-    #[arg(long, value_name = "DIR")]
-    pub dir: Option<std::path::PathBuf>,
-}
-
-#[derive(Args, Debug)]
-pub struct FilterBenchArgs {
-    /// Swarm sizes.
-    #[arg(long, value_delimiter = ',', default_values_t = [100usize, 1000, 10000])]
-    pub robots: Vec<usize>,
-    /// Mean distance between neighbours (robots on a jittered square grid).
-    #[arg(long, default_value_t = 0.25)]
-    pub spacing_m: f64,
-    /// Repeats per size; the median is reported.
-    #[arg(long, default_value_t = 7)]
-    pub repeats: usize,
-}
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {

@@ -1,30 +1,47 @@
-//! The `nodswarm` command: one binary for every role (world, agent, monitor) and the
-//! launcher that runs a whole swarm on this machine.
+//! The `nodswarm` command: one binary for every role (world, agent, monitor), the launcher
+//! that runs a whole swarm on this machine, and the offline commands. This file only
+//! declares the modules and dispatches a parsed command to its module; it holds no logic.
+//!
+//! Imports run one way: `main` -> this dispatch -> the commands (`launch`, `roles`, `sim`,
+//! `analyze`, `bench`, `experiment`, `secure`) -> `config` -> `cli`, `chaos`, `zenoh_cfg`
+//! and the cores. `cli` imports nothing of the crate.
 
-pub mod analyze;
-pub mod bench;
-pub mod chaos;
+mod analyze;
+mod bench;
+mod chaos;
 pub mod cli;
-pub mod declustering;
-pub mod experiment;
-pub mod launcher;
-pub mod plots;
-pub mod report;
-pub mod roles;
-pub mod secure;
-pub mod sim;
-pub mod zenoh_cfg;
+mod config;
+mod declustering;
+mod error;
+mod experiment;
+mod launch;
+mod outputs;
+mod plots;
+mod report;
+mod roles;
+mod secure;
+mod sim;
+mod zenoh_cfg;
 
-use std::fmt;
+use anyhow::Result;
 
-/// A bad flag or scenario value: reported on one line, exit code 2.
-#[derive(Debug)]
-pub struct UsageError(pub String);
+pub use error::UsageError;
 
-impl fmt::Display for UsageError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+use cli::Command;
+use config::{AgentConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
+
+/// Runs one parsed command to its end: flags are validated into a configuration first,
+/// then the command runs on that configuration only.
+pub async fn dispatch(command: Command) -> Result<()> {
+    match command {
+        Command::Run(args) => launch::run(RunConfig::from_args(args)?).await,
+        Command::World(args) => roles::world(WorldConfig::from_args(args)?).await,
+        Command::Agent(args) => roles::agent(AgentConfig::from_args(args)?).await,
+        Command::Monitor(args) => roles::monitor(MonitorConfig::from_args(args)?).await,
+        Command::Sim(args) => sim::run(SimConfig::from_args(args)?),
+        Command::Analyze(cmd) => analyze::run(cmd),
+        Command::Experiment(cmd) => experiment::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd),
+        Command::Secure(cmd) => secure::run(cmd),
     }
 }
-
-impl std::error::Error for UsageError {}

@@ -1,4 +1,6 @@
-//! `nodswarm`: parse flags, start the role, report errors on one line.
+//! `nodswarm`: parse flags, set up logging and the async runtime, hand the command to
+//! `nodswarm::dispatch`, report an error on one line (exit code 2 for bad input). No
+//! command logic lives here.
 
 use std::io::IsTerminal;
 use std::process::ExitCode;
@@ -36,19 +38,7 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let result = runtime.block_on(async move {
-        match cli.command {
-            Command::Run(args) => nodswarm::launcher::run(args).await,
-            Command::World(args) => nodswarm::roles::world(args).await,
-            Command::Agent(args) => nodswarm::roles::agent(args).await,
-            Command::Monitor(args) => nodswarm::roles::monitor(args).await,
-            Command::Analyze(cmd) => nodswarm::analyze::run(cmd),
-            Command::Sim(args) => nodswarm::sim::run(args),
-            Command::Experiment(cmd) => nodswarm::experiment::run(cmd),
-            Command::Bench(cmd) => nodswarm::bench::run(cmd),
-            Command::Secure(cmd) => nodswarm::secure::run(cmd),
-        }
-    });
+    let result = runtime.block_on(nodswarm::dispatch(cli.command));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

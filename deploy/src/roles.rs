@@ -1,18 +1,25 @@
-//! Each role's entry point: validated flags in, a Zenoh session opened, the role's shell
-//! run until it finishes or a signal arrives, the session closed.
+//! Each role's entry point (`world`, `agent`, `monitor`): a validated configuration in, a
+//! Zenoh session opened, the role's shell run until it finishes or a signal arrives, the
+//! session closed. No flag is checked here (`config.rs` did that) and no role logic lives
+//! here (the shells own it).
 
+use std::future::Future;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use nodswarm_agent_bus::shell::{AgentError, AgentOptions};
+use nodswarm_monitor_bus::shell::MonitorOptions;
+use nodswarm_world_bus::persist::Store;
+use nodswarm_world_bus::shell::WorldOptions;
+use nodswarm_world_core::World;
 use tokio_util::sync::CancellationToken;
 use tracing::info;
 
-use crate::cli::{check_lease, AgentArgs, MonitorArgs, WorldArgs};
-use crate::zenoh_cfg::Role;
-use crate::UsageError;
+use crate::config::{AgentConfig, MonitorConfig, WorldConfig, WorldStart};
+use crate::error::UsageError;
 
 /// A token cancelled by SIGINT or SIGTERM.
-pub fn shutdown_on_signals() -> Result<CancellationToken> {
+pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
     use tokio::signal::unix::{signal, SignalKind};
     let token = CancellationToken::new();
     let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
@@ -28,124 +35,115 @@ pub fn shutdown_on_signals() -> Result<CancellationToken> {
     Ok(token)
 }
 
-async fn open(config: zenoh::Config) -> Result<zenoh::Session> {
-    zenoh::open(config)
+/// Installs the signal handlers, opens a session on `config`, runs `shell` on it and
+/// closes the session, whatever `shell` returned.
+async fn with_session<T, F, Fut>(config: zenoh::Config, shell: F) -> Result<T>
+where
+    F: FnOnce(zenoh::Session, CancellationToken) -> Fut,
+    Fut: Future<Output = T>,
+{
+    let shutdown = shutdown_on_signals()?;
+    let session = zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
-        .context("opening the Zenoh session")
+        .context("opening the Zenoh session")?;
+    let result = shell(session.clone(), shutdown).await;
+    let _ = session.close().await;
+    Ok(result)
 }
 
-pub async fn world(args: WorldArgs) -> Result<()> {
-    args.clock.validate()?;
-    crate::cli::check_resume_grace(args.resume_grace_s)?;
-    let (world, store, resumed) = match &args.resume {
-        Some(dir) => {
-            let (world, store) = nodswarm_world_bus::persist::Store::resume(dir, args.durable)
+/// The world and its store: resumed from a state folder, or new from the scenario.
+fn open_world(cfg: &WorldConfig) -> Result<(World, Store, bool)> {
+    match &cfg.start {
+        WorldStart::Resume(dir) => {
+            let (world, store) = Store::resume(dir, cfg.durable)
                 .map_err(|e| UsageError(format!("--resume: {e}")))?;
-            (world, store, true)
+            Ok((world, store, true))
         }
-        None => {
-            let scenario = args.scenario.resolve()?;
-            let store = match &args.state_dir {
-                Some(dir) => nodswarm_world_bus::persist::Store::create(dir, args.durable)
+        WorldStart::Fresh {
+            scenario,
+            state_dir,
+        } => {
+            let store = match state_dir {
+                Some(dir) => Store::create(dir, cfg.durable)
                     .map_err(|e| UsageError(format!("--state-dir: {e}")))?,
-                None => nodswarm_world_bus::persist::Store::in_memory(),
+                None => Store::in_memory(),
             };
-            let mut world = nodswarm_world_core::World::new(&scenario);
+            let mut world = World::new(scenario);
             world.set_run_id(nodswarm_protocol::wall::session_token());
-            (world, store, false)
+            Ok((world, store, false))
         }
-    };
-    let scenario = world.scenario().clone();
-    let keys = args.zenoh.keys()?;
-    let config = args.zenoh.config(Role::World)?;
-    let clock = if args.clock.realtime {
-        nodswarm_world_bus::shell::Clock::Realtime { max_age_ticks: 5 }
-    } else {
-        let deadline = Duration::from_millis(args.clock.deadline_ms);
-        nodswarm_world_bus::shell::Clock::Lockstep {
-            deadline,
-            resend: (deadline / 4).max(Duration::from_millis(50)),
-        }
-    };
-    let opts = nodswarm_world_bus::shell::WorldOptions {
-        keys,
-        clock,
-        join_timeout: Duration::from_secs_f64(args.clock.join_timeout_s),
-        wait_for_monitor: args.wait_monitor,
+    }
+}
+
+pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
+    let (world, store, resumed) = open_world(&cfg)?;
+    let opts = WorldOptions {
+        keys: cfg.keys,
+        clock: cfg.clock.world_clock(),
+        join_timeout: Duration::from_secs_f64(cfg.clock.join_timeout_s),
+        wait_for_monitor: cfg.wait_monitor,
         state_every: 1,
         linger: Duration::from_secs(5),
-        resume_grace: Duration::from_secs_f64(args.resume_grace_s),
+        resume_grace: Duration::from_secs_f64(cfg.resume_grace_s),
     };
-    let shutdown = shutdown_on_signals()?;
-    let session = open(config).await?;
-    info!(
-        scenario = scenario.name,
-        robots = scenario.robots.count,
-        seed = scenario.seed,
-        resumed,
-        tick = world.tick(),
-        "world up"
-    );
-    let result =
-        nodswarm_world_bus::shell::run(world, store, resumed, session.clone(), opts, shutdown)
-            .await;
-    let _ = session.close().await;
-    let state = result.context("world")?;
+    let state = with_session(cfg.zenoh, |session, shutdown| {
+        let scenario = world.scenario();
+        info!(
+            scenario = scenario.name,
+            robots = scenario.robots.count,
+            seed = scenario.seed,
+            resumed,
+            tick = world.tick(),
+            "world up"
+        );
+        nodswarm_world_bus::shell::run(world, store, resumed, session, opts, shutdown)
+    })
+    .await?
+    .context("world")?;
     info!(ticks = state.tick, "world done");
     Ok(())
 }
 
-pub async fn agent(args: AgentArgs) -> Result<()> {
-    check_lease(args.lease_ms)?;
-    let keys = args.zenoh.keys()?;
-    let config = args.zenoh.config(Role::Agent {
-        lease_ms: args.lease_ms,
-    })?;
-    let opts = nodswarm_agent_bus::shell::AgentOptions {
-        keys,
-        id: args.id,
+pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
+    let id = cfg.id;
+    let opts = AgentOptions {
+        keys: cfg.keys,
+        id,
         join_timeout: Duration::from_secs(2),
         // Short: asking a live world costs one query, and an agent continued after a hang
         // (SIGSTOP) learns within this long that it was declared dead.
         silence_before_rejoin: Duration::from_secs(1),
-        state_dir: args.state_dir,
+        state_dir: cfg.state_dir,
     };
-    let shutdown = shutdown_on_signals()?;
-    let session = open(config).await?;
-    let result = nodswarm_agent_bus::shell::run(session.clone(), opts, shutdown).await;
-    let _ = session.close().await;
+    let result = with_session(cfg.zenoh, |session, shutdown| {
+        nodswarm_agent_bus::shell::run(session, opts, shutdown)
+    })
+    .await?;
     match result {
         Ok(exit) => {
-            info!(agent = args.id, ?exit, "agent done");
+            info!(agent = id, ?exit, "agent done");
             Ok(())
         }
-        Err(e @ nodswarm_agent_bus::shell::AgentError::Refused { .. }) => {
-            Err(UsageError(e.to_string()).into())
-        }
+        Err(e @ AgentError::Refused { .. }) => Err(UsageError(e.to_string()).into()),
         Err(e) => Err(e.into()),
     }
 }
 
-pub async fn monitor(args: MonitorArgs) -> Result<()> {
-    if !(args.sample_s.is_finite() && args.sample_s > 0.0) {
-        return Err(UsageError("--sample-s: must be a number > 0".into()).into());
-    }
-    let keys = args.zenoh.keys()?;
-    let config = args.zenoh.config(Role::Client)?;
-    let opts = nodswarm_monitor_bus::shell::MonitorOptions {
-        keys,
-        out_dir: args.out,
-        sample_every_s: args.sample_s,
-        trajectory_every_ticks: args.trajectory_every,
+pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {
+    let opts = MonitorOptions {
+        keys: cfg.keys,
+        out_dir: cfg.out,
+        sample_every_s: cfg.sample_s,
+        trajectory_every_ticks: cfg.trajectory_every,
         publish_every: Duration::from_secs(1),
-        resume: args.resume,
+        resume: cfg.resume,
     };
-    let shutdown = shutdown_on_signals()?;
-    let session = open(config).await?;
-    let result = nodswarm_monitor_bus::shell::run(session.clone(), opts, shutdown).await;
-    let _ = session.close().await;
-    let summary = result.context("monitor")?;
+    let summary = with_session(cfg.zenoh, |session, shutdown| {
+        nodswarm_monitor_bus::shell::run(session, opts, shutdown)
+    })
+    .await?
+    .context("monitor")?;
     info!(finished = summary.finished, "monitor done");
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! `nodswarm sim`: the world core and every agent core in one process, no bus. Agents
 //! join in id order, then each tick every agent steps on its observation and the world
 //! steps on all commands, exactly as the lockstep world does over Zenoh; the same
-//! aggregator writes the same files. It is the reference that `run` must equal.
+//! aggregator writes the same files. It is the reference that `run` must equal,
+//! so it must never depend on the bus, a wall clock or the host.
 
 use std::time::Instant;
 
@@ -11,10 +12,11 @@ use nodswarm_monitor_core::aggregate::WallClock;
 use nodswarm_monitor_core::Aggregator;
 use nodswarm_world_core::{Scenario, World};
 
-use crate::cli::SimArgs;
+use crate::config::SimConfig;
+use crate::outputs::{print_summary, write_scenario};
 
 /// Runs `scenario` to its end; returns the aggregate and the wall-clock figures.
-pub fn simulate(
+pub(crate) fn simulate(
     scenario: &Scenario,
     sample_every_s: f64,
     trajectory_every_ticks: u64,
@@ -72,20 +74,20 @@ pub fn simulate(
     ))
 }
 
-pub fn run(args: SimArgs) -> Result<()> {
-    let scenario = args.scenario.resolve()?;
-    let out = crate::cli::out_dir(args.out.as_ref(), &scenario, "-sim");
+/// `nodswarm sim`: simulates, then writes the same files and report as `run`.
+pub(crate) fn run(cfg: SimConfig) -> Result<()> {
+    let SimConfig {
+        scenario,
+        out,
+        trajectory_every,
+    } = cfg;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    std::fs::write(
-        out.join("scenario.toml"),
-        toml::to_string(&scenario).context("serializing the scenario")?,
-    )
-    .context("writing scenario.toml")?;
-    let (agg, wall) = simulate(&scenario, 1.0, args.trajectory_every)?;
+    write_scenario(&out, &scenario)?;
+    let (agg, wall) = simulate(&scenario, 1.0, trajectory_every)?;
     let summary = agg.summary(wall).context("no state")?;
     nodswarm_monitor_bus::shell::write_outputs(&out, &agg, &summary)?;
     crate::report::write(&out, &scenario, &summary).context("writing the report")?;
-    crate::launcher::print_summary(&summary, &out);
+    print_summary(&summary, &out);
     Ok(())
 }
 

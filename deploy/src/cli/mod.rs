@@ -1,14 +1,15 @@
-//! Command-line flags. Raw flags become a validated scenario or options here, before any
-//! process or session starts; a bad value is a `UsageError` naming the flag or field.
+//! Command-line flags of every command, as clap parses them: plain data, no checks and
+//! no I/O. `config.rs` turns them into a validated configuration; nothing downstream of it
+//! reads these structs. This module imports no other module of the crate.
 
 use std::path::PathBuf;
 
-use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use nodswarm_world_core::Scenario;
 
-use crate::zenoh_cfg::ZenohArgs;
-use crate::UsageError;
+pub mod analyze;
+pub mod bench;
+pub mod experiment;
+pub mod secure;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -35,16 +36,16 @@ pub enum Command {
     Sim(SimArgs),
     /// Benchmarks that print figures.
     #[command(subcommand)]
-    Bench(crate::bench::BenchCommand),
+    Bench(bench::BenchCommand),
     /// The paper's Section IV claims measured over many seeds.
     #[command(subcommand)]
-    Experiment(crate::experiment::ExperimentCommand),
+    Experiment(experiment::ExperimentCommand),
     /// Bifurcation analysis of one agent's coupled model.
     #[command(subcommand)]
-    Analyze(crate::analyze::AnalyzeCommand),
+    Analyze(analyze::AnalyzeCommand),
     /// Access control for a bus beyond loopback: TLS, one user per process, ACL rules.
     #[command(subcommand)]
-    Secure(crate::secure::SecureCommand),
+    Secure(secure::SecureCommand),
 }
 
 /// The scenario and the flags that override it.
@@ -64,59 +65,6 @@ pub struct ScenarioArgs {
     pub seed: Option<u64>,
 }
 
-/// The scenario in the file at `path`, validated.
-pub fn read_scenario(path: &std::path::Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        UsageError(format!(
-            "scenario: cannot read scenario {}: {e}",
-            path.display()
-        ))
-    })?;
-    Ok(Scenario::from_toml(&text).map_err(|e| UsageError(format!("scenario: {e}")))?)
-}
-
-impl ScenarioArgs {
-    /// The scenario with the flags applied, validated as a whole.
-    pub fn resolve(&self) -> Result<Scenario> {
-        let mut s = match &self.scenario {
-            Some(path) => crate::cli::read_scenario(path)?,
-            None => Scenario::default_scenario(),
-        };
-        if let Some(n) = self.agents {
-            s.robots.count = n;
-        }
-        if let Some(d) = self.duration {
-            s.duration_s = d;
-        }
-        if let Some(seed) = self.seed {
-            s.seed = seed;
-        }
-        s.validate().map_err(|e| {
-            let flag = match &e {
-                nodswarm_world_core::ScenarioError::Invalid { field, .. } => match field.as_str() {
-                    "robots.count" if self.agents.is_some() => " (from --agents)",
-                    "duration_s" if self.duration.is_some() => " (from --duration)",
-                    _ => "",
-                },
-                _ => "",
-            };
-            UsageError(format!("scenario: {e}{flag}"))
-        })?;
-        Ok(s)
-    }
-}
-
-/// The output folder: `--out`, or `out/<scenario>-seed<seed>[-<tag>]-<unix time>`.
-pub fn out_dir(out: Option<&PathBuf>, scenario: &Scenario, tag: &str) -> PathBuf {
-    out.cloned().unwrap_or_else(|| {
-        let stamp = nodswarm_protocol::wall::now_s();
-        PathBuf::from(format!(
-            "out/{}-seed{}{tag}-{stamp}",
-            scenario.name, scenario.seed
-        ))
-    })
-}
-
 /// How the world keeps time, shared by `run` and `world`.
 #[derive(Args, Debug, Clone)]
 pub struct ClockArgs {
@@ -129,18 +77,6 @@ pub struct ClockArgs {
     /// How long the world waits for every agent (and the monitor) before tick 0.
     #[arg(long, value_name = "S", default_value_t = 120.0)]
     pub join_timeout_s: f64,
-}
-
-impl ClockArgs {
-    pub fn validate(&self) -> Result<()> {
-        if self.deadline_ms == 0 || self.deadline_ms > 600_000 {
-            return Err(UsageError("--deadline-ms: must be 1 to 600000".into()).into());
-        }
-        if !(self.join_timeout_s.is_finite() && self.join_timeout_s > 0.0) {
-            return Err(UsageError("--join-timeout-s: must be a number > 0".into()).into());
-        }
-        Ok(())
-    }
 }
 
 #[derive(Args, Debug)]
@@ -186,23 +122,6 @@ pub struct RunArgs {
     /// one user per process, access control. Used on loopback too.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
-}
-
-impl RunArgs {
-    /// The chaos plan: the file named by --chaos if there is one, else the text itself.
-    pub fn chaos_plan(&self) -> Result<Vec<crate::chaos::Fault>> {
-        let Some(plan) = &self.chaos else {
-            return Ok(Vec::new());
-        };
-        let path = std::path::Path::new(plan);
-        let text = if path.is_file() {
-            std::fs::read_to_string(path)
-                .map_err(|e| UsageError(format!("--chaos: cannot read {plan}: {e}")))?
-        } else {
-            plan.clone()
-        };
-        crate::chaos::parse(&text).map_err(|e| UsageError(format!("--chaos: {e}")).into())
-    }
 }
 
 #[derive(Args, Debug)]
@@ -281,16 +200,23 @@ pub struct SimArgs {
     pub trajectory_every: u64,
 }
 
-pub fn check_resume_grace(s: f64) -> Result<()> {
-    if !(s.is_finite() && s > 0.0 && s <= 3600.0) {
-        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
-    }
-    Ok(())
-}
-
-pub fn check_lease(lease_ms: u64) -> Result<()> {
-    if !(100..=600_000).contains(&lease_ms) {
-        return Err(UsageError("--lease-ms: must be 100 to 600000".into()).into());
-    }
-    Ok(())
+// One set of Zenoh flags for every role; `zenoh_cfg.rs` turns them into a Zenoh
+// configuration. (No doc comment: it would become the help text of the commands that
+// flatten it.)
+#[derive(Args, Debug, Clone, Default)]
+pub struct ZenohArgs {
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/10.0.0.5:7447.
+    /// Default for agents and the monitor: tcp/127.0.0.1:7447.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable). Default for the world: tcp/127.0.0.1:7447
+    /// (loopback only; name an interface's address to accept other machines).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A Zenoh JSON5 configuration file, the base on which these flags are applied.
+    #[arg(long = "config", value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The run's name: every key lives under nodswarm/<run>/.
+    #[arg(long = "run", value_name = "NAME", default_value = "default")]
+    pub run: String,
 }

@@ -1,0 +1,43 @@
+//! Flags of `nodswarm bench ...`: what clap parses, nothing else; `bench.rs` checks and
+//! runs them.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Filter steps per second for swarms of several sizes at one density.
+    Filter(FilterBenchArgs),
+    /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
+    /// against the tick itself, for the default scenario at several swarm sizes.
+    Checkpoint(CheckpointBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CheckpointBenchArgs {
+    #[arg(long, value_delimiter = ',', default_values_t = [12u32, 50, 200])]
+    pub robots: Vec<u32>,
+    /// Ticks measured per size.
+    #[arg(long, default_value_t = 2000)]
+    pub ticks: u64,
+    /// fsync every commit, as `--durable` does.
+    #[arg(long)]
+    pub durable: bool,
+    /// Folder for the state files (default: a fresh folder under the system temp dir).
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct FilterBenchArgs {
+    /// Swarm sizes.
+    #[arg(long, value_delimiter = ',', default_values_t = [100usize, 1000, 10000])]
+    pub robots: Vec<usize>,
+    /// Mean distance between neighbours (robots on a jittered square grid).
+    #[arg(long, default_value_t = 0.25)]
+    pub spacing_m: f64,
+    /// Repeats per size; the median is reported.
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+}

@@ -1,0 +1,426 @@
+//! Raw flags (`cli`) to a typed, validated configuration, once per command, before any
+//! process or session starts: `RunConfig::from_args(RunArgs)` and the same for the world,
+//! an agent, the monitor and `sim`. Every check of a flag or scenario value is here, each
+//! failure a `UsageError` naming the flag or field (exit code 2), in the order the flags
+//! have always been checked. It reads what the flags name (scenario, chaos plan, secure
+//! manifest) but writes nothing and starts nothing; downstream code takes only these
+//! configurations, never the clap structs.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use nodswarm_agent_core::analysis::Params;
+use nodswarm_protocol::keys::{Keys, RunName};
+use nodswarm_world_bus::shell::Clock;
+use nodswarm_world_core::{Scenario, ScenarioError};
+
+use crate::chaos::{self, Action, Fault, Target};
+use crate::cli::analyze::ModelArgs;
+use crate::cli::experiment::SeedArgs;
+use crate::cli::{AgentArgs, ClockArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, WorldArgs};
+use crate::error::UsageError;
+use crate::zenoh_cfg::{self, Role};
+
+/// The scenario in the file at `path`, validated.
+pub(crate) fn read_scenario(path: &Path) -> Result<Scenario> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        UsageError(format!(
+            "scenario: cannot read scenario {}: {e}",
+            path.display()
+        ))
+    })?;
+    Ok(Scenario::from_toml(&text).map_err(|e| UsageError(format!("scenario: {e}")))?)
+}
+
+/// The scenario with the flags applied, validated as a whole; a bad value that came from
+/// a flag names the flag too.
+fn scenario_of(args: &ScenarioArgs) -> Result<Scenario> {
+    let mut s = match &args.scenario {
+        Some(path) => read_scenario(path)?,
+        None => Scenario::default_scenario(),
+    };
+    if let Some(n) = args.agents {
+        s.robots.count = n;
+    }
+    if let Some(d) = args.duration {
+        s.duration_s = d;
+    }
+    if let Some(seed) = args.seed {
+        s.seed = seed;
+    }
+    s.validate().map_err(|e| {
+        let flag = match &e {
+            ScenarioError::Invalid { field, .. } => match field.as_str() {
+                "robots.count" if args.agents.is_some() => " (from --agents)",
+                "duration_s" if args.duration.is_some() => " (from --duration)",
+                _ => "",
+            },
+            _ => "",
+        };
+        UsageError(format!("scenario: {e}{flag}"))
+    })?;
+    Ok(s)
+}
+
+/// The output folder: `--out`, or `out/<scenario>-seed<seed>[-<tag>]-<unix time>`.
+fn out_dir(out: Option<PathBuf>, scenario: &Scenario, tag: &str) -> PathBuf {
+    out.unwrap_or_else(|| {
+        let stamp = nodswarm_protocol::wall::now_s();
+        PathBuf::from(format!(
+            "out/{}-seed{}{tag}-{stamp}",
+            scenario.name, scenario.seed
+        ))
+    })
+}
+
+fn check_resume_grace(s: f64) -> Result<()> {
+    if !(s.is_finite() && s > 0.0 && s <= 3600.0) {
+        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
+    }
+    Ok(())
+}
+
+fn check_lease(lease_ms: u64) -> Result<()> {
+    if !(100..=600_000).contains(&lease_ms) {
+        return Err(UsageError("--lease-ms: must be 100 to 600000".into()).into());
+    }
+    Ok(())
+}
+
+/// How the world keeps time, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ClockConfig {
+    pub realtime: bool,
+    pub deadline_ms: u64,
+    pub join_timeout_s: f64,
+}
+
+impl ClockConfig {
+    fn from_args(args: &ClockArgs) -> Result<Self> {
+        if args.deadline_ms == 0 || args.deadline_ms > 600_000 {
+            return Err(UsageError("--deadline-ms: must be 1 to 600000".into()).into());
+        }
+        if !(args.join_timeout_s.is_finite() && args.join_timeout_s > 0.0) {
+            return Err(UsageError("--join-timeout-s: must be a number > 0".into()).into());
+        }
+        Ok(Self {
+            realtime: args.realtime,
+            deadline_ms: args.deadline_ms,
+            join_timeout_s: args.join_timeout_s,
+        })
+    }
+
+    /// The world shell's clock: realtime, or lockstep with its command deadline.
+    pub fn world_clock(&self) -> Clock {
+        if self.realtime {
+            Clock::Realtime { max_age_ticks: 5 }
+        } else {
+            let deadline = Duration::from_millis(self.deadline_ms);
+            Clock::Lockstep {
+                deadline,
+                resend: (deadline / 4).max(Duration::from_millis(50)),
+            }
+        }
+    }
+}
+
+/// The chaos plan: the file named by --chaos if there is one, else the text itself.
+fn chaos_plan(plan: Option<&str>) -> Result<Vec<Fault>> {
+    let Some(plan) = plan else {
+        return Ok(Vec::new());
+    };
+    let path = Path::new(plan);
+    let text = if path.is_file() {
+        std::fs::read_to_string(path)
+            .map_err(|e| UsageError(format!("--chaos: cannot read {plan}: {e}")))?
+    } else {
+        plan.to_owned()
+    };
+    chaos::parse(&text).map_err(|e| UsageError(format!("--chaos: {e}")).into())
+}
+
+/// The `secure init` folder, resolved, if it has users for every agent of the run.
+fn secure_dir(dir: &Path, agents: u32) -> Result<PathBuf> {
+    let m = crate::secure::manifest(dir)?;
+    if m.agents < agents {
+        return Err(UsageError(format!(
+            "--secure {}: has users for {} agents, the run needs {agents}",
+            dir.display(),
+            m.agents,
+        ))
+        .into());
+    }
+    std::fs::canonicalize(dir).context("resolving --secure")
+}
+
+/// `--run`, or a name derived from the scenario, this process and the time.
+fn run_name(run: Option<String>, scenario: &Scenario, stamp: u64) -> Result<RunName> {
+    let name = run.unwrap_or_else(|| {
+        let base: String = scenario
+            .name
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+            .take(32)
+            .collect();
+        format!("{base}-{}-{stamp}", std::process::id())
+    });
+    Ok(RunName::new(&name).map_err(|e| UsageError(format!("--run: {e}")))?)
+}
+
+/// `nodswarm run`: one swarm on this machine.
+#[derive(Debug)]
+pub(crate) struct RunConfig {
+    /// The scenario as run, flags applied.
+    pub scenario: Scenario,
+    pub clock: ClockConfig,
+    /// The run's folder; nothing is in it yet.
+    pub out: PathBuf,
+    pub run_name: RunName,
+    pub lease_ms: u64,
+    pub quiet: bool,
+    pub trajectory_every: u64,
+    /// The chaos plan, in order of time, checked against the scenario.
+    pub faults: Vec<Fault>,
+    pub agent_state: bool,
+    pub durable: bool,
+    /// Whether the world keeps a checkpoint (no `--no-checkpoint`).
+    pub checkpoint: bool,
+    pub resume_grace_s: f64,
+    /// The `secure init` folder, canonical.
+    pub secure: Option<PathBuf>,
+}
+
+impl RunConfig {
+    pub fn from_args(args: RunArgs) -> Result<Self> {
+        let scenario = scenario_of(&args.scenario)?;
+        let clock = ClockConfig::from_args(&args.clock)?;
+        check_lease(args.lease_ms)?;
+        check_resume_grace(args.resume_grace_s)?;
+        let faults = chaos_plan(args.chaos.as_deref())?;
+        let secure = match &args.secure {
+            Some(dir) => Some(secure_dir(dir, scenario.robots.count)?),
+            None => None,
+        };
+        chaos::check(&faults, scenario.robots.count, scenario.duration_s)
+            .map_err(|e| UsageError(format!("--chaos: {e}")))?;
+        let stamp = nodswarm_protocol::wall::now_s();
+        let out = out_dir(args.out, &scenario, "");
+        if args.no_checkpoint
+            && faults
+                .iter()
+                .any(|f| f.target == Target::World && f.action == Action::Kill)
+        {
+            return Err(UsageError(
+                "--chaos: killing the world needs its checkpoint; drop --no-checkpoint".into(),
+            )
+            .into());
+        }
+        if nodswarm_world_bus::persist::has_checkpoint(&out.join("world-state")) {
+            return Err(UsageError(format!(
+                "--out {}: holds a previous run's world state; choose another folder",
+                out.display()
+            ))
+            .into());
+        }
+        let run_name = run_name(args.run, &scenario, stamp)?;
+        Ok(Self {
+            scenario,
+            clock,
+            out,
+            run_name,
+            lease_ms: args.lease_ms,
+            quiet: args.quiet,
+            trajectory_every: args.trajectory_every,
+            faults,
+            agent_state: args.agent_state,
+            durable: args.durable,
+            checkpoint: !args.no_checkpoint,
+            resume_grace_s: args.resume_grace_s,
+            secure,
+        })
+    }
+
+    /// Every child's log file is in here.
+    pub fn logs(&self) -> PathBuf {
+        self.out.join("logs")
+    }
+
+    /// The scenario as run, which the world reads.
+    pub fn scenario_file(&self) -> PathBuf {
+        self.out.join("scenario.toml")
+    }
+
+    /// The world's state folder, unless `--no-checkpoint`.
+    pub fn world_state(&self) -> Option<PathBuf> {
+        self.checkpoint.then(|| self.out.join("world-state"))
+    }
+
+    /// The agents' state folder, with `--agent-state`.
+    pub fn agent_state_dir(&self) -> Option<PathBuf> {
+        self.agent_state.then(|| self.out.join("agent-state"))
+    }
+}
+
+/// How a world starts: afresh from a scenario, or from a persisted run.
+#[derive(Debug)]
+pub(crate) enum WorldStart {
+    Fresh {
+        scenario: Box<Scenario>,
+        state_dir: Option<PathBuf>,
+    },
+    Resume(PathBuf),
+}
+
+/// `nodswarm world`.
+#[derive(Debug)]
+pub(crate) struct WorldConfig {
+    pub start: WorldStart,
+    pub clock: ClockConfig,
+    pub keys: Keys,
+    pub zenoh: zenoh::Config,
+    pub wait_monitor: bool,
+    pub durable: bool,
+    pub resume_grace_s: f64,
+}
+
+impl WorldConfig {
+    pub fn from_args(args: WorldArgs) -> Result<Self> {
+        let clock = ClockConfig::from_args(&args.clock)?;
+        check_resume_grace(args.resume_grace_s)?;
+        let start = match args.resume {
+            Some(dir) => WorldStart::Resume(dir),
+            None => WorldStart::Fresh {
+                scenario: Box::new(scenario_of(&args.scenario)?),
+                state_dir: args.state_dir,
+            },
+        };
+        Ok(Self {
+            start,
+            clock,
+            keys: zenoh_cfg::keys(&args.zenoh)?,
+            zenoh: zenoh_cfg::config(&args.zenoh, Role::World)?,
+            wait_monitor: args.wait_monitor,
+            durable: args.durable,
+            resume_grace_s: args.resume_grace_s,
+        })
+    }
+}
+
+/// `nodswarm agent`.
+#[derive(Debug)]
+pub(crate) struct AgentConfig {
+    pub id: u32,
+    pub state_dir: Option<PathBuf>,
+    pub keys: Keys,
+    pub zenoh: zenoh::Config,
+}
+
+impl AgentConfig {
+    pub fn from_args(args: AgentArgs) -> Result<Self> {
+        check_lease(args.lease_ms)?;
+        Ok(Self {
+            id: args.id,
+            state_dir: args.state_dir,
+            keys: zenoh_cfg::keys(&args.zenoh)?,
+            zenoh: zenoh_cfg::config(
+                &args.zenoh,
+                Role::Agent {
+                    lease_ms: args.lease_ms,
+                },
+            )?,
+        })
+    }
+}
+
+/// `nodswarm monitor`.
+#[derive(Debug)]
+pub(crate) struct MonitorConfig {
+    pub out: PathBuf,
+    pub sample_s: f64,
+    pub trajectory_every: u64,
+    pub resume: bool,
+    pub keys: Keys,
+    pub zenoh: zenoh::Config,
+}
+
+impl MonitorConfig {
+    pub fn from_args(args: MonitorArgs) -> Result<Self> {
+        if !(args.sample_s.is_finite() && args.sample_s > 0.0) {
+            return Err(UsageError("--sample-s: must be a number > 0".into()).into());
+        }
+        Ok(Self {
+            keys: zenoh_cfg::keys(&args.zenoh)?,
+            zenoh: zenoh_cfg::config(&args.zenoh, Role::Client)?,
+            out: args.out,
+            sample_s: args.sample_s,
+            trajectory_every: args.trajectory_every,
+            resume: args.resume,
+        })
+    }
+}
+
+/// `nodswarm sim`.
+#[derive(Debug)]
+pub(crate) struct SimConfig {
+    pub scenario: Scenario,
+    pub out: PathBuf,
+    pub trajectory_every: u64,
+}
+
+impl SimConfig {
+    pub fn from_args(args: SimArgs) -> Result<Self> {
+        let scenario = scenario_of(&args.scenario)?;
+        Ok(Self {
+            out: out_dir(args.out, &scenario, "-sim"),
+            scenario,
+            trajectory_every: args.trajectory_every,
+        })
+    }
+}
+
+impl SeedArgs {
+    /// The scenario to repeat over the seeds: `--scenario`, or the shipped one.
+    pub(crate) fn base_scenario(&self, shipped_toml: &str) -> Result<Scenario> {
+        if self.seeds == 0 || self.seeds > 100_000 {
+            return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+        }
+        match &self.scenario {
+            Some(p) => read_scenario(p),
+            None => Scenario::from_toml(shipped_toml).context("the shipped scenario"),
+        }
+    }
+}
+
+impl ModelArgs {
+    /// The model parameters, each checked with its flag's name.
+    pub(crate) fn params(&self) -> Result<Params> {
+        for (name, v) in [
+            ("--d", self.d),
+            ("--u", self.u),
+            ("--kx", self.kx),
+            ("--kz", self.kz),
+            ("--k", self.k),
+            ("--sigma", self.sigma),
+            ("--rho", self.rho),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(
+                    UsageError(format!("{name}: must be a finite number > 0 (got {v})")).into(),
+                );
+            }
+        }
+        if !self.b.is_finite() {
+            return Err(UsageError(format!("--b: must be finite (got {})", self.b)).into());
+        }
+        Ok(Params {
+            d: self.d,
+            u: self.u,
+            kx: self.kx,
+            kz: self.kz,
+            k: self.k,
+            sigma: self.sigma,
+            rho: self.rho,
+        })
+    }
+}

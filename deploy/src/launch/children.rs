@@ -1,0 +1,404 @@
+//! The children's command lines, built from the run's configuration in one place as typed
+//! values (`WorldLine`, `MonitorLine`, `AgentLine`, and `Bus` for the flags every role
+//! takes, `--config` among them), and `Children`, which starts each child with its line.
+//! It decides no policy: when to start or restart a child is the caller's.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use nodswarm_protocol::keys::RunName;
+
+use super::proc::Proc;
+use crate::config::{ClockConfig, RunConfig};
+
+/// How a child reaches the bus: `--listen` (the world) or `--connect` the endpoint, the
+/// run's name, and its own Zenoh configuration file with `--secure`.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Bus<'a> {
+    pub listen: bool,
+    pub endpoint: &'a str,
+    pub run: &'a RunName,
+    pub config: Option<PathBuf>,
+}
+
+impl Bus<'_> {
+    fn push_to(&self, a: &mut Vec<String>) {
+        let side = if self.listen { "--listen" } else { "--connect" };
+        a.extend([
+            side.into(),
+            self.endpoint.to_owned(),
+            "--run".into(),
+            self.run.to_string(),
+        ]);
+        if let Some(file) = &self.config {
+            a.extend(["--config".into(), file.display().to_string()]);
+        }
+    }
+}
+
+/// How the world child starts.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum WorldStart<'a> {
+    Fresh {
+        scenario: &'a Path,
+        state_dir: Option<&'a Path>,
+    },
+    Resume(&'a Path),
+}
+
+/// `nodswarm world ...` as the launcher runs it: always `--wait-monitor`.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct WorldLine<'a> {
+    pub start: WorldStart<'a>,
+    pub clock: ClockConfig,
+    pub resume_grace_s: f64,
+    pub durable: bool,
+    pub bus: Bus<'a>,
+}
+
+impl WorldLine<'_> {
+    pub fn args(&self) -> Vec<String> {
+        let mut a = vec!["world".to_owned()];
+        match self.start {
+            WorldStart::Resume(dir) => a.extend(["--resume".into(), dir.display().to_string()]),
+            WorldStart::Fresh {
+                scenario,
+                state_dir,
+            } => {
+                a.extend(["--scenario".into(), scenario.display().to_string()]);
+                if let Some(dir) = state_dir {
+                    a.extend(["--state-dir".into(), dir.display().to_string()]);
+                }
+            }
+        }
+        a.extend([
+            "--wait-monitor".into(),
+            "--deadline-ms".into(),
+            self.clock.deadline_ms.to_string(),
+            "--join-timeout-s".into(),
+            self.clock.join_timeout_s.to_string(),
+            "--resume-grace-s".into(),
+            self.resume_grace_s.to_string(),
+        ]);
+        if self.clock.realtime {
+            a.push("--realtime".into());
+        }
+        if self.durable {
+            a.push("--durable".into());
+        }
+        self.bus.push_to(&mut a);
+        a
+    }
+}
+
+/// `nodswarm monitor ...` as the launcher runs it.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct MonitorLine<'a> {
+    pub out: &'a Path,
+    pub trajectory_every: u64,
+    pub resume: bool,
+    pub bus: Bus<'a>,
+}
+
+impl MonitorLine<'_> {
+    pub fn args(&self) -> Vec<String> {
+        let mut a = vec![
+            "monitor".to_owned(),
+            "--out".into(),
+            self.out.display().to_string(),
+            "--trajectory-every".into(),
+            self.trajectory_every.to_string(),
+        ];
+        if self.resume {
+            a.push("--resume".into());
+        }
+        self.bus.push_to(&mut a);
+        a
+    }
+}
+
+/// `nodswarm agent ...` as the launcher runs it.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct AgentLine<'a> {
+    pub id: u32,
+    pub lease_ms: u64,
+    pub state_dir: Option<&'a Path>,
+    pub bus: Bus<'a>,
+}
+
+impl AgentLine<'_> {
+    pub fn args(&self) -> Vec<String> {
+        let mut a = vec![
+            "agent".to_owned(),
+            "--id".into(),
+            self.id.to_string(),
+            "--lease-ms".into(),
+            self.lease_ms.to_string(),
+        ];
+        if let Some(dir) = self.state_dir {
+            a.extend(["--state-dir".into(), dir.display().to_string()]);
+        }
+        self.bus.push_to(&mut a);
+        a
+    }
+}
+
+/// Starts the run's processes as children of this executable, each logging to its own
+/// file (appended to on a restart).
+pub(super) struct Children<'a> {
+    cfg: &'a RunConfig,
+    exe: PathBuf,
+    scenario_file: PathBuf,
+    world_state: Option<PathBuf>,
+    agent_state: Option<PathBuf>,
+    /// The world's loopback port, and the endpoint on it.
+    pub port: u16,
+    pub endpoint: String,
+}
+
+impl<'a> Children<'a> {
+    pub fn new(cfg: &'a RunConfig) -> Result<Self> {
+        Ok(Self {
+            cfg,
+            exe: std::env::current_exe().context("locating the nodswarm executable")?,
+            scenario_file: cfg.scenario_file(),
+            world_state: cfg.world_state(),
+            agent_state: cfg.agent_state_dir(),
+            port: 0,
+            endpoint: String::new(),
+        })
+    }
+
+    /// Moves the world to loopback `port` (TLS with `--secure`).
+    pub fn set_port(&mut self, port: u16) {
+        let link = if self.cfg.secure.is_some() {
+            "tls"
+        } else {
+            "tcp"
+        };
+        self.port = port;
+        self.endpoint = format!("{link}/127.0.0.1:{port}");
+    }
+
+    /// How many agents the run starts.
+    pub fn agent_count(&self) -> u32 {
+        self.cfg.scenario.robots.count
+    }
+
+    /// The world's state folder, unless `--no-checkpoint`.
+    pub fn world_state(&self) -> Option<&Path> {
+        self.world_state.as_deref()
+    }
+
+    fn bus(&self, listen: bool, config: impl Fn(&Path) -> PathBuf) -> Bus<'_> {
+        Bus {
+            listen,
+            endpoint: &self.endpoint,
+            run: &self.cfg.run_name,
+            config: self.cfg.secure.as_deref().map(config),
+        }
+    }
+
+    pub fn world_line(&self, resume: bool) -> Result<WorldLine<'_>> {
+        let start = match (self.world_state(), resume) {
+            (Some(dir), true) => WorldStart::Resume(dir),
+            (None, true) => bail!("cannot resume a world run with --no-checkpoint"),
+            (state_dir, false) => WorldStart::Fresh {
+                scenario: self.scenario_file.as_path(),
+                state_dir,
+            },
+        };
+        Ok(WorldLine {
+            start,
+            clock: self.cfg.clock,
+            resume_grace_s: self.cfg.resume_grace_s,
+            durable: self.cfg.durable,
+            bus: self.bus(true, crate::secure::world_config),
+        })
+    }
+
+    pub fn monitor_line(&self, resume: bool) -> MonitorLine<'_> {
+        MonitorLine {
+            out: &self.cfg.out,
+            trajectory_every: self.cfg.trajectory_every,
+            resume,
+            bus: self.bus(false, crate::secure::monitor_config),
+        }
+    }
+
+    pub fn agent_line(&self, id: u32) -> AgentLine<'_> {
+        AgentLine {
+            id,
+            lease_ms: self.cfg.lease_ms,
+            state_dir: self.agent_state.as_deref(),
+            bus: self.bus(false, |dir| crate::secure::agent_config(dir, id)),
+        }
+    }
+
+    fn log(&self, name: &str) -> PathBuf {
+        self.cfg.logs().join(format!("{name}.log"))
+    }
+
+    /// Starts the world, resuming its state folder when `resume`.
+    pub fn world(&self, resume: bool) -> Result<Proc> {
+        let args = self.world_line(resume)?.args();
+        Proc::spawn(
+            &self.exe,
+            "world".into(),
+            &args,
+            self.log("world"),
+            false,
+            resume,
+        )
+    }
+
+    /// Starts the monitor, resuming from its snapshot when `resume`.
+    pub fn monitor(&self, resume: bool) -> Result<Proc> {
+        let args = self.monitor_line(resume).args();
+        Proc::spawn(
+            &self.exe,
+            "monitor".into(),
+            &args,
+            self.log("monitor"),
+            false,
+            resume,
+        )
+    }
+
+    /// Starts agent `id`; a restart appends to its log.
+    pub fn agent(&self, id: u32, restart: bool) -> Result<Proc> {
+        let args = self.agent_line(id).args();
+        Proc::spawn(
+            &self.exe,
+            format!("agent {id}"),
+            &args,
+            self.log(&format!("agent-{id}")),
+            true,
+            restart,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser as _;
+
+    use super::*;
+    use crate::cli::{Cli, Command};
+
+    fn config(flags: &[&str]) -> RunConfig {
+        let argv = ["nodswarm", "run"].iter().chain(flags);
+        let Command::Run(args) = Cli::try_parse_from(argv).expect("flags parse").command else {
+            panic!("not a run");
+        };
+        RunConfig::from_args(args).expect("valid flags")
+    }
+
+    fn parse(args: Vec<String>) -> Command {
+        Cli::try_parse_from(std::iter::once("nodswarm".to_owned()).chain(args))
+            .expect("the launcher's child line parses")
+            .command
+    }
+
+    #[test]
+    fn every_child_line_parses_back_into_the_run_s_own_values() {
+        let cfg = config(&[
+            "--out",
+            "some/run",
+            "--run",
+            "r7",
+            "--agents",
+            "3",
+            "--deadline-ms",
+            "900",
+            "--join-timeout-s",
+            "7.5",
+            "--lease-ms",
+            "1200",
+            "--resume-grace-s",
+            "4",
+            "--trajectory-every",
+            "2",
+            "--agent-state",
+            "--durable",
+        ]);
+        let mut children = Children::new(&cfg).expect("children");
+        children.set_port(7500);
+        let Command::World(w) = parse(children.world_line(false).expect("line").args()) else {
+            panic!("not a world line");
+        };
+        assert_eq!(
+            w.scenario.scenario,
+            Some(PathBuf::from("some/run/scenario.toml"))
+        );
+        assert_eq!(w.state_dir, Some(PathBuf::from("some/run/world-state")));
+        assert_eq!(w.resume, None);
+        assert_eq!(w.zenoh.listen, vec!["tcp/127.0.0.1:7500".to_owned()]);
+        assert!(w.zenoh.connect.is_empty());
+        assert_eq!(w.zenoh.run, "r7");
+        assert_eq!(w.zenoh.config, None);
+        assert!(w.wait_monitor && w.durable && !w.clock.realtime);
+        assert_eq!((w.clock.deadline_ms, w.clock.join_timeout_s), (900, 7.5));
+        assert_eq!(w.resume_grace_s, 4.0);
+        let Command::World(w) = parse(children.world_line(true).expect("line").args()) else {
+            panic!("not a world line");
+        };
+        assert_eq!(w.resume, Some(PathBuf::from("some/run/world-state")));
+        assert_eq!(w.scenario.scenario, None);
+        let Command::Monitor(m) = parse(children.monitor_line(true).args()) else {
+            panic!("not a monitor line");
+        };
+        assert_eq!(m.out, PathBuf::from("some/run"));
+        assert!(m.resume);
+        assert_eq!(m.trajectory_every, 2);
+        assert_eq!(m.zenoh.connect, vec!["tcp/127.0.0.1:7500".to_owned()]);
+        assert_eq!(m.zenoh.run, "r7");
+        let Command::Agent(a) = parse(children.agent_line(2).args()) else {
+            panic!("not an agent line");
+        };
+        assert_eq!((a.id, a.lease_ms), (2, 1200));
+        assert_eq!(a.state_dir, Some(PathBuf::from("some/run/agent-state")));
+        assert_eq!(a.zenoh.connect, vec!["tcp/127.0.0.1:7500".to_owned()]);
+        assert_eq!(a.zenoh.config, None);
+    }
+
+    #[test]
+    fn without_a_checkpoint_the_world_starts_fresh_only() {
+        let cfg = config(&["--out", "x", "--no-checkpoint", "--realtime"]);
+        let children = Children::new(&cfg).expect("children");
+        let line = children.world_line(false).expect("line");
+        assert_eq!(
+            line.start,
+            WorldStart::Fresh {
+                scenario: Path::new("x/scenario.toml"),
+                state_dir: None
+            }
+        );
+        assert!(line.args().contains(&"--realtime".to_owned()));
+        assert!(children.world_line(true).is_err());
+    }
+
+    #[test]
+    fn each_child_gets_its_own_secure_configuration_once() {
+        let secure = PathBuf::from("/s");
+        let run = RunName::new("r").expect("valid");
+        let bus = |config: Option<PathBuf>| Bus {
+            listen: false,
+            endpoint: "tls/127.0.0.1:1",
+            run: &run,
+            config,
+        };
+        let line = AgentLine {
+            id: 4,
+            lease_ms: 3000,
+            state_dir: None,
+            bus: bus(Some(crate::secure::agent_config(&secure, 4))),
+        };
+        let args = line.args();
+        assert_eq!(args.iter().filter(|a| *a == "--config").count(), 1);
+        let Command::Agent(a) = parse(args) else {
+            panic!("not an agent line");
+        };
+        assert_eq!(a.zenoh.config, Some(PathBuf::from("/s/agent-4.json5")));
+    }
+}

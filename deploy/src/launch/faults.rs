@@ -1,0 +1,325 @@
+//! The chaos plan as it unfolds in a run: which processes a due fault hits (by the run's
+//! seed for "N agents" and "P% agents"), the signals, the restarts and continues when
+//! their time comes, and the reports the world logs as fault events. The plan itself was
+//! parsed and checked before the run (`chaos.rs`, `config.rs`); nothing here reads flags.
+
+use std::collections::{BTreeSet, VecDeque};
+use std::time::Duration;
+
+use anyhow::{bail, Result};
+use nix::sys::signal::Signal;
+use nodswarm_protocol::keys::Keys;
+use nodswarm_protocol::{codec, FaultAck, FaultReport};
+use rand::seq::IndexedRandom as _;
+use rand::SeedableRng as _;
+use tokio::time::Instant;
+use tracing::{info, warn};
+
+use super::children::Children;
+use super::proc::{Proc, Procs};
+use crate::chaos::{self, Action, Fault, Target};
+
+/// What a fault does when its `after` has passed, to one process (`World`, `Monitor` or
+/// `Agent`: a choice of agents is resolved before a recovery is due).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Recovery {
+    Restart(Target),
+    Cont(Target),
+}
+
+/// The fault plan as it unfolds: faults not yet due, recoveries not yet due, and the
+/// reports the world has not yet acknowledged (it logs each as an event).
+pub(super) struct Chaos {
+    faults: VecDeque<Fault>,
+    recoveries: Vec<(Instant, Recovery)>,
+    reports: VecDeque<FaultReport>,
+    rng: rand_chacha::ChaCha8Rng,
+    pub world_down: bool,
+    pub monitor_down: bool,
+    /// Agents the launcher itself killed or stopped (their exit is not news).
+    pub agents_down: BTreeSet<u32>,
+    /// Report ids: a random base (a restarted launcher would not collide), then +1.
+    next_report_id: u64,
+}
+
+impl Chaos {
+    /// The plan `faults` (in order of time) for a run of `seed`.
+    pub fn new(faults: Vec<Fault>, seed: u64) -> Self {
+        Self {
+            faults: faults.into(),
+            recoveries: Vec::new(),
+            reports: VecDeque::new(),
+            // Which agents "kill 20% agents" hits: the run's seed decides.
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x00c4_a05e),
+            world_down: false,
+            monitor_down: false,
+            agents_down: BTreeSet::new(),
+            next_report_id: nodswarm_protocol::wall::session_token() >> 16,
+        }
+    }
+
+    /// Whether a fault is still to come (its time must then be hit closely).
+    pub fn pending(&self) -> bool {
+        !self.faults.is_empty()
+    }
+
+    fn report(&mut self, what: String, agents: Vec<u32>) {
+        info!(fault = what, ?agents, "chaos");
+        self.next_report_id += 1;
+        self.reports.push_back(FaultReport {
+            id: self.next_report_id,
+            what,
+            agents,
+            wall_ms: nodswarm_protocol::wall::now_ms(),
+        });
+    }
+
+    /// The processes `target` hits among `agents` agents: none if it is down already
+    /// (killed or stopped, its recovery pending: one fault at a time per process), else
+    /// the world, the monitor or single agents, a choice of agents drawn among those up.
+    fn hits(&mut self, target: Target, agents: usize) -> Vec<Target> {
+        match target {
+            Target::World if self.world_down => vec![],
+            Target::Monitor if self.monitor_down => vec![],
+            Target::Agent(id) if self.agents_down.contains(&id) => vec![],
+            Target::World | Target::Monitor | Target::Agent(_) => vec![target],
+            Target::Agents(_) | Target::Percent(_) => {
+                let up: Vec<u32> = (0..agents as u32)
+                    .filter(|id| !self.agents_down.contains(id))
+                    .collect();
+                let k = chaos::count_of(target, agents).min(up.len());
+                let mut chosen: Vec<u32> = up.choose_multiple(&mut self.rng, k).copied().collect();
+                chosen.sort_unstable();
+                chosen.into_iter().map(Target::Agent).collect()
+            }
+        }
+    }
+
+    /// Marks `who` down and returns its process.
+    fn take_down<'p>(&mut self, who: Target, procs: &'p Procs) -> Option<&'p Proc> {
+        match who {
+            Target::World => {
+                self.world_down = true;
+                Some(&procs.world)
+            }
+            Target::Monitor => {
+                self.monitor_down = true;
+                Some(&procs.monitor)
+            }
+            Target::Agent(id) => {
+                self.agents_down.insert(id);
+                procs.agents.get(id as usize)
+            }
+            Target::Agents(_) | Target::Percent(_) => None,
+        }
+    }
+
+    /// Injects every fault due at simulated time `t_s`.
+    pub fn inject_due(&mut self, t_s: f64, procs: &Procs) {
+        while self.faults.front().is_some_and(|f| f.at_s <= t_s + 1e-9) {
+            let Some(f) = self.faults.pop_front() else {
+                break;
+            };
+            let whos = self.hits(f.target, procs.agents.len());
+            let signal = match f.action {
+                Action::Kill => Signal::SIGKILL,
+                Action::Stop => Signal::SIGSTOP,
+            };
+            let mut hit = Vec::new();
+            for &who in &whos {
+                if let Target::Agent(id) = who {
+                    hit.push(id);
+                }
+                if let Some(proc) = self.take_down(who, procs) {
+                    proc.signal(signal);
+                }
+                if let Some(after) = f.recover_after_s {
+                    let at = Instant::now() + Duration::from_secs_f64(after);
+                    self.recoveries.push((
+                        at,
+                        match f.action {
+                            Action::Kill => Recovery::Restart(who),
+                            Action::Stop => Recovery::Cont(who),
+                        },
+                    ));
+                }
+            }
+            let what = match (&f.target, whos.as_slice()) {
+                (_, []) => {
+                    warn!(fault = f.text, "target already down: skipped");
+                    format!("skipped (target already down): {}", f.text)
+                }
+                (Target::Agents(_) | Target::Percent(_), _) => format!("{} {}", f.action, f.target),
+                (_, [who]) => format!("{} {who}", f.action),
+                _ => f.text.clone(),
+            };
+            self.report(format!("{what} at t = {t_s:.2} s"), hit);
+        }
+    }
+
+    /// Restarts or continues whatever is due.
+    pub async fn recover_due(&mut self, children: &Children<'_>, procs: &mut Procs) -> Result<()> {
+        let now = Instant::now();
+        let due: Vec<Recovery> = self
+            .recoveries
+            .iter()
+            .filter(|(at, _)| *at <= now)
+            .map(|(_, r)| *r)
+            .collect();
+        self.recoveries.retain(|(at, _)| *at > now);
+        for r in due {
+            match r {
+                Recovery::Cont(who) => self.cont(who, procs),
+                Recovery::Restart(Target::World) => {
+                    let _ = procs.world.child.wait().await;
+                    procs.world = restart_world(children).await?;
+                    self.world_down = false;
+                    self.report("restart world (resume)".into(), Vec::new());
+                }
+                Recovery::Restart(Target::Monitor) => {
+                    let _ = procs.monitor.child.wait().await;
+                    procs.monitor = children.monitor(true)?;
+                    self.monitor_down = false;
+                    self.report("restart monitor (resume)".into(), Vec::new());
+                }
+                Recovery::Restart(Target::Agent(id)) => {
+                    let Some(proc) = procs.agents.get_mut(id as usize) else {
+                        continue;
+                    };
+                    let _ = proc.child.wait().await;
+                    *proc = children.agent(id, true)?;
+                    self.agents_down.remove(&id);
+                    self.report(format!("restart agent {id}"), vec![id]);
+                }
+                Recovery::Restart(Target::Agents(_) | Target::Percent(_)) => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// SIGCONT to a stopped process, which is up again.
+    fn cont(&mut self, who: Target, procs: &Procs) {
+        let proc = match who {
+            Target::World => Some(&procs.world),
+            Target::Monitor => Some(&procs.monitor),
+            Target::Agent(id) => procs.agents.get(id as usize),
+            Target::Agents(_) | Target::Percent(_) => None,
+        };
+        let Some(proc) = proc else {
+            return;
+        };
+        proc.signal(Signal::SIGCONT);
+        let agents = match who {
+            Target::World => {
+                self.world_down = false;
+                Vec::new()
+            }
+            Target::Monitor => {
+                self.monitor_down = false;
+                Vec::new()
+            }
+            Target::Agent(id) => {
+                self.agents_down.remove(&id);
+                vec![id]
+            }
+            Target::Agents(_) | Target::Percent(_) => Vec::new(),
+        };
+        self.report(format!("cont {who}"), agents);
+    }
+
+    /// Hands the world the reports it has not acknowledged yet, in order.
+    pub async fn deliver(&mut self, session: &zenoh::Session, keys: &Keys) {
+        while let Some(report) = self.reports.front() {
+            if self.world_down {
+                return;
+            }
+            let Ok(bytes) = codec::encode(report) else {
+                self.reports.pop_front();
+                continue;
+            };
+            let Ok(replies) = session
+                .get(keys.world_fault())
+                .payload(bytes)
+                .timeout(Duration::from_secs(1))
+                .await
+            else {
+                return;
+            };
+            let acked = match replies.recv_async().await {
+                Ok(reply) => reply
+                    .result()
+                    .ok()
+                    .and_then(|s| codec::decode::<FaultAck>(&s.payload().to_bytes()).ok())
+                    .is_some(),
+                Err(_) => false,
+            };
+            if !acked {
+                return;
+            }
+            self.reports.pop_front();
+        }
+    }
+}
+
+/// Starts the killed world again on its state folder; the port may be briefly unavailable
+/// after the kill, so it retries.
+async fn restart_world(children: &Children<'_>) -> Result<Proc> {
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let mut proc = children.world(true)?;
+        if proc.listening(children.port, Duration::from_secs(10)).await {
+            return Ok(proc);
+        }
+        proc.stop(Duration::from_secs(2)).await;
+        if attempt == 10 {
+            bail!(
+                "the restarted world did not come up; last lines of {}:\n{}",
+                proc.log.display(),
+                proc.tail(15)
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_target_that_is_down_already_is_hit_no_more() {
+        let mut c = Chaos::new(Vec::new(), 1);
+        c.world_down = true;
+        c.agents_down.insert(2);
+        assert_eq!(c.hits(Target::World, 4), vec![]);
+        assert_eq!(c.hits(Target::Agent(2), 4), vec![]);
+        assert_eq!(c.hits(Target::Monitor, 4), vec![Target::Monitor]);
+        assert_eq!(c.hits(Target::Agent(3), 4), vec![Target::Agent(3)]);
+    }
+
+    #[test]
+    fn a_choice_of_agents_is_drawn_among_those_up_by_the_seed() {
+        let draw = |seed| {
+            let mut c = Chaos::new(Vec::new(), seed);
+            c.agents_down.extend([0, 5]);
+            c.hits(Target::Percent(50.0), 10)
+        };
+        let chosen = draw(3);
+        assert_eq!(chosen.len(), 5);
+        assert!(chosen.windows(2).all(|w| match (w[0], w[1]) {
+            (Target::Agent(a), Target::Agent(b)) => a < b,
+            _ => false,
+        }));
+        assert!(!chosen.contains(&Target::Agent(0)) && !chosen.contains(&Target::Agent(5)));
+        assert_eq!(draw(3), chosen, "the same seed draws the same agents");
+        // More agents than are up: every agent that is up.
+        let mut c = Chaos::new(Vec::new(), 1);
+        c.agents_down.extend([0, 1]);
+        assert_eq!(
+            c.hits(Target::Agents(3), 3),
+            vec![Target::Agent(2)],
+            "only agent 2 is up"
+        );
+    }
+}

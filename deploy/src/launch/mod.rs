@@ -1,0 +1,125 @@
+//! `nodswarm run`: starts a world, a monitor and one agent process per robot, all children
+//! of this executable, each with its own log file; watches them (`supervise`); stops every
+//! child on Ctrl-C, on a failure or at the end; writes the report and prints the summary.
+//! It takes a validated `RunConfig` and checks no flag itself.
+//!
+//! - `proc`: one child process (spawn, signal, stop) and the ordered stop of all;
+//! - `children`: the children's command lines, built from the configuration;
+//! - `supervise`: the observer session, the progress bar and the watch loop;
+//! - `faults`: the chaos plan as it unfolds (signals, restarts, fault reports);
+//! - `resources`: memory sampled from `/proc` into `resources.json`.
+
+mod children;
+mod faults;
+mod proc;
+mod resources;
+mod supervise;
+
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use nodswarm_monitor_core::Summary;
+use tracing::{info, warn};
+
+use crate::config::RunConfig;
+use crate::outputs::{print_summary, write_scenario};
+use children::Children;
+use proc::{Proc, Procs};
+
+pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
+    prepare_out(&cfg)?;
+    let mut children = Children::new(&cfg)?;
+    let world = start_world(&mut children).await?;
+    let mut procs = start_monitor_and_agents(&children, world).await?;
+    info!(
+        agents = procs.agents.len(),
+        out = %cfg.out.display(),
+        run = %cfg.run_name,
+        faults = cfg.faults.len(),
+        "swarm started"
+    );
+    let outcome = supervise::supervise(&cfg, &children, &mut procs).await;
+    procs.stop_all().await;
+    outcome?;
+    report(&cfg)
+}
+
+/// The run's folder with its `logs/` and the scenario as run, which the world reads.
+fn prepare_out(cfg: &RunConfig) -> Result<()> {
+    let logs = cfg.logs();
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    write_scenario(&cfg.out, &cfg.scenario)
+}
+
+fn free_loopback_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// Starts the world on a free loopback port; if another process takes the port between
+/// our probe and the world's bind, tries another, three times in all.
+async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        children.set_port(free_loopback_port()?);
+        if let Some(dir) = children.world_state() {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        let mut proc = children.world(false)?;
+        if proc.listening(children.port, Duration::from_secs(60)).await {
+            return Ok(proc);
+        }
+        proc.stop(Duration::from_secs(2)).await;
+        if attempt == 3 {
+            bail!(
+                "the world did not come up on {}; last lines of {}:\n{}",
+                children.endpoint,
+                proc.log.display(),
+                proc.tail(15)
+            );
+        }
+    }
+}
+
+/// Starts the monitor, then the agents in id order; if an agent cannot be started, stops
+/// what was started.
+async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> Result<Procs> {
+    let mut monitor = children.monitor(false)?;
+    let count = children.agent_count();
+    let mut agents = Vec::with_capacity(count as usize);
+    for id in 0..count {
+        match children.agent(id, false) {
+            Ok(p) => agents.push(p),
+            Err(e) => {
+                warn!("{e:#}");
+                proc::stop_all(&mut world, &mut monitor, &mut agents).await;
+                return Err(e);
+            }
+        }
+        // Let the router accept in batches rather than all at once.
+        if id % 50 == 49 {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    Ok(Procs {
+        world,
+        monitor,
+        agents,
+    })
+}
+
+/// The report and the summary from the monitor's `summary.json`; a run that did not
+/// finish is an error.
+fn report(cfg: &RunConfig) -> Result<()> {
+    let path = cfg.out.join("summary.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let summary: Summary = serde_json::from_str(&text).context("parsing summary.json")?;
+    crate::report::write(&cfg.out, &cfg.scenario, &summary).context("writing the report")?;
+    print_summary(&summary, &cfg.out);
+    if !summary.finished {
+        bail!("the run did not finish; see {}", cfg.logs().display());
+    }
+    Ok(())
+}

@@ -1,0 +1,174 @@
+//! Handles on the run's child processes: start one with its own log file and process
+//! group, signal it, stop it (SIGTERM, then SIGKILL after a grace), and stop them all in
+//! order. It knows nothing of the children's flags or of the chaos plan.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use tokio::process::{Child, Command};
+use tokio::time::Instant;
+use tracing::warn;
+
+/// Agents hand Zenoh's internal runtimes over to one small one: half the threads, and
+/// about twice the lockstep throughput on two cores (measured; see the README).
+const AGENT_ZENOH_RUNTIME: &str =
+    "(rx:(handover:app),tx:(handover:app),net:(handover:app),acc:(handover:app),app:(worker_threads:1))";
+
+/// One child process of the launcher.
+pub(super) struct Proc {
+    pub name: String,
+    pub child: Child,
+    pub pid: u32,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    /// Starts `exe args`; its output goes to `log`, appended to when `append` (a restart).
+    pub fn spawn(
+        exe: &Path,
+        name: String,
+        args: &[String],
+        log: PathBuf,
+        agent: bool,
+        append: bool,
+    ) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log)
+            .with_context(|| format!("opening log file {}", log.display()))?;
+        let err = file.try_clone().context("duplicating a log file handle")?;
+        let mut cmd = Command::new(exe);
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(file)
+            .stderr(err)
+            // Own process group: a terminal's Ctrl-C reaches only the launcher, which then
+            // stops the children in order.
+            .process_group(0)
+            .kill_on_drop(true);
+        if agent && std::env::var_os("ZENOH_RUNTIME").is_none() {
+            cmd.env("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME);
+        }
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting {name} ({})", exe.display()))?;
+        let pid = child.id().unwrap_or(0);
+        Ok(Self {
+            name,
+            child,
+            pid,
+            log,
+        })
+    }
+
+    /// Sends `signal`, unless the child was reaped already (its pid may then belong to
+    /// another process).
+    pub fn signal(&self, signal: Signal) {
+        if let Some(Ok(pid)) = self.child.id().map(i32::try_from) {
+            let _ = kill(Pid::from_raw(pid), signal);
+        }
+    }
+
+    fn terminate(&self) {
+        self.signal(Signal::SIGTERM);
+    }
+
+    /// SIGTERM, then SIGKILL after `grace`.
+    pub async fn stop(&mut self, grace: Duration) {
+        if matches!(self.child.try_wait(), Ok(Some(_))) {
+            return;
+        }
+        self.terminate();
+        if tokio::time::timeout(grace, self.child.wait())
+            .await
+            .is_err()
+        {
+            warn!(process = self.name, "did not stop on SIGTERM; killing it");
+            let _ = self.child.kill().await;
+        }
+    }
+
+    /// Waits until something accepts connections on loopback `port` (the world's router),
+    /// or this process ends, at most `within`.
+    pub async fn listening(&mut self, port: u16, within: Duration) -> bool {
+        let up_by = Instant::now() + within;
+        while Instant::now() < up_by {
+            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+                return true;
+            }
+            if let Ok(Some(status)) = self.child.try_wait() {
+                warn!(%status, "world exited before listening");
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        false
+    }
+
+    /// The last lines of this process's log, to show with a failure.
+    pub fn tail(&self, lines: usize) -> String {
+        tail(&self.log, lines)
+    }
+}
+
+fn tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// Every child of one run.
+pub(super) struct Procs {
+    pub world: Proc,
+    pub monitor: Proc,
+    pub agents: Vec<Proc>,
+}
+
+impl Procs {
+    /// Stops every child: agents first (they only hold still without a world), then the
+    /// world, then the monitor, which writes its files on SIGTERM.
+    pub async fn stop_all(&mut self) {
+        stop_all(&mut self.world, &mut self.monitor, &mut self.agents).await;
+    }
+}
+
+pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
+    // A stopped (SIGSTOP) process cannot act on SIGTERM: continue everyone first.
+    for p in agents.iter().chain([&*world, &*monitor]) {
+        p.signal(Signal::SIGCONT);
+    }
+    for a in agents.iter() {
+        a.terminate();
+    }
+    let grace = Instant::now() + Duration::from_secs(5);
+    for a in agents.iter_mut() {
+        let left = grace.saturating_duration_since(Instant::now());
+        if tokio::time::timeout(left, a.child.wait()).await.is_err() {
+            let _ = a.child.kill().await;
+        }
+    }
+    world.stop(Duration::from_secs(5)).await;
+    monitor.stop(Duration::from_secs(10)).await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tail_of_a_log_is_its_last_lines() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let log = dir.path().join("x.log");
+        std::fs::write(&log, "a\nb\nc\nd\n").expect("write");
+        assert_eq!(tail(&log, 2), "c\nd");
+        assert_eq!(tail(&log, 10), "a\nb\nc\nd");
+        assert_eq!(tail(&dir.path().join("missing.log"), 3), "");
+    }
+}
