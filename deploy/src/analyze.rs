@@ -9,7 +9,7 @@ use nodswarm_agent_core::analysis::{self, Params, PitchforkKind};
 use serde_json::json;
 
 use crate::cli::analyze::{AnalyzeCommand, DiagramArgs, DiagramParam, ModelArgs, SafetyFilterArgs};
-use crate::UsageError;
+use crate::error::UsageError;
 
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs};
-use crate::UsageError;
+use crate::error::UsageError;
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {

@@ -8,7 +8,7 @@ use nodswarm_world_core::Scenario;
 use serde_json::json;
 
 use crate::cli::experiment::{BifurcationArgs, ExperimentCommand, SeedArgs};
-use crate::UsageError;
+use crate::error::UsageError;
 
 pub fn run(cmd: ExperimentCommand) -> Result<()> {
     match cmd {

@@ -24,12 +24,13 @@ use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use nodswarm_protocol::keys::Keys;
 use rand::TryRngCore as _;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
 use crate::cli::secure::{InitArgs, SecureCommand};
-use crate::UsageError;
+use crate::error::UsageError;
 
 /// What `run --secure` reads back.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -99,177 +100,132 @@ fn write_file(path: &Path, contents: &[u8], secret: bool) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// An ACL rule allowing `messages` in `flows` on `keys` (relative to `nodswarm/<run>/`).
-fn rule(id: &str, messages: &[&str], flows: &[&str], keys: &[String]) -> Value {
+/// An ACL rule allowing `messages` in `flows` on `keys` (patterns of `Keys::any_run`).
+fn rule(id: String, messages: &[&str], flows: &[&str], keys: Vec<String>) -> Value {
     json!({
         "id": id,
         "permission": "allow",
         "messages": messages,
         "flows": flows,
-        "key_exprs": keys.iter().map(|k| format!("nodswarm/*/{k}")).collect::<Vec<_>>(),
+        "key_exprs": keys,
     })
 }
 
-/// The access-control section for `agents` agents.
-pub fn access_control(agents: u32) -> Value {
-    let mut rules = Vec::new();
-    let mut subjects = Vec::new();
-    let mut policies = Vec::new();
-    let mut grant = |user: &str, user_rules: Vec<Value>| {
-        let ids: Vec<String> = user_rules
-            .iter()
-            .map(|r| r["id"].as_str().expect("rule id").to_owned())
-            .collect();
-        rules.extend(user_rules);
-        subjects.push(json!({ "id": user, "usernames": [user] }));
-        policies.push(json!({ "id": format!("{user}-policy"), "rules": ids, "subjects": [user] }));
-    };
-    for n in 0..agents {
-        let own = |k: &str| vec![format!("agent/{n}/{k}")];
-        let join = vec![format!("world/join/{n}")];
-        let u = format!("agent-{n}");
-        grant(
-            &u,
-            vec![
-                rule(
-                    &format!("{u}-publish"),
-                    &["put"],
-                    &["ingress"],
-                    &[own("cmd"), own("telemetry")].concat(),
-                ),
-                // Routes: the world and the monitor subscribe with wildcards (`agent/*/cmd`);
-                // telling agent N that they exist is what lets its puts flow, and grants
-                // nothing (its puts are limited above).
-                rule(
-                    &format!("{u}-publish-routes"),
-                    &["declare_subscriber"],
-                    &["egress"],
-                    &[
-                        own("cmd"),
-                        own("telemetry"),
-                        vec!["agent/*/cmd".into(), "agent/*/telemetry".into()],
-                    ]
-                    .concat(),
-                ),
-                rule(
-                    &format!("{u}-observe"),
-                    &["declare_subscriber"],
-                    &["ingress"],
-                    &own("obs"),
-                ),
-                rule(
-                    &format!("{u}-observations"),
-                    &["put"],
-                    &["egress"],
-                    &own("obs"),
-                ),
-                rule(&format!("{u}-join"), &["query"], &["ingress"], &join),
-                rule(
-                    &format!("{u}-join-routes"),
-                    &["declare_queryable"],
-                    &["egress"],
-                    &[join.clone(), vec!["world/join/*".into()]].concat(),
-                ),
-                rule(&format!("{u}-join-reply"), &["reply"], &["egress"], &join),
-                rule(
-                    &format!("{u}-token"),
-                    &["liveliness_token"],
-                    &["ingress"],
-                    &[format!("alive/agent/{n}")],
-                ),
-            ],
-        );
-    }
-    let s = |v: &[&str]| v.iter().map(|k| (*k).to_owned()).collect::<Vec<_>>();
-    grant(
-        "monitor",
-        vec![
-            rule(
-                "monitor-read",
-                &["declare_subscriber"],
-                &["ingress"],
-                &s(&["world/state", "world/events", "agent/*/telemetry"]),
-            ),
-            rule(
-                "monitor-receive",
-                &["put"],
-                &["egress"],
-                &s(&["world/state", "world/events", "agent/*/telemetry"]),
-            ),
-            rule(
-                "monitor-ask",
-                &["query"],
-                &["ingress"],
-                &s(&["world/state", "world/events/log"]),
-            ),
-            rule(
-                "monitor-ask-routes",
-                &["declare_queryable"],
-                &["egress"],
-                &s(&["world/state", "world/events/log"]),
-            ),
-            rule(
-                "monitor-answers",
-                &["reply"],
-                &["egress"],
-                &s(&["world/state", "world/events/log"]),
-            ),
-            rule(
-                "monitor-stats",
-                &["put"],
-                &["ingress"],
-                &s(&["monitor/stats"]),
-            ),
-            rule(
-                "monitor-stats-routes",
-                &["declare_subscriber"],
-                &["egress"],
-                &s(&["monitor/stats"]),
-            ),
-            rule(
-                "monitor-token",
-                &["liveliness_token"],
-                &["ingress"],
-                &s(&["alive/monitor"]),
-            ),
-        ],
-    );
-    grant(
-        "operator",
-        vec![
-            rule(
-                "operator-read",
-                &["declare_subscriber"],
-                &["ingress"],
-                &s(&["world/state", "monitor/stats"]),
-            ),
-            rule(
-                "operator-receive",
-                &["put"],
-                &["egress"],
-                &s(&["world/state", "monitor/stats"]),
-            ),
-            rule(
-                "operator-ask",
-                &["query"],
-                &["ingress"],
-                &s(&["world/state", "world/fault"]),
-            ),
-            rule(
-                "operator-ask-routes",
-                &["declare_queryable"],
-                &["egress"],
-                &s(&["world/state", "world/fault"]),
-            ),
-            rule(
-                "operator-answers",
-                &["reply"],
-                &["egress"],
-                &s(&["world/state", "world/fault"]),
-            ),
-        ],
-    );
-    // A world that is not the router itself (behind a zenohd) needs all of the run's keys.
+/// Putting on `keys` (rule `id`), and learning of the subscribers that route the puts
+/// there, on `routes` (`id-routes`): subscribers declared with wildcards must be named.
+/// A route declaration carries no data and grants nothing.
+fn publish(id: &str, keys: Vec<String>, routes: Vec<String>) -> Vec<Value> {
+    vec![
+        rule(id.to_owned(), &["put"], &["ingress"], keys),
+        rule(
+            format!("{id}-routes"),
+            &["declare_subscriber"],
+            &["egress"],
+            routes,
+        ),
+    ]
+}
+
+/// Subscribing to `keys` (rule `id`) and being sent what is put there (`sent_id`).
+fn subscribe(id: &str, sent_id: &str, keys: Vec<String>) -> Vec<Value> {
+    vec![
+        rule(
+            id.to_owned(),
+            &["declare_subscriber"],
+            &["ingress"],
+            keys.clone(),
+        ),
+        rule(sent_id.to_owned(), &["put"], &["egress"], keys),
+    ]
+}
+
+/// Querying `keys` (rule `id`), learning of the queryables on `routes` (`id-routes`) and
+/// being sent their replies (`reply_id`).
+fn query(id: &str, reply_id: &str, keys: Vec<String>, routes: Vec<String>) -> Vec<Value> {
+    vec![
+        rule(id.to_owned(), &["query"], &["ingress"], keys.clone()),
+        rule(
+            format!("{id}-routes"),
+            &["declare_queryable"],
+            &["egress"],
+            routes,
+        ),
+        rule(reply_id.to_owned(), &["reply"], &["egress"], keys),
+    ]
+}
+
+/// Holding the liveliness token `key`.
+fn token(id: &str, key: String) -> Vec<Value> {
+    vec![rule(
+        id.to_owned(),
+        &["liveliness_token"],
+        &["ingress"],
+        vec![key],
+    )]
+}
+
+/// Agent `n`: its own command and telemetry out, its own observations in, its own join,
+/// its own token.
+fn agent_rules(k: &Keys, n: u32) -> Vec<Value> {
+    let u = format!("agent-{n}");
+    let own = vec![k.command(n), k.telemetry(n)];
+    let routes = [own.clone(), vec![k.commands_all(), k.telemetry_all()]].concat();
+    [
+        publish(&format!("{u}-publish"), own, routes),
+        subscribe(
+            &format!("{u}-observe"),
+            &format!("{u}-observations"),
+            vec![k.observation(n)],
+        ),
+        query(
+            &format!("{u}-join"),
+            &format!("{u}-join-reply"),
+            vec![k.join(n)],
+            vec![k.join(n), k.join_all()],
+        ),
+        token(&format!("{u}-token"), k.alive_agent(n)),
+    ]
+    .concat()
+}
+
+/// The monitor: state, events and telemetry in, the state and the event log on request,
+/// its statistics out.
+fn monitor_rules(k: &Keys) -> Vec<Value> {
+    let asks = vec![k.world_state(), k.world_event_log()];
+    [
+        subscribe(
+            "monitor-read",
+            "monitor-receive",
+            vec![k.world_state(), k.world_events(), k.telemetry_all()],
+        ),
+        query("monitor-ask", "monitor-answers", asks.clone(), asks),
+        publish(
+            "monitor-stats",
+            vec![k.monitor_stats()],
+            vec![k.monitor_stats()],
+        ),
+        token("monitor-token", k.alive_monitor()),
+    ]
+    .concat()
+}
+
+/// The operator (the launcher's own view): state and statistics in, the state and fault
+/// reports on request.
+fn operator_rules(k: &Keys) -> Vec<Value> {
+    let asks = vec![k.world_state(), k.world_fault()];
+    [
+        subscribe(
+            "operator-read",
+            "operator-receive",
+            vec![k.world_state(), k.monitor_stats()],
+        ),
+        query("operator-ask", "operator-answers", asks.clone(), asks),
+    ]
+    .concat()
+}
+
+/// A world that is not the router itself (behind a zenohd) needs all of the run's keys.
+fn world_rules(k: &Keys) -> Vec<Value> {
     let all = [
         "put",
         "delete",
@@ -281,10 +237,32 @@ pub fn access_control(agents: u32) -> Value {
         "declare_liveliness_subscriber",
         "liveliness_query",
     ];
-    grant(
-        "world",
-        vec![rule("world-all", &all, &["ingress", "egress"], &s(&["**"]))],
-    );
+    vec![rule(
+        "world-all".into(),
+        &all,
+        &["ingress", "egress"],
+        vec![k.everything()],
+    )]
+}
+
+/// The access-control section for `agents` agents: deny by default, and one policy per
+/// user binding it to its own rules.
+pub(crate) fn access_control(agents: u32) -> Value {
+    let k = Keys::any_run();
+    let users = (0..agents)
+        .map(|n| (format!("agent-{n}"), agent_rules(&k, n)))
+        .chain([
+            ("monitor".to_owned(), monitor_rules(&k)),
+            ("operator".to_owned(), operator_rules(&k)),
+            ("world".to_owned(), world_rules(&k)),
+        ]);
+    let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
+    for (user, user_rules) in users {
+        let ids: Vec<Value> = user_rules.iter().map(|r| r["id"].clone()).collect();
+        rules.extend(user_rules);
+        subjects.push(json!({ "id": user, "usernames": [user] }));
+        policies.push(json!({ "id": format!("{user}-policy"), "rules": ids, "subjects": [user] }));
+    }
     json!({
         "enabled": true,
         "default_permission": "deny",

@@ -62,6 +62,14 @@ impl Keys {
         }
     }
 
+    /// The same keys as patterns under any run name (`nodswarm/*/agent/3/cmd`), for
+    /// access-control rules that hold for every run. Never for publishing or subscribing.
+    pub fn any_run() -> Self {
+        Self {
+            root: "nodswarm/*".to_owned(),
+        }
+    }
+
     /// World to agent `id`: the observation of one tick (bincode).
     pub fn observation(&self, id: u32) -> String {
         format!("{}/agent/{id}/obs", self.root)
@@ -120,6 +128,10 @@ impl Keys {
     pub fn alive_agents_all(&self) -> String {
         format!("{}/alive/agent/*", self.root)
     }
+    /// Every key of the run, at any depth.
+    pub fn everything(&self) -> String {
+        format!("{}/**", self.root)
+    }
 
     /// The agent id in a per-agent key (`.../agent/<id>/...` or `.../alive/agent/<id>`,
     /// `.../world/join/<id>`), or `None` for a key that is not one of this run's.
@@ -157,5 +169,20 @@ mod tests {
         assert_eq!(keys.agent_id_of("nodswarm/r1/agent/x/cmd"), None);
         assert_eq!(keys.agent_id_of("nodswarm/r2/agent/1/cmd"), None);
         assert_eq!(keys.agent_id_of(&keys.world_state()), None);
+    }
+
+    #[test]
+    fn access_control_patterns_are_the_same_keys_under_any_run_name() {
+        let any = Keys::any_run();
+        assert_eq!(any.command(3), "nodswarm/*/agent/3/cmd");
+        assert_eq!(any.commands_all(), "nodswarm/*/agent/*/cmd");
+        assert_eq!(any.join(5), "nodswarm/*/world/join/5");
+        assert_eq!(any.alive_monitor(), "nodswarm/*/alive/monitor");
+        assert_eq!(any.everything(), "nodswarm/*/**");
+        let one = Keys::new(&RunName::new("r1").expect("valid"));
+        assert_eq!(
+            one.observation(2).replacen("/r1/", "/*/", 1),
+            any.observation(2)
+        );
     }
 }
