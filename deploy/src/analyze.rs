@@ -135,6 +135,41 @@ fn write_file(dir: &Path, name: &str, text: &str) -> Result<()> {
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Where one curve goes: a CSV file with its column names, and a plot.
+struct CurveFiles<'a> {
+    csv: &'a str,
+    columns: &'a str,
+    plot: &'a str,
+    title: String,
+    axes: (&'a str, &'a str),
+    label: &'a str,
+}
+
+/// Writes `points` as CSV and plots them, with `marks` highlighted.
+fn write_curve(
+    dir: &Path,
+    files: &CurveFiles<'_>,
+    points: Vec<(f64, f64)>,
+    marks: &[(f64, f64)],
+) -> Result<()> {
+    let mut csv = format!("{}\n", files.columns);
+    for (x, y) in &points {
+        csv.push_str(&format!("{x},{y}\n"));
+    }
+    write_file(dir, files.csv, &csv)?;
+    crate::plots::lines(
+        dir,
+        files.plot,
+        &files.title,
+        files.axes,
+        &[crate::plots::Curve {
+            label: files.label,
+            points,
+        }],
+        marks,
+    )
+}
+
 fn thresholds(a: &ModelArgs) -> Result<()> {
     let p = a.params()?;
     let t = analysis::thresholds(&p);
@@ -158,20 +193,17 @@ fn thresholds(a: &ModelArgs) -> Result<()> {
                 (p.b_of_z(z), z)
             })
             .collect();
-        let mut csv = String::from("b,z\n");
-        for (b, z) in &curve {
-            csv.push_str(&format!("{b},{z}\n"));
-        }
-        write_file(dir, "curve.csv", &csv)?;
-        crate::plots::lines(
+        write_curve(
             dir,
-            "thresholds",
-            &format!("equilibrium curve b = B(z), {}", describe(&p)),
-            ("b", "z"),
-            &[crate::plots::Curve {
+            &CurveFiles {
+                csv: "curve.csv",
+                columns: "b,z",
+                plot: "thresholds",
+                title: format!("equilibrium curve b = B(z), {}", describe(&p)),
+                axes: ("b", "z"),
                 label: "b = B(z)",
-                points: curve,
-            }],
+            },
+            curve,
             &t.folds.iter().map(|f| (f.b, f.z)).collect::<Vec<_>>(),
         )?;
     }
@@ -320,11 +352,6 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
                 (z, analysis::db_dkx_at_fold(&p, &f))
             })
             .collect();
-        let mut csv = String::from("z,db_dkx\n");
-        for (z, v) in &curve {
-            csv.push_str(&format!("{z},{v}\n"));
-        }
-        write_file(dir, "db_dkx.csv", &csv)?;
         write_file(
             dir,
             "sensitivity.csv",
@@ -334,15 +361,17 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
                 dk_fd.map_or(String::new(), |v| v.to_string())
             ),
         )?;
-        crate::plots::lines(
+        write_curve(
             dir,
-            "db_dkx",
-            &format!("db*/dK_x along z, {}", describe(&p)),
-            ("z", "db*/dK_x"),
-            &[crate::plots::Curve {
+            &CurveFiles {
+                csv: "db_dkx.csv",
+                columns: "z,db_dkx",
+                plot: "db_dkx",
+                title: format!("db*/dK_x along z, {}", describe(&p)),
+                axes: ("z", "db*/dK_x"),
                 label: "db*/dK_x",
-                points: curve,
-            }],
+            },
+            curve,
             &[(fold.z, dk_ift)],
         )?;
     }

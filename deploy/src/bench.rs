@@ -1,5 +1,8 @@
-//! `nodswarm bench filter`: how the collision-avoidance filter's cost grows with the number
-//! of robots at a fixed density. Prints filter steps per second (median of repeats).
+//! `nodswarm bench ...`, two benchmarks that print figures: `filter`, how the
+//! collision-avoidance filter's cost grows with the number of robots at a fixed density
+//! (filter steps per second, median of repeats), and `checkpoint`, what the world's
+//! per-tick commit (event log and checkpoint) costs against the tick itself. Both run the
+//! cores in this process, with no bus; the flags are in `cli/bench.rs`.
 
 use std::time::Instant;
 
@@ -19,7 +22,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     }
 }
 
-fn median_us(mut v: Vec<f64>) -> f64 {
+/// The upper median of a non-empty sample.
+fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
@@ -78,7 +82,7 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
             commit_us.push((t2 - t1).as_secs_f64() * 1e6);
         }
         let size = std::fs::metadata(dir.join("world-a.snap")).map_or(0, |m| m.len());
-        let (t, c) = (median_us(tick_us), median_us(commit_us));
+        let (t, c) = (median(tick_us), median(commit_us));
         println!(
             "{n:>8} {t:>14.1} {c:>14.1} {:>16.1} {:>8.2}",
             size as f64 / 1024.0,
@@ -136,8 +140,7 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
             }
             rates.push(steps as f64 / t0.elapsed().as_secs_f64());
         }
-        rates.sort_by(f64::total_cmp);
-        let rate = rates[rates.len() / 2];
+        let rate = median(rates);
         let per_robot_us = 1e6 / (rate * n as f64);
         let ratio = base.map_or(String::new(), |b| {
             format!("  (x{:.2} per robot vs the first size)", per_robot_us / b)
