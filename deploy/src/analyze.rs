@@ -1,6 +1,7 @@
 //! `nodswarm analyze ...`: the bifurcation analysis of one agent's coupled model, on the
 //! agent's own model code (`nodswarm_agent_core::analysis`). Tables on stdout, or one JSON
-//! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`).
+//! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`). It never
+//! re-implements the model: every number comes from the agent's own functions.
 
 use std::path::Path;
 

@@ -9,7 +9,8 @@
 //!   time after the fault, since simulated time stands still while the world is down.
 //!
 //! The world and the monitor must come back (the run cannot end without them); agents may
-//! stay dead.
+//! stay dead. This is a pure grammar: it signals nothing and reads no clock; the launcher
+//! (`launch/faults.rs`) carries a plan out.
 
 use std::fmt;
 

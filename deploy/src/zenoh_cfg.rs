@@ -2,6 +2,8 @@
 //! and a `zenoh::Config`. The world embeds the router; everyone else is a client of it
 //! (peers would form a full mesh). It opens no session.
 
+use std::path::PathBuf;
+
 use anyhow::{Context, Result};
 use nodswarm_protocol::keys::{Keys, RunName};
 
@@ -100,6 +102,22 @@ pub(crate) fn config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config> {
     Ok(c)
 }
 
+/// The keys and the client configuration of the launcher's own view of a run it started:
+/// connected to `endpoint`, on `config_file` (the operator's, with `--secure`).
+pub(crate) fn observer(
+    endpoint: &str,
+    run: &RunName,
+    config_file: Option<PathBuf>,
+) -> Result<(Keys, zenoh::Config)> {
+    let args = ZenohArgs {
+        connect: vec![endpoint.to_owned()],
+        run: run.to_string(),
+        config: config_file,
+        ..ZenohArgs::default()
+    };
+    Ok((keys(&args)?, config(&args, Role::Client)?))
+}
+
 /// A JSON list of endpoints.
 fn endpoint_list(endpoints: &[String]) -> String {
     serde_json::Value::from(endpoints.to_vec()).to_string()
@@ -107,8 +125,6 @@ fn endpoint_list(endpoints: &[String]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use std::path::PathBuf;
-
     use super::*;
 
     fn shipped(name: &str) -> PathBuf {

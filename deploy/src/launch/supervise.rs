@@ -18,9 +18,8 @@ use super::children::Children;
 use super::faults::Chaos;
 use super::proc::{Proc, Procs};
 use super::resources;
-use crate::cli::ZenohArgs;
 use crate::config::RunConfig;
-use crate::zenoh_cfg::{self, Role};
+use crate::zenoh_cfg;
 
 /// Watches the run until the world has ended and the monitor has written its files.
 pub(super) async fn supervise(
@@ -72,14 +71,12 @@ pub(super) async fn supervise(
 
 /// The launcher's own client session (the operator's, with `--secure`).
 async fn open_observer(cfg: &RunConfig, children: &Children<'_>) -> Result<(zenoh::Session, Keys)> {
-    let observer = ZenohArgs {
-        connect: vec![children.endpoint.clone()],
-        run: cfg.run_name.to_string(),
-        config: cfg.secure.as_deref().map(crate::secure::operator_config),
-        ..ZenohArgs::default()
-    };
-    let keys = zenoh_cfg::keys(&observer)?;
-    let session = zenoh::open(zenoh_cfg::config(&observer, Role::Client)?)
+    let (keys, config) = zenoh_cfg::observer(
+        &children.endpoint,
+        &cfg.run_name,
+        cfg.secure.as_deref().map(crate::secure::operator_config),
+    )?;
+    let session = zenoh::open(config)
         .await
         .map_err(|e| anyhow!("{e}"))
         .context("opening the launcher's Zenoh session")?;

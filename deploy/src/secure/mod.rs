@@ -16,65 +16,31 @@
 //! `agent/N/obs`, query only `world/join/N` and hold only the token `alive/agent/N`; the
 //! router sends it nothing else. The monitor may read state, events, the event log and
 //! telemetry and publish its statistics; the operator may read state and statistics and
-//! report faults. Keys are matched under any run name (`nodswarm/*/...`). Secrets are
-//! written with mode 0600.
+//! report faults. Keys are matched under any run name (`nodswarm/*/...`), spelled only by
+//! `protocol/src/keys.rs` (`Keys::any_run`). Secrets are written with mode 0600. The
+//! folder's file names and manifest are in `layout.rs`; nothing here opens a session.
 
 use std::io::Write as _;
 use std::os::unix::fs::OpenOptionsExt as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 use nodswarm_protocol::keys::Keys;
 use rand::TryRngCore as _;
-use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
+
+mod layout;
+
+pub(crate) use layout::{agent_config, manifest, monitor_config, operator_config, world_config};
+use layout::{Manifest, MANIFEST};
 
 use crate::cli::secure::{InitArgs, SecureCommand};
 use crate::error::UsageError;
 
-/// What `run --secure` reads back.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Manifest {
-    pub agents: u32,
-}
-
-pub const MANIFEST: &str = "manifest.json";
-
-pub fn run(cmd: SecureCommand) -> Result<()> {
+pub(crate) fn run(cmd: SecureCommand) -> Result<()> {
     match cmd {
         SecureCommand::Init(a) => init(&a),
     }
-}
-
-pub fn agent_config(dir: &Path, id: u32) -> PathBuf {
-    dir.join(format!("agent-{id}.json5"))
-}
-pub fn world_config(dir: &Path) -> PathBuf {
-    dir.join("world.json5")
-}
-pub fn monitor_config(dir: &Path) -> PathBuf {
-    dir.join("monitor.json5")
-}
-pub fn operator_config(dir: &Path) -> PathBuf {
-    dir.join("operator.json5")
-}
-
-/// Reads and checks the manifest of a `secure init` folder.
-pub fn manifest(dir: &Path) -> Result<Manifest> {
-    let path = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        UsageError(format!(
-            "--secure {}: no {MANIFEST} ({e}); create the folder with `nodswarm secure init`",
-            dir.display()
-        ))
-    })?;
-    serde_json::from_str(&text).map_err(|e| {
-        UsageError(format!(
-            "--secure: {} is not a manifest: {e}",
-            path.display()
-        ))
-        .into()
-    })
 }
 
 fn password() -> Result<String> {
@@ -434,7 +400,7 @@ mod tests {
         }
         // The shipped example is what the generator writes.
         let shipped: Value =
-            serde_json::from_str(include_str!("../zenoh/secure-example/world.json5"))
+            serde_json::from_str(include_str!("../../zenoh/secure-example/world.json5"))
                 .expect("the shipped example is JSON");
         assert_eq!(shipped["access_control"], access_control(2));
         // The configuration is what Zenoh itself accepts.
