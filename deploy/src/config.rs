@@ -424,3 +424,79 @@ impl ModelArgs {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser as _;
+
+    use super::*;
+    use crate::cli::{Cli, Command};
+
+    fn run_config(flags: &[&str]) -> Result<RunConfig> {
+        let argv = ["nodswarm", "run"].iter().chain(flags);
+        let Command::Run(args) = Cli::try_parse_from(argv).expect("flags parse").command else {
+            panic!("not a run");
+        };
+        RunConfig::from_args(args)
+    }
+
+    fn usage_message(e: anyhow::Error) -> String {
+        assert!(
+            e.downcast_ref::<UsageError>().is_some(),
+            "not a usage error: {e:#}"
+        );
+        e.to_string()
+    }
+
+    #[test]
+    fn a_run_name_is_derived_from_the_scenario_unless_given() {
+        let mut s = Scenario::default_scenario();
+        s.name = "fig 5/a*".into();
+        let name = run_name(None, &s, 42).expect("a valid name");
+        assert!(name.as_str().starts_with("fig-5-a--"), "{name}");
+        assert!(name.as_str().ends_with("-42"), "{name}");
+        assert_eq!(
+            run_name(Some("mine".into()), &s, 42)
+                .expect("valid")
+                .as_str(),
+            "mine"
+        );
+        let e = run_name(Some("a/b".into()), &s, 42).expect_err("a slash accepted");
+        assert!(usage_message(e).starts_with("--run: "));
+    }
+
+    #[test]
+    fn a_bad_value_from_a_flag_names_the_flag_and_the_field() {
+        let e = run_config(&["--agents", "0"]).expect_err("no agents accepted");
+        let m = usage_message(e);
+        assert!(
+            m.contains("robots.count") && m.ends_with("(from --agents)"),
+            "{m}"
+        );
+        let e = run_config(&["--lease-ms", "99"]).expect_err("short lease accepted");
+        assert_eq!(usage_message(e), "--lease-ms: must be 100 to 600000");
+        let e = run_config(&["--resume-grace-s", "0"]).expect_err("no grace accepted");
+        assert_eq!(
+            usage_message(e),
+            "--resume-grace-s: must be a number in (0, 3600]"
+        );
+        let e = run_config(&["--deadline-ms", "0"]).expect_err("no deadline accepted");
+        assert_eq!(usage_message(e), "--deadline-ms: must be 1 to 600000");
+    }
+
+    #[test]
+    fn a_plan_that_kills_the_world_needs_its_checkpoint_and_nothing_is_written() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let out = dir.path().join("run");
+        let out_flag = out.to_str().expect("utf-8");
+        let plan = "kill world at 1s, restart after 1s";
+        let e = run_config(&["--out", out_flag, "--no-checkpoint", "--chaos", plan])
+            .expect_err("killing a world without checkpoint accepted");
+        assert!(usage_message(e).contains("drop --no-checkpoint"));
+        assert!(!out.exists(), "a refused run left its folder behind");
+        let cfg = run_config(&["--out", out_flag, "--chaos", plan]).expect("valid");
+        assert_eq!(cfg.faults.len(), 1);
+        assert_eq!(cfg.world_state(), Some(out.join("world-state")));
+        assert_eq!(cfg.agent_state_dir(), None);
+    }
+}
