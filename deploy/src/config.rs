@@ -142,7 +142,7 @@ fn chaos_plan(plan: Option<&str>) -> Result<Vec<Fault>> {
 
 /// The `secure init` folder, resolved, if it has users for every agent of the run.
 fn secure_dir(dir: &Path, agents: u32) -> Result<PathBuf> {
-    let m = crate::secure::manifest(dir)?;
+    let m = crate::secure::layout::manifest(dir)?;
     if m.agents < agents {
         return Err(UsageError(format!(
             "--secure {}: has users for {} agents, the run needs {agents}",

@@ -213,7 +213,7 @@ impl<'a> Children<'a> {
             clock: self.cfg.clock,
             resume_grace_s: self.cfg.resume_grace_s,
             durable: self.cfg.durable,
-            bus: self.bus(true, crate::secure::world_config),
+            bus: self.bus(true, crate::secure::layout::world_config),
         })
     }
 
@@ -222,7 +222,7 @@ impl<'a> Children<'a> {
             out: &self.cfg.out,
             trajectory_every: self.cfg.trajectory_every,
             resume,
-            bus: self.bus(false, crate::secure::monitor_config),
+            bus: self.bus(false, crate::secure::layout::monitor_config),
         }
     }
 
@@ -231,7 +231,7 @@ impl<'a> Children<'a> {
             id,
             lease_ms: self.cfg.lease_ms,
             state_dir: self.agent_state.as_deref(),
-            bus: self.bus(false, |dir| crate::secure::agent_config(dir, id)),
+            bus: self.bus(false, |dir| crate::secure::layout::agent_config(dir, id)),
         }
     }
 
@@ -392,7 +392,7 @@ mod tests {
             id: 4,
             lease_ms: 3000,
             state_dir: None,
-            bus: bus(Some(crate::secure::agent_config(&secure, 4))),
+            bus: bus(Some(crate::secure::layout::agent_config(&secure, 4))),
         };
         let args = line.args();
         assert_eq!(args.iter().filter(|a| *a == "--config").count(), 1);

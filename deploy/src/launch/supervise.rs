@@ -74,7 +74,9 @@ async fn open_observer(cfg: &RunConfig, children: &Children<'_>) -> Result<(zeno
     let (keys, config) = zenoh_cfg::observer(
         &children.endpoint,
         &cfg.run_name,
-        cfg.secure.as_deref().map(crate::secure::operator_config),
+        cfg.secure
+            .as_deref()
+            .map(crate::secure::layout::operator_config),
     )?;
     let session = zenoh::open(config)
         .await

@@ -29,10 +29,9 @@ use nodswarm_protocol::keys::Keys;
 use rand::TryRngCore as _;
 use serde_json::{json, Value};
 
-mod layout;
+pub(crate) mod layout;
 
-pub(crate) use layout::{agent_config, manifest, monitor_config, operator_config, world_config};
-use layout::{Manifest, MANIFEST};
+use layout::{world_config, Manifest, MANIFEST};
 
 use crate::cli::secure::{InitArgs, SecureCommand};
 use crate::error::UsageError;
