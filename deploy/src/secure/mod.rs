@@ -65,6 +65,10 @@ fn write_file(path: &Path, contents: &[u8], secret: bool) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
+/// Where the generated configurations listen and connect: the router on loopback, TLS.
+/// Other machines override it with `--listen` and `--connect`.
+const ENDPOINT: &str = "tls/127.0.0.1:7447";
+
 /// An ACL rule allowing `messages` in `flows` on `keys` (patterns of `Keys::any_run`).
 fn rule(id: String, messages: &[&str], flows: &[&str], keys: Vec<String>) -> Value {
     json!({
@@ -299,7 +303,7 @@ fn init(a: &InitArgs) -> Result<()> {
 
     let router = json!({
         "mode": "router",
-        "listen": { "endpoints": ["tls/127.0.0.1:7447"] },
+        "listen": { "endpoints": [ENDPOINT] },
         "scouting": { "multicast": { "enabled": false } },
         "transport": {
             "link": { "tls": {
@@ -319,7 +323,7 @@ fn init(a: &InitArgs) -> Result<()> {
     for (user, pw) in &users {
         let client = json!({
             "mode": "client",
-            "connect": { "endpoints": ["tls/127.0.0.1:7447"] },
+            "connect": { "endpoints": [ENDPOINT] },
             "scouting": { "multicast": { "enabled": false } },
             "transport": {
                 "link": { "tls": { "root_ca_certificate": p("ca.pem") } },
