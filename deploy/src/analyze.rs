@@ -1,107 +1,16 @@
 //! `nodswarm analyze ...`: the bifurcation analysis of one agent's coupled model, on the
 //! agent's own model code (`nodswarm_agent_core::analysis`). Tables on stdout, or one JSON
-//! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`).
+//! object with `--json`; `--out DIR` also writes CSV (and plots for `diagram`). It never
+//! re-implements the model: every number comes from the agent's own functions.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
-use clap::{Args, Subcommand, ValueEnum};
 use nodswarm_agent_core::analysis::{self, Params, PitchforkKind};
 use serde_json::json;
 
-use crate::UsageError;
-
-#[derive(Args, Debug, Clone)]
-pub struct ModelArgs {
-    /// Damping d.
-    #[arg(long, default_value_t = 1.0)]
-    pub d: f64,
-    /// Attention u.
-    #[arg(long, default_value_t = 1.3)]
-    pub u: f64,
-    /// Bias b (diagram over u or kx only).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub b: f64,
-    /// Physical gain K_x.
-    #[arg(long, default_value_t = 3.0)]
-    pub kx: f64,
-    /// Coupling weight K_z.
-    #[arg(long, default_value_t = 2.0)]
-    pub kz: f64,
-    /// Waypoint gain k.
-    #[arg(long, default_value_t = 10.0)]
-    pub k: f64,
-    /// Switch width sigma.
-    #[arg(long, default_value_t = 0.1)]
-    pub sigma: f64,
-    /// Waypoint scale rho / l.
-    #[arg(long, default_value_t = 0.5)]
-    pub rho: f64,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
-    pub json: bool,
-    /// Also write CSV (and plots) into this folder.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-}
-
-impl ModelArgs {
-    fn params(&self) -> Result<Params> {
-        for (name, v) in [
-            ("--d", self.d),
-            ("--u", self.u),
-            ("--kx", self.kx),
-            ("--kz", self.kz),
-            ("--k", self.k),
-            ("--sigma", self.sigma),
-            ("--rho", self.rho),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(
-                    UsageError(format!("{name}: must be a finite number > 0 (got {v})")).into(),
-                );
-            }
-        }
-        if !self.b.is_finite() {
-            return Err(UsageError(format!("--b: must be finite (got {})", self.b)).into());
-        }
-        Ok(Params {
-            d: self.d,
-            u: self.u,
-            kx: self.kx,
-            kz: self.kz,
-            k: self.k,
-            sigma: self.sigma,
-            rho: self.rho,
-        })
-    }
-}
-
-#[derive(Subcommand, Debug)]
-pub enum AnalyzeCommand {
-    /// Fold (saddle-node) points of the equilibrium curve in b, and which is the switch.
-    Thresholds(ModelArgs),
-    /// The pitchfork at u* = d: its cubic coefficient and type.
-    Pitchfork(ModelArgs),
-    /// Branches of equilibria with stability over one parameter, as CSV and plots.
-    Diagram(DiagramArgs),
-    /// db*/du and db*/dK_x at the switching fold, two ways.
-    Sensitivity(ModelArgs),
-    /// Apply the world's collision-avoidance filter to one scene (JSON) and print the
-    /// safe velocities.
-    SafetyFilter(SafetyFilterArgs),
-}
-
-#[derive(Args, Debug)]
-pub struct SafetyFilterArgs {
-    /// The scene: {"safety_radius_m", "barrier_gain", "robots": [{"p": [x, y],
-    /// "v_cmd": [vx, vy], "speed_max_mps": s}], optional "arena": {"half_width_m",
-    /// "half_height_m"}, "class_k": "cubic"|"linear", "sensing_radius_m"}.
-    #[arg(long, value_name = "FILE")]
-    pub scene: PathBuf,
-    #[arg(long)]
-    pub json: bool,
-}
+use crate::cli::analyze::{AnalyzeCommand, DiagramArgs, DiagramParam, ModelArgs, SafetyFilterArgs};
+use crate::error::UsageError;
 
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -211,29 +120,6 @@ fn safety_filter(a: &SafetyFilterArgs) -> Result<()> {
     Ok(())
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum DiagramParam {
-    U,
-    B,
-    Kx,
-}
-
-#[derive(Args, Debug)]
-pub struct DiagramArgs {
-    #[command(flatten)]
-    pub model: ModelArgs,
-    /// The parameter on the horizontal axis.
-    #[arg(long, value_enum)]
-    pub param: DiagramParam,
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
-    pub from: f64,
-    #[arg(long, value_name = "B", allow_negative_numbers = true)]
-    pub to: f64,
-    /// Grid points along the parameter.
-    #[arg(long, default_value_t = 400)]
-    pub steps: usize,
-}
-
 pub fn run(cmd: AnalyzeCommand) -> Result<()> {
     match cmd {
         AnalyzeCommand::Thresholds(a) => thresholds(&a),
@@ -248,6 +134,41 @@ fn write_file(dir: &Path, name: &str, text: &str) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(name);
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Where one curve goes: a CSV file with its column names, and a plot.
+struct CurveFiles<'a> {
+    csv: &'a str,
+    columns: &'a str,
+    plot: &'a str,
+    title: String,
+    axes: (&'a str, &'a str),
+    label: &'a str,
+}
+
+/// Writes `points` as CSV and plots them, with `marks` highlighted.
+fn write_curve(
+    dir: &Path,
+    files: &CurveFiles<'_>,
+    points: Vec<(f64, f64)>,
+    marks: &[(f64, f64)],
+) -> Result<()> {
+    let mut csv = format!("{}\n", files.columns);
+    for (x, y) in &points {
+        csv.push_str(&format!("{x},{y}\n"));
+    }
+    write_file(dir, files.csv, &csv)?;
+    crate::plots::lines(
+        dir,
+        files.plot,
+        &files.title,
+        files.axes,
+        &[crate::plots::Curve {
+            label: files.label,
+            points,
+        }],
+        marks,
+    )
 }
 
 fn thresholds(a: &ModelArgs) -> Result<()> {
@@ -273,20 +194,17 @@ fn thresholds(a: &ModelArgs) -> Result<()> {
                 (p.b_of_z(z), z)
             })
             .collect();
-        let mut csv = String::from("b,z\n");
-        for (b, z) in &curve {
-            csv.push_str(&format!("{b},{z}\n"));
-        }
-        write_file(dir, "curve.csv", &csv)?;
-        crate::plots::lines(
+        write_curve(
             dir,
-            "thresholds",
-            &format!("equilibrium curve b = B(z), {}", describe(&p)),
-            ("b", "z"),
-            &[crate::plots::Curve {
+            &CurveFiles {
+                csv: "curve.csv",
+                columns: "b,z",
+                plot: "thresholds",
+                title: format!("equilibrium curve b = B(z), {}", describe(&p)),
+                axes: ("b", "z"),
                 label: "b = B(z)",
-                points: curve,
-            }],
+            },
+            curve,
             &t.folds.iter().map(|f| (f.b, f.z)).collect::<Vec<_>>(),
         )?;
     }
@@ -435,11 +353,6 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
                 (z, analysis::db_dkx_at_fold(&p, &f))
             })
             .collect();
-        let mut csv = String::from("z,db_dkx\n");
-        for (z, v) in &curve {
-            csv.push_str(&format!("{z},{v}\n"));
-        }
-        write_file(dir, "db_dkx.csv", &csv)?;
         write_file(
             dir,
             "sensitivity.csv",
@@ -449,15 +362,17 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
                 dk_fd.map_or(String::new(), |v| v.to_string())
             ),
         )?;
-        crate::plots::lines(
+        write_curve(
             dir,
-            "db_dkx",
-            &format!("db*/dK_x along z, {}", describe(&p)),
-            ("z", "db*/dK_x"),
-            &[crate::plots::Curve {
+            &CurveFiles {
+                csv: "db_dkx.csv",
+                columns: "z,db_dkx",
+                plot: "db_dkx",
+                title: format!("db*/dK_x along z, {}", describe(&p)),
+                axes: ("z", "db*/dK_x"),
                 label: "db*/dK_x",
-                points: curve,
-            }],
+            },
+            curve,
             &[(fold.z, dk_ift)],
         )?;
     }

@@ -1,53 +1,19 @@
-//! `nodswarm bench filter`: how the collision-avoidance filter's cost grows with the number
-//! of robots at a fixed density. Prints filter steps per second (median of repeats).
+//! `nodswarm bench ...`, two benchmarks that print figures: `filter`, how the
+//! collision-avoidance filter's cost grows with the number of robots at a fixed density
+//! (filter steps per second, median of repeats), and `checkpoint`, what the world's
+//! per-tick commit (event log and checkpoint) costs against the tick itself. Both run the
+//! cores in this process, with no bus; the flags are in `cli/bench.rs`.
 
 use std::time::Instant;
 
 use anyhow::Result;
-use clap::{Args, Subcommand};
 use nalgebra::Vector2;
 use nodswarm_world_core::safety::{filter, ClassK, SafetyParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::UsageError;
-
-#[derive(Subcommand, Debug)]
-pub enum BenchCommand {
-    /// Filter steps per second for swarms of several sizes at one density.
-    Filter(FilterBenchArgs),
-    /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
-    /// against the tick itself, for the default scenario at several swarm sizes.
-    Checkpoint(CheckpointBenchArgs),
-}
-
-#[derive(Args, Debug)]
-pub struct CheckpointBenchArgs {
-    #[arg(long, value_delimiter = ',', default_values_t = [12u32, 50, 200])]
-    pub robots: Vec<u32>,
-    /// Ticks measured per size.
-    #[arg(long, default_value_t = 2000)]
-    pub ticks: u64,
-    /// fsync every commit, as `--durable` does.
-    #[arg(long)]
-    pub durable: bool,
-    /// Folder for the state files (default: a fresh folder under the system temp dir).
-    #[arg(long, value_name = "DIR")]
-    pub dir: Option<std::path::PathBuf>,
-}
-
-#[derive(Args, Debug)]
-pub struct FilterBenchArgs {
-    /// Swarm sizes.
-    #[arg(long, value_delimiter = ',', default_values_t = [100usize, 1000, 10000])]
-    pub robots: Vec<usize>,
-    /// Mean distance between neighbours (robots on a jittered square grid).
-    #[arg(long, default_value_t = 0.25)]
-    pub spacing_m: f64,
-    /// Repeats per size; the median is reported.
-    #[arg(long, default_value_t = 7)]
-    pub repeats: usize,
-}
+use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs};
+use crate::error::UsageError;
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
@@ -56,7 +22,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     }
 }
 
-fn median_us(mut v: Vec<f64>) -> f64 {
+/// The upper median of a non-empty sample.
+fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
@@ -115,7 +82,7 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
             commit_us.push((t2 - t1).as_secs_f64() * 1e6);
         }
         let size = std::fs::metadata(dir.join("world-a.snap")).map_or(0, |m| m.len());
-        let (t, c) = (median_us(tick_us), median_us(commit_us));
+        let (t, c) = (median(tick_us), median(commit_us));
         println!(
             "{n:>8} {t:>14.1} {c:>14.1} {:>16.1} {:>8.2}",
             size as f64 / 1024.0,
@@ -173,8 +140,7 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
             }
             rates.push(steps as f64 / t0.elapsed().as_secs_f64());
         }
-        rates.sort_by(f64::total_cmp);
-        let rate = rates[rates.len() / 2];
+        let rate = median(rates);
         let per_robot_us = 1e6 / (rate * n as f64);
         let ratio = base.map_or(String::new(), |b| {
             format!("  (x{:.2} per robot vs the first size)", per_robot_us / b)
