@@ -149,16 +149,16 @@ mod tests {
     /// (first time z < 0, b over the run) for the lone robot at `speed_max_mps`.
     fn switch_time(speed_max_mps: f64) -> (f64, Vec<f64>) {
         let (agg, _) = simulate(&lone_robot(speed_max_mps), 1.0, 1).expect("runs");
-        let telemetry: Vec<_> = agg
-            .trajectories()
+        let opinions: Vec<_> = agg
+            .trajectory_rows()
             .into_iter()
-            .filter_map(|r| r.telemetry)
+            .filter_map(|r| r.opinion.map(|o| (r.t_s, o)))
             .collect();
-        let b = telemetry.iter().map(|t| t.b).collect();
-        let t = telemetry
+        let b = opinions.iter().map(|(_, o)| o.b).collect();
+        let t = opinions
             .iter()
-            .find(|t| t.z < 0.0)
-            .map(|t| t.t_s)
+            .find(|(_, o)| o.z < 0.0)
+            .map(|(t_s, _)| *t_s)
             .expect("the robot switches within 40 s");
         (t, b)
     }

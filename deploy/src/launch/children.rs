@@ -252,6 +252,21 @@ impl<'a> Children<'a> {
         )
     }
 
+    /// Starts the world and waits at most `within` until it listens on the run's port. A
+    /// world that does not listen by then is stopped and handed back (`Err`) for its log.
+    pub async fn world_listening(
+        &self,
+        resume: bool,
+        within: std::time::Duration,
+    ) -> Result<std::result::Result<Proc, Proc>> {
+        let mut proc = self.world(resume)?;
+        if proc.listening(self.port, within).await {
+            return Ok(Ok(proc));
+        }
+        proc.stop(std::time::Duration::from_secs(2)).await;
+        Ok(Err(proc))
+    }
+
     /// Starts the monitor, resuming from its snapshot when `resume`.
     pub fn monitor(&self, resume: bool) -> Result<Proc> {
         let args = self.monitor_line(resume).args();

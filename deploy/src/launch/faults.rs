@@ -267,11 +267,13 @@ async fn restart_world(children: &Children<'_>) -> Result<Proc> {
     let mut attempt = 0;
     loop {
         attempt += 1;
-        let mut proc = children.world(true)?;
-        if proc.listening(children.port, Duration::from_secs(10)).await {
-            return Ok(proc);
-        }
-        proc.stop(Duration::from_secs(2)).await;
+        let proc = match children
+            .world_listening(true, Duration::from_secs(10))
+            .await?
+        {
+            Ok(proc) => return Ok(proc),
+            Err(proc) => proc,
+        };
         if attempt == 10 {
             bail!(
                 "the restarted world did not come up; last lines of {}:\n{}",

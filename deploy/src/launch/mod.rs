@@ -66,11 +66,13 @@ async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
         if let Some(dir) = children.world_state() {
             let _ = std::fs::remove_dir_all(dir);
         }
-        let mut proc = children.world(false)?;
-        if proc.listening(children.port, Duration::from_secs(60)).await {
-            return Ok(proc);
-        }
-        proc.stop(Duration::from_secs(2)).await;
+        let proc = match children
+            .world_listening(false, Duration::from_secs(60))
+            .await?
+        {
+            Ok(proc) => return Ok(proc),
+            Err(proc) => proc,
+        };
         if attempt == 3 {
             bail!(
                 "the world did not come up on {}; last lines of {}:\n{}",

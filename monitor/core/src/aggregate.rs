@@ -15,7 +15,6 @@ use serde::{Deserialize, Serialize};
 pub use crate::gaps::Gap;
 pub use crate::ledger::Piece;
 pub use crate::series::{Allocation, Sample};
-pub use crate::trajectory::TrajectoryPoint;
 
 use crate::feed::EventFeed;
 use crate::gaps::GapTracker;
@@ -294,18 +293,10 @@ impl Aggregator {
         })
     }
 
-    /// The recorded trajectories, by tick then agent, with each agent's whole telemetry.
-    pub fn trajectories(&self) -> Vec<TrajectoryPoint> {
-        let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
-        self.trajectories.points(dt_s)
-    }
-
-    /// The rows of `trajectories.csv`.
+    /// The rows of `trajectories.csv`: the recorded ticks, by tick then agent.
     pub fn trajectory_rows(&self) -> Vec<TrajectoryRow> {
-        self.trajectories()
-            .iter()
-            .map(TrajectoryPoint::row)
-            .collect()
+        let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
+        self.trajectories.rows(dt_s)
     }
 
     /// The rows of `agents.csv`: every robot of the newest state.

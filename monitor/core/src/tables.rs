@@ -12,7 +12,6 @@ use nodswarm_protocol::{EventKind, PatchId, WorldEvent};
 
 use crate::ledger::Piece;
 use crate::series::{Allocation, Sample};
-use crate::trajectory::TrajectoryPoint;
 
 /// A row of one of the run's CSV files.
 pub trait Row: Sized {
@@ -214,29 +213,6 @@ pub struct TrajectoryRow {
     pub held_back_m: f64,
     /// From the agent's telemetry of the same tick, when it published one.
     pub opinion: Option<Opinion>,
-}
-
-impl TrajectoryPoint {
-    /// The point as `trajectories.csv` keeps it.
-    pub fn row(&self) -> TrajectoryRow {
-        TrajectoryRow {
-            t_s: self.t_s,
-            tick: self.tick,
-            agent: self.agent,
-            x: self.x,
-            y: self.y,
-            patch: self.patch,
-            alive: self.alive,
-            held_back_m: self.held_back_m,
-            opinion: self.telemetry.as_ref().map(|t| Opinion {
-                z: t.z,
-                b: t.b,
-                u: t.u,
-                q: t.q,
-                s: t.s,
-            }),
-        }
-    }
 }
 
 impl Row for TrajectoryRow {

@@ -7,6 +7,8 @@ use std::collections::BTreeMap;
 use nodswarm_protocol::{PatchId, Telemetry, WorldState};
 use serde::{Deserialize, Serialize};
 
+use crate::tables::{Opinion, TrajectoryRow};
+
 /// Where a robot was at a recorded tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct Pose {
@@ -15,23 +17,6 @@ struct Pose {
     patch: Option<PatchId>,
     alive: bool,
     held_back_m: f64,
-}
-
-/// One robot at one recorded tick, with the agent's whole telemetry of that tick.
-/// `trajectories.csv` keeps five of its fields (`TrajectoryPoint::row`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrajectoryPoint {
-    pub tick: u64,
-    pub t_s: f64,
-    pub agent: u32,
-    pub x: f64,
-    pub y: f64,
-    pub patch: Option<PatchId>,
-    pub alive: bool,
-    /// Distance the safety filter has taken away from this robot so far.
-    pub held_back_m: f64,
-    /// The agent's telemetry of the same tick, when it published one.
-    pub telemetry: Option<Telemetry>,
 }
 
 #[derive(Debug, Default, Clone, Serialize, Deserialize)]
@@ -79,13 +64,13 @@ impl Trajectories {
         }
     }
 
-    /// The recorded points, by tick then agent; times are `tick * dt_s`.
-    pub fn points(&self, dt_s: f64) -> Vec<TrajectoryPoint> {
-        let mut points = Vec::new();
+    /// The recorded rows, by tick then agent; times are `tick * dt_s`.
+    pub fn rows(&self, dt_s: f64) -> Vec<TrajectoryRow> {
+        let mut rows = Vec::new();
         for (&tick, robots) in &self.positions {
             for (agent, pose) in robots.iter().enumerate() {
                 let agent = agent as u32;
-                points.push(TrajectoryPoint {
+                rows.push(TrajectoryRow {
                     tick,
                     t_s: tick as f64 * dt_s,
                     agent,
@@ -94,10 +79,16 @@ impl Trajectories {
                     patch: pose.patch,
                     alive: pose.alive,
                     held_back_m: pose.held_back_m,
-                    telemetry: self.opinions.get(&(tick, agent)).cloned(),
+                    opinion: self.opinions.get(&(tick, agent)).map(|t| Opinion {
+                        z: t.z,
+                        b: t.b,
+                        u: t.u,
+                        q: t.q,
+                        s: t.s,
+                    }),
                 });
             }
         }
-        points
+        rows
     }
 }

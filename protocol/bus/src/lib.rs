@@ -75,6 +75,19 @@ impl<I: Send + 'static> Inbox<I> {
         }
     }
 
+    /// The callback of a subscriber: the sample's input, if any, offered to the channel.
+    fn feed(
+        &self,
+        to_input: impl Fn(Sample) -> Option<I> + Send + Sync + 'static,
+    ) -> impl Fn(Sample) + Send + Sync + 'static {
+        let inbox = self.clone();
+        move |sample| {
+            if let Some(input) = to_input(sample) {
+                inbox.offer(input);
+            }
+        }
+    }
+
     /// Subscribes to `key`; each sample becomes `to_input(sample)` (`None`: ignored).
     pub async fn subscribe(
         &self,
@@ -83,14 +96,9 @@ impl<I: Send + 'static> Inbox<I> {
         what: &'static str,
         to_input: impl Fn(Sample) -> Option<I> + Send + Sync + 'static,
     ) -> Result<Subscriber<()>, DeclareError> {
-        let inbox = self.clone();
         session
             .declare_subscriber(key)
-            .callback(move |sample| {
-                if let Some(input) = to_input(sample) {
-                    inbox.offer(input);
-                }
-            })
+            .callback(self.feed(to_input))
             .await
             .map_err(|source| DeclareError { what, source })
     }
@@ -104,16 +112,11 @@ impl<I: Send + 'static> Inbox<I> {
         what: &'static str,
         to_input: impl Fn(Sample) -> Option<I> + Send + Sync + 'static,
     ) -> Result<Subscriber<()>, DeclareError> {
-        let inbox = self.clone();
         session
             .liveliness()
             .declare_subscriber(key)
             .history(true)
-            .callback(move |sample| {
-                if let Some(input) = to_input(sample) {
-                    inbox.offer(input);
-                }
-            })
+            .callback(self.feed(to_input))
             .await
             .map_err(|source| DeclareError { what, source })
     }
