@@ -8,71 +8,25 @@
 //! - `outputs`: the publishers, and the commit-then-publish of every event.
 //! - `world_loop`: the loop state and one method per input; start, resume and the end.
 //! - `clock`: the lockstep and realtime ticks.
+//! - `options`: the loop's configuration and its error, imported by the others.
 
 mod clock;
 mod inputs;
+mod options;
 mod outputs;
 mod world_loop;
 
-use std::time::Duration;
-
-use nodswarm_bus::{DeclareError, Inbox};
-use nodswarm_protocol::keys::Keys;
-use nodswarm_protocol::{codec, WorldState};
+use nodswarm_bus::Inbox;
+use nodswarm_protocol::WorldState;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-use crate::persist::{PersistError, Store};
+use crate::persist::Store;
 use nodswarm_world_core::World;
 
-pub use self::clock::Clock;
+pub use self::options::{Clock, WorldError, WorldOptions};
 use self::outputs::Outputs;
 use self::world_loop::WorldLoop;
-
-#[derive(Debug, Clone)]
-pub struct WorldOptions {
-    pub keys: Keys,
-    pub clock: Clock,
-    /// How long to wait for every robot's agent (and the monitor) before tick 0.
-    pub join_timeout: Duration,
-    pub wait_for_monitor: bool,
-    /// Publish the state every n-th tick (and always the last).
-    pub state_every: u32,
-    /// After the last tick, re-send the final observation for at most this long, until
-    /// every agent has left.
-    pub linger: Duration,
-    /// A resumed world waits this long for the agents that were live at its checkpoint to
-    /// reconnect; those that do not are dead.
-    pub resume_grace: Duration,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum WorldError {
-    #[error("zenoh failed to {what}: {source}")]
-    Zenoh {
-        what: &'static str,
-        source: zenoh::Error,
-    },
-    #[error("encoding a {0} failed")]
-    Encode(#[from] codec::CodecError),
-    #[error("interrupted before the run finished")]
-    Interrupted,
-    #[error("persisting the world's state failed: {0}")]
-    Persist(#[from] PersistError),
-}
-
-impl From<DeclareError> for WorldError {
-    fn from(e: DeclareError) -> Self {
-        WorldError::Zenoh {
-            what: e.what,
-            source: e.source,
-        }
-    }
-}
-
-fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> WorldError {
-    move |source| WorldError::Zenoh { what, source }
-}
 
 /// Runs the world until its last tick (or `shutdown`), and returns its final state.
 /// `store` holds the event log; `resumed` says that `world` and `store` come from a

@@ -10,22 +10,8 @@ use nalgebra::Vector2;
 use tokio::time::Instant;
 use tracing::{info, warn};
 
+use super::options::{Clock, WorldError};
 use super::world_loop::{TickSlot, Waited, WorldLoop};
-use super::WorldError;
-
-/// How the world keeps time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Clock {
-    /// Tick k waits until every live agent's command for tick k is in, or `deadline`.
-    /// Observations are re-sent every `resend` to agents that have not answered.
-    Lockstep {
-        deadline: Duration,
-        resend: Duration,
-    },
-    /// Fixed wall-clock ticks of `dt_s`, using each agent's latest command if it is at most
-    /// `max_age_ticks` old.
-    Realtime { max_age_ticks: u64 },
-}
 
 impl WorldLoop {
     /// One tick: the scheduled trash and signals, the commands as the clock collects them,

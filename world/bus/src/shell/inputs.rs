@@ -12,7 +12,7 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::Session;
 
-use super::{zenoh_err, WorldError};
+use super::options::{zenoh_err, WorldError};
 
 /// One thing for the world's loop to handle.
 pub(super) enum Input {

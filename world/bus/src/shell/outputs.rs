@@ -12,7 +12,7 @@ use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
-use super::{zenoh_err, WorldError};
+use super::options::{zenoh_err, WorldError};
 use crate::persist::Store;
 
 /// Bus handles the world's loop writes to, and the store every event goes through first.

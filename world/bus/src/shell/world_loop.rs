@@ -22,8 +22,8 @@ use tracing::{debug, info, warn};
 use zenoh::query::Query;
 
 use super::inputs::Input;
+use super::options::{Clock, WorldError, WorldOptions};
 use super::outputs::Outputs;
-use super::{Clock, WorldError, WorldOptions};
 
 /// How long a finished world waits at most for a late monitor to take the final state.
 const MONITOR_LINGER: Duration = Duration::from_secs(30);
