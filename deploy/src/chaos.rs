@@ -20,11 +20,18 @@ pub enum Action {
     Stop,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Target {
+/// One process of the run: what a fault finally hits, once a choice of agents is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Process {
     World,
     Monitor,
     Agent(u32),
+}
+
+/// What a fault names: one process, or a choice of agents made when the fault is due.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Target {
+    One(Process),
     /// This many agents, chosen by the run's seed among those running.
     Agents(u32),
     /// This percentage of the agents (rounded up), chosen the same way.
@@ -52,12 +59,20 @@ impl fmt::Display for Action {
     }
 }
 
+impl fmt::Display for Process {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Process::World => write!(f, "world"),
+            Process::Monitor => write!(f, "monitor"),
+            Process::Agent(id) => write!(f, "agent {id}"),
+        }
+    }
+}
+
 impl fmt::Display for Target {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Target::World => write!(f, "world"),
-            Target::Monitor => write!(f, "monitor"),
-            Target::Agent(id) => write!(f, "agent {id}"),
+            Target::One(p) => p.fmt(f),
             Target::Agents(n) => write!(f, "{n} agents"),
             Target::Percent(p) => write!(f, "{p}% agents"),
         }
@@ -151,14 +166,13 @@ fn parse_fault(text: &str) -> Result<Fault, String> {
         None => return Err("empty fault".into()),
     };
     let target = match c.next() {
-        Some("world") => Target::World,
-        Some("monitor") => Target::Monitor,
+        Some("world") => Target::One(Process::World),
+        Some("monitor") => Target::One(Process::Monitor),
         Some("agent") => {
             let w = c.next().ok_or("expected an agent id after `agent`")?.to_owned();
-            Target::Agent(
-                w.parse()
-                    .map_err(|_| format!("expected an agent id after `agent`, found `{w}`"))?,
-            )
+            Target::One(Process::Agent(w.parse().map_err(|_| {
+                format!("expected an agent id after `agent`, found `{w}`")
+            })?))
         }
         Some(w) if w.chars().next().is_some_and(|ch| ch.is_ascii_digit()) => {
             let w = w.to_owned();
@@ -220,7 +234,8 @@ fn parse_fault(text: &str) -> Result<Fault, String> {
             return Err(format!("unexpected `{w}` after the recovery"));
         }
     }
-    if recover_after_s.is_none() && matches!(target, Target::World | Target::Monitor) {
+    if recover_after_s.is_none() && matches!(target, Target::One(Process::World | Process::Monitor))
+    {
         let want = match action {
             Action::Kill => "restart",
             Action::Stop => "cont",
@@ -266,7 +281,7 @@ pub fn parse(plan: &str) -> Result<Vec<Fault>, PlanError> {
 /// Checks the plan against the run: agent ids exist, and faults happen before the end.
 pub fn check(faults: &[Fault], agents: u32, duration_s: f64) -> Result<(), String> {
     for f in faults {
-        if let Target::Agent(id) = f.target {
+        if let Target::One(Process::Agent(id)) = f.target {
             if id >= agents {
                 return Err(format!(
                     "chaos fault `{}`: no agent {id} among {agents}",
@@ -295,8 +310,8 @@ pub fn check(faults: &[Fault], agents: u32, duration_s: f64) -> Result<(), Strin
 /// How many of `n` agents a target hits.
 pub fn count_of(target: Target, n: usize) -> usize {
     match target {
-        Target::World | Target::Monitor => 0,
-        Target::Agent(_) => 1,
+        Target::One(Process::World | Process::Monitor) => 0,
+        Target::One(Process::Agent(_)) => 1,
         Target::Agents(k) => (k as usize).min(n),
         // Rounded up, without the float error that makes 7% of 100 come out as 8.
         Target::Percent(p) => ((p * n as f64 / 100.0 - 1e-9).ceil().max(0.0) as usize).min(n),
@@ -316,17 +331,17 @@ mod tests {
         assert_eq!(f.len(), 5);
         assert_eq!(
             (f[0].action, f[0].target, f[0].at_s, f[0].recover_after_s),
-            (Action::Kill, Target::World, 8.0, Some(1.0))
+            (Action::Kill, Target::One(Process::World), 8.0, Some(1.0))
         );
         assert_eq!(
             (f[1].target, f[1].recover_after_s),
-            (Target::Agent(3), Some(2.0))
+            (Target::One(Process::Agent(3)), Some(2.0))
         );
         assert_eq!(
             (f[2].action, f[2].target, f[2].at_s),
-            (Action::Stop, Target::Agent(5), 50.0)
+            (Action::Stop, Target::One(Process::Agent(5)), 50.0)
         );
-        assert_eq!(f[3].target, Target::Monitor);
+        assert_eq!(f[3].target, Target::One(Process::Monitor));
         assert_eq!(
             (f[4].target, f[4].recover_after_s),
             (Target::Percent(20.0), None)
@@ -345,7 +360,7 @@ mod tests {
         assert_eq!(f[0].target, Target::Agents(3), "sorted by time");
         assert_eq!(
             (f[1].target, f[1].at_s, f[1].recover_after_s),
-            (Target::Agent(2), 12.0, Some(0.5))
+            (Target::One(Process::Agent(2)), 12.0, Some(0.5))
         );
     }
 

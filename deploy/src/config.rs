@@ -1,10 +1,14 @@
 //! Raw flags (`cli`) to a typed, validated configuration, once per command, before any
 //! process or session starts: `RunConfig::from_args(RunArgs)` and the same for the world,
-//! an agent, the monitor and `sim`. Every check of a flag or scenario value is here, each
-//! failure a `UsageError` naming the flag or field (exit code 2), in the order the flags
-//! have always been checked. It reads what the flags name (scenario, chaos plan, secure
-//! manifest) but writes nothing and starts nothing; downstream code takes only these
-//! configurations, never the clap structs.
+//! an agent, the monitor and `sim`. Every check of these commands' flags and of the
+//! scenario is here, each failure a `UsageError` naming the flag or field (exit code 2);
+//! a refused command has written nothing. It reads what the flags name (scenario, chaos
+//! plan, secure manifest) but writes nothing and starts nothing; downstream code takes
+//! only these configurations, never the clap structs. (Opening the world's state folder
+//! is the world role's first step, not a check: its errors name `--resume` or
+//! `--state-dir`. The offline commands, `analyze`, `experiment`, `bench` and `secure`,
+//! check their few flags where they start; the model parameters of `analyze` and the base
+//! scenario of `experiment` are checked here.)
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -15,7 +19,7 @@ use nodswarm_protocol::keys::{Keys, RunName};
 use nodswarm_world_bus::shell::Clock;
 use nodswarm_world_core::{Scenario, ScenarioError};
 
-use crate::chaos::{self, Action, Fault, Target};
+use crate::chaos::{self, Action, Fault, Process, Target};
 use crate::cli::analyze::ModelArgs;
 use crate::cli::experiment::SeedArgs;
 use crate::cli::{AgentArgs, ClockArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, WorldArgs};
@@ -209,7 +213,7 @@ impl RunConfig {
         if args.no_checkpoint
             && faults
                 .iter()
-                .any(|f| f.target == Target::World && f.action == Action::Kill)
+                .any(|f| f.target == Target::One(Process::World) && f.action == Action::Kill)
         {
             return Err(UsageError(
                 "--chaos: killing the world needs its checkpoint; drop --no-checkpoint".into(),

@@ -39,7 +39,7 @@ impl DropKind {
         DropKind::StaleTick,
     ];
 
-    /// The name in logs and in `summary.json`'s `dropped`.
+    /// The name in `summary.json`'s `dropped`.
     pub fn summary_key(self) -> &'static str {
         match self {
             DropKind::Malformed => "malformed",
@@ -54,11 +54,21 @@ impl DropKind {
             DropKind::MalformedTelemetry => "malformed_telemetry",
         }
     }
-}
 
-impl std::fmt::Display for DropKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.summary_key())
+    /// The name in the roles' logs.
+    pub fn log_name(self) -> &'static str {
+        match self {
+            DropKind::Malformed => "malformed",
+            DropKind::NonFinite => "non-finite",
+            DropKind::UnknownAgent => "unknown-agent",
+            DropKind::WrongSession => "wrong-session",
+            DropKind::StaleTick => "stale-tick",
+            DropKind::MalformedObservation => "malformed-observation",
+            DropKind::ForeignObservation => "foreign-observation",
+            DropKind::MalformedState => "malformed-state",
+            DropKind::MalformedEvent => "malformed-event",
+            DropKind::MalformedTelemetry => "malformed-telemetry",
+        }
     }
 }
 
@@ -75,13 +85,5 @@ impl DropCounter {
         let n = self.counts.entry(kind).or_insert(0);
         *n += 1;
         *n == 1
-    }
-
-    pub fn get(&self, kind: DropKind) -> u64 {
-        self.counts.get(&kind).copied().unwrap_or(0)
-    }
-
-    pub fn iter(&self) -> impl Iterator<Item = (DropKind, u64)> + '_ {
-        self.counts.iter().map(|(k, v)| (*k, *v))
     }
 }

@@ -1,5 +1,6 @@
 //! The key space. Every key lives under `nodswarm/<run>/`; these functions are the only
-//! place that spells a key, so that the README's table and the code cannot drift apart.
+//! place that spells a key (the access-control patterns of `secure init` included), so that
+//! the key table of `docs/running.md` and the code cannot drift apart.
 
 use std::fmt;
 

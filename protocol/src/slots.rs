@@ -171,4 +171,29 @@ mod tests {
         assert_eq!(damaged.len(), 1);
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn an_oversized_or_missing_slot_is_never_read() {
+        let dir = std::env::temp_dir().join(format!("nodswarm-slots-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        // Nothing saved yet: nothing intact, nothing damaged.
+        let (intact, damaged) = Slots::load::<u32>(&dir, "v", SnapshotKind::AgentState);
+        assert!(intact.is_empty() && damaged.is_empty());
+        let mut slots = Slots::open(&dir, "v", SnapshotKind::AgentState, 0, false).expect("open");
+        slots.save(&10u32).expect("save");
+        // A file claiming more than the limit (sparse: no disk is used) is damage, and the
+        // reader never allocates for it.
+        let b = &Slots::paths(&dir, "v")[1];
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(b)
+            .expect("b")
+            .set_len(MAX_SNAPSHOT_BYTES + 1)
+            .expect("grow");
+        let (intact, damaged) = Slots::load::<u32>(&dir, "v", SnapshotKind::AgentState);
+        assert_eq!(intact, vec![(0, 10)]);
+        assert_eq!(damaged.len(), 1, "{damaged:?}");
+        assert!(damaged[0].contains("longer than"), "{damaged:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -17,14 +17,14 @@ use tracing::{info, warn};
 
 use super::children::Children;
 use super::proc::{Proc, Procs};
-use crate::chaos::{self, Action, Fault, Target};
+use crate::chaos::{self, Action, Fault, Process, Target};
 
-/// What a fault does when its `after` has passed, to one process (`World`, `Monitor` or
-/// `Agent`: a choice of agents is resolved before a recovery is due).
+/// What a fault does to one process when its `after` has passed (a choice of agents was
+/// resolved into processes when the fault was injected).
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Recovery {
-    Restart(Target),
-    Cont(Target),
+    Restart(Process),
+    Cont(Process),
 }
 
 /// The fault plan as it unfolds: faults not yet due, recoveries not yet due, and the
@@ -77,12 +77,12 @@ impl Chaos {
     /// The processes `target` hits among `agents` agents: none if it is down already
     /// (killed or stopped, its recovery pending: one fault at a time per process), else
     /// the world, the monitor or single agents, a choice of agents drawn among those up.
-    fn hits(&mut self, target: Target, agents: usize) -> Vec<Target> {
+    fn hits(&mut self, target: Target, agents: usize) -> Vec<Process> {
         match target {
-            Target::World if self.world_down => vec![],
-            Target::Monitor if self.monitor_down => vec![],
-            Target::Agent(id) if self.agents_down.contains(&id) => vec![],
-            Target::World | Target::Monitor | Target::Agent(_) => vec![target],
+            Target::One(Process::World) if self.world_down => vec![],
+            Target::One(Process::Monitor) if self.monitor_down => vec![],
+            Target::One(Process::Agent(id)) if self.agents_down.contains(&id) => vec![],
+            Target::One(process) => vec![process],
             Target::Agents(_) | Target::Percent(_) => {
                 let up: Vec<u32> = (0..agents as u32)
                     .filter(|id| !self.agents_down.contains(id))
@@ -90,27 +90,26 @@ impl Chaos {
                 let k = chaos::count_of(target, agents).min(up.len());
                 let mut chosen: Vec<u32> = up.choose_multiple(&mut self.rng, k).copied().collect();
                 chosen.sort_unstable();
-                chosen.into_iter().map(Target::Agent).collect()
+                chosen.into_iter().map(Process::Agent).collect()
             }
         }
     }
 
     /// Marks `who` down and returns its process.
-    fn take_down<'p>(&mut self, who: Target, procs: &'p Procs) -> Option<&'p Proc> {
+    fn take_down<'p>(&mut self, who: Process, procs: &'p Procs) -> Option<&'p Proc> {
         match who {
-            Target::World => {
+            Process::World => {
                 self.world_down = true;
                 Some(&procs.world)
             }
-            Target::Monitor => {
+            Process::Monitor => {
                 self.monitor_down = true;
                 Some(&procs.monitor)
             }
-            Target::Agent(id) => {
+            Process::Agent(id) => {
                 self.agents_down.insert(id);
                 procs.agents.get(id as usize)
             }
-            Target::Agents(_) | Target::Percent(_) => None,
         }
     }
 
@@ -127,7 +126,7 @@ impl Chaos {
             };
             let mut hit = Vec::new();
             for &who in &whos {
-                if let Target::Agent(id) = who {
+                if let Process::Agent(id) = who {
                     hit.push(id);
                 }
                 if let Some(proc) = self.take_down(who, procs) {
@@ -170,19 +169,19 @@ impl Chaos {
         for r in due {
             match r {
                 Recovery::Cont(who) => self.cont(who, procs),
-                Recovery::Restart(Target::World) => {
+                Recovery::Restart(Process::World) => {
                     let _ = procs.world.child.wait().await;
                     procs.world = restart_world(children).await?;
                     self.world_down = false;
                     self.report("restart world (resume)".into(), Vec::new());
                 }
-                Recovery::Restart(Target::Monitor) => {
+                Recovery::Restart(Process::Monitor) => {
                     let _ = procs.monitor.child.wait().await;
                     procs.monitor = children.monitor(true)?;
                     self.monitor_down = false;
                     self.report("restart monitor (resume)".into(), Vec::new());
                 }
-                Recovery::Restart(Target::Agent(id)) => {
+                Recovery::Restart(Process::Agent(id)) => {
                     let Some(proc) = procs.agents.get_mut(id as usize) else {
                         continue;
                     };
@@ -191,38 +190,35 @@ impl Chaos {
                     self.agents_down.remove(&id);
                     self.report(format!("restart agent {id}"), vec![id]);
                 }
-                Recovery::Restart(Target::Agents(_) | Target::Percent(_)) => {}
             }
         }
         Ok(())
     }
 
     /// SIGCONT to a stopped process, which is up again.
-    fn cont(&mut self, who: Target, procs: &Procs) {
+    fn cont(&mut self, who: Process, procs: &Procs) {
         let proc = match who {
-            Target::World => Some(&procs.world),
-            Target::Monitor => Some(&procs.monitor),
-            Target::Agent(id) => procs.agents.get(id as usize),
-            Target::Agents(_) | Target::Percent(_) => None,
+            Process::World => Some(&procs.world),
+            Process::Monitor => Some(&procs.monitor),
+            Process::Agent(id) => procs.agents.get(id as usize),
         };
         let Some(proc) = proc else {
             return;
         };
         proc.signal(Signal::SIGCONT);
         let agents = match who {
-            Target::World => {
+            Process::World => {
                 self.world_down = false;
                 Vec::new()
             }
-            Target::Monitor => {
+            Process::Monitor => {
                 self.monitor_down = false;
                 Vec::new()
             }
-            Target::Agent(id) => {
+            Process::Agent(id) => {
                 self.agents_down.remove(&id);
                 vec![id]
             }
-            Target::Agents(_) | Target::Percent(_) => Vec::new(),
         };
         self.report(format!("cont {who}"), agents);
     }
@@ -294,10 +290,16 @@ mod tests {
         let mut c = Chaos::new(Vec::new(), 1);
         c.world_down = true;
         c.agents_down.insert(2);
-        assert_eq!(c.hits(Target::World, 4), vec![]);
-        assert_eq!(c.hits(Target::Agent(2), 4), vec![]);
-        assert_eq!(c.hits(Target::Monitor, 4), vec![Target::Monitor]);
-        assert_eq!(c.hits(Target::Agent(3), 4), vec![Target::Agent(3)]);
+        assert_eq!(c.hits(Target::One(Process::World), 4), vec![]);
+        assert_eq!(c.hits(Target::One(Process::Agent(2)), 4), vec![]);
+        assert_eq!(
+            c.hits(Target::One(Process::Monitor), 4),
+            vec![Process::Monitor]
+        );
+        assert_eq!(
+            c.hits(Target::One(Process::Agent(3)), 4),
+            vec![Process::Agent(3)]
+        );
     }
 
     #[test]
@@ -310,17 +312,17 @@ mod tests {
         let chosen = draw(3);
         assert_eq!(chosen.len(), 5);
         assert!(chosen.windows(2).all(|w| match (w[0], w[1]) {
-            (Target::Agent(a), Target::Agent(b)) => a < b,
+            (Process::Agent(a), Process::Agent(b)) => a < b,
             _ => false,
         }));
-        assert!(!chosen.contains(&Target::Agent(0)) && !chosen.contains(&Target::Agent(5)));
+        assert!(!chosen.contains(&Process::Agent(0)) && !chosen.contains(&Process::Agent(5)));
         assert_eq!(draw(3), chosen, "the same seed draws the same agents");
         // More agents than are up: every agent that is up.
         let mut c = Chaos::new(Vec::new(), 1);
         c.agents_down.extend([0, 1]);
         assert_eq!(
             c.hits(Target::Agents(3), 3),
-            vec![Target::Agent(2)],
+            vec![Process::Agent(2)],
             "only agent 2 is up"
         );
     }

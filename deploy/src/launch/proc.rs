@@ -13,8 +13,8 @@ use tokio::process::{Child, Command};
 use tokio::time::Instant;
 use tracing::warn;
 
-/// Agents hand Zenoh's internal runtimes over to one small one: half the threads, and
-/// about twice the lockstep throughput on two cores (measured; see the README).
+/// Agents hand Zenoh's internal runtimes over to one small one: about half the threads,
+/// and more lockstep throughput on two cores (measured: `docs/performance.md`).
 const AGENT_ZENOH_RUNTIME: &str =
     "(rx:(handover:app),tx:(handover:app),net:(handover:app),acc:(handover:app),app:(worker_threads:1))";
 

@@ -55,11 +55,6 @@ pub enum MonitorError {
         what: &'static str,
         source: zenoh::Error,
     },
-    #[error("cannot write {path}: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error("the run ended before the monitor saw any world state")]
@@ -121,7 +116,7 @@ pub async fn run(
             what: "declare the statistics publisher",
             source,
         })?;
-    std::fs::create_dir_all(&opts.out_dir).map_err(|source| MonitorError::Write {
+    std::fs::create_dir_all(&opts.out_dir).map_err(|source| OutputError::Write {
         path: opts.out_dir.clone(),
         source,
     })?;
@@ -287,7 +282,7 @@ impl Monitor {
             }
             Input::Bad(kind) => {
                 if self.drops.record(kind) {
-                    warn!(%kind, "dropped undecodable input");
+                    warn!(kind = kind.log_name(), "dropped undecodable input");
                 }
                 Flow::Continue
             }

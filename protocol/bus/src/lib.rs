@@ -3,7 +3,8 @@
 //! only turns the sample or query into the role's input type and `try_send`s it. A callback
 //! runs on Zenoh's threads and must never block; an input that does not fit is dropped and
 //! counted (`Inbox::lost`), never waited for. Latest-value streams (an agent's
-//! observations) use a ring channel instead and do not come through here.
+//! observations, the launcher's view of the state) use ring channels instead and do not
+//! come through here.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;

@@ -6,11 +6,10 @@
 //! - `inputs`: every declaration the world listens on, each feeding one bounded `Inbox`
 //!   with an `Input`; callbacks only decode and `try_send`.
 //! - `outputs`: the publishers, and the commit-then-publish of every event.
-//! - `world_loop`: the loop state and one method per input; start, resume and the end.
-//! - `clock`: the lockstep and realtime ticks.
+//! - `world_loop`: the loop state and one method per input; start, resume and the end;
+//!   its `clock` part: the lockstep and realtime ticks.
 //! - `options`: the loop's configuration and its error, imported by the others.
 
-mod clock;
 mod inputs;
 mod options;
 mod outputs;

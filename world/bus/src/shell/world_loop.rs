@@ -1,7 +1,10 @@
 //! The world's loop: its state in one struct (`WorldLoop`) and one method per input, like
 //! a server's handler applying one command at a time; the wait before tick 0 (`start`),
-//! after a restart (`resume`), and after the last tick (`finish`). It changes the world
-//! only through the core's methods, and publishes only through `Outputs`.
+//! after a restart (`resume`), and after the last tick (`finish`); the ticks themselves
+//! are its part `clock`. It changes the world only through the core's methods, and
+//! publishes only through `Outputs`.
+
+mod clock;
 
 use std::collections::{BTreeSet, HashMap};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -473,11 +476,11 @@ impl WorldLoop {
         self.world.count_drop(kind);
         if self.drops.record(kind) {
             warn!(
-                %kind,
+                kind = kind.log_name(),
                 detail, "dropped input (logged once per kind, counted always)"
             );
         } else {
-            debug!(%kind, detail, "dropped input");
+            debug!(kind = kind.log_name(), detail, "dropped input");
         }
     }
 

@@ -1,4 +1,4 @@
-//! How the world keeps time: one tick of the lockstep clock (every live agent's command,
+//! How the world's loop keeps time (a part of `WorldLoop`, split from its file): one tick of the lockstep clock (every live agent's command,
 //! or the deadline) or of the realtime clock (fixed wall-clock ticks, each agent's latest
 //! command), and the lockstep pause while the monitor is gone. The commands go to the core
 //! in robot-id order; nothing here touches the world's state except through its methods.
@@ -10,8 +10,8 @@ use nalgebra::Vector2;
 use tokio::time::Instant;
 use tracing::{info, warn};
 
-use super::options::{Clock, WorldError};
-use super::world_loop::{TickSlot, Waited, WorldLoop};
+use super::{TickSlot, Waited, WorldLoop};
+use crate::shell::options::{Clock, WorldError};
 
 impl WorldLoop {
     /// One tick: the scheduled trash and signals, the commands as the clock collects them,
