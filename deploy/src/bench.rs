@@ -58,22 +58,23 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
                 let (grant, _) = world
                     .join(id, id, u64::from(id) + 1)
                     .map_err(anyhow::Error::msg)?;
-                Ok(AgentCore::new(&grant))
+                Ok(AgentCore::new(&grant)?)
             })
             .collect::<Result<_>>()?;
         let (mut tick_us, mut commit_us) = (Vec::new(), Vec::new());
         for _ in 0..a.ticks.min(scenario.ticks()) {
             let t0 = Instant::now();
             let mut events = world.begin_tick();
-            let commands: Vec<_> = agents
+            let commands = agents
                 .iter_mut()
                 .enumerate()
                 .map(|(id, agent)| {
                     world
                         .observation(id as u32)
-                        .map(|o| agent.step(&o).velocity)
+                        .map(|o| Ok(agent.step(&o)?.velocity))
+                        .transpose()
                 })
-                .collect();
+                .collect::<Result<Vec<_>>>()?;
             events.extend(world.end_tick(&commands));
             let t1 = Instant::now();
             store.commit(&world, &events).map_err(anyhow::Error::msg)?;

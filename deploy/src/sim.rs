@@ -33,7 +33,7 @@ pub(crate) fn simulate(
         if let Some(e) = event {
             agg.on_event(e);
         }
-        agents.push(AgentCore::new(&grant));
+        agents.push(AgentCore::new(&grant).with_context(|| format!("agent {id}'s grant"))?);
     }
     for e in world.initial_trash_events() {
         agg.on_event(e);
@@ -46,13 +46,18 @@ pub(crate) fn simulate(
             agg.on_event(e);
         }
         for (id, agent) in agents.iter_mut().enumerate() {
-            commands[id] = world.observation(id as u32).map(|obs| {
-                let decision = agent.step(&obs);
-                if obs.tick % u64::from(scenario.telemetry_every) == 0 {
-                    agg.on_telemetry(decision.telemetry);
+            commands[id] = match world.observation(id as u32) {
+                Some(obs) => {
+                    let decision = agent
+                        .step(&obs)
+                        .with_context(|| format!("agent {id} at tick {}", obs.tick))?;
+                    if obs.tick % u64::from(scenario.telemetry_every) == 0 {
+                        agg.on_telemetry(decision.telemetry);
+                    }
+                    Some(decision.velocity)
                 }
-                decision.velocity
-            });
+                None => None,
+            };
         }
         for e in world.end_tick(&commands) {
             agg.on_event(e);

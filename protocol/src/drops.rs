@@ -21,6 +21,11 @@ pub enum DropKind {
     MalformedObservation,
     /// An observation for another robot or session (agent).
     ForeignObservation,
+    /// A well-formed observation the model cannot step on: NaN, infinite or out of range
+    /// (agent).
+    ImplausibleObservation,
+    /// A join grant the model cannot run on: an empty patch, a NaN parameter (agent).
+    ImplausibleGrant,
     /// A world state that does not decode (monitor).
     MalformedState,
     /// A world event that does not decode (monitor).
@@ -49,6 +54,8 @@ impl DropKind {
             DropKind::StaleTick => "stale_tick",
             DropKind::MalformedObservation => "malformed_observation",
             DropKind::ForeignObservation => "foreign_observation",
+            DropKind::ImplausibleObservation => "implausible_observation",
+            DropKind::ImplausibleGrant => "implausible_grant",
             DropKind::MalformedState => "malformed_state",
             DropKind::MalformedEvent => "malformed_event",
             DropKind::MalformedTelemetry => "malformed_telemetry",
@@ -65,6 +72,8 @@ impl DropKind {
             DropKind::StaleTick => "stale-tick",
             DropKind::MalformedObservation => "malformed-observation",
             DropKind::ForeignObservation => "foreign-observation",
+            DropKind::ImplausibleObservation => "implausible-observation",
+            DropKind::ImplausibleGrant => "implausible-grant",
             DropKind::MalformedState => "malformed-state",
             DropKind::MalformedEvent => "malformed-event",
             DropKind::MalformedTelemetry => "malformed-telemetry",

@@ -23,6 +23,7 @@ use zenoh::Session;
 use nodswarm_protocol::slots::Slots;
 use nodswarm_protocol::snapshot::SnapshotKind;
 
+use nodswarm_agent_core::decision::{check_grant, check_observation};
 use nodswarm_agent_core::AgentCore;
 
 #[derive(Debug, Clone)]
@@ -44,10 +45,14 @@ const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
 
 /// The saved state if one fits the grant, else a fresh core; and where to save from now
 /// on (two files rewritten in turn, `agent-N-a.snap` and `agent-N-b.snap`).
-fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> (AgentCore, Option<Slots>) {
+fn initial_core(
+    opts: &AgentOptions,
+    grant: &JoinGrant,
+) -> Result<(AgentCore, Option<Slots>), AgentError> {
     let id = opts.id;
+    let fresh = || AgentCore::new(grant).map_err(|source| AgentError::Implausible { id, source });
     let Some(dir) = &opts.state_dir else {
-        return (AgentCore::new(grant), None);
+        return Ok((fresh()?, None));
     };
     let stem = format!("agent-{id}");
     if let Err(e) = std::fs::create_dir_all(dir) {
@@ -69,9 +74,9 @@ fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> (AgentCore, Option<Sl
                 agent = id,
                 "saved state is for another robot or run: starting afresh"
             );
-            AgentCore::new(grant)
+            fresh()?
         }
-        None => AgentCore::new(grant),
+        None => fresh()?,
     };
     let slots = match Slots::open(dir, &stem, STATE_KIND, next_commit, false) {
         Ok(s) => Some(s),
@@ -80,7 +85,7 @@ fn initial_core(opts: &AgentOptions, grant: &JoinGrant) -> (AgentCore, Option<Sl
             None
         }
     };
-    (core, slots)
+    Ok((core, slots))
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -95,6 +100,12 @@ pub enum AgentError {
     Refused { id: u32, reason: String },
     #[error("agent {id}: encoding failed: {source}")]
     Encode { id: u32, source: codec::CodecError },
+    /// Cannot happen with a grant `join` accepted: it checks every grant first.
+    #[error("agent {id}: the grant cannot drive the model: {source}")]
+    Implausible {
+        id: u32,
+        source: nodswarm_agent_core::decision::Implausible,
+    },
 }
 
 /// How an agent's run ended.
@@ -154,7 +165,7 @@ pub async fn run(
     let Some(grant) = join(&session, &opts, &shutdown).await? else {
         return Ok(AgentExit::Interrupted);
     };
-    let (core, save_to) = initial_core(&opts, &grant);
+    let (core, save_to) = initial_core(&opts, &grant)?;
     let silence = opts.silence_before_rejoin;
     let mut agent = Agent {
         session,
@@ -231,12 +242,21 @@ impl Agent {
             }
             return Ok(None);
         }
+        if let Err(e) = check_observation(&obs) {
+            // Well-formed and addressed to this session, but not from a world: a NaN or
+            // out-of-range value would drive the model out of its domain. Wait for the
+            // real one.
+            self.drop_input(DropKind::ImplausibleObservation, &e);
+            return Ok(None);
+        }
         self.last_seen = Instant::now();
         if obs.finished {
             info!(agent = id, tick = obs.tick, "the world finished the run");
             return Ok(Some(AgentExit::Finished));
         }
-        let bytes = self.command_for(&obs).await?;
+        let Some(bytes) = self.command_for(&obs).await? else {
+            return Ok(None);
+        };
         self.commands
             .put(bytes)
             .await
@@ -250,13 +270,13 @@ impl Agent {
 
     /// The command bytes for `obs`: the ones already sent for its tick, or a new step of
     /// the core (saved, and its telemetry published on the telemetry grid).
-    async fn command_for(&mut self, obs: &Observation) -> Result<Vec<u8>, AgentError> {
+    async fn command_for(&mut self, obs: &Observation) -> Result<Option<Vec<u8>>, AgentError> {
         let id = self.opts.id;
         if let Some((tick, bytes)) = &self.last {
             // Asked again for a tick it answered (a resend, or a world resumed from its
             // checkpoint of that tick): the same command, without stepping twice.
             if *tick == obs.tick {
-                return Ok(bytes.clone());
+                return Ok(Some(bytes.clone()));
             }
             if *tick > obs.tick && !self.rolled_back_warned {
                 // Only a world resumed from an older checkpoint (its state lost in a power
@@ -271,7 +291,13 @@ impl Agent {
                 self.rolled_back_warned = true;
             }
         }
-        let decision = self.core.step(obs);
+        let decision = match self.core.step(obs) {
+            Ok(decision) => decision,
+            Err(e) => {
+                self.drop_input(DropKind::ImplausibleObservation, &e);
+                return Ok(None);
+            }
+        };
         if let Some(slots) = &mut self.save_to {
             if let Err(e) = slots.save(&self.core) {
                 warn!(agent = id, "state not saved: {e}");
@@ -292,7 +318,18 @@ impl Agent {
             }
         }
         self.last = Some((obs.tick, bytes.clone()));
-        Ok(bytes)
+        Ok(Some(bytes))
+    }
+
+    /// Counts a dropped input; the first of each kind is logged.
+    fn drop_input(&mut self, kind: DropKind, why: &dyn std::fmt::Display) {
+        if self.drops.record(kind) {
+            warn!(
+                agent = self.opts.id,
+                kind = kind.log_name(),
+                "dropped input (logged once per kind, counted always): {why}"
+            );
+        }
     }
 
     /// The world is quiet: hold still (send nothing), keep the token, and check that the
@@ -315,7 +352,8 @@ impl Agent {
             // With its own saved state the robot keeps its opinion; without, it starts
             // afresh from where it stands.
             if self.opts.state_dir.is_none() {
-                self.core = AgentCore::new(&g);
+                self.core =
+                    AgentCore::new(&g).map_err(|source| AgentError::Implausible { id, source })?;
             } else {
                 self.core.rebind(&g);
             }
@@ -369,8 +407,19 @@ async fn join(
             match reply.result() {
                 Ok(sample) => match codec::decode::<JoinReply>(&sample.payload().to_bytes()) {
                     Ok(JoinReply::Accepted(grant)) if grant.agent == id => {
-                        info!(agent = id, tick = grant.tick, attempt, "joined the world");
-                        return Ok(Some(grant));
+                        match check_grant(&grant) {
+                            Ok(()) => {
+                                info!(agent = id, tick = grant.tick, attempt, "joined the world");
+                                return Ok(Some(grant));
+                            }
+                            // Not from a world (the world validated its scenario): keep
+                            // asking, a real answer may follow.
+                            Err(e) => warn!(
+                                agent = id,
+                                kind = DropKind::ImplausibleGrant.log_name(),
+                                "dropped a join grant: {e}"
+                            ),
+                        }
                     }
                     Ok(JoinReply::Accepted(grant)) => {
                         warn!(

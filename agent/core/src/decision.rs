@@ -2,7 +2,9 @@
 //! robot sensed, waypoints from its own seeded RNG, the opinion integrated over the tick
 //! with the measured position as x, and the velocity command of the coupled model. It
 //! knows only its own robot's observation: no other agent, no clock, no I/O (the shell
-//! saves this state and sends the command).
+//! saves this state and sends the command). What comes from the bus is checked before it
+//! touches the state: a grant or an observation outside the model's domain (NaN, an
+//! infinity, an empty range) is refused (`Implausible`) and leaves the agent as it was.
 
 use nalgebra::Vector2;
 use nodswarm_protocol::{JoinGrant, ModelParams, Observation, PatchGeometry, PatchId, Telemetry};
@@ -61,9 +63,107 @@ pub struct AgentCore {
 /// What counts as progress toward a waypoint.
 const PROGRESS_M: f64 = 0.01;
 
+/// Plausibility bounds on what the bus brings, far beyond any scenario (arenas are at
+/// most 1 km, ticks at most 1 s, at most 1000 sub-steps): past them the model's
+/// arithmetic is not meaningful. Model parameters need only be finite (and most of them
+/// positive): the scenario's own ranges are the world's to check.
+const MAX_POSITION_M: f64 = 1e4;
+const MAX_DT_S: f64 = 60.0;
+const MAX_PARAMETER: f64 = f64::MAX;
+const MAX_SUBSTEPS: u32 = 1000;
+
+/// A value from the bus the decision core refuses, with the field it came in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Implausible {
+    pub field: &'static str,
+    pub value: f64,
+}
+
+impl std::fmt::Display for Implausible {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "implausible {} = {}", self.field, self.value)
+    }
+}
+
+impl std::error::Error for Implausible {}
+
+/// `value` if it lies in `[min, max]` (NaN never does).
+fn within(field: &'static str, value: f64, min: f64, max: f64) -> Result<(), Implausible> {
+    if value >= min && value <= max {
+        Ok(())
+    } else {
+        Err(Implausible { field, value })
+    }
+}
+
+/// Strictly positive and at most `max`.
+fn positive(field: &'static str, value: f64, max: f64) -> Result<(), Implausible> {
+    within(field, value, f64::MIN_POSITIVE, max)
+}
+
+fn position(field: &'static str, p: Vector2<f64>) -> Result<(), Implausible> {
+    within(field, p.x, -MAX_POSITION_M, MAX_POSITION_M)?;
+    within(field, p.y, -MAX_POSITION_M, MAX_POSITION_M)
+}
+
+/// Whether a grant can drive the model: every value finite, the gains and widths
+/// positive, the patch a non-empty range (a waypoint is drawn from it).
+pub fn check_grant(grant: &JoinGrant) -> Result<(), Implausible> {
+    positive("dt_s", grant.dt_s, MAX_DT_S)?;
+    position("position", grant.position)?;
+    let g = &grant.patches;
+    within("patches.inner_x_m", g.inner_x_m, 0.0, MAX_POSITION_M)?;
+    within(
+        "patches.outer_x_m",
+        g.outer_x_m,
+        g.inner_x_m.max(0.0) + f64::EPSILON,
+        MAX_POSITION_M,
+    )?;
+    positive("patches.half_height_m", g.half_height_m, MAX_POSITION_M)?;
+    let m = &grant.model;
+    for (field, value) in [
+        ("model.d", m.d),
+        ("model.u", m.u),
+        ("model.k", m.k),
+        ("model.sigma", m.sigma),
+        ("model.kx", m.kx),
+        ("model.ky", m.ky),
+        ("model.kz", m.kz),
+        ("model.q0", m.q0),
+        ("model.eps", m.eps),
+        ("model.arrive_radius_m", m.arrive_radius_m),
+        ("model.stall_s", m.stall_s),
+    ] {
+        positive(field, value, MAX_PARAMETER)?;
+    }
+    within("model.q_min", m.q_min, -MAX_PARAMETER, MAX_PARAMETER)?;
+    within("model.z0_abs", m.z0_abs, 0.0, MAX_PARAMETER)?;
+    if m.substeps == 0 || m.substeps > MAX_SUBSTEPS {
+        return Err(Implausible {
+            field: "model.substeps",
+            value: f64::from(m.substeps),
+        });
+    }
+    Ok(())
+}
+
+/// Whether an observation can be stepped on: time, step and position finite and in
+/// range, a signalled attention positive.
+pub fn check_observation(obs: &Observation) -> Result<(), Implausible> {
+    within("t_s", obs.t_s, 0.0, f64::MAX)?;
+    positive("dt_s", obs.dt_s, MAX_DT_S)?;
+    position("position", obs.position)?;
+    if let Some(u) = obs.u_signal {
+        positive("u_signal", u, MAX_PARAMETER)?;
+    }
+    Ok(())
+}
+
 impl AgentCore {
-    /// A fresh agent at the pose the world granted, with sign(z(0)) = sign(x(0)).
-    pub fn new(grant: &JoinGrant) -> Self {
+    /// A fresh agent at the pose the world granted, with sign(z(0)) = sign(x(0)); a grant
+    /// the model cannot run on is refused.
+    pub fn new(grant: &JoinGrant) -> Result<Self, Implausible> {
+        check_grant(grant)?;
         let p = &grant.model;
         let x0 = grant.position.x;
         let z = if x0 > 0.0 {
@@ -95,7 +195,7 @@ impl AgentCore {
             opinion_switches: 0,
         };
         core.draw_waypoint();
-        core
+        Ok(core)
     }
 
     pub fn z(&self) -> f64 {
@@ -141,8 +241,22 @@ impl AgentCore {
     }
 
     /// Updates the agent from the observation of one tick and returns its command for
-    /// that tick. The opinion is advanced over the tick with x held at the measured x.
-    pub fn step(&mut self, obs: &Observation) -> Decision {
+    /// that tick. The opinion is advanced over the tick with x held at the measured x. An
+    /// observation outside the model's domain, or one that would drive the opinion to a
+    /// non-finite value, is refused and leaves the agent exactly as it was.
+    pub fn step(&mut self, obs: &Observation) -> Result<Decision, Implausible> {
+        check_observation(obs)?;
+        let before = self.clone();
+        let decision = self.advance(obs);
+        if !self.z.is_finite() {
+            let value = self.z;
+            *self = before;
+            return Err(Implausible { field: "z", value });
+        }
+        Ok(decision)
+    }
+
+    fn advance(&mut self, obs: &Observation) -> Decision {
         let p = self.params;
         if let Some(u) = obs.u_signal {
             self.u = u;
@@ -211,7 +325,6 @@ impl AgentCore {
         };
 
         let z_next = dynamics.integrate_z(self.z, position.x, obs.dt_s, p.substeps);
-        assert!(z_next.is_finite(), "agent {}: z became {z_next}", self.id);
         if z_next * self.z < 0.0 {
             self.opinion_switches += 1;
         }
@@ -265,7 +378,7 @@ mod tests {
     /// the agent only ever sees its measured position, as on the bus.
     fn closed_loop(dt_s: f64, duration_s: f64, speed_max_mps: f64) -> Vec<(f64, f64, f64)> {
         let g = grant(0.75);
-        let mut agent = AgentCore::new(&g);
+        let mut agent = AgentCore::new(&g).expect("plausible grant");
         let mut p = g.position;
         let ticks = (duration_s / dt_s).round() as u64;
         let mut out = Vec::new();
@@ -283,7 +396,7 @@ mod tests {
                 u_signal: None,
                 finished: false,
             };
-            let d = agent.step(&obs);
+            let d = agent.step(&obs).expect("plausible observation");
             out.push((obs.t_s, d.telemetry.z, p.x));
             let v = d.velocity;
             let v = if v.norm() > speed_max_mps {
@@ -351,9 +464,12 @@ mod tests {
 
     #[test]
     fn the_initial_opinion_has_the_sign_of_the_initial_position() {
-        assert!(AgentCore::new(&grant(0.7)).z() > 0.0);
-        assert!(AgentCore::new(&grant(-0.7)).z() < 0.0);
-        assert_eq!(AgentCore::new(&grant(0.0)).z(), 0.0);
+        assert!(AgentCore::new(&grant(0.7)).expect("plausible grant").z() > 0.0);
+        assert!(AgentCore::new(&grant(-0.7)).expect("plausible grant").z() < 0.0);
+        assert_eq!(
+            AgentCore::new(&grant(0.0)).expect("plausible grant").z(),
+            0.0
+        );
     }
 
     #[test]
@@ -362,5 +478,98 @@ mod tests {
         assert_eq!(draw(1, 3), draw(1, 3));
         assert_ne!(draw(1, 3), draw(1, 4));
         assert_ne!(draw(1, 3), draw(2, 3));
+    }
+
+    fn observation(tick: u64, position: Vector2<f64>) -> Observation {
+        Observation {
+            agent: 0,
+            session: 1,
+            tick,
+            t_s: tick as f64 * 0.05,
+            dt_s: 0.05,
+            position,
+            picked: 0,
+            picked_total: 0,
+            patch: None,
+            u_signal: None,
+            finished: false,
+        }
+    }
+
+    #[test]
+    fn an_implausible_observation_is_refused_and_changes_nothing() {
+        let g = grant(0.75);
+        let mut agent = AgentCore::new(&g).expect("plausible grant");
+        let mut twin = agent.clone();
+        let real = observation(0, g.position);
+        let forged = [
+            observation(0, Vector2::new(f64::NAN, 0.0)),
+            observation(0, Vector2::new(0.75, f64::INFINITY)),
+            observation(0, Vector2::new(1e300, 0.0)),
+            Observation {
+                dt_s: f64::NAN,
+                ..real.clone()
+            },
+            Observation {
+                dt_s: 0.0,
+                ..real.clone()
+            },
+            Observation {
+                t_s: f64::NAN,
+                ..real.clone()
+            },
+            Observation {
+                u_signal: Some(f64::NAN),
+                ..real.clone()
+            },
+            Observation {
+                u_signal: Some(-1.0),
+                ..real.clone()
+            },
+        ];
+        for obs in &forged {
+            let refused = agent
+                .step(obs)
+                .expect_err("an implausible observation was stepped on");
+            assert!(!refused.field.is_empty());
+            assert_eq!(agent, twin, "{refused} changed the agent");
+        }
+        // The real observation then gives what it gives an agent that never saw the forgeries.
+        assert_eq!(
+            agent.step(&real).expect("plausible"),
+            twin.step(&real).expect("plausible")
+        );
+        assert!(agent.z().is_finite());
+    }
+
+    #[test]
+    fn a_grant_with_an_empty_or_nan_patch_or_a_nan_parameter_is_refused() {
+        let bad = |edit: fn(&mut JoinGrant)| {
+            let mut g = grant(0.75);
+            edit(&mut g);
+            AgentCore::new(&g).expect_err("an implausible grant was accepted")
+        };
+        assert_eq!(
+            bad(|g| g.patches.outer_x_m = g.patches.inner_x_m).field,
+            "patches.outer_x_m"
+        );
+        assert_eq!(
+            bad(|g| g.patches.inner_x_m = f64::NAN).field,
+            "patches.inner_x_m"
+        );
+        assert_eq!(
+            bad(|g| g.patches.half_height_m = 0.0).field,
+            "patches.half_height_m"
+        );
+        assert_eq!(
+            bad(|g| g.patches.half_height_m = f64::NAN).field,
+            "patches.half_height_m"
+        );
+        assert_eq!(bad(|g| g.model.sigma = f64::NAN).field, "model.sigma");
+        assert_eq!(bad(|g| g.model.substeps = 0).field, "model.substeps");
+        assert_eq!(bad(|g| g.dt_s = f64::INFINITY).field, "dt_s");
+        assert_eq!(bad(|g| g.position.x = f64::NAN).field, "position");
+        // The scenarios' own grants pass.
+        assert!(AgentCore::new(&grant(-0.7)).is_ok());
     }
 }
