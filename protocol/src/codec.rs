@@ -1,7 +1,8 @@
 //! The one place that turns messages into bytes and back. Every frame is
 //! `MAGIC (2 bytes) | PROTOCOL_VERSION (u16 LE) | kind (u8) | bincode body`, so a foreign,
-//! truncated or wrong-kind payload is an error value, never a panic, and a later change of
-//! serializer stays inside this file.
+//! truncated, wrong-kind or oversized payload is an error value, never a panic, and a later
+//! change of serializer stays inside this file. Each message type has a plausible size
+//! (`WireMessage::MAX_BYTES`); a frame beyond it is refused before any decoding.
 
 use serde::{de::DeserializeOwned, Serialize};
 
@@ -32,36 +33,52 @@ pub enum CodecError {
     Body { kind: &'static str, reason: String },
     #[error("{kind} body has {extra} trailing bytes")]
     Trailing { kind: &'static str, extra: usize },
+    #[error("{kind} frame of {len} bytes is larger than a {kind} can be ({max} bytes)")]
+    Oversized {
+        kind: &'static str,
+        len: usize,
+        max: usize,
+    },
     #[error("cannot encode {kind}: {reason}")]
     Encode { kind: &'static str, reason: String },
 }
 
-/// A type that travels on the bus, with its kind byte.
+/// A type that travels on the bus, with its kind byte and the largest frame it can take.
 pub trait WireMessage: Serialize + DeserializeOwned {
     const KIND: u8;
     const NAME: &'static str;
+    /// The largest plausible frame, header included.
+    const MAX_BYTES: usize;
 }
 
 macro_rules! wire {
-    ($($ty:ty => $kind:expr),* $(,)?) => {
+    ($($ty:ty => $kind:expr, $max:expr;)*) => {
         $(impl WireMessage for $ty {
             const KIND: u8 = $kind;
             const NAME: &'static str = stringify!($ty);
+            const MAX_BYTES: usize = $max;
         })*
     };
 }
 
+const KIB: usize = 1 << 10;
+const MIB: usize = 1 << 20;
+
+// Fixed-size messages (a few numbers, a host name, a refusal's reason) get a few KiB.
+// Those that grow with the swarm get room for 10 000 robots many times over: a state
+// (about 100 bytes per robot), an event or a fault report (a fault may name every agent),
+// a chunk of 4096 events.
 wire! {
-    JoinRequest => 1,
-    JoinReply => 2,
-    Observation => 3,
-    Command => 4,
-    Telemetry => 5,
-    WorldState => 6,
-    WorldEvent => 7,
-    FaultReport => 8,
-    FaultAck => 9,
-    EventLogChunk => 10,
+    JoinRequest => 1, 4 * KIB;
+    JoinReply => 2, 4 * KIB;
+    Observation => 3, KIB;
+    Command => 4, KIB;
+    Telemetry => 5, KIB;
+    WorldState => 6, DECODE_LIMIT_BYTES;
+    WorldEvent => 7, MIB;
+    FaultReport => 8, MIB;
+    FaultAck => 9, KIB;
+    EventLogChunk => 10, DECODE_LIMIT_BYTES;
 }
 
 fn config() -> impl bincode::config::Config {
@@ -84,6 +101,13 @@ pub fn encode<M: WireMessage>(msg: &M) -> Result<Vec<u8>, CodecError> {
 pub fn decode<M: WireMessage>(bytes: &[u8]) -> Result<M, CodecError> {
     if bytes.len() < HEADER_LEN {
         return Err(CodecError::Truncated { len: bytes.len() });
+    }
+    if bytes.len() > M::MAX_BYTES {
+        return Err(CodecError::Oversized {
+            kind: M::NAME,
+            len: bytes.len(),
+            max: M::MAX_BYTES,
+        });
     }
     if bytes[..2] != MAGIC {
         return Err(CodecError::BadMagic);
@@ -353,6 +377,42 @@ mod tests {
             decode::<JoinRequest>(&bytes),
             Err(CodecError::Body { .. })
         ));
+    }
+
+    #[test]
+    fn a_well_formed_frame_larger_than_its_kind_can_be_is_refused_before_decoding() {
+        // A join request with a 64 KiB host name encodes and is well-formed bincode, but no
+        // host has such a name: it is refused by size alone.
+        let forged = JoinRequest {
+            agent: 3,
+            pid: 99,
+            host: "h".repeat(64 * KIB),
+        };
+        let bytes = encode(&forged).expect("encodes");
+        assert!(matches!(
+            decode::<JoinRequest>(&bytes),
+            Err(CodecError::Oversized {
+                kind: "JoinRequest",
+                ..
+            })
+        ));
+        // So is a command padded past its size, whatever the padding.
+        let mut cmd = encode(&Command {
+            agent: 1,
+            session: 2,
+            tick: 3,
+            velocity: Vector2::new(0.1, 0.0),
+        })
+        .expect("encodes");
+        cmd.resize(Command::MAX_BYTES + 1, 0);
+        assert!(matches!(
+            decode::<Command>(&cmd),
+            Err(CodecError::Oversized { .. })
+        ));
+        // Every real message of the samples fits its kind.
+        for bytes in samples() {
+            assert!(bytes.len() <= KIB, "a sample of {} bytes", bytes.len());
+        }
     }
 
     mod properties {
