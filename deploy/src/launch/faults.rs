@@ -95,42 +95,46 @@ impl Chaos {
         }
     }
 
-    /// Marks `who` down and returns its process.
-    fn take_down<'p>(&mut self, who: Process, procs: &'p Procs) -> Option<&'p Proc> {
+    /// Sends `signal` to `who` and, if it reached a running process, marks `who` down;
+    /// whether it did. A process that has exited already (and is reaped here) is not hit.
+    fn take_down(&mut self, who: Process, signal: Signal, procs: &mut Procs) -> bool {
+        let Some(proc) = Proc::of(procs, who) else {
+            return false;
+        };
+        if proc.exited() || !proc.signal(signal) {
+            return false;
+        }
         match who {
-            Process::World => {
-                self.world_down = true;
-                Some(&procs.world)
-            }
-            Process::Monitor => {
-                self.monitor_down = true;
-                Some(&procs.monitor)
-            }
+            Process::World => self.world_down = true,
+            Process::Monitor => self.monitor_down = true,
             Process::Agent(id) => {
                 self.agents_down.insert(id);
-                procs.agents.get(id as usize)
             }
         }
+        true
     }
 
     /// Injects every fault due at simulated time `t_s`.
-    pub fn inject_due(&mut self, t_s: f64, procs: &Procs) {
+    pub fn inject_due(&mut self, t_s: f64, procs: &mut Procs) {
         while self.faults.front().is_some_and(|f| f.at_s <= t_s + 1e-9) {
             let Some(f) = self.faults.pop_front() else {
                 break;
             };
-            let whos = self.hits(f.target, procs.agents.len());
+            let chosen = self.hits(f.target, procs.agents.len());
             let signal = match f.action {
                 Action::Kill => Signal::SIGKILL,
                 Action::Stop => Signal::SIGSTOP,
             };
             let mut hit = Vec::new();
-            for &who in &whos {
+            let mut whos = Vec::new();
+            for &who in &chosen {
+                if !self.take_down(who, signal, procs) {
+                    warn!(fault = f.text, %who, "the process is gone already: not hit");
+                    continue;
+                }
+                whos.push(who);
                 if let Process::Agent(id) = who {
                     hit.push(id);
-                }
-                if let Some(proc) = self.take_down(who, procs) {
-                    proc.signal(signal);
                 }
                 if let Some(after) = f.recover_after_s {
                     let at = Instant::now() + Duration::from_secs_f64(after);
@@ -144,10 +148,11 @@ impl Chaos {
                 }
             }
             let what = match (&f.target, whos.as_slice()) {
-                (_, []) => {
+                (_, []) if chosen.is_empty() => {
                     warn!(fault = f.text, "target already down: skipped");
                     format!("skipped (target already down): {}", f.text)
                 }
+                (_, []) => format!("skipped (target gone): {}", f.text),
                 (Target::Agents(_) | Target::Percent(_), _) => format!("{} {}", f.action, f.target),
                 (_, [who]) => format!("{} {who}", f.action),
                 _ => f.text.clone(),
@@ -205,7 +210,7 @@ impl Chaos {
         let Some(proc) = proc else {
             return;
         };
-        proc.signal(Signal::SIGCONT);
+        let _ = proc.signal(Signal::SIGCONT);
         let agents = match who {
             Process::World => {
                 self.world_down = false;
@@ -325,5 +330,57 @@ mod tests {
             vec![Process::Agent(2)],
             "only agent 2 is up"
         );
+    }
+
+    /// A child that runs `sh -c script`, logging into `dir`.
+    fn child(dir: &std::path::Path, name: &str, script: &str) -> Proc {
+        Proc::spawn(
+            std::path::Path::new("/bin/sh"),
+            name.to_owned(),
+            &["-c".to_owned(), script.to_owned()],
+            dir.join(format!("{name}.log")),
+            false,
+            false,
+        )
+        .expect("spawns")
+    }
+
+    #[tokio::test]
+    async fn a_fault_on_a_process_that_is_gone_is_reported_as_not_done_and_never_recovered() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut procs = Procs {
+            world: child(dir.path(), "world", "sleep 30"),
+            monitor: child(dir.path(), "monitor", "sleep 30"),
+            agents: vec![
+                child(dir.path(), "agent-0", "exit 0"),
+                child(dir.path(), "agent-1", "sleep 30"),
+            ],
+        };
+        // Agent 0 ends on its own (and is reaped) before the faults are due.
+        let _ = procs.agents[0].child.wait().await;
+        let plan = chaos::parse(
+            "kill agent 0 at 1s, restart after 1s; kill agent 1 at 1s, restart after 1s",
+        )
+        .expect("plan");
+        let mut c = Chaos::new(plan, 1);
+        c.inject_due(1.0, &mut procs);
+        let reports: Vec<_> = c.reports.iter().map(|r| r.what.clone()).collect();
+        assert_eq!(reports.len(), 2, "{reports:?}");
+        assert!(
+            reports[0].starts_with("skipped (target gone): kill agent 0"),
+            "{reports:?}"
+        );
+        assert!(reports[1].starts_with("kill agent 1"), "{reports:?}");
+        assert!(c.reports[0].agents.is_empty(), "agent 0 was not hit");
+        assert_eq!(c.reports[1].agents, vec![1]);
+        // Only the agent really killed is down and will be restarted.
+        assert_eq!(c.agents_down, BTreeSet::from([1]));
+        assert_eq!(c.recoveries.len(), 1);
+        assert_eq!(c.recoveries[0].1, Recovery::Restart(Process::Agent(1)));
+        // Agent 1 did die of the SIGKILL.
+        let status = procs.agents[1].child.wait().await.expect("waits");
+        assert!(!status.success());
+        procs.world.signal(Signal::SIGKILL);
+        procs.monitor.signal(Signal::SIGKILL);
     }
 }

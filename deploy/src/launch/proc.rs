@@ -13,6 +13,8 @@ use tokio::process::{Child, Command};
 use tokio::time::Instant;
 use tracing::warn;
 
+use crate::chaos::Process;
+
 /// Agents hand Zenoh's internal runtimes over to one small one: about half the threads,
 /// and more lockstep throughput on two cores (measured: `docs/performance.md`).
 const AGENT_ZENOH_RUNTIME: &str =
@@ -69,15 +71,30 @@ impl Proc {
     }
 
     /// Sends `signal`, unless the child was reaped already (its pid may then belong to
-    /// another process).
-    pub fn signal(&self, signal: Signal) {
-        if let Some(Ok(pid)) = self.child.id().map(i32::try_from) {
-            let _ = kill(Pid::from_raw(pid), signal);
+    /// another process); whether it was delivered.
+    pub fn signal(&self, signal: Signal) -> bool {
+        match self.child.id().map(i32::try_from) {
+            Some(Ok(pid)) => kill(Pid::from_raw(pid), signal).is_ok(),
+            _ => false,
         }
+    }
+
+    /// Whether the child has exited (reaping it if so).
+    pub fn exited(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(Some(_)))
     }
 
     fn terminate(&self) {
         self.signal(Signal::SIGTERM);
+    }
+
+    /// The process of `who` among the run's children, if there is one.
+    pub fn of(procs: &mut Procs, who: Process) -> Option<&mut Proc> {
+        match who {
+            Process::World => Some(&mut procs.world),
+            Process::Monitor => Some(&mut procs.monitor),
+            Process::Agent(id) => procs.agents.get_mut(id as usize),
+        }
     }
 
     /// SIGTERM, then SIGKILL after `grace`.
@@ -142,7 +159,7 @@ impl Procs {
 pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
     // A stopped (SIGSTOP) process cannot act on SIGTERM: continue everyone first.
     for p in agents.iter().chain([&*world, &*monitor]) {
-        p.signal(Signal::SIGCONT);
+        let _ = p.signal(Signal::SIGCONT);
     }
     for a in agents.iter() {
         a.terminate();

@@ -177,7 +177,7 @@ impl<'a> Watch<'a> {
 
     /// A world state: due faults, the tick rate, the bar, and the memory sample at half
     /// time.
-    fn on_state(&mut self, sample: &Sample, procs: &Procs) {
+    fn on_state(&mut self, sample: &Sample, procs: &mut Procs) {
         let now = Instant::now();
         // Decoding a big state every tick costs the world CPU on a small machine: only
         // when a fault is pending (its time must be hit closely) or the bar is due.
