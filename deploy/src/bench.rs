@@ -56,8 +56,8 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
         let mut agents: Vec<AgentCore> = (0..n)
             .map(|id| {
                 let (grant, _) = world
-                    .join(id, id, u64::from(id) + 1)
-                    .map_err(anyhow::Error::msg)?;
+                    .join(id, crate::sim::in_process(id), u64::from(id) + 1, false)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
                 Ok(AgentCore::new(&grant)?)
             })
             .collect::<Result<_>>()?;

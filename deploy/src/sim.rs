@@ -10,10 +10,20 @@ use anyhow::{Context, Result};
 use nodswarm_agent_core::AgentCore;
 use nodswarm_monitor_core::aggregate::WallClock;
 use nodswarm_monitor_core::Aggregator;
-use nodswarm_world_core::{Scenario, World};
+use nodswarm_world_core::{Claimant, Scenario, World};
 
 use crate::config::SimConfig;
 use crate::outputs::{print_summary, write_scenario};
+
+/// Agent `id` in the one-process reference: pid 0 (no process of its own), and an instance
+/// and claim that need not be secret.
+pub(crate) fn in_process(id: u32) -> Claimant {
+    Claimant {
+        pid: 0,
+        instance: u64::from(id),
+        claim: u64::from(id),
+    }
+}
 
 /// Runs `scenario` to its end; returns the aggregate and the wall-clock figures.
 pub(crate) fn simulate(
@@ -27,8 +37,8 @@ pub(crate) fn simulate(
     for id in 0..world.robot_count() {
         // One process: no pid per agent, and sessions need not be secret.
         let (grant, event) = world
-            .join(id, 0, u64::from(id) + 1)
-            .map_err(anyhow::Error::msg)
+            .join(id, in_process(id), u64::from(id) + 1, false)
+            .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("joining agent {id}"))?;
         if let Some(e) = event {
             agg.on_event(e);

@@ -11,7 +11,7 @@ use crate::messages::{
     WorldEvent, WorldState,
 };
 
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 const MAGIC: [u8; 2] = *b"NS";
 const HEADER_LEN: usize = 5;
 /// No message may claim more than this many bytes of allocation while decoding: a hostile
@@ -206,6 +206,8 @@ mod tests {
                 agent: 3,
                 pid: 99,
                 host: "h".into(),
+                instance: 11,
+                claim: u64::MAX,
             }),
             roundtrip(&JoinReply::Accepted(JoinGrant {
                 agent: 3,
@@ -226,9 +228,10 @@ mod tests {
             roundtrip(&JoinReply::Refused {
                 reason: "no such robot".into(),
             }),
+            roundtrip(&JoinReply::Held { pid: Some(4) }),
             roundtrip(&Observation {
                 agent: 1,
-                session: 5,
+                holder: 5,
                 tick: 9,
                 t_s: 0.45,
                 dt_s: 0.05,
@@ -325,13 +328,17 @@ mod tests {
             decode::<Command>(b"{\"json\": true}"),
             Err(CodecError::BadMagic)
         );
-        let mut bytes = samples()[4].clone();
+        let command = samples()
+            .into_iter()
+            .find(|b| decode::<Command>(b).is_ok())
+            .expect("a command among the samples");
+        let mut bytes = command.clone();
         bytes[2] = 9;
         assert_eq!(
             decode::<Command>(&bytes),
             Err(CodecError::Version { got: 9 })
         );
-        let mut bytes = samples()[4].clone();
+        let mut bytes = command;
         bytes.push(0);
         assert!(matches!(
             decode::<Command>(&bytes),
@@ -387,6 +394,8 @@ mod tests {
             agent: 3,
             pid: 99,
             host: "h".repeat(64 * KIB),
+            instance: 1,
+            claim: 2,
         };
         let bytes = encode(&forged).expect("encodes");
         assert!(matches!(

@@ -11,12 +11,18 @@ pub enum DropKind {
     Malformed,
     /// A command with a NaN or infinite velocity.
     NonFinite,
-    /// A command for a robot the scenario does not have.
+    /// A command or a join for a robot the scenario does not have.
     UnknownAgent,
     /// A command without the session token of the agent's current join.
     WrongSession,
     /// A command for a tick that is over (or not yet begun).
     StaleTick,
+    /// A command or join whose agent field names another robot than its key.
+    WrongKey,
+    /// A join for a robot another live agent process holds.
+    JoinHeld,
+    /// An input the world's inbox had no room for (a flood).
+    Shed,
     /// An observation that does not decode (agent).
     MalformedObservation,
     /// An observation for another robot or session (agent).
@@ -36,12 +42,15 @@ pub enum DropKind {
 
 impl DropKind {
     /// The kinds the world counts, in the order of `summary.json`'s `dropped`.
-    pub const WORLD: [DropKind; 5] = [
+    pub const WORLD: [DropKind; 8] = [
         DropKind::Malformed,
         DropKind::NonFinite,
         DropKind::UnknownAgent,
         DropKind::WrongSession,
         DropKind::StaleTick,
+        DropKind::WrongKey,
+        DropKind::JoinHeld,
+        DropKind::Shed,
     ];
 
     /// The name in `summary.json`'s `dropped`.
@@ -52,6 +61,9 @@ impl DropKind {
             DropKind::UnknownAgent => "unknown_agent",
             DropKind::WrongSession => "wrong_session",
             DropKind::StaleTick => "stale_tick",
+            DropKind::WrongKey => "wrong_key",
+            DropKind::JoinHeld => "join_held",
+            DropKind::Shed => "shed",
             DropKind::MalformedObservation => "malformed_observation",
             DropKind::ForeignObservation => "foreign_observation",
             DropKind::ImplausibleObservation => "implausible_observation",
@@ -70,6 +82,9 @@ impl DropKind {
             DropKind::UnknownAgent => "unknown-agent",
             DropKind::WrongSession => "wrong-session",
             DropKind::StaleTick => "stale-tick",
+            DropKind::WrongKey => "wrong-key",
+            DropKind::JoinHeld => "join-held",
+            DropKind::Shed => "shed",
             DropKind::MalformedObservation => "malformed-observation",
             DropKind::ForeignObservation => "foreign-observation",
             DropKind::ImplausibleObservation => "implausible-observation",
@@ -94,5 +109,15 @@ impl DropCounter {
         let n = self.counts.entry(kind).or_insert(0);
         *n += 1;
         *n == 1
+    }
+
+    /// Every kind seen so far with its count, as `kind=count` words in kind order (empty
+    /// when nothing was dropped): the line a role logs when it ends.
+    pub fn tally(&self) -> String {
+        self.counts
+            .iter()
+            .map(|(kind, n)| format!("{}={n}", kind.summary_key()))
+            .collect::<Vec<_>>()
+            .join(" ")
     }
 }

@@ -123,18 +123,25 @@ impl Keys {
     pub fn alive_monitor(&self) -> String {
         format!("{}/alive/monitor", self.root)
     }
-    pub fn alive_agent(&self, id: u32) -> String {
-        format!("{}/alive/agent/{id}", self.root)
+    /// The liveliness token of one agent process: robot `id`, and the process's public
+    /// `instance` (random per process), so that the world can tell a robot's current
+    /// agent from another process claiming the same robot.
+    pub fn alive_agent(&self, id: u32, instance: u64) -> String {
+        format!("{}/alive/agent/{id}/{instance:016x}", self.root)
+    }
+    /// The liveliness tokens of every process of robot `id`, for access-control rules.
+    pub fn alive_agent_any(&self, id: u32) -> String {
+        format!("{}/alive/agent/{id}/*", self.root)
     }
     pub fn alive_agents_all(&self) -> String {
-        format!("{}/alive/agent/*", self.root)
+        format!("{}/alive/agent/*/*", self.root)
     }
     /// Every key of the run, at any depth.
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)
     }
 
-    /// The agent id in a per-agent key (`.../agent/<id>/...` or `.../alive/agent/<id>`,
+    /// The agent id in a per-agent key (`.../agent/<id>/...`, `.../alive/agent/<id>/...`,
     /// `.../world/join/<id>`), or `None` for a key that is not one of this run's.
     pub fn agent_id_of(&self, key: &str) -> Option<u32> {
         let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?;
@@ -145,6 +152,19 @@ impl Keys {
             _ => return None,
         };
         id.parse().ok()
+    }
+
+    /// The robot id and process instance of an agent's liveliness token key, or `None`
+    /// for any other key.
+    pub fn agent_token_of(&self, key: &str) -> Option<(u32, u64)> {
+        let rest = key
+            .strip_prefix(&self.root)?
+            .strip_prefix("/alive/agent/")?;
+        let (id, instance) = rest.split_once('/')?;
+        if instance.len() != 16 {
+            return None;
+        }
+        Some((id.parse().ok()?, u64::from_str_radix(instance, 16).ok()?))
     }
 }
 
@@ -165,11 +185,32 @@ mod tests {
         let keys = Keys::new(&RunName::new("r1").expect("valid"));
         assert_eq!(keys.agent_id_of(&keys.command(17)), Some(17));
         assert_eq!(keys.agent_id_of(&keys.telemetry(3)), Some(3));
-        assert_eq!(keys.agent_id_of(&keys.alive_agent(999)), Some(999));
+        assert_eq!(keys.agent_id_of(&keys.alive_agent(999, 5)), Some(999));
         assert_eq!(keys.agent_id_of(&keys.join(5)), Some(5));
         assert_eq!(keys.agent_id_of("nodswarm/r1/agent/x/cmd"), None);
         assert_eq!(keys.agent_id_of("nodswarm/r2/agent/1/cmd"), None);
         assert_eq!(keys.agent_id_of(&keys.world_state()), None);
+    }
+
+    #[test]
+    fn a_liveliness_key_names_its_robot_and_process() {
+        let keys = Keys::new(&RunName::new("r1").expect("valid"));
+        let key = keys.alive_agent(42, 0xdead_beef_0000_0001);
+        assert_eq!(keys.agent_token_of(&key), Some((42, 0xdead_beef_0000_0001)));
+        assert_eq!(
+            keys.agent_token_of(&keys.alive_agent(0, u64::MAX)),
+            Some((0, u64::MAX))
+        );
+        for bad in [
+            "nodswarm/r1/alive/agent/42",
+            "nodswarm/r1/alive/agent/42/xyz",
+            "nodswarm/r1/alive/agent/42/00000000000000001",
+            "nodswarm/r1/alive/agent/x/0000000000000001",
+            "nodswarm/r2/alive/agent/1/0000000000000001",
+            "nodswarm/r1/alive/monitor",
+        ] {
+            assert_eq!(keys.agent_token_of(bad), None, "{bad}");
+        }
     }
 
     #[test]
@@ -179,6 +220,7 @@ mod tests {
         assert_eq!(any.commands_all(), "nodswarm/*/agent/*/cmd");
         assert_eq!(any.join(5), "nodswarm/*/world/join/5");
         assert_eq!(any.alive_monitor(), "nodswarm/*/alive/monitor");
+        assert_eq!(any.alive_agent_any(4), "nodswarm/*/alive/agent/4/*");
         assert_eq!(any.everything(), "nodswarm/*/**");
         let one = Keys::new(&RunName::new("r1").expect("valid"));
         assert_eq!(

@@ -120,6 +120,15 @@ pub struct JoinRequest {
     pub agent: u32,
     pub pid: u32,
     pub host: String,
+    /// The agent process's public name, drawn at random when it starts: its liveliness
+    /// token carries it (`Keys::alive_agent`), and so do the observations of the robot it
+    /// holds.
+    pub instance: u64,
+    /// The process's secret, drawn with `instance` and sent only in join requests: a
+    /// repeated join with the same instance and claim is the same process asking again
+    /// and keeps its session; anyone else asking for a robot whose agent is alive is
+    /// refused.
+    pub claim: u64,
 }
 
 /// The world's answer to a join: everything the agent needs, since the scenario file
@@ -127,7 +136,16 @@ pub struct JoinRequest {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum JoinReply {
     Accepted(JoinGrant),
-    Refused { reason: String },
+    /// The robot is held by another agent process whose liveliness token is present.
+    /// Not final: a killed agent's token vanishes within milliseconds, a hung one's after
+    /// its lease, and the asker is accepted once it has.
+    Held {
+        pid: Option<u32>,
+    },
+    /// Final: the request can never be granted (no such robot, the wrong key).
+    Refused {
+        reason: String,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -153,7 +171,9 @@ pub struct JoinGrant {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
     pub agent: u32,
-    pub session: u64,
+    /// The `instance` of the agent process the robot is granted to (public, like its
+    /// liveliness token; the session token travels only in the join reply).
+    pub holder: u64,
     pub tick: u64,
     pub t_s: f64,
     pub dt_s: f64,
@@ -273,6 +293,12 @@ pub struct WorldCounters {
     pub unknown_agent: u64,
     pub wrong_session: u64,
     pub stale_tick: u64,
+    /// Commands and joins whose agent field is not the robot of the key they came on.
+    pub wrong_key: u64,
+    /// Joins refused because another live agent process holds the robot.
+    pub join_held: u64,
+    /// Inputs shed because the world's inbox was full.
+    pub shed: u64,
     pub rejoins: u64,
 }
 
@@ -280,8 +306,13 @@ impl WorldCounters {
     /// Counts one dropped input of a kind the world counts; other kinds are not the
     /// world's and leave the counters as they are.
     pub fn count_drop(&mut self, kind: crate::DropKind) {
-        if let Some(n) = self.drop_count_mut(kind) {
-            *n += 1;
+        self.count_drops(kind, 1);
+    }
+
+    /// Counts `n` dropped inputs of one kind, like `count_drop`.
+    pub fn count_drops(&mut self, kind: crate::DropKind, n: u64) {
+        if let Some(count) = self.drop_count_mut(kind) {
+            *count = count.saturating_add(n);
         }
     }
 
@@ -299,6 +330,9 @@ impl WorldCounters {
             K::UnknownAgent => Some(&mut self.unknown_agent),
             K::WrongSession => Some(&mut self.wrong_session),
             K::StaleTick => Some(&mut self.stale_tick),
+            K::WrongKey => Some(&mut self.wrong_key),
+            K::JoinHeld => Some(&mut self.join_held),
+            K::Shed => Some(&mut self.shed),
             _ => None,
         }
     }

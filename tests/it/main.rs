@@ -7,5 +7,6 @@ mod chaos;
 mod cli;
 mod faults;
 mod harness;
+mod hostile;
 mod secure;
 mod swarm;

@@ -177,6 +177,8 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
         agent: 4,
         pid: 1,
         host: "intruder".into(),
+        instance: 1,
+        claim: 2,
     };
     let replies = s
         .get(format!("{root}/world/join/4"))

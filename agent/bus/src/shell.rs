@@ -1,21 +1,27 @@
 //! The agent's Zenoh shell: joins the world, then answers each observation of its own robot
 //! with one command. It subscribes to nothing but its own observation key: no peer
-//! communication. When the world goes quiet it holds still (it sends nothing) and keeps its
+//! communication. What arrives there is filtered in Zenoh's callback, before it can take
+//! the place of the latest observation: it must decode, be for this robot and this process
+//! (the observation names the process holding the robot), and be plausible; anything else
+//! is dropped and counted, so a flood of garbage on the key cannot push out the world's
+//! observation. When the world goes quiet it holds still (it sends nothing) and keeps its
 //! liveliness token, and it re-joins if the world no longer knows it. One loop (`Agent`)
 //! owns the state, with one method per input (observation, silence, shutdown); the
 //! decision itself is the pure core's (`nodswarm-agent-core`), and the core's state file
 //! (`--state-dir`) is the only file it writes.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use nodswarm_protocol::keys::Keys;
+use nodswarm_protocol::wall::session_token;
 use nodswarm_protocol::{
     codec, Command, DropCounter, DropKind, JoinGrant, JoinReply, JoinRequest, Observation,
 };
+use tokio::sync::watch;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
-use zenoh::handlers::RingChannel;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
@@ -119,12 +125,85 @@ pub enum AgentExit {
 
 /// What the loop waits for.
 enum Input {
-    Observation(zenoh::sample::Sample),
+    Observation(Observation),
     /// No observation for `silence_before_rejoin`.
     Silence,
     /// The observation subscriber ended.
-    Closed(zenoh::Error),
+    Closed,
     Shutdown,
+}
+
+/// This agent process: its robot, and its public instance and secret claim (see
+/// `JoinRequest`), drawn when it starts.
+#[derive(Debug, Clone, Copy)]
+struct Me {
+    id: u32,
+    instance: u64,
+    claim: u64,
+}
+
+/// The drops of every kind the agent counts, shared with Zenoh's callback.
+#[derive(Debug, Clone, Default)]
+struct Drops(Arc<Mutex<DropCounter>>);
+
+impl Drops {
+    /// Counts a dropped input; the first of each kind is logged.
+    fn record(&self, id: u32, kind: DropKind, why: &dyn std::fmt::Display) {
+        let first = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .record(kind);
+        if first {
+            warn!(
+                agent = id,
+                kind = kind.log_name(),
+                "dropped input (logged once per kind, counted always): {why}"
+            );
+        }
+    }
+}
+
+impl Drops {
+    /// Logs what was dropped over the whole run, by kind, if anything was.
+    fn log_tally(&self, id: u32) {
+        let tally = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .tally();
+        if !tally.is_empty() {
+            info!(agent = id, "dropped inputs: {tally}");
+        }
+    }
+}
+
+/// What may take the place of the latest observation: the world's observation of this
+/// agent's robot while this process holds it, or the end of the run whoever holds it.
+fn accept_observation(me: Me, bytes: &[u8], drops: &Drops) -> Option<Observation> {
+    let obs = match codec::decode::<Observation>(bytes) {
+        Ok(obs) => obs,
+        Err(e) => {
+            drops.record(me.id, DropKind::MalformedObservation, &e);
+            return None;
+        }
+    };
+    if obs.agent != me.id || (obs.holder != me.instance && !obs.finished) {
+        let why = format!(
+            "observation for agent {} held by {:016x}",
+            obs.agent, obs.holder
+        );
+        drops.record(me.id, DropKind::ForeignObservation, &why);
+        return None;
+    }
+    if let Err(e) = check_observation(&obs) {
+        // Well-formed and addressed to this process, but not from a world: a NaN or
+        // out-of-range value would drive the model out of its domain. Wait for the real
+        // one.
+        drops.record(me.id, DropKind::ImplausibleObservation, &e);
+        return None;
+    }
+    Some(obs)
 }
 
 /// Runs agent `opts.id` until the world finishes the run or `shutdown` fires.
@@ -134,18 +213,32 @@ pub async fn run(
     shutdown: CancellationToken,
 ) -> Result<AgentExit, AgentError> {
     let id = opts.id;
+    let me = Me {
+        id,
+        instance: session_token(),
+        claim: session_token(),
+    };
     let keys = &opts.keys;
     let zerr = |what: &'static str| move |source| AgentError::Zenoh { id, what, source };
     let _token = session
         .liveliness()
-        .declare_token(keys.alive_agent(id))
+        .declare_token(keys.alive_agent(id, me.instance))
         .await
         .map_err(zerr("declare its liveliness token"))?;
-    // Latest-wins: an agent that fell behind wants the newest observation, and a full
-    // channel must never block Zenoh's receive thread.
+    // Latest-wins: an agent that fell behind wants the newest observation, and the
+    // callback must never block Zenoh's receive thread. Only what passes the filter
+    // replaces the latest.
+    let drops = Drops::default();
+    let (latest_tx, mut latest) = watch::channel::<Option<Observation>>(None);
+    let filter_drops = drops.clone();
     let observations = session
         .declare_subscriber(keys.observation(id))
-        .with(RingChannel::new(1))
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            if let Some(obs) = accept_observation(me, &bytes, &filter_drops) {
+                latest_tx.send_replace(Some(obs));
+            }
+        })
         .await
         .map_err(zerr("subscribe to its observations"))?;
     let commands = session
@@ -162,7 +255,7 @@ pub async fn run(
         .await
         .map_err(zerr("declare its telemetry publisher"))?;
 
-    let Some(grant) = join(&session, &opts, &shutdown).await? else {
+    let Some(grant) = join(&session, &opts, me, &shutdown).await? else {
         return Ok(AgentExit::Interrupted);
     };
     let (core, save_to) = initial_core(&opts, &grant)?;
@@ -177,28 +270,35 @@ pub async fn run(
         save_to,
         rolled_back_warned: false,
         last: None,
-        drops: DropCounter::default(),
+        me,
+        drops,
         last_seen: Instant::now(),
     };
-    loop {
+    let exit = loop {
         let input = tokio::select! {
             _ = shutdown.cancelled() => Input::Shutdown,
-            s = tokio::time::timeout(silence, observations.recv_async()) => match s {
-                Ok(Ok(sample)) => Input::Observation(sample),
-                Ok(Err(e)) => Input::Closed(e),
+            changed = tokio::time::timeout(silence, latest.changed()) => match changed {
+                Ok(Ok(())) => match latest.borrow_and_update().clone() {
+                    Some(obs) => Input::Observation(obs),
+                    None => continue,
+                },
+                Ok(Err(_)) => Input::Closed,
                 Err(_elapsed) => Input::Silence,
             },
         };
         let exit = match input {
-            Input::Observation(sample) => agent.on_observation(&sample).await?,
+            Input::Observation(obs) => agent.on_observation(&obs).await?,
             Input::Silence => agent.on_silence(&shutdown).await?,
-            Input::Closed(e) => agent.on_closed(&e),
+            Input::Closed => agent.on_closed(),
             Input::Shutdown => Some(AgentExit::Interrupted),
         };
         if let Some(exit) = exit {
-            return Ok(exit);
+            break exit;
         }
-    }
+    };
+    drop(observations);
+    agent.drops.log_tally(id);
+    Ok(exit)
 }
 
 /// The agent loop's state: its grant, its decision core and what it last answered.
@@ -213,48 +313,22 @@ struct Agent {
     rolled_back_warned: bool,
     /// The last command sent: a repeated observation of the same tick gets the same bytes.
     last: Option<(u64, Vec<u8>)>,
-    drops: DropCounter,
+    me: Me,
+    drops: Drops,
     last_seen: Instant,
 }
 
 impl Agent {
-    /// One observation in, one command out; `Some` when the world says the run is over.
-    async fn on_observation(
-        &mut self,
-        sample: &zenoh::sample::Sample,
-    ) -> Result<Option<AgentExit>, AgentError> {
+    /// One observation (filtered already) in, one command out; `Some` when the world says
+    /// the run is over.
+    async fn on_observation(&mut self, obs: &Observation) -> Result<Option<AgentExit>, AgentError> {
         let id = self.opts.id;
-        let obs = match codec::decode::<Observation>(&sample.payload().to_bytes()) {
-            Ok(obs) => obs,
-            Err(e) => {
-                if self.drops.record(DropKind::MalformedObservation) {
-                    warn!(agent = id, "dropped a malformed observation: {e}");
-                }
-                return Ok(None);
-            }
-        };
-        if obs.agent != id || obs.session != self.grant.session {
-            if self.drops.record(DropKind::ForeignObservation) {
-                warn!(
-                    agent = id,
-                    "dropped an observation for another agent or session"
-                );
-            }
-            return Ok(None);
-        }
-        if let Err(e) = check_observation(&obs) {
-            // Well-formed and addressed to this session, but not from a world: a NaN or
-            // out-of-range value would drive the model out of its domain. Wait for the
-            // real one.
-            self.drop_input(DropKind::ImplausibleObservation, &e);
-            return Ok(None);
-        }
         self.last_seen = Instant::now();
         if obs.finished {
             info!(agent = id, tick = obs.tick, "the world finished the run");
             return Ok(Some(AgentExit::Finished));
         }
-        let Some(bytes) = self.command_for(&obs).await? else {
+        let Some(bytes) = self.command_for(obs).await? else {
             return Ok(None);
         };
         self.commands
@@ -322,14 +396,8 @@ impl Agent {
     }
 
     /// Counts a dropped input; the first of each kind is logged.
-    fn drop_input(&mut self, kind: DropKind, why: &dyn std::fmt::Display) {
-        if self.drops.record(kind) {
-            warn!(
-                agent = self.opts.id,
-                kind = kind.log_name(),
-                "dropped input (logged once per kind, counted always): {why}"
-            );
-        }
+    fn drop_input(&self, kind: DropKind, why: &dyn std::fmt::Display) {
+        self.drops.record(self.opts.id, kind, why);
     }
 
     /// The world is quiet: hold still (send nothing), keep the token, and check that the
@@ -344,7 +412,7 @@ impl Agent {
             silent_s = self.last_seen.elapsed().as_secs_f64(),
             "no observation; asking the world"
         );
-        let Some(g) = join(&self.session, &self.opts, shutdown).await? else {
+        let Some(g) = join(&self.session, &self.opts, self.me, shutdown).await? else {
             return Ok(Some(AgentExit::Interrupted));
         };
         if g.session != self.grant.session {
@@ -363,19 +431,20 @@ impl Agent {
         Ok(None)
     }
 
-    fn on_closed(&self, e: &zenoh::Error) -> Option<AgentExit> {
-        warn!(agent = self.opts.id, "observation channel closed: {e}");
+    fn on_closed(&self) -> Option<AgentExit> {
+        warn!(agent = self.opts.id, "observation channel closed");
         Some(AgentExit::Interrupted)
     }
 }
 
-/// Asks the world to join until it accepts or refuses (or `shutdown` fires, `None`). The
-/// number of attempts is not bounded: a robot waits for its world as long as it runs.
-/// Each attempt is bounded (`join_timeout`), and so is the pause between two (at most
-/// 1 s).
+/// Asks the world to join until it accepts or refuses for good (or `shutdown` fires,
+/// `None`). The number of attempts is not bounded: a robot waits for its world as long as
+/// it runs, and for a previous agent of its robot to be gone (`JoinReply::Held`). Each
+/// attempt is bounded (`join_timeout`), and so is the pause between two (at most 1 s).
 async fn join(
     session: &Session,
     opts: &AgentOptions,
+    me: Me,
     shutdown: &CancellationToken,
 ) -> Result<Option<JoinGrant>, AgentError> {
     let id = opts.id;
@@ -383,6 +452,8 @@ async fn join(
         agent: id,
         pid: std::process::id(),
         host: hostname(),
+        instance: me.instance,
+        claim: me.claim,
     };
     let payload = codec::encode(&request).map_err(|source| AgentError::Encode { id, source })?;
     let started = Instant::now();
@@ -426,6 +497,15 @@ async fn join(
                             agent = id,
                             "the world granted agent {} instead", grant.agent
                         )
+                    }
+                    Ok(JoinReply::Held { pid }) => {
+                        if attempt % 10 == 1 {
+                            info!(
+                                agent = id,
+                                holder_pid = ?pid,
+                                "the robot is still held by a live agent; waiting for it to go"
+                            );
+                        }
                     }
                     Ok(JoinReply::Refused { reason }) => {
                         return Err(AgentError::Refused { id, reason })

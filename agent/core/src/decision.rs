@@ -385,7 +385,7 @@ mod tests {
         for tick in 0..ticks {
             let obs = Observation {
                 agent: 0,
-                session: 1,
+                holder: 1,
                 tick,
                 t_s: tick as f64 * dt_s,
                 dt_s,
@@ -483,7 +483,7 @@ mod tests {
     fn observation(tick: u64, position: Vector2<f64>) -> Observation {
         Observation {
             agent: 0,
-            session: 1,
+            holder: 1,
             tick,
             t_s: tick as f64 * 0.05,
             dt_s: 0.05,

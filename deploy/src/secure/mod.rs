@@ -152,7 +152,7 @@ fn agent_rules(k: &Keys, n: u32) -> Vec<Value> {
             vec![k.join(n)],
             vec![k.join(n), k.join_all()],
         ),
-        token(&format!("{u}-token"), k.alive_agent(n)),
+        token(&format!("{u}-token"), k.alive_agent_any(n)),
     ]
     .concat()
 }

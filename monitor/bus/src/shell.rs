@@ -8,14 +8,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use nodswarm_bus::{DeclareError, Inbox};
+use nodswarm_bus::{DeclareError, Inbox, InboxReceiver};
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::slots::Slots;
 use nodswarm_protocol::snapshot::SnapshotKind;
 use nodswarm_protocol::{
     codec, DropCounter, DropKind, EventLogChunk, Telemetry, WireMessage, WorldEvent, WorldState,
 };
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{info, warn};
@@ -357,7 +356,7 @@ impl Monitor {
 
     /// Telemetry of the last tick may still be in flight behind the final state: takes
     /// what is already queued, without waiting.
-    fn drain(&mut self, rx: &mut mpsc::Receiver<Input>) {
+    fn drain(&mut self, rx: &mut InboxReceiver<Input>) {
         while let Ok(input) = rx.try_recv() {
             match input {
                 Input::Telemetry(t) => self.agg.on_telemetry(t),

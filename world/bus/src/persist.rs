@@ -274,7 +274,7 @@ fn read_frames(bytes: &[u8], max: u64) -> (Vec<WorldEvent>, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nodswarm_world_core::Scenario;
+    use nodswarm_world_core::{Claimant, Scenario};
 
     #[test]
     fn a_resumed_world_continues_exactly_where_the_last_commit_left_it() {
@@ -283,7 +283,14 @@ mod tests {
         let mut world = World::new(&scenario);
         let mut store = Store::create(dir.path(), false).expect("created");
         for id in 0..world.robot_count() {
-            let (_, event) = world.join(id, 100 + id, 7 + u64::from(id)).expect("joins");
+            let who = Claimant {
+                pid: 100 + id,
+                instance: u64::from(id),
+                claim: u64::from(id),
+            };
+            let (_, event) = world
+                .join(id, who, 7 + u64::from(id), false)
+                .expect("joins");
             store
                 .commit(&world, &event.into_iter().collect::<Vec<_>>())
                 .expect("commit");

@@ -42,10 +42,9 @@ pub async fn run(
     let (inbox, rx) = Inbox::new(4 * n as usize + 1024);
     // Kept until the run returns, and dropped after the loop and its publishers.
     let _declared = inputs::declare(&session, &opts.keys, &inbox).await?;
-    let lost = inbox.lost_counter();
     drop(inbox);
     let out = Outputs::declare(&session, &opts.keys, n, store).await?;
-    WorldLoop::new(world, out, rx, lost, opts, shutdown)
+    WorldLoop::new(world, out, rx, session.clone(), opts, shutdown)
         .run(resumed)
         .await
 }

@@ -9,4 +9,4 @@ pub mod scenario;
 pub mod world;
 
 pub use crate::scenario::{Scenario, ScenarioError};
-pub use crate::world::{CommandRejection, World};
+pub use crate::world::{Claimant, CommandRejection, JoinRefusal, World};

@@ -14,6 +14,39 @@ use serde::{Deserialize, Serialize};
 
 use crate::scenario::{RobotPlacement, Safety, Scenario, TrashPlacement};
 
+/// Who asks to join a robot: the process's pid (for the log), its public instance and its
+/// secret claim (see `JoinRequest`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Claimant {
+    pub pid: u32,
+    pub instance: u64,
+    pub claim: u64,
+}
+
+/// Why the world refused a join.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum JoinRefusal {
+    /// The scenario has no such robot.
+    NoSuchRobot { robots: u32 },
+    /// Another agent process holds the robot and is alive: the asker may retry.
+    Held { pid: Option<u32> },
+}
+
+impl std::fmt::Display for JoinRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            JoinRefusal::NoSuchRobot { robots: 0 } => write!(f, "this run has no robots"),
+            JoinRefusal::NoSuchRobot { robots } => {
+                write!(f, "this run has robots 0 to {}", robots - 1)
+            }
+            JoinRefusal::Held { pid: Some(pid) } => {
+                write!(f, "the robot is held by a live agent (pid {pid})")
+            }
+            JoinRefusal::Held { pid: None } => write!(f, "the robot is held by a live agent"),
+        }
+    }
+}
+
 /// Why the world refused a command. Expected situations, not errors: the shell counts them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandRejection {
@@ -33,6 +66,9 @@ struct Robot {
     alive: bool,
     session: Option<u64>,
     pid: Option<u32>,
+    /// The public instance and secret claim of the process holding the robot.
+    instance: Option<u64>,
+    claim: Option<u64>,
     ever_joined: bool,
     patch: Option<PatchId>,
     last_patch: Option<PatchId>,
@@ -134,6 +170,8 @@ impl World {
                     alive: false,
                     session: None,
                     pid: None,
+                    instance: None,
+                    claim: None,
                     ever_joined: false,
                     patch,
                     last_patch: patch,
@@ -215,7 +253,11 @@ impl World {
     }
     /// Counts an input the shell dropped, under its kind.
     pub fn count_drop(&mut self, kind: DropKind) {
-        self.counters.count_drop(kind);
+        self.counters.count_drops(kind, 1);
+    }
+    /// Counts `n` inputs the shell dropped, under their kind.
+    pub fn count_drops(&mut self, kind: DropKind, n: u64) {
+        self.counters.count_drops(kind, n);
     }
     /// Counts `missed` live agents whose command for this tick did not arrive in time.
     pub fn count_missed_commands(&mut self, missed: u64) {
@@ -250,33 +292,46 @@ impl World {
         }
     }
 
-    /// An agent joins as robot `id` with the session token the shell drew for it. A
-    /// repeated request from the same live process keeps its session.
+    /// The instance of the agent process holding robot `id`, while it is live.
+    pub fn holder(&self, id: u32) -> Option<u64> {
+        self.robot(id).filter(|r| r.alive).and_then(|r| r.instance)
+    }
+
+    /// An agent process asks to drive robot `id`, with the session token the shell drew
+    /// for it. A repeated request from the process holding the robot (same instance and
+    /// claim) keeps its session. Another process is refused while the holder is alive
+    /// (`holder_live`: its liveliness token is present), so that no client can take a
+    /// robot from a running agent; once the holder is gone (its token vanished, even if
+    /// its death is not processed yet) the asker takes the robot with a new session.
     pub fn join(
         &mut self,
         id: u32,
-        pid: u32,
+        who: Claimant,
         session: u64,
-    ) -> Result<(JoinGrant, Option<WorldEvent>), String> {
-        let n = self.robots.len();
-        let tick = self.tick;
+        holder_live: bool,
+    ) -> Result<(JoinGrant, Option<WorldEvent>), JoinRefusal> {
+        let robots = self.robot_count();
         let Some(robot) = self.robots.get_mut(id as usize) else {
-            return Err(format!("no robot {id}: this run has robots 0 to {}", n - 1));
+            return Err(JoinRefusal::NoSuchRobot { robots });
         };
+        let same_process = robot.instance == Some(who.instance) && robot.claim == Some(who.claim);
         let mut event = None;
-        let session = match (robot.alive, robot.pid, robot.session) {
-            (true, Some(p), Some(s)) if p == pid => s,
+        let session = match (robot.alive, robot.session) {
+            (true, Some(s)) if same_process => s,
+            (true, Some(_)) if holder_live => return Err(JoinRefusal::Held { pid: robot.pid }),
             _ => {
                 let rejoin = robot.ever_joined;
                 robot.alive = true;
                 robot.ever_joined = true;
                 robot.session = Some(session);
-                robot.pid = Some(pid);
+                robot.pid = Some(who.pid);
+                robot.instance = Some(who.instance);
+                robot.claim = Some(who.claim);
                 robot.picked_since_join = 0;
                 robot.picked_last_step = 0;
                 event = Some(EventKind::Joined {
                     agent: id,
-                    pid,
+                    pid: who.pid,
                     rejoin,
                 });
                 if rejoin {
@@ -292,7 +347,7 @@ impl World {
             run_id: self.run_id,
             seed: self.scenario.seed,
             dt_s: self.scenario.dt_s,
-            tick,
+            tick: self.tick,
             position: robot.position,
             patches: self.scenario.patches,
             model: self.scenario.model_for(id),
@@ -361,7 +416,7 @@ impl World {
         let r = self.robot(id)?;
         Some(Observation {
             agent: id,
-            session: r.session?,
+            holder: r.instance.filter(|_| r.session.is_some())?,
             tick: self.tick,
             t_s: self.t_s(),
             dt_s: self.scenario.dt_s,
@@ -689,10 +744,101 @@ mod tests {
         Scenario::default_scenario()
     }
 
+    /// The process of agent `id` in these tests.
+    fn claimant(id: u32) -> Claimant {
+        Claimant {
+            pid: 1000 + id,
+            instance: 500 + u64::from(id),
+            claim: 900 + u64::from(id),
+        }
+    }
+
+    #[test]
+    fn a_robot_held_by_a_live_agent_cannot_be_taken_by_another_process() {
+        let mut w = joined_world(&scenario());
+        let intruder = Claimant {
+            pid: 66,
+            instance: 1,
+            claim: 2,
+        };
+        assert_eq!(
+            w.join(3, intruder, 12345, true).map(|_| ()),
+            Err(JoinRefusal::Held { pid: Some(1003) })
+        );
+        // Knowing the holder's public instance is not enough: the claim is the proof.
+        let impostor = Claimant {
+            claim: 2,
+            ..claimant(3)
+        };
+        assert!(matches!(
+            w.join(3, impostor, 12345, true),
+            Err(JoinRefusal::Held { .. })
+        ));
+        // The robot still answers to its own agent's session and publishes its instance.
+        let obs = w.observation(3).expect("live");
+        assert_eq!(obs.holder, claimant(3).instance);
+        let cmd = Command {
+            agent: 3,
+            session: 3 + 77,
+            tick: 0,
+            velocity: Vector2::zeros(),
+        };
+        assert_eq!(w.check_command(&cmd), Ok(()));
+        assert_eq!(w.snapshot().counters.rejoins, 0);
+    }
+
+    #[test]
+    fn the_holder_asking_again_keeps_its_session_without_a_new_join_event() {
+        let mut w = joined_world(&scenario());
+        let (grant, event) = w.join(3, claimant(3), 999, true).expect("joins");
+        assert_eq!(grant.session, 3 + 77);
+        assert!(event.is_none());
+    }
+
+    #[test]
+    fn once_the_holder_is_gone_another_process_takes_the_robot_with_a_new_session() {
+        let mut w = joined_world(&scenario());
+        let next = Claimant {
+            pid: 77,
+            instance: 8,
+            claim: 9,
+        };
+        // Its token vanished but its death is not processed yet: taken over at once.
+        let (grant, event) = w.join(3, next, 4242, false).expect("joins");
+        assert_eq!(grant.session, 4242);
+        assert!(matches!(
+            event.map(|e| e.kind),
+            Some(EventKind::Joined {
+                agent: 3,
+                pid: 77,
+                rejoin: true
+            })
+        ));
+        assert_eq!(w.holder(3), Some(8));
+        assert_eq!(w.observation(3).map(|o| o.holder), Some(8));
+        // A dead robot is free whatever its last holder's token says.
+        assert!(w.mark_dead(4).is_some());
+        assert_eq!(w.holder(4), None);
+        assert!(w.join(4, next, 4243, true).is_ok());
+    }
+
+    #[test]
+    fn a_join_for_a_robot_the_run_does_not_have_names_the_range() {
+        let mut w = joined_world(&scenario());
+        let n = w.robot_count();
+        let err = w.join(n, claimant(0), 1, false).map(|_| ());
+        assert_eq!(err, Err(JoinRefusal::NoSuchRobot { robots: n }));
+        assert_eq!(
+            JoinRefusal::NoSuchRobot { robots: n }.to_string(),
+            format!("this run has robots 0 to {}", n - 1)
+        );
+    }
+
     fn joined_world(s: &Scenario) -> World {
         let mut w = World::new(s);
         for id in 0..w.robot_count() {
-            w.join(id, 1000 + id, u64::from(id) + 77).expect("joins");
+            w.join(id, claimant(id), u64::from(id) + 77, false)
+                .expect("joins");
         }
         w
     }

@@ -22,8 +22,15 @@ pub(super) enum Input {
     StateQuery(Query),
     LogQuery(Query),
     Fault(Query),
-    AgentToken { id: u32, alive: bool },
-    MonitorToken { alive: bool },
+    /// An agent process's liveliness token (robot `id`, process `instance`) came or went.
+    AgentToken {
+        id: u32,
+        instance: u64,
+        alive: bool,
+    },
+    MonitorToken {
+        alive: bool,
+    },
 }
 
 /// The world's declarations, alive as long as this is. Fields drop in order: the
@@ -46,14 +53,21 @@ pub(super) async fn declare(
         .await
         .map_err(zenoh_err("declare the world's liveliness token"))?;
 
+    let command_keys = keys.clone();
     let commands = inbox
         .subscribe(
             session,
             keys.commands_all(),
             "subscribe to commands",
-            |sample| {
+            move |sample| {
+                let key_id = command_keys.agent_id_of(sample.key_expr().as_str());
                 Some(
                     match codec::decode::<Command>(&sample.payload().to_bytes()) {
+                        // A robot's commands come on its own key only: one on another's
+                        // key is forged, whatever session it carries.
+                        Ok(cmd) if key_id != Some(cmd.agent) => {
+                            Input::BadCommand(DropKind::WrongKey)
+                        }
                         Ok(cmd) => Input::Command(cmd),
                         Err(_) => Input::BadCommand(DropKind::Malformed),
                     },
@@ -68,9 +82,13 @@ pub(super) async fn declare(
             keys.alive_agents_all(),
             "subscribe to agents' liveliness",
             move |sample| {
-                let id = agent_keys.agent_id_of(sample.key_expr().as_str())?;
+                let (id, instance) = agent_keys.agent_token_of(sample.key_expr().as_str())?;
                 let alive = sample.kind() == SampleKind::Put;
-                Some(Input::AgentToken { id, alive })
+                Some(Input::AgentToken {
+                    id,
+                    instance,
+                    alive,
+                })
             },
         )
         .await?;

@@ -7,22 +7,21 @@
 mod clock;
 
 use std::collections::{BTreeSet, HashMap};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::Vector2;
+use nodswarm_bus::{InboxReceiver, Lost};
 use nodswarm_protocol::wall::session_token;
 use nodswarm_protocol::{
     codec, Command, DropCounter, DropKind, EventKind, EventLogChunk, FaultAck, FaultReport,
     JoinReply, JoinRequest, WorldState,
 };
-use nodswarm_world_core::{CommandRejection, World};
-use tokio::sync::mpsc;
+use nodswarm_world_core::{Claimant, CommandRejection, JoinRefusal, World};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 use zenoh::query::Query;
+use zenoh::Session;
 
 use super::inputs::Input;
 use super::options::{Clock, WorldError, WorldOptions};
@@ -34,21 +33,26 @@ const MONITOR_LINGER: Duration = Duration::from_secs(30);
 /// Events per answer to an event-log query.
 const LOG_CHUNK: usize = 4096;
 
+/// How long the world waits for the answer when it re-reads the agents' liveliness.
+const PRESENCE_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
+
 /// The world, what it writes to, what it reads from, and what the loop knows beyond the
 /// world: liveliness, drops, the latest commands.
 pub(super) struct WorldLoop {
     pub(super) world: World,
     pub(super) out: Outputs,
-    pub(super) rx: mpsc::Receiver<Input>,
-    /// Inputs the inbox dropped because the channel was full.
-    lost: Arc<AtomicU64>,
-    lost_warned: bool,
+    pub(super) rx: InboxReceiver<Input>,
+    /// What the inbox's lanes had dropped when the loop last looked.
+    lost_seen: Lost,
+    /// For re-reading the agents' liveliness tokens when a presence input was lost.
+    session: Session,
     pub(super) opts: WorldOptions,
     pub(super) shutdown: CancellationToken,
     pub(super) monitor_alive: bool,
     monitor_tokens: u32,
-    /// Live liveliness tokens per agent id.
-    tokens: HashMap<u32, u32>,
+    /// The agent processes whose liveliness token is present, per robot id: a robot's
+    /// agent is dead when its holder's instance leaves this set.
+    tokens: HashMap<u32, BTreeSet<u64>>,
     drops: DropCounter,
     /// Each robot's latest accepted command and its tick (the realtime clock uses them).
     pub(super) latest: Vec<Option<(u64, Vector2<f64>)>>,
@@ -76,8 +80,8 @@ impl WorldLoop {
     pub(super) fn new(
         world: World,
         out: Outputs,
-        rx: mpsc::Receiver<Input>,
-        lost: Arc<AtomicU64>,
+        rx: InboxReceiver<Input>,
+        session: Session,
         opts: WorldOptions,
         shutdown: CancellationToken,
     ) -> Self {
@@ -86,8 +90,8 @@ impl WorldLoop {
             world,
             out,
             rx,
-            lost,
-            lost_warned: false,
+            lost_seen: Lost::default(),
+            session,
             opts,
             shutdown,
             monitor_alive: false,
@@ -188,7 +192,7 @@ impl WorldLoop {
         );
         let give_up_at = Instant::now() + self.opts.resume_grace;
         loop {
-            let back = expected.iter().all(|id| self.has_token(*id));
+            let back = expected.iter().all(|id| self.holder_live(*id));
             if back && (self.monitor_alive || !self.opts.wait_for_monitor) {
                 break;
             }
@@ -199,7 +203,7 @@ impl WorldLoop {
         }
         let mut events = Vec::new();
         for id in expected {
-            if !self.has_token(id) {
+            if !self.holder_live(id) {
                 warn!(agent = id, "did not reconnect after the restart: dead");
                 events.extend(self.world.mark_dead(id));
             }
@@ -258,8 +262,12 @@ impl WorldLoop {
                     match input {
                         None => break,
                         // Agents leave once told the run is over: not deaths.
-                        Some(Input::AgentToken { id, alive: false }) => { staying.remove(&id); }
-                        Some(Input::AgentToken { .. }) => {}
+                        Some(Input::AgentToken { id, instance, alive }) => {
+                            self.note_token(id, instance, alive);
+                            if !self.holder_live(id) {
+                                staying.remove(&id);
+                            }
+                        }
                         Some(input) => self.on_input(input).await?,
                     }
                 }
@@ -272,11 +280,15 @@ impl WorldLoop {
 
     /// Dispatches one input to its method.
     pub(super) async fn on_input(&mut self, input: Input) -> Result<(), WorldError> {
-        self.warn_once_if_inputs_lost();
+        self.account_lost_inputs().await?;
         match input {
             Input::Command(cmd) => self.on_command(cmd),
             Input::BadCommand(kind) => self.drop_input(kind, "undecodable command"),
-            Input::AgentToken { id, alive } => self.on_agent_token(id, alive).await?,
+            Input::AgentToken {
+                id,
+                instance,
+                alive,
+            } => self.on_agent_token(id, instance, alive).await?,
             Input::MonitorToken { alive } => self.on_monitor_token(alive),
             Input::Join(query) => self.on_join(query).await?,
             Input::StateQuery(query) => self.on_state_query(query).await,
@@ -325,23 +337,87 @@ impl WorldLoop {
         }
     }
 
-    /// An agent's liveliness token came or went. Tokens are counted per id: a restarted
-    /// agent's new token may be seen before the old process's token is gone, and only the
-    /// last one leaving is a death.
-    async fn on_agent_token(&mut self, id: u32, alive: bool) -> Result<(), WorldError> {
-        let count = self.tokens.entry(id).or_insert(0);
+    /// An agent process's liveliness token came or went. A robot's agent is dead when the
+    /// token of the process holding it goes; the tokens of other processes for the same
+    /// robot (a restarted agent not joined yet, a refused intruder) change nothing.
+    async fn on_agent_token(
+        &mut self,
+        id: u32,
+        instance: u64,
+        alive: bool,
+    ) -> Result<(), WorldError> {
+        self.note_token(id, instance, alive);
+        if !alive && self.world.holder(id) == Some(instance) {
+            self.on_agent_gone(id).await?;
+        }
+        Ok(())
+    }
+
+    /// Records a liveliness change, without acting on it.
+    fn note_token(&mut self, id: u32, instance: u64, alive: bool) {
+        let live = self.tokens.entry(id).or_default();
         if alive {
-            *count += 1;
+            live.insert(instance);
+        } else {
+            live.remove(&instance);
+        }
+    }
+
+    /// Robot `id`'s agent is gone: its robot stops, it owes no command, and the death is
+    /// committed.
+    async fn on_agent_gone(&mut self, id: u32) -> Result<(), WorldError> {
+        if let Some(event) = self.world.mark_dead(id) {
+            if let Some(slot) = &mut self.slot {
+                slot.pending.remove(&id);
+            }
+            self.out.commit(&self.world, vec![event]).await?;
+        }
+        Ok(())
+    }
+
+    /// Re-reads every agent's liveliness token from the bus and makes it the world's view:
+    /// the repair for a presence change the inbox had no room for, and the check before
+    /// counting a command as missed. A robot whose holder has no token is dead. An answer
+    /// that did not complete in time changes nothing: a death is never inferred from a
+    /// slow reply.
+    pub(super) async fn reread_presence(&mut self) -> Result<(), WorldError> {
+        let asked_at = Instant::now();
+        let replies = match self
+            .session
+            .liveliness()
+            .get(self.out.keys.alive_agents_all())
+            .timeout(PRESENCE_QUERY_TIMEOUT)
+            .await
+        {
+            Ok(replies) => replies,
+            Err(e) => {
+                warn!("could not re-read the agents' liveliness: {e}");
+                return Ok(());
+            }
+        };
+        let mut tokens: HashMap<u32, BTreeSet<u64>> = HashMap::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                if let Some((id, instance)) =
+                    self.out.keys.agent_token_of(sample.key_expr().as_str())
+                {
+                    tokens.entry(id).or_default().insert(instance);
+                }
+            }
+        }
+        if asked_at.elapsed() >= PRESENCE_QUERY_TIMEOUT {
+            warn!("the liveliness query timed out: keeping the world's view");
             return Ok(());
         }
-        *count = count.saturating_sub(1);
-        if *count == 0 {
-            if let Some(event) = self.world.mark_dead(id) {
-                if let Some(slot) = &mut self.slot {
-                    slot.pending.remove(&id);
-                }
-                self.out.commit(&self.world, vec![event]).await?;
-            }
+        self.tokens = tokens;
+        let gone: Vec<u32> = self
+            .world
+            .live_agents()
+            .filter(|id| !self.holder_live(*id))
+            .collect();
+        for id in gone {
+            warn!(agent = id, "its token is gone (the news was lost): dead");
+            self.on_agent_gone(id).await?;
         }
         Ok(())
     }
@@ -360,9 +436,12 @@ impl WorldLoop {
     /// A join request: answered with a grant, or refused with the reason.
     async fn on_join(&mut self, query: Query) -> Result<(), WorldError> {
         let reply = match query.payload().map(|p| p.to_bytes()) {
-            None => JoinReply::Refused {
-                reason: "join query without a JoinRequest payload".into(),
-            },
+            None => {
+                self.drop_input(DropKind::Malformed, "join query without a payload");
+                JoinReply::Refused {
+                    reason: "join query without a JoinRequest payload".into(),
+                }
+            }
             Some(bytes) => match codec::decode::<JoinRequest>(&bytes) {
                 Err(e) => {
                     self.drop_input(DropKind::Malformed, "undecodable join request");
@@ -380,27 +459,48 @@ impl WorldLoop {
         Ok(())
     }
 
-    /// A decoded join request on the key of its own agent joins the world.
+    /// A decoded join request on the key of its own agent joins the world, unless another
+    /// live process holds the robot. Every refusal is counted.
     async fn join(&mut self, query: &Query, req: JoinRequest) -> Result<JoinReply, WorldError> {
         let key_id = self.out.keys.agent_id_of(query.key_expr().as_str());
         if key_id != Some(req.agent) {
-            return Ok(JoinReply::Refused {
-                reason: format!(
-                    "join request for agent {} on key {}",
-                    req.agent,
-                    query.key_expr()
-                ),
-            });
+            let reason = format!(
+                "join request for agent {} on key {}",
+                req.agent,
+                query.key_expr()
+            );
+            self.drop_input(DropKind::WrongKey, &reason);
+            return Ok(JoinReply::Refused { reason });
         }
-        Ok(match self.world.join(req.agent, req.pid, session_token()) {
-            Ok((grant, event)) => {
-                if let Some(event) = event {
-                    self.out.commit(&self.world, vec![event]).await?;
+        let who = Claimant {
+            pid: req.pid,
+            instance: req.instance,
+            claim: req.claim,
+        };
+        let holder_live = self.holder_live(req.agent);
+        Ok(
+            match self
+                .world
+                .join(req.agent, who, session_token(), holder_live)
+            {
+                Ok((grant, event)) => {
+                    if let Some(event) = event {
+                        self.out.commit(&self.world, vec![event]).await?;
+                    }
+                    JoinReply::Accepted(grant)
                 }
-                JoinReply::Accepted(grant)
-            }
-            Err(reason) => JoinReply::Refused { reason },
-        })
+                Err(JoinRefusal::Held { pid }) => {
+                    let detail = format!("agent {} asked by pid {}", req.agent, req.pid);
+                    self.drop_input(DropKind::JoinHeld, &detail);
+                    JoinReply::Held { pid }
+                }
+                Err(refusal @ JoinRefusal::NoSuchRobot { .. }) => {
+                    let reason = format!("no robot {}: {refusal}", req.agent);
+                    self.drop_input(DropKind::UnknownAgent, &reason);
+                    JoinReply::Refused { reason }
+                }
+            },
+        )
     }
 
     /// A state query: the last state published.
@@ -466,9 +566,11 @@ impl WorldLoop {
         Ok(())
     }
 
-    /// Whether agent `id` holds at least one liveliness token.
-    fn has_token(&self, id: u32) -> bool {
-        self.tokens.get(&id).copied().unwrap_or(0) > 0
+    /// Whether the process holding robot `id` has its liveliness token present.
+    fn holder_live(&self, id: u32) -> bool {
+        self.world
+            .holder(id)
+            .is_some_and(|instance| self.tokens.get(&id).is_some_and(|t| t.contains(&instance)))
     }
 
     /// Counts a dropped input in the world, and logs its kind the first time.
@@ -484,18 +586,34 @@ impl WorldLoop {
         }
     }
 
-    /// Warns, once per run, that the inbox was full and dropped inputs.
-    fn warn_once_if_inputs_lost(&mut self) {
-        if self.lost_warned {
-            return;
+    /// Counts the inputs the inbox shed since the loop last looked, and re-reads the
+    /// agents' liveliness when a presence change was among them: a lost death would
+    /// otherwise make every later lockstep tick wait out its deadline.
+    pub(super) async fn account_lost_inputs(&mut self) -> Result<(), WorldError> {
+        let lost = self.rx.lost();
+        if lost == self.lost_seen {
+            return Ok(());
         }
-        let lost = self.lost.load(Ordering::Relaxed);
-        if lost > 0 {
-            self.lost_warned = true;
+        let shed = (lost.requests + lost.data)
+            .saturating_sub(self.lost_seen.requests + self.lost_seen.data);
+        let presence_lost = lost.presence > self.lost_seen.presence;
+        self.lost_seen = lost;
+        if shed > 0 {
+            self.world.count_drops(DropKind::Shed, shed);
+            if self.drops.record(DropKind::Shed) {
+                warn!(
+                    shed,
+                    "the world's inbox was full: inputs were shed (logged once, counted always)"
+                );
+            }
+        }
+        if presence_lost {
             warn!(
-                lost,
-                "the world's input channel was full: inputs were dropped (warned once)"
+                lost = lost.presence,
+                "liveliness changes were lost: re-reading every agent's token"
             );
+            self.reread_presence().await?;
         }
+        Ok(())
     }
 }

@@ -107,13 +107,17 @@ impl WorldLoop {
                     self.on_input(input).await?;
                 }
                 _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
-                    let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
                     if Instant::now() >= deadline_at {
+                        // Before counting a command as missed: is its agent still there?
+                        // Its death may have been lost in a flood.
+                        self.reread_presence().await?;
+                        let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
                         let missed = pending.len() as u64;
                         self.world.count_missed_commands(missed);
                         warn!(tick = self.world.tick(), missed, agents = ?pending, "command deadline passed");
                         break;
                     }
+                    let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
                     for &id in &pending {
                         self.out.observe(&self.world, id).await?;
                     }

@@ -1,0 +1,278 @@
+//! A hostile second Zenoh client on the unsecured bus of a lockstep run, sending well-formed
+//! forgeries and a garbage flood: a NaN observation and one for another process, a join for
+//! a robot whose agent is alive, a command on another robot's key, a command carrying what
+//! an observation shows, oversized frames. No process crashes, every agent stays alive, each
+//! attempt is counted where it landed, and the run's outcome is the one-process reference's,
+//! byte for byte.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use nodswarm_protocol::keys::{Keys, RunName};
+use nodswarm_protocol::{codec, Command, JoinReply, JoinRequest, Observation};
+
+use crate::harness::*;
+
+/// Simulated seconds: 6 000 ticks, long enough for every attack to land mid-run.
+const DURATION_S: &str = "300";
+
+fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::process::Command {
+    let mut c = nodswarm();
+    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
+    c
+}
+
+/// Asks the world, as agent `id` from a process of its own, to join.
+async fn join_as(session: &zenoh::Session, keys: &Keys, id: u32) -> Option<JoinReply> {
+    let request = JoinRequest {
+        agent: id,
+        pid: 4242,
+        host: "intruder".into(),
+        instance: 0x1111,
+        claim: 0x2222,
+    };
+    let replies = session
+        .get(keys.join(id))
+        .payload(codec::encode(&request).expect("encodes"))
+        .timeout(Duration::from_secs(10))
+        .await
+        .expect("get");
+    let reply = tokio::time::timeout(Duration::from_secs(15), replies.recv_async())
+        .await
+        .ok()?
+        .ok()?;
+    codec::decode::<JoinReply>(&reply.result().ok()?.payload().to_bytes()).ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let run = format!("forged-{}", std::process::id());
+    let scenario = scenario("empty-start.toml");
+    let scenario = scenario.to_str().expect("utf-8");
+
+    // Deadlines and leases far beyond any stall the flood or a loaded machine causes:
+    // nothing here is about detection, and a missed command would change the outcome.
+    let mut world = spawn_logged(
+        role(
+            &[
+                "world",
+                "--scenario",
+                scenario,
+                "--agents",
+                "2",
+                "--duration",
+                DURATION_S,
+                "--deadline-ms",
+                "60000",
+                "--wait-monitor",
+            ],
+            "--listen",
+            &endpoint,
+            &run,
+        ),
+        out,
+        "world",
+    );
+    let monitor = spawn_logged(
+        role(
+            &["monitor", "--out", out.to_str().expect("utf-8")],
+            "--connect",
+            &endpoint,
+            &run,
+        ),
+        out,
+        "monitor",
+    );
+    let agents: Vec<_> = (0..2)
+        .map(|id| {
+            spawn_logged(
+                role(
+                    &["agent", "--id", &id.to_string(), "--lease-ms", "30000"],
+                    "--connect",
+                    &endpoint,
+                    &run,
+                ),
+                out,
+                &format!("agent-{id}"),
+            )
+        })
+        .collect();
+
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"client\"".to_owned()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+        ("connect/timeout_ms", "-1".into()),
+    ] {
+        config.insert_json5(k, &v).expect("config");
+    }
+    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("connect in time")
+        .expect("session");
+    let keys = Keys::new(&RunName::new(&run).expect("run name"));
+
+    // Anyone may read agent 0's observations on the unsecured bus.
+    let seen: Arc<Mutex<Option<Observation>>> = Arc::default();
+    let last = seen.clone();
+    let _spy = session
+        .declare_subscriber(keys.observation(0))
+        .callback(move |sample| {
+            if let Ok(obs) = codec::decode::<Observation>(&sample.payload().to_bytes()) {
+                *last.lock().expect("lock") = Some(obs);
+            }
+        })
+        .await
+        .expect("subscribe to agent 0's observations");
+    let until = tokio::time::Instant::now() + Duration::from_secs(120);
+    let real = loop {
+        if let Some(obs) = seen.lock().expect("lock").clone().filter(|o| o.tick > 0) {
+            break obs;
+        }
+        assert!(
+            tokio::time::Instant::now() < until,
+            "no observation of agent 0 within 120 s"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    };
+
+    // Taking over a running agent's robot: refused while its agent lives.
+    let reply = join_as(&session, &keys, 1).await;
+    assert!(
+        matches!(reply, Some(JoinReply::Held { .. })),
+        "a join for robot 1, whose agent is alive, got {reply:?}"
+    );
+
+    let put = |key: String, bytes: Vec<u8>| {
+        let session = session.clone();
+        async move {
+            let _ = session.put(key, bytes).await;
+        }
+    };
+    let command = |agent, session, tick| {
+        codec::encode(&Command {
+            agent,
+            session,
+            tick,
+            velocity: Vector2::new(0.3, 0.0),
+        })
+        .expect("encodes")
+    };
+    let mut rounds = 0u32;
+    while world.try_wait().expect("poll").is_none() && tokio::time::Instant::now() < until {
+        let now = seen
+            .lock()
+            .expect("lock")
+            .clone()
+            .unwrap_or_else(|| real.clone());
+        // The world's own observation with a NaN position, and one naming another process
+        // as the robot's holder.
+        let mut nan = now.clone();
+        nan.position.x = f64::NAN;
+        put(keys.observation(0), codec::encode(&nan).expect("encodes")).await;
+        let mut foreign = now.clone();
+        foreign.holder ^= 1;
+        foreign.position = Vector2::new(-0.9, 0.0);
+        put(
+            keys.observation(0),
+            codec::encode(&foreign).expect("encodes"),
+        )
+        .await;
+        // Commands for robot 1 on robot 0's key, and for robot 0 with the one number an
+        // observation shows (no longer the session token).
+        put(keys.command(0), command(1, now.holder, now.tick)).await;
+        put(keys.command(0), command(0, now.holder, now.tick)).await;
+        // Frames far larger than any real one, on every kind of key.
+        for key in [keys.command(1), keys.observation(1), keys.world_state()] {
+            put(key, vec![7u8; 256 * 1024]).await;
+        }
+        // A garbage flood on the command keys.
+        for i in 0..200u32 {
+            put(keys.command(i % 2), i.to_le_bytes().repeat(3)).await;
+        }
+        rounds += 1;
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let _ = session.close().await;
+    assert!(
+        rounds > 3,
+        "the hostile client hardly ran ({rounds} rounds)"
+    );
+
+    let status = wait_bounded(&mut world, Duration::from_secs(180), "world");
+    assert!(status.success(), "world failed");
+    let m = finish(monitor, out, "monitor", Duration::from_secs(60));
+    assert!(m.status.success(), "monitor failed: {}", m.stderr);
+    let mut agent_logs = Vec::new();
+    for (id, a) in agents.into_iter().enumerate() {
+        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(60));
+        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
+        agent_logs.push(f.stderr);
+    }
+
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "agents_alive"), 2, "an agent was lost");
+    assert!(s["deaths"].as_array().expect("deaths").is_empty());
+    assert_eq!(u(&s, "rejoins"), 0, "a robot changed hands");
+    assert_eq!(u(&s, "missed_commands"), 0);
+    let dropped = &s["dropped"];
+    for kind in ["wrong_key", "join_held", "wrong_session", "malformed"] {
+        assert!(u(dropped, kind) > 0, "no {kind} input counted: {dropped}");
+    }
+    // The agents count what they dropped and say so when they end.
+    for kind in ["implausible_observation", "foreign_observation"] {
+        assert!(
+            agent_logs[0].contains(&format!("{kind}=")),
+            "agent 0 did not count its {kind} drops: {}",
+            agent_logs[0]
+        );
+    }
+    assert!(
+        agent_logs[1].contains("malformed_observation="),
+        "agent 1 did not count the oversized observations: {}",
+        agent_logs[1]
+    );
+
+    // The outcome is the one-process reference's: same summary but for the drop counters,
+    // same trajectories.
+    let sim_dir = tempfile::tempdir().expect("tempdir");
+    let mut cmd = nodswarm();
+    cmd.args([
+        "sim",
+        "--scenario",
+        scenario,
+        "--agents",
+        "2",
+        "--duration",
+        DURATION_S,
+    ])
+    .arg("--out")
+    .arg(sim_dir.path());
+    let sim = finish(
+        spawn_logged(cmd, sim_dir.path(), "sim"),
+        sim_dir.path(),
+        "sim",
+        Duration::from_secs(120),
+    );
+    assert!(sim.status.success(), "sim failed: {}", sim.stderr);
+    let mut attacked = comparable(s.clone());
+    let mut reference = comparable(summary(sim_dir.path()));
+    for v in [&mut attacked, &mut reference] {
+        v.as_object_mut().expect("object").remove("dropped");
+    }
+    assert_eq!(attacked, reference, "the attacks changed the run's outcome");
+    let read = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join("trajectories.csv")).expect("trajectories.csv")
+    };
+    assert!(
+        read(out) == read(sim_dir.path()),
+        "the attacked run's trajectories differ from the reference"
+    );
+}
