@@ -286,6 +286,7 @@ pub(crate) struct WorldConfig {
     pub wait_monitor: bool,
     pub durable: bool,
     pub resume_grace_s: f64,
+    pub inbox: Option<usize>,
 }
 
 impl WorldConfig {
@@ -307,6 +308,7 @@ impl WorldConfig {
             wait_monitor: args.wait_monitor,
             durable: args.durable,
             resume_grace_s: args.resume_grace_s,
+            inbox: args.inbox.map(|n| n as usize),
         })
     }
 }

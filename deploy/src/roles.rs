@@ -86,6 +86,7 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
         state_every: 1,
         linger: Duration::from_secs(5),
         resume_grace: Duration::from_secs_f64(cfg.resume_grace_s),
+        inbox: cfg.inbox,
     };
     let state = with_session(cfg.zenoh, |session, shutdown| {
         let scenario = world.scenario();

@@ -276,3 +276,124 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         "the attacked run's trajectories differ from the reference"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let run = format!("flood-{}", std::process::id());
+    let scenario = scenario("empty-start.toml");
+    let scenario = scenario.to_str().expect("utf-8");
+    // A short deadline: if the death were lost in the flood, every later tick would miss
+    // the dead agent's command and wait it out. A small inbox, so that the flood
+    // certainly overflows it.
+    let mut world = spawn_logged(
+        role(
+            &[
+                "world",
+                "--scenario",
+                scenario,
+                "--agents",
+                "3",
+                "--duration",
+                DURATION_S,
+                "--deadline-ms",
+                "1000",
+                "--inbox",
+                "8",
+            ],
+            "--listen",
+            &endpoint,
+            &run,
+        ),
+        out,
+        "world",
+    );
+    let mut agents: Vec<_> = (0..3)
+        .map(|id| {
+            spawn_logged(
+                role(
+                    &["agent", "--id", &id.to_string(), "--lease-ms", "30000"],
+                    "--connect",
+                    &endpoint,
+                    &run,
+                ),
+                out,
+                &format!("agent-{id}"),
+            )
+        })
+        .collect();
+    assert!(
+        wait_for_text(
+            &out.join("world.stderr"),
+            "run started",
+            Duration::from_secs(120)
+        ),
+        "the run never started"
+    );
+
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"client\"".to_owned()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+    ] {
+        config.insert_json5(k, &v).expect("config");
+    }
+    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("connect in time")
+        .expect("session");
+    let keys = Keys::new(&RunName::new(&run).expect("run name"));
+    let flood = {
+        let session = session.clone();
+        let keys = keys.clone();
+        tokio::spawn(async move {
+            for i in 0..200_000u32 {
+                let _ = session.put(keys.command(i % 3), vec![0xAB; 8]).await;
+            }
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    agents[2].kill().expect("kill agent 2");
+    let _ = agents[2].wait();
+    let _ = tokio::time::timeout(Duration::from_secs(120), flood).await;
+    let _ = session.close().await;
+
+    let status = wait_bounded(&mut world, Duration::from_secs(240), "world");
+    assert!(status.success(), "world failed");
+    for (id, a) in agents.into_iter().enumerate().take(2) {
+        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(60));
+        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
+    }
+    let log = std::fs::read_to_string(out.join("world.stderr")).expect("world log");
+    assert!(log.contains("run finished"), "{log}");
+    assert!(
+        log.lines()
+            .any(|l| l.contains("its agent is gone") && l.contains("agent=2")),
+        "agent 2's death is not in the world's log"
+    );
+    assert!(
+        log.contains("inputs were shed"),
+        "the flood never overflowed the inbox (the test could not fail)"
+    );
+    // At most the tick in flight when the agent died waits for it: a lost death would
+    // make every later tick miss its command. (Live agents' commands shed in the flood
+    // may miss a deadline too; only agent 2's count.)
+    let missed = log
+        .lines()
+        .filter(|l| l.contains("command deadline passed"))
+        .filter(|l| {
+            l.split("agents=[")
+                .nth(1)
+                .and_then(|rest| rest.split(']').next())
+                .is_some_and(|ids| ids.split(", ").any(|id| id == "2"))
+        })
+        .count();
+    assert!(
+        missed <= 1,
+        "{missed} ticks waited for the dead agent's command"
+    );
+}

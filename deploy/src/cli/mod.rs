@@ -150,6 +150,10 @@ pub struct WorldArgs {
     /// A resumed world waits this long for the agents live at its checkpoint to reconnect.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub resume_grace_s: f64,
+    /// Inputs each lane of the world's inbox holds (presence, queries, data; default 4 per
+    /// robot + 1024): what a flood pushes beyond it is shed and counted.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1 << 24))]
+    pub inbox: Option<u64>,
 }
 
 #[derive(Args, Debug)]

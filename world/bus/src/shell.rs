@@ -39,7 +39,7 @@ pub async fn run(
     shutdown: CancellationToken,
 ) -> Result<WorldState, WorldError> {
     let n = world.robot_count();
-    let (inbox, rx) = Inbox::new(4 * n as usize + 1024);
+    let (inbox, rx) = Inbox::new(opts.inbox.unwrap_or(4 * n as usize + 1024));
     // Kept until the run returns, and dropped after the loop and its publishers.
     let _declared = inputs::declare(&session, &opts.keys, &inbox).await?;
     drop(inbox);

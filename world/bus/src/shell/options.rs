@@ -39,6 +39,8 @@ pub struct WorldOptions {
     /// A resumed world waits this long for the agents that were live at its checkpoint to
     /// reconnect; those that do not are dead.
     pub resume_grace: Duration,
+    /// Inputs each lane of the inbox holds (default: 4 per robot + 1024).
+    pub inbox: Option<usize>,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -367,6 +367,11 @@ impl WorldLoop {
     /// committed.
     async fn on_agent_gone(&mut self, id: u32) -> Result<(), WorldError> {
         if let Some(event) = self.world.mark_dead(id) {
+            info!(
+                agent = id,
+                tick = self.world.tick(),
+                "its agent is gone: the robot stops"
+            );
             if let Some(slot) = &mut self.slot {
                 slot.pending.remove(&id);
             }
