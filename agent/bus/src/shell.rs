@@ -536,3 +536,74 @@ fn hostname() -> String {
         .map(|h| h.trim().to_owned())
         .unwrap_or_default()
 }
+
+#[cfg(test)]
+mod tests {
+    use nodswarm_protocol::Observation;
+
+    use super::*;
+
+    const ME: Me = Me {
+        id: 3,
+        instance: 0xabc,
+        claim: 0xdef,
+    };
+
+    fn real() -> Observation {
+        Observation {
+            agent: 3,
+            holder: 0xabc,
+            tick: 7,
+            t_s: 0.35,
+            dt_s: 0.05,
+            position: [0.7, 0.1].into(),
+            picked: 0,
+            picked_total: 2,
+            patch: None,
+            u_signal: None,
+            finished: false,
+        }
+    }
+
+    fn bytes(obs: &Observation) -> Vec<u8> {
+        codec::encode(obs).expect("encodes")
+    }
+
+    #[test]
+    fn only_the_worlds_observation_of_this_robot_for_this_process_gets_through() {
+        let drops = Drops::default();
+        assert_eq!(
+            accept_observation(ME, &bytes(&real()), &drops),
+            Some(real())
+        );
+        let mut nan = real();
+        nan.position.x = f64::NAN;
+        let mut other_robot = real();
+        other_robot.agent = 4;
+        let mut other_process = real();
+        other_process.holder = 0xabd;
+        let rejected = [
+            b"garbage".to_vec(),
+            vec![0; 64 * 1024],
+            bytes(&nan),
+            bytes(&other_robot),
+            bytes(&other_process),
+        ];
+        for b in &rejected {
+            assert_eq!(accept_observation(ME, b, &drops), None);
+        }
+        assert_eq!(
+            drops.0.lock().expect("lock").tally(),
+            "malformed_observation=2 foreign_observation=2 implausible_observation=1"
+        );
+    }
+
+    #[test]
+    fn the_end_of_the_run_is_taken_whoever_holds_the_robot() {
+        let mut end = real();
+        end.holder = 0x999;
+        end.finished = true;
+        let drops = Drops::default();
+        assert_eq!(accept_observation(ME, &bytes(&end), &drops), Some(end));
+    }
+}

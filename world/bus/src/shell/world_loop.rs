@@ -311,13 +311,17 @@ impl WorldLoop {
             other => other,
         };
         match check {
+            // `check_command` accepted it, so its robot exists: the slots do too.
             Ok(()) => {
-                self.latest[cmd.agent as usize] = Some((cmd.tick, cmd.velocity));
-                if let Some(slot) = &mut self.slot {
-                    if cmd.tick == tick {
-                        slot.commands[cmd.agent as usize] = Some(cmd.velocity);
-                        slot.pending.remove(&cmd.agent);
+                let id = cmd.agent as usize;
+                if let Some(latest) = self.latest.get_mut(id) {
+                    *latest = Some((cmd.tick, cmd.velocity));
+                }
+                if let Some(slot) = self.slot.as_mut().filter(|_| cmd.tick == tick) {
+                    if let Some(command) = slot.commands.get_mut(id) {
+                        *command = Some(cmd.velocity);
                     }
+                    slot.pending.remove(&cmd.agent);
                 }
             }
             // Future ticks cannot come from an honest agent; duplicates of the current tick
