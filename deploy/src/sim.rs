@@ -151,6 +151,87 @@ mod tests {
         .expect("valid scenario")
     }
 
+    /// `s` with every length multiplied by `c`: the arena, the patches (so l too), the
+    /// robots' own start positions, the pickup, arrival and safety radii, and the speed
+    /// limits (a length per second). Everything else stays: times (tick, duration, stall
+    /// time, event times), rates (K_x, K_y, 1/s), the dimensionless model values (d, u, k,
+    /// sigma, K_z, q_min, q0, eps, |z(0)|) and the numbers of pieces, since the model
+    /// works in units of l. The safety filter's gain would have to change with its
+    /// class-K function; the default scenario runs without the filter.
+    fn scaled(s: &Scenario, c: f64) -> Scenario {
+        let mut t = s.clone();
+        t.name = format!("{}-x{c}", s.name);
+        t.arena.half_width_m *= c;
+        t.arena.half_height_m *= c;
+        t.patches.inner_x_m *= c;
+        t.patches.outer_x_m *= c;
+        t.patches.half_height_m *= c;
+        t.trash.pickup_radius_m *= c;
+        t.model.arrive_radius_m *= c;
+        t.robots.speed_max_mps *= c;
+        for o in &mut t.robots.overrides {
+            o.x_m = o.x_m.map(|x| x * c);
+            o.y_m = o.y_m.map(|y| y * c);
+            o.speed_max_mps = o.speed_max_mps.map(|v| v * c);
+        }
+        t.safety.safety_radius_m *= c;
+        t.safety.sensing_radius_m *= c;
+        t.validate().expect("the scaled scenario is valid");
+        t
+    }
+
+    #[test]
+    fn the_default_scenario_scaled_to_l_2_m_keeps_its_robots_in_their_patches_and_allocates_the_same(
+    ) {
+        // The model works in units of l, so a world scaled by c is the same run in other
+        // units: every robot at c times the position, with the same opinion. With c = 2
+        // that holds bit for bit, not only to a tolerance: multiplying by a power of two
+        // is exact, so each floating-point operation on scaled lengths rounds exactly as
+        // on the originals (the random draws, low + v (high - low), scale too), and each
+        // comparison of lengths (patch edges, pickup and arrival radii, speed limits)
+        // comes out the same. So the per-patch counts must be equal at every tick.
+        let base = Scenario::default_scenario();
+        assert_eq!(base.patches.outer_x_m, 1.0);
+        assert!(!base.safety.enabled);
+        let big = scaled(&base, 2.0);
+        let (a, _) = simulate(&base, 1.0, 1).expect("runs");
+        let (b, _) = simulate(&big, 1.0, 1).expect("runs");
+        let (ra, rb) = (a.trajectory_rows(), b.trajectory_rows());
+        assert_eq!(ra.len(), rb.len());
+        for (r, s) in ra.iter().zip(&rb) {
+            assert_eq!((r.tick, r.agent), (s.tick, s.agent));
+            assert_eq!(
+                r.patch, s.patch,
+                "robot {} at tick {}: patch {:?} at l = 1 m, {:?} at l = 2 m ({}, {})",
+                r.agent, r.tick, r.patch, s.patch, s.x, s.y
+            );
+            assert_eq!(
+                (2.0 * r.x, 2.0 * r.y),
+                (s.x, s.y),
+                "robot {} at tick {}",
+                r.agent,
+                r.tick
+            );
+            assert_eq!(r.opinion, s.opinion, "robot {} at tick {}", r.agent, r.tick);
+        }
+        // Allocation, pickups and switches over time.
+        let series = |agg: &Aggregator| {
+            agg.samples()
+                .iter()
+                .map(|s| (s.tick, s.allocation, s.collected, s.switches))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(series(&a), series(&b));
+        // And the robots work in the patches: 94 % of robot-ticks (measured 93.5 %) are
+        // inside one, the rest in transit between them.
+        let in_patch = rb.iter().filter(|r| r.patch.is_some()).count() as f64;
+        let share = in_patch / rb.len() as f64;
+        assert!(
+            share > 0.9,
+            "only {share:.3} of robot-ticks in a patch at l = 2 m"
+        );
+    }
+
     /// (first time z < 0, b over the run) for the lone robot at `speed_max_mps`.
     fn switch_time(speed_max_mps: f64) -> (f64, Vec<f64>) {
         let (agg, _) = simulate(&lone_robot(speed_max_mps), 1.0, 1).expect("runs");

@@ -54,14 +54,14 @@ pub struct AgentCore {
     rho_m: f64,
     y_bar_m: f64,
     /// Progress toward the current waypoint: the closest distance so far and when it last
-    /// improved by at least `PROGRESS_M`.
+    /// improved by at least `PROGRESS` l.
     waypoint_best_m: f64,
     waypoint_best_t_s: f64,
     opinion_switches: u64,
 }
 
-/// What counts as progress toward a waypoint.
-const PROGRESS_M: f64 = 0.01;
+/// What counts as progress toward a waypoint, in units of l (1 cm at l = 1 m).
+const PROGRESS: f64 = 0.01;
 
 /// Plausibility bounds on what the bus brings, far beyond any scenario (arenas are at
 /// most 1 km, ticks at most 1 s, at most 1000 sub-steps): past them the model's
@@ -222,20 +222,31 @@ impl AgentCore {
         self.y_bar_m = self.rng.random_range(-g.half_height_m..=g.half_height_m);
     }
 
+    /// l, the distance from x = 0 to a patch's outer edge: the model's unit of length.
+    /// The agent keeps positions in metres and converts at the model's boundary: a
+    /// position x in metres enters f and h as x / l, and what the model gives in units of
+    /// l (the waypoint, dx/dt) leaves it multiplied by l.
+    fn l(&self) -> f64 {
+        self.patches.outer_x_m
+    }
+
+    /// q, with the distance travelled in the patch in units of l.
     fn efficiency(&self) -> f64 {
         model::efficiency(
             self.collected_in_patch,
-            self.distance_in_patch_m,
+            self.distance_in_patch_m / self.l(),
             self.params.q0,
             self.params.eps,
         )
     }
 
-    /// The current waypoint (x_bar(z), y_bar).
+    /// The current waypoint (x_bar(z), y_bar) in metres: l times the model's
+    /// (rho / l) tanh(k z), that is rho tanh(k z), which lies between x = 0 and the draw
+    /// rho in the patch that z favours.
     pub fn waypoint(&self) -> Vector2<f64> {
-        let l = self.patches.outer_x_m;
+        let l = self.l();
         Vector2::new(
-            model::waypoint_x(self.z, self.rho_m / l, self.params.k),
+            l * model::waypoint_x(self.z, self.rho_m / l, self.params.k),
             self.y_bar_m,
         )
     }
@@ -284,8 +295,9 @@ impl AgentCore {
         let q = self.efficiency();
         let b = model::bias(q, self.s, p.q_min);
 
+        let l = self.l();
         let to_waypoint = (position - self.waypoint()).norm();
-        if to_waypoint < self.waypoint_best_m - PROGRESS_M {
+        if to_waypoint < self.waypoint_best_m - PROGRESS * l {
             self.waypoint_best_m = to_waypoint;
             self.waypoint_best_t_s = obs.t_s;
         }
@@ -303,10 +315,13 @@ impl AgentCore {
             kx: p.kx,
             k: p.k,
             sigma: p.sigma,
-            rho_over_l: self.rho_m / self.patches.outer_x_m,
+            rho_over_l: self.rho_m / l,
         };
+        // The model runs in units of l: x enters as x / l, dx/dt leaves times l. y is not
+        // coupled to z, and K_y (y_bar - y) is the same in any unit.
+        let x = position.x / l;
         let velocity = Vector2::new(
-            dynamics.h(self.z, position.x),
+            l * dynamics.h(self.z, x),
             p.ky * (self.y_bar_m - position.y),
         );
         let telemetry = Telemetry {
@@ -324,7 +339,7 @@ impl AgentCore {
             opinion_switches: self.opinion_switches,
         };
 
-        let z_next = dynamics.integrate_z(self.z, position.x, obs.dt_s, p.substeps);
+        let z_next = dynamics.integrate_z(self.z, x, obs.dt_s, p.substeps);
         if z_next * self.z < 0.0 {
             self.opinion_switches += 1;
         }
@@ -374,11 +389,31 @@ mod tests {
         }
     }
 
+    /// `g` in a world whose lengths are all `c` times as large: the start, the patches (so
+    /// l) and the arrival radius. Times, rates and the dimensionless values stay.
+    fn scaled(mut g: JoinGrant, c: f64) -> JoinGrant {
+        g.position *= c;
+        g.patches.inner_x_m *= c;
+        g.patches.outer_x_m *= c;
+        g.patches.half_height_m *= c;
+        g.model.arrive_radius_m *= c;
+        g
+    }
+
     /// Closed loop of one agent with an unobstructed single-integrator robot and no trash:
     /// the agent only ever sees its measured position, as on the bus.
     fn closed_loop(dt_s: f64, duration_s: f64, speed_max_mps: f64) -> Vec<(f64, f64, f64)> {
-        let g = grant(0.75);
-        let mut agent = AgentCore::new(&g).expect("plausible grant");
+        closed_loop_of(&grant(0.75), dt_s, duration_s, speed_max_mps)
+    }
+
+    /// The closed loop of `closed_loop` for the agent of grant `g`: (t, z, x) per tick.
+    fn closed_loop_of(
+        g: &JoinGrant,
+        dt_s: f64,
+        duration_s: f64,
+        speed_max_mps: f64,
+    ) -> Vec<(f64, f64, f64)> {
+        let mut agent = AgentCore::new(g).expect("plausible grant");
         let mut p = g.position;
         let ticks = (duration_s / dt_s).round() as u64;
         let mut out = Vec::new();
@@ -460,6 +495,83 @@ mod tests {
         // point: physical constraints enter the decision through x.
         let traj = closed_loop(0.05, 120.0, 0.0);
         assert_eq!(first_switch_s(&traj), None);
+    }
+
+    #[test]
+    fn at_l_2_m_the_waypoint_lies_toward_the_patch_that_z_favours_for_every_z() {
+        // Patches from 1 m to 2 m out: l = 2 m.
+        let mut g = grant(1.5);
+        g.patches = PatchGeometry {
+            inner_x_m: 1.0,
+            outer_x_m: 2.0,
+            half_height_m: 1.0,
+        };
+        let (inner, outer) = (g.patches.inner_x_m, g.patches.outer_x_m);
+        let mut agent = AgentCore::new(&g).expect("plausible grant");
+        let k = agent.params.k;
+        // z over [-4, 4] in steps of 0.001 (tanh(k z) covers (-1, 1) and saturates at
+        // both ends), and far beyond.
+        let zs: Vec<f64> = (-4000..=4000)
+            .map(|i| f64::from(i) * 1e-3)
+            .chain([-1e6, -50.0, 50.0, 1e6])
+            .collect();
+        for _ in 0..200 {
+            agent.draw_waypoint();
+            for &z in &zs {
+                agent.z = z;
+                let w = agent.waypoint();
+                // Never past the outer edge, and on the side of z (x = 0 at z = 0).
+                assert!(w.x.abs() <= outer, "z = {z}: waypoint x = {} m", w.x);
+                assert!(
+                    w.x * z > 0.0 || (z == 0.0 && w.x == 0.0),
+                    "z = {z}: x = {}",
+                    w.x
+                );
+                if z != 0.0 {
+                    // On the line from x = 0 to a point of the patch: x_bar = rho tanh(k z)
+                    // with rho in [inner, outer], so it slides inward only as |z| shrinks.
+                    let rho = w.x / (k * z).tanh();
+                    assert!(
+                        rho >= inner * (1.0 - 1e-12) && rho <= outer * (1.0 + 1e-12),
+                        "z = {z}: x_bar = {} m is {rho} m times tanh(k z)",
+                        w.x
+                    );
+                }
+                // Committed (|z| at least |z(0)| = 1, where tanh(k z) is 1 to 4e-9): the
+                // waypoint is inside the favoured patch.
+                if z.abs() >= 1.0 {
+                    assert_eq!(
+                        g.patches.patch_at(w),
+                        PatchId::favoured_by(z),
+                        "z = {z}: waypoint {w:?} outside the patch"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_agent_at_l_2_m_does_what_it_does_at_l_1_m_scaled() {
+        // The model works in units of l, so in a world twice as large (patches, start,
+        // arrival radius and speed limit) the same agent decides exactly the same: the
+        // same opinion at every tick, at twice the position. Exactly, bit for bit: scaling
+        // by a power of two commutes with floating-point rounding. The run includes the
+        // loss of efficiency (distance in units of l) and the switch to patch 2; and, for
+        // a robot limited to 0.8 mm/s, which comes 1 cm (1 % of l) closer to its waypoint
+        // only every 12.5 s, the stall rule's redraws after stall_s = 10 s.
+        let g = grant(0.75);
+        for speed_max_mps in [0.2, 0.0008] {
+            let small = closed_loop_of(&g, 0.05, 120.0, speed_max_mps);
+            let large = closed_loop_of(&scaled(g.clone(), 2.0), 0.05, 120.0, 2.0 * speed_max_mps);
+            if speed_max_mps == 0.2 {
+                assert!(first_switch_s(&small).is_some(), "no switch to compare");
+            }
+            for (&(t, z, x), &(t2, z2, x2)) in small.iter().zip(&large) {
+                assert_eq!(t, t2);
+                assert_eq!(z, z2, "{speed_max_mps} m/s: z at {t} s");
+                assert_eq!(2.0 * x, x2, "{speed_max_mps} m/s: x at {t} s");
+            }
+        }
     }
 
     #[test]

@@ -1,5 +1,10 @@
 //! The coupled opinion/physical dynamics of `docs/model.md` as plain functions. Nothing here
 //! knows about ticks, waypoints or the bus.
+//!
+//! Lengths are in units of l, the distance from x = 0 to a patch's outer edge, as in the
+//! paper (where l = 1): x, x_bar and dx/dt are dimensionless multiples of l, so that
+//! z - x and x - z compare like with like. The caller converts: a position of x metres is
+//! x / l here, and an x_bar or dx/dt from here is multiplied by l to give metres.
 
 /// S(z) = tanh(z): the odd saturating function of the NOD.
 pub fn saturation(z: f64) -> f64 {
@@ -12,7 +17,8 @@ pub fn eta(z: f64, sigma: f64) -> f64 {
     (-(z * z) / (2.0 * sigma * sigma)).exp()
 }
 
-/// x_bar(z) = (rho / l) tanh(k z): the x-coordinate of the waypoint.
+/// x_bar(z) = (rho / l) tanh(k z): the x-coordinate of the waypoint, in units of l
+/// (rho tanh(k z) metres).
 pub fn waypoint_x(z: f64, rho_over_l: f64, k: f64) -> f64 {
     rho_over_l * (k * z).tanh()
 }
@@ -38,12 +44,13 @@ impl Coupled {
         -self.d * z + self.u * saturation(z) + self.b
     }
 
-    /// dz/dt = f(z, x) = f~(z) - K_z eta(z) (z - x).
+    /// dz/dt = f(z, x) = f~(z) - K_z eta(z) (z - x), with x in units of l.
     pub fn f(&self, z: f64, x: f64) -> f64 {
         self.f_uncoupled(z) - self.kz * eta(z, self.sigma) * (z - x)
     }
 
-    /// dx/dt = h(z, x) = (1 - eta(z)) K_x (x_bar(z) - x) - eta(z) (x - z).
+    /// dx/dt = h(z, x) = (1 - eta(z)) K_x (x_bar(z) - x) - eta(z) (x - z), with x and
+    /// dx/dt in units of l (and of l per second).
     pub fn h(&self, z: f64, x: f64) -> f64 {
         let e = eta(z, self.sigma);
         let x_bar = waypoint_x(z, self.rho_over_l, self.k);
@@ -90,9 +97,9 @@ pub fn bias(q: f64, s: f64, q_min: f64) -> f64 {
 }
 
 /// The efficiency q = (pieces collected in the patch + q0) / (distance travelled in the
-/// patch + eps).
-pub fn efficiency(collected: u64, distance_m: f64, q0: f64, eps: f64) -> f64 {
-    (collected as f64 + q0) / (distance_m + eps)
+/// patch + eps), with the distance in units of l.
+pub fn efficiency(collected: u64, distance: f64, q0: f64, eps: f64) -> f64 {
+    (collected as f64 + q0) / (distance + eps)
 }
 
 #[cfg(test)]
