@@ -490,11 +490,26 @@ mod tests {
 
     #[test]
     fn a_robot_that_cannot_move_never_switches() {
-        // Speed limit zero: x stays in patch 1, and the coupling K_z eta (z - x) holds z
-        // on the patch-1 side even when the bias favours patch 2. This is the paper's
-        // point: physical constraints enter the decision through x.
-        let traj = closed_loop(0.05, 120.0, 0.0);
-        assert_eq!(first_switch_s(&traj), None);
+        // The bias favours patch 2 from the first tick and stays there: no trash, and q0
+        // and eps so large that q = (0 + q0) / (distance / l + eps) = 1.000001 however far
+        // the robot travels, so b = tanh(1.000001) - tanh(3) = -0.234 at any speed.
+        let mut g = grant(0.75);
+        g.model.q_min = 3.0;
+        g.model.q0 = 1.000001e9;
+        g.model.eps = 1.0e9;
+        // A robot that can move follows its opinion toward x = 0 and switches: the bias
+        // alone is enough.
+        let free = closed_loop_of(&g, 0.05, 120.0, 0.2);
+        assert!(
+            first_switch_s(&free).is_some(),
+            "a free robot with b = -0.234 never switched"
+        );
+        // Speed limit zero: x stays at 0.75 in patch 1, and the coupling K_z eta (z - x)
+        // holds z on the patch-1 side (at z = 0, dz/dt = b + K_z x = 1.27 > 0). This is the
+        // paper's point: physical constraints enter the decision through x.
+        let stuck = closed_loop_of(&g, 0.05, 120.0, 0.0);
+        assert!(stuck.iter().all(|&(_, _, x)| x == 0.75));
+        assert_eq!(first_switch_s(&stuck), None);
     }
 
     #[test]

@@ -119,11 +119,37 @@ mod tests {
         }
     }
 
+    /// `actual` within a relative `tol` of `expected`.
+    fn close(actual: f64, expected: f64, tol: f64) -> bool {
+        (actual - expected).abs() <= tol * expected.abs()
+    }
+
     #[test]
-    fn the_neutral_state_is_an_equilibrium_of_both_equations() {
+    fn the_neutral_state_is_an_equilibrium_of_both_equations_that_each_term_leaves_with_its_sign() {
+        // At b = 0, (z, x) = (0, 0) is at rest in both equations.
         let m = paper();
         assert_eq!(m.f(0.0, 0.0), 0.0);
         assert_eq!(m.h(0.0, 0.0), 0.0);
+        // Every term vanishes there, so a sign error would keep it an equilibrium: what
+        // shows eq. 3 is each term's push away from it. A bias b alone moves z at rate b.
+        let biased = Coupled { b: 0.1, ..m };
+        assert_eq!((biased.f(0.0, 0.0), biased.h(0.0, 0.0)), (0.1, 0.0));
+        // The robot off x = 0 (eta = 1): the coupling pulls z toward it, K_z eta (x - z),
+        // and it toward z, -eta (x - z).
+        let x = 0.01;
+        assert!(
+            close(m.f(0.0, x), m.kz * x, 1e-12),
+            "f(0, x) = {}",
+            m.f(0.0, x)
+        );
+        assert!(close(m.h(0.0, x), -x, 1e-12), "h(0, x) = {}", m.h(0.0, x));
+        // z off 0 with the robot at x = 0: to first order dz/dt = (u - d - K_z) z (self-
+        // reinforcement, damping, coupling) and dx/dt = z (the robot follows, 1 - eta being
+        // of order z^2).
+        let z = 1e-4;
+        let f = m.f(z, 0.0);
+        assert!(close(f, (m.u - m.d - m.kz) * z, 1e-5), "f(z, 0) = {f}");
+        assert!(close(m.h(z, 0.0), z, 1e-5), "h(z, 0) = {}", m.h(z, 0.0));
     }
 
     #[test]
