@@ -20,14 +20,15 @@ fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::p
 async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let run = format!("hostile-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
 
-    let mut world = spawn_logged(
-        role(
+    // No agent is meant to die or miss a tick here: a patient deadline, and (below) a
+    // patient lease for the agents.
+    let (lease, deadline) = (&PATIENT[..2], &PATIENT[2..]);
+    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
+        let mut c = role(
             &[
                 "world",
                 "--scenario",
@@ -39,12 +40,12 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
                 "--wait-monitor",
             ],
             "--listen",
-            &endpoint,
+            endpoint,
             &run,
-        ),
-        out,
-        "world",
-    );
+        );
+        c.args(deadline);
+        c
+    });
     let monitor = spawn_logged(
         role(
             &["monitor", "--out", out.to_str().expect("utf-8")],
@@ -57,16 +58,14 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
     );
     let agents: Vec<_> = (0..2)
         .map(|id| {
-            spawn_logged(
-                role(
-                    &["agent", "--id", &id.to_string()],
-                    "--connect",
-                    &endpoint,
-                    &run,
-                ),
-                out,
-                &format!("agent-{id}"),
-            )
+            let mut agent = role(
+                &["agent", "--id", &id.to_string()],
+                "--connect",
+                &endpoint,
+                &run,
+            );
+            agent.args(lease);
+            spawn_logged(agent, out, &format!("agent-{id}"))
         })
         .collect();
 
@@ -163,11 +162,9 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
     // The forgeries changed nothing: the same run without the hostile client gives the
     // same summary, apart from the drop counters.
     let clean_dir = tempfile::tempdir().expect("tempdir");
-    let r = run_swarm(
-        &["--scenario", scenario, "--agents", "2", "--duration", "100"],
-        clean_dir.path(),
-        Duration::from_secs(240),
-    );
+    let mut clean_args = vec!["--scenario", scenario, "--agents", "2", "--duration", "100"];
+    clean_args.extend(PATIENT);
+    let r = run_swarm(&clean_args, clean_dir.path(), Duration::from_secs(240));
     assert!(r.status.success(), "clean run failed: {}", r.stderr);
     let clean = summary(clean_dir.path());
     for key in [

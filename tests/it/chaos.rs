@@ -47,10 +47,13 @@ fn fault_times(rows: &[Row], what: &str) -> Vec<f64> {
 fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
     let plain = tempfile::tempdir().expect("tempdir");
     let chaos = tempfile::tempdir().expect("tempdir");
-    let args = ["--agents", "8", "--duration", "40", "--seed", "5"];
+    // No agent hangs here: a starved agent declared dead, or a tick that skips one, would
+    // make the two runs differ for a reason this test is not about.
+    let mut args = vec!["--agents", "8", "--duration", "40", "--seed", "5"];
+    args.extend(PATIENT);
     let r = run_swarm(&args, plain.path(), LIMIT);
     assert!(r.status.success(), "plain run failed: {}", r.stderr);
-    let mut with_kills = args.to_vec();
+    let mut with_kills = args.clone();
     with_kills.extend([
         "--chaos",
         "kill world at 8s, restart after 1s; kill world at 25s, restart after 1s",
@@ -86,7 +89,17 @@ fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
 fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_record() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let lease_ms = 1000;
+    // Every agent's lease, long enough that on a loaded machine no agent but the hung one
+    // is declared dead (the counts below are exact). The hung agent stays stopped for
+    // half a lease more than the lease, so its death comes before its SIGCONT.
+    let lease_ms: i64 = 10_000;
+    let hung_ms = lease_ms * 3 / 2;
+    let plan = format!(
+        "kill world at 8s, restart after 1s; kill agent 3 at 30s, restart after 2s; \
+         stop agent 5 at 50s, cont after {}s; kill monitor at 70s, restart after 1s; \
+         kill 20% agents at 80s",
+        hung_ms / 1000
+    );
     let r = run_swarm(
         &[
             "--agents",
@@ -97,9 +110,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
             &lease_ms.to_string(),
             "--agent-state",
             "--chaos",
-            "kill world at 8s, restart after 1s; kill agent 3 at 30s, restart after 2s; \
-             stop agent 5 at 50s, cont after 1s; kill monitor at 70s, restart after 1s; \
-             kill 20% agents at 80s",
+            &plan,
         ],
         out,
         LIMIT,
@@ -122,14 +133,16 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         "no resume event"
     );
 
-    // A killed agent: noticed within the bound, restarted, rejoined, resumed its opinion
-    // from its own saved state.
+    // A killed agent: noticed by its closed connection, not by its lease, restarted,
+    // rejoined, resumed its opinion from its own saved state. A detection by the lease
+    // comes at least 3/4 of a lease after the kill (the last keep-alive is at most a
+    // quarter lease old); the bound is a third of that, slack for a loaded machine.
     let kill3 = find(&rows, "fault", Some(3), "kill agent 3").expect("kill agent 3 logged");
     let died3 = find(&rows, "died", Some(3), "").expect("agent 3's death noticed");
     let detect = wall_ms(died3) - wall_ms(kill3);
     assert!(
-        (0..1000).contains(&detect),
-        "agent 3's death noticed {detect} ms after the kill"
+        (0..lease_ms / 4).contains(&detect),
+        "agent 3's death noticed {detect} ms after the kill (lease {lease_ms} ms)"
     );
     let restart3 = find(&rows, "fault", Some(3), "restart agent 3").expect("restart logged");
     let rejoin3 = find(&rows, "rejoined", Some(3), "").expect("agent 3 rejoined");
@@ -140,7 +153,8 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         "restarted agent 3 did not resume its state"
     );
 
-    // A hung agent: dead after about its lease, back after SIGCONT.
+    // A hung agent: its connection stays open, so only its lease can tell; dead after
+    // about its lease (not before half of it), before its SIGCONT, back after it.
     let stop5 = find(&rows, "fault", Some(5), "stop agent 5").expect("stop logged");
     let died5 = rows
         .iter()
@@ -148,8 +162,9 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         .expect("hung agent 5 declared dead");
     let detect = wall_ms(died5) - wall_ms(stop5);
     assert!(
-        detect >= lease_ms / 2 && detect < lease_ms + 2000,
-        "hung agent 5 declared dead {detect} ms after SIGSTOP (lease {lease_ms} ms)"
+        detect >= lease_ms / 2 && detect < hung_ms,
+        "hung agent 5 declared dead {detect} ms after SIGSTOP (lease {lease_ms} ms, \
+         SIGCONT after {hung_ms} ms)"
     );
     let cont5 = find(&rows, "fault", Some(5), "cont agent 5").expect("cont logged");
     assert!(
@@ -215,18 +230,18 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
 fn a_hung_world_and_a_hung_monitor_continue_and_the_run_ends_complete() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let r = run_swarm(
-        &[
-            "--agents",
-            "6",
-            "--duration",
-            "30",
-            "--chaos",
-            "stop world at 5s, cont after 2s; stop monitor at 10s, cont after 2s",
-        ],
-        out,
-        LIMIT,
-    );
+    // No agent hangs: a patient lease and deadline, so that none is lost on a loaded
+    // machine while the world catches up after its SIGCONT.
+    let mut args = vec![
+        "--agents",
+        "6",
+        "--duration",
+        "30",
+        "--chaos",
+        "stop world at 5s, cont after 2s; stop monitor at 10s, cont after 2s",
+    ];
+    args.extend(PATIENT);
+    let r = run_swarm(&args, out, LIMIT);
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let s = summary(out);
     // The monitor, hung while the world finished, still took the final state.

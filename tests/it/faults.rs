@@ -14,6 +14,23 @@ struct KilledRun {
     victim_args: Vec<String>,
 }
 
+/// The agents' lease in these runs: long, so that on a loaded machine no agent starved of
+/// CPU is declared dead besides the victim; and far longer than it takes to notice a
+/// SIGKILL (the closed connection tells the world at once), so that a detection that
+/// waited for the lease shows (see `missed_commands` below).
+const LEASE_MS: u64 = 10_000;
+
+/// The lockstep deadline (the default): how long a tick waits for a live agent's command.
+const DEADLINE_MS: u64 = 2_000;
+
+/// The ticks that would wait out the deadline for a killed agent if the world noticed the
+/// kill only by its lease, at least 3/4 of a lease after it.
+const LEASE_TICKS: u64 = 3 * LEASE_MS / 4 / DEADLINE_MS;
+const _: () = assert!(
+    LEASE_TICKS > 2,
+    "the lease must tell the two detections apart"
+);
+
 /// Starts `nodswarm run --agents N --duration S` into `out`, waits until the world has
 /// started ticking, then kills agent `victim` with SIGKILL.
 fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32) -> KilledRun {
@@ -25,6 +42,10 @@ fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32
             &agents.to_string(),
             "--duration",
             &duration_s.to_string(),
+            "--lease-ms",
+            &LEASE_MS.to_string(),
+            "--deadline-ms",
+            &DEADLINE_MS.to_string(),
         ])
         .arg("--out")
         .arg(out);
@@ -81,11 +102,13 @@ fn a_killed_agent_is_noticed_and_the_run_goes_on_without_waiting_for_it() {
     let t = deaths[0]["t_s"].as_f64().expect("t_s");
     assert!(t > 0.0 && t < 600.0, "death at {t}");
     assert_eq!(u(&s, "agents_alive"), 7);
-    // Liveliness told the world at once: no tick after the death waited out the 2 s
-    // deadline for the dead agent (11 000+ ticks would have taken hours).
+    // Liveliness told the world at once: at most the tick of the kill waited out the
+    // deadline for the dead agent. Had the world waited for the lease (at least 3/4 of
+    // it: the last keep-alive is at most a quarter lease old), every tick until then would
+    // have waited out the deadline: `LEASE_TICKS`, more than 1.
     assert!(
         u(&s, "missed_commands") <= 1,
-        "missed {}",
+        "missed {} (a detection by the lease misses {LEASE_TICKS} or more)",
         u(&s, "missed_commands")
     );
     assert_trash_conserved(&s);

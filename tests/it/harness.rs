@@ -117,10 +117,76 @@ pub fn csv_rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> 
         .collect()
 }
 
-/// A loopback port nobody listens on right now.
+/// Flags for a run in which no agent is meant to hang or miss a tick: an agents' lease and
+/// a lockstep deadline long enough that on a loaded machine (other tests run beside this
+/// one on the same cores) an agent starved of CPU for a few seconds is neither declared
+/// dead nor skipped for a tick. Neither costs time: an agent that is killed is noticed at
+/// once by its closed connection, not by its lease, and a tick ends as soon as every
+/// command is in. Tests of hang detection set their own lease and derive their bounds
+/// from it.
+pub const PATIENT: [&str; 4] = ["--lease-ms", "10000", "--deadline-ms", "10000"];
+
+/// The ports `free_port` hands out: below the kernel's ephemeral range (32768 up on Linux),
+/// so that no other process's `bind(0)` or outgoing connection takes one of them.
+const PORTS: std::ops::Range<u16> = 20_000..32_000;
+
+/// A loopback port nobody listens on right now, never the same twice in this process.
+/// Ports come from a per-process counter over `PORTS`, started at an offset derived from
+/// the pid so that test processes running side by side start far apart; each is checked
+/// free (bound and released) when it is handed out. Another process can still take it
+/// before our child binds it: `spawn_world` starts the world again on another port then.
 pub fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
-    l.local_addr().expect("addr").port()
+    static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(u32::MAX);
+    use std::sync::atomic::Ordering;
+    let span = u32::from(PORTS.end - PORTS.start);
+    let start = std::process::id().wrapping_mul(2_654_435_761) % span;
+    let _ = NEXT.compare_exchange(u32::MAX, start, Ordering::SeqCst, Ordering::SeqCst);
+    for _ in 0..span {
+        let i = NEXT.fetch_add(1, Ordering::SeqCst) % span;
+        let port = PORTS.start + i as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    panic!("no free loopback port in {PORTS:?}");
+}
+
+/// Starts a world with `command(endpoint)` (logged as `name` under `dir`) on a loopback
+/// endpoint from `free_port`, and waits until it is up: its Zenoh session is open, so its
+/// listener is bound. A world that lost its port to another process exits with "Address
+/// already in use"; it is started again on another port, five times in all. Returns the
+/// world and its endpoint.
+pub fn spawn_world(
+    dir: &Path,
+    name: &str,
+    mut command: impl FnMut(&str) -> Command,
+) -> (Child, String) {
+    let log = dir.join(format!("{name}.stderr"));
+    for attempt in 1..=5 {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let mut child = spawn_logged(command(&endpoint), dir, name);
+        let until = Instant::now() + Duration::from_secs(60);
+        loop {
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            if text.contains("world up") {
+                return (child, endpoint);
+            }
+            if let Some(status) = child.try_wait().expect("poll the world") {
+                let text = std::fs::read_to_string(&log).unwrap_or_default();
+                if text.contains("Address already in use") && attempt < 5 {
+                    break;
+                }
+                panic!("the world on {endpoint} exited ({status}) before it was up:\n{text}");
+            }
+            if Instant::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the world on {endpoint} was not up within 60 s:\n{text}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    unreachable!("the last attempt returns or panics")
 }
 
 /// The pid of the process whose command line contains every one of `needles`.

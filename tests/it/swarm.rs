@@ -11,18 +11,17 @@ fn eight_agent_processes_allocate_themselves_and_conserve_trash() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
     let scenario = scenario("empty-start.toml");
-    let r = run_swarm(
-        &[
-            "--scenario",
-            scenario.to_str().expect("utf-8"),
-            "--agents",
-            "8",
-            "--duration",
-            "30",
-        ],
-        out,
-        LIMIT,
-    );
+    let mut args = vec![
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--agents",
+        "8",
+        "--duration",
+        "30",
+    ];
+    // Every agent lives and answers every tick: it must, even on a loaded machine.
+    args.extend(PATIENT);
+    let r = run_swarm(&args, out, LIMIT);
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let s = summary(out);
     assert_eq!(s["finished"], true);
@@ -78,20 +77,19 @@ fn the_same_seed_gives_the_same_summary_and_another_seed_does_not() {
     let scenario = scenario.to_str().expect("utf-8");
     let run = |seed: &str| {
         let dir = tempfile::tempdir().expect("tempdir");
-        let r = run_swarm(
-            &[
-                "--scenario",
-                scenario,
-                "--agents",
-                "6",
-                "--duration",
-                "30",
-                "--seed",
-                seed,
-            ],
-            dir.path(),
-            LIMIT,
-        );
+        // A death or a missed tick would change the outcome: patient lease and deadline.
+        let mut args = vec![
+            "--scenario",
+            scenario,
+            "--agents",
+            "6",
+            "--duration",
+            "30",
+            "--seed",
+            seed,
+        ];
+        args.extend(PATIENT);
+        let r = run_swarm(&args, dir.path(), LIMIT);
         assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
         comparable(summary(dir.path()))
     };
@@ -142,7 +140,10 @@ fn the_distributed_run_equals_the_one_process_reference() {
         "5",
     ];
     let run_dir = tempfile::tempdir().expect("tempdir");
-    let r = run_swarm(&args, run_dir.path(), LIMIT);
+    // `sim` has no bus to lose an agent on or miss a tick: neither may `run`.
+    let mut run_args = args.to_vec();
+    run_args.extend(PATIENT);
+    let r = run_swarm(&run_args, run_dir.path(), LIMIT);
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let sim_dir = tempfile::tempdir().expect("tempdir");
     let mut cmd = nodswarm();
