@@ -1,5 +1,10 @@
 //! The coupled opinion/physical dynamics of `docs/model.md` as plain functions. Nothing here
 //! knows about ticks, waypoints or the bus.
+//!
+//! Lengths are in units of l, the distance from x = 0 to a patch's outer edge, as in the
+//! paper (where l = 1): x, x_bar and dx/dt are dimensionless multiples of l, so that
+//! z - x and x - z compare like with like. The caller converts: a position of x metres is
+//! x / l here, and an x_bar or dx/dt from here is multiplied by l to give metres.
 
 /// S(z) = tanh(z): the odd saturating function of the NOD.
 pub fn saturation(z: f64) -> f64 {
@@ -12,7 +17,8 @@ pub fn eta(z: f64, sigma: f64) -> f64 {
     (-(z * z) / (2.0 * sigma * sigma)).exp()
 }
 
-/// x_bar(z) = (rho / l) tanh(k z): the x-coordinate of the waypoint.
+/// x_bar(z) = (rho / l) tanh(k z): the x-coordinate of the waypoint, in units of l
+/// (rho tanh(k z) metres).
 pub fn waypoint_x(z: f64, rho_over_l: f64, k: f64) -> f64 {
     rho_over_l * (k * z).tanh()
 }
@@ -38,12 +44,13 @@ impl Coupled {
         -self.d * z + self.u * saturation(z) + self.b
     }
 
-    /// dz/dt = f(z, x) = f~(z) - K_z eta(z) (z - x).
+    /// dz/dt = f(z, x) = f~(z) - K_z eta(z) (z - x), with x in units of l.
     pub fn f(&self, z: f64, x: f64) -> f64 {
         self.f_uncoupled(z) - self.kz * eta(z, self.sigma) * (z - x)
     }
 
-    /// dx/dt = h(z, x) = (1 - eta(z)) K_x (x_bar(z) - x) - eta(z) (x - z).
+    /// dx/dt = h(z, x) = (1 - eta(z)) K_x (x_bar(z) - x) - eta(z) (x - z), with x and
+    /// dx/dt in units of l (and of l per second).
     pub fn h(&self, z: f64, x: f64) -> f64 {
         let e = eta(z, self.sigma);
         let x_bar = waypoint_x(z, self.rho_over_l, self.k);
@@ -90,9 +97,9 @@ pub fn bias(q: f64, s: f64, q_min: f64) -> f64 {
 }
 
 /// The efficiency q = (pieces collected in the patch + q0) / (distance travelled in the
-/// patch + eps).
-pub fn efficiency(collected: u64, distance_m: f64, q0: f64, eps: f64) -> f64 {
-    (collected as f64 + q0) / (distance_m + eps)
+/// patch + eps), with the distance in units of l.
+pub fn efficiency(collected: u64, distance: f64, q0: f64, eps: f64) -> f64 {
+    (collected as f64 + q0) / (distance + eps)
 }
 
 #[cfg(test)]
@@ -112,11 +119,37 @@ mod tests {
         }
     }
 
+    /// `actual` within a relative `tol` of `expected`.
+    fn close(actual: f64, expected: f64, tol: f64) -> bool {
+        (actual - expected).abs() <= tol * expected.abs()
+    }
+
     #[test]
-    fn the_neutral_state_is_an_equilibrium_of_both_equations() {
+    fn the_neutral_state_is_an_equilibrium_of_both_equations_that_each_term_leaves_with_its_sign() {
+        // At b = 0, (z, x) = (0, 0) is at rest in both equations.
         let m = paper();
         assert_eq!(m.f(0.0, 0.0), 0.0);
         assert_eq!(m.h(0.0, 0.0), 0.0);
+        // Every term vanishes there, so a sign error would keep it an equilibrium: what
+        // shows eq. 3 is each term's push away from it. A bias b alone moves z at rate b.
+        let biased = Coupled { b: 0.1, ..m };
+        assert_eq!((biased.f(0.0, 0.0), biased.h(0.0, 0.0)), (0.1, 0.0));
+        // The robot off x = 0 (eta = 1): the coupling pulls z toward it, K_z eta (x - z),
+        // and it toward z, -eta (x - z).
+        let x = 0.01;
+        assert!(
+            close(m.f(0.0, x), m.kz * x, 1e-12),
+            "f(0, x) = {}",
+            m.f(0.0, x)
+        );
+        assert!(close(m.h(0.0, x), -x, 1e-12), "h(0, x) = {}", m.h(0.0, x));
+        // z off 0 with the robot at x = 0: to first order dz/dt = (u - d - K_z) z (self-
+        // reinforcement, damping, coupling) and dx/dt = z (the robot follows, 1 - eta being
+        // of order z^2).
+        let z = 1e-4;
+        let f = m.f(z, 0.0);
+        assert!(close(f, (m.u - m.d - m.kz) * z, 1e-5), "f(z, 0) = {f}");
+        assert!(close(m.h(z, 0.0), z, 1e-5), "h(z, 0) = {}", m.h(z, 0.0));
     }
 
     #[test]
