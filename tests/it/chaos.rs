@@ -187,8 +187,24 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     );
     let t_kill = fault_times(&rows, "kill monitor")[0];
     assert!(
-        from <= t_kill + 1e-9 && to >= t_kill - 1e-9 && to - from < 10.0,
-        "gap {from}..{to} around the kill at {t_kill} s"
+        from <= t_kill + 1e-9 && to >= t_kill - 1e-9,
+        "gap {from}..{to} not around the kill at {t_kill} s"
+    );
+    // After the kill the lockstep world waits for the monitor: the gap ends within a few
+    // ticks of it (a world that went on would add the restart's wall time, about 1 s,
+    // at hundreds of ticks per second). Before the kill it reaches back to the last
+    // snapshot, taken every 200 ms of wall time (longer while saving is slow): on a
+    // loaded machine that is seconds of simulated time, and a resume without the snapshot
+    // would reach back to the start.
+    assert!(
+        to - t_kill < 2.0,
+        "the run went on {:.2} s without the monitor",
+        to - t_kill
+    );
+    assert!(
+        t_kill - from < 30.0,
+        "the resumed monitor lost {:.2} s before the kill: not from its last snapshot",
+        t_kill - from
     );
     let (world, _) = nodswarm_world_bus::persist::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");

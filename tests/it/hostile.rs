@@ -49,15 +49,13 @@ async fn join_as(session: &zenoh::Session, keys: &Keys, id: u32) -> Option<JoinR
 async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let run = format!("forged-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
 
     // Deadlines and leases far beyond any stall the flood or a loaded machine causes:
     // nothing here is about detection, and a missed command would change the outcome.
-    let mut world = spawn_logged(
+    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
         role(
             &[
                 "world",
@@ -72,12 +70,10 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
                 "--wait-monitor",
             ],
             "--listen",
-            &endpoint,
+            endpoint,
             &run,
-        ),
-        out,
-        "world",
-    );
+        )
+    });
     let monitor = spawn_logged(
         role(
             &["monitor", "--out", out.to_str().expect("utf-8")],
@@ -281,15 +277,13 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
 async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let run = format!("flood-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
     // A short deadline: if the death were lost in the flood, every later tick would miss
     // the dead agent's command and wait it out. A small inbox, so that the flood
     // certainly overflows it.
-    let mut world = spawn_logged(
+    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
         role(
             &[
                 "world",
@@ -305,12 +299,10 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
                 "8",
             ],
             "--listen",
-            &endpoint,
+            endpoint,
             &run,
-        ),
-        out,
-        "world",
-    );
+        )
+    });
     let mut agents: Vec<_> = (0..3)
         .map(|id| {
             spawn_logged(
