@@ -2,14 +2,17 @@
 //! join in id order, then each tick every agent steps on its observation and the world
 //! steps on all commands, exactly as the lockstep world does over Zenoh; the same
 //! aggregator writes the same files. It is the reference that `run` must equal,
-//! so it must never depend on the bus, a wall clock or the host.
+//! so it must never depend on the bus, a wall clock or the host. Its events are the
+//! world core's own, handed to the aggregator as the world's log, and it logs the end as
+//! the world process does; an input the aggregator drops is an error here.
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use nodswarm_agent_core::AgentCore;
 use nodswarm_monitor_core::aggregate::WallClock;
-use nodswarm_monitor_core::Aggregator;
+use nodswarm_monitor_core::{Aggregator, Verdict};
+use nodswarm_protocol::{EventKind, WorldEvent};
 use nodswarm_world_core::{Scenario, World};
 
 use crate::config::SimConfig;
@@ -31,19 +34,19 @@ pub(crate) fn simulate(
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("joining agent {id}"))?;
         if let Some(e) = event {
-            agg.on_event(e);
+            logged(&mut agg, e)?;
         }
         agents.push(AgentCore::new(&grant).with_context(|| format!("agent {id}'s grant"))?);
     }
     for e in world.initial_trash_events() {
-        agg.on_event(e);
+        logged(&mut agg, e)?;
     }
-    agg.on_state(world.snapshot());
+    taken(agg.on_state(world.snapshot()))?;
     let started = Instant::now();
     let mut commands = vec![None; agents.len()];
     while !world.is_finished() {
         for e in world.begin_tick() {
-            agg.on_event(e);
+            logged(&mut agg, e)?;
         }
         for (id, agent) in agents.iter_mut().enumerate() {
             commands[id] = match world.observation(id as u32) {
@@ -52,7 +55,7 @@ pub(crate) fn simulate(
                         .step(&obs)
                         .with_context(|| format!("agent {id} at tick {}", obs.tick))?;
                     if obs.tick % u64::from(scenario.telemetry_every) == 0 {
-                        agg.on_telemetry(decision.telemetry);
+                        taken(agg.on_telemetry(decision.telemetry))?;
                     }
                     Some(decision.velocity)
                 }
@@ -60,10 +63,14 @@ pub(crate) fn simulate(
             };
         }
         for e in world.end_tick(&commands) {
-            agg.on_event(e);
+            logged(&mut agg, e)?;
         }
-        agg.on_state(world.snapshot());
+        taken(agg.on_state(world.snapshot()))?;
     }
+    // The end, logged after the final state as the world process logs it: the aggregate
+    // takes the final state once the log confirms it.
+    let finished = world.event(EventKind::Finished);
+    logged(&mut agg, finished)?;
     let elapsed_s = started.elapsed().as_secs_f64();
     let ticks = world.tick() as f64;
     Ok((
@@ -77,6 +84,22 @@ pub(crate) fn simulate(
             },
         },
     ))
+}
+
+/// Hands the aggregate one event of the world core's log.
+fn logged(agg: &mut Aggregator, e: WorldEvent) -> Result<()> {
+    taken(agg.on_logged_event(e))
+}
+
+/// The world and agent cores in one process send nothing the aggregate may drop.
+fn taken(verdict: Verdict) -> Result<()> {
+    match verdict {
+        Verdict::Taken | Verdict::Held => Ok(()),
+        Verdict::Dropped(kind) => bail!(
+            "the aggregate dropped an input of the cores as {}",
+            kind.log_name()
+        ),
+    }
 }
 
 /// `nodswarm sim`: simulates, then writes the same files and report as `run`.

@@ -11,7 +11,7 @@ use crate::messages::{
     WorldEvent, WorldState,
 };
 
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 const MAGIC: [u8; 2] = *b"NS";
 const HEADER_LEN: usize = 5;
 /// No message may claim more than this many bytes of allocation while decoding: a hostile
@@ -200,6 +200,7 @@ mod tests {
             }],
             counters: WorldCounters::default(),
             safety: SafetyStats::default(),
+            run_id: 7,
         };
         vec![
             roundtrip(&JoinRequest {

@@ -4,7 +4,8 @@
 use std::collections::BTreeMap;
 
 /// One kind of dropped input. The world's kinds are counted in `WorldCounters` and reach
-/// `summary.json`'s `dropped` under `summary_key`; the others stay in their role's log.
+/// `summary.json`'s `dropped` under `summary_key`, and so are the monitor's (counted by
+/// its aggregate); the others stay in their role's log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum DropKind {
     /// A command that does not decode.
@@ -32,6 +33,16 @@ pub enum DropKind {
     MalformedEvent,
     /// Telemetry that does not decode (monitor).
     MalformedTelemetry,
+    /// A world state older than the newest one the monitor took (monitor).
+    StaleState,
+    /// A world state no real world sends: another run, broken invariants, totals the
+    /// world's event log contradicts, an end the log does not confirm (monitor).
+    InconsistentState,
+    /// An event that contradicts the world's event log, or lies far beyond it (monitor).
+    ForgedEvent,
+    /// Telemetry for a robot the run does not have, or with a NaN or infinite value
+    /// (monitor).
+    ImplausibleTelemetry,
 }
 
 impl DropKind {
@@ -59,6 +70,10 @@ impl DropKind {
             DropKind::MalformedState => "malformed_state",
             DropKind::MalformedEvent => "malformed_event",
             DropKind::MalformedTelemetry => "malformed_telemetry",
+            DropKind::StaleState => "stale_state",
+            DropKind::InconsistentState => "inconsistent_state",
+            DropKind::ForgedEvent => "forged_event",
+            DropKind::ImplausibleTelemetry => "implausible_telemetry",
         }
     }
 
@@ -77,6 +92,10 @@ impl DropKind {
             DropKind::MalformedState => "malformed-state",
             DropKind::MalformedEvent => "malformed-event",
             DropKind::MalformedTelemetry => "malformed-telemetry",
+            DropKind::StaleState => "stale-state",
+            DropKind::InconsistentState => "inconsistent-state",
+            DropKind::ForgedEvent => "forged-event",
+            DropKind::ImplausibleTelemetry => "implausible-telemetry",
         }
     }
 }

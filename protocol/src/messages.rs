@@ -242,6 +242,9 @@ pub struct WorldState {
     pub deaths: Vec<Death>,
     pub counters: WorldCounters,
     pub safety: SafetyStats,
+    /// The run this state belongs to (`JoinGrant::run_id`): a listener drops a state of
+    /// another run.
+    pub run_id: u64,
 }
 
 /// Physical safety over the run so far, cumulative.

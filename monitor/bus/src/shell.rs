@@ -1,9 +1,12 @@
 //! The monitor's Zenoh shell: feeds the aggregator from the world's state and events and
 //! the agents' telemetry, publishes statistics as JSON about once a second of wall time,
-//! snapshots the aggregate every 200 ms (and resumes from it with `--resume`), and writes
-//! the run's files (`outputs`) when the run ends or on shutdown. One loop (`Monitor`)
-//! owns all state and has one method per input; the Zenoh callbacks only decode and
-//! `try_send` (`nodswarm_bus::Inbox`).
+//! has the world's event log confirm what it took (then, at a hole, at a state claiming
+//! the end, and at the end), snapshots the aggregate every 200 ms (and resumes from it
+//! with `--resume`), and writes the run's files (`outputs`) when the run ends or on
+//! shutdown. One loop (`Monitor`) owns all state and has one method per input; the Zenoh
+//! callbacks only decode and `try_send` (`nodswarm_bus::Inbox`). What to take is the
+//! aggregate's decision (`nodswarm_monitor_core::vetting`): the shell only logs each kind
+//! it drops once.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -23,7 +26,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
-use nodswarm_monitor_core::aggregate::{Aggregator, Summary, WallClock};
+use nodswarm_monitor_core::aggregate::{Aggregator, Summary, Verdict, WallClock};
 
 pub use crate::outputs::write as write_outputs;
 use crate::outputs::OutputError;
@@ -86,8 +89,9 @@ enum Flow {
     End,
 }
 
-/// Runs until the world's final state arrives (or `shutdown`), writes the files and
-/// returns the summary. Files are written on shutdown too, with `finished: false`.
+/// Runs until the world's final state arrives and its log confirms the end (or
+/// `shutdown`), writes the files and returns the summary. Files are written on shutdown
+/// too, with `finished: false`.
 pub async fn run(
     session: Session,
     opts: MonitorOptions,
@@ -123,7 +127,7 @@ pub async fn run(
     let mut monitor = Monitor::start(session, opts, stats_pub).await?;
     let mut publish = tokio::time::interval(monitor.opts.publish_every);
     loop {
-        if monitor.agg.state().is_some_and(|s| s.finished) {
+        if monitor.agg.is_finished() {
             // Started (or restarted) after the end: nothing more will come.
             break;
         }
@@ -246,9 +250,7 @@ impl Monitor {
             false,
         )?;
         // The latest state, for a monitor that starts (or restarts) after the world did.
-        if let Some(state) = query_state(&session, &opts.keys).await {
-            agg.on_state(state);
-        }
+        let state = query_state(&session, &opts.keys).await;
         let mut monitor = Monitor {
             session,
             opts,
@@ -263,6 +265,10 @@ impl Monitor {
             first: None,
             last_state_at: Instant::now(),
         };
+        if let Some(state) = state {
+            let verdict = monitor.agg.on_state(state);
+            monitor.note(verdict);
+        }
         monitor.log_behind = !monitor.fill_from_log().await;
         monitor.next_snapshot = Instant::now() + SNAPSHOT_EVERY;
         monitor.last_state_at = Instant::now();
@@ -271,33 +277,53 @@ impl Monitor {
 
     async fn apply(&mut self, input: Input) -> Flow {
         match input {
-            Input::State(s) => self.on_state(s),
+            Input::State(s) => self.on_state(s).await,
             Input::Event(e) => {
                 self.on_event(e).await;
                 Flow::Continue
             }
             Input::Telemetry(t) => {
-                self.agg.on_telemetry(t);
+                let verdict = self.agg.on_telemetry(t);
+                self.note(verdict);
                 Flow::Continue
             }
             Input::Bad(kind) => {
-                if self.drops.record(kind) {
-                    warn!(kind = kind.log_name(), "dropped undecodable input");
-                }
+                self.agg.count_drop(kind);
+                self.note(Verdict::Dropped(kind));
                 Flow::Continue
             }
         }
     }
 
-    /// The world's final state ends the loop.
-    fn on_state(&mut self, s: WorldState) -> Flow {
-        self.last_state_at = Instant::now();
-        if self.first.is_none() && s.tick > 0 {
-            self.first = Some((Instant::now(), s.tick));
+    /// Logs the first drop of each kind (the aggregate counts them all).
+    fn note(&mut self, verdict: Verdict) {
+        if let Verdict::Dropped(kind) = verdict {
+            if self.drops.record(kind) {
+                warn!(
+                    kind = kind.log_name(),
+                    "dropped input (logged once per kind, counted always)"
+                );
+            }
         }
-        let finished = s.finished;
-        self.agg.on_state(s);
-        if finished {
+    }
+
+    /// A state claiming the end is held until the log confirms it: the log is asked at
+    /// once. The confirmed end ends the loop.
+    async fn on_state(&mut self, s: WorldState) -> Flow {
+        let tick = s.tick;
+        let verdict = self.agg.on_state(s);
+        self.note(verdict);
+        if matches!(verdict, Verdict::Dropped(_)) {
+            return Flow::Continue;
+        }
+        self.last_state_at = Instant::now();
+        if self.first.is_none() && tick > 0 {
+            self.first = Some((Instant::now(), tick));
+        }
+        if verdict == Verdict::Held {
+            self.log_behind = !self.fill_from_log().await;
+        }
+        if self.agg.is_finished() {
             Flow::End
         } else {
             Flow::Continue
@@ -305,7 +331,8 @@ impl Monitor {
     }
 
     async fn on_event(&mut self, e: WorldEvent) {
-        self.agg.on_event(e);
+        let verdict = self.agg.on_event(e);
+        self.note(verdict);
         // A new hole asks the log at once; while the log does not answer, the
         // once-a-second retry is enough.
         if self.agg.missing_events() && !self.log_behind {
@@ -314,7 +341,7 @@ impl Monitor {
     }
 
     /// Publishes the statistics; asks for the latest state when none came for a while,
-    /// and the log for the events still missing.
+    /// and the log for the events still missing or not yet confirmed.
     async fn on_publish_tick(&mut self) -> Flow {
         let tick = self.agg.state().map_or(0, |s| s.tick);
         let now = Instant::now();
@@ -331,17 +358,17 @@ impl Monitor {
             // ask for the latest state.
             if let Some(state) = query_state(&self.session, &self.opts.keys).await {
                 self.last_state_at = Instant::now();
-                let finished = state.finished;
-                self.agg.on_state(state);
-                if finished {
+                if self.on_state(state).await == Flow::End {
                     return Flow::End;
                 }
             }
         }
-        if self.log_behind {
-            self.log_behind = !self.fill_from_log().await;
+        self.log_behind = !self.fill_from_log().await;
+        if self.agg.is_finished() {
+            Flow::End
+        } else {
+            Flow::Continue
         }
-        Flow::Continue
     }
 
     /// Often (what a restart loses is what came after the last snapshot), but never more
@@ -359,12 +386,16 @@ impl Monitor {
     /// what is already queued, without waiting.
     fn drain(&mut self, rx: &mut mpsc::Receiver<Input>) {
         while let Ok(input) = rx.try_recv() {
-            match input {
+            let verdict = match input {
                 Input::Telemetry(t) => self.agg.on_telemetry(t),
                 Input::Event(e) => self.agg.on_event(e),
                 Input::State(s) => self.agg.on_state(s),
-                Input::Bad(_) => {}
-            }
+                Input::Bad(kind) => {
+                    self.agg.count_drop(kind);
+                    Verdict::Dropped(kind)
+                }
+            };
+            self.note(verdict);
         }
     }
 
@@ -415,11 +446,13 @@ impl Monitor {
         }
     }
 
-    /// Asks the world's log for everything from the aggregate's next seq on. Returns
-    /// false if the world did not answer (it may be restarting); the caller tries later.
+    /// Asks the world's log for everything from the first event it has not confirmed on
+    /// (events missed, and events taken from the bus), and has the aggregate check what it
+    /// took against it. Returns false if the world did not answer (it may be restarting);
+    /// the caller tries later.
     async fn fill_from_log(&mut self) -> bool {
         loop {
-            let from = self.agg.next_event_seq();
+            let from = self.agg.log_wanted_from();
             let selector = format!("{}?from={from}", self.opts.keys.world_event_log());
             let Ok(replies) = self
                 .session
@@ -439,11 +472,11 @@ impl Monitor {
                 warn!("undecodable event-log chunk");
                 return false;
             };
-            let got = chunk.events.len();
-            for e in chunk.events {
-                self.agg.on_event(e);
+            let fill = self.agg.on_log_chunk(chunk);
+            for kind in fill.dropped {
+                self.note(Verdict::Dropped(kind));
             }
-            if got == 0 || self.agg.next_event_seq() >= chunk.log_len {
+            if fill.complete {
                 return true;
             }
         }

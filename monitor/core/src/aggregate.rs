@@ -1,27 +1,73 @@
 //! The aggregator: everything the monitor knows, composed of the time series (`series`),
 //! the trajectory store (`trajectory`), the trash ledger (`ledger`), the event feed
-//! (`feed`) and the gap tracker (`gaps`), plus the newest world state and telemetry, from
-//! which it computes the allocation, the live statistics and the summary. Everything in
-//! `Summary` comes from the world's authoritative snapshot, so two runs with the same
-//! scenario and seed give the same summary however the processes were scheduled; the
-//! telemetry only adds the agents' opinions to the time series and the live statistics.
-//! No clock, no I/O: what it renders is text (`tables`).
+//! (`feed`), what the confirmed log says (`tally`) and the gap tracker (`gaps`), plus the
+//! newest world state and telemetry, from which it computes the allocation, the live
+//! statistics and the summary. Everything in `Summary` comes from the world's
+//! authoritative snapshot, so two runs with the same scenario and seed give the same
+//! summary however the processes were scheduled; the telemetry only adds the agents'
+//! opinions to the time series and the live statistics.
+//!
+//! Every input is checked first (`vetting`): what no real world or agent sends is dropped
+//! and counted by kind (`dropped` in the summary), and a state that says the run is over
+//! is held until the world's log confirms the end. No clock, no I/O: what it renders is
+//! text (`tables`).
 
 use std::collections::BTreeMap;
 
-use nodswarm_protocol::{DropKind, PatchId, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{DropKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState};
 use serde::{Deserialize, Serialize};
 
 pub use crate::gaps::Gap;
 pub use crate::ledger::Piece;
 pub use crate::series::{Allocation, Sample};
 
-use crate::feed::EventFeed;
+use crate::feed::{Change, EventFeed};
 use crate::gaps::GapTracker;
 use crate::ledger::TrashLedger;
 use crate::series::TimeSeries;
 use crate::tables::{AgentRow, EventRow, Tables, TrajectoryRow};
+use crate::tally::{Bounds, LogTally};
 use crate::trajectory::Trajectories;
+use crate::vetting::{self, RunFacts};
+
+/// The kinds of input the monitor drops, in the order of `summary.json`'s `dropped`
+/// (after the world's).
+pub const MONITOR_DROPS: [DropKind; 7] = [
+    DropKind::MalformedState,
+    DropKind::MalformedEvent,
+    DropKind::MalformedTelemetry,
+    DropKind::StaleState,
+    DropKind::InconsistentState,
+    DropKind::ForgedEvent,
+    DropKind::ImplausibleTelemetry,
+];
+
+/// States that claim the end, held until the log confirms it: a forger sending many
+/// pushes out only the oldest, and the world publishes its final state again at the end.
+const HELD_MAX: usize = 4;
+
+/// What became of one input.
+#[must_use]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Taken (or a harmless repeat of something taken).
+    Taken,
+    /// A state claiming the end, kept until the world's log confirms it: the caller
+    /// should ask the log.
+    Held,
+    /// Dropped and counted under this kind.
+    Dropped(DropKind),
+}
+
+/// What one chunk of the world's log did.
+#[must_use]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LogFill {
+    /// Whether everything the log held when the chunk was cut is now confirmed.
+    pub complete: bool,
+    /// What the chunk showed to be forged (counted already).
+    pub dropped: Vec<DropKind>,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PatchSummary {
@@ -71,7 +117,7 @@ pub struct Summary {
     pub safety_violations: u64,
     /// Robot-steps whose safety QP was infeasible.
     pub infeasible_solves: u64,
-    /// Inputs the world dropped, by kind.
+    /// Inputs the world and the monitor dropped, by kind (`DropKind::summary_key`).
     pub dropped: BTreeMap<String, u64>,
     /// Simulated-time spans the monitor missed because it was down (restarted with
     /// `--resume`): the time series has no rows and the trajectories no telemetry there;
@@ -113,6 +159,25 @@ pub struct Aggregator {
     ledger: TrashLedger,
     feed: EventFeed,
     gaps: GapTracker,
+    /// What the confirmed log says.
+    #[serde(default)]
+    tally: LogTally,
+    /// The run followed, from the first state taken.
+    #[serde(default)]
+    facts: Option<RunFacts>,
+    /// States claiming the end, oldest first, until the log confirms it.
+    #[serde(default)]
+    held: Vec<WorldState>,
+    /// Inputs dropped, by `DropKind::summary_key`.
+    #[serde(default)]
+    dropped: BTreeMap<String, u64>,
+}
+
+/// The verdict on one event from the drops it caused.
+fn verdict(dropped: Vec<DropKind>) -> Verdict {
+    dropped
+        .first()
+        .map_or(Verdict::Taken, |&k| Verdict::Dropped(k))
 }
 
 impl Aggregator {
@@ -130,12 +195,81 @@ impl Aggregator {
         self.state.as_ref()
     }
 
-    /// A newer snapshot replaces the older one; an older one (reordered) is ignored.
-    /// Samples are taken on the simulated-time grid, so the series does not depend on
-    /// how often snapshots arrive.
-    pub fn on_state(&mut self, state: WorldState) {
-        if self.state.as_ref().is_some_and(|s| s.tick > state.tick) {
+    /// Whether the run's end is taken: a final state the log confirmed.
+    pub fn is_finished(&self) -> bool {
+        self.state.as_ref().is_some_and(|s| s.finished)
+    }
+
+    /// A state that passes the checks (`vetting`) replaces the older one; an older one
+    /// (reordered, or forged) or an inconsistent one is dropped. One that claims the end
+    /// is held until the log confirms it, then checked against the complete log. Samples
+    /// are taken on the simulated-time grid, so the series does not depend on how often
+    /// snapshots arrive.
+    pub fn on_state(&mut self, state: WorldState) -> Verdict {
+        if state.finished && !self.tally.finished_at(state.tick) {
+            return self.hold(state);
+        }
+        let bounds = self.tally.bounds(state.tick);
+        let checked = if state.finished {
+            vetting::check_final(&state, self.facts.as_ref(), &bounds)
+        } else {
+            vetting::check_state(&state, self.facts.as_ref(), self.state.as_ref(), &bounds)
+        };
+        match checked {
+            Ok(()) => {
+                self.take_state(state);
+                Verdict::Taken
+            }
+            Err(kind) => self.drop_input(kind),
+        }
+    }
+
+    /// Keeps a state claiming an end the log has not confirmed, if it is of the run and
+    /// consistent in itself.
+    fn hold(&mut self, state: WorldState) -> Verdict {
+        if let Err(kind) = vetting::check_final(&state, self.facts.as_ref(), &Bounds::default()) {
+            return self.drop_input(kind);
+        }
+        if !self.held.contains(&state) {
+            if self.held.len() >= HELD_MAX {
+                self.held.remove(0);
+            }
+            self.held.push(state);
+        }
+        Verdict::Held
+    }
+
+    /// Once the log confirms the end: the newest held state that fits the complete log is
+    /// taken, those that do not are dropped.
+    fn resolve_held(&mut self, dropped: &mut Vec<DropKind>) {
+        if self.held.is_empty() || !self.tally.is_finished() {
             return;
+        }
+        let mut chosen = None;
+        for state in std::mem::take(&mut self.held).into_iter().rev() {
+            let fits = self.tally.finished_at(state.tick)
+                && vetting::check_final(
+                    &state,
+                    self.facts.as_ref(),
+                    &self.tally.bounds(state.tick),
+                )
+                .is_ok();
+            if !fits {
+                dropped.push(DropKind::InconsistentState);
+                self.count_drop(DropKind::InconsistentState);
+            } else if chosen.is_none() {
+                chosen = Some(state);
+            }
+        }
+        if let Some(state) = chosen {
+            self.take_state(state);
+        }
+    }
+
+    /// Takes a checked state; the first one fixes the run followed.
+    fn take_state(&mut self, state: WorldState) {
+        if self.facts.is_none() {
+            self.facts = Some(RunFacts::of(&state));
         }
         self.gaps.close(state.t_s);
         let due = self.series.is_due(&state);
@@ -149,7 +283,12 @@ impl Aggregator {
         }
     }
 
-    pub fn on_telemetry(&mut self, t: Telemetry) {
+    /// Telemetry of a robot of the run, with finite numbers, is taken; other telemetry
+    /// (before any state, too) is dropped.
+    pub fn on_telemetry(&mut self, t: Telemetry) -> Verdict {
+        if let Err(kind) = vetting::check_telemetry(&t, self.facts.as_ref()) {
+            return self.drop_input(kind);
+        }
         self.trajectories.on_telemetry(&t);
         let newer = self
             .telemetry
@@ -158,6 +297,25 @@ impl Aggregator {
         if newer {
             self.telemetry.insert(t.agent, t);
         }
+        Verdict::Taken
+    }
+
+    /// Counts one dropped input of `kind` (the shell's undecodable ones included).
+    pub fn count_drop(&mut self, kind: DropKind) {
+        *self
+            .dropped
+            .entry(kind.summary_key().to_owned())
+            .or_insert(0) += 1;
+    }
+
+    /// How many inputs of `kind` this aggregate dropped.
+    pub fn drops(&self, kind: DropKind) -> u64 {
+        self.dropped.get(kind.summary_key()).copied().unwrap_or(0)
+    }
+
+    fn drop_input(&mut self, kind: DropKind) -> Verdict {
+        self.count_drop(kind);
+        Verdict::Dropped(kind)
     }
 
     /// The seq of the next event this aggregate needs.
@@ -165,8 +323,14 @@ impl Aggregator {
         self.feed.next_seq()
     }
 
-    /// Whether an event past a hole is waiting: the caller should fetch the missing ones
-    /// from the world's log and hand them over.
+    /// The seq from which the world's log should be fetched (`on_log_chunk`): the first
+    /// event the log has not confirmed.
+    pub fn log_wanted_from(&self) -> u64 {
+        self.feed.wanted_from()
+    }
+
+    /// Whether an event past a hole is waiting, or a taken one was contradicted: the
+    /// caller should fetch the log and hand it over.
     pub fn missing_events(&self) -> bool {
         self.feed.has_hole()
     }
@@ -176,12 +340,68 @@ impl Aggregator {
         self.gaps.open(self.state.as_ref().map_or(0.0, |s| s.t_s));
     }
 
-    /// Takes an event in any order: an event seen before is ignored, one past a hole waits
-    /// until the hole is filled (`missing_events`), the rest are taken in seq order.
-    pub fn on_event(&mut self, e: WorldEvent) {
-        for e in self.feed.offer(e) {
-            self.ledger.on_event(e);
+    /// Takes a published event in any order: an event seen before is ignored, one that
+    /// contradicts what the feed holds or lies far beyond the log is dropped as forged,
+    /// one past a hole waits until the hole is filled (`missing_events`), the rest are
+    /// taken in seq order, to be confirmed by the log.
+    pub fn on_event(&mut self, e: WorldEvent) -> Verdict {
+        let change = self.feed.offer(e);
+        verdict(self.follow(change))
+    }
+
+    /// Takes one event from the world's own log (`sim` hands every event so): the
+    /// authority, which confirms or corrects what was published.
+    pub fn on_logged_event(&mut self, e: WorldEvent) -> Verdict {
+        let change = self.feed.offer_logged(e);
+        verdict(self.follow(change))
+    }
+
+    /// Takes a chunk of the world's log, asked from `log_wanted_from`.
+    pub fn on_log_chunk(&mut self, chunk: EventLogChunk) -> LogFill {
+        self.feed.note_log_len(chunk.log_len);
+        let got = chunk.events.len();
+        let mut dropped = Vec::new();
+        for e in chunk.events {
+            let change = self.feed.offer_logged(e);
+            dropped.extend(self.follow(change));
         }
+        LogFill {
+            complete: got == 0 || self.feed.verified() >= chunk.log_len,
+            dropped,
+        }
+    }
+
+    /// Brings the ledger and the tally up to what the feed took and confirmed, counts
+    /// the forgeries, and takes a held final state once the end is confirmed.
+    fn follow(&mut self, change: Change) -> Vec<DropKind> {
+        if change.corrected {
+            self.ledger = TrashLedger::default();
+            for e in self.feed.events() {
+                self.ledger.on_event(e);
+            }
+        } else {
+            for e in self
+                .feed
+                .events()
+                .get(change.taken_from..)
+                .unwrap_or_default()
+            {
+                self.ledger.on_event(e);
+            }
+        }
+        let from = usize::try_from(change.verified_from).unwrap_or(usize::MAX);
+        let to = usize::try_from(self.feed.verified()).unwrap_or(usize::MAX);
+        for e in self.feed.events().iter().take(to).skip(from) {
+            self.tally.on_event(e);
+        }
+        let mut dropped = vec![DropKind::ForgedEvent; change.forged as usize];
+        for _ in 0..change.forged {
+            self.count_drop(DropKind::ForgedEvent);
+        }
+        if to > from {
+            self.resolve_held(&mut dropped);
+        }
+        dropped
     }
 
     pub fn allocation(&self) -> Allocation {
@@ -243,9 +463,11 @@ impl Aggregator {
     pub fn summary(&self, wall: WallClock) -> Option<Summary> {
         let s = self.state.as_ref()?;
         let c = s.counters;
-        let dropped = DropKind::WORLD
-            .into_iter()
-            .map(|k| (k.summary_key().to_owned(), c.drops(k)))
+        let world = DropKind::WORLD.into_iter().map(|k| (k, c.drops(k)));
+        let monitor = MONITOR_DROPS.into_iter().map(|k| (k, self.drops(k)));
+        let dropped = world
+            .chain(monitor)
+            .map(|(k, n)| (k.summary_key().to_owned(), n))
             .collect();
         Some(Summary {
             finished: s.finished,
@@ -343,27 +565,115 @@ impl Aggregator {
 mod tests {
     use super::*;
     use nalgebra::Vector2;
-    use nodswarm_protocol::{PatchTrash, RobotSnapshot, WorldCounters};
+    use nodswarm_protocol::{EventKind, PatchTrash, RobotSnapshot, WorldCounters};
 
-    fn state(tick: u64, patches: [Option<PatchId>; 3]) -> WorldState {
+    const TICKS: u64 = 10;
+    const RUN: u64 = 77;
+
+    fn at(seq: u64, tick: u64, kind: EventKind) -> WorldEvent {
+        WorldEvent {
+            seq,
+            tick,
+            t_s: tick as f64 * 0.5,
+            wall_ms: 1000 + seq,
+            kind,
+        }
+    }
+
+    fn pieces(x: f64, n: usize) -> Vec<Vector2<f64>> {
+        (0..n).map(|i| Vector2::new(x, i as f64 * 0.1)).collect()
+    }
+
+    /// The log of a small real run of three robots and ten ticks: five pieces in each
+    /// patch, robot 0 picks one up in patch 1 at each of ticks 0 to 4, two pieces are
+    /// placed in patch 2 at the start of tick 6, where the world is killed and resumes.
+    fn log() -> Vec<WorldEvent> {
+        let mut log = vec![
+            at(
+                0,
+                0,
+                EventKind::TrashPlaced {
+                    patch: PatchId::One,
+                    initial: true,
+                    pieces: pieces(0.7, 5),
+                },
+            ),
+            at(
+                1,
+                0,
+                EventKind::TrashPlaced {
+                    patch: PatchId::Two,
+                    initial: true,
+                    pieces: pieces(-0.7, 5),
+                },
+            ),
+            at(2, 0, EventKind::Started { agents: 3 }),
+        ];
+        for k in 0..5 {
+            log.push(at(
+                3 + k,
+                k,
+                EventKind::Pickup {
+                    agent: 0,
+                    patch: PatchId::One,
+                    pieces: vec![Vector2::new(0.7, k as f64 * 0.1)],
+                },
+            ));
+        }
+        log.push(at(
+            8,
+            6,
+            EventKind::TrashPlaced {
+                patch: PatchId::Two,
+                initial: false,
+                pieces: pieces(-0.8, 2),
+            },
+        ));
+        log.push(at(9, 6, EventKind::Resumed { ticks: 6 }));
+        log.push(at(10, TICKS, EventKind::Finished));
+        log
+    }
+
+    /// The events published before the state of `tick`.
+    fn published_before(tick: u64) -> Vec<WorldEvent> {
+        log()
+            .into_iter()
+            .filter(|e| e.tick < tick || e.seq < 3)
+            .collect()
+    }
+
+    /// The log as the world answers a query from `from`, cut at `len` events.
+    fn chunk(from: u64, len: u64) -> EventLogChunk {
+        EventLogChunk {
+            events: log()
+                .into_iter()
+                .filter(|e| e.seq >= from && e.seq < len)
+                .collect(),
+            log_len: len,
+        }
+    }
+
+    fn state_at(tick: u64, patches: [Option<PatchId>; 3]) -> WorldState {
+        let picked = tick.min(5);
+        let added = if tick > 6 { 2 } else { 0 };
         WorldState {
             tick,
             t_s: tick as f64 * 0.5,
-            ticks_total: 10,
+            ticks_total: TICKS,
             dt_s: 0.5,
-            finished: tick == 10,
+            finished: tick == TICKS,
             patches: [
                 PatchTrash {
                     initial: 5,
                     added: 0,
-                    collected: tick.min(5),
-                    remaining: 5 - tick.min(5),
+                    collected: picked,
+                    remaining: 5 - picked,
                 },
                 PatchTrash {
                     initial: 5,
-                    added: 2,
+                    added,
                     collected: 0,
-                    remaining: 7,
+                    remaining: 5 + added,
                 },
             ],
             robots: patches
@@ -376,7 +686,7 @@ mod tests {
                     alive: true,
                     pid: Some(100 + i as u32),
                     patch: *p,
-                    collected: 0,
+                    collected: if i == 0 { picked } else { 0 },
                     distance_m: 0.0,
                     held_back_m: 0.0,
                     switches: u64::from(i == 2),
@@ -386,19 +696,256 @@ mod tests {
             deaths: Vec::new(),
             counters: WorldCounters::default(),
             safety: Default::default(),
+            run_id: RUN,
         }
+    }
+
+    fn state(tick: u64) -> WorldState {
+        state_at(tick, [Some(PatchId::One), Some(PatchId::Two), None])
+    }
+
+    fn telemetry(agent: u32, tick: u64, z: f64) -> Telemetry {
+        Telemetry {
+            agent,
+            tick,
+            t_s: tick as f64 * 0.5,
+            z,
+            b: 0.1,
+            u: 1.3,
+            q: 1.0 / 3.0,
+            s: -1.0,
+            target: PatchId::favoured_by(z),
+            waypoint: Vector2::zeros(),
+            position: Vector2::zeros(),
+            opinion_switches: 0,
+        }
+    }
+
+    /// Publishes what a real world publishes up to and including the state of `tick`:
+    /// the events not published yet, then the state.
+    fn publish_until(a: &mut Aggregator, tick: u64) -> Verdict {
+        for e in published_before(tick) {
+            assert_eq!(a.on_event(e), Verdict::Taken);
+        }
+        a.on_state(state(tick))
+    }
+
+    fn no_drops(a: &Aggregator) -> bool {
+        MONITOR_DROPS.iter().all(|&k| a.drops(k) == 0)
+    }
+
+    #[test]
+    fn a_genuine_run_with_a_world_resume_that_repeats_a_tick_is_all_taken() {
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=6 {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken, "tick {tick}");
+            assert_eq!(a.on_telemetry(telemetry(1, tick, 0.2)), Verdict::Taken);
+        }
+        // The world placed tick 6's trash, committed, was killed and resumed: it publishes
+        // tick 6 again, now with the two pieces, and its resume.
+        assert_eq!(a.on_event(log()[8].clone()), Verdict::Taken);
+        let mut again = state(6);
+        again.patches[1].added = 2;
+        again.patches[1].remaining = 7;
+        assert_eq!(a.on_state(again.clone()), Verdict::Taken);
+        assert_eq!(a.on_event(log()[9].clone()), Verdict::Taken);
+        // The once-a-second look at the log confirms all of it; the repeat still fits.
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 10));
+        assert_eq!(
+            fill,
+            LogFill {
+                complete: true,
+                dropped: vec![]
+            }
+        );
+        assert_eq!(a.on_state(again), Verdict::Taken);
+        for tick in 7..TICKS {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken, "tick {tick}");
+        }
+        // The final state waits for the log's end, which comes after it.
+        assert_eq!(a.on_state(state(TICKS)), Verdict::Held);
+        assert!(!a.is_finished());
+        assert_eq!(a.on_event(log()[10].clone()), Verdict::Taken);
+        assert!(!a.is_finished(), "a published end is not the log's");
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 11));
+        assert!(fill.complete && fill.dropped.is_empty(), "{fill:?}");
+        assert!(a.is_finished());
+        assert!(no_drops(&a));
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert!(s.finished);
+        assert_eq!(s.trash_collected_total, 5);
+        assert_eq!(s.trash_added_total, 2);
+        assert_eq!(s.dropped.get("forged_event"), Some(&0));
+        assert_eq!(s.dropped.get("malformed"), Some(&0));
+    }
+
+    #[test]
+    fn a_forged_finished_state_does_not_end_the_aggregate_and_is_counted() {
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=3 {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken);
+        }
+        // Claims the end early: not even consistent in itself.
+        let mut early = state(3);
+        early.finished = true;
+        assert_eq!(
+            a.on_state(early),
+            Verdict::Dropped(DropKind::InconsistentState)
+        );
+        // Claims the end at the right tick, with invented totals.
+        let mut forged = state(TICKS);
+        forged.patches[0].collected = 1;
+        forged.patches[0].remaining = 4;
+        forged.robots[0].collected = 1;
+        assert_eq!(a.on_state(forged), Verdict::Held);
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 6));
+        assert!(fill.complete);
+        assert!(!a.is_finished(), "the log has no end yet");
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert!(!s.finished);
+        assert_eq!(s.ticks, 3);
+        // The real run goes on, and ends with its own final state.
+        for tick in 4..TICKS {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken, "tick {tick}");
+        }
+        assert_eq!(a.on_state(state(TICKS)), Verdict::Held);
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 11));
+        assert_eq!(fill.dropped, vec![DropKind::InconsistentState]);
+        assert!(a.is_finished());
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert_eq!(s.trash_collected_total, 5);
+        assert_eq!(s.dropped.get("inconsistent_state"), Some(&2));
+    }
+
+    #[test]
+    fn a_tick_going_backwards_or_another_run_is_rejected() {
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=5 {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken);
+        }
+        assert_eq!(a.on_state(state(4)), Verdict::Dropped(DropKind::StaleState));
+        let mut other = state(6);
+        other.run_id = RUN + 1;
+        assert_eq!(
+            a.on_state(other),
+            Verdict::Dropped(DropKind::InconsistentState)
+        );
+        assert_eq!(a.state().map(|s| s.tick), Some(5));
+        assert_eq!(a.drops(DropKind::StaleState), 1);
+    }
+
+    #[test]
+    fn a_state_violating_conservation_or_the_log_is_rejected() {
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=2 {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken);
+        }
+        let inconsistent = |a: &mut Aggregator, s: WorldState| {
+            assert_eq!(a.on_state(s), Verdict::Dropped(DropKind::InconsistentState));
+        };
+        let mut created = state(3);
+        created.patches[0].remaining += 1;
+        inconsistent(&mut a, created);
+        let mut by_robot = state(3);
+        by_robot.robots[1].collected = 1;
+        inconsistent(&mut a, by_robot);
+        let mut fewer = state(3);
+        fewer.robots.pop();
+        inconsistent(&mut a, fewer);
+        let mut late = state(3);
+        late.t_s = 99.0;
+        inconsistent(&mut a, late);
+        // Balanced in itself, but fewer pickups than the log confirms.
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 7));
+        assert!(fill.complete);
+        let mut hidden = state(5);
+        hidden.patches[0].collected = 2;
+        hidden.patches[0].remaining = 3;
+        hidden.robots[0].collected = 2;
+        inconsistent(&mut a, hidden);
+        // Counters that went back.
+        let mut back = state(3);
+        back.patches[0].collected = 1;
+        back.patches[0].remaining = 4;
+        back.robots[0].collected = 1;
+        inconsistent(&mut a, back);
+        assert_eq!(a.drops(DropKind::InconsistentState), 6);
+        assert_eq!(publish_until(&mut a, 3), Verdict::Taken);
+    }
+
+    #[test]
+    fn a_forged_event_conflicting_with_the_log_is_rejected_and_undone() {
+        let mut a = Aggregator::new(1.0, 1);
+        let fill = a.on_log_chunk(chunk(0, 3));
+        assert!(fill.complete);
+        let forged_pickup = |seq| {
+            at(
+                seq,
+                0,
+                EventKind::Pickup {
+                    agent: 2,
+                    patch: PatchId::One,
+                    pieces: vec![Vector2::new(0.7, 0.0)],
+                },
+            )
+        };
+        // A seq the log has filled, with other content.
+        assert_eq!(
+            a.on_event(forged_pickup(1)),
+            Verdict::Dropped(DropKind::ForgedEvent)
+        );
+        // A seq far beyond the log.
+        assert_eq!(
+            a.on_event(forged_pickup(3 + crate::feed::SEQ_WINDOW)),
+            Verdict::Dropped(DropKind::ForgedEvent)
+        );
+        // The next seq, taken before the real one: the log undoes it.
+        assert_eq!(a.on_event(forged_pickup(3)), Verdict::Taken);
+        assert_eq!(a.pieces()[0].picked, Some((0.0, 2)));
+        let fill = a.on_log_chunk(chunk(a.log_wanted_from(), 4));
+        assert_eq!(fill.dropped, vec![DropKind::ForgedEvent]);
+        assert_eq!(a.pieces()[0].picked, Some((0.0, 0)));
+        assert_eq!(a.event_rows().len(), 4);
+        assert_eq!(a.drops(DropKind::ForgedEvent), 3);
+        // A real publication of a confirmed event is only a repeat.
+        assert_eq!(a.on_event(log()[3].clone()), Verdict::Taken);
+        assert_eq!(a.drops(DropKind::ForgedEvent), 3);
+    }
+
+    #[test]
+    fn telemetry_of_an_unknown_robot_or_with_nan_is_rejected() {
+        let mut a = Aggregator::new(1.0, 1);
+        let implausible = Verdict::Dropped(DropKind::ImplausibleTelemetry);
+        assert_eq!(
+            a.on_telemetry(telemetry(0, 0, 0.1)),
+            implausible,
+            "no run yet"
+        );
+        assert_eq!(publish_until(&mut a, 0), Verdict::Taken);
+        assert_eq!(a.on_telemetry(telemetry(3, 0, 0.1)), implausible);
+        assert_eq!(a.on_telemetry(telemetry(0, 0, f64::NAN)), implausible);
+        let mut far = telemetry(0, 0, 0.1);
+        far.position.x = f64::INFINITY;
+        assert_eq!(a.on_telemetry(far), implausible);
+        assert_eq!(a.on_telemetry(telemetry(0, TICKS + 1, 0.1)), implausible);
+        assert_eq!(a.on_telemetry(telemetry(2, 0, 0.1)), Verdict::Taken);
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert_eq!(s.dropped.get("implausible_telemetry"), Some(&5));
+        assert_eq!(a.allocation().z_positive, 1);
     }
 
     #[test]
     fn samples_follow_simulated_time_not_arrival() {
         let mut a = Aggregator::new(1.0, 1);
-        let p = [Some(PatchId::One), Some(PatchId::Two), None];
-        for tick in [0, 1, 2, 3, 5, 4, 6, 10] {
-            a.on_state(state(tick, p));
+        for tick in [0, 1, 2, 3, 5, 4, 6] {
+            let _ = publish_until(&mut a, tick);
         }
+        assert_eq!(a.on_log_chunk(chunk(0, 11)).dropped, vec![]);
+        assert_eq!(a.on_state(state(TICKS)), Verdict::Taken);
         let ticks: Vec<u64> = a.samples().iter().map(|s| s.tick).collect();
-        // Every 1 s = 2 ticks; tick 4 arrived late and was ignored; tick 10 is the end.
+        // Every 1 s = 2 ticks; tick 4 arrived late and was dropped; tick 10 is the end.
         assert_eq!(ticks, vec![0, 2, 5, 6, 10]);
+        assert_eq!(a.drops(DropKind::StaleState), 1);
         let last = &a.samples()[4];
         assert_eq!(
             (
@@ -413,7 +960,9 @@ mod tests {
     #[test]
     fn the_summary_totals_balance_and_come_from_the_world() {
         let mut a = Aggregator::new(1.0, 1);
-        a.on_state(state(10, [Some(PatchId::One), Some(PatchId::One), None]));
+        let _ = a.on_log_chunk(chunk(0, 11));
+        let end = state_at(TICKS, [Some(PatchId::One), Some(PatchId::One), None]);
+        assert_eq!(a.on_state(end), Verdict::Taken);
         let s = a.summary(WallClock::default()).expect("has state");
         assert_eq!(
             s.trash_initial_total + s.trash_added_total,
@@ -429,55 +978,22 @@ mod tests {
     #[test]
     fn the_tables_read_back_from_the_rendered_files_are_the_aggregators() {
         use crate::tables::{parse, render};
-        use nodswarm_protocol::EventKind;
         let mut a = Aggregator::new(1.0, 2);
-        let event = |seq, t_s, kind| WorldEvent {
-            seq,
-            tick: 0,
-            t_s,
-            wall_ms: 0,
-            kind,
-        };
-        let pieces = vec![Vector2::new(0.7, 0.1), Vector2::new(0.8, -0.3)];
-        a.on_event(event(
-            0,
-            0.0,
-            EventKind::TrashPlaced {
-                patch: PatchId::One,
-                initial: true,
-                pieces: pieces.clone(),
-            },
-        ));
-        a.on_event(event(
-            1,
-            1.5,
-            EventKind::Pickup {
-                agent: 2,
-                patch: PatchId::One,
-                pieces: pieces[1..].to_vec(),
-            },
-        ));
         let p = [Some(PatchId::One), None, Some(PatchId::Two)];
-        for tick in 0..=10 {
-            a.on_state(state(tick, p));
-            a.on_telemetry(Telemetry {
-                agent: 1,
-                tick,
-                t_s: tick as f64 * 0.5,
-                z: 0.3 - tick as f64 / 7.0,
-                b: 0.1,
-                u: 1.3,
-                q: 1.0 / 3.0,
-                s: -1.0,
-                target: None,
-                waypoint: Vector2::zeros(),
-                position: Vector2::zeros(),
-                opinion_switches: 0,
-            });
+        for tick in 0..TICKS {
+            for e in published_before(tick) {
+                let _ = a.on_event(e);
+            }
+            assert_eq!(a.on_state(state_at(tick, p)), Verdict::Taken);
+            let mut t = telemetry(1, tick, 0.3 - tick as f64 / 7.0);
+            t.target = None;
+            assert_eq!(a.on_telemetry(t), Verdict::Taken);
         }
+        let _ = a.on_log_chunk(chunk(0, 11));
+        assert_eq!(a.on_state(state_at(TICKS, p)), Verdict::Taken);
         let t = a.tables();
-        assert_eq!(t.trash.len(), 2);
-        assert_eq!(t.trash[1].picked, Some((1.5, 2)));
+        assert_eq!(t.trash.len(), 12);
+        assert_eq!(t.trash[1].picked, Some((0.5, 0)));
         assert!(t.trajectories.iter().any(|r| r.opinion.is_some()));
         assert_eq!(parse(&render(&t.timeseries)), Ok(t.timeseries.clone()));
         assert_eq!(parse(&render(&t.trajectories)), Ok(t.trajectories.clone()));
@@ -487,23 +1003,10 @@ mod tests {
     #[test]
     fn opinions_count_by_the_newest_telemetry_of_each_agent() {
         let mut a = Aggregator::new(1.0, 1);
-        let t = |agent, tick, z| Telemetry {
-            agent,
-            tick,
-            t_s: 0.0,
-            z,
-            b: 0.0,
-            u: 1.3,
-            q: 1.0,
-            s: 1.0,
-            target: PatchId::favoured_by(z),
-            waypoint: Vector2::zeros(),
-            position: Vector2::zeros(),
-            opinion_switches: 0,
-        };
-        a.on_telemetry(t(0, 5, 1.0));
-        a.on_telemetry(t(0, 4, -1.0)); // older: ignored
-        a.on_telemetry(t(1, 5, -0.2));
+        assert_eq!(publish_until(&mut a, 0), Verdict::Taken);
+        let _ = a.on_telemetry(telemetry(0, 5, 1.0));
+        let _ = a.on_telemetry(telemetry(0, 4, -1.0)); // older: ignored
+        let _ = a.on_telemetry(telemetry(1, 5, -0.2));
         let al = a.allocation();
         assert_eq!((al.z_positive, al.z_negative), (1, 1));
     }

@@ -1,8 +1,9 @@
 //! Pure aggregation of the world's states and events and the agents' telemetry into a
 //! run's statistics, summary and tables. The `Aggregator` (`aggregate`) composes the
 //! time series (`series`), the trajectory store (`trajectory`), the trash ledger
-//! (`ledger`), the event feed (`feed`) and the gap tracker (`gaps`); `tables` defines the
-//! columns of every CSV file once, to write and to read back. No clock, no I/O: the crate
+//! (`ledger`), the event feed (`feed`), what the world's confirmed log says (`tally`) and
+//! the gap tracker (`gaps`), and checks every input first (`vetting`); `tables` defines
+//! the columns of every CSV file once, to write and to read back. No clock, no I/O: the crate
 //! depends on neither zenoh nor tokio, and `.ci/run` checks that it stays so. The monitor
 //! process (`nodswarm-monitor-bus`) and the one-process reference (`sim`) feed it.
 
@@ -12,7 +13,9 @@ pub mod gaps;
 pub mod ledger;
 pub mod series;
 pub mod tables;
+pub mod tally;
 pub mod trajectory;
+pub mod vetting;
 
-pub use aggregate::{Aggregator, Stats, Summary};
+pub use aggregate::{Aggregator, LogFill, Stats, Summary, Verdict};
 pub use tables::{Tables, TrajectoryRow};

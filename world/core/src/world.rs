@@ -476,6 +476,7 @@ impl World {
             deaths: self.deaths.clone(),
             counters: self.counters,
             safety: self.safety,
+            run_id: self.run_id,
         }
     }
 
