@@ -6,6 +6,7 @@ mod bus;
 mod chaos;
 mod cli;
 mod faults;
+mod forged_monitor;
 mod harness;
 mod secure;
 mod swarm;

@@ -26,7 +26,7 @@ use crate::gaps::GapTracker;
 use crate::ledger::TrashLedger;
 use crate::series::TimeSeries;
 use crate::tables::{AgentRow, EventRow, Tables, TrajectoryRow};
-use crate::tally::{Bounds, LogTally};
+use crate::tally::LogTally;
 use crate::trajectory::Trajectories;
 use crate::vetting::{self, RunFacts};
 
@@ -224,10 +224,12 @@ impl Aggregator {
         }
     }
 
-    /// Keeps a state claiming an end the log has not confirmed, if it is of the run and
-    /// consistent in itself.
+    /// Keeps a state claiming an end the log has not confirmed, if it is of the run,
+    /// consistent in itself and within what the log confirmed so far (not against the
+    /// states before it: forged ones may have come first).
     fn hold(&mut self, state: WorldState) -> Verdict {
-        if let Err(kind) = vetting::check_final(&state, self.facts.as_ref(), &Bounds::default()) {
+        let bounds = self.tally.bounds(state.tick);
+        if let Err(kind) = vetting::check_final(&state, self.facts.as_ref(), &bounds) {
             return self.drop_input(kind);
         }
         if !self.held.contains(&state) {
