@@ -200,6 +200,7 @@ mod tests {
             }],
             counters: WorldCounters::default(),
             safety: SafetyStats::default(),
+            run_id: 7,
         };
         vec![
             roundtrip(&JoinRequest {
