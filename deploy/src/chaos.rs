@@ -10,7 +10,11 @@
 //!
 //! The world and the monitor must come back (the run cannot end without them); agents may
 //! stay dead. This is a pure grammar: it signals nothing and reads no clock; the launcher
-//! (`launch/faults.rs`) carries a plan out.
+//! (`launch/faults.rs`) carries a plan out. A plan prints back in the same syntax
+//! (`render`), and `random` draws one from a seed (`run --chaos random:SEED`,
+//! `nodswarm chaos`).
+
+pub mod random;
 
 use std::fmt;
 
@@ -48,6 +52,52 @@ pub struct Fault {
     /// Wall seconds after the fault at which the process is restarted (kill) or continued
     /// (stop).
     pub recover_after_s: Option<f64>,
+}
+
+impl Fault {
+    /// A fault from its parts; its text is the canonical one `Display` prints.
+    pub fn new(action: Action, target: Target, at_s: f64, recover_after_s: Option<f64>) -> Self {
+        let mut f = Self {
+            text: String::new(),
+            action,
+            target,
+            at_s,
+            recover_after_s,
+        };
+        f.text = f.to_string();
+        f
+    }
+}
+
+/// The fault in plan syntax, from its parts: `kill agent 3 at 12.5 s, restart after 0.4 s`.
+/// Numbers print as the shortest text that parses back to the same value, so `parse` of
+/// this text gives this fault again.
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} {} at {} s", self.action, self.target, self.at_s)?;
+        if let Some(after) = self.recover_after_s {
+            let recovery = match self.action {
+                Action::Kill => "restart",
+                Action::Stop => "cont",
+            };
+            write!(f, ", {recovery} after {after} s")?;
+        }
+        Ok(())
+    }
+}
+
+/// A plan as a file `parse` reads: one fault per line.
+pub fn render(faults: &[Fault]) -> String {
+    faults.iter().map(|f| format!("{f}\n")).collect()
+}
+
+/// A plan on one line, as `--chaos` takes it inline: faults separated by `; `.
+pub fn inline(faults: &[Fault]) -> String {
+    faults
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 impl fmt::Display for Action {
@@ -406,5 +456,33 @@ mod tests {
         let f = parse("kill 13 agents at 1s").expect("parses");
         assert!(check(&f, 12, 60.0).is_err());
         assert!(check(&parse("kill agent 11 at 59s").expect("parses"), 12, 60.0).is_ok());
+    }
+
+    #[test]
+    fn a_plan_prints_in_its_own_syntax_and_parses_back_to_itself() {
+        let plan = parse(
+            "kill world at 8s, restart after 1s; stop agent 5 at 50.25s, cont after 0.3s; \
+             kill 20% agents at 80s; kill 2 agents at 81 s, restart after 0.05 s",
+        )
+        .expect("parses");
+        let text = render(&plan);
+        assert_eq!(
+            text,
+            "kill world at 8 s, restart after 1 s\n\
+             stop agent 5 at 50.25 s, cont after 0.3 s\n\
+             kill 20% agents at 80 s\n\
+             kill 2 agents at 81 s, restart after 0.05 s\n"
+        );
+        let back = parse(&text).expect("the printed plan parses");
+        assert_eq!(back.len(), plan.len());
+        for (a, b) in back.iter().zip(&plan) {
+            assert_eq!(
+                (a.action, a.target, a.at_s, a.recover_after_s),
+                (b.action, b.target, b.at_s, b.recover_after_s)
+            );
+        }
+        assert_eq!(parse(&inline(&back)).expect("inline parses"), back);
+        let f = Fault::new(Action::Stop, Target::One(Process::Monitor), 0.1, Some(2.0));
+        assert_eq!(f.text, "stop monitor at 0.1 s, cont after 2 s");
     }
 }

@@ -21,6 +21,7 @@ use nodswarm_world_core::{Scenario, ScenarioError};
 
 use crate::chaos::{self, Action, Fault, Process, Target};
 use crate::cli::analyze::ModelArgs;
+use crate::cli::chaos::ChaosArgs;
 use crate::cli::experiment::SeedArgs;
 use crate::cli::{AgentArgs, ClockArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, WorldArgs};
 use crate::error::UsageError;
@@ -129,11 +130,20 @@ impl ClockConfig {
     }
 }
 
-/// The chaos plan: the file named by --chaos if there is one, else the text itself.
-fn chaos_plan(plan: Option<&str>) -> Result<Vec<Fault>> {
+/// The chaos plan: `random:SEED` (a plan drawn from SEED for this scenario's agents and
+/// duration), the file named by --chaos if there is one, else the text itself.
+fn chaos_plan(plan: Option<&str>, scenario: &Scenario) -> Result<Vec<Fault>> {
     let Some(plan) = plan else {
         return Ok(Vec::new());
     };
+    if let Some(seed) = plan.strip_prefix("random:") {
+        let seed: u64 = seed.trim().parse().map_err(|_| {
+            UsageError(format!(
+                "--chaos {plan}: expected random:SEED with SEED a whole number"
+            ))
+        })?;
+        return Ok(chaos::random::draw(seed, plan_bounds(scenario)));
+    }
     let path = Path::new(plan);
     let text = if path.is_file() {
         std::fs::read_to_string(path)
@@ -142,6 +152,14 @@ fn chaos_plan(plan: Option<&str>) -> Result<Vec<Fault>> {
         plan.to_owned()
     };
     chaos::parse(&text).map_err(|e| UsageError(format!("--chaos: {e}")).into())
+}
+
+/// What a random plan for `scenario` must fit.
+pub(crate) fn plan_bounds(scenario: &Scenario) -> chaos::random::Bounds {
+    chaos::random::Bounds {
+        agents: scenario.robots.count,
+        duration_s: scenario.duration_s,
+    }
 }
 
 /// The `secure init` folder, resolved, if it has users for every agent of the run.
@@ -201,7 +219,7 @@ impl RunConfig {
         let clock = ClockConfig::from_args(&args.clock)?;
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
-        let faults = chaos_plan(args.chaos.as_deref())?;
+        let faults = chaos_plan(args.chaos.as_deref(), &scenario)?;
         let secure = match &args.secure {
             Some(dir) => Some(secure_dir(dir, scenario.robots.count)?),
             None => None,
@@ -383,6 +401,69 @@ impl SimConfig {
     }
 }
 
+/// `nodswarm chaos`: seeds of random fault plans on one scenario.
+#[derive(Debug)]
+pub(crate) struct ChaosConfig {
+    /// The scenario of every run, its duration set by `--ticks`.
+    pub scenario: Scenario,
+    /// The first seed and how many.
+    pub first: u64,
+    pub seeds: u64,
+    pub lease_ms: u64,
+    pub resume_grace_s: f64,
+    pub agent_state: bool,
+    pub timeout: Duration,
+    /// The campaign's folder; nothing is in it yet.
+    pub out: PathBuf,
+}
+
+impl ChaosConfig {
+    pub fn from_args(args: ChaosArgs) -> Result<Self> {
+        if !(1..=100_000).contains(&args.seeds) {
+            return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+        }
+        if args.first.checked_add(args.seeds).is_none() {
+            return Err(UsageError(format!(
+                "--first {}: the last seed would pass {}",
+                args.first,
+                u64::MAX
+            ))
+            .into());
+        }
+        if !(100..=10_000_000).contains(&args.ticks) {
+            return Err(UsageError("--ticks: must be 100 to 10000000".into()).into());
+        }
+        if !(1..=86_400).contains(&args.timeout_s) {
+            return Err(UsageError("--timeout-s: must be 1 to 86400".into()).into());
+        }
+        check_lease(args.lease_ms)?;
+        check_resume_grace(args.resume_grace_s)?;
+        let mut scenario = scenario_of(&ScenarioArgs {
+            scenario: args.scenario,
+            agents: Some(args.agents),
+            duration: None,
+            seed: args.seed,
+        })?;
+        scenario.duration_s = args.ticks as f64 * scenario.dt_s;
+        scenario
+            .validate()
+            .map_err(|e| UsageError(format!("scenario: {e} (from --ticks)")))?;
+        let out = args.out.unwrap_or_else(|| {
+            PathBuf::from(format!("out/chaos-{}", nodswarm_protocol::wall::now_s()))
+        });
+        Ok(Self {
+            scenario,
+            first: args.first,
+            seeds: args.seeds,
+            lease_ms: args.lease_ms,
+            resume_grace_s: args.resume_grace_s,
+            agent_state: args.agent_state,
+            timeout: Duration::from_secs(args.timeout_s),
+            out,
+        })
+    }
+}
+
 impl SeedArgs {
     /// The scenario to repeat over the seeds: `--scenario`, or the shipped one.
     pub(crate) fn base_scenario(&self, shipped_toml: &str) -> Result<Scenario> {
@@ -486,6 +567,48 @@ mod tests {
         );
         let e = run_config(&["--deadline-ms", "0"]).expect_err("no deadline accepted");
         assert_eq!(usage_message(e), "--deadline-ms: must be 1 to 600000");
+    }
+
+    #[test]
+    fn a_random_plan_is_drawn_for_the_run_s_agents_and_duration() {
+        let flags = ["--agents", "4", "--duration", "30", "--chaos", "random:7"];
+        let cfg = run_config(&flags).expect("valid");
+        let bounds = chaos::random::Bounds {
+            agents: 4,
+            duration_s: 30.0,
+        };
+        assert_eq!(cfg.faults, chaos::random::draw(7, bounds));
+        assert!(!cfg.faults.is_empty());
+        let e = run_config(&["--chaos", "random:x"]).expect_err("a bad seed accepted");
+        assert!(usage_message(e).starts_with("--chaos random:x: "));
+    }
+
+    fn chaos_config(flags: &[&str]) -> Result<ChaosConfig> {
+        let argv = ["nodswarm", "chaos"].iter().chain(flags);
+        let Command::Chaos(args) = Cli::try_parse_from(argv).expect("flags parse").command else {
+            panic!("not chaos");
+        };
+        ChaosConfig::from_args(args)
+    }
+
+    #[test]
+    fn a_campaign_s_runs_last_its_ticks_and_bad_flags_are_named() {
+        let cfg = chaos_config(&["--ticks", "600", "--agents", "3"]).expect("valid");
+        assert_eq!(cfg.scenario.ticks(), 600);
+        assert_eq!(cfg.scenario.robots.count, 3);
+        assert_eq!((cfg.first, cfg.seeds), (1, 3));
+        for (flags, flag) in [
+            (&["--seeds", "0"][..], "--seeds: "),
+            (&["--ticks", "10"][..], "--ticks: "),
+            (&["--timeout-s", "0"][..], "--timeout-s: "),
+            (&["--lease-ms", "5"][..], "--lease-ms: "),
+            (&["--first", &u64::MAX.to_string()][..], "--first "),
+        ] {
+            let e = chaos_config(flags).expect_err("accepted");
+            assert!(usage_message(e).starts_with(flag), "{flags:?}");
+        }
+        let e = chaos_config(&["--agents", "0"]).expect_err("no agents accepted");
+        assert!(usage_message(e).ends_with("(from --agents)"));
     }
 
     #[test]

@@ -11,12 +11,14 @@
 
 mod analyze;
 mod bench;
+mod campaign;
 mod chaos;
 pub mod cli;
 mod config;
 mod declustering;
 mod error;
 mod experiment;
+mod invariants;
 mod launch;
 mod outputs;
 mod plots;
@@ -31,7 +33,7 @@ use anyhow::Result;
 pub use error::UsageError;
 
 use cli::Command;
-use config::{AgentConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
+use config::{AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
 
 /// Runs one parsed command to its end: flags are validated into a configuration first,
 /// then the command runs on that configuration only.
@@ -42,6 +44,7 @@ pub async fn dispatch(command: Command) -> Result<()> {
         Command::Agent(args) => roles::agent(AgentConfig::from_args(args)?).await,
         Command::Monitor(args) => roles::monitor(MonitorConfig::from_args(args)?).await,
         Command::Sim(args) => sim::run(SimConfig::from_args(args)?),
+        Command::Chaos(args) => campaign::run(ChaosConfig::from_args(args)?).await,
         Command::Analyze(cmd) => analyze::run(cmd),
         Command::Experiment(cmd) => experiment::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),

@@ -13,6 +13,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let default_filter = match cli.command {
         Command::Run(_)
+        | Command::Chaos(_)
         | Command::Analyze(_)
         | Command::Sim(_)
         | Command::Experiment(_)

@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand};
 
 pub mod analyze;
 pub mod bench;
+pub mod chaos;
 pub mod experiment;
 pub mod secure;
 
@@ -34,6 +35,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Run a scenario in one process, without the bus: the reference the swarm must equal.
     Sim(SimArgs),
+    /// Run seeds of random fault plans and check each run's invariants.
+    Chaos(chaos::ChaosArgs),
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -100,8 +103,9 @@ pub struct RunArgs {
     /// Ticks between rows of trajectories.csv.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub trajectory_every: u64,
-    /// Faults to inject: a file, or an inline plan such as
-    /// "kill world at 8s, restart after 1s; stop agent 5 at 50s, cont after 3s".
+    /// Faults to inject: a file, an inline plan such as
+    /// "kill world at 8s, restart after 1s; stop agent 5 at 50s, cont after 3s", or
+    /// random:SEED (a plan drawn from SEED, as `nodswarm chaos` does).
     #[arg(long, value_name = "PLAN")]
     pub chaos: Option<String>,
     /// Give every agent its own state folder (under OUT/agent-state), so that a restarted

@@ -58,9 +58,27 @@ impl Chaos {
         }
     }
 
-    /// Whether a fault is still to come (its time must then be hit closely).
+    /// Whether a fault is still to come (its time must then be hit closely) or a
+    /// recovery (the end of the run must then be seen at once, see `run_over`).
     pub fn pending(&self) -> bool {
-        !self.faults.is_empty()
+        !self.faults.is_empty() || !self.recoveries.is_empty()
+    }
+
+    /// The world has finished: an agent's restart or continue not yet due is not done
+    /// (the run it would rejoin is over, and the world would log it after the end, where
+    /// no `events.csv` has it). The world's and the monitor's recoveries stay: the run
+    /// cannot end without them (a hung monitor has yet to take the final state).
+    pub fn run_over(&mut self) {
+        self.recoveries.retain(|(_, r)| {
+            let keep = !matches!(
+                r,
+                Recovery::Restart(Process::Agent(_)) | Recovery::Cont(Process::Agent(_))
+            );
+            if !keep {
+                info!(recovery = ?r, "the run ended before this recovery was due: not done");
+            }
+            keep
+        });
     }
 
     fn report(&mut self, what: String, agents: Vec<u32>) {
@@ -329,6 +347,28 @@ mod tests {
             c.hits(Target::Agents(3), 3),
             vec![Process::Agent(2)],
             "only agent 2 is up"
+        );
+    }
+
+    #[test]
+    fn at_the_end_of_the_run_only_the_agents_recoveries_are_dropped() {
+        let mut c = Chaos::new(Vec::new(), 1);
+        let at = Instant::now() + Duration::from_secs(60);
+        c.recoveries = vec![
+            (at, Recovery::Restart(Process::Agent(1))),
+            (at, Recovery::Restart(Process::World)),
+            (at, Recovery::Cont(Process::Agent(2))),
+            (at, Recovery::Cont(Process::Monitor)),
+        ];
+        assert!(c.pending());
+        c.run_over();
+        let left: Vec<Recovery> = c.recoveries.iter().map(|(_, r)| *r).collect();
+        assert_eq!(
+            left,
+            vec![
+                Recovery::Restart(Process::World),
+                Recovery::Cont(Process::Monitor)
+            ]
         );
     }
 

@@ -28,6 +28,10 @@ use proc::{Proc, Procs};
 
 pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
     prepare_out(&cfg)?;
+    if !cfg.faults.is_empty() {
+        // The plan as run (a random one included), to replay it with `--chaos PLAN`.
+        info!(plan = %crate::chaos::inline(&cfg.faults), "chaos plan");
+    }
     let mut children = Children::new(&cfg)?;
     let world = start_world(&mut children).await?;
     let mut procs = start_monitor_and_agents(&children, world).await?;

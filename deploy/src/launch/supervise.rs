@@ -180,7 +180,7 @@ impl<'a> Watch<'a> {
     fn on_state(&mut self, sample: &Sample, procs: &mut Procs) {
         let now = Instant::now();
         // Decoding a big state every tick costs the world CPU on a small machine: only
-        // when a fault is pending (its time must be hit closely) or the bar is due.
+        // when a fault or recovery is pending or the bar is due.
         if !self.chaos.pending() && now.duration_since(self.last_bar) < Duration::from_millis(200) {
             return;
         }
@@ -188,7 +188,9 @@ impl<'a> Watch<'a> {
             return;
         };
         // Faults hit a running run only (check() keeps them before the end).
-        if !state.finished {
+        if state.finished {
+            self.chaos.run_over();
+        } else {
             self.chaos.inject_due(state.t_s, procs);
         }
         self.measure_rate(now, state.tick);

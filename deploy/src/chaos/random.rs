@@ -1,0 +1,272 @@
+//! Random fault plans, drawn from a seed in the spirit of simulation testing: kills, hangs
+//! and restarts of the world, the monitor and agents, at random times, some overlapping.
+//! The same seed and bounds always draw the same plan (ChaCha8), so a plan that breaks
+//! an invariant is replayed with `run --chaos random:SEED` or its printed text.
+//!
+//! Every plan is one the launcher can carry out and recover from: the world and the
+//! monitor always come back (kill-restart or stop-cont), times lie in the first half of
+//! the run (a fault hits a running world, and recoveries, which are wall time, have room
+//! before the end), delays are short (0.05 to 4 s). About one plan in four only kills and
+//! restarts the world: such a run must end exactly as the run without faults. Pure: it
+//! reads no clock and no OS randomness.
+
+use rand::{Rng as _, SeedableRng as _};
+use rand_chacha::ChaCha8Rng;
+
+use super::{Action, Fault, Process, Target};
+
+/// What a plan must fit: the run's agents and its simulated length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub agents: u32,
+    pub duration_s: f64,
+}
+
+/// The faults a plan is drawn from, each with its weight (out of 100).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    KillAgentRestart,
+    KillAgent,
+    StopAgentShort,
+    StopAgentLong,
+    KillSomeAgents,
+    KillWorld,
+    StopWorld,
+    KillMonitor,
+    StopMonitor,
+}
+
+const KINDS: [(Kind, u32); 9] = [
+    (Kind::KillAgentRestart, 22),
+    (Kind::KillAgent, 5),
+    (Kind::StopAgentShort, 8),
+    (Kind::StopAgentLong, 8),
+    (Kind::KillSomeAgents, 10),
+    (Kind::KillWorld, 20),
+    (Kind::StopWorld, 8),
+    (Kind::KillMonitor, 12),
+    (Kind::StopMonitor, 7),
+];
+
+/// Percentages a `P% agents` fault takes.
+const PERCENTS: [f64; 4] = [10.0, 20.0, 25.0, 50.0];
+
+/// Faults fall in this part of the run (fractions of its duration).
+const WINDOW: (f64, f64) = (0.05, 0.5);
+
+/// A short hang lasts less than half of a 1 s lease (no death is due); a long one outlasts
+/// a 2 s lease by a second or more (the world must declare the agent dead).
+const STOP_SHORT_S: (f64, f64) = (0.05, 0.4);
+const STOP_LONG_S: (f64, f64) = (3.0, 4.0);
+
+/// Rounded down to 0.01: short to print, and never past the bound it was drawn under.
+fn hundredths(x: f64) -> f64 {
+    (x * 100.0).floor() / 100.0
+}
+
+fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+/// A recovery delay in `range`, at least 0.01 s.
+fn delay(rng: &mut ChaCha8Rng, range: (f64, f64)) -> Option<f64> {
+    Some(hundredths(uniform(rng, range)).max(0.01))
+}
+
+fn pick_kind(rng: &mut ChaCha8Rng) -> Kind {
+    let total: u32 = KINDS.iter().map(|(_, w)| w).sum();
+    let mut x = rng.random_range(0..total);
+    for (kind, w) in KINDS {
+        if x < w {
+            return kind;
+        }
+        x -= w;
+    }
+    Kind::KillWorld
+}
+
+/// One fault of `kind` at `at_s`.
+fn fault(rng: &mut ChaCha8Rng, kind: Kind, at_s: f64, agents: u32) -> Fault {
+    let agent = Target::One(Process::Agent(rng.random_range(0..agents.max(1))));
+    let (action, target, recover) = match kind {
+        Kind::KillAgentRestart => (Action::Kill, agent, delay(rng, (0.05, 0.6))),
+        Kind::KillAgent => (Action::Kill, agent, None),
+        Kind::StopAgentShort => (Action::Stop, agent, delay(rng, STOP_SHORT_S)),
+        Kind::StopAgentLong => (Action::Stop, agent, delay(rng, STOP_LONG_S)),
+        Kind::KillSomeAgents => {
+            let target = if rng.random_bool(0.5) {
+                Target::Agents(rng.random_range(1..=(agents / 2).max(1)))
+            } else {
+                Target::Percent(PERCENTS[rng.random_range(0..PERCENTS.len())])
+            };
+            let recover = if rng.random_bool(0.7) {
+                delay(rng, (0.05, 0.6))
+            } else {
+                None
+            };
+            (Action::Kill, target, recover)
+        }
+        Kind::KillWorld => (
+            Action::Kill,
+            Target::One(Process::World),
+            delay(rng, (0.1, 1.5)),
+        ),
+        Kind::StopWorld => (
+            Action::Stop,
+            Target::One(Process::World),
+            delay(rng, (0.05, 1.0)),
+        ),
+        Kind::KillMonitor => (
+            Action::Kill,
+            Target::One(Process::Monitor),
+            delay(rng, (0.1, 1.0)),
+        ),
+        Kind::StopMonitor => (
+            Action::Stop,
+            Target::One(Process::Monitor),
+            delay(rng, (0.05, 1.0)),
+        ),
+    };
+    Fault::new(action, target, at_s, recover)
+}
+
+/// The plan of `seed` for a run within `bounds`, in order of time.
+pub fn draw(seed: u64, bounds: Bounds) -> Vec<Fault> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let d = bounds.duration_s.max(0.0);
+    let window = (WINDOW.0 * d, WINDOW.1 * d);
+    let world_only = rng.random_bool(0.25);
+    let n = if world_only {
+        rng.random_range(1..=3)
+    } else {
+        rng.random_range(2..=6)
+    };
+    let mut faults: Vec<Fault> = Vec::with_capacity(n);
+    for _ in 0..n {
+        // A third of the faults come right after the previous one (within a simulated
+        // second): with wall-time recoveries, those overlap for sure.
+        let at = match faults.last() {
+            Some(prev) if rng.random_bool(0.35) => {
+                (prev.at_s + uniform(&mut rng, (0.0, 1.0))).min(window.1)
+            }
+            _ => uniform(&mut rng, window),
+        };
+        let kind = if world_only {
+            Kind::KillWorld
+        } else {
+            pick_kind(&mut rng)
+        };
+        faults.push(fault(&mut rng, kind, hundredths(at), bounds.agents));
+    }
+    faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    faults
+}
+
+/// Whether `faults` only kill and restart the world: such a lockstep run must end with
+/// the summary of the run without faults.
+pub fn world_kills_only(faults: &[Fault]) -> bool {
+    faults.iter().all(|f| {
+        f.action == Action::Kill
+            && f.target == Target::One(Process::World)
+            && f.recover_after_s.is_some()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chaos::{check, inline, parse, render};
+
+    const BOUNDS: Bounds = Bounds {
+        agents: 5,
+        duration_s: 200.0,
+    };
+
+    #[test]
+    fn a_seed_draws_the_same_plan_every_time_and_seeds_differ() {
+        for seed in 0..50 {
+            assert_eq!(draw(seed, BOUNDS), draw(seed, BOUNDS), "seed {seed}");
+        }
+        let distinct: std::collections::BTreeSet<String> =
+            (0..50).map(|s| inline(&draw(s, BOUNDS))).collect();
+        assert!(distinct.len() > 45, "{} distinct plans", distinct.len());
+    }
+
+    #[test]
+    fn every_plan_is_valid_within_its_bounds_and_recoverable() {
+        for bounds in [
+            BOUNDS,
+            Bounds {
+                agents: 1,
+                duration_s: 5.0,
+            },
+            Bounds {
+                agents: 40,
+                duration_s: 1000.0,
+            },
+        ] {
+            for seed in 0..500 {
+                let plan = draw(seed, bounds);
+                assert!((1..=6).contains(&plan.len()), "seed {seed}: {plan:?}");
+                check(&plan, bounds.agents, bounds.duration_s)
+                    .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+                assert!(plan.windows(2).all(|w| w[0].at_s <= w[1].at_s));
+                for f in &plan {
+                    assert!(
+                        f.at_s >= 0.0 && f.at_s <= WINDOW.1 * bounds.duration_s,
+                        "seed {seed}: {f}"
+                    );
+                    if let Some(d) = f.recover_after_s {
+                        assert!(d > 0.0 && d <= STOP_LONG_S.1, "seed {seed}: {f}");
+                    }
+                    if matches!(f.target, Target::One(Process::World | Process::Monitor)) {
+                        assert!(f.recover_after_s.is_some(), "seed {seed}: {f}");
+                    }
+                    if let Target::Agents(k) = f.target {
+                        assert!(k >= 1 && k <= bounds.agents, "seed {seed}: {f}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_printed_plan_parses_back_to_the_same_plan() {
+        for seed in 0..500 {
+            let plan = draw(seed, BOUNDS);
+            assert_eq!(parse(&render(&plan)), Ok(plan.clone()), "seed {seed}");
+            assert_eq!(parse(&inline(&plan)), Ok(plan), "seed {seed}");
+        }
+    }
+
+    #[test]
+    fn the_seeds_cover_every_kind_of_fault_overlaps_and_world_only_plans() {
+        let plans: Vec<Vec<Fault>> = (0..200).map(|s| draw(s, BOUNDS)).collect();
+        let all: Vec<&Fault> = plans.iter().flatten().collect();
+        let has = |p: &dyn Fn(&Fault) -> bool| all.iter().any(|f| p(f));
+        assert!(has(
+            &|f| f.action == Action::Stop && matches!(f.target, Target::One(Process::Agent(_)))
+        ));
+        assert!(has(&|f| f.action == Action::Kill
+            && matches!(f.target, Target::One(Process::Agent(_)))
+            && f.recover_after_s.is_none()));
+        assert!(has(&|f| matches!(f.target, Target::Percent(_))));
+        assert!(has(&|f| matches!(f.target, Target::Agents(_))));
+        assert!(has(
+            &|f| f.target == Target::One(Process::Monitor) && f.action == Action::Stop
+        ));
+        assert!(has(
+            &|f| f.target == Target::One(Process::World) && f.action == Action::Stop
+        ));
+        let world_only = plans.iter().filter(|p| world_kills_only(p)).count();
+        assert!(
+            (30..=80).contains(&world_only),
+            "{world_only} world-only plans"
+        );
+        let close = plans
+            .iter()
+            .filter(|p| p.windows(2).any(|w| w[1].at_s - w[0].at_s <= 1.0))
+            .count();
+        assert!(close >= 40, "{close} plans with faults within a second");
+    }
+}

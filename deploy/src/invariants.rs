@@ -1,0 +1,1203 @@
+//! The invariants of a finished run with a chaos plan, checked from what the run left in
+//! its folder: `summary.json`, `events.csv` and `trash.csv` (the monitor's, read back as
+//! typed rows) and `world-state/` (the world's own final checkpoint and event log). `read`
+//! loads them into a `Record`; `check` is pure and returns every broken invariant by name:
+//!
+//! - `finished`: the summary, the world's checkpoint and the event log all say the run
+//!   ended;
+//! - `event-seqs`: `events.csv` has seqs 0, 1, 2, ... without a hole or a repeat;
+//! - `events-match-world-log`: `events.csv` is the world's event log, row for row;
+//! - `trash-conserved`: initial + added = collected + remaining, per patch and in total,
+//!   in the summary and in the world's checkpoint;
+//! - `trash-ledger`: `trash.csv` has every piece placed, and every piece collected as
+//!   picked;
+//! - `totals-match-world`: each total of `summary.json` equals the world's final
+//!   checkpoint;
+//! - `faults-on-record`: every fault of the plan is a fault event, in order, done (or
+//!   skipped, with the reason) no earlier than its time;
+//! - `recoveries-on-record`: every restart and continue the plan asks for is an event, no
+//!   earlier than its delay, and none comes unasked; only an agent's may be missing, when
+//!   the run ended before it was due (the launcher then does not do it);
+//! - `consequences-on-record`: each world restart has its `resumed` event and each
+//!   monitor restart its gap; a killed agent dies or rejoins, an agent hung past its lease
+//!   dies, a restarted one rejoins; every death and every rejoin follows a fault on that
+//!   agent; the summary counts the deaths and rejoins of `events.csv`;
+//! - `same-as-without-faults`: a plan that only kills and restarts the world ends with
+//!   the summary of the run without faults (apart from pids and wall-clock figures).
+//!
+//! Wall times in `events.csv` come from one machine's clock (the launcher's for faults,
+//! the world's for the rest), so they can be compared; `TOLERANCE_MS` absorbs the order
+//! in which the launcher reports what it did and the world notices it.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use nodswarm_monitor_core::ledger::Piece;
+use nodswarm_monitor_core::tables::{self, EventRow, Fields, ReadRow, Row};
+use nodswarm_monitor_core::Summary;
+use nodswarm_protocol::{DropKind, PatchId, WorldEvent, WorldState};
+
+use crate::chaos::{self, Action, Fault, Process, Target};
+
+/// Slack between what the launcher did and what the world logged about it.
+const TOLERANCE_MS: u64 = 50;
+/// A consequence (a death, a rejoin) or an agent's recovery is only due if the run went on
+/// this long after its cause.
+const END_SLACK_MS: u64 = 3000;
+
+/// One broken invariant: its name (see the module's list) and what was wrong.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Violation {
+    pub invariant: &'static str,
+    pub detail: String,
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.invariant, self.detail)
+    }
+}
+
+/// One row of `events.csv` read back. The monitor writes `EventRow`, whose event names
+/// are static; this is the same row with the name as text, and the same columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventLine {
+    pub seq: u64,
+    pub tick: u64,
+    pub t_s: f64,
+    pub wall_ms: u64,
+    pub event: String,
+    pub agent: Option<u32>,
+    pub detail: String,
+}
+
+impl From<&EventRow> for EventLine {
+    fn from(r: &EventRow) -> Self {
+        Self {
+            seq: r.seq,
+            tick: r.tick,
+            t_s: r.t_s,
+            wall_ms: r.wall_ms,
+            event: r.event.to_owned(),
+            agent: r.agent,
+            detail: r.detail.clone(),
+        }
+    }
+}
+
+impl Row for EventLine {
+    const FILE: &'static str = EventRow::FILE;
+    const COLUMNS: &'static [&'static str] = EventRow::COLUMNS;
+
+    fn write_fields(&self, out: &mut String) {
+        use std::fmt::Write as _;
+        let agent = self.agent.map_or(String::new(), |a| a.to_string());
+        let _ = write!(
+            out,
+            "{},{},{},{},{},{agent},{}",
+            self.seq, self.tick, self.t_s, self.wall_ms, self.event, self.detail
+        );
+    }
+}
+
+impl ReadRow for EventLine {
+    fn read_fields(f: &Fields<'_>) -> Result<Self, String> {
+        Ok(Self {
+            seq: f.get("seq")?,
+            tick: f.get("tick")?,
+            t_s: f.get("t_s")?,
+            wall_ms: f.get("wall_ms")?,
+            event: f.get("event")?,
+            agent: f.opt("agent")?,
+            detail: f.get("detail")?,
+        })
+    }
+}
+
+/// What a finished run left: the monitor's files and the world's own state.
+#[derive(Debug, Clone)]
+pub struct Record {
+    pub summary: Summary,
+    pub events: Vec<EventLine>,
+    pub trash: Vec<Piece>,
+    /// The world's final checkpoint.
+    pub world: WorldState,
+    /// The world's event log.
+    pub world_log: Vec<WorldEvent>,
+}
+
+/// Reads the run in `dir`. (Opening the world's state folder truncates log entries past
+/// its checkpoint, of which a finished run has none.)
+pub fn read(dir: &Path) -> Result<Record> {
+    let path = dir.join("summary.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let summary: Summary =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let path = dir.join(EventLine::FILE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let events = tables::parse::<EventLine>(&text).with_context(|| path.display().to_string())?;
+    let trash = nodswarm_monitor_bus::outputs::read_tables(dir)?.trash;
+    let state = dir.join("world-state");
+    let (world, store) = nodswarm_world_bus::persist::Store::resume(&state, false)
+        .with_context(|| format!("reading the world's checkpoint in {}", state.display()))?;
+    Ok(Record {
+        summary,
+        events,
+        trash,
+        world: world.snapshot(),
+        world_log: store.since(0, usize::MAX).to_vec(),
+    })
+}
+
+/// What the run should show besides its own consistency.
+#[derive(Debug, Clone, Copy)]
+pub struct Expect<'a> {
+    /// The plan it ran.
+    pub faults: &'a [Fault],
+    /// The agents' lease: a hang longer than this (and a second) is a death.
+    pub lease_ms: u64,
+    /// The summary of the same run without faults, to which a plan of world kills only
+    /// must lead.
+    pub without_faults: Option<&'a Summary>,
+}
+
+/// Every invariant `record` breaks, in the order of the module's list.
+pub fn check(record: &Record, expect: &Expect<'_>) -> Vec<Violation> {
+    let mut v = Violations::default();
+    finished(record, &mut v);
+    event_seqs(record, &mut v);
+    events_match_world_log(record, &mut v);
+    trash_conserved(record, &mut v);
+    trash_ledger(record, &mut v);
+    totals_match_world(record, &mut v);
+    let faults = Faults::of(record, expect, &mut v);
+    faults.consequences(record, expect, &mut v);
+    same_as_without_faults(record, expect, &mut v);
+    v.0
+}
+
+#[derive(Debug, Default)]
+struct Violations(Vec<Violation>);
+
+impl Violations {
+    fn push(&mut self, invariant: &'static str, detail: impl Into<String>) {
+        self.0.push(Violation {
+            invariant,
+            detail: detail.into(),
+        });
+    }
+}
+
+fn finished(r: &Record, v: &mut Violations) {
+    let logged = r.events.iter().any(|e| e.event == "finished");
+    if !(r.summary.finished && r.world.finished && logged) {
+        v.push(
+            "finished",
+            format!(
+                "summary.json finished {}, the world's checkpoint finished {}, a finished \
+                 event in events.csv {logged}",
+                r.summary.finished, r.world.finished
+            ),
+        );
+    }
+}
+
+fn event_seqs(r: &Record, v: &mut Violations) {
+    for (i, e) in r.events.iter().enumerate() {
+        if e.seq != i as u64 {
+            let what = if e.seq < i as u64 {
+                "a repeat"
+            } else {
+                "a hole"
+            };
+            v.push(
+                "event-seqs",
+                format!("row {i} of events.csv has seq {}: {what}", e.seq),
+            );
+            return;
+        }
+    }
+}
+
+fn events_match_world_log(r: &Record, v: &mut Violations) {
+    if r.events.len() != r.world_log.len() {
+        v.push(
+            "events-match-world-log",
+            format!(
+                "events.csv has {} rows, the world's log {} events",
+                r.events.len(),
+                r.world_log.len()
+            ),
+        );
+    }
+    for (i, (row, e)) in r.events.iter().zip(&r.world_log).enumerate() {
+        let logged = EventLine::from(&EventRow::new(e));
+        if *row != logged {
+            v.push(
+                "events-match-world-log",
+                format!("row {i} of events.csv is {row:?}, the world logged {logged:?}"),
+            );
+            return;
+        }
+    }
+}
+
+/// initial + added = collected + remaining for each `(name, initial, added, collected,
+/// remaining)`.
+fn balance(v: &mut Violations, rows: impl IntoIterator<Item = (String, [u64; 4])>) {
+    for (name, [initial, added, collected, remaining]) in rows {
+        if initial + added != collected + remaining {
+            v.push(
+                "trash-conserved",
+                format!(
+                    "{name}: initial {initial} + added {added} != collected {collected} + \
+                     remaining {remaining}"
+                ),
+            );
+        }
+    }
+}
+
+fn trash_conserved(r: &Record, v: &mut Violations) {
+    let s = &r.summary;
+    balance(
+        v,
+        [(
+            "summary.json totals".to_owned(),
+            [
+                s.trash_initial_total,
+                s.trash_added_total,
+                s.trash_collected_total,
+                s.trash_remaining_total,
+            ],
+        )],
+    );
+    balance(
+        v,
+        s.patches.iter().map(|p| {
+            (
+                format!("summary.json patch {}", p.id),
+                [p.initial, p.added, p.collected, p.remaining],
+            )
+        }),
+    );
+    balance(
+        v,
+        PatchId::ALL.iter().map(|&id| {
+            let p = r.world.patches[id.index()];
+            (
+                format!("the world's patch {}", id.number()),
+                [p.initial, p.added, p.collected, p.remaining],
+            )
+        }),
+    );
+}
+
+fn trash_ledger(r: &Record, v: &mut Violations) {
+    for &id in &PatchId::ALL {
+        let p = r.world.patches[id.index()];
+        let pieces: Vec<&Piece> = r.trash.iter().filter(|t| t.patch == id).collect();
+        let picked = pieces.iter().filter(|t| t.picked.is_some()).count() as u64;
+        if pieces.len() as u64 != p.initial + p.added || picked != p.collected {
+            v.push(
+                "trash-ledger",
+                format!(
+                    "patch {}: trash.csv has {} pieces ({picked} picked), the world placed {} \
+                     and collected {}",
+                    id.number(),
+                    pieces.len(),
+                    p.initial + p.added,
+                    p.collected
+                ),
+            );
+        }
+    }
+}
+
+fn totals_match_world(r: &Record, v: &mut Violations) {
+    let (s, w) = (&r.summary, &r.world);
+    let c = w.counters;
+    let sum = |f: fn(&nodswarm_protocol::PatchTrash) -> u64| w.patches.iter().map(f).sum::<u64>();
+    let mut pairs: Vec<(&str, String, String)> = vec![
+        ("finished", s.finished.to_string(), w.finished.to_string()),
+        ("ticks", s.ticks.to_string(), w.tick.to_string()),
+        ("agents", s.agents.to_string(), w.robots.len().to_string()),
+        (
+            "agents_alive",
+            s.agents_alive.to_string(),
+            w.robots.iter().filter(|r| r.alive).count().to_string(),
+        ),
+        (
+            "switches_total",
+            s.switches_total.to_string(),
+            w.robots.iter().map(|r| r.switches).sum::<u64>().to_string(),
+        ),
+        (
+            "trash_initial_total",
+            s.trash_initial_total.to_string(),
+            sum(|p| p.initial).to_string(),
+        ),
+        (
+            "trash_added_total",
+            s.trash_added_total.to_string(),
+            sum(|p| p.added).to_string(),
+        ),
+        (
+            "trash_collected_total",
+            s.trash_collected_total.to_string(),
+            sum(|p| p.collected).to_string(),
+        ),
+        (
+            "trash_remaining_total",
+            s.trash_remaining_total.to_string(),
+            sum(|p| p.remaining).to_string(),
+        ),
+        (
+            "deaths",
+            format!("{:?}", s.deaths.iter().map(|d| d.agent).collect::<Vec<_>>()),
+            format!("{:?}", w.deaths.iter().map(|d| d.agent).collect::<Vec<_>>()),
+        ),
+        ("rejoins", s.rejoins.to_string(), c.rejoins.to_string()),
+        (
+            "missed_commands",
+            s.missed_commands.to_string(),
+            c.missed_commands.to_string(),
+        ),
+    ];
+    for p in &s.patches {
+        let Some(id) = PatchId::from_number(p.id) else {
+            v.push(
+                "totals-match-world",
+                format!("summary.json has a patch {}", p.id),
+            );
+            continue;
+        };
+        let t = w.patches[id.index()];
+        pairs.push((
+            "patches",
+            format!("{:?}", [p.initial, p.added, p.collected, p.remaining]),
+            format!("{:?}", [t.initial, t.added, t.collected, t.remaining]),
+        ));
+    }
+    let dropped: BTreeMap<String, u64> = DropKind::WORLD
+        .into_iter()
+        .map(|k| (k.summary_key().to_owned(), c.drops(k)))
+        .collect();
+    pairs.push((
+        "dropped",
+        format!("{:?}", s.dropped),
+        format!("{dropped:?}"),
+    ));
+    // Times are compared to a nanosecond: summary.json is read back with serde_json's
+    // default float parsing, which can miss the written value by one unit in the last
+    // place.
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(1.0);
+    let times = std::iter::once((s.sim_time_s, w.t_s))
+        .chain(s.deaths.iter().zip(&w.deaths).map(|(a, b)| (a.t_s, b.t_s)));
+    for (monitor, world) in times {
+        if !close(monitor, world) {
+            v.push(
+                "totals-match-world",
+                format!("a time: summary.json {monitor} s, the world's checkpoint {world} s"),
+            );
+        }
+    }
+    for (name, monitor, world) in pairs {
+        if monitor != world {
+            v.push(
+                "totals-match-world",
+                format!("{name}: summary.json {monitor}, the world's checkpoint {world}"),
+            );
+        }
+    }
+}
+
+/// A fault event as the launcher reported it: an injection (`kill agent 3 at t = 8.05
+/// s`, `skipped (...): ...`) or a recovery (`restart agent 3`, `cont world`).
+#[derive(Debug, Clone)]
+struct Reported<'a> {
+    row: &'a EventLine,
+    /// The report without its time and agent list.
+    what: &'a str,
+    /// The simulated time the injection was done at (recoveries have none).
+    t_s: Option<f64>,
+    agents: Vec<u32>,
+}
+
+impl<'a> Reported<'a> {
+    fn of(row: &'a EventLine) -> Option<Self> {
+        if row.event != "fault" {
+            return None;
+        }
+        let (body, listed) = match row.detail.find(" (agents [") {
+            Some(i) => (
+                &row.detail[..i],
+                row.detail[i + " (agents [".len()..]
+                    .trim_end_matches("])")
+                    .split_whitespace()
+                    .filter_map(|a| a.parse().ok())
+                    .collect(),
+            ),
+            None => (row.detail.as_str(), Vec::new()),
+        };
+        let agents = row.agent.map_or(listed, |a| vec![a]);
+        let (what, t_s) = match body.rfind(" at t = ") {
+            Some(i) => (
+                &body[..i],
+                Some(
+                    body[i + " at t = ".len()..]
+                        .trim_end_matches(" s")
+                        .parse()
+                        .unwrap_or(f64::NAN),
+                ),
+            ),
+            None => (body, None),
+        };
+        Some(Self {
+            row,
+            what,
+            t_s,
+            agents,
+        })
+    }
+}
+
+/// A fault of the plan that was done, the processes it hit and their recoveries.
+#[derive(Debug, Clone)]
+struct Done<'a> {
+    fault: &'a Fault,
+    wall_ms: u64,
+    hits: Vec<Process>,
+    /// For each hit, the wall time of its recovery on record.
+    recovered_ms: Vec<Option<u64>>,
+}
+
+/// The plan's faults as the record shows them.
+#[derive(Debug, Default)]
+struct Faults<'a> {
+    done: Vec<Done<'a>>,
+    /// Every recovery on record: what, and when.
+    recoveries: Vec<Reported<'a>>,
+    /// When the world logged the end (never, as far as a due check goes, without one).
+    finished_ms: u64,
+}
+
+/// The recovery the launcher reports for a fault `action` on `who`.
+fn recovery_text(action: Action, who: Process) -> String {
+    match (action, who) {
+        (Action::Kill, Process::World) => "restart world (resume)".into(),
+        (Action::Kill, Process::Monitor) => "restart monitor (resume)".into(),
+        (Action::Kill, Process::Agent(id)) => format!("restart agent {id}"),
+        (Action::Stop, who) => format!("cont {who}"),
+    }
+}
+
+impl<'a> Faults<'a> {
+    /// Matches the plan to the fault events: `faults-on-record` and
+    /// `recoveries-on-record`.
+    fn of(r: &'a Record, e: &Expect<'a>, v: &mut Violations) -> Self {
+        let reported: Vec<Reported<'a>> = r.events.iter().filter_map(Reported::of).collect();
+        let (injections, recoveries): (Vec<_>, Vec<_>) =
+            reported.into_iter().partition(|x| x.t_s.is_some());
+        let finished_ms = r
+            .events
+            .iter()
+            .find(|x| x.event == "finished")
+            .map_or(u64::MAX, |x| x.wall_ms);
+        if injections.len() != e.faults.len() {
+            v.push(
+                "faults-on-record",
+                format!(
+                    "the plan has {} faults, events.csv {} fault events with a time",
+                    e.faults.len(),
+                    injections.len()
+                ),
+            );
+        }
+        let agents = r.world.robots.len();
+        let mut done = Vec::new();
+        for (f, inj) in e.faults.iter().zip(&injections) {
+            let t = inj.t_s.unwrap_or(f64::NAN);
+            if t.is_nan() || t < f.at_s - 0.006 {
+                v.push(
+                    "faults-on-record",
+                    format!("`{f}` was done at t = {t} s (seq {})", inj.row.seq),
+                );
+            }
+            if inj.what.starts_with("skipped (") {
+                if !inj.what.ends_with(&f.text.replace(',', ";")) {
+                    v.push(
+                        "faults-on-record",
+                        format!("`{f}`: seq {} reports `{}`", inj.row.seq, inj.what),
+                    );
+                }
+                continue;
+            }
+            let want = format!("{} {}", f.action, f.target);
+            if inj.what != want {
+                v.push(
+                    "faults-on-record",
+                    format!("`{f}`: seq {} reports `{}`", inj.row.seq, inj.what),
+                );
+                continue;
+            }
+            let (hits, right_agents) = match f.target {
+                Target::One(Process::Agent(id)) => (vec![Process::Agent(id)], inj.agents == [id]),
+                Target::One(p) => (vec![p], inj.agents.is_empty()),
+                Target::Agents(_) | Target::Percent(_) => (
+                    inj.agents.iter().map(|&a| Process::Agent(a)).collect(),
+                    (1..=chaos::count_of(f.target, agents)).contains(&inj.agents.len())
+                        && inj.agents.iter().all(|&a| (a as usize) < agents),
+                ),
+            };
+            if !right_agents {
+                v.push(
+                    "faults-on-record",
+                    format!("`{f}` hit agents {:?} (seq {})", inj.agents, inj.row.seq),
+                );
+            }
+            done.push(Done {
+                fault: f,
+                wall_ms: inj.row.wall_ms,
+                recovered_ms: vec![None; hits.len()],
+                hits,
+            });
+        }
+        let mut faults = Self {
+            done,
+            recoveries,
+            finished_ms,
+        };
+        faults.match_recoveries(v);
+        faults
+    }
+
+    /// `recoveries-on-record`: each restart or continue the plan asks for, in order of
+    /// when it is due, is the first one on record with its text no earlier than that.
+    fn match_recoveries(&mut self, v: &mut Violations) {
+        let mut wanted: Vec<(u64, usize, usize)> = Vec::new();
+        for (i, d) in self.done.iter().enumerate() {
+            if let Some(after) = d.fault.recover_after_s {
+                let due = d.wall_ms + (after * 1000.0).round() as u64;
+                wanted.extend((0..d.hits.len()).map(|k| (due, i, k)));
+            }
+        }
+        wanted.sort_unstable();
+        let mut used = vec![false; self.recoveries.len()];
+        for (due, i, k) in wanted {
+            let d = &self.done[i];
+            let who = d.hits[k];
+            let text = recovery_text(d.fault.action, who);
+            let found = self.recoveries.iter().enumerate().position(|(j, x)| {
+                !used[j] && x.what == text && x.row.wall_ms + TOLERANCE_MS >= due
+            });
+            match found {
+                Some(j) => {
+                    used[j] = true;
+                    self.done[i].recovered_ms[k] = Some(self.recoveries[j].row.wall_ms);
+                }
+                None => {
+                    let overtaken = matches!(who, Process::Agent(_))
+                        && due.saturating_add(END_SLACK_MS) >= self.finished_ms;
+                    if !overtaken {
+                        v.push(
+                            "recoveries-on-record",
+                            format!(
+                                "`{}`: no `{text}` in events.csv from {} ms after it on",
+                                d.fault,
+                                due - d.wall_ms
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        for (x, used) in self.recoveries.iter().zip(used) {
+            if !used {
+                v.push(
+                    "recoveries-on-record",
+                    format!(
+                        "`{}` (seq {}) answers no fault of the plan, or came early",
+                        x.what, x.row.seq
+                    ),
+                );
+            }
+        }
+    }
+
+    /// `consequences-on-record`.
+    fn consequences(&self, r: &Record, e: &Expect<'_>, v: &mut Violations) {
+        const C: &str = "consequences-on-record";
+        let count = |what: &str| self.recoveries.iter().filter(|x| x.what == what).count();
+        let resumed = r.events.iter().filter(|x| x.event == "resumed").count();
+        let world_restarts = count("restart world (resume)");
+        if resumed != world_restarts {
+            v.push(
+                C,
+                format!("{world_restarts} world restarts, {resumed} resumed events"),
+            );
+        }
+        let monitor_restarts = count("restart monitor (resume)");
+        if r.summary.monitor_gaps.len() != monitor_restarts {
+            v.push(
+                C,
+                format!(
+                    "{monitor_restarts} monitor restarts, {} monitor gaps",
+                    r.summary.monitor_gaps.len()
+                ),
+            );
+        }
+        let of_agent = |id: u32, events: &[&str], from_ms: u64| {
+            r.events.iter().find(|x| {
+                x.agent == Some(id)
+                    && events.contains(&x.event.as_str())
+                    && x.wall_ms + TOLERANCE_MS >= from_ms
+            })
+        };
+        let ran_on = |from_ms: u64| from_ms.saturating_add(END_SLACK_MS) < self.finished_ms;
+        // Spans in which the world was down or waiting for the monitor.
+        let outages: Vec<(u64, u64)> = self
+            .done
+            .iter()
+            .filter(|d| {
+                matches!(
+                    d.fault.target,
+                    Target::One(Process::World | Process::Monitor)
+                )
+            })
+            .map(|d| {
+                let until = d.recovered_ms[0].map_or(u64::MAX, |t| t + END_SLACK_MS);
+                (d.wall_ms.saturating_sub(END_SLACK_MS), until)
+            })
+            .collect();
+        for d in &self.done {
+            for (k, who) in d.hits.iter().enumerate() {
+                let Process::Agent(id) = *who else { continue };
+                let f = d.fault;
+                if f.action == Action::Kill
+                    && ran_on(d.wall_ms)
+                    && of_agent(id, &["died", "rejoined", "joined"], d.wall_ms).is_none()
+                {
+                    v.push(C, format!("`{f}`: agent {id} neither died nor rejoined"));
+                }
+                let long = f
+                    .recover_after_s
+                    .is_none_or(|s| s * 1000.0 >= (e.lease_ms + 1000) as f64);
+                let watched_until = d.wall_ms + e.lease_ms + 2000;
+                let quiet = outages
+                    .iter()
+                    .all(|&(a, b)| b < d.wall_ms || a > watched_until);
+                if f.action == Action::Stop
+                    && long
+                    && quiet
+                    && ran_on(watched_until)
+                    && of_agent(id, &["died"], d.wall_ms).is_none()
+                {
+                    v.push(
+                        C,
+                        format!(
+                            "`{f}`: agent {id} hung past its lease ({} ms) was not declared dead",
+                            e.lease_ms
+                        ),
+                    );
+                }
+                if let Some(at) = d.recovered_ms[k] {
+                    let died = r.events.iter().any(|x| {
+                        x.event == "died"
+                            && x.agent == Some(id)
+                            && x.wall_ms + TOLERANCE_MS >= d.wall_ms
+                            && x.wall_ms <= at + TOLERANCE_MS
+                    });
+                    let must_rejoin = f.action == Action::Kill || died;
+                    if must_rejoin
+                        && ran_on(at)
+                        && of_agent(id, &["rejoined", "joined"], at).is_none()
+                    {
+                        v.push(
+                            C,
+                            format!("`{f}`: agent {id} did not rejoin after its recovery"),
+                        );
+                    }
+                }
+            }
+        }
+        self.explained(r, v);
+        let died = r.events.iter().filter(|x| x.event == "died").count();
+        let rejoined = r.events.iter().filter(|x| x.event == "rejoined").count() as u64;
+        if r.summary.deaths.len() != died || r.summary.rejoins != rejoined {
+            v.push(
+                C,
+                format!(
+                    "summary.json has {} deaths and {} rejoins, events.csv {died} and {rejoined}",
+                    r.summary.deaths.len(),
+                    r.summary.rejoins
+                ),
+            );
+        }
+    }
+
+    /// Every death of an agent follows a fault on it, every rejoin a recovery of it: by
+    /// any time, an agent has died at most as often as it was hit, and rejoined at most
+    /// as often as it was restarted or continued.
+    fn explained(&self, r: &Record, v: &mut Violations) {
+        let mut causes: BTreeMap<u32, (Vec<u64>, Vec<u64>)> = BTreeMap::new();
+        for d in &self.done {
+            for who in &d.hits {
+                if let Process::Agent(id) = *who {
+                    causes.entry(id).or_default().0.push(d.wall_ms);
+                }
+            }
+        }
+        for x in &self.recoveries {
+            for &id in &x.agents {
+                causes.entry(id).or_default().1.push(x.row.wall_ms);
+            }
+        }
+        let mut seen: BTreeMap<(u32, bool), usize> = BTreeMap::new();
+        for x in &r.events {
+            let (Some(id), rejoin) = (x.agent, x.event == "rejoined") else {
+                continue;
+            };
+            if !(rejoin || x.event == "died") {
+                continue;
+            }
+            let n = seen.entry((id, rejoin)).or_default();
+            *n += 1;
+            let (hits, recoveries) = causes
+                .get(&id)
+                .map_or((&[][..], &[][..]), |(h, c)| (h.as_slice(), c.as_slice()));
+            let before = if rejoin { recoveries } else { hits };
+            let causes = before
+                .iter()
+                .filter(|&&t| t <= x.wall_ms + TOLERANCE_MS)
+                .count();
+            if *n > causes {
+                let (what, cause) = if rejoin {
+                    ("rejoined", "restart or continue")
+                } else {
+                    ("died", "fault")
+                };
+                v.push(
+                    "consequences-on-record",
+                    format!(
+                        "agent {id} {what} (seq {}) {} times, after {causes} {cause}s of it",
+                        x.seq, *n
+                    ),
+                );
+            }
+        }
+    }
+}
+
+fn same_as_without_faults(r: &Record, e: &Expect<'_>, v: &mut Violations) {
+    let Some(reference) = e.without_faults else {
+        return;
+    };
+    if !chaos::random::world_kills_only(e.faults) {
+        return;
+    }
+    let comparable = |s: &Summary| {
+        let mut value = serde_json::to_value(s).unwrap_or_default();
+        if let Some(o) = value.as_object_mut() {
+            o.remove("agent_pids");
+            o.remove("wall");
+        }
+        value
+    };
+    let (a, b) = (comparable(&r.summary), comparable(reference));
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return;
+    };
+    let differ: Vec<String> = a
+        .iter()
+        .filter(|(k, x)| b.get(*k) != Some(*x))
+        .map(|(k, x)| {
+            format!(
+                "{k}: {x} against {}",
+                b.get(k).unwrap_or(&Default::default())
+            )
+        })
+        .collect();
+    if !differ.is_empty() {
+        v.push("same-as-without-faults", differ.join("; "));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector2;
+    use nodswarm_monitor_core::aggregate::{DeathSummary, PatchSummary, WallClock};
+    use nodswarm_protocol::{
+        Death, EventKind, PatchTrash, RobotSnapshot, SafetyStats, WorldCounters,
+    };
+
+    use super::*;
+
+    const PLAN: &str = "kill agent 1 at 1 s, restart after 0.5 s";
+
+    fn event(seq: u64, tick: u64, wall_ms: u64, kind: EventKind) -> WorldEvent {
+        WorldEvent {
+            seq,
+            tick,
+            t_s: tick as f64 * 0.05,
+            wall_ms,
+            kind,
+        }
+    }
+
+    fn line(
+        seq: u64,
+        tick: u64,
+        wall_ms: u64,
+        event: &str,
+        agent: Option<u32>,
+        detail: &str,
+    ) -> EventLine {
+        EventLine {
+            seq,
+            tick,
+            t_s: tick as f64 * 0.05,
+            wall_ms,
+            event: event.into(),
+            agent,
+            detail: detail.into(),
+        }
+    }
+
+    fn robot(id: u32, pid: u32, patch: Option<PatchId>) -> RobotSnapshot {
+        RobotSnapshot {
+            id,
+            position: Vector2::new(0.7, 0.0),
+            velocity: Vector2::zeros(),
+            alive: true,
+            pid: Some(pid),
+            patch,
+            collected: u64::from(id == 0),
+            distance_m: 1.0,
+            held_back_m: 0.0,
+            switches: 0,
+            time_in_patch_s: [1.0, 0.0],
+        }
+    }
+
+    /// Two agents, three pieces of trash, agent 1 killed at 1 s and restarted 0.5 s
+    /// later: a run that keeps every invariant, written out by hand.
+    fn record() -> Record {
+        let v = Vector2::new;
+        let fault = |id, what: &str, wall_ms| EventKind::Fault {
+            id,
+            what: what.into(),
+            agents: vec![1],
+            wall_ms,
+        };
+        let world_log = vec![
+            event(
+                0,
+                0,
+                1000,
+                EventKind::TrashPlaced {
+                    patch: PatchId::One,
+                    initial: true,
+                    pieces: vec![v(0.6, 0.1), v(0.7, 0.2)],
+                },
+            ),
+            event(
+                1,
+                0,
+                1000,
+                EventKind::TrashPlaced {
+                    patch: PatchId::Two,
+                    initial: true,
+                    pieces: vec![v(-0.8, 0.0)],
+                },
+            ),
+            event(
+                2,
+                0,
+                1001,
+                EventKind::Joined {
+                    agent: 0,
+                    pid: 100,
+                    rejoin: false,
+                },
+            ),
+            event(
+                3,
+                0,
+                1002,
+                EventKind::Joined {
+                    agent: 1,
+                    pid: 101,
+                    rejoin: false,
+                },
+            ),
+            event(4, 0, 1003, EventKind::Started { agents: 2 }),
+            event(
+                5,
+                10,
+                5000,
+                EventKind::Pickup {
+                    patch: PatchId::One,
+                    agent: 0,
+                    pieces: vec![v(0.6, 0.1)],
+                },
+            ),
+            event(
+                6,
+                20,
+                10_030,
+                fault(1, "kill agent 1 at t = 1.00 s", 10_000),
+            ),
+            event(7, 20, 10_004, EventKind::Died { agent: 1 }),
+            event(8, 20, 10_540, fault(2, "restart agent 1", 10_520)),
+            event(
+                9,
+                20,
+                10_560,
+                EventKind::Joined {
+                    agent: 1,
+                    pid: 102,
+                    rejoin: true,
+                },
+            ),
+            event(10, 40, 20_000, EventKind::Finished),
+        ];
+        let events = vec![
+            line(0, 0, 1000, "trash-initial", None, "2 in patch 1"),
+            line(1, 0, 1000, "trash-initial", None, "1 in patch 2"),
+            line(2, 0, 1001, "joined", Some(0), "pid 100"),
+            line(3, 0, 1002, "joined", Some(1), "pid 101"),
+            line(4, 0, 1003, "started", None, "2 agents"),
+            line(5, 10, 5000, "pickup", Some(0), "1 in patch 1"),
+            line(
+                6,
+                20,
+                10_000,
+                "fault",
+                Some(1),
+                "kill agent 1 at t = 1.00 s",
+            ),
+            line(7, 20, 10_004, "died", Some(1), ""),
+            line(8, 20, 10_520, "fault", Some(1), "restart agent 1"),
+            line(9, 20, 10_560, "rejoined", Some(1), "pid 102"),
+            line(10, 40, 20_000, "finished", None, ""),
+        ];
+        let patches = [
+            PatchTrash {
+                initial: 2,
+                added: 0,
+                collected: 1,
+                remaining: 1,
+            },
+            PatchTrash {
+                initial: 1,
+                added: 0,
+                collected: 0,
+                remaining: 1,
+            },
+        ];
+        let world = WorldState {
+            tick: 40,
+            t_s: 2.0,
+            ticks_total: 40,
+            dt_s: 0.05,
+            finished: true,
+            patches,
+            robots: vec![robot(0, 100, Some(PatchId::One)), robot(1, 102, None)],
+            deaths: vec![Death {
+                agent: 1,
+                t_s: 1.0,
+                tick: 20,
+            }],
+            counters: WorldCounters {
+                rejoins: 1,
+                ..Default::default()
+            },
+            safety: SafetyStats::default(),
+        };
+        let summary = Summary {
+            finished: true,
+            sim_time_s: 2.0,
+            ticks: 40,
+            agents: 2,
+            agents_alive: 2,
+            agent_pids: vec![Some(100), Some(102)],
+            switches_total: 0,
+            trash_initial_total: 3,
+            trash_added_total: 0,
+            trash_collected_total: 1,
+            trash_remaining_total: 2,
+            patches: vec![
+                PatchSummary {
+                    id: 1,
+                    agents_at_end: 1,
+                    initial: 2,
+                    added: 0,
+                    collected: 1,
+                    remaining: 1,
+                },
+                PatchSummary {
+                    id: 2,
+                    agents_at_end: 0,
+                    initial: 1,
+                    added: 0,
+                    collected: 0,
+                    remaining: 1,
+                },
+            ],
+            deaths: vec![DeathSummary { agent: 1, t_s: 1.0 }],
+            missed_commands: 0,
+            rejoins: 1,
+            min_pair_distance_m: None,
+            safety_violations: 0,
+            infeasible_solves: 0,
+            dropped: DropKind::WORLD
+                .into_iter()
+                .map(|k| (k.summary_key().to_owned(), 0))
+                .collect(),
+            monitor_gaps: Vec::new(),
+            wall: WallClock::default(),
+        };
+        let piece = |x, y, patch, picked| Piece {
+            x,
+            y,
+            patch,
+            placed_t_s: 0.0,
+            picked,
+        };
+        Record {
+            summary,
+            events,
+            trash: vec![
+                piece(0.6, 0.1, PatchId::One, Some((0.5, 0))),
+                piece(0.7, 0.2, PatchId::One, None),
+                piece(-0.8, 0.0, PatchId::Two, None),
+            ],
+            world,
+            world_log,
+        }
+    }
+
+    fn violations(r: &Record, plan: &str) -> Vec<&'static str> {
+        let faults = chaos::parse(plan).expect("plan");
+        let found = check(
+            r,
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                without_faults: None,
+            },
+        );
+        found.iter().map(|v| v.invariant).collect()
+    }
+
+    #[test]
+    fn a_run_that_keeps_every_invariant_breaks_none() {
+        let r = record();
+        let faults = chaos::parse(PLAN).expect("plan");
+        let found = check(
+            &r,
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                without_faults: Some(&r.summary),
+            },
+        );
+        assert_eq!(found, vec![]);
+    }
+
+    #[test]
+    fn a_hole_or_a_repeat_in_the_event_seqs_is_flagged() {
+        let mut r = record();
+        r.events.remove(5);
+        let found = violations(&r, PLAN);
+        assert!(found.contains(&"event-seqs"), "{found:?}");
+        assert!(found.contains(&"events-match-world-log"), "{found:?}");
+        let mut r = record();
+        let again = r.events[5].clone();
+        r.events.insert(6, again);
+        assert!(violations(&r, PLAN).contains(&"event-seqs"));
+    }
+
+    #[test]
+    fn trash_that_is_not_conserved_is_flagged() {
+        let mut r = record();
+        r.summary.patches[1].remaining = 0;
+        r.summary.trash_remaining_total = 1;
+        assert!(violations(&r, PLAN).contains(&"trash-conserved"));
+        let mut r = record();
+        r.world.patches[0].added = 5;
+        let found = violations(&r, PLAN);
+        assert!(found.contains(&"trash-conserved"), "{found:?}");
+        assert!(found.contains(&"trash-ledger"), "{found:?}");
+    }
+
+    #[test]
+    fn totals_that_differ_from_the_world_s_checkpoint_are_flagged() {
+        // Balanced, but not what the world counted.
+        let mut r = record();
+        r.summary.trash_collected_total = 2;
+        r.summary.trash_remaining_total = 1;
+        r.summary.patches[0].collected = 2;
+        r.summary.patches[0].remaining = 0;
+        let found = violations(&r, PLAN);
+        assert!(
+            !found.is_empty() && found.iter().all(|v| *v == "totals-match-world"),
+            "{found:?}"
+        );
+        let mut r = record();
+        r.summary.switches_total = 3;
+        r.summary.deaths.clear();
+        let found = violations(&r, PLAN);
+        assert!(found.contains(&"totals-match-world"), "{found:?}");
+        assert!(found.contains(&"consequences-on-record"), "{found:?}");
+    }
+
+    #[test]
+    fn a_fault_or_a_recovery_missing_from_the_record_is_flagged() {
+        let r = record();
+        let found = violations(
+            &r,
+            &format!("{PLAN}; kill monitor at 1.5 s, restart after 1 s"),
+        );
+        assert!(found.contains(&"faults-on-record"), "{found:?}");
+        // The restart on record came 0.52 s after the kill: too early for this plan.
+        let found = violations(&r, "kill agent 1 at 1 s, restart after 2 s");
+        assert!(found.contains(&"recoveries-on-record"), "{found:?}");
+        // A death nobody caused.
+        let found = violations(&r, "kill agent 0 at 1 s, restart after 0.5 s");
+        assert!(found.contains(&"faults-on-record"), "{found:?}");
+        assert!(found.contains(&"consequences-on-record"), "{found:?}");
+    }
+
+    #[test]
+    fn a_world_only_plan_must_end_as_the_run_without_faults() {
+        let mut r = record();
+        let reference = r.summary.clone();
+        r.summary.switches_total = 1;
+        let faults = chaos::parse("kill world at 1 s, restart after 1 s").expect("plan");
+        let found = check(
+            &r,
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                without_faults: Some(&reference),
+            },
+        );
+        assert!(
+            found.iter().any(|v| v.invariant == "same-as-without-faults"
+                && v.detail.starts_with("switches_total: 1 against 0")),
+            "{found:?}"
+        );
+    }
+
+    #[test]
+    fn events_csv_reads_back_as_written() {
+        let rows = record().events;
+        assert_eq!(tables::parse::<EventLine>(&tables::render(&rows)), Ok(rows));
+    }
+}
