@@ -18,8 +18,8 @@
 //! - `recoveries-on-record`: every restart and continue the plan asks for is an event, no
 //!   earlier than its delay, and none comes unasked; only an agent's may be missing, when
 //!   the run ended before it was due (the launcher then does not do it);
-//! - `consequences-on-record`: each world restart has its `resumed` event and each
-//!   monitor restart its gap; a killed agent dies or rejoins, an agent hung past its lease
+//! - `consequences-on-record`: each world restart has its `resumed` event, each monitor
+//!   kill lies in a monitor gap (one gap per restart at most); a killed agent dies or rejoins, an agent hung past its lease
 //!   dies, a restarted one rejoins; every death and every rejoin follows a fault on that
 //!   agent; the summary counts the deaths and rejoins of `events.csv`;
 //! - `same-as-without-faults`: a plan that only kills and restarts the world ends with
@@ -471,6 +471,8 @@ impl<'a> Reported<'a> {
 struct Done<'a> {
     fault: &'a Fault,
     wall_ms: u64,
+    /// The simulated time it was done at.
+    t_s: f64,
     hits: Vec<Process>,
     /// For each hit, the wall time of its recovery on record.
     recovered_ms: Vec<Option<u64>>,
@@ -563,6 +565,7 @@ impl<'a> Faults<'a> {
             done.push(Done {
                 fault: f,
                 wall_ms: inj.row.wall_ms,
+                t_s: t,
                 recovered_ms: vec![None; hits.len()],
                 hits,
             });
@@ -641,15 +644,30 @@ impl<'a> Faults<'a> {
                 format!("{world_restarts} world restarts, {resumed} resumed events"),
             );
         }
+        // A monitor killed again before its first snapshot resumes from the same old one:
+        // its two restarts leave one gap. Each kill lies in a gap.
         let monitor_restarts = count("restart monitor (resume)");
-        if r.summary.monitor_gaps.len() != monitor_restarts {
+        let gaps = &r.summary.monitor_gaps;
+        if gaps.len() > monitor_restarts || (monitor_restarts > 0 && gaps.is_empty()) {
             v.push(
                 C,
                 format!(
                     "{monitor_restarts} monitor restarts, {} monitor gaps",
-                    r.summary.monitor_gaps.len()
+                    gaps.len()
                 ),
             );
+        }
+        for d in &self.done {
+            if d.fault.action != Action::Kill || d.fault.target != Target::One(Process::Monitor) {
+                continue;
+            }
+            let t = d.t_s;
+            if !gaps
+                .iter()
+                .any(|g| g.from_t_s <= t + 0.5 && g.to_t_s + 0.5 >= t)
+            {
+                v.push(C, format!("`{}`: no monitor gap around t = {t} s", d.fault));
+            }
         }
         let of_agent = |id: u32, events: &[&str], from_ms: u64| {
             r.events.iter().find(|x| {

@@ -7,5 +7,6 @@ mod chaos;
 mod cli;
 mod faults;
 mod harness;
+mod random_chaos;
 mod secure;
 mod swarm;
