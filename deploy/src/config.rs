@@ -1,6 +1,6 @@
 //! Raw flags (`cli`) to a typed, validated configuration, once per command, before any
 //! process or session starts: `RunConfig::from_args(RunArgs)` and the same for the world,
-//! an agent, the monitor and `sim`. Every check of these commands' flags and of the
+//! an agent, the monitor, `sim` and `chaos`. Every check of these commands' flags and of the
 //! scenario is here, each failure a `UsageError` naming the flag or field (exit code 2);
 //! a refused command has written nothing. It reads what the flags name (scenario, chaos
 //! plan, secure manifest) but writes nothing and starts nothing; downstream code takes

@@ -3,11 +3,11 @@
 //! declares the modules and dispatches a parsed command to its module; it holds no logic.
 //!
 //! Imports run one way, never back: `main` -> `dispatch` -> the commands (`launch`,
-//! `roles`, `sim`, `analyze`, `bench`, `experiment`, `secure`) -> `config` -> `cli`,
-//! `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides `config`,
-//! commands use the leaves `outputs`, `report`, `plots`, `declustering` and `error`;
-//! `launch` takes the signal token from `roles` and `experiment` the loop of `sim`. `cli`
-//! imports nothing of the crate.
+//! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `secure`) -> `config` ->
+//! `cli`, `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides
+//! `config`, commands use the leaves `outputs`, `report`, `plots`, `declustering`,
+//! `invariants` and `error`; `launch` takes the signal token from `roles` and
+//! `experiment` the loop of `sim`. `cli` imports nothing of the crate.
 
 mod analyze;
 mod bench;
