@@ -3,20 +3,22 @@
 //! declares the modules and dispatches a parsed command to its module; it holds no logic.
 //!
 //! Imports run one way, never back: `main` -> `dispatch` -> the commands (`launch`,
-//! `roles`, `sim`, `analyze`, `bench`, `experiment`, `secure`) -> `config` -> `cli`,
-//! `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides `config`,
-//! commands use the leaves `outputs`, `report`, `plots`, `declustering` and `error`;
-//! `launch` takes the signal token from `roles` and `experiment` the loop of `sim`. `cli`
-//! imports nothing of the crate.
+//! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `secure`) -> `config` ->
+//! `cli`, `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides
+//! `config`, commands use the leaves `outputs`, `report`, `plots`, `declustering`,
+//! `invariants` and `error`; `launch` takes the signal token from `roles` and
+//! `experiment` the loop of `sim`. `cli` imports nothing of the crate.
 
 mod analyze;
 mod bench;
+mod campaign;
 mod chaos;
 pub mod cli;
 mod config;
 mod declustering;
 mod error;
 mod experiment;
+mod invariants;
 mod launch;
 mod outputs;
 mod plots;
@@ -31,7 +33,7 @@ use anyhow::Result;
 pub use error::UsageError;
 
 use cli::Command;
-use config::{AgentConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
+use config::{AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
 
 /// Runs one parsed command to its end: flags are validated into a configuration first,
 /// then the command runs on that configuration only.
@@ -42,6 +44,7 @@ pub async fn dispatch(command: Command) -> Result<()> {
         Command::Agent(args) => roles::agent(AgentConfig::from_args(args)?).await,
         Command::Monitor(args) => roles::monitor(MonitorConfig::from_args(args)?).await,
         Command::Sim(args) => sim::run(SimConfig::from_args(args)?),
+        Command::Chaos(args) => campaign::run(ChaosConfig::from_args(args)?).await,
         Command::Analyze(cmd) => analyze::run(cmd),
         Command::Experiment(cmd) => experiment::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),

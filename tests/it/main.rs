@@ -9,5 +9,6 @@ mod faults;
 mod forged_monitor;
 mod harness;
 mod hostile;
+mod random_chaos;
 mod secure;
 mod swarm;
