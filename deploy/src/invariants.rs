@@ -1019,6 +1019,7 @@ mod tests {
             },
         ];
         let world = WorldState {
+            run_id: 1,
             tick: 40,
             t_s: 2.0,
             ticks_total: 40,
