@@ -230,6 +230,7 @@ mod tests {
                 reason: "no such robot".into(),
             }),
             roundtrip(&JoinReply::Held { pid: Some(4) }),
+            roundtrip(&JoinReply::Over),
             roundtrip(&Observation {
                 agent: 1,
                 holder: 5,

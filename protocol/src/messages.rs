@@ -146,6 +146,8 @@ pub enum JoinReply {
     Refused {
         reason: String,
     },
+    /// The run is over: nothing is granted any more, and the asker should leave.
+    Over,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -255,8 +255,9 @@ pub async fn run(
         .await
         .map_err(zerr("declare its telemetry publisher"))?;
 
-    let Some(grant) = join(&session, &opts, me, &shutdown).await? else {
-        return Ok(AgentExit::Interrupted);
+    let grant = match join(&session, &opts, me, &shutdown).await? {
+        Joined::Granted(grant) => grant,
+        Joined::Ended(exit) => return Ok(exit),
     };
     let (core, save_to) = initial_core(&opts, &grant)?;
     let silence = opts.silence_before_rejoin;
@@ -412,8 +413,9 @@ impl Agent {
             silent_s = self.last_seen.elapsed().as_secs_f64(),
             "no observation; asking the world"
         );
-        let Some(g) = join(&self.session, &self.opts, self.me, shutdown).await? else {
-            return Ok(Some(AgentExit::Interrupted));
+        let g = match join(&self.session, &self.opts, self.me, shutdown).await? {
+            Joined::Granted(g) => g,
+            Joined::Ended(exit) => return Ok(Some(exit)),
         };
         if g.session != self.grant.session {
             info!(agent = id, tick = g.tick, "re-joined with a new session");
@@ -437,8 +439,15 @@ impl Agent {
     }
 }
 
-/// Asks the world to join until it accepts or refuses for good (or `shutdown` fires,
-/// `None`). The number of attempts is not bounded: a robot waits for its world as long as
+/// How asking to join ended.
+enum Joined {
+    Granted(JoinGrant),
+    /// The world said the run is over, or `shutdown` fired.
+    Ended(AgentExit),
+}
+
+/// Asks the world to join until it accepts, says the run is over, or refuses for good (or
+/// `shutdown` fires). The number of attempts is not bounded: a robot waits for its world as long as
 /// it runs, and for a previous agent of its robot to be gone (`JoinReply::Held`). Each
 /// attempt is bounded (`join_timeout`), and so is the pause between two (at most 1 s).
 async fn join(
@@ -446,7 +455,7 @@ async fn join(
     opts: &AgentOptions,
     me: Me,
     shutdown: &CancellationToken,
-) -> Result<Option<JoinGrant>, AgentError> {
+) -> Result<Joined, AgentError> {
     let id = opts.id;
     let request = JoinRequest {
         agent: id,
@@ -471,7 +480,7 @@ async fn join(
                 source,
             })?;
         let answer = tokio::select! {
-            _ = shutdown.cancelled() => return Ok(None),
+            _ = shutdown.cancelled() => return Ok(Joined::Ended(AgentExit::Interrupted)),
             r = replies.recv_async() => r,
         };
         if let Ok(reply) = answer {
@@ -481,7 +490,7 @@ async fn join(
                         match check_grant(&grant) {
                             Ok(()) => {
                                 info!(agent = id, tick = grant.tick, attempt, "joined the world");
-                                return Ok(Some(grant));
+                                return Ok(Joined::Granted(grant));
                             }
                             // Not from a world (the world validated its scenario): keep
                             // asking, a real answer may follow.
@@ -497,6 +506,10 @@ async fn join(
                             agent = id,
                             "the world granted agent {} instead", grant.agent
                         )
+                    }
+                    Ok(JoinReply::Over) => {
+                        info!(agent = id, "the world finished the run");
+                        return Ok(Joined::Ended(AgentExit::Finished));
                     }
                     Ok(JoinReply::Held { pid }) => {
                         if attempt % 10 == 1 {
@@ -525,7 +538,7 @@ async fn join(
         // No world yet (or it is busy): back off, 100 ms more each time, up to 1 s.
         let pause = Duration::from_millis(100 * u64::from(attempt.min(10)));
         tokio::select! {
-            _ = shutdown.cancelled() => return Ok(None),
+            _ = shutdown.cancelled() => return Ok(Joined::Ended(AgentExit::Interrupted)),
             _ = tokio::time::sleep(pause) => {}
         }
     }

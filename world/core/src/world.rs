@@ -30,6 +30,8 @@ pub enum JoinRefusal {
     NoSuchRobot { robots: u32 },
     /// Another agent process holds the robot and is alive: the asker may retry.
     Held { pid: Option<u32> },
+    /// The run is over: nothing is granted, and nothing logged, any more.
+    Over,
 }
 
 impl std::fmt::Display for JoinRefusal {
@@ -43,6 +45,7 @@ impl std::fmt::Display for JoinRefusal {
                 write!(f, "the robot is held by a live agent (pid {pid})")
             }
             JoinRefusal::Held { pid: None } => write!(f, "the robot is held by a live agent"),
+            JoinRefusal::Over => write!(f, "the run is over"),
         }
     }
 }
@@ -311,6 +314,11 @@ impl World {
         holder_live: bool,
     ) -> Result<(JoinGrant, Option<WorldEvent>), JoinRefusal> {
         let robots = self.robot_count();
+        if self.is_finished() {
+            // Nothing happens after the end: an agent declared dead while hung and
+            // continued just before it would otherwise rejoin after `finished`.
+            return Err(JoinRefusal::Over);
+        }
         let Some(robot) = self.robots.get_mut(id as usize) else {
             return Err(JoinRefusal::NoSuchRobot { robots });
         };
@@ -821,6 +829,39 @@ mod tests {
         assert!(w.mark_dead(4).is_some());
         assert_eq!(w.holder(4), None);
         assert!(w.join(4, next, 4243, true).is_ok());
+    }
+
+    #[test]
+    fn after_the_last_tick_no_join_is_granted_or_logged() {
+        let mut s = scenario();
+        s.duration_s = 3.0 * s.dt_s;
+        let mut w = joined_world(&s);
+        assert!(w.mark_dead(2).is_some());
+        let idle = vec![None; w.robot_count() as usize];
+        while !w.is_finished() {
+            w.begin_tick();
+            w.end_tick(&idle);
+        }
+        let before = w.snapshot();
+        let next_seq = |w: &World| w.clone().event(EventKind::Finished).seq;
+        let seq_before = next_seq(&w);
+        // The dead agent's process comes back (a hang that ended), and a new one asks.
+        assert_eq!(
+            w.join(2, claimant(2), 1, false).map(|_| ()),
+            Err(JoinRefusal::Over)
+        );
+        assert_eq!(
+            w.join(5, claimant(9), 2, false).map(|_| ()),
+            Err(JoinRefusal::Over)
+        );
+        let after = w.snapshot();
+        assert_eq!(after.counters.rejoins, before.counters.rejoins);
+        assert!(!after.robots[2].alive);
+        assert_eq!(
+            next_seq(&w),
+            seq_before,
+            "an event was logged after the end"
+        );
     }
 
     #[test]

@@ -498,6 +498,7 @@ impl WorldLoop {
                     }
                     JoinReply::Accepted(grant)
                 }
+                Err(JoinRefusal::Over) => JoinReply::Over,
                 Err(JoinRefusal::Held { pid }) => {
                     let detail = format!("agent {} asked by pid {}", req.agent, req.pid);
                     self.drop_input(DropKind::JoinHeld, &detail);
