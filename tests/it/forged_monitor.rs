@@ -32,8 +32,6 @@ fn forged_end(real: &WorldState) -> WorldState {
 async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let run = format!("forged-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
@@ -41,8 +39,12 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
 
     let mut world_args = vec!["world"];
     world_args.extend(args);
-    world_args.push("--wait-monitor");
-    let mut world = spawn_logged(role(&world_args, "--listen", &endpoint, &run), out, "world");
+    // Nothing here is about detection: a long deadline and lease, so that a starved agent
+    // on a loaded machine is neither skipped nor declared dead.
+    world_args.extend(["--wait-monitor", "--deadline-ms", "10000"]);
+    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
+        role(&world_args, "--listen", endpoint, &run)
+    });
     let monitor = spawn_logged(
         role(
             &["monitor", "--out", out.to_str().expect("utf-8")],
@@ -57,7 +59,7 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
         .map(|id| {
             spawn_logged(
                 role(
-                    &["agent", "--id", &id.to_string()],
+                    &["agent", "--id", &id.to_string(), "--lease-ms", "10000"],
                     "--connect",
                     &endpoint,
                     &run,

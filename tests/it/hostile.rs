@@ -1,7 +1,7 @@
 //! A hostile second Zenoh client on the unsecured bus of a lockstep run, sending well-formed
 //! forgeries and a garbage flood: a NaN observation and one for another process, a join for
 //! a robot whose agent is alive, a command on another robot's key, a command carrying what
-//! an observation shows, oversized frames. No process crashes, every agent stays alive, each
+//! an observation shows, a world state saying the run is over, oversized frames. No process crashes, every agent stays alive, each
 //! attempt is counted where it landed, and the run's outcome is the one-process reference's,
 //! byte for byte.
 
@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use nalgebra::Vector2;
 use nodswarm_protocol::keys::{Keys, RunName};
-use nodswarm_protocol::{codec, Command, JoinReply, JoinRequest, Observation};
+use nodswarm_protocol::{codec, Command, JoinReply, JoinRequest, Observation, WorldState};
 
 use crate::harness::*;
 
@@ -126,6 +126,20 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         })
         .await
         .expect("subscribe to agent 0's observations");
+    // And the world's states.
+    let state: Arc<Mutex<Option<WorldState>>> = Arc::default();
+    let last_state = state.clone();
+    let _state_spy = session
+        .declare_subscriber(keys.world_state())
+        .callback(move |sample| {
+            if let Ok(s) = codec::decode::<WorldState>(&sample.payload().to_bytes()) {
+                if !s.finished {
+                    *last_state.lock().expect("lock") = Some(s);
+                }
+            }
+        })
+        .await
+        .expect("subscribe to the world's states");
     let until = tokio::time::Instant::now() + Duration::from_secs(120);
     let real = loop {
         if let Some(obs) = seen.lock().expect("lock").clone().filter(|o| o.tick > 0) {
@@ -161,12 +175,17 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         .expect("encodes")
     };
     let mut rounds = 0u32;
+    let mut now = real.clone();
     while world.try_wait().expect("poll").is_none() && tokio::time::Instant::now() < until {
-        let now = seen
-            .lock()
-            .expect("lock")
-            .clone()
-            .unwrap_or_else(|| real.clone());
+        // The spy also hears this client's own forgeries: only the world's observations
+        // (the real holder, a finite position) are copied, else a forgery of a forgery
+        // would flip the holder back and be a plausible observation, which only
+        // `--secure` keeps out.
+        if let Some(latest) = seen.lock().expect("lock").clone() {
+            if latest.holder == real.holder && latest.position.x.is_finite() {
+                now = latest;
+            }
+        }
         // The world's own observation with a NaN position, and one naming another process
         // as the robot's holder.
         let mut nan = now.clone();
@@ -184,6 +203,15 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         // observation shows (no longer the session token).
         put(keys.command(0), command(1, now.holder, now.tick)).await;
         put(keys.command(0), command(0, now.holder, now.tick)).await;
+        // A real state made into the end of the run, for the monitor: the run is over
+        // now, before its last tick.
+        let forged_end = state.lock().expect("lock").clone().map(|mut s| {
+            s.finished = true;
+            s
+        });
+        if let Some(end) = forged_end {
+            put(keys.world_state(), codec::encode(&end).expect("encodes")).await;
+        }
         // Frames far larger than any real one, on every kind of key.
         for key in [keys.command(1), keys.observation(1), keys.world_state()] {
             put(key, vec![7u8; 256 * 1024]).await;
@@ -219,7 +247,14 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
     assert_eq!(u(&s, "rejoins"), 0, "a robot changed hands");
     assert_eq!(u(&s, "missed_commands"), 0);
     let dropped = &s["dropped"];
-    for kind in ["wrong_key", "join_held", "wrong_session", "malformed"] {
+    for kind in [
+        "wrong_key",
+        "join_held",
+        "wrong_session",
+        "malformed",
+        "inconsistent_state",
+        "malformed_state",
+    ] {
         assert!(u(dropped, kind) > 0, "no {kind} input counted: {dropped}");
     }
     // The agents count what they dropped and say so when they end.
