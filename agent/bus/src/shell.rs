@@ -39,7 +39,7 @@ pub struct AgentOptions {
     /// Each join query waits this long for the world's answer.
     pub join_timeout: Duration,
     /// After this long without an observation the agent asks the world whether it still
-    /// knows it (a re-join with the same pid keeps the session when it does).
+    /// knows it (a re-join by the same process keeps the session when it does).
     pub silence_before_rejoin: Duration,
     /// The robot's own disk: the agent saves its decision state here after every step and
     /// resumes from it when restarted. Without it, a restarted agent starts afresh from its
