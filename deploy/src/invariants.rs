@@ -383,13 +383,23 @@ fn totals_match_world(r: &Record, v: &mut Violations) {
             format!("{:?}", [t.initial, t.added, t.collected, t.remaining]),
         ));
     }
-    let dropped: BTreeMap<String, u64> = DropKind::WORLD
+    // The world's kinds of `dropped` are the world's counters; the monitor's own kinds
+    // (its rejections) are not in the world's checkpoint.
+    let dropped: BTreeMap<String, Option<u64>> = DropKind::WORLD
         .into_iter()
-        .map(|k| (k.summary_key().to_owned(), c.drops(k)))
+        .map(|k| (k.summary_key().to_owned(), Some(c.drops(k))))
+        .collect();
+    let summary_world: BTreeMap<String, Option<u64>> = DropKind::WORLD
+        .into_iter()
+        .map(|k| {
+            let key = k.summary_key().to_owned();
+            let n = s.dropped.get(&key).copied();
+            (key, n)
+        })
         .collect();
     pairs.push((
         "dropped",
-        format!("{:?}", s.dropped),
+        format!("{summary_world:?}"),
         format!("{dropped:?}"),
     ));
     // Times are compared to a nanosecond: summary.json is read back with serde_json's
@@ -1074,9 +1084,11 @@ mod tests {
             min_pair_distance_m: None,
             safety_violations: 0,
             infeasible_solves: 0,
+            // The monitor's own rejections sit beside the world's counts.
             dropped: DropKind::WORLD
                 .into_iter()
                 .map(|k| (k.summary_key().to_owned(), 0))
+                .chain([("inconsistent_state".to_owned(), 2)])
                 .collect(),
             monitor_gaps: Vec::new(),
             wall: WallClock::default(),
