@@ -10,12 +10,6 @@ use nodswarm_protocol::{codec, Command};
 
 use crate::harness::*;
 
-fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::process::Command {
-    let mut c = nodswarm();
-    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
-    c
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -24,65 +18,29 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
 
-    // No agent is meant to die or miss a tick here: a patient deadline, and (below) a
-    // patient lease for the agents.
+    // No agent is meant to die or miss a tick here: a patient deadline for the world and
+    // a patient lease for the agents.
     let (lease, deadline) = (&PATIENT[..2], &PATIENT[2..]);
-    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
-        let mut c = role(
-            &[
-                "world",
-                "--scenario",
-                scenario,
-                "--agents",
-                "2",
-                "--duration",
-                "100",
-                "--wait-monitor",
-            ],
-            "--listen",
-            endpoint,
-            &run,
-        );
-        c.args(deadline);
-        c
-    });
-    let monitor = spawn_logged(
-        role(
-            &["monitor", "--out", out.to_str().expect("utf-8")],
-            "--connect",
-            &endpoint,
-            &run,
-        ),
-        out,
-        "monitor",
-    );
-    let agents: Vec<_> = (0..2)
-        .map(|id| {
-            let mut agent = role(
-                &["agent", "--id", &id.to_string()],
-                "--connect",
-                &endpoint,
-                &run,
-            );
-            agent.args(lease);
-            spawn_logged(agent, out, &format!("agent-{id}"))
-        })
-        .collect();
+    let mut world_args = vec![
+        "--scenario",
+        scenario,
+        "--agents",
+        "2",
+        "--duration",
+        "100",
+        "--wait-monitor",
+    ];
+    world_args.extend(deadline);
+    let ByHand {
+        mut world,
+        endpoint,
+        monitor,
+        agents,
+    } = start_by_hand(out, &run, &world_args, true, 2, lease);
+    let monitor = monitor.expect("a monitor");
 
     // The hostile client: a plain Zenoh client that never joined.
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"client\"".to_owned()),
-        ("connect/endpoints", format!("[\"{endpoint}\"]")),
-        ("scouting/multicast/enabled", "false".into()),
-        ("connect/timeout_ms", "-1".into()),
-    ] {
-        config.insert_json5(k, &v).expect("config");
-    }
-    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
-        .await
-        .expect("connect in time")
-        .expect("session");
+    let session = plain_client(&endpoint).await;
     let keys = Keys::new(&RunName::new(&run).expect("run name"));
     // Any Zenoh client can read the monitor's statistics: they are JSON.
     let stats = session
@@ -134,14 +92,7 @@ async fn hostile_bytes_on_the_bus_are_counted_and_change_nothing() {
         "the hostile client hardly ran ({rounds} rounds)"
     );
 
-    let status = wait_bounded(&mut world, Duration::from_secs(120), "world");
-    assert!(status.success(), "world failed");
-    let m = finish(monitor, out, "monitor", Duration::from_secs(60));
-    assert!(m.status.success(), "monitor failed: {}", m.stderr);
-    for (id, a) in agents.into_iter().enumerate() {
-        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(30));
-        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
-    }
+    all_end_well(world, Some(monitor), agents, out);
 
     let s = summary(out);
     assert_eq!(s["finished"], true);

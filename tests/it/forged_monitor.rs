@@ -10,12 +10,6 @@ use nodswarm_protocol::{codec, WorldState};
 
 use crate::harness::*;
 
-fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::process::Command {
-    let mut c = nodswarm();
-    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
-    c
-}
-
 /// A real state turned into a forged end: the last tick, `finished`, and 1000 pieces of
 /// trash that were never placed (balanced, so only the log can tell).
 fn forged_end(real: &WorldState) -> WorldState {
@@ -37,53 +31,20 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
     let scenario = scenario.to_str().expect("utf-8");
     let args = ["--scenario", scenario, "--agents", "2", "--duration", "20"];
 
-    let mut world_args = vec!["world"];
-    world_args.extend(args);
+    let mut world_args = args.to_vec();
     // Nothing here is about detection: a long deadline and lease, so that a starved agent
     // on a loaded machine is neither skipped nor declared dead.
     world_args.extend(["--wait-monitor", "--deadline-ms", "10000"]);
-    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
-        role(&world_args, "--listen", endpoint, &run)
-    });
-    let monitor = spawn_logged(
-        role(
-            &["monitor", "--out", out.to_str().expect("utf-8")],
-            "--connect",
-            &endpoint,
-            &run,
-        ),
-        out,
-        "monitor",
-    );
-    let agents: Vec<_> = (0..2)
-        .map(|id| {
-            spawn_logged(
-                role(
-                    &["agent", "--id", &id.to_string(), "--lease-ms", "10000"],
-                    "--connect",
-                    &endpoint,
-                    &run,
-                ),
-                out,
-                &format!("agent-{id}"),
-            )
-        })
-        .collect();
+    let ByHand {
+        mut world,
+        endpoint,
+        monitor,
+        agents,
+    } = start_by_hand(out, &run, &world_args, true, 2, &["--lease-ms", "10000"]);
+    let monitor = monitor.expect("a monitor");
 
     // The forger: a plain Zenoh client that reads the real states to copy them.
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"client\"".to_owned()),
-        ("connect/endpoints", format!("[\"{endpoint}\"]")),
-        ("scouting/multicast/enabled", "false".into()),
-        ("connect/timeout_ms", "-1".into()),
-    ] {
-        config.insert_json5(k, &v).expect("config");
-    }
-    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
-        .await
-        .expect("connect in time")
-        .expect("session");
+    let session = plain_client(&endpoint).await;
     let keys = Keys::new(&RunName::new(&run).expect("run name"));
     let states = session
         .declare_subscriber(keys.world_state())
@@ -107,14 +68,7 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
     let _ = session.close().await;
     assert!(forged > 5, "the forger hardly ran ({forged} states)");
 
-    let status = wait_bounded(&mut world, Duration::from_secs(120), "world");
-    assert!(status.success(), "world failed");
-    let m = finish(monitor, out, "monitor", Duration::from_secs(60));
-    assert!(m.status.success(), "monitor failed: {}", m.stderr);
-    for (id, a) in agents.into_iter().enumerate() {
-        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(30));
-        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
-    }
+    all_end_well(world, Some(monitor), agents, out);
 
     let s = summary(out);
     assert_eq!(s["finished"], true);

@@ -234,3 +234,104 @@ pub fn comparable(mut s: Value) -> Value {
     o.remove("wall");
     s
 }
+
+/// `nodswarm ARGS --<endpoint_flag> ENDPOINT --run RUN`: one role started by hand, as on
+/// several machines.
+pub fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> Command {
+    let mut c = nodswarm();
+    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
+    c
+}
+
+/// The roles of one run started by hand, each logged under the run's folder as
+/// `world.stderr`, `monitor.stderr`, `agent-N.stderr`.
+pub struct ByHand {
+    pub world: Child,
+    pub endpoint: String,
+    pub monitor: Option<Child>,
+    pub agents: Vec<Child>,
+}
+
+/// Starts `world WORLD_ARGS` on a free loopback port (`spawn_world`), a monitor writing to
+/// `dir` if `with_monitor`, and agents `0..agents`, each with `AGENT_ARGS`.
+pub fn start_by_hand(
+    dir: &Path,
+    run: &str,
+    world_args: &[&str],
+    with_monitor: bool,
+    agents: u32,
+    agent_args: &[&str],
+) -> ByHand {
+    let (world, endpoint) = spawn_world(dir, "world", |endpoint| {
+        let mut c = role(&["world"], "--listen", endpoint, run);
+        c.args(world_args);
+        c
+    });
+    let out = dir.to_str().expect("a UTF-8 folder");
+    let monitor = with_monitor.then(|| {
+        let monitor = role(&["monitor", "--out", out], "--connect", &endpoint, run);
+        spawn_logged(monitor, dir, "monitor")
+    });
+    let agents = (0..agents)
+        .map(|id| {
+            let mut agent = role(
+                &["agent", "--id", &id.to_string()],
+                "--connect",
+                &endpoint,
+                run,
+            );
+            agent.args(agent_args);
+            spawn_logged(agent, dir, &format!("agent-{id}"))
+        })
+        .collect();
+    ByHand {
+        world,
+        endpoint,
+        monitor,
+        agents,
+    }
+}
+
+/// A plain Zenoh client on `endpoint` (multicast scouting off, retrying until the router
+/// is up, at most 60 s): another program on the same bus, one that never joined.
+pub async fn plain_client(endpoint: &str) -> zenoh::Session {
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"client\"".to_owned()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+        ("connect/timeout_ms", "-1".into()),
+    ] {
+        config.insert_json5(k, &v).expect("config");
+    }
+    tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("connect in time")
+        .expect("session")
+}
+
+/// Waits for every role of a run started by hand to end (the world within 180 s, then the
+/// monitor and each agent within 60 s) and asserts that each ended well; the agents' ends,
+/// in id order.
+pub fn all_end_well(
+    mut world: Child,
+    monitor: Option<Child>,
+    agents: Vec<Child>,
+    dir: &Path,
+) -> Vec<Finished> {
+    let status = wait_bounded(&mut world, Duration::from_secs(180), "world");
+    assert!(status.success(), "world failed");
+    if let Some(monitor) = monitor {
+        let m = finish(monitor, dir, "monitor", Duration::from_secs(60));
+        assert!(m.status.success(), "monitor failed: {}", m.stderr);
+    }
+    agents
+        .into_iter()
+        .enumerate()
+        .map(|(id, a)| {
+            let f = finish(a, dir, &format!("agent-{id}"), Duration::from_secs(60));
+            assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
+            f
+        })
+        .collect()
+}

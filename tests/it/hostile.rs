@@ -17,12 +17,6 @@ use crate::harness::*;
 /// Simulated seconds: 6 000 ticks, long enough for every attack to land mid-run.
 const DURATION_S: &str = "300";
 
-fn role(args: &[&str], endpoint_flag: &str, endpoint: &str, run: &str) -> std::process::Command {
-    let mut c = nodswarm();
-    c.args(args).args([endpoint_flag, endpoint, "--run", run]);
-    c
-}
-
 /// Asks the world, as agent `id` from a process of its own, to join.
 async fn join_as(session: &zenoh::Session, keys: &Keys, id: u32) -> Option<JoinReply> {
     let request = JoinRequest {
@@ -49,69 +43,31 @@ async fn join_as(session: &zenoh::Session, keys: &Keys, id: u32) -> Option<JoinR
 async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    let run = format!("forged-{}", std::process::id());
+    let run = format!("attacks-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
 
     // Deadlines and leases far beyond any stall the flood or a loaded machine causes:
     // nothing here is about detection, and a missed command would change the outcome.
-    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
-        role(
-            &[
-                "world",
-                "--scenario",
-                scenario,
-                "--agents",
-                "2",
-                "--duration",
-                DURATION_S,
-                "--deadline-ms",
-                "60000",
-                "--wait-monitor",
-            ],
-            "--listen",
-            endpoint,
-            &run,
-        )
-    });
-    let monitor = spawn_logged(
-        role(
-            &["monitor", "--out", out.to_str().expect("utf-8")],
-            "--connect",
-            &endpoint,
-            &run,
-        ),
-        out,
-        "monitor",
-    );
-    let agents: Vec<_> = (0..2)
-        .map(|id| {
-            spawn_logged(
-                role(
-                    &["agent", "--id", &id.to_string(), "--lease-ms", "30000"],
-                    "--connect",
-                    &endpoint,
-                    &run,
-                ),
-                out,
-                &format!("agent-{id}"),
-            )
-        })
-        .collect();
-
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"client\"".to_owned()),
-        ("connect/endpoints", format!("[\"{endpoint}\"]")),
-        ("scouting/multicast/enabled", "false".into()),
-        ("connect/timeout_ms", "-1".into()),
-    ] {
-        config.insert_json5(k, &v).expect("config");
-    }
-    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
-        .await
-        .expect("connect in time")
-        .expect("session");
+    let world_args = [
+        "--scenario",
+        scenario,
+        "--agents",
+        "2",
+        "--duration",
+        DURATION_S,
+        "--deadline-ms",
+        "60000",
+        "--wait-monitor",
+    ];
+    let ByHand {
+        mut world,
+        endpoint,
+        monitor,
+        agents,
+    } = start_by_hand(out, &run, &world_args, true, 2, &["--lease-ms", "30000"]);
+    let monitor = monitor.expect("a monitor");
+    let session = plain_client(&endpoint).await;
     let keys = Keys::new(&RunName::new(&run).expect("run name"));
 
     // Anyone may read agent 0's observations on the unsecured bus.
@@ -229,16 +185,10 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         "the hostile client hardly ran ({rounds} rounds)"
     );
 
-    let status = wait_bounded(&mut world, Duration::from_secs(180), "world");
-    assert!(status.success(), "world failed");
-    let m = finish(monitor, out, "monitor", Duration::from_secs(60));
-    assert!(m.status.success(), "monitor failed: {}", m.stderr);
-    let mut agent_logs = Vec::new();
-    for (id, a) in agents.into_iter().enumerate() {
-        let f = finish(a, out, &format!("agent-{id}"), Duration::from_secs(60));
-        assert!(f.status.success(), "agent {id} failed: {}", f.stderr);
-        agent_logs.push(f.stderr);
-    }
+    let agent_logs: Vec<String> = all_end_well(world, Some(monitor), agents, out)
+        .into_iter()
+        .map(|f| f.stderr)
+        .collect();
 
     let s = summary(out);
     assert_eq!(s["finished"], true);
@@ -318,40 +268,24 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
     // A short deadline: if the death were lost in the flood, every later tick would miss
     // the dead agent's command and wait it out. A small inbox, so that the flood
     // certainly overflows it.
-    let (mut world, endpoint) = spawn_world(out, "world", |endpoint| {
-        role(
-            &[
-                "world",
-                "--scenario",
-                scenario,
-                "--agents",
-                "3",
-                "--duration",
-                DURATION_S,
-                "--deadline-ms",
-                "1000",
-                "--inbox",
-                "8",
-            ],
-            "--listen",
-            endpoint,
-            &run,
-        )
-    });
-    let mut agents: Vec<_> = (0..3)
-        .map(|id| {
-            spawn_logged(
-                role(
-                    &["agent", "--id", &id.to_string(), "--lease-ms", "30000"],
-                    "--connect",
-                    &endpoint,
-                    &run,
-                ),
-                out,
-                &format!("agent-{id}"),
-            )
-        })
-        .collect();
+    let world_args = [
+        "--scenario",
+        scenario,
+        "--agents",
+        "3",
+        "--duration",
+        DURATION_S,
+        "--deadline-ms",
+        "1000",
+        "--inbox",
+        "8",
+    ];
+    let ByHand {
+        mut world,
+        endpoint,
+        mut agents,
+        ..
+    } = start_by_hand(out, &run, &world_args, false, 3, &["--lease-ms", "30000"]);
     assert!(
         wait_for_text(
             &out.join("world.stderr"),
@@ -361,18 +295,7 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
         "the run never started"
     );
 
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"client\"".to_owned()),
-        ("connect/endpoints", format!("[\"{endpoint}\"]")),
-        ("scouting/multicast/enabled", "false".into()),
-    ] {
-        config.insert_json5(k, &v).expect("config");
-    }
-    let session = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
-        .await
-        .expect("connect in time")
-        .expect("session");
+    let session = plain_client(&endpoint).await;
     let keys = Keys::new(&RunName::new(&run).expect("run name"));
     let flood = {
         let session = session.clone();
