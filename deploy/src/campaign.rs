@@ -93,11 +93,15 @@ pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
         } else {
             let mut names: Vec<&str> = violations.iter().map(|v| v.invariant).collect();
             names.dedup();
-            format!("{} violations: {}", violations.len(), names.join(", "))
+            format!(
+                "{}: {}",
+                counted(violations.len(), "violation"),
+                names.join(", ")
+            )
         };
         println!(
-            "seed {seed}: {} faults, {outcome} ({:.1} s)",
-            faults.len(),
+            "seed {seed}: {}, {outcome} ({:.1} s)",
+            counted(faults.len(), "fault"),
             started.elapsed().as_secs_f64()
         );
         if !violations.is_empty() {
@@ -219,11 +223,20 @@ async fn run_child(exe: &Path, args: &[String], log: &Path, limit: Duration) -> 
     bail!("nodswarm run did not end within {} s", limit.as_secs())
 }
 
+/// `n thing` or `n things`.
+fn counted(n: usize, thing: &str) -> String {
+    if n == 1 {
+        format!("1 {thing}")
+    } else {
+        format!("{n} {thing}s")
+    }
+}
+
 fn print_failure(f: &Failure) {
     println!(
-        "\nseed {} broke {} invariants (run in {}):",
+        "\nseed {} broke {} (run in {}):",
         f.seed,
-        f.violations.len(),
+        counted(f.violations.len(), "invariant"),
         f.dir.display()
     );
     for v in &f.violations {

@@ -51,7 +51,10 @@ fn a_few_random_fault_plans_keep_every_invariant() {
             .lines()
             .find(|l| l.starts_with(&format!("seed {seed}: ")))
             .unwrap_or_else(|| panic!("no line for seed {seed}:\n{}", r.stdout));
-        assert!(line.contains(" faults, ok "), "{line}");
+        assert!(
+            line.contains(" fault, ok ") || line.contains(" faults, ok "),
+            "{line}"
+        );
         let run = out.join(format!("seed-{seed}"));
         // The printed plan parses back: the run it describes can be replayed.
         let plan = std::fs::read_to_string(run.join("chaos-plan.txt")).expect("plan file");
