@@ -52,6 +52,10 @@ pub(super) async fn supervise(
             sample = states.recv_async() => {
                 let Ok(sample) = sample else { continue };
                 watch.on_state(&sample, procs);
+                // A fault just injected is reported at once: a world left without live
+                // agents runs its remaining ticks in milliseconds, and a report waiting
+                // for the next refresh could find the run over.
+                watch.chaos.deliver(&session, &keys).await;
             }
             _ = refresh.tick() => {
                 if let Err(e) = watch.on_refresh(children, procs, &session, &keys).await {

@@ -11,12 +11,17 @@ use tokio::time::Instant;
 use tracing::{info, warn};
 
 use super::{TickSlot, Waited, WorldLoop};
+
+/// Inputs a tick takes from the inbox before it begins, at most: a flood delays a tick by
+/// this much work, never more.
+const WAITING_MAX: usize = 1024;
 use crate::shell::options::{Clock, WorldError};
 
 impl WorldLoop {
     /// One tick: the scheduled trash and signals, the commands as the clock collects them,
     /// the step, and its commit (and the state, every `state_every` ticks and at the end).
     pub(super) async fn tick(&mut self) -> Result<(), WorldError> {
+        self.handle_waiting().await?;
         let begin = self.world.begin_tick();
         if !begin.is_empty() {
             self.out.commit(&self.world, begin).await?;
@@ -30,6 +35,19 @@ impl WorldLoop {
         self.out.commit(&self.world, events).await?;
         if self.world.tick() % u64::from(self.opts.state_every) == 0 || self.world.is_finished() {
             self.out.state(&self.world.snapshot()).await?;
+        }
+        Ok(())
+    }
+
+    /// Handles the inputs already waiting, at most `WAITING_MAX`, without waiting for more:
+    /// a tick with no live agent collects nothing, and joins, deaths and fault reports
+    /// must still be taken in the tick they arrive in, not after the end.
+    async fn handle_waiting(&mut self) -> Result<(), WorldError> {
+        for _ in 0..WAITING_MAX {
+            let Ok(input) = self.rx.try_recv() else {
+                break;
+            };
+            self.on_input(input).await?;
         }
         Ok(())
     }
