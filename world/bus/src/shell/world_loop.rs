@@ -298,6 +298,11 @@ impl WorldLoop {
         Ok(())
     }
 
+    /// Whether `cmd` is the robot's latest accepted command, for the same tick, again.
+    fn is_repeat(&self, cmd: &Command) -> bool {
+        self.latest.get(cmd.agent as usize).copied().flatten() == Some((cmd.tick, cmd.velocity))
+    }
+
     /// A command: kept as the robot's latest, and, during a lockstep tick, as its command
     /// for this tick; a refused one is dropped and counted.
     fn on_command(&mut self, cmd: Command) {
@@ -308,6 +313,17 @@ impl WorldLoop {
         let tick = self.world.tick();
         let check = match self.world.check_command(&cmd) {
             Err(CommandRejection::StaleTick) if tick - cmd.tick <= max_age_ticks => Ok(()),
+            Err(CommandRejection::StaleTick) if self.is_repeat(&cmd) => {
+                // The same command again, for a tick that ended with it: a slow agent
+                // answering an observation the world re-sent while the first answer was
+                // on its way. Nothing bad came in, so nothing is dropped or counted.
+                debug!(
+                    agent = cmd.agent,
+                    tick = cmd.tick,
+                    "a repeated command for a finished tick"
+                );
+                return;
+            }
             other => other,
         };
         match check {
