@@ -10,6 +10,7 @@
 //! check their few flags where they start; the model parameters of `analyze` and the base
 //! scenario of `experiment` are checked here.)
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -190,6 +191,18 @@ fn run_name(run: Option<String>, scenario: &Scenario, stamp: u64) -> Result<RunN
     Ok(RunName::new(&name).map_err(|e| UsageError(format!("--run: {e}")))?)
 }
 
+/// Robots `0..agents` in consecutive ranges of `per` (the last one shorter when `per`
+/// does not divide `agents`): ceil(agents / per) ranges, none empty.
+pub(crate) fn split_ids(agents: u32, per: u32) -> Vec<Range<u32>> {
+    let per = per.max(1);
+    (0..agents.div_ceil(per))
+        .map(|i| {
+            let start = i * per;
+            start..start.saturating_add(per).min(agents)
+        })
+        .collect()
+}
+
 /// `nodswarm run`: one swarm on this machine.
 #[derive(Debug)]
 pub(crate) struct RunConfig {
@@ -200,6 +213,8 @@ pub(crate) struct RunConfig {
     pub out: PathBuf,
     pub run_name: RunName,
     pub lease_ms: u64,
+    /// Agents hosted by each agent process, at least 1.
+    pub agents_per_process: u32,
     pub quiet: bool,
     pub trajectory_every: u64,
     /// The chaos plan, in order of time, checked against the scenario.
@@ -219,6 +234,19 @@ impl RunConfig {
         let clock = ClockConfig::from_args(&args.clock)?;
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
+        if args.agents_per_process == 0 {
+            return Err(UsageError("--agents-per-process: must be 1 or more".into()).into());
+        }
+        if args.agents_per_process > 1 && args.secure.is_some() {
+            // `secure init` makes one user per agent, allowed that agent's keys only: one
+            // session cannot be several users.
+            return Err(UsageError(
+                "--agents-per-process: above 1 is not supported with --secure, whose \
+                 users each hold one agent's keys"
+                    .into(),
+            )
+            .into());
+        }
         let faults = chaos_plan(args.chaos.as_deref(), &scenario)?;
         let secure = match &args.secure {
             Some(dir) => Some(secure_dir(dir, scenario.robots.count)?),
@@ -252,6 +280,7 @@ impl RunConfig {
             out,
             run_name,
             lease_ms: args.lease_ms,
+            agents_per_process: args.agents_per_process,
             quiet: args.quiet,
             trajectory_every: args.trajectory_every,
             faults,
@@ -261,6 +290,12 @@ impl RunConfig {
             resume_grace_s: args.resume_grace_s,
             secure,
         })
+    }
+
+    /// The agent processes, each as the robots it hosts: consecutive ranges of
+    /// `agents_per_process` ids in order, the last one shorter if they do not divide.
+    pub fn agent_hosts(&self) -> Vec<Range<u32>> {
+        split_ids(self.scenario.robots.count, self.agents_per_process)
     }
 
     /// Every child's log file is in here.
@@ -331,10 +366,37 @@ impl WorldConfig {
     }
 }
 
-/// `nodswarm agent`.
+/// The robots of `agent --ids A..B`: A to B-1, half-open like a Rust range, not empty.
+fn parse_ids(text: &str) -> Result<Range<u32>> {
+    let bad = |why: &str| {
+        UsageError(format!(
+            "--ids {text}: {why} (expected A..B, the robots A to B-1, with 0 <= A < B <= {})",
+            u32::MAX
+        ))
+    };
+    let Some((a, b)) = text.trim().split_once("..") else {
+        return Err(bad("no `..`").into());
+    };
+    if b.starts_with('=') {
+        return Err(bad("`..=` is not taken; the range is half-open").into());
+    }
+    let bound = |s: &str, which: &str| -> Result<u32> {
+        s.trim()
+            .parse::<u32>()
+            .map_err(|_| bad(&format!("{which} `{s}` is not a whole number within u32")).into())
+    };
+    let (start, end) = (bound(a, "start")?, bound(b, "end")?);
+    if start >= end {
+        return Err(bad("the range is empty").into());
+    }
+    Ok(start..end)
+}
+
+/// `nodswarm agent`: one agent, or many in one process.
 #[derive(Debug)]
 pub(crate) struct AgentConfig {
-    pub id: u32,
+    /// The robots this process drives (one for `--id N`), never empty.
+    pub ids: Range<u32>,
     pub state_dir: Option<PathBuf>,
     pub keys: Keys,
     pub zenoh: zenoh::Config,
@@ -343,8 +405,19 @@ pub(crate) struct AgentConfig {
 impl AgentConfig {
     pub fn from_args(args: AgentArgs) -> Result<Self> {
         check_lease(args.lease_ms)?;
+        let ids = match (args.id, &args.ids) {
+            (Some(id), None) => match id.checked_add(1) {
+                Some(end) => id..end,
+                None => {
+                    return Err(UsageError(format!("--id {id}: must be below {}", u32::MAX)).into())
+                }
+            },
+            (None, Some(text)) => parse_ids(text)?,
+            // clap refuses both and neither; a configuration never has them.
+            _ => return Err(UsageError("give one of --id N and --ids A..B".into()).into()),
+        };
         Ok(Self {
-            id: args.id,
+            ids,
             state_dir: args.state_dir,
             keys: zenoh_cfg::keys(&args.zenoh)?,
             zenoh: zenoh_cfg::config(
@@ -583,6 +656,75 @@ mod tests {
         assert!(!cfg.faults.is_empty());
         let e = run_config(&["--chaos", "random:x"]).expect_err("a bad seed accepted");
         assert!(usage_message(e).starts_with("--chaos random:x: "));
+    }
+
+    #[test]
+    fn the_agents_are_split_into_consecutive_ranges_the_last_one_shorter() {
+        assert_eq!(split_ids(6, 4), vec![0..4, 4..6]);
+        assert_eq!(split_ids(8, 4), vec![0..4, 4..8]);
+        assert_eq!(split_ids(3, 1), vec![0..1, 1..2, 2..3]);
+        assert_eq!(split_ids(3, 10), vec![0..3]);
+        assert_eq!(split_ids(10_000, 100).len(), 100);
+        let near_the_top = split_ids(u32::MAX, u32::MAX / 2);
+        assert_eq!(near_the_top.len(), 3);
+        assert_eq!(near_the_top.last(), Some(&(u32::MAX - 1..u32::MAX)));
+        for (agents, per) in [(1, 1), (7, 3), (100, 7), (5, 5)] {
+            let hosts = split_ids(agents, per);
+            assert_eq!(hosts.len() as u32, agents.div_ceil(per));
+            let ids: Vec<u32> = hosts.iter().cloned().flatten().collect();
+            assert_eq!(ids, (0..agents).collect::<Vec<_>>(), "{agents} by {per}");
+            assert!(hosts.iter().all(|h| !h.is_empty() && h.len() as u32 <= per));
+        }
+        let cfg = run_config(&["--agents", "6", "--agents-per-process", "4"]).expect("valid");
+        assert_eq!(cfg.agent_hosts(), vec![0..4, 4..6]);
+        assert_eq!(run_config(&[]).expect("valid").agents_per_process, 1);
+        let e = run_config(&["--agents-per-process", "0"]).expect_err("0 accepted");
+        assert_eq!(usage_message(e), "--agents-per-process: must be 1 or more");
+    }
+
+    fn agent_config(flags: &[&str]) -> Result<AgentConfig> {
+        let argv = ["nodswarm", "agent"].iter().chain(flags);
+        let Command::Agent(args) = Cli::try_parse_from(argv).expect("flags parse").command else {
+            panic!("not an agent");
+        };
+        AgentConfig::from_args(args)
+    }
+
+    #[test]
+    fn an_agent_process_hosts_one_robot_or_a_half_open_range_of_them() {
+        assert_eq!(agent_config(&["--id", "7"]).expect("valid").ids, 7..8);
+        assert_eq!(
+            agent_config(&["--ids", "0..1000"]).expect("valid").ids,
+            0..1000
+        );
+        assert_eq!(
+            agent_config(&["--ids", " 4 .. 6 "]).expect("valid").ids,
+            4..6
+        );
+        let top = format!("0..{}", u32::MAX);
+        assert_eq!(
+            agent_config(&["--ids", &top]).expect("valid").ids.len(),
+            u32::MAX as usize
+        );
+        for (ids, why) in [
+            ("5..5", "the range is empty"),
+            ("6..2", "the range is empty"),
+            ("3", "no `..`"),
+            ("1..=3", "`..=` is not taken"),
+            ("a..3", "start `a`"),
+            ("0..4294967296", "end `4294967296`"),
+            ("..3", "start ``"),
+        ] {
+            let e = agent_config(&["--ids", ids]).expect_err(ids);
+            let m = usage_message(e);
+            assert!(m.starts_with(&format!("--ids {ids}: {why}")), "{m}");
+        }
+        let e = agent_config(&["--id", &u32::MAX.to_string()]).expect_err("u32::MAX accepted");
+        assert!(usage_message(e).starts_with("--id 4294967295: "));
+        // --id and --ids exclude each other, and one of them is needed.
+        let parse = |flags: &[&str]| Cli::try_parse_from(["nodswarm", "agent"].iter().chain(flags));
+        assert!(parse(&["--id", "1", "--ids", "0..2"]).is_err());
+        assert!(parse(&[]).is_err());
     }
 
     fn chaos_config(flags: &[&str]) -> Result<ChaosConfig> {

@@ -7,6 +7,7 @@ use std::future::Future;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use nodswarm_agent_bus::host::Outcome;
 use nodswarm_agent_bus::shell::{AgentError, AgentOptions};
 use nodswarm_monitor_bus::shell::MonitorOptions;
 use nodswarm_world_bus::persist::Store;
@@ -106,29 +107,58 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     Ok(())
 }
 
+/// Runs the agents of `cfg.ids` in this process, each its own task on one session
+/// (`nodswarm_agent_bus::host`), until every one has ended. It fails if any agent failed,
+/// naming each; a refusal by the world is bad input (exit 2) when it is every failure.
 pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
-    let id = cfg.id;
-    let opts = AgentOptions {
-        keys: cfg.keys,
+    let AgentConfig {
+        ids,
+        state_dir,
+        keys,
+        zenoh,
+    } = cfg;
+    let options = |id| AgentOptions {
+        keys: keys.clone(),
         id,
         join_timeout: Duration::from_secs(2),
         // Short: asking a live world costs one query, and an agent continued after a hang
         // (SIGSTOP) learns within this long that it was declared dead.
         silence_before_rejoin: Duration::from_secs(1),
-        state_dir: cfg.state_dir,
+        state_dir: state_dir.clone(),
     };
-    let result = with_session(cfg.zenoh, |session, shutdown| {
-        nodswarm_agent_bus::shell::run(session, opts, shutdown)
+    if ids.len() > 1 {
+        info!(agents = ?ids, "hosting {} agents", ids.len());
+    }
+    let outcomes = with_session(zenoh, |session, shutdown| async move {
+        nodswarm_agent_bus::host::run_all(&session, ids, options, &shutdown).await
     })
     .await?;
-    match result {
-        Ok(exit) => {
-            info!(agent = id, ?exit, "agent done");
-            Ok(())
+    let mut failures = Vec::new();
+    let mut all_refused = true;
+    for (id, outcome) in outcomes {
+        match outcome {
+            Outcome::Ended(exit) => info!(agent = id, ?exit, "agent done"),
+            Outcome::Failed(e) => {
+                all_refused &= matches!(e, AgentError::Refused { .. });
+                failures.push(e.to_string());
+            }
+            Outcome::Aborted(why) => {
+                all_refused = false;
+                failures.push(format!("agent {id}: its task ended abnormally: {why}"));
+            }
         }
-        Err(e @ AgentError::Refused { .. }) => Err(UsageError(e.to_string()).into()),
-        Err(e) => Err(e.into()),
     }
+    if failures.is_empty() {
+        return Ok(());
+    }
+    let message = match failures.len() {
+        1 => failures.swap_remove(0),
+        n => format!("{n} agents failed: {}", failures.join("; ")),
+    };
+    if all_refused {
+        return Err(UsageError(message).into());
+    }
+    Err(anyhow::anyhow!(message))
 }
 
 pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {

@@ -133,8 +133,9 @@ enum Input {
     Shutdown,
 }
 
-/// This agent process: its robot, and its public instance and secret claim (see
-/// `JoinRequest`), drawn when it starts.
+/// This agent: its robot, and its public instance and secret claim (see `JoinRequest`),
+/// drawn when it starts; each agent draws its own, also when one process hosts several
+/// (`host`), so to the world each is a holder of its own.
 #[derive(Debug, Clone, Copy)]
 struct Me {
     id: u32,

@@ -25,11 +25,11 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Run a whole swarm on this machine: a world, a monitor and one process per agent.
+    /// Run a whole swarm on this machine: a world, a monitor and the agents' processes.
     Run(RunArgs),
     /// Run the world (embeds the Zenoh router).
     World(WorldArgs),
-    /// Run one robot agent.
+    /// Run one robot agent, or many in one process (`--ids`).
     Agent(AgentArgs),
     /// Run the monitor, which aggregates statistics and writes the run's files.
     Monitor(MonitorArgs),
@@ -97,6 +97,10 @@ pub struct RunArgs {
     /// Agents' Zenoh lease: a hung agent counts as dead after about this long.
     #[arg(long, value_name = "MS", default_value_t = 3000)]
     pub lease_ms: u64,
+    /// Agents hosted by each agent process (consecutive ids; the last process may host
+    /// fewer). A fault on one of them hits its process, so every agent it hosts.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub agents_per_process: u32,
     /// No progress bar (also off when stderr is not a terminal).
     #[arg(long)]
     pub quiet: bool,
@@ -163,8 +167,17 @@ pub struct WorldArgs {
 #[derive(Args, Debug)]
 pub struct AgentArgs {
     /// The robot this agent drives (0-based).
-    #[arg(long, value_name = "N")]
-    pub id: u32,
+    #[arg(
+        long,
+        value_name = "N",
+        required_unless_present = "ids",
+        conflicts_with = "ids"
+    )]
+    pub id: Option<u32>,
+    /// Host many agents in this process, robots A to B-1 (half-open, as a Rust range:
+    /// 0..100 is 100 agents), each with its own join, liveliness token and state.
+    #[arg(long, value_name = "A..B")]
+    pub ids: Option<String>,
     /// Zenoh lease announced by this agent: if it hangs, the world counts it as dead after
     /// about this long.
     #[arg(long, value_name = "MS", default_value_t = 3000)]

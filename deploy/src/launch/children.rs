@@ -3,6 +3,7 @@
 //! takes, `--config` among them), and `Children`, which starts each child with its line.
 //! It decides no policy: when to start or restart a child is the caller's.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -117,10 +118,12 @@ impl MonitorLine<'_> {
     }
 }
 
-/// `nodswarm agent ...` as the launcher runs it.
+/// `nodswarm agent ...` as the launcher runs it: `--id N` for a process of one agent,
+/// `--ids A..B` for one that hosts several.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct AgentLine<'a> {
-    pub id: u32,
+    /// The robots the process hosts, never empty.
+    pub ids: Range<u32>,
     pub lease_ms: u64,
     pub state_dir: Option<&'a Path>,
     pub bus: Bus<'a>,
@@ -128,13 +131,17 @@ pub(super) struct AgentLine<'a> {
 
 impl AgentLine<'_> {
     pub fn args(&self) -> Vec<String> {
-        let mut a = vec![
-            "agent".to_owned(),
-            "--id".into(),
-            self.id.to_string(),
-            "--lease-ms".into(),
-            self.lease_ms.to_string(),
-        ];
+        let ids = if self.ids.len() == 1 {
+            ["--id".into(), self.ids.start.to_string()]
+        } else {
+            [
+                "--ids".into(),
+                format!("{}..{}", self.ids.start, self.ids.end),
+            ]
+        };
+        let mut a = vec!["agent".to_owned()];
+        a.extend(ids);
+        a.extend(["--lease-ms".into(), self.lease_ms.to_string()]);
         if let Some(dir) = self.state_dir {
             a.extend(["--state-dir".into(), dir.display().to_string()]);
         }
@@ -180,9 +187,9 @@ impl<'a> Children<'a> {
         self.endpoint = format!("{link}/127.0.0.1:{port}");
     }
 
-    /// How many agents the run starts.
-    pub fn agent_count(&self) -> u32 {
-        self.cfg.scenario.robots.count
+    /// The agent processes the run starts, each as the robots it hosts, in id order.
+    pub fn agent_hosts(&self) -> Vec<Range<u32>> {
+        self.cfg.agent_hosts()
     }
 
     /// The world's state folder, unless `--no-checkpoint`.
@@ -226,12 +233,15 @@ impl<'a> Children<'a> {
         }
     }
 
-    pub fn agent_line(&self, id: u32) -> AgentLine<'_> {
+    /// The line of the process hosting robots `ids`. (With `--secure` a process hosts one
+    /// agent, `config.rs` sees to it, and takes that agent's user.)
+    pub fn agent_line(&self, ids: Range<u32>) -> AgentLine<'_> {
+        let first = ids.start;
         AgentLine {
-            id,
+            ids,
             lease_ms: self.cfg.lease_ms,
             state_dir: self.agent_state.as_deref(),
-            bus: self.bus(false, |dir| crate::secure::layout::agent_config(dir, id)),
+            bus: self.bus(false, |dir| crate::secure::layout::agent_config(dir, first)),
         }
     }
 
@@ -280,17 +290,26 @@ impl<'a> Children<'a> {
         )
     }
 
-    /// Starts agent `id`; a restart appends to its log.
-    pub fn agent(&self, id: u32, restart: bool) -> Result<Proc> {
-        let args = self.agent_line(id).args();
-        Proc::spawn(
-            &self.exe,
-            format!("agent {id}"),
-            &args,
-            self.log(&format!("agent-{id}")),
-            true,
-            restart,
+    /// Starts the process hosting robots `ids`; a restart appends to its log,
+    /// `agent-N.log` for a process of one agent, `agents-A..B.log` for several.
+    pub fn agent(&self, ids: Range<u32>, restart: bool) -> Result<Proc> {
+        let (name, log) = host_names(&ids);
+        let args = self.agent_line(ids).args();
+        Proc::spawn(&self.exe, name, &args, self.log(&log), true, restart)
+    }
+}
+
+/// The name of the process hosting `ids` (for the launcher's messages) and its log's
+/// file stem: `agent 3`, `agent-3` alone, `agents 0..4`, `agents-0..4` for several.
+pub(super) fn host_names(ids: &Range<u32>) -> (String, String) {
+    if ids.len() == 1 {
+        (
+            format!("agent {}", ids.start),
+            format!("agent-{}", ids.start),
         )
+    } else {
+        let range = format!("{}..{}", ids.start, ids.end);
+        (format!("agents {range}"), format!("agents-{range}"))
     }
 }
 
@@ -368,13 +387,37 @@ mod tests {
         assert_eq!(m.trajectory_every, 2);
         assert_eq!(m.zenoh.connect, vec!["tcp/127.0.0.1:7500".to_owned()]);
         assert_eq!(m.zenoh.run, "r7");
-        let Command::Agent(a) = parse(children.agent_line(2).args()) else {
+        let Command::Agent(a) = parse(children.agent_line(2..3).args()) else {
             panic!("not an agent line");
         };
-        assert_eq!((a.id, a.lease_ms), (2, 1200));
+        assert_eq!((a.id, a.ids.as_deref(), a.lease_ms), (Some(2), None, 1200));
         assert_eq!(a.state_dir, Some(PathBuf::from("some/run/agent-state")));
         assert_eq!(a.zenoh.connect, vec!["tcp/127.0.0.1:7500".to_owned()]);
         assert_eq!(a.zenoh.config, None);
+    }
+
+    #[test]
+    fn a_process_of_several_agents_gets_their_range_and_its_own_log() {
+        let cfg = config(&["--out", "o", "--agents", "6", "--agents-per-process", "4"]);
+        let children = Children::new(&cfg).expect("children");
+        let lines: Vec<Command> = children
+            .agent_hosts()
+            .into_iter()
+            .map(|ids| parse(children.agent_line(ids).args()))
+            .collect();
+        let [Command::Agent(a), Command::Agent(b)] = lines.as_slice() else {
+            panic!("not two agent lines");
+        };
+        assert_eq!((a.id, a.ids.as_deref()), (None, Some("0..4")));
+        assert_eq!((b.id, b.ids.as_deref()), (None, Some("4..6")));
+        assert_eq!(
+            host_names(&(0..4)),
+            ("agents 0..4".to_owned(), "agents-0..4".to_owned())
+        );
+        assert_eq!(
+            host_names(&(5..6)),
+            ("agent 5".to_owned(), "agent-5".to_owned())
+        );
     }
 
     #[test]
@@ -404,7 +447,7 @@ mod tests {
             config,
         };
         let line = AgentLine {
-            id: 4,
+            ids: 4..5,
             lease_ms: 3000,
             state_dir: None,
             bus: bus(Some(crate::secure::layout::agent_config(&secure, 4))),

@@ -4,6 +4,7 @@
 //! parsed and checked before the run (`chaos.rs`, `config.rs`); nothing here reads flags.
 
 use std::collections::{BTreeSet, VecDeque};
+use std::ops::Range;
 use std::time::Duration;
 
 use anyhow::{bail, Result};
@@ -15,8 +16,8 @@ use rand::SeedableRng as _;
 use tokio::time::Instant;
 use tracing::{info, warn};
 
-use super::children::Children;
-use super::proc::{Proc, Procs};
+use super::children::{host_names, Children};
+use super::proc::{host_index, Proc, Procs};
 use crate::chaos::{self, Action, Fault, Process, Target};
 
 /// What a fault does to one process when its `after` has passed (a choice of agents was
@@ -36,15 +37,20 @@ pub(super) struct Chaos {
     rng: rand_chacha::ChaCha8Rng,
     pub world_down: bool,
     pub monitor_down: bool,
-    /// Agents the launcher itself killed or stopped (their exit is not news).
+    /// Agents the launcher itself killed or stopped (their exit is not news): every agent
+    /// of each process it took down.
     pub agents_down: BTreeSet<u32>,
+    /// The robots each agent process hosts (consecutive ranges in id order): a fault on an
+    /// agent hits its process, so every agent there.
+    hosts: Vec<Range<u32>>,
     /// Report ids: a random base (a restarted launcher would not collide), then +1.
     next_report_id: u64,
 }
 
 impl Chaos {
-    /// The plan `faults` (in order of time) for a run of `seed`.
-    pub fn new(faults: Vec<Fault>, seed: u64) -> Self {
+    /// The plan `faults` (in order of time) for a run of `seed` whose agent processes
+    /// host `hosts`.
+    pub fn new(faults: Vec<Fault>, seed: u64, hosts: Vec<Range<u32>>) -> Self {
         Self {
             faults: faults.into(),
             recoveries: Vec::new(),
@@ -54,6 +60,7 @@ impl Chaos {
             world_down: false,
             monitor_down: false,
             agents_down: BTreeSet::new(),
+            hosts,
             next_report_id: nodswarm_protocol::wall::session_token() >> 16,
         }
     }
@@ -92,29 +99,40 @@ impl Chaos {
         });
     }
 
-    /// The processes `target` hits among `agents` agents: none if it is down already
-    /// (killed or stopped, its recovery pending: one fault at a time per process), else
-    /// the world, the monitor or single agents, a choice of agents drawn among those up.
-    fn hits(&mut self, target: Target, agents: usize) -> Vec<Process> {
+    /// The agents that share agent `id`'s process (`id` itself among them).
+    fn hosted_with(&self, id: u32) -> Range<u32> {
+        host_index(&self.hosts, id).map_or(id..id.saturating_add(1), |h| self.hosts[h].clone())
+    }
+
+    /// The processes `target` hits: none if it is down already (killed or stopped, its
+    /// recovery pending: one fault at a time per process), else the world, the monitor or
+    /// agents' processes, each named by one agent it hosts. A choice of agents is drawn
+    /// among those up; chosen agents that share a process hit it once, named by the
+    /// lowest of them.
+    fn hits(&mut self, target: Target) -> Vec<Process> {
         match target {
             Target::One(Process::World) if self.world_down => vec![],
             Target::One(Process::Monitor) if self.monitor_down => vec![],
             Target::One(Process::Agent(id)) if self.agents_down.contains(&id) => vec![],
             Target::One(process) => vec![process],
             Target::Agents(_) | Target::Percent(_) => {
-                let up: Vec<u32> = (0..agents as u32)
+                let agents = self.hosts.last().map_or(0, |h| h.end);
+                let up: Vec<u32> = (0..agents)
                     .filter(|id| !self.agents_down.contains(id))
                     .collect();
-                let k = chaos::count_of(target, agents).min(up.len());
+                let k = chaos::count_of(target, agents as usize).min(up.len());
                 let mut chosen: Vec<u32> = up.choose_multiple(&mut self.rng, k).copied().collect();
                 chosen.sort_unstable();
+                // Sorted ids of consecutive ranges: those of one process are neighbours.
+                chosen.dedup_by_key(|id| host_index(&self.hosts, *id));
                 chosen.into_iter().map(Process::Agent).collect()
             }
         }
     }
 
-    /// Sends `signal` to `who` and, if it reached a running process, marks `who` down;
-    /// whether it did. A process that has exited already (and is reaped here) is not hit.
+    /// Sends `signal` to `who` (for an agent, its process) and, if it reached a running
+    /// process, marks `who` down (for an agent, every agent of its process); whether it
+    /// did. A process that has exited already (and is reaped here) is not hit.
     fn take_down(&mut self, who: Process, signal: Signal, procs: &mut Procs) -> bool {
         let Some(proc) = Proc::of(procs, who) else {
             return false;
@@ -126,7 +144,8 @@ impl Chaos {
             Process::World => self.world_down = true,
             Process::Monitor => self.monitor_down = true,
             Process::Agent(id) => {
-                self.agents_down.insert(id);
+                let hosted = self.hosted_with(id);
+                self.agents_down.extend(hosted);
             }
         }
         true
@@ -138,13 +157,15 @@ impl Chaos {
             let Some(f) = self.faults.pop_front() else {
                 break;
             };
-            let chosen = self.hits(f.target, procs.agents.len());
+            let chosen = self.hits(f.target);
             let signal = match f.action {
                 Action::Kill => Signal::SIGKILL,
                 Action::Stop => Signal::SIGSTOP,
             };
             let mut hit = Vec::new();
             let mut whos = Vec::new();
+            // The processes of several agents it hit, as their ranges.
+            let mut shared = Vec::new();
             for &who in &chosen {
                 if !self.take_down(who, signal, procs) {
                     warn!(fault = f.text, %who, "the process is gone already: not hit");
@@ -152,7 +173,11 @@ impl Chaos {
                 }
                 whos.push(who);
                 if let Process::Agent(id) = who {
-                    hit.push(id);
+                    let hosted = self.hosted_with(id);
+                    if hosted.len() > 1 {
+                        shared.push(format!("{}..{}", hosted.start, hosted.end));
+                    }
+                    hit.extend(hosted);
                 }
                 if let Some(after) = f.recover_after_s {
                     let at = Instant::now() + Duration::from_secs_f64(after);
@@ -174,6 +199,11 @@ impl Chaos {
                 (Target::Agents(_) | Target::Percent(_), _) => format!("{} {}", f.action, f.target),
                 (_, [who]) => format!("{} {who}", f.action),
                 _ => f.text.clone(),
+            };
+            let what = match shared.len() {
+                0 => what,
+                1 => format!("{what} (its process, agents {})", shared[0]),
+                _ => format!("{what} (their processes, agents {})", shared.join(", ")),
             };
             self.report(format!("{what} at t = {t_s:.2} s"), hit);
         }
@@ -205,45 +235,48 @@ impl Chaos {
                     self.report("restart monitor (resume)".into(), Vec::new());
                 }
                 Recovery::Restart(Process::Agent(id)) => {
-                    let Some(proc) = procs.agents.get_mut(id as usize) else {
+                    // The whole process, with every agent it hosts.
+                    let ids = self.hosted_with(id);
+                    let Some(proc) = Proc::of(procs, Process::Agent(id)) else {
                         continue;
                     };
                     let _ = proc.child.wait().await;
-                    *proc = children.agent(id, true)?;
-                    self.agents_down.remove(&id);
-                    self.report(format!("restart agent {id}"), vec![id]);
+                    *proc = children.agent(ids.clone(), true)?;
+                    for i in ids.clone() {
+                        self.agents_down.remove(&i);
+                    }
+                    let (name, _) = host_names(&ids);
+                    self.report(format!("restart {name}"), ids.collect());
                 }
             }
         }
         Ok(())
     }
 
-    /// SIGCONT to a stopped process, which is up again.
-    fn cont(&mut self, who: Process, procs: &Procs) {
-        let proc = match who {
-            Process::World => Some(&procs.world),
-            Process::Monitor => Some(&procs.monitor),
-            Process::Agent(id) => procs.agents.get(id as usize),
-        };
-        let Some(proc) = proc else {
+    /// SIGCONT to a stopped process (for an agent, its process), which is up again.
+    fn cont(&mut self, who: Process, procs: &mut Procs) {
+        let Some(proc) = Proc::of(procs, who) else {
             return;
         };
         let _ = proc.signal(Signal::SIGCONT);
-        let agents = match who {
+        let (name, agents) = match who {
             Process::World => {
                 self.world_down = false;
-                Vec::new()
+                (who.to_string(), Vec::new())
             }
             Process::Monitor => {
                 self.monitor_down = false;
-                Vec::new()
+                (who.to_string(), Vec::new())
             }
             Process::Agent(id) => {
-                self.agents_down.remove(&id);
-                vec![id]
+                let ids = self.hosted_with(id);
+                for i in ids.clone() {
+                    self.agents_down.remove(&i);
+                }
+                (host_names(&ids).0, ids.collect())
             }
         };
-        self.report(format!("cont {who}"), agents);
+        self.report(format!("cont {name}"), agents);
     }
 
     /// Hands the world the reports it has not acknowledged yet, in order.
@@ -307,20 +340,21 @@ async fn restart_world(children: &Children<'_>) -> Result<Proc> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::split_ids;
 
     #[test]
     fn a_target_that_is_down_already_is_hit_no_more() {
-        let mut c = Chaos::new(Vec::new(), 1);
+        let mut c = Chaos::new(Vec::new(), 1, split_ids(4, 1));
         c.world_down = true;
         c.agents_down.insert(2);
-        assert_eq!(c.hits(Target::One(Process::World), 4), vec![]);
-        assert_eq!(c.hits(Target::One(Process::Agent(2)), 4), vec![]);
+        assert_eq!(c.hits(Target::One(Process::World)), vec![]);
+        assert_eq!(c.hits(Target::One(Process::Agent(2))), vec![]);
         assert_eq!(
-            c.hits(Target::One(Process::Monitor), 4),
+            c.hits(Target::One(Process::Monitor)),
             vec![Process::Monitor]
         );
         assert_eq!(
-            c.hits(Target::One(Process::Agent(3)), 4),
+            c.hits(Target::One(Process::Agent(3))),
             vec![Process::Agent(3)]
         );
     }
@@ -328,9 +362,9 @@ mod tests {
     #[test]
     fn a_choice_of_agents_is_drawn_among_those_up_by_the_seed() {
         let draw = |seed| {
-            let mut c = Chaos::new(Vec::new(), seed);
+            let mut c = Chaos::new(Vec::new(), seed, split_ids(10, 1));
             c.agents_down.extend([0, 5]);
-            c.hits(Target::Percent(50.0), 10)
+            c.hits(Target::Percent(50.0))
         };
         let chosen = draw(3);
         assert_eq!(chosen.len(), 5);
@@ -341,18 +375,37 @@ mod tests {
         assert!(!chosen.contains(&Process::Agent(0)) && !chosen.contains(&Process::Agent(5)));
         assert_eq!(draw(3), chosen, "the same seed draws the same agents");
         // More agents than are up: every agent that is up.
-        let mut c = Chaos::new(Vec::new(), 1);
+        let mut c = Chaos::new(Vec::new(), 1, split_ids(3, 1));
         c.agents_down.extend([0, 1]);
         assert_eq!(
-            c.hits(Target::Agents(3), 3),
+            c.hits(Target::Agents(3)),
             vec![Process::Agent(2)],
             "only agent 2 is up"
         );
     }
 
     #[test]
+    fn a_fault_on_an_agent_hits_its_process_once_and_every_agent_it_hosts() {
+        let mut c = Chaos::new(Vec::new(), 3, split_ids(10, 4));
+        assert_eq!(c.hosted_with(5), 4..8);
+        assert_eq!(c.hosted_with(9), 8..10);
+        // Every agent drawn: each process once, named by its lowest agent.
+        assert_eq!(
+            c.hits(Target::Percent(100.0)),
+            vec![Process::Agent(0), Process::Agent(4), Process::Agent(8)]
+        );
+        // Agents of a process taken down are all down: none is hit again.
+        c.agents_down.extend(c.hosted_with(1));
+        assert_eq!(c.hits(Target::One(Process::Agent(3))), vec![]);
+        assert_eq!(
+            c.hits(Target::Agents(6)),
+            vec![Process::Agent(4), Process::Agent(8)]
+        );
+    }
+
+    #[test]
     fn at_the_end_of_the_run_only_the_agents_recoveries_are_dropped() {
-        let mut c = Chaos::new(Vec::new(), 1);
+        let mut c = Chaos::new(Vec::new(), 1, split_ids(4, 1));
         let at = Instant::now() + Duration::from_secs(60);
         c.recoveries = vec![
             (at, Recovery::Restart(Process::Agent(1))),
@@ -395,6 +448,7 @@ mod tests {
                 child(dir.path(), "agent-0", "exit 0"),
                 child(dir.path(), "agent-1", "sleep 30"),
             ],
+            hosts: split_ids(2, 1),
         };
         // Agent 0 ends on its own (and is reaped) before the faults are due.
         let _ = procs.agents[0].child.wait().await;
@@ -402,7 +456,7 @@ mod tests {
             "kill agent 0 at 1s, restart after 1s; kill agent 1 at 1s, restart after 1s",
         )
         .expect("plan");
-        let mut c = Chaos::new(plan, 1);
+        let mut c = Chaos::new(plan, 1, procs.hosts.clone());
         c.inject_due(1.0, &mut procs);
         let reports: Vec<_> = c.reports.iter().map(|r| r.what.clone()).collect();
         assert_eq!(reports.len(), 2, "{reports:?}");

@@ -1,4 +1,5 @@
-//! `nodswarm run`: starts a world, a monitor and one agent process per robot, all children
+//! `nodswarm run`: starts a world, a monitor and the agent processes (one per robot, or
+//! `--agents-per-process K` robots each), all children
 //! of this executable, each with its own log file; watches them (`supervise`); stops every
 //! child on Ctrl-C, on a failure or at the end; writes the report and prints the summary.
 //! It takes a validated `RunConfig` and checks no flag itself.
@@ -36,7 +37,8 @@ pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
     let world = start_world(&mut children).await?;
     let mut procs = start_monitor_and_agents(&children, world).await?;
     info!(
-        agents = procs.agents.len(),
+        agents = children.agent_hosts().iter().map(|h| h.len()).sum::<usize>(),
+        processes = procs.agents.len(),
         out = %cfg.out.display(),
         run = %cfg.run_name,
         faults = cfg.faults.len(),
@@ -88,14 +90,15 @@ async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
     }
 }
 
-/// Starts the monitor, then the agents in id order; if an agent cannot be started, stops
-/// what was started.
+/// Starts the monitor, then the agent processes in id order; if one cannot be started,
+/// stops what was started.
 async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> Result<Procs> {
     let mut monitor = children.monitor(false)?;
-    let count = children.agent_count();
-    let mut agents = Vec::with_capacity(count as usize);
-    for id in 0..count {
-        match children.agent(id, false) {
+    let hosts = children.agent_hosts();
+    let mut agents = Vec::with_capacity(hosts.len());
+    let mut started = 0;
+    for ids in &hosts {
+        match children.agent(ids.clone(), false) {
             Ok(p) => agents.push(p),
             Err(e) => {
                 warn!("{e:#}");
@@ -103,8 +106,10 @@ async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> R
                 return Err(e);
             }
         }
-        // Let the router accept in batches rather than all at once.
-        if id % 50 == 49 {
+        // Let the router accept in batches of about 50 agents rather than all at once.
+        let before = started;
+        started += ids.len();
+        if started / 50 > before / 50 {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
@@ -112,6 +117,7 @@ async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> R
         world,
         monitor,
         agents,
+        hosts,
     })
 }
 

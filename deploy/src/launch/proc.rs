@@ -2,6 +2,7 @@
 //! group, signal it, stop it (SIGTERM, then SIGKILL after a grace), and stop them all in
 //! order. It knows nothing of the children's flags or of the chaos plan.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
@@ -88,12 +89,16 @@ impl Proc {
         self.signal(Signal::SIGTERM);
     }
 
-    /// The process of `who` among the run's children, if there is one.
+    /// The process of `who` among the run's children, if there is one: for an agent, the
+    /// process hosting it.
     pub fn of(procs: &mut Procs, who: Process) -> Option<&mut Proc> {
         match who {
             Process::World => Some(&mut procs.world),
             Process::Monitor => Some(&mut procs.monitor),
-            Process::Agent(id) => procs.agents.get_mut(id as usize),
+            Process::Agent(id) => {
+                let host = procs.host_of(id)?;
+                procs.agents.get_mut(host)
+            }
         }
     }
 
@@ -141,14 +146,28 @@ fn tail(path: &Path, lines: usize) -> String {
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
+/// The index of the range of `hosts` (consecutive ranges in id order) that holds `id`.
+pub(super) fn host_index(hosts: &[Range<u32>], id: u32) -> Option<usize> {
+    let i = hosts.partition_point(|h| h.end <= id);
+    hosts.get(i).filter(|h| h.contains(&id)).map(|_| i)
+}
+
 /// Every child of one run.
 pub(super) struct Procs {
     pub world: Proc,
     pub monitor: Proc,
+    /// The agent processes, in the order of `hosts`.
     pub agents: Vec<Proc>,
+    /// The robots each agent process hosts: consecutive ranges in id order.
+    pub hosts: Vec<Range<u32>>,
 }
 
 impl Procs {
+    /// The index (in `agents` and `hosts`) of the process hosting agent `id`.
+    pub fn host_of(&self, id: u32) -> Option<usize> {
+        host_index(&self.hosts, id)
+    }
+
     /// Stops every child: agents first (they only hold still without a world), then the
     /// world, then the monitor, which writes its files on SIGTERM.
     pub async fn stop_all(&mut self) {
@@ -178,6 +197,17 @@ pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_agent_s_host_is_the_range_that_holds_it() {
+        let hosts = [0..4, 4..6];
+        let found: Vec<Option<usize>> = (0..7).map(|id| host_index(&hosts, id)).collect();
+        assert_eq!(
+            found,
+            [Some(0), Some(0), Some(0), Some(0), Some(1), Some(1), None]
+        );
+        assert_eq!(host_index(&[], 0), None);
+    }
 
     #[test]
     fn the_tail_of_a_log_is_its_last_lines() {

@@ -123,6 +123,7 @@ struct Watch<'a> {
     ticks_per_s: f64,
     last_bar: Instant,
     resources_written: bool,
+    /// Per agent process: whether it has ended on its own.
     dead_agents: Vec<bool>,
     monitor_done: bool,
 }
@@ -142,7 +143,7 @@ impl<'a> Watch<'a> {
         );
         Self {
             cfg,
-            chaos: Chaos::new(cfg.faults.clone(), cfg.scenario.seed),
+            chaos: Chaos::new(cfg.faults.clone(), cfg.scenario.seed, cfg.agent_hosts()),
             bar,
             ticks_total,
             rate: None,
@@ -242,15 +243,16 @@ impl<'a> Watch<'a> {
     ) -> Result<()> {
         self.chaos.recover_due(children, procs).await?;
         self.chaos.deliver(session, keys).await;
-        for (i, a) in procs.agents.iter_mut().enumerate() {
-            if self.chaos.agents_down.contains(&(i as u32)) {
+        for (i, (a, ids)) in procs.agents.iter_mut().zip(&procs.hosts).enumerate() {
+            // The launcher took down every agent of a process it hit, or none of them.
+            if self.chaos.agents_down.contains(&ids.start) {
                 continue;
             }
             match a.child.try_wait() {
                 Ok(Some(status)) if !self.dead_agents[i] => {
                     self.dead_agents[i] = true;
                     if !status.success() {
-                        warn!(agent = i, %status, log = %a.log.display(), "agent process ended");
+                        warn!(agents = ?ids, %status, log = %a.log.display(), "agent process ended");
                     }
                 }
                 Ok(None) => self.dead_agents[i] = false,
