@@ -9,6 +9,7 @@ mod faults;
 mod forged_monitor;
 mod harness;
 mod hostile;
+mod multi;
 mod random_chaos;
 mod secure;
 mod swarm;
