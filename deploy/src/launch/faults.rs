@@ -1,6 +1,8 @@
 //! The chaos plan as it unfolds in a run: which processes a due fault hits (by the run's
-//! seed for "N agents" and "P% agents"), the signals, the restarts and continues when
-//! their time comes, and the reports the world logs as fault events. The plan itself was
+//! seed for "N agents" and "P% agents"; a fault on an agent hits the process hosting it,
+//! so every agent there, and its restart starts that whole process again), the signals,
+//! the restarts and continues when their time comes, and the reports the world logs as
+//! fault events. The plan itself was
 //! parsed and checked before the run (`chaos.rs`, `config.rs`); nothing here reads flags.
 
 use std::collections::{BTreeSet, VecDeque};

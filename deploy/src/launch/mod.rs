@@ -1,8 +1,8 @@
 //! `nodswarm run`: starts a world, a monitor and the agent processes (one per robot, or
-//! `--agents-per-process K` robots each), all children
-//! of this executable, each with its own log file; watches them (`supervise`); stops every
-//! child on Ctrl-C, on a failure or at the end; writes the report and prints the summary.
-//! It takes a validated `RunConfig` and checks no flag itself.
+//! `--agents-per-process K` consecutive robots each), all children of this executable,
+//! each with its own log file; watches them (`supervise`); stops every child on Ctrl-C, on
+//! a failure or at the end; writes the report and prints the summary. It takes a validated
+//! `RunConfig` and checks no flag itself.
 //!
 //! - `proc`: one child process (spawn, signal, stop) and the ordered stop of all;
 //! - `children`: the children's command lines, built from the configuration;
