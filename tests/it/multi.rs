@@ -143,3 +143,48 @@ fn killing_a_process_of_three_agents_kills_all_three_and_its_restart_brings_them
     assert!(p[3..].iter().all(|&x| x == p[3]), "{p:?}");
     assert_ne!(p[0], p[3], "{p:?}");
 }
+
+#[test]
+fn one_process_of_three_agents_drives_a_world_of_two_and_fails_for_the_third_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run = format!("multi-hand-{}", std::process::id());
+    let (lease, deadline) = (&PATIENT[..2], &PATIENT[2..]);
+    let mut world_args = vec!["--agents", "2", "--duration", "5", "--wait-monitor"];
+    world_args.extend(deadline);
+    let ByHand {
+        mut world,
+        endpoint,
+        monitor,
+        agents: _,
+    } = start_by_hand(out, &run, &world_args, true, 0, lease);
+    // Robots 0 and 1 exist, robot 2 does not: its join is refused for good, and that
+    // ends neither of the other two.
+    let mut host = role(&["agent", "--ids", "0..3"], "--connect", &endpoint, &run);
+    host.args(lease);
+    let host = spawn_logged(host, out, "agents");
+    let status = wait_bounded(&mut world, Duration::from_secs(180), "world");
+    assert!(status.success(), "world failed");
+    let m = finish(monitor.expect("a monitor"), out, "monitor", LIMIT);
+    assert!(m.status.success(), "monitor failed: {}", m.stderr);
+    let h = finish(host, out, "agents", Duration::from_secs(60));
+    // Refused by the world, and nothing else failed: bad input, exit code 2.
+    assert_eq!(h.status.code(), Some(2), "{}", h.stderr);
+    assert!(
+        h.stderr.contains("agent 2: the world refused the join"),
+        "{}",
+        h.stderr
+    );
+    for id in [0, 1] {
+        let done = format!("agent={id} exit=Finished");
+        assert!(h.stderr.contains(&done), "no `{done}`: {}", h.stderr);
+    }
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "agents_alive"), 2);
+    assert_eq!(s["deaths"].as_array().expect("deaths").len(), 0);
+    assert_eq!(u(&s, "missed_commands"), 0);
+    let p = pids(&s);
+    assert_eq!(p.len(), 2);
+    assert_eq!(p[0], p[1], "both robots in the one process: {p:?}");
+}
