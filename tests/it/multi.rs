@@ -188,3 +188,67 @@ fn one_process_of_three_agents_drives_a_world_of_two_and_fails_for_the_third_alo
     assert_eq!(p.len(), 2);
     assert_eq!(p[0], p[1], "both robots in the one process: {p:?}");
 }
+
+#[test]
+fn a_hung_process_of_two_agents_loses_both_after_the_lease_and_both_come_back() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    // The hang is told by the lease alone (3 s); the process stays stopped for 5 s, so
+    // both its agents are declared dead before it goes on.
+    let r = run_swarm(
+        &[
+            "--agents",
+            "4",
+            "--agents-per-process",
+            "2",
+            // Long enough in wall time too that the continue comes well before the end.
+            "--duration",
+            "1000",
+            "--lease-ms",
+            "3000",
+            "--chaos",
+            "stop agent 3 at 5s, cont after 5s",
+        ],
+        out,
+        LIMIT,
+    );
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_trash_conserved(&s);
+    let rows = csv_rows(&out.join("events.csv"));
+    let of = |event: &str| -> BTreeSet<String> {
+        rows.iter()
+            .filter(|r| r["event"] == event)
+            .map(|r| r["agent"].clone())
+            .collect()
+    };
+    let log = || {
+        rows.iter()
+            .filter(|r| r["event"] != "pickup")
+            .map(|r| format!("{r:?}\n"))
+            .collect::<String>()
+    };
+    assert_eq!(
+        of("died"),
+        BTreeSet::from(["2".into(), "3".into()]),
+        "{}",
+        log()
+    );
+    assert_eq!(
+        of("rejoined"),
+        BTreeSet::from(["2".into(), "3".into()]),
+        "{}",
+        log()
+    );
+    assert!(
+        rows.iter().any(|r| r["event"] == "fault"
+            && r["detail"].starts_with("stop agent 3 (its process; agents 2..4)")),
+        "the stop not on record"
+    );
+    assert!(
+        rows.iter()
+            .any(|r| r["event"] == "fault" && r["detail"].starts_with("cont agents 2..4")),
+        "the cont not on record"
+    );
+}
