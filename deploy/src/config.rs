@@ -680,6 +680,10 @@ mod tests {
         assert_eq!(run_config(&[]).expect("valid").agents_per_process, 1);
         let e = run_config(&["--agents-per-process", "0"]).expect_err("0 accepted");
         assert_eq!(usage_message(e), "--agents-per-process: must be 1 or more");
+        let flags = ["--agents-per-process", "2", "--secure", "no/such/folder"];
+        let e = run_config(&flags).expect_err("several agents per secure process accepted");
+        assert!(usage_message(e)
+            .starts_with("--agents-per-process: above 1 is not supported with --secure"),);
     }
 
     fn agent_config(flags: &[&str]) -> Result<AgentConfig> {

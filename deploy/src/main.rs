@@ -9,6 +9,9 @@ use clap::Parser;
 use nodswarm::cli::{Cli, Command};
 use nodswarm::UsageError;
 
+/// Tokio worker threads of an agent process.
+const AGENT_WORKER_THREADS: usize = 2;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let default_filter = match cli.command {
@@ -29,10 +32,14 @@ fn main() -> ExitCode {
         .with_ansi(std::io::stderr().is_terminal())
         .init();
 
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    if let Command::Agent(_) = cli.command {
+        // An agent process, of one agent or of many (`--ids`), is mostly waiting: a small
+        // runtime whatever the machine's size, its agents' tasks sharing two threads
+        // (Zenoh's own runtimes are apart: `ZENOH_RUNTIME`).
+        builder.worker_threads(AGENT_WORKER_THREADS);
+    }
+    let runtime = match builder.enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("nodswarm: cannot start the async runtime: {e}");
