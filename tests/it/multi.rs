@@ -70,6 +70,19 @@ fn six_agents_in_processes_of_four_and_two_equal_the_one_process_reference() {
     );
     assert_eq!(rt.lines().count(), 1 + 6 * (600 / 5 + 1));
     assert!(rt == st, "trajectories differ");
+    // The world's columns of the time series too (the z-sign counts follow telemetry,
+    // which the bus does not order against the world's next state).
+    let world_columns = |d: &Path| {
+        csv_rows(&d.join("timeseries.csv"))
+            .into_iter()
+            .map(|mut r| {
+                r.remove("z_positive");
+                r.remove("z_negative");
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(world_columns(run_dir.path()), world_columns(sim_dir.path()));
 }
 
 #[test]
