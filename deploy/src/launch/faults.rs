@@ -2,8 +2,8 @@
 //! seed for "N agents" and "P% agents"; a fault on an agent hits the process hosting it,
 //! so every agent there, and its restart starts that whole process again), the signals,
 //! the restarts and continues when their time comes, and the reports the world logs as
-//! fault events. The plan itself was
-//! parsed and checked before the run (`chaos.rs`, `config.rs`); nothing here reads flags.
+//! fault events. The plan itself was parsed and checked before the run (`chaos.rs`,
+//! `config.rs`); nothing here reads flags.
 
 use std::collections::{BTreeSet, VecDeque};
 use std::ops::Range;
