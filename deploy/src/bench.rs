@@ -1,8 +1,10 @@
-//! `nodswarm bench ...`, two benchmarks that print figures: `filter`, how the
+//! `nodswarm bench ...`, three benchmarks that print figures: `filter`, how the
 //! collision-avoidance filter's cost grows with the number of robots at a fixed density
-//! (filter steps per second, median of repeats), and `checkpoint`, what the world's
-//! per-tick commit (event log and checkpoint) costs against the tick itself. Both run the
-//! cores in this process, with no bus; the flags are in `cli/bench.rs`.
+//! (filter steps per second, median of repeats), `checkpoint`, what the world's per-tick
+//! commit (event log and checkpoint) costs against the tick itself, and `memory`, the
+//! peak resident memory of the one-process reference (`sim`, its rows streamed to files
+//! as the monitor streams them) for runs of increasing length. All run the cores in this
+//! process, with no bus; the flags are in `cli/bench.rs`.
 
 use std::time::Instant;
 
@@ -12,14 +14,95 @@ use nodswarm_world_core::safety::{filter, ClassK, SafetyParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs};
+use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs, MemoryBenchArgs};
 use crate::error::UsageError;
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Filter(a) => filter_bench(&a),
         BenchCommand::Checkpoint(a) => checkpoint_bench(&a),
+        BenchCommand::Memory(a) => memory_bench(&a),
     }
+}
+
+/// A field of `/proc/self/status` in KiB (`VmHWM`: peak resident, `VmRSS`: resident now);
+/// `None` where there is no such file (not Linux).
+fn status_kib(field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    text.lines()
+        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+}
+
+fn mib(kib: Option<u64>) -> String {
+    kib.map_or("n/a".into(), |k| format!("{:.1}", k as f64 / 1024.0))
+}
+
+/// Runs of increasing length in this one process: the peak resident memory (`VmHWM`)
+/// only ever grows, so if it stays flat from one length to the next, nothing grows with
+/// the length of a run. Beside it, the most rows the aggregate held at once and its
+/// largest snapshot (what the monitor saves every 200 ms), sampled every 100 ticks.
+fn memory_bench(a: &MemoryBenchArgs) -> Result<()> {
+    use nodswarm_monitor_bus::outputs::{Committed, Streams};
+    use nodswarm_protocol::snapshot::{self, SnapshotKind};
+    use nodswarm_world_core::Scenario;
+    let (robots, lengths) = if a.quick {
+        (50, vec![500, 1000, 2000])
+    } else {
+        (a.robots, a.ticks.clone())
+    };
+    if robots == 0 || robots > nodswarm_world_core::scenario::MAX_ROBOTS || lengths.contains(&0) {
+        return Err(UsageError("--robots: 1 to 10000; --ticks: at least 1 each".into()).into());
+    }
+    let base = a.dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("nodswarm-bench-memory-{}", std::process::id()))
+    });
+    println!(
+        "{:>8} {:>8} {:>12} {:>12} {:>10} {:>14} {:>16}",
+        "robots", "ticks", "peak MiB", "RSS MiB", "held rows", "snapshot KiB", "streamed MiB"
+    );
+    println!(
+        "{:>8} {:>8} {:>12} {:>12}   (before the first run)",
+        robots,
+        0,
+        mib(status_kib("VmHWM")),
+        mib(status_kib("VmRSS"))
+    );
+    for &ticks in &lengths {
+        let mut scenario = Scenario::default_scenario();
+        scenario.robots.count = robots;
+        scenario.duration_s = ticks as f64 * scenario.dt_s;
+        scenario
+            .validate()
+            .map_err(|e| UsageError(format!("--ticks {ticks}: {e}")))?;
+        let dir = base.join(format!("ticks-{ticks}"));
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
+        let mut streams = Streams::create(&dir)?;
+        let (mut held, mut snap, mut tick) = (0usize, 0usize, 0u64);
+        crate::sim::simulate_into(&scenario, 1.0, a.trajectory_every, |rows, agg| {
+            streams.append(&rows)?;
+            held = held.max(agg.held_rows());
+            if tick % 100 == 0 {
+                let bytes = snapshot::to_bytes(SnapshotKind::Monitor, &(agg, Committed::default()));
+                snap = snap.max(bytes.len());
+            }
+            tick += 1;
+            Ok(())
+        })?;
+        let written = streams.commit()?;
+        println!(
+            "{robots:>8} {ticks:>8} {:>12} {:>12} {held:>10} {:>14.1} {:>16.1}",
+            mib(status_kib("VmHWM")),
+            mib(status_kib("VmRSS")),
+            snap as f64 / 1024.0,
+            (written.timeseries + written.trajectories) as f64 / (1024.0 * 1024.0)
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let _ = std::fs::remove_dir_all(&base);
+    Ok(())
 }
 
 /// The upper median of a non-empty sample.

@@ -25,11 +25,11 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
 
 /// First time each robot is in the other patch than the one it started in.
 fn first_switch_times(scenario: &Scenario) -> Result<Vec<Option<f64>>> {
-    let (agg, _) = crate::sim::simulate(scenario, 1.0, 1)?;
+    let (_, _, rows) = crate::sim::simulate(scenario, 1.0, 1)?;
     let n = scenario.robots.count as usize;
     let mut start = vec![None; n];
     let mut first = vec![None; n];
-    for row in agg.trajectory_rows() {
+    for row in rows.trajectories {
         let i = row.agent as usize;
         if row.tick == 0 {
             start[i] = row.patch;
@@ -272,12 +272,12 @@ fn declustering(a: &SeedArgs) -> Result<()> {
             seed,
             ..base.clone()
         };
-        let (agg, _) = crate::sim::simulate(&s, 1.0, 1)?;
+        let (agg, _, rows) = crate::sim::simulate(&s, 1.0, 1)?;
         let summary = agg.summary(Default::default()).context("no state")?;
         if summary.safety_violations > 0 {
             violating += 1;
         }
-        let stats = run_stats(&agg.trajectory_rows()).context("no trajectories")?;
+        let stats = run_stats(&rows.trajectories).context("no trajectories")?;
         match stats.dispersal_s {
             Some(t) => dispersal.push(t),
             None => never_dispersed += 1,

@@ -1,7 +1,8 @@
 //! `nodswarm sim`: the world core and every agent core in one process, no bus. Agents
 //! join in id order, then each tick every agent steps on its observation and the world
 //! steps on all commands, exactly as the lockstep world does over Zenoh; the same
-//! aggregator writes the same files. It is the reference that `run` must equal,
+//! aggregator hands out the same rows, appended to the files by the monitor's writer
+//! (`nodswarm_monitor_bus::outputs::Streams`), which writes the same files. It is the reference that `run` must equal,
 //! so it must never depend on the bus, a wall clock or the host. Its events are the
 //! world core's own, handed to the aggregator as the world's log, and it logs the end as
 //! the world process does; an input the aggregator drops is an error here.
@@ -11,9 +12,11 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use nodswarm_agent_core::AgentCore;
 use nodswarm_monitor_core::aggregate::WallClock;
-use nodswarm_monitor_core::{Aggregator, Verdict};
+use nodswarm_monitor_core::{Aggregator, StreamedRows, Verdict};
 use nodswarm_protocol::{EventKind, WorldEvent};
 use nodswarm_world_core::{Claimant, Scenario, World};
+
+use nodswarm_monitor_bus::outputs::Streams;
 
 use crate::config::SimConfig;
 use crate::outputs::{print_summary, write_scenario};
@@ -28,11 +31,36 @@ pub(crate) fn in_process(id: u32) -> Claimant {
     }
 }
 
-/// Runs `scenario` to its end; returns the aggregate and the wall-clock figures.
+/// Runs `scenario` to its end, collecting every row of the streamed tables; returns the
+/// aggregate, the wall-clock figures and the rows. For the offline commands and tests,
+/// whose runs are short: `nodswarm sim` streams the rows to their files instead.
 pub(crate) fn simulate(
     scenario: &Scenario,
     sample_every_s: f64,
     trajectory_every_ticks: u64,
+) -> Result<(Aggregator, WallClock, StreamedRows)> {
+    let mut all = StreamedRows::default();
+    let (agg, wall) = simulate_into(
+        scenario,
+        sample_every_s,
+        trajectory_every_ticks,
+        |rows, _| {
+            all.extend(rows);
+            Ok(())
+        },
+    )?;
+    Ok((agg, wall, all))
+}
+
+/// Runs `scenario` to its end, handing `rows` the rows the aggregate hands out after
+/// every tick (with the aggregate as it is then), then the rest at the end, so that the
+/// aggregate holds only the rows not yet settled; returns the aggregate and the
+/// wall-clock figures.
+pub(crate) fn simulate_into(
+    scenario: &Scenario,
+    sample_every_s: f64,
+    trajectory_every_ticks: u64,
+    mut rows: impl FnMut(StreamedRows, &Aggregator) -> Result<()>,
 ) -> Result<(Aggregator, WallClock)> {
     let mut world = World::new(scenario);
     let mut agg = Aggregator::new(sample_every_s, trajectory_every_ticks);
@@ -76,11 +104,15 @@ pub(crate) fn simulate(
             logged(&mut agg, e)?;
         }
         taken(agg.on_state(world.snapshot()))?;
+        let settled = agg.drain_rows();
+        rows(settled, &agg)?;
     }
     // The end, logged after the final state as the world process logs it: the aggregate
     // takes the final state once the log confirms it.
     let finished = world.event(EventKind::Finished);
     logged(&mut agg, finished)?;
+    let rest = agg.drain_all_rows();
+    rows(rest, &agg)?;
     let elapsed_s = started.elapsed().as_secs_f64();
     let ticks = world.tick() as f64;
     Ok((
@@ -121,11 +153,15 @@ pub(crate) fn run(cfg: SimConfig) -> Result<()> {
     } = cfg;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     write_scenario(&out, &scenario)?;
-    let (agg, wall) = simulate(&scenario, 1.0, trajectory_every)?;
+    let mut streams = Streams::create(&out)?;
+    let (agg, wall) = simulate_into(&scenario, 1.0, trajectory_every, |rows, _| {
+        Ok(streams.append(&rows)?)
+    })?;
+    streams.commit()?;
     let summary = agg.summary(wall).context("no state")?;
     nodswarm_monitor_bus::shell::write_outputs(&out, &agg, &summary)?;
-    crate::report::write_from_tables(&out, &scenario, &summary, &agg.tables())
-        .context("writing the report")?;
+    // The report reads the tables back, as after `run`.
+    crate::report::write(&out, &scenario, &summary).context("writing the report")?;
     print_summary(&summary, &out);
     Ok(())
 }
@@ -227,11 +263,11 @@ mod tests {
         assert_eq!(base.patches.outer_x_m, 1.0);
         assert!(!base.safety.enabled);
         let big = scaled(&base, 2.0);
-        let (a, _) = simulate(&base, 1.0, 1).expect("runs");
-        let (b, _) = simulate(&big, 1.0, 1).expect("runs");
-        let (ra, rb) = (a.trajectory_rows(), b.trajectory_rows());
+        let (_, _, a) = simulate(&base, 1.0, 1).expect("runs");
+        let (_, _, b) = simulate(&big, 1.0, 1).expect("runs");
+        let (ra, rb) = (&a.trajectories, &b.trajectories);
         assert_eq!(ra.len(), rb.len());
-        for (r, s) in ra.iter().zip(&rb) {
+        for (r, s) in ra.iter().zip(rb) {
             assert_eq!((r.tick, r.agent), (s.tick, s.agent));
             assert_eq!(
                 r.patch, s.patch,
@@ -248,8 +284,8 @@ mod tests {
             assert_eq!(r.opinion, s.opinion, "robot {} at tick {}", r.agent, r.tick);
         }
         // Allocation, pickups and switches over time.
-        let series = |agg: &Aggregator| {
-            agg.samples()
+        let series = |rows: &StreamedRows| {
+            rows.timeseries
                 .iter()
                 .map(|s| (s.tick, s.allocation, s.collected, s.switches))
                 .collect::<Vec<_>>()
@@ -267,9 +303,9 @@ mod tests {
 
     /// (first time z < 0, b over the run) for the lone robot at `speed_max_mps`.
     fn switch_time(speed_max_mps: f64) -> (f64, Vec<f64>) {
-        let (agg, _) = simulate(&lone_robot(speed_max_mps), 1.0, 1).expect("runs");
-        let opinions: Vec<_> = agg
-            .trajectory_rows()
+        let (_, _, rows) = simulate(&lone_robot(speed_max_mps), 1.0, 1).expect("runs");
+        let opinions: Vec<_> = rows
+            .trajectories
             .into_iter()
             .filter_map(|r| r.opinion.map(|o| (r.t_s, o)))
             .collect();

@@ -12,6 +12,28 @@ pub enum BenchCommand {
     /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
     /// against the tick itself, for the default scenario at several swarm sizes.
     Checkpoint(CheckpointBenchArgs),
+    /// Peak memory of the one-process reference (world, agents and the monitor's
+    /// aggregator, the rows streamed to files) for runs of increasing length.
+    Memory(MemoryBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct MemoryBenchArgs {
+    /// Robots in every run.
+    #[arg(long, default_value_t = 1000)]
+    pub robots: u32,
+    /// Run lengths in ticks, one run each, in this order.
+    #[arg(long, value_delimiter = ',', default_values_t = [1000u64, 2000, 4000, 8000])]
+    pub ticks: Vec<u64>,
+    /// Ticks between rows of trajectories.csv.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trajectory_every: u64,
+    /// A small, fast version: 50 robots, 500, 1000 and 2000 ticks.
+    #[arg(long)]
+    pub quick: bool,
+    /// Folder for the streamed files (default: a fresh folder under the system temp dir).
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

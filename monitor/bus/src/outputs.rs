@@ -1,14 +1,24 @@
-//! The run's files in the output folder, and the tables read back from them. `write`
-//! writes, each to a temporary file renamed into place so that a reader never sees half
-//! a file: `summary.json`, `timeseries.csv`, `agents.csv`, `trajectories.csv`,
-//! `events.csv` and `trash.csv`. The columns are those of `nodswarm_monitor_core::tables`;
-//! nothing here formats a row. The monitor's snapshots (`monitor-a.snap`, `monitor-b.snap`)
-//! are the shell's, not written here.
+//! The run's files in the output folder, and the tables read back from them. The two
+//! tables that grow with the length of a run, `timeseries.csv` and `trajectories.csv`,
+//! are streamed (`Streams`): created with their header when the run starts, then the rows
+//! the aggregator hands out (`Aggregator::drain_rows`) are appended and flushed at every
+//! snapshot and at the end, and `Committed` says how long each file was then, so that a
+//! resumed monitor cuts away what was appended after the snapshot it resumes from.
+//! `write` writes the rest at the end, each to a temporary file renamed into place so that
+//! a reader never sees half a file: `summary.json`, `agents.csv`, `events.csv` and
+//! `trash.csv` (bounded by the scenario, not by the run's length: one row per robot, per
+//! event, per piece of trash). The columns are those of `nodswarm_monitor_core::tables`;
+//! nothing here formats a row. The monitor's snapshots (`monitor-a.snap`,
+//! `monitor-b.snap`) are the shell's, not written here.
 
+use std::fs::File;
+use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
 
-use nodswarm_monitor_core::tables::{self, ReadRow, Row, Tables};
-use nodswarm_monitor_core::{Aggregator, Summary};
+use nodswarm_monitor_core::series::Sample;
+use nodswarm_monitor_core::tables::{self, ReadRow, Row, StreamedRows, Tables};
+use nodswarm_monitor_core::{Aggregator, Summary, TrajectoryRow};
+use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -28,6 +38,12 @@ pub enum OutputError {
         path: PathBuf,
         source: tables::TableError,
     },
+    #[error("{path} holds {len} bytes, fewer than the {committed} the monitor snapshot committed")]
+    Shorter {
+        path: PathBuf,
+        len: u64,
+        committed: u64,
+    },
 }
 
 fn write_file(path: &Path, contents: &[u8]) -> Result<(), OutputError> {
@@ -45,7 +61,8 @@ fn write_table<R: Row>(dir: &Path, rows: &[R]) -> Result<(), OutputError> {
     write_file(&dir.join(R::FILE), tables::render(rows).as_bytes())
 }
 
-/// Writes the summary and every table of `agg` into `dir` (created if missing).
+/// Writes the summary and the tables of `agg` that are not streamed into `dir` (created
+/// if missing). The streamed ones must have been appended (`Streams`) by then.
 pub fn write(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|source| OutputError::Write {
         path: dir.to_owned(),
@@ -53,12 +70,146 @@ pub fn write(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<(), Outp
     })?;
     let json = serde_json::to_vec_pretty(summary).expect("a summary always serializes");
     write_file(&dir.join("summary.json"), &json)?;
-    write_table(dir, agg.samples())?;
     write_table(dir, &agg.agent_rows())?;
-    write_table(dir, &agg.trajectory_rows())?;
     write_table(dir, &agg.event_rows())?;
     write_table(dir, agg.pieces())?;
     Ok(())
+}
+
+/// How many bytes of each streamed file were written and flushed when the monitor's
+/// snapshot was taken; saved with it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Committed {
+    pub timeseries: u64,
+    pub trajectories: u64,
+}
+
+/// One streamed file: its path, the open file behind a buffer, and its length so far.
+#[derive(Debug)]
+struct Stream {
+    path: PathBuf,
+    file: BufWriter<File>,
+    len: u64,
+    /// Reused for the text of each batch of rows.
+    text: String,
+}
+
+impl Stream {
+    /// A new file holding only `R`'s header (an older one is replaced).
+    fn create<R: Row>(dir: &Path) -> Result<Self, OutputError> {
+        let path = dir.join(R::FILE);
+        let write_err = |source| OutputError::Write {
+            path: path.clone(),
+            source,
+        };
+        let file = File::create(&path).map_err(write_err)?;
+        let mut stream = Stream {
+            file: BufWriter::new(file),
+            path,
+            len: 0,
+            text: tables::header::<R>(),
+        };
+        stream.write_text()?;
+        Ok(stream)
+    }
+
+    /// The file a previous monitor streamed, cut to the `committed` bytes its snapshot
+    /// counted (what it appended after is appended again by the resumed aggregate).
+    fn resume<R: Row>(dir: &Path, committed: u64) -> Result<Self, OutputError> {
+        let path = dir.join(R::FILE);
+        let write_err = |source| OutputError::Write {
+            path: path.clone(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(write_err)?;
+        let len = file.metadata().map_err(write_err)?.len();
+        if len < committed {
+            return Err(OutputError::Shorter {
+                path,
+                len,
+                committed,
+            });
+        }
+        file.set_len(committed).map_err(write_err)?;
+        let mut file = BufWriter::new(file);
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(committed)).map_err(write_err)?;
+        Ok(Stream {
+            path,
+            file,
+            len: committed,
+            text: String::new(),
+        })
+    }
+
+    fn append<'a, R: Row + 'a>(
+        &mut self,
+        rows: impl IntoIterator<Item = &'a R>,
+    ) -> Result<(), OutputError> {
+        self.text.clear();
+        tables::render_rows(rows, &mut self.text);
+        self.write_text()
+    }
+
+    fn write_text(&mut self) -> Result<(), OutputError> {
+        self.file
+            .write_all(self.text.as_bytes())
+            .map_err(|source| OutputError::Write {
+                path: self.path.clone(),
+                source,
+            })?;
+        self.len += self.text.len() as u64;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<u64, OutputError> {
+        self.file.flush().map_err(|source| OutputError::Write {
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(self.len)
+    }
+}
+
+/// `timeseries.csv` and `trajectories.csv`, appended to as the aggregator hands out rows.
+#[derive(Debug)]
+pub struct Streams {
+    timeseries: Stream,
+    trajectories: Stream,
+}
+
+impl Streams {
+    /// Both files afresh in `dir` (which must exist), each with only its header.
+    pub fn create(dir: &Path) -> Result<Self, OutputError> {
+        Ok(Streams {
+            timeseries: Stream::create::<Sample>(dir)?,
+            trajectories: Stream::create::<TrajectoryRow>(dir)?,
+        })
+    }
+
+    /// Both files of a previous monitor in `dir`, each cut to its `committed` length.
+    pub fn resume(dir: &Path, committed: Committed) -> Result<Self, OutputError> {
+        Ok(Streams {
+            timeseries: Stream::resume::<Sample>(dir, committed.timeseries)?,
+            trajectories: Stream::resume::<TrajectoryRow>(dir, committed.trajectories)?,
+        })
+    }
+
+    /// Appends the rows (buffered: `commit` flushes).
+    pub fn append(&mut self, rows: &StreamedRows) -> Result<(), OutputError> {
+        self.timeseries.append(&rows.timeseries)?;
+        self.trajectories.append(&rows.trajectories)
+    }
+
+    /// Flushes both files and says how long they are: what a snapshot taken now commits.
+    pub fn commit(&mut self) -> Result<Committed, OutputError> {
+        Ok(Committed {
+            timeseries: self.timeseries.flush()?,
+            trajectories: self.trajectories.flush()?,
+        })
+    }
 }
 
 fn read_table<R: ReadRow>(dir: &Path) -> Result<Vec<R>, OutputError> {
@@ -70,11 +221,93 @@ fn read_table<R: ReadRow>(dir: &Path) -> Result<Vec<R>, OutputError> {
     tables::parse(&text).map_err(|source| OutputError::Table { path, source })
 }
 
-/// The tables the report draws, read back from the files `write` left in `dir`.
+/// The tables the report draws, read back from the files left in `dir`.
 pub fn read_tables(dir: &Path) -> Result<Tables, OutputError> {
     Ok(Tables {
         timeseries: read_table(dir)?,
         trajectories: read_table(dir)?,
         trash: read_table(dir)?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nodswarm_monitor_core::series::Allocation;
+
+    fn sample(tick: u64) -> Sample {
+        Sample {
+            t_s: tick as f64 * 0.5,
+            tick,
+            allocation: Allocation::default(),
+            collected: tick,
+            remaining: 100 - tick,
+            switches: 0,
+            alive: 2,
+        }
+    }
+
+    fn row(tick: u64, agent: u32) -> TrajectoryRow {
+        TrajectoryRow {
+            t_s: tick as f64 * 0.5,
+            tick,
+            agent,
+            x: 0.25 * f64::from(agent),
+            y: -1.5,
+            patch: None,
+            alive: true,
+            held_back_m: 0.0,
+            opinion: None,
+        }
+    }
+
+    fn rows(ticks: std::ops::Range<u64>) -> StreamedRows {
+        StreamedRows {
+            timeseries: ticks.clone().map(sample).collect(),
+            trajectories: ticks.flat_map(|t| [row(t, 0), row(t, 1)]).collect(),
+        }
+    }
+
+    fn read(dir: &Path, file: &str) -> String {
+        std::fs::read_to_string(dir.join(file)).expect("readable")
+    }
+
+    /// A monitor killed after appending past its last snapshot: the resumed one cuts the
+    /// files back to the snapshot's lengths and appends from there, so no row is written
+    /// twice or lost.
+    #[test]
+    fn a_resumed_stream_cuts_what_followed_the_snapshot_and_appends_after_it() {
+        let once = tempfile::tempdir().expect("temp dir");
+        let mut s = Streams::create(once.path()).expect("created");
+        s.append(&rows(0..10)).expect("appended");
+        s.commit().expect("flushed");
+
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut s = Streams::create(dir.path()).expect("created");
+        s.append(&rows(0..4)).expect("appended");
+        let committed = s.commit().expect("flushed");
+        // Appended after the snapshot, then killed.
+        s.append(&rows(4..7)).expect("appended");
+        s.commit().expect("flushed");
+        drop(s);
+        let mut s = Streams::resume(dir.path(), committed).expect("resumed");
+        s.append(&rows(4..10)).expect("appended");
+        s.commit().expect("flushed");
+        for file in ["timeseries.csv", "trajectories.csv"] {
+            assert_eq!(read(dir.path(), file), read(once.path(), file), "{file}");
+        }
+        let back = read_table::<TrajectoryRow>(dir.path()).expect("parses");
+        assert_eq!(back, rows(0..10).trajectories);
+    }
+
+    #[test]
+    fn a_file_shorter_than_its_snapshot_says_is_refused_with_its_path() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut s = Streams::create(dir.path()).expect("created");
+        s.append(&rows(0..2)).expect("appended");
+        let mut committed = s.commit().expect("flushed");
+        committed.trajectories += 1;
+        let err = Streams::resume(dir.path(), committed).expect_err("refused");
+        assert!(err.to_string().contains("trajectories.csv"), "{err}");
+    }
 }

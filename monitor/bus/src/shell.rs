@@ -2,8 +2,10 @@
 //! the agents' telemetry, publishes statistics as JSON about once a second of wall time,
 //! has the world's event log confirm what it took (then, at a hole, at a state claiming
 //! the end, and at the end), snapshots the aggregate every 200 ms (and resumes from it
-//! with `--resume`), and writes the run's files (`outputs`) when the run ends or on
-//! shutdown. One loop (`Monitor`) owns all state and has one method per input; the Zenoh
+//! with `--resume`), streams the rows of `timeseries.csv` and `trajectories.csv` to their
+//! files at every snapshot (`outputs::Streams`: the snapshot holds how long each file was,
+//! and a resumed monitor cuts them back to that), and writes the rest of the run's files
+//! (`outputs`) when the run ends or on shutdown. One loop (`Monitor`) owns all state and has one method per input; the Zenoh
 //! callbacks only decode and `try_send` (`nodswarm_bus::Inbox`). What to take is the
 //! aggregate's decision (`nodswarm_monitor_core::vetting`): the shell only logs each kind
 //! it drops once.
@@ -28,7 +30,7 @@ use zenoh::Session;
 use nodswarm_monitor_core::aggregate::{Aggregator, Summary, Verdict, WallClock};
 
 pub use crate::outputs::write as write_outputs;
-use crate::outputs::OutputError;
+use crate::outputs::{Committed, OutputError, Streams};
 
 #[derive(Debug, Clone)]
 pub struct MonitorOptions {
@@ -45,7 +47,8 @@ pub struct MonitorOptions {
 }
 
 /// The monitor's snapshot in its output folder (`monitor-a.snap`, `monitor-b.snap`, saved
-/// in turn), every `SNAPSHOT_EVERY` (longer if saving takes more than a tenth of that).
+/// in turn), every `SNAPSHOT_EVERY` (longer if saving takes more than a tenth of that):
+/// the aggregate, and how much of each streamed file it had handed out (`Committed`).
 pub const SNAPSHOT_STEM: &str = "monitor";
 const SNAPSHOT_KIND: SnapshotKind = SnapshotKind::Monitor;
 const SNAPSHOT_EVERY: Duration = Duration::from_millis(200);
@@ -195,6 +198,8 @@ struct Monitor {
     session: Session,
     opts: MonitorOptions,
     agg: Aggregator,
+    /// `timeseries.csv` and `trajectories.csv`, appended at every snapshot and at the end.
+    streams: Streams,
     snapshots: Slots,
     next_snapshot: Instant,
     stats_pub: Publisher<'static>,
@@ -220,15 +225,17 @@ impl Monitor {
     ) -> Result<Self, MonitorError> {
         let mut agg = Aggregator::new(opts.sample_every_s, opts.trajectory_every_ticks);
         let mut next_commit = 0;
+        let mut committed = None;
         if opts.resume {
             let (saved, damaged) =
-                Slots::load::<Aggregator>(&opts.out_dir, SNAPSHOT_STEM, SNAPSHOT_KIND);
+                Slots::load::<(Aggregator, Committed)>(&opts.out_dir, SNAPSHOT_STEM, SNAPSHOT_KIND);
             for d in damaged {
                 warn!("unusable monitor snapshot: {d}");
             }
             match saved.into_iter().next() {
-                Some((commit, saved)) => {
+                Some((commit, (saved, files))) => {
                     agg = saved;
+                    committed = Some(files);
                     next_commit = commit + 1;
                     info!(
                         tick = agg.state().map_or(0, |s| s.tick),
@@ -241,6 +248,12 @@ impl Monitor {
             }
             agg.mark_resumed();
         }
+        // What the previous monitor appended after its snapshot is cut away: the resumed
+        // aggregate hands those rows out again, or they fall in the gap.
+        let streams = match committed {
+            Some(c) => Streams::resume(&opts.out_dir, c)?,
+            None => Streams::create(&opts.out_dir)?,
+        };
         let snapshots = Slots::open(
             &opts.out_dir,
             SNAPSHOT_STEM,
@@ -254,6 +267,7 @@ impl Monitor {
             session,
             opts,
             agg,
+            streams,
             snapshots,
             next_snapshot: Instant::now(),
             stats_pub,
@@ -371,11 +385,18 @@ impl Monitor {
     }
 
     /// Often (what a restart loses is what came after the last snapshot), but never more
-    /// than a tenth of the time on saving.
+    /// than a tenth of the time on saving. The rows handed out are appended and flushed
+    /// first, so that the snapshot says how far each file is committed; if they cannot be
+    /// written, no snapshot is saved (the last one still matches the files' beginning).
     fn on_snapshot_tick(&mut self) -> Flow {
         let t0 = Instant::now();
-        if let Err(e) = self.snapshots.save(&self.agg) {
-            warn!("monitor snapshot not saved: {e}");
+        match self.stream_rows(false) {
+            Ok(committed) => {
+                if let Err(e) = self.snapshots.save(&(&self.agg, committed)) {
+                    warn!("monitor snapshot not saved: {e}");
+                }
+            }
+            Err(e) => warn!("rows not appended, monitor snapshot not saved: {e}"),
         }
         self.next_snapshot = Instant::now() + SNAPSHOT_EVERY.max(t0.elapsed() * 10);
         Flow::Continue
@@ -415,6 +436,7 @@ impl Monitor {
             );
         }
         let summary = self.agg.summary(wall).ok_or(MonitorError::NoState)?;
+        self.stream_rows(true)?;
         write_outputs(&self.opts.out_dir, &self.agg, &summary)?;
         if summary.finished {
             // The run is complete: nothing left to resume.
@@ -425,6 +447,18 @@ impl Monitor {
         }
         info!(out = %self.opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
         Ok(summary)
+    }
+
+    /// Appends the rows the aggregate hands out (all of them, settled or not, with `all`:
+    /// the end) and flushes the files.
+    fn stream_rows(&mut self, all: bool) -> Result<Committed, OutputError> {
+        let rows = if all {
+            self.agg.drain_all_rows()
+        } else {
+            self.agg.drain_rows()
+        };
+        self.streams.append(&rows)?;
+        self.streams.commit()
     }
 
     /// Ticks per wall second from the first state past tick 0 to now.

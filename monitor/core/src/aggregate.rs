@@ -25,7 +25,7 @@ use crate::feed::{Change, EventFeed};
 use crate::gaps::GapTracker;
 use crate::ledger::TrashLedger;
 use crate::series::TimeSeries;
-use crate::tables::{AgentRow, EventRow, Tables, TrajectoryRow};
+use crate::tables::{AgentRow, EventRow, StreamedRows};
 use crate::tally::LogTally;
 use crate::trajectory::Trajectories;
 use crate::vetting::{self, RunFacts};
@@ -427,10 +427,6 @@ impl Aggregator {
         a
     }
 
-    pub fn samples(&self) -> &[Sample] {
-        self.series.samples()
-    }
-
     /// Every piece of trash seen placed, with when and by whom it was picked up.
     pub fn pieces(&self) -> &[Piece] {
         self.ledger.pieces()
@@ -517,10 +513,35 @@ impl Aggregator {
         })
     }
 
-    /// The rows of `trajectories.csv`: the recorded ticks, by tick then agent.
-    pub fn trajectory_rows(&self) -> Vec<TrajectoryRow> {
-        let dt_s = self.state.as_ref().map_or(0.0, |s| s.dt_s);
-        self.trajectories.rows(dt_s)
+    /// The final rows of `timeseries.csv` and `trajectories.csv` not handed out before,
+    /// to be appended to the files: every sample taken, and the trajectory rows of the
+    /// settled ticks (`trajectory::SETTLE_TICKS`). The aggregate forgets them, so what it
+    /// holds does not grow with the length of the run.
+    pub fn drain_rows(&mut self) -> StreamedRows {
+        let dt_s = self.dt_s();
+        StreamedRows {
+            timeseries: self.series.drain(),
+            trajectories: self.trajectories.drain(dt_s),
+        }
+    }
+
+    /// Every row not handed out yet, settled or not: at the end of the run, or when this
+    /// monitor stops. Telemetry that comes later is not joined any more.
+    pub fn drain_all_rows(&mut self) -> StreamedRows {
+        let dt_s = self.dt_s();
+        StreamedRows {
+            timeseries: self.series.drain(),
+            trajectories: self.trajectories.drain_all(dt_s),
+        }
+    }
+
+    /// How many rows of the streamed tables the aggregate holds, not yet handed out.
+    pub fn held_rows(&self) -> usize {
+        self.series.held() + self.trajectories.held_rows()
+    }
+
+    fn dt_s(&self) -> f64 {
+        self.state.as_ref().map_or(0.0, |s| s.dt_s)
     }
 
     /// The rows of `agents.csv`: every robot of the newest state.
@@ -551,15 +572,6 @@ impl Aggregator {
     /// The rows of `events.csv`: every event taken, in seq order.
     pub fn event_rows(&self) -> Vec<EventRow> {
         self.feed.events().iter().map(EventRow::new).collect()
-    }
-
-    /// The tables the report draws.
-    pub fn tables(&self) -> Tables {
-        Tables {
-            timeseries: self.samples().to_vec(),
-            trajectories: self.trajectory_rows(),
-            trash: self.pieces().to_vec(),
-        }
     }
 }
 
@@ -944,11 +956,12 @@ mod tests {
         }
         assert_eq!(a.on_log_chunk(chunk(0, 11)).dropped, vec![]);
         assert_eq!(a.on_state(state(TICKS)), Verdict::Taken);
-        let ticks: Vec<u64> = a.samples().iter().map(|s| s.tick).collect();
+        let samples = a.drain_rows().timeseries;
+        let ticks: Vec<u64> = samples.iter().map(|s| s.tick).collect();
         // Every 1 s = 2 ticks; tick 4 arrived late and was dropped; tick 10 is the end.
         assert_eq!(ticks, vec![0, 2, 5, 6, 10]);
         assert_eq!(a.drops(DropKind::StaleState), 1);
-        let last = &a.samples()[4];
+        let last = &samples[4];
         assert_eq!(
             (
                 last.allocation.patch1,
@@ -993,13 +1006,76 @@ mod tests {
         }
         let _ = a.on_log_chunk(chunk(0, 11));
         assert_eq!(a.on_state(state_at(TICKS, p)), Verdict::Taken);
-        let t = a.tables();
-        assert_eq!(t.trash.len(), 12);
-        assert_eq!(t.trash[1].picked, Some((0.5, 0)));
+        let t = a.drain_all_rows();
+        let trash = a.pieces();
+        assert_eq!(trash.len(), 12);
+        assert_eq!(trash[1].picked, Some((0.5, 0)));
         assert!(t.trajectories.iter().any(|r| r.opinion.is_some()));
         assert_eq!(parse(&render(&t.timeseries)), Ok(t.timeseries.clone()));
         assert_eq!(parse(&render(&t.trajectories)), Ok(t.trajectories.clone()));
-        assert_eq!(parse(&render(&t.trash)), Ok(t.trash.clone()));
+        assert_eq!(parse(&render(trash)), Ok(trash.to_vec()));
+    }
+
+    /// A state of a long run without trash events: three robots holding still.
+    fn long_state(tick: u64, ticks_total: u64) -> WorldState {
+        let mut s = state(0);
+        s.tick = tick;
+        s.t_s = tick as f64 * 0.5;
+        s.ticks_total = ticks_total;
+        s
+    }
+
+    #[test]
+    fn what_the_aggregate_holds_stays_bounded_over_a_long_run() {
+        use crate::trajectory::SETTLE_TICKS;
+        const LONG: u64 = 20_000;
+        const DRAIN_EVERY: u64 = 7;
+        let mut a = Aggregator::new(1.0, 1);
+        let (mut rows, mut samples, mut most_held) = (Vec::new(), 0, 0);
+        for tick in 0..LONG {
+            assert_eq!(a.on_state(long_state(tick, LONG)), Verdict::Taken);
+            for agent in 0..3 {
+                assert_eq!(a.on_telemetry(telemetry(agent, tick, 0.2)), Verdict::Taken);
+            }
+            most_held = most_held.max(a.held_rows());
+            if tick % DRAIN_EVERY == 0 {
+                let drained = a.drain_rows();
+                samples += drained.timeseries.len();
+                rows.extend(drained.trajectories);
+            }
+        }
+        let drained = a.drain_all_rows();
+        samples += drained.timeseries.len();
+        rows.extend(drained.trajectories);
+        assert_eq!(a.held_rows(), 0);
+        // Three poses and three telemetries per held tick, a sample every other tick.
+        let bound = 6 * (SETTLE_TICKS + DRAIN_EVERY + 1) as usize + 4;
+        assert!(most_held <= bound, "held {most_held} rows, bound {bound}");
+        // Every row handed out once, in order, each joined with its tick's telemetry.
+        assert_eq!(rows.len() as u64, 3 * LONG);
+        assert_eq!(samples as u64, LONG / 2);
+        for (i, r) in rows.iter().enumerate() {
+            assert_eq!((r.tick, r.agent), (i as u64 / 3, i as u32 % 3));
+            assert!(r.opinion.is_some(), "tick {} agent {}", r.tick, r.agent);
+        }
+    }
+
+    #[test]
+    fn telemetry_of_a_tick_handed_out_or_far_ahead_is_not_kept() {
+        use crate::trajectory::SETTLE_TICKS;
+        let ticks_total = 1000;
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=SETTLE_TICKS + 1 {
+            assert_eq!(a.on_state(long_state(tick, ticks_total)), Verdict::Taken);
+        }
+        assert_eq!(a.drain_rows().trajectories.len(), 3);
+        // Tick 0 is written: its late telemetry is taken (the newest opinion) but not joined.
+        assert_eq!(a.on_telemetry(telemetry(0, 0, 0.5)), Verdict::Taken);
+        assert_eq!(a.on_telemetry(telemetry(1, 900, 0.5)), Verdict::Taken);
+        assert_eq!(
+            a.held_rows(),
+            3 * (SETTLE_TICKS as usize + 1) + a.drain_rows().timeseries.len()
+        );
     }
 
     #[test]

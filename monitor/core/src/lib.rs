@@ -18,4 +18,4 @@ pub mod trajectory;
 pub mod vetting;
 
 pub use aggregate::{Aggregator, LogFill, Stats, Summary, Verdict};
-pub use tables::{Tables, TrajectoryRow};
+pub use tables::{StreamedRows, Tables, TrajectoryRow};

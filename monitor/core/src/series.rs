@@ -1,6 +1,7 @@
 //! The simulated-time series (`timeseries.csv`): one sample of the allocation and the
 //! world's totals every `sample_every_s` of simulated time, and at the end. It owns only
-//! the grid and the samples; the allocation it records is computed by the aggregator.
+//! the grid and the samples not yet handed out (`drain`: a sample is final when taken, and
+//! is appended to the file); the allocation it records is computed by the aggregator.
 
 use nodswarm_protocol::WorldState;
 use serde::{Deserialize, Serialize};
@@ -31,7 +32,11 @@ pub struct Sample {
 /// often states arrive.
 #[derive(Debug, Default, Clone, Serialize, Deserialize)]
 pub struct TimeSeries {
+    /// Samples taken and not yet handed out.
     samples: Vec<Sample>,
+    /// The tick of the newest sample taken, handed out or not.
+    #[serde(default)]
+    last_tick: Option<u64>,
     sample_every_s: f64,
     next_sample_t_s: f64,
 }
@@ -52,11 +57,8 @@ impl TimeSeries {
 
     /// Records the sample of the newest state (once per tick) and moves the grid past it.
     pub fn record(&mut self, state: &WorldState, allocation: Allocation) {
-        if self
-            .samples
-            .last()
-            .is_none_or(|last| last.tick != state.tick)
-        {
+        if self.last_tick != Some(state.tick) {
+            self.last_tick = Some(state.tick);
             self.samples.push(Sample {
                 t_s: state.t_s,
                 tick: state.tick,
@@ -72,7 +74,13 @@ impl TimeSeries {
         }
     }
 
-    pub fn samples(&self) -> &[Sample] {
-        &self.samples
+    /// Hands out the samples taken since the last call.
+    pub fn drain(&mut self) -> Vec<Sample> {
+        std::mem::take(&mut self.samples)
+    }
+
+    /// How many samples are held, not yet handed out.
+    pub fn held(&self) -> usize {
+        self.samples.len()
     }
 }

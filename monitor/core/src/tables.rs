@@ -30,13 +30,24 @@ pub trait ReadRow: Row {
 
 /// The text of a whole file: header, then one line per row.
 pub fn render<'a, R: Row + 'a>(rows: impl IntoIterator<Item = &'a R>) -> String {
+    let mut out = header::<R>();
+    render_rows(rows, &mut out);
+    out
+}
+
+/// A file's first line, with its line end.
+pub fn header<R: Row>() -> String {
     let mut out = R::COLUMNS.join(",");
     out.push('\n');
+    out
+}
+
+/// Appends one line per row to `out`: what a streamed file gets after its header.
+pub fn render_rows<'a, R: Row + 'a>(rows: impl IntoIterator<Item = &'a R>, out: &mut String) {
     for r in rows {
-        r.write_fields(&mut out);
+        r.write_fields(out);
         out.push('\n');
     }
-    out
 }
 
 /// The rows of a file's text, which must start with exactly the header `render` writes.
@@ -125,7 +136,24 @@ impl Fields<'_> {
     }
 }
 
-/// The tables the report draws, from the aggregator or read back from a run's files.
+/// Rows of the two tables that grow with the length of a run, final and handed out by
+/// the aggregator to be appended to their files (`timeseries.csv`, `trajectories.csv`):
+/// the aggregator keeps none of them once handed out.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StreamedRows {
+    pub timeseries: Vec<Sample>,
+    pub trajectories: Vec<TrajectoryRow>,
+}
+
+impl StreamedRows {
+    /// Appends `later`'s rows after these.
+    pub fn extend(&mut self, later: StreamedRows) {
+        self.timeseries.extend(later.timeseries);
+        self.trajectories.extend(later.trajectories);
+    }
+}
+
+/// The tables the report draws, read back from a run's files.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Tables {
     pub timeseries: Vec<Sample>,
