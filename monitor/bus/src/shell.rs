@@ -5,10 +5,10 @@
 //! with `--resume`), streams the rows of `timeseries.csv` and `trajectories.csv` to their
 //! files at every snapshot (`outputs::Streams`: the snapshot holds how long each file was,
 //! and a resumed monitor cuts them back to that), and writes the rest of the run's files
-//! (`outputs`) when the run ends or on shutdown. One loop (`Monitor`) owns all state and has one method per input; the Zenoh
-//! callbacks only decode and `try_send` (`nodswarm_bus::Inbox`). What to take is the
-//! aggregate's decision (`nodswarm_monitor_core::vetting`): the shell only logs each kind
-//! it drops once.
+//! (`outputs`) when the run ends or on shutdown. One loop (`Monitor`) owns all state and
+//! has one method per input; the Zenoh callbacks only decode and `try_send`
+//! (`nodswarm_bus::Inbox`). What to take is the aggregate's decision
+//! (`nodswarm_monitor_core::vetting`): the shell only logs each kind it drops once.
 
 use std::path::PathBuf;
 use std::time::Duration;
