@@ -310,4 +310,127 @@ mod tests {
         let err = Streams::resume(dir.path(), committed).expect_err("refused");
         assert!(err.to_string().contains("trajectories.csv"), "{err}");
     }
+
+    mod resume {
+        use super::*;
+        use nalgebra::Vector2;
+        use nodswarm_protocol::snapshot::{self, SnapshotKind};
+        use nodswarm_protocol::{PatchTrash, RobotSnapshot, Telemetry, WorldState};
+
+        const TICKS: u64 = 300;
+
+        fn state(tick: u64) -> WorldState {
+            WorldState {
+                tick,
+                t_s: tick as f64 * 0.05,
+                ticks_total: TICKS,
+                dt_s: 0.05,
+                finished: false,
+                patches: [PatchTrash {
+                    initial: 0,
+                    added: 0,
+                    collected: 0,
+                    remaining: 0,
+                }; 2],
+                robots: (0..2)
+                    .map(|id| RobotSnapshot {
+                        id,
+                        position: Vector2::new(tick as f64 * 0.01, f64::from(id)),
+                        velocity: Vector2::zeros(),
+                        alive: true,
+                        pid: Some(10 + id),
+                        patch: None,
+                        collected: 0,
+                        distance_m: 0.0,
+                        held_back_m: 0.0,
+                        switches: 0,
+                        time_in_patch_s: [0.0; 2],
+                    })
+                    .collect(),
+                deaths: Vec::new(),
+                counters: Default::default(),
+                safety: Default::default(),
+                run_id: 5,
+            }
+        }
+
+        fn telemetry(agent: u32, tick: u64) -> Telemetry {
+            Telemetry {
+                agent,
+                tick,
+                t_s: tick as f64 * 0.05,
+                z: (tick as f64 * 0.01).sin(),
+                b: 0.1,
+                u: 1.3,
+                q: 0.5,
+                s: 1.0,
+                target: None,
+                waypoint: Vector2::zeros(),
+                position: Vector2::zeros(),
+                opinion_switches: 0,
+            }
+        }
+
+        /// Feeds ticks `from..to`, appending what the aggregate hands out every 10 ticks;
+        /// returns the snapshot taken at each multiple of 50.
+        fn feed(
+            agg: &mut Aggregator,
+            streams: &mut Streams,
+            ticks: std::ops::Range<u64>,
+        ) -> Vec<(u64, Vec<u8>)> {
+            let mut snaps = Vec::new();
+            for tick in ticks {
+                assert!(matches!(
+                    agg.on_state(state(tick)),
+                    nodswarm_monitor_core::Verdict::Taken
+                ));
+                for agent in 0..2 {
+                    let _ = agg.on_telemetry(telemetry(agent, tick));
+                }
+                if tick % 10 == 0 {
+                    streams.append(&agg.drain_rows()).expect("appended");
+                    let committed = streams.commit().expect("flushed");
+                    if tick % 50 == 0 {
+                        let bytes = snapshot::to_bytes(SnapshotKind::Monitor, &(&*agg, committed));
+                        snaps.push((tick, bytes));
+                    }
+                }
+            }
+            snaps
+        }
+
+        /// The monitor's resume, at the aggregate and file level: killed 30 ticks after its
+        /// last snapshot (and after appending twice since), resumed from that snapshot with
+        /// the files cut back, fed the rest: the files equal those of a monitor never
+        /// killed, byte for byte.
+        #[test]
+        fn a_monitor_killed_after_its_snapshot_resumes_to_the_same_files() {
+            let whole = tempfile::tempdir().expect("temp dir");
+            let mut agg = Aggregator::new(1.0, 1);
+            let mut streams = Streams::create(whole.path()).expect("created");
+            let _ = feed(&mut agg, &mut streams, 0..TICKS);
+            streams.append(&agg.drain_all_rows()).expect("appended");
+            streams.commit().expect("flushed");
+
+            let dir = tempfile::tempdir().expect("temp dir");
+            let mut agg = Aggregator::new(1.0, 1);
+            let mut streams = Streams::create(dir.path()).expect("created");
+            let snaps = feed(&mut agg, &mut streams, 0..180);
+            drop((agg, streams));
+            let (tick, bytes) = snaps.last().expect("a snapshot");
+            assert_eq!(*tick, 150);
+            let (mut agg, committed): (Aggregator, Committed) =
+                snapshot::from_bytes(SnapshotKind::Monitor, bytes).expect("decodes");
+            let mut streams = Streams::resume(dir.path(), committed).expect("resumed");
+            let _ = feed(&mut agg, &mut streams, tick + 1..TICKS);
+            streams.append(&agg.drain_all_rows()).expect("appended");
+            streams.commit().expect("flushed");
+            for file in ["timeseries.csv", "trajectories.csv"] {
+                assert_eq!(read(dir.path(), file), read(whole.path(), file), "{file}");
+            }
+            let rows = read_table::<TrajectoryRow>(dir.path()).expect("parses");
+            assert_eq!(rows.len() as u64, 2 * TICKS);
+            assert!(rows.iter().all(|r| r.opinion.is_some()));
+        }
+    }
 }
