@@ -237,3 +237,28 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_memory_bench_runs_short_runs_and_leaves_no_files() {
+        let tmp = tempfile::tempdir().expect("temp dir");
+        let dir = tmp.path().join("bench");
+        let args = MemoryBenchArgs {
+            robots: 4,
+            ticks: vec![40, 80],
+            trajectory_every: 5,
+            quick: false,
+            dir: Some(dir.clone()),
+        };
+        memory_bench(&args).expect("runs");
+        assert!(!dir.exists());
+        let bad = MemoryBenchArgs {
+            ticks: vec![0],
+            ..args
+        };
+        assert!(memory_bench(&bad).is_err());
+    }
+}
