@@ -231,6 +231,27 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r["seq"], i.to_string(), "events.csv row {i}");
     }
+    // The streamed tables across the monitor's restart: the resumed monitor cut them back
+    // to its snapshot, so no row is written twice and they stay in order.
+    let key =
+        |r: &BTreeMap<String, String>, c: &str| -> u64 { r[c].parse().expect("an integer column") };
+    let traj: Vec<(u64, u64)> = csv_rows(&out.join("trajectories.csv"))
+        .iter()
+        .map(|r| (key(r, "tick"), key(r, "agent")))
+        .collect();
+    assert!(!traj.is_empty());
+    assert!(
+        traj.windows(2).all(|w| w[0] < w[1]),
+        "trajectories.csv repeats or reorders rows"
+    );
+    let ticks: Vec<u64> = csv_rows(&out.join("timeseries.csv"))
+        .iter()
+        .map(|r| key(r, "tick"))
+        .collect();
+    assert!(
+        ticks.windows(2).all(|w| w[0] < w[1]),
+        "timeseries.csv repeats or reorders rows"
+    );
 
     // 20 % of 10 agents: two more deaths at 80 s.
     let kill20 = find(&rows, "fault", None, "kill 20% agents").expect("mass kill logged");
