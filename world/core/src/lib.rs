@@ -4,6 +4,7 @@
 //! crate depends on neither zenoh nor tokio, and `.ci/run` checks that it stays so. The
 //! world process (`nodswarm-world-bus`) and the one-process reference (`sim`) drive it.
 
+pub mod grid;
 pub mod safety;
 pub mod scenario;
 pub mod world;

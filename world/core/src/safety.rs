@@ -3,8 +3,8 @@
 //! h_ij = |p_i - p_j|^2 - r^2 must satisfy dh_ij/dt >= -gamma alpha(h_ij), with
 //! alpha(h) = h^3 (cubic, the default) or h (linear). Decentralised: each robot takes half
 //! of each pairwise constraint, 2 (p_i - p_j) . v_i >= -gamma alpha(h_ij) / 2, considers only
-//! neighbours within the sensing radius (found with a uniform grid, so a step costs O(N) at
-//! bounded density), adds its speed limit |v_i| <= s_i and, if an arena is given, the walls
+//! neighbours within the sensing radius (found with the uniform grid of `grid.rs`, so a step
+//! costs O(N) at bounded density), adds its speed limit |v_i| <= s_i and, if an arena is given, the walls
 //! (h = W - |x| etc.), and solves its own two-variable QP
 //!     minimise |v_i - v_cmd_i|^2  subject to those constraints
 //! exactly: in two dimensions the optimum of a strictly convex objective has at most two
@@ -13,12 +13,15 @@
 //! When no point satisfies every constraint (robots already closer than r), the robot takes
 //! the candidate that violates the constraints least and the solve counts as infeasible.
 //! A pure function of positions, velocities and limits: it keeps no state between ticks and
-//! has no clock, I/O or randomness; the world calls it once per tick.
-
-use std::collections::HashMap;
+//! has no clock, I/O or randomness; the world calls it once per tick. The robots' QPs are
+//! solved in parallel with rayon: each depends only on the inputs, so the result does not
+//! depend on the number of threads.
 
 use nalgebra::Vector2;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+use crate::grid::Grid;
 
 /// The class-K function of the barrier condition.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -151,31 +154,39 @@ pub struct Filtered {
     pub infeasible: u32,
 }
 
-/// Cell of the uniform neighbour grid.
-fn cell(p: Vector2<f64>, size: f64) -> (i64, i64) {
-    ((p.x / size).floor() as i64, (p.y / size).floor() as i64)
-}
-
 /// The distance of the closest pair among pairs closer than `range` (None if none is).
+/// Through the neighbour grid, O(N) expected at bounded density; each robot's search runs
+/// in parallel (rayon), and the minimum does not depend on the order the searches end in.
 pub fn closest_pair(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
-    let size = range.max(1e-6);
-    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(positions.len());
-    for (i, &q) in positions.iter().enumerate() {
-        grid.entry(cell(q, size)).or_default().push(i);
-    }
-    let mut best: Option<f64> = None;
-    for (i, &pi) in positions.iter().enumerate() {
-        let (cx, cy) = cell(pi, size);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for &j in grid.get(&(cx + dx, cy + dy)).into_iter().flatten() {
-                    if j > i {
-                        let d = (pi - positions[j]).norm();
-                        if d <= range {
-                            best = Some(best.map_or(d, |b| b.min(d)));
-                        }
+    let grid = Grid::new(positions, range);
+    positions
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, &pi)| {
+            let mut best: Option<f64> = None;
+            for &j in grid.around(pi).into_iter().flatten() {
+                let j = j as usize;
+                if j > i {
+                    let d = (pi - positions[j]).norm();
+                    if d <= range {
+                        best = Some(best.map_or(d, |b| b.min(d)));
                     }
                 }
+            }
+            best
+        })
+        .reduce_with(f64::min)
+}
+
+/// The closest pair within `range` by checking every pair, O(N^2): the reference the
+/// grid's answer is tested against.
+pub fn closest_pair_brute_force(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for (i, &pi) in positions.iter().enumerate() {
+        for &pj in &positions[i + 1..] {
+            let d = (pi - pj).norm();
+            if d <= range {
+                best = Some(best.map_or(d, |b| b.min(d)));
             }
         }
     }
@@ -184,6 +195,9 @@ pub fn closest_pair(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
 
 /// Filters every robot's commanded velocity. `active[i]` false: robot i does not move
 /// (it still constrains the others, and takes the whole of each constraint it shares).
+/// Each robot's QP depends only on the positions, commands, limits and flags handed in,
+/// so the robots are solved in parallel (rayon) and the result is the same, bit for bit,
+/// on any number of threads.
 pub fn filter(
     p: &SafetyParams,
     positions: &[Vector2<f64>],
@@ -193,72 +207,71 @@ pub fn filter(
 ) -> Filtered {
     let n = positions.len();
     assert!(v_cmd.len() == n && speed_max.len() == n && active.len() == n);
-    let size = p.sensing_radius_m.max(p.safety_radius_m).max(1e-6);
-    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(n);
-    for (i, &q) in positions.iter().enumerate() {
-        grid.entry(cell(q, size)).or_default().push(i);
+    let grid = Grid::new(positions, p.sensing_radius_m.max(p.safety_radius_m));
+    let solved: Vec<(Vector2<f64>, bool)> = (0..n)
+        .into_par_iter()
+        .map_init(Constraints::default, |cons, i| {
+            if !active[i] {
+                return (Vector2::zeros(), true);
+            }
+            constraints_of(p, &grid, positions, active, i, speed_max[i], cons);
+            solve(cons, v_cmd[i])
+        })
+        .collect();
+    let infeasible = solved.iter().filter(|(_, ok)| !ok).count() as u32;
+    Filtered {
+        velocities: solved.into_iter().map(|(v, _)| v).collect(),
+        infeasible,
     }
+}
+
+/// Fills `cons` with robot i's constraints: its share of each pair barrier with the
+/// neighbours within sensing range (in the grid's order), the walls and its speed limit.
+fn constraints_of(
+    p: &SafetyParams,
+    grid: &Grid,
+    positions: &[Vector2<f64>],
+    active: &[bool],
+    i: usize,
+    speed_max: f64,
+    cons: &mut Constraints,
+) {
     let r2 = p.safety_radius_m * p.safety_radius_m;
-    let mut velocities = vec![Vector2::zeros(); n];
-    let mut infeasible = 0;
-    for i in 0..n {
-        if !active[i] {
+    let pi = positions[i];
+    cons.halves.clear();
+    cons.speed_max = speed_max;
+    for &j in grid.around(pi).into_iter().flatten() {
+        let j = j as usize;
+        if j == i {
             continue;
         }
-        let pi = positions[i];
-        let (cx, cy) = cell(pi, size);
-        let mut cons = Constraints {
-            halves: Vec::new(),
-            speed_max: speed_max[i],
-        };
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                let Some(members) = grid.get(&(cx + dx, cy + dy)) else {
-                    continue;
-                };
-                for &j in members {
-                    if j == i {
-                        continue;
-                    }
-                    let d = pi - positions[j];
-                    if d.norm() > p.sensing_radius_m {
-                        continue;
-                    }
-                    let h = d.norm_squared() - r2;
-                    // A robot that does not move cannot take its half.
-                    let share = if active[j] { 0.5 } else { 1.0 };
-                    // 2 d . v_i >= -share gamma alpha(h)  <=>  -2 d . v_i <= share gamma alpha(h)
-                    cons.halves.push(Half {
-                        a: -2.0 * d,
-                        c: share * p.barrier_gain * p.class_k.alpha(h),
-                    });
-                }
-            }
+        let d = pi - positions[j];
+        if d.norm() > p.sensing_radius_m {
+            continue;
         }
-        if let Some((w, hh)) = p.arena {
-            let margin = p.safety_radius_m / 2.0;
-            for (a, h) in [
-                (Vector2::new(1.0, 0.0), w - margin - pi.x),
-                (Vector2::new(-1.0, 0.0), pi.x + w - margin),
-                (Vector2::new(0.0, 1.0), hh - margin - pi.y),
-                (Vector2::new(0.0, -1.0), pi.y + hh - margin),
-            ] {
-                // h = distance to the wall, dh/dt = -a . v >= -gamma alpha(h).
-                cons.halves.push(Half {
-                    a,
-                    c: p.barrier_gain * p.class_k.alpha(h),
-                });
-            }
-        }
-        let (v, ok) = solve(&cons, v_cmd[i]);
-        if !ok {
-            infeasible += 1;
-        }
-        velocities[i] = v;
+        let h = d.norm_squared() - r2;
+        // A robot that does not move cannot take its half.
+        let share = if active[j] { 0.5 } else { 1.0 };
+        // 2 d . v_i >= -share gamma alpha(h)  <=>  -2 d . v_i <= share gamma alpha(h)
+        cons.halves.push(Half {
+            a: -2.0 * d,
+            c: share * p.barrier_gain * p.class_k.alpha(h),
+        });
     }
-    Filtered {
-        velocities,
-        infeasible,
+    if let Some((w, hh)) = p.arena {
+        let margin = p.safety_radius_m / 2.0;
+        for (a, h) in [
+            (Vector2::new(1.0, 0.0), w - margin - pi.x),
+            (Vector2::new(-1.0, 0.0), pi.x + w - margin),
+            (Vector2::new(0.0, 1.0), hh - margin - pi.y),
+            (Vector2::new(0.0, -1.0), pi.y + hh - margin),
+        ] {
+            // h = distance to the wall, dh/dt = -a . v >= -gamma alpha(h).
+            cons.halves.push(Half {
+                a,
+                c: p.barrier_gain * p.class_k.alpha(h),
+            });
+        }
     }
 }
 
@@ -347,6 +360,74 @@ mod tests {
                     "scene {trial}: pair at {m} m"
                 );
             }
+        }
+    }
+
+    /// Random scenes of every kind the world makes: a few robots or many, spread out or
+    /// piled up, some of them exactly on top of each other.
+    fn random_scene(rng: &mut ChaCha8Rng, n: usize, side_m: f64) -> Vec<Vector2<f64>> {
+        let mut p: Vec<_> = (0..n)
+            .map(|_| {
+                Vector2::new(
+                    rng.random_range(-side_m..side_m),
+                    rng.random_range(-side_m..side_m),
+                )
+            })
+            .collect();
+        if n > 3 {
+            p[n - 1] = p[0];
+        }
+        p
+    }
+
+    #[test]
+    fn the_closest_pair_through_the_grid_equals_the_brute_force_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..200 {
+            let n = rng.random_range(0..400);
+            let side = [0.3, 2.0, 10.0, 1e3][trial % 4];
+            let range = [0.05, 0.15, 0.5, 2.0][(trial / 4) % 4];
+            let pos = random_scene(&mut rng, n, side);
+            assert_eq!(
+                closest_pair(&pos, range),
+                closest_pair_brute_force(&pos, range),
+                "trial {trial}: {n} robots in {side} m, range {range}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_filter_gives_the_same_bits_on_one_and_on_two_threads() {
+        let pool = |k| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(k)
+                .build()
+                .expect("a thread pool")
+        };
+        let (one, two) = (pool(1), pool(2));
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let p = SafetyParams {
+            arena: Some((6.0, 6.0)),
+            ..params()
+        };
+        let bits = |f: &Filtered| {
+            let v: Vec<_> = f
+                .velocities
+                .iter()
+                .map(|v| (v.x.to_bits(), v.y.to_bits()))
+                .collect();
+            (v, f.infeasible)
+        };
+        for n in [1, 30, 2000] {
+            let (pos, cmd) = scene(&mut rng, n, 0.2);
+            let speed: Vec<f64> = (0..n).map(|i| 0.1 + 0.01 * (i % 10) as f64).collect();
+            let active: Vec<bool> = (0..n).map(|i| i % 7 != 3).collect();
+            let a = one.install(|| filter(&p, &pos, &cmd, &speed, &active));
+            let b = two.install(|| filter(&p, &pos, &cmd, &speed, &active));
+            assert_eq!(bits(&a), bits(&b), "{n} robots");
+            let c = one.install(|| closest_pair(&pos, 0.5));
+            let d = two.install(|| closest_pair(&pos, 0.5));
+            assert_eq!(c.map(f64::to_bits), d.map(f64::to_bits));
         }
     }
 

@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::grid::Grid;
 use crate::scenario::{RobotPlacement, Safety, Scenario, TrashPlacement};
 
 /// Who asks to join a robot: the process's pid (for the log), its public instance and its
@@ -691,14 +692,21 @@ fn track_patches(step: &StepParams, robots: &mut [Robot]) {
 }
 
 /// Each live robot in a patch takes the pieces within reach, in robot-id order: of two
-/// robots within reach of one piece, the lower id gets it.
+/// robots within reach of one piece, the lower id gets it. The candidates come from a
+/// neighbour grid over each patch's pieces (cells of about one piece each, at least the
+/// pickup radius), so the phase is O(robots + pieces) rather than their product; a robot's
+/// pieces are taken in the order they are stored, and the rest keep theirs.
 fn pick_up(
     step: &StepParams,
     robots: &mut [Robot],
     trash: &mut [Vec<Vector2<f64>>; 2],
     accounting: &mut [PatchTrash; 2],
 ) -> Vec<Pickup> {
+    let reach = step.pickup_radius2_m2.sqrt();
+    let grids = [0, 1].map(|k| trash_grid(&trash[k], reach));
+    let mut taken_flags = [vec![false; trash[0].len()], vec![false; trash[1].len()]];
     let mut pickups = Vec::new();
+    let mut near = Vec::new();
     for (id, robot) in robots.iter_mut().enumerate() {
         robot.picked_last_step = 0;
         let Some(p) = robot.patch else { continue };
@@ -706,30 +714,69 @@ fn pick_up(
             continue;
         }
         let at = robot.position;
-        let mut taken = Vec::new();
-        trash[p.index()].retain(|piece| {
-            let keep = (piece - at).norm_squared() > step.pickup_radius2_m2;
-            if !keep {
-                taken.push(*piece);
+        let (pieces, flags) = (&trash[p.index()], &mut taken_flags[p.index()]);
+        near.clear();
+        for &k in grids[p.index()].around(at).into_iter().flatten() {
+            let k = k as usize;
+            if !flags[k] && !((pieces[k] - at).norm_squared() > step.pickup_radius2_m2) {
+                near.push(k);
             }
-            keep
-        });
-        let got = taken.len() as u32;
-        if got > 0 {
-            robot.picked_last_step = got;
-            robot.picked_since_join += u64::from(got);
-            robot.collected += u64::from(got);
-            let acc = &mut accounting[p.index()];
-            acc.collected += u64::from(got);
-            acc.remaining -= u64::from(got);
-            pickups.push(Pickup {
-                agent: id as u32,
-                patch: p,
-                pieces: taken,
-            });
         }
+        if near.is_empty() {
+            continue;
+        }
+        near.sort_unstable();
+        let taken: Vec<_> = near
+            .iter()
+            .map(|&k| {
+                flags[k] = true;
+                pieces[k]
+            })
+            .collect();
+        let got = taken.len() as u32;
+        robot.picked_last_step = got;
+        robot.picked_since_join += u64::from(got);
+        robot.collected += u64::from(got);
+        let acc = &mut accounting[p.index()];
+        acc.collected += u64::from(got);
+        acc.remaining -= u64::from(got);
+        pickups.push(Pickup {
+            agent: id as u32,
+            patch: p,
+            pieces: taken,
+        });
+    }
+    for (pieces, flags) in trash.iter_mut().zip(&taken_flags) {
+        let mut k = 0;
+        pieces.retain(|_| {
+            k += 1;
+            !flags[k - 1]
+        });
     }
     pickups
+}
+
+/// The grid over one patch's pieces: cells of at least the pickup radius, and about one
+/// piece per cell when the pieces are denser than that.
+fn trash_grid(pieces: &[Vector2<f64>], reach: f64) -> Grid {
+    let (lo, hi) = pieces.iter().fold(
+        (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+    );
+    let area = ((hi.x - lo.x) * (hi.y - lo.y)).max(0.0);
+    let per_piece = (area / pieces.len().max(1) as f64).sqrt();
+    Grid::with_cell(
+        pieces,
+        reach,
+        if per_piece.is_finite() {
+            per_piece
+        } else {
+            0.0
+        },
+    )
 }
 
 /// The closest pair within sensing range after the move: the smallest distance so far, and
