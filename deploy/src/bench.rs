@@ -1,6 +1,6 @@
-//! `nodswarm bench ...`, two benchmarks that print figures: `filter`, how the
-//! collision-avoidance filter's cost grows with the number of robots at a fixed density
-//! (filter steps per second, median of repeats), and `checkpoint`, what the world's
+//! `nodswarm bench ...`, two benchmarks that print figures: `filter`, how the world step
+//! with collision avoidance, the filter and the closest pair grow with the number of
+//! robots at the default scenario's density (per-tick medians), and `checkpoint`, what the world's
 //! per-tick commit (event log and checkpoint) costs against the tick itself. Both run the
 //! cores in this process, with no bus; the flags are in `cli/bench.rs`.
 
@@ -8,9 +8,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use nalgebra::Vector2;
-use nodswarm_world_core::safety::{filter, ClassK, SafetyParams};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use nodswarm_world_core::safety::{closest_pair, filter, SafetyParams};
 
 use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs};
 use crate::error::UsageError;
@@ -95,61 +93,109 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Per size: the default scenario with the filter on, at its own density; after the
+/// warm-up, each measured tick times the closest pair and the filter on the tick's
+/// positions and commands (as the world would call them), then the world's whole step
+/// (`end_tick`: clip, filter, integrate, pickups, closest pair), and the agents' steps.
 fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
-    if a.robots.iter().any(|n| *n == 0 || *n > 1_000_000) || a.repeats == 0 {
-        return Err(UsageError("--robots: 1 to 1000000 each; --repeats: at least 1".into()).into());
+    use nodswarm_agent_core::AgentCore;
+    use nodswarm_world_core::{Scenario, World};
+    let mut base = Scenario::default_scenario();
+    base.safety.enabled = true;
+    if a.robots.is_empty()
+        || a.robots
+            .iter()
+            .any(|n| *n == 0 || *n > nodswarm_world_core::scenario::MAX_ROBOTS)
+        || a.ticks == 0
+        || a.warmup + a.ticks > base.ticks()
+    {
+        return Err(UsageError(format!(
+            "--robots: 1 to 10000 each; --ticks: at least 1; --warmup + --ticks: at most {}",
+            base.ticks()
+        ))
+        .into());
     }
-    if !(a.spacing_m.is_finite() && a.spacing_m > 0.15) {
-        return Err(UsageError("--spacing-m: must exceed the 0.15 m safety radius".into()).into());
-    }
-    let p = SafetyParams {
-        safety_radius_m: 0.15,
-        barrier_gain: 100.0,
-        class_k: ClassK::Cubic,
-        sensing_radius_m: 0.5,
-        arena: None,
-    };
     println!(
-        "{:>8} {:>14} {:>18} {:>14}",
-        "robots", "steps/s", "robot-steps/s", "us/robot"
+        "{:>8} {:>10} {:>16} {:>12} {:>14} {:>16} {:>12}",
+        "robots",
+        "arena m",
+        "closest pair us",
+        "filter us",
+        "world step us",
+        "world steps/s",
+        "agents us"
     );
-    let mut base: Option<f64> = None;
     for &n in &a.robots {
-        let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
-        let side = (n as f64).sqrt().ceil() as usize;
-        let jitter = (a.spacing_m - 0.15) * 0.4;
-        let pos: Vec<_> = (0..n)
-            .map(|k| {
-                Vector2::new(
-                    (k % side) as f64 * a.spacing_m + rng.random_range(-jitter..=jitter),
-                    (k / side) as f64 * a.spacing_m + rng.random_range(-jitter..=jitter),
-                )
+        let scenario = base
+            .at_density(n)
+            .map_err(|e| UsageError(format!("scenario at {n} robots: {e}")))?;
+        let mut world = World::new(&scenario);
+        let mut agents: Vec<AgentCore> = (0..n)
+            .map(|id| {
+                let (grant, _) = world
+                    .join(id, crate::sim::in_process(id), u64::from(id) + 1, false)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                Ok(AgentCore::new(&grant)?)
             })
-            .collect();
-        let cmd: Vec<_> = (0..n)
-            .map(|_| Vector2::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)))
-            .collect();
-        let speed = vec![0.2; n];
-        let active = vec![true; n];
-        // Enough steps per repeat for a measurable time at every size.
-        let steps = (200_000 / n).clamp(1, 2000);
-        let mut rates = Vec::with_capacity(a.repeats);
-        for _ in 0..a.repeats {
+            .collect::<Result<_>>()?;
+        let s = scenario.safety;
+        let params = SafetyParams {
+            safety_radius_m: s.safety_radius_m,
+            barrier_gain: s.barrier_gain,
+            class_k: s.class_k,
+            sensing_radius_m: s.sensing_radius_m,
+            arena: Some((scenario.arena.half_width_m, scenario.arena.half_height_m)),
+        };
+        let speeds: Vec<f64> = (0..n).map(|id| scenario.speed_max_for(id)).collect();
+        let (mut pair_us, mut filter_us, mut step_us, mut agents_us) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for tick in 0..a.warmup + a.ticks {
+            world.begin_tick();
             let t0 = Instant::now();
-            for _ in 0..steps {
-                std::hint::black_box(filter(&p, &pos, &cmd, &speed, &active));
+            let commands = agents
+                .iter_mut()
+                .enumerate()
+                .map(|(id, agent)| {
+                    world
+                        .observation(id as u32)
+                        .map(|o| Ok(agent.step(&o)?.velocity))
+                        .transpose()
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let agents_s = t0.elapsed().as_secs_f64();
+            let measured = tick >= a.warmup;
+            if measured {
+                let state = world.snapshot();
+                let pos: Vec<Vector2<f64>> = state.robots.iter().map(|r| r.position).collect();
+                let cmd: Vec<_> = commands.iter().map(|c| c.unwrap_or_default()).collect();
+                let active: Vec<bool> = commands.iter().map(Option::is_some).collect();
+                let t1 = Instant::now();
+                std::hint::black_box(closest_pair(&pos, params.sensing_radius_m));
+                let t2 = Instant::now();
+                std::hint::black_box(filter(&params, &pos, &cmd, &speeds, &active));
+                let t3 = Instant::now();
+                pair_us.push((t2 - t1).as_secs_f64() * 1e6);
+                filter_us.push((t3 - t2).as_secs_f64() * 1e6);
+                agents_us.push(agents_s * 1e6);
             }
-            rates.push(steps as f64 / t0.elapsed().as_secs_f64());
+            let t4 = Instant::now();
+            world.end_tick(&commands);
+            if measured {
+                step_us.push(t4.elapsed().as_secs_f64() * 1e6);
+            }
         }
-        let rate = median(rates);
-        let per_robot_us = 1e6 / (rate * n as f64);
-        let ratio = base.map_or(String::new(), |b| {
-            format!("  (x{:.2} per robot vs the first size)", per_robot_us / b)
-        });
-        base.get_or_insert(per_robot_us);
+        let step = median(step_us);
         println!(
-            "{n:>8} {rate:>14.1} {:>18.0} {per_robot_us:>14.3}{ratio}",
-            rate * n as f64
+            "{n:>8} {:>10} {:>16.1} {:>12.1} {step:>14.1} {:>16.1} {:>12.1}",
+            format!(
+                "{:.1}x{:.1}",
+                2.0 * scenario.arena.half_width_m,
+                2.0 * scenario.arena.half_height_m
+            ),
+            median(pair_us),
+            median(filter_us),
+            1e6 / step,
+            median(agents_us)
         );
     }
     Ok(())

@@ -46,7 +46,13 @@ fn scenario_of(args: &ScenarioArgs) -> Result<Scenario> {
         None => Scenario::default_scenario(),
     };
     if let Some(n) = args.agents {
-        s.robots.count = n;
+        if args.keep_density {
+            s = s
+                .at_density(n)
+                .map_err(|e| UsageError(format!("scenario: {e} (from --agents --keep-density)")))?;
+        } else {
+            s.robots.count = n;
+        }
     }
     if let Some(d) = args.duration {
         s.duration_s = d;
@@ -443,6 +449,7 @@ impl ChaosConfig {
         let mut scenario = scenario_of(&ScenarioArgs {
             scenario: args.scenario,
             agents: Some(args.agents),
+            keep_density: false,
             duration: None,
             seed: args.seed,
         })?;
@@ -583,6 +590,26 @@ mod tests {
         assert!(!cfg.faults.is_empty());
         let e = run_config(&["--chaos", "random:x"]).expect_err("a bad seed accepted");
         assert!(usage_message(e).starts_with("--chaos random:x: "));
+    }
+
+    #[test]
+    fn keep_density_grows_the_layout_with_agents_and_needs_them() {
+        let base = Scenario::default_scenario();
+        let cfg = run_config(&["--agents", "1200", "--keep-density"]).expect("valid");
+        assert_eq!(cfg.scenario, base.at_density(1200).expect("valid"));
+        assert_eq!(
+            cfg.scenario.arena.half_width_m,
+            base.arena.half_width_m * 10.0
+        );
+        // Without the flag only the count changes; at the scenario's own count, nothing.
+        let plain = run_config(&["--agents", "1200"]).expect("valid");
+        assert_eq!(plain.scenario.arena, base.arena);
+        let same = run_config(&["--agents", "12", "--keep-density"]).expect("valid");
+        assert_eq!(same.scenario, base);
+        let e = run_config(&["--agents", "20000", "--keep-density"]).expect_err("too many");
+        assert!(usage_message(e).ends_with("(from --agents --keep-density)"));
+        let argv = ["nodswarm", "run", "--keep-density"];
+        assert!(Cli::try_parse_from(argv).is_err(), "--keep-density alone");
     }
 
     fn chaos_config(flags: &[&str]) -> Result<ChaosConfig> {

@@ -7,7 +7,8 @@ use clap::{Args, Subcommand};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Filter steps per second for swarms of several sizes at one density.
+    /// The world step with collision avoidance, its filter and its closest pair, timed
+    /// apart, for swarms of several sizes at the default scenario's density.
     Filter(FilterBenchArgs),
     /// What the world's per-tick commit (event log and checkpoint, for --resume) costs,
     /// against the tick itself, for the default scenario at several swarm sizes.
@@ -31,13 +32,14 @@ pub struct CheckpointBenchArgs {
 
 #[derive(Args, Debug)]
 pub struct FilterBenchArgs {
-    /// Swarm sizes.
-    #[arg(long, value_delimiter = ',', default_values_t = [100usize, 1000, 10000])]
-    pub robots: Vec<usize>,
-    /// Mean distance between neighbours (robots on a jittered square grid).
-    #[arg(long, default_value_t = 0.25)]
-    pub spacing_m: f64,
-    /// Repeats per size; the median is reported.
-    #[arg(long, default_value_t = 7)]
-    pub repeats: usize,
+    /// Swarm sizes, each the default scenario with collision avoidance at its own density
+    /// (`--keep-density`).
+    #[arg(long, value_delimiter = ',', default_values_t = [100u32, 1000, 10000])]
+    pub robots: Vec<u32>,
+    /// Ticks run before measuring, so that the robots are moving.
+    #[arg(long, default_value_t = 20)]
+    pub warmup: u64,
+    /// Ticks measured per size; medians are reported.
+    #[arg(long, default_value_t = 50)]
+    pub ticks: u64,
 }

@@ -60,6 +60,10 @@ pub struct ScenarioArgs {
     /// Number of robots (overrides robots.count).
     #[arg(long, value_name = "N")]
     pub agents: Option<u32>,
+    /// With --agents: grow the arena, the patches and the trash with the number of robots,
+    /// so that robots per m^2 stay the scenario's (lengths by sqrt(N / robots.count)).
+    #[arg(long, requires = "agents")]
+    pub keep_density: bool,
     /// Simulated seconds to run (overrides duration_s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,

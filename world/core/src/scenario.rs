@@ -236,6 +236,52 @@ impl Scenario {
         self.robots.overrides.iter().find(|o| o.id == id)
     }
 
+    /// This scenario with `n` robots at the scenario's own density (`--keep-density`, the
+    /// rule of docs/scenarios.md). With N0 = `robots.count` and c = sqrt(n / N0), every
+    /// length of the layout grows by c: the arena's half sizes, the patches' `inner_x_m`,
+    /// `outer_x_m` (so l too) and `half_height_m`, and the start positions that overrides
+    /// give; so the arena's and each patch's area grow by c^2 = n / N0 and robots per m^2
+    /// stay as they were. The numbers of pieces (initial and added) grow by n / N0,
+    /// rounded, so pieces per robot and per m^2 stay too. What belongs to a robot stays:
+    /// speed limits, pickup, arrival, safety and sensing radii, gains, times and the model.
+    /// At n = N0 the scenario is returned unchanged. The result is validated.
+    pub fn at_density(&self, n: u32) -> Result<Self, ScenarioError> {
+        let n0 = self.robots.count;
+        if n0 == 0 {
+            return Err(invalid(
+                "robots.count",
+                "must be at least 1 to keep its density",
+            ));
+        }
+        let mut t = self.clone();
+        t.robots.count = n;
+        if n != n0 {
+            let area = f64::from(n) / f64::from(n0);
+            let c = area.sqrt();
+            let name = format!("{}-n{n}", self.name);
+            if name.len() <= 64 {
+                t.name = name;
+            }
+            t.arena.half_width_m *= c;
+            t.arena.half_height_m *= c;
+            t.patches.inner_x_m *= c;
+            t.patches.outer_x_m *= c;
+            t.patches.half_height_m *= c;
+            for o in &mut t.robots.overrides {
+                o.x_m = o.x_m.map(|x| x * c);
+                o.y_m = o.y_m.map(|y| y * c);
+            }
+            // Counts above the validated bound are refused by `validate` below.
+            let more = |k: u32| (f64::from(k) * area).round().min(f64::from(u32::MAX)) as u32;
+            t.trash.initial = self.trash.initial.map(more);
+            for e in &mut t.trash.events {
+                e.count = more(e.count);
+            }
+        }
+        t.validate()?;
+        Ok(t)
+    }
+
     /// Checks every value against its range. The first problem found is returned.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         if self.name.is_empty() || self.name.len() > 64 {
@@ -501,6 +547,54 @@ fn check(field: &str, value: f64, bound: Bound) -> Result<(), ScenarioError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Robots per m^2 of the arena and of the two patches together.
+    fn densities(s: &Scenario) -> (f64, f64) {
+        let n = f64::from(s.robots.count);
+        let arena = 4.0 * s.arena.half_width_m * s.arena.half_height_m;
+        let g = &s.patches;
+        let patches = 2.0 * (g.outer_x_m - g.inner_x_m) * 2.0 * g.half_height_m;
+        (n / arena, n / patches)
+    }
+
+    #[test]
+    fn a_scenario_at_its_density_keeps_robots_and_pieces_per_square_metre() {
+        let base = Scenario::default_scenario();
+        assert_eq!(base.at_density(base.robots.count), Ok(base.clone()));
+        let (arena0, patches0) = densities(&base);
+        let pieces = |s: &Scenario| {
+            f64::from(s.trash.initial[0] + s.trash.initial[1])
+                + s.trash
+                    .events
+                    .iter()
+                    .map(|e| f64::from(e.count))
+                    .sum::<f64>()
+        };
+        for n in [1, 13, 100, 1000, 5000, MAX_ROBOTS] {
+            let s = base.at_density(n).expect("valid at any allowed size");
+            assert_eq!(s.robots.count, n);
+            // The rule scales lengths by sqrt(n / N0), so areas by n / N0: densities are
+            // equal up to the rounding of a square root and two products (a few ulps).
+            let (arena, patches) = densities(&s);
+            assert!(
+                (arena / arena0 - 1.0).abs() < 1e-12,
+                "{n}: {arena} vs {arena0}"
+            );
+            assert!((patches / patches0 - 1.0).abs() < 1e-12, "{n}");
+            // Pieces per robot: each count is rounded, by at most half a piece.
+            let per_robot = pieces(&s) / f64::from(n);
+            let per_robot0 = pieces(&base) / f64::from(base.robots.count);
+            let counts = 2.0 + s.trash.events.len() as f64;
+            assert!((per_robot - per_robot0).abs() <= 0.5 * counts / f64::from(n));
+            // What belongs to a robot stays.
+            assert_eq!(s.robots.speed_max_mps, base.robots.speed_max_mps);
+            assert_eq!(s.trash.pickup_radius_m, base.trash.pickup_radius_m);
+            assert_eq!(s.safety, base.safety);
+            assert_eq!(s.model, base.model);
+        }
+        let too_many = base.at_density(MAX_ROBOTS + 1).expect_err("over the bound");
+        assert_eq!(field_of(Err(too_many)), "robots.count");
+    }
 
     fn with(edit: impl FnOnce(&mut toml::Table)) -> Result<Scenario, ScenarioError> {
         let mut table: toml::Table = toml::from_str(DEFAULT_SCENARIO_TOML).expect("toml");
