@@ -718,7 +718,8 @@ fn pick_up(
         near.clear();
         for &k in grids[p.index()].around(at).into_iter().flatten() {
             let k = k as usize;
-            if !flags[k] && !((pieces[k] - at).norm_squared() > step.pickup_radius2_m2) {
+            // Positions and pieces are finite, so this is the old scan's "not out of reach".
+            if !flags[k] && (pieces[k] - at).norm_squared() <= step.pickup_radius2_m2 {
                 near.push(k);
             }
         }
