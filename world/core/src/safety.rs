@@ -80,35 +80,37 @@ impl Constraints {
     }
 }
 
-/// Solves min |v - v_cmd|^2 over the constraints; returns v and whether it was feasible.
-fn solve(cons: &Constraints, v_cmd: Vector2<f64>) -> (Vector2<f64>, bool) {
-    const TOL: f64 = 1e-9;
+/// The speed-limit clip of v to |v| <= s.
+fn clip(v: Vector2<f64>, s: f64) -> Vector2<f64> {
+    let n = v.norm();
+    if n > s && n > 0.0 {
+        v * (s / n)
+    } else {
+        v
+    }
+}
+
+/// Hands every candidate optimum to `visit`, in a fixed order: the clipped command, then
+/// per line its projection and its meeting points with the speed circle, then the lines'
+/// pairwise intersections.
+fn candidates(cons: &Constraints, v_cmd: Vector2<f64>, mut visit: impl FnMut(Vector2<f64>)) {
     let s = cons.speed_max;
-    let clip = |v: Vector2<f64>| {
-        let n = v.norm();
-        if n > s && n > 0.0 {
-            v * (s / n)
-        } else {
-            v
-        }
-    };
-    let mut candidates = vec![clip(v_cmd)];
+    visit(clip(v_cmd, s));
     // Projections onto each line, and onto each line's part inside the speed disc.
     for h in &cons.halves {
         let n2 = h.a.norm_squared();
         if n2 == 0.0 {
             continue;
         }
-        let p = v_cmd - h.a * ((h.a.dot(&v_cmd) - h.c) / n2);
-        candidates.push(p);
+        visit(v_cmd - h.a * ((h.a.dot(&v_cmd) - h.c) / n2));
         // Where the line meets the circle |v| = s.
         let d = h.c / n2.sqrt();
         if d.abs() <= s {
             let u = h.a / n2.sqrt();
             let t = Vector2::new(-u.y, u.x);
             let w = (s * s - d * d).max(0.0).sqrt();
-            candidates.push(u * d + t * w);
-            candidates.push(u * d - t * w);
+            visit(u * d + t * w);
+            visit(u * d - t * w);
         }
     }
     // Pairwise intersections of lines.
@@ -118,32 +120,42 @@ fn solve(cons: &Constraints, v_cmd: Vector2<f64>) -> (Vector2<f64>, bool) {
             if det.abs() < 1e-14 {
                 continue;
             }
-            candidates.push(Vector2::new(
+            visit(Vector2::new(
                 (h1.c * h2.a.y - h2.c * h1.a.y) / det,
                 (h1.a.x * h2.c - h2.a.x * h1.c) / det,
             ));
         }
     }
-    let scale = 1.0 + v_cmd.norm() + s;
-    let best_feasible = candidates
-        .iter()
-        .filter(|v| cons.violation(**v) <= TOL * scale)
-        .min_by(|a, b| {
-            (*a - v_cmd)
-                .norm_squared()
-                .total_cmp(&(*b - v_cmd).norm_squared())
-        });
-    match best_feasible {
-        Some(v) => (*v, true),
-        None => {
-            let least = candidates
-                .iter()
-                .map(|v| clip(*v))
-                .min_by(|a, b| cons.violation(*a).total_cmp(&cons.violation(*b)))
-                .unwrap_or_else(Vector2::zeros);
-            (least, false)
+}
+
+/// Solves min |v - v_cmd|^2 over the constraints; returns v and whether it was feasible.
+/// The answer is the first candidate of least cost among the feasible ones; a candidate's
+/// feasibility (O(constraints)) is only checked when it would beat the best so far. With
+/// none feasible, it is the first clipped candidate of least violation.
+fn solve(cons: &Constraints, v_cmd: Vector2<f64>) -> (Vector2<f64>, bool) {
+    const TOL: f64 = 1e-9;
+    let s = cons.speed_max;
+    let tol = TOL * (1.0 + v_cmd.norm() + s);
+    let mut best: Option<(f64, Vector2<f64>)> = None;
+    candidates(cons, v_cmd, |v| {
+        let cost = (v - v_cmd).norm_squared();
+        let better = best.is_none_or(|(b, _)| cost.total_cmp(&b).is_lt());
+        if better && cons.violation(v) <= tol {
+            best = Some((cost, v));
         }
+    });
+    if let Some((_, v)) = best {
+        return (v, true);
     }
+    let mut least: Option<(f64, Vector2<f64>)> = None;
+    candidates(cons, v_cmd, |v| {
+        let v = clip(v, s);
+        let bad = cons.violation(v);
+        if least.is_none_or(|(b, _)| bad.total_cmp(&b).is_lt()) {
+            least = Some((bad, v));
+        }
+    });
+    (least.map_or_else(Vector2::zeros, |(_, v)| v), false)
 }
 
 /// The result of filtering one step.
