@@ -10,6 +10,7 @@
 //! exactly: in two dimensions the optimum of a strictly convex objective has at most two
 //! active constraints, so it is the best feasible point among the command itself, its
 //! projections onto each constraint boundary, and the boundaries' pairwise intersections.
+//! A constraint that no velocity within the speed limit can violate is left out first.
 //! When no point satisfies every constraint (robots already closer than r), the robot takes
 //! the candidate that violates the constraints least and the solve counts as infeasible.
 //! A pure function of positions, velocities and limits: it keeps no state between ticks and
@@ -69,6 +70,16 @@ struct Constraints {
 }
 
 impl Constraints {
+    /// Adds a constraint, unless no velocity within the speed limit can violate it
+    /// (c >= s |a|, with a margin for rounding): such a line is never active at the
+    /// optimum, and leaving it out keeps the candidates few (a far wall, a neighbour near
+    /// the edge of the sensing range).
+    fn push(&mut self, h: Half) {
+        if h.c <= self.speed_max * h.a.norm() * (1.0 + 1e-6) {
+            self.halves.push(h);
+        }
+    }
+
     /// The largest violation at v (0 when feasible).
     fn violation(&self, v: Vector2<f64>) -> f64 {
         let lin = self
@@ -265,7 +276,7 @@ fn constraints_of(
         // A robot that does not move cannot take its half.
         let share = if active[j] { 0.5 } else { 1.0 };
         // 2 d . v_i >= -share gamma alpha(h)  <=>  -2 d . v_i <= share gamma alpha(h)
-        cons.halves.push(Half {
+        cons.push(Half {
             a: -2.0 * d,
             c: share * p.barrier_gain * p.class_k.alpha(h),
         });
@@ -279,7 +290,7 @@ fn constraints_of(
             (Vector2::new(0.0, -1.0), pi.y + hh - margin),
         ] {
             // h = distance to the wall, dh/dt = -a . v >= -gamma alpha(h).
-            cons.halves.push(Half {
+            cons.push(Half {
                 a,
                 c: p.barrier_gain * p.class_k.alpha(h),
             });
