@@ -107,7 +107,7 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
             .iter()
             .any(|n| *n == 0 || *n > nodswarm_world_core::scenario::MAX_ROBOTS)
         || a.ticks == 0
-        || a.warmup + a.ticks > base.ticks()
+        || a.warmup.saturating_add(a.ticks) > base.ticks()
     {
         return Err(UsageError(format!(
             "--robots: 1 to 10000 each; --ticks: at least 1; --warmup + --ticks: at most {}",
