@@ -29,7 +29,9 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
     let run = format!("forged-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
-    let args = ["--scenario", scenario, "--agents", "2", "--duration", "20"];
+    // 2 000 ticks: long enough for a forger that connects after the start to land several
+    // forgeries however fast the lockstep run goes.
+    let args = ["--scenario", scenario, "--agents", "2", "--duration", "100"];
 
     let mut world_args = args.to_vec();
     // Nothing here is about detection: a long deadline and lease, so that a starved agent
@@ -63,7 +65,7 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
                 forged += 1;
             }
         }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let _ = session.close().await;
     assert!(forged > 5, "the forger hardly ran ({forged} states)");
@@ -72,7 +74,7 @@ async fn a_forged_final_state_neither_ends_the_monitor_nor_changes_its_summary()
 
     let s = summary(out);
     assert_eq!(s["finished"], true);
-    assert_eq!(u(&s, "ticks"), 400);
+    assert_eq!(u(&s, "ticks"), 2000);
     assert_trash_conserved(&s);
     assert!(
         u(&s["dropped"], "inconsistent_state") > 0,
