@@ -283,7 +283,13 @@ impl WorldLoop {
         self.account_lost_inputs().await?;
         match input {
             Input::Command(cmd) => self.on_command(cmd),
-            Input::BadCommand(kind) => self.drop_input(kind, "undecodable command"),
+            Input::BadCommand(kind) => {
+                let detail = match kind {
+                    DropKind::WrongKey => "a command on another robot's key",
+                    _ => "undecodable command",
+                };
+                self.drop_input(kind, detail);
+            }
             Input::AgentToken {
                 id,
                 instance,
