@@ -221,6 +221,8 @@ pub(crate) struct RunConfig {
     pub lease_ms: u64,
     /// Agents hosted by each agent process, at least 1.
     pub agents_per_process: u32,
+    /// Null agents: the bus's floor, robots standing still.
+    pub null_agents: bool,
     pub quiet: bool,
     pub trajectory_every: u64,
     /// The chaos plan, in order of time, checked against the scenario.
@@ -287,6 +289,7 @@ impl RunConfig {
             run_name,
             lease_ms: args.lease_ms,
             agents_per_process: args.agents_per_process,
+            null_agents: args.null_agents,
             quiet: args.quiet,
             trajectory_every: args.trajectory_every,
             faults,
@@ -404,6 +407,7 @@ pub(crate) struct AgentConfig {
     /// The robots this process drives (one for `--id N`), never empty.
     pub ids: Range<u32>,
     pub state_dir: Option<PathBuf>,
+    pub null: bool,
     pub keys: Keys,
     pub zenoh: zenoh::Config,
 }
@@ -425,6 +429,7 @@ impl AgentConfig {
         Ok(Self {
             ids,
             state_dir: args.state_dir,
+            null: args.null,
             keys: zenoh_cfg::keys(&args.zenoh)?,
             zenoh: zenoh_cfg::config(
                 &args.zenoh,

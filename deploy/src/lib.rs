@@ -6,8 +6,8 @@
 //! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `secure`) -> `config` ->
 //! `cli`, `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides
 //! `config`, commands use the leaves `outputs`, `report`, `plots`, `declustering`,
-//! `invariants` and `error`; `launch` takes the signal token from `roles` and
-//! `experiment` the loop of `sim`. `cli` imports nothing of the crate.
+//! `invariants` and `error`; `launch` takes the signal token from `roles`, `experiment`
+//! the loop of `sim`, and `bench` runs swarms through `launch` and the loop of `sim`. `cli` imports nothing of the crate.
 
 mod analyze;
 mod bench;
@@ -47,7 +47,7 @@ pub async fn dispatch(command: Command) -> Result<()> {
         Command::Chaos(args) => campaign::run(ChaosConfig::from_args(args)?).await,
         Command::Analyze(cmd) => analyze::run(cmd),
         Command::Experiment(cmd) => experiment::run(cmd),
-        Command::Bench(cmd) => bench::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd).await,
         Command::Secure(cmd) => secure::run(cmd),
     }
 }

@@ -20,8 +20,9 @@ fn main() -> ExitCode {
         | Command::Analyze(_)
         | Command::Sim(_)
         | Command::Experiment(_)
-        | Command::Bench(_)
         | Command::Secure(_) => "warn,nodswarm=info",
+        // Benchmarks print their own figures; the swarms they run log only trouble.
+        Command::Bench(_) => "warn",
         _ => "warn,nodswarm=info,nodswarm_world_bus=info,nodswarm_agent_bus=info,nodswarm_monitor_bus=info",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

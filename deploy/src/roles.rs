@@ -114,6 +114,7 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
     let AgentConfig {
         ids,
         state_dir,
+        null,
         keys,
         zenoh,
     } = cfg;
@@ -125,6 +126,7 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
         // (SIGSTOP) learns within this long that it was declared dead.
         silence_before_rejoin: Duration::from_secs(1),
         state_dir: state_dir.clone(),
+        null,
     };
     if ids.len() > 1 {
         info!(agents = ?ids, "hosting {} agents", ids.len());

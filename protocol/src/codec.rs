@@ -99,6 +99,36 @@ pub fn encode<M: WireMessage>(msg: &M) -> Result<Vec<u8>, CodecError> {
 }
 
 pub fn decode<M: WireMessage>(bytes: &[u8]) -> Result<M, CodecError> {
+    let body = body_of::<M>(bytes)?;
+    let (msg, used) =
+        bincode::serde::decode_from_slice(body, config()).map_err(|e| CodecError::Body {
+            kind: M::NAME,
+            reason: e.to_string(),
+        })?;
+    if used != body.len() {
+        return Err(CodecError::Trailing {
+            kind: M::NAME,
+            extra: body.len() - used,
+        });
+    }
+    Ok(msg)
+}
+
+/// The tick of a `WorldState` frame, its first field, read without decoding the robots:
+/// for a listener that only clocks the world (the launcher times every tick this way).
+pub fn state_tick(bytes: &[u8]) -> Result<u64, CodecError> {
+    let body = body_of::<WorldState>(bytes)?;
+    let (tick, _) = bincode::serde::decode_from_slice::<u64, _>(body, config()).map_err(|e| {
+        CodecError::Body {
+            kind: WorldState::NAME,
+            reason: e.to_string(),
+        }
+    })?;
+    Ok(tick)
+}
+
+/// The body of a frame of `M` after its header is checked.
+fn body_of<M: WireMessage>(bytes: &[u8]) -> Result<&[u8], CodecError> {
     if bytes.len() < HEADER_LEN {
         return Err(CodecError::Truncated { len: bytes.len() });
     }
@@ -122,19 +152,7 @@ pub fn decode<M: WireMessage>(bytes: &[u8]) -> Result<M, CodecError> {
             got: bytes[4],
         });
     }
-    let body = &bytes[HEADER_LEN..];
-    let (msg, used) =
-        bincode::serde::decode_from_slice(body, config()).map_err(|e| CodecError::Body {
-            kind: M::NAME,
-            reason: e.to_string(),
-        })?;
-    if used != body.len() {
-        return Err(CodecError::Trailing {
-            kind: M::NAME,
-            extra: body.len() - used,
-        });
-    }
-    Ok(msg)
+    Ok(&bytes[HEADER_LEN..])
 }
 
 #[cfg(test)]
@@ -309,6 +327,41 @@ mod tests {
         for bytes in samples() {
             assert_eq!(decode_all_kinds(&bytes), 1);
         }
+    }
+
+    #[test]
+    fn the_tick_of_a_state_is_read_alone_and_only_from_a_state() {
+        for tick in [0, 12, 300, u64::MAX] {
+            let state = WorldState {
+                tick,
+                t_s: 0.0,
+                ticks_total: 0,
+                dt_s: 0.05,
+                finished: false,
+                patches: Default::default(),
+                robots: vec![],
+                deaths: vec![],
+                counters: Default::default(),
+                safety: Default::default(),
+                run_id: 7,
+            };
+            assert_eq!(state_tick(&encode(&state).expect("encodes")), Ok(tick));
+        }
+        let command = Command {
+            agent: 1,
+            session: 5,
+            tick: 9,
+            velocity: Vector2::new(-0.1, 0.05),
+        };
+        let e = state_tick(&encode(&command).expect("encodes")).expect_err("not a state");
+        assert!(matches!(
+            e,
+            CodecError::WrongKind {
+                expected: "WorldState",
+                ..
+            }
+        ));
+        assert!(state_tick(b"NS").is_err());
     }
 
     #[test]

@@ -45,6 +45,10 @@ pub struct AgentOptions {
     /// resumes from it when restarted. Without it, a restarted agent starts afresh from its
     /// position (sign z(0) = sign x(0)).
     pub state_dir: Option<std::path::PathBuf>,
+    /// A null agent, the bus's floor for `bench scale`: it joins and answers each
+    /// observation with a command to stand still, and does nothing else (no decision, no
+    /// telemetry, no saved state).
+    pub null: bool,
 }
 
 const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
@@ -354,7 +358,7 @@ impl Agent {
             if *tick == obs.tick {
                 return Ok(Some(bytes.clone()));
             }
-            if *tick > obs.tick && !self.rolled_back_warned {
+            if *tick > obs.tick && !self.rolled_back_warned && !self.opts.null {
                 // Only a world resumed from an older checkpoint (its state lost in a power
                 // cut) asks for an earlier tick: the opinion cannot rewind, so the agent
                 // steps on, and the run is no longer reproducible.
@@ -366,6 +370,9 @@ impl Agent {
                 );
                 self.rolled_back_warned = true;
             }
+        }
+        if self.opts.null {
+            return self.null_command(obs).map(Some);
         }
         let decision = match self.core.step(obs) {
             Ok(decision) => decision,
@@ -395,6 +402,20 @@ impl Agent {
         }
         self.last = Some((obs.tick, bytes.clone()));
         Ok(Some(bytes))
+    }
+
+    /// A null agent's answer: stand still, for this tick and this session.
+    fn null_command(&mut self, obs: &Observation) -> Result<Vec<u8>, AgentError> {
+        let id = self.opts.id;
+        let cmd = Command {
+            agent: id,
+            session: self.grant.session,
+            tick: obs.tick,
+            velocity: [0.0, 0.0].into(),
+        };
+        let bytes = codec::encode(&cmd).map_err(|source| AgentError::Encode { id, source })?;
+        self.last = Some((obs.tick, bytes.clone()));
+        Ok(bytes)
     }
 
     /// Counts a dropped input; the first of each kind is logged.

@@ -16,6 +16,52 @@ pub enum BenchCommand {
     /// Peak memory of the one-process reference (world, agents and the monitor's
     /// aggregator, the rows streamed to files) for runs of increasing length.
     Memory(MemoryBenchArgs),
+    /// How the swarm scales on this machine, side by side with the bus's own floor: for
+    /// each swarm size, the bare bus's round trip, null agents, nodswarm's agents (one per
+    /// process, and many per process for big swarms) and the one-process reference;
+    /// prints a table, writes bench.json and a plot.
+    Scale(ScaleBenchArgs),
+    /// The far end of the bare-bus round trip `scale` measures: echoes every frame on
+    /// the ping key back on the pong key. Started by `scale`, not by hand.
+    #[command(hide = true)]
+    Echo(EchoArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ScaleBenchArgs {
+    /// Swarm sizes.
+    #[arg(long, value_delimiter = ',', default_values_t = [1u32, 10, 100, 500, 1000])]
+    pub agents: Vec<u32>,
+    /// Ticks of every run (default: about 40 000 agent-steps per run, 200 to 4 000 ticks).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(8..))]
+    pub ticks: Option<u64>,
+    /// Swarms of at least this many agents also run in multi-agent processes.
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    pub multi_from: u32,
+    /// Agents per process in those runs.
+    #[arg(long, value_name = "K", default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..))]
+    pub agents_per_process: u32,
+    /// Round trips timed on the bare bus (after as many to warm up).
+    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(10..))]
+    pub rounds: u64,
+    /// Folder for bench.json, the plot and every run's own folder (default:
+    /// out/bench-scale-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// A small version that runs in seconds: 1 and 4 agents, 4 of them also 2 per process,
+    /// 100 ticks, 100 round trips.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EchoArgs {
+    /// The benchmark's router to connect to.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: String,
+    /// The key space of this measurement.
+    #[arg(long, value_name = "NAME")]
+    pub run: String,
 }
 
 #[derive(Args, Debug)]

@@ -105,6 +105,10 @@ pub struct RunArgs {
     /// fewer). A fault on one of them hits its process, so every agent it hosts.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub agents_per_process: u32,
+    /// Null agents (`nodswarm agent --null`): every robot stands still, and the run
+    /// measures the bus's own floor for this swarm (what `bench scale` compares with).
+    #[arg(long, conflicts_with_all = ["agent_state", "chaos"])]
+    pub null_agents: bool,
     /// No progress bar (also off when stderr is not a terminal).
     #[arg(long)]
     pub quiet: bool,
@@ -190,6 +194,11 @@ pub struct AgentArgs {
     /// from it when restarted (default: a restarted agent starts afresh from its position).
     #[arg(long, value_name = "DIR")]
     pub state_dir: Option<PathBuf>,
+    /// A null agent: join, then answer every observation with a command to stand still
+    /// and do nothing else (no decision, no telemetry): the bus's own floor, which `bench
+    /// scale` measures nodswarm against.
+    #[arg(long, conflicts_with = "state_dir")]
+    pub null: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }

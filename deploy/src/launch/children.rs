@@ -126,6 +126,7 @@ pub(super) struct AgentLine<'a> {
     pub ids: Range<u32>,
     pub lease_ms: u64,
     pub state_dir: Option<&'a Path>,
+    pub null: bool,
     pub bus: Bus<'a>,
 }
 
@@ -144,6 +145,9 @@ impl AgentLine<'_> {
         a.extend(["--lease-ms".into(), self.lease_ms.to_string()]);
         if let Some(dir) = self.state_dir {
             a.extend(["--state-dir".into(), dir.display().to_string()]);
+        }
+        if self.null {
+            a.push("--null".into());
         }
         self.bus.push_to(&mut a);
         a
@@ -241,6 +245,7 @@ impl<'a> Children<'a> {
             ids,
             lease_ms: self.cfg.lease_ms,
             state_dir: self.agent_state.as_deref(),
+            null: self.cfg.null_agents,
             bus: self.bus(false, |dir| crate::secure::layout::agent_config(dir, first)),
         }
     }
@@ -450,6 +455,7 @@ mod tests {
             ids: 4..5,
             lease_ms: 3000,
             state_dir: None,
+            null: false,
             bus: bus(Some(crate::secure::layout::agent_config(&secure, 4))),
         };
         let args = line.args();

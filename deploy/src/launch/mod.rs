@@ -8,7 +8,8 @@
 //! - `children`: the children's command lines, built from the configuration;
 //! - `supervise`: the observer session, the progress bar and the watch loop;
 //! - `faults`: the chaos plan as it unfolds (signals, restarts, fault reports);
-//! - `resources`: memory sampled from `/proc` into `resources.json`.
+//! - `resources`: what the run cost (start-up, ticks/s, tick periods, CPU by process class,
+//!   memory), measured from outside into `resources.json`.
 
 mod children;
 mod faults;
@@ -25,16 +26,35 @@ use tracing::{info, warn};
 use crate::config::RunConfig;
 use crate::outputs::{print_summary, write_scenario};
 use children::Children;
+pub(crate) use proc::AGENT_ZENOH_RUNTIME;
 use proc::{Proc, Procs};
+use resources::Meter;
+pub(crate) use resources::{ClassCpu, Measured};
 
 pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
-    prepare_out(&cfg)?;
+    let (summary, _) = swarm(&cfg).await?;
+    report(&cfg, &summary)
+}
+
+/// Runs the swarm of `cfg` to its end, without the report: the monitor's summary and
+/// what the launcher measured (also written to `resources.json`).
+pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
+    prepare_out(cfg)?;
     if !cfg.faults.is_empty() {
         // The plan as run (a random one included), to replay it with `--chaos PLAN`.
         info!(plan = %crate::chaos::inline(&cfg.faults), "chaos plan");
     }
-    let mut children = Children::new(&cfg)?;
-    let world = start_world(&mut children).await?;
+    let mut children = Children::new(cfg)?;
+    let mut world = start_world(&mut children).await?;
+    let mut meter = Meter::new(tokio::time::Instant::now(), cfg.scenario.ticks());
+    let observer = match supervise::Observer::open(cfg, &children, meter.clock()).await {
+        Ok(observer) => observer,
+        Err(e) => {
+            world.stop(Duration::from_secs(5)).await;
+            return Err(e);
+        }
+    };
+    meter.launching(tokio::time::Instant::now());
     let mut procs = start_monitor_and_agents(&children, world).await?;
     info!(
         agents = children.agent_hosts().iter().map(|h| h.len()).sum::<usize>(),
@@ -44,10 +64,12 @@ pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
         faults = cfg.faults.len(),
         "swarm started"
     );
-    let outcome = supervise::supervise(&cfg, &children, &mut procs).await;
+    let outcome = supervise::supervise(cfg, &children, &mut procs, observer, &mut meter).await;
+    let measured = meter.finish(cfg.scenario.robots.count, procs.agents.len());
+    measured.write(&cfg.out);
     procs.stop_all().await;
     outcome?;
-    report(&cfg)
+    Ok((read_summary(cfg)?, measured))
 }
 
 /// The run's folder with its `logs/` and the scenario as run, which the world reads.
@@ -121,15 +143,18 @@ async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> R
     })
 }
 
-/// The report and the summary from the monitor's `summary.json`; a run that did not
-/// finish is an error.
-fn report(cfg: &RunConfig) -> Result<()> {
+/// The monitor's `summary.json`.
+fn read_summary(cfg: &RunConfig) -> Result<Summary> {
     let path = cfg.out.join("summary.json");
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let summary: Summary = serde_json::from_str(&text).context("parsing summary.json")?;
-    crate::report::write(&cfg.out, &cfg.scenario, &summary).context("writing the report")?;
-    print_summary(&summary, &cfg.out);
+    serde_json::from_str(&text).context("parsing summary.json")
+}
+
+/// The report and the summary; a run that did not finish is an error.
+fn report(cfg: &RunConfig, summary: &Summary) -> Result<()> {
+    crate::report::write(&cfg.out, &cfg.scenario, summary).context("writing the report")?;
+    print_summary(summary, &cfg.out);
     if !summary.finished {
         bail!("the run did not finish; see {}", cfg.logs().display());
     }

@@ -18,7 +18,7 @@ use crate::chaos::Process;
 
 /// Agents hand Zenoh's internal runtimes over to one small one: about half the threads,
 /// and more lockstep throughput on two cores (measured: `docs/performance.md`).
-const AGENT_ZENOH_RUNTIME: &str =
+pub(crate) const AGENT_ZENOH_RUNTIME: &str =
     "(rx:(handover:app),tx:(handover:app),net:(handover:app),acc:(handover:app),app:(worker_threads:1))";
 
 /// One child process of the launcher.

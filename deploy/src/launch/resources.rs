@@ -1,13 +1,31 @@
-//! Memory of the run's processes, sampled once mid-run from `/proc` (Linux) into
-//! `resources.json`. Best effort: a process that cannot be read is left out, a file that
-//! cannot be written is a warning, never a failure of the run.
+//! What a run cost, measured by the launcher from outside every process and written to
+//! `resources.json` when the run ends (what `bench scale` reads):
+//! - start-up: from the launch of the monitor and the agent processes to the world's first state, which it
+//!   publishes once every agent has joined (or at its join timeout: `all_joined` says which);
+//! - a steady window, from a quarter to three quarters of the run's ticks: ticks per second,
+//!   the period of every tick in it (the interval between two consecutive world states as
+//!   the launcher receives them, p50 and p99), and the CPU time (user and system) each
+//!   class of process spent in it (world, monitor, agents, the launcher itself), read from
+//!   `/proc/<pid>/stat`;
+//! - memory at half time: proportional (PSS) and resident (RSS) memory per process from
+//!   `/proc/<pid>/smaps_rollup`.
+//!
+//! Best effort: a process that cannot be read is left out, a file that cannot be written
+//! is a warning, never a failure of the run. It decides nothing about the run.
 
 use std::path::Path;
+use std::sync::{Arc, Mutex, PoisonError};
 
+use hdrhistogram::Histogram;
 use serde::Serialize;
+use tokio::time::Instant;
 use tracing::warn;
 
 use super::proc::Procs;
+
+/// Linux reports CPU times in `/proc/<pid>/stat` in clock ticks of `USER_HZ`, which the
+/// kernel's user ABI fixes at 100 per second.
+const USER_HZ: f64 = 100.0;
 
 /// Proportional and resident memory of one process.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -34,45 +52,296 @@ fn parse_smaps_rollup(text: &str) -> Option<Memory> {
     })
 }
 
+/// User plus system CPU seconds of process `pid` so far.
+fn cpu_of(pid: u32) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    parse_stat_cpu(&text)
+}
+
+/// `utime + stime` from a `/proc/<pid>/stat` line. The command name (field 2) is in
+/// parentheses and may hold spaces, so fields are counted after its closing one.
+fn parse_stat_cpu(text: &str) -> Option<f64> {
+    let rest = &text[text.rfind(')')? + 1..];
+    // After ")": state is field 3, so utime (14) and stime (15) are the 12th and 13th.
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: u64 = fields.next()?.parse().ok()?;
+    let stime: u64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) as f64 / USER_HZ)
+}
+
 /// The upper median (0 for none).
 fn median(mut v: Vec<u64>) -> u64 {
     v.sort_unstable();
     v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
-#[derive(Debug, Serialize)]
-struct Resources {
-    agents_sampled: usize,
-    agent_pss_kib_median: u64,
-    agent_rss_kib_median: u64,
-    world: Option<Memory>,
-    monitor: Option<Memory>,
-    sampled_at_tick: u64,
+/// CPU seconds so far of each class of process.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub(crate) struct ClassCpu {
+    pub world: f64,
+    pub monitor: f64,
+    pub agents: f64,
+    pub launcher: f64,
 }
 
-/// Samples every process of `procs` now and writes `out/resources.json`.
-pub(super) fn write(out: &Path, tick: u64, procs: &Procs) {
+impl ClassCpu {
+    fn read(procs: &Procs) -> Self {
+        Self {
+            world: cpu_of(procs.world.pid).unwrap_or(0.0),
+            monitor: cpu_of(procs.monitor.pid).unwrap_or(0.0),
+            agents: procs.agents.iter().filter_map(|a| cpu_of(a.pid)).sum(),
+            launcher: cpu_of(std::process::id()).unwrap_or(0.0),
+        }
+    }
+
+    fn minus(self, earlier: Self) -> Self {
+        Self {
+            world: self.world - earlier.world,
+            monitor: self.monitor - earlier.monitor,
+            agents: self.agents - earlier.agents,
+            launcher: self.launcher - earlier.launcher,
+        }
+    }
+}
+
+/// Tick periods, fed from the state subscriber's callback: the interval between two
+/// consecutive ticks' states, recorded when both ticks are inside the window.
+#[derive(Debug)]
+struct Periods {
+    window: (u64, u64),
+    last: Option<(Instant, u64)>,
+    /// Microseconds, 3 significant figures.
+    us: Histogram<u64>,
+}
+
+/// The callback's handle on the tick periods.
+#[derive(Debug, Clone)]
+pub(super) struct TickClock(Arc<Mutex<Periods>>);
+
+impl TickClock {
+    /// A state of `tick` arrived `at`.
+    pub fn arrived(&self, at: Instant, tick: u64) {
+        let mut p = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Some((t0, k0)) = p.last {
+            if tick == k0 + 1 && k0 >= p.window.0 && tick <= p.window.1 {
+                let us = at.duration_since(t0).as_micros().max(1);
+                // Saturates rather than fails for an interval beyond the histogram's range.
+                p.us.saturating_record(u64::try_from(us).unwrap_or(u64::MAX));
+            }
+        }
+        p.last = Some((at, tick));
+    }
+}
+
+/// One end of the window: when, at which tick, and the CPU spent so far.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    at: Instant,
+    tick: u64,
+    cpu: ClassCpu,
+}
+
+/// The launcher's measurement of one run.
+#[derive(Debug)]
+pub(super) struct Meter {
+    launched: Instant,
+    ticks_total: u64,
+    window: (u64, u64),
+    start: Option<Start>,
+    open: Option<Point>,
+    close: Option<Point>,
+    memory: Option<MemorySample>,
+    clock: TickClock,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub(crate) struct Start {
+    /// From the launch of the monitor and the agents to the world's first state.
+    pub first_state_s: f64,
+    /// Whether every robot had its agent in that state (else the world started at its
+    /// join timeout with the agents present).
+    pub all_joined: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct MemorySample {
+    pub sampled_at_tick: u64,
+    pub agent_processes_sampled: usize,
+    pub agent_pss_kib_median: u64,
+    pub agent_rss_kib_median: u64,
+    /// Summed over the agent processes: divided by the agents, the memory per agent.
+    pub agent_pss_kib_total: u64,
+    world: Option<Memory>,
+    monitor: Option<Memory>,
+    launcher: Option<Memory>,
+}
+
+/// Percentiles of the tick period in the window, in milliseconds.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub(crate) struct Periodic {
+    pub ticks: u64,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+/// The steady window as written.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct WindowReport {
+    pub from_tick: u64,
+    pub to_tick: u64,
+    pub wall_s: f64,
+    pub ticks_per_s: f64,
+    pub tick_period: Option<Periodic>,
+    /// CPU seconds each class spent in the window.
+    pub cpu_s: ClassCpu,
+}
+
+/// Everything measured, as `resources.json` holds it.
+#[derive(Debug, Serialize)]
+pub(crate) struct Measured {
+    pub agents: u32,
+    pub agent_processes: usize,
+    pub start: Option<Start>,
+    pub window: Option<WindowReport>,
+    pub memory: Option<MemorySample>,
+}
+
+impl Measured {
+    /// Writes `out/resources.json`.
+    pub fn write(&self, out: &Path) {
+        let path = out.join("resources.json");
+        match serde_json::to_vec_pretty(self) {
+            Ok(json) => {
+                if let Err(e) = std::fs::write(&path, json) {
+                    warn!("cannot write {}: {e}", path.display());
+                }
+            }
+            Err(e) => warn!("resources not serializable: {e}"),
+        }
+    }
+}
+
+impl Meter {
+    /// A meter for a run of `ticks_total` ticks, timed from now until `launching`.
+    pub fn new(launched: Instant, ticks_total: u64) -> Self {
+        let window = (ticks_total / 4, ticks_total * 3 / 4);
+        let us = Histogram::new_with_bounds(1, 3_600_000_000, 3).expect("static bounds are valid");
+        Self {
+            launched,
+            ticks_total,
+            window,
+            start: None,
+            open: None,
+            close: None,
+            memory: None,
+            clock: TickClock(Arc::new(Mutex::new(Periods {
+                window,
+                last: None,
+                us,
+            }))),
+        }
+    }
+
+    /// The monitor and the agent processes start now.
+    pub fn launching(&mut self, at: Instant) {
+        self.launched = at;
+    }
+
+    /// The handle the state subscriber's callback records arrivals with.
+    pub fn clock(&self) -> TickClock {
+        self.clock.clone()
+    }
+
+    /// Whether `on_first_state` is still waiting for the world's first state.
+    pub fn wants_first_state(&self) -> bool {
+        self.start.is_none()
+    }
+
+    /// The world's first state, which it publishes when it starts the run.
+    pub fn on_first_state(&mut self, at: Instant, all_joined: bool) {
+        if self.start.is_none() {
+            self.start = Some(Start {
+                first_state_s: at.duration_since(self.launched).as_secs_f64(),
+                all_joined,
+            });
+        }
+    }
+
+    /// The latest tick the launcher has seen: opens and closes the window, samples
+    /// memory at half time.
+    pub fn on_tick(&mut self, tick: u64, procs: &Procs) {
+        if self.open.is_none() && tick >= self.window.0 {
+            self.open = Some(point(tick, procs));
+        }
+        if self.close.is_none() && self.open.is_some() && tick >= self.window.1 {
+            self.close = Some(point(tick, procs));
+        }
+        if self.memory.is_none() && tick * 2 >= self.ticks_total {
+            self.memory = Some(sample_memory(tick, procs));
+        }
+    }
+
+    fn window_report(&self) -> Option<WindowReport> {
+        let (open, close) = (self.open?, self.close?);
+        let wall_s = close.at.duration_since(open.at).as_secs_f64();
+        let periods = self.clock.0.lock().unwrap_or_else(PoisonError::into_inner);
+        let h = &periods.us;
+        let ms = |us: u64| us as f64 / 1000.0;
+        Some(WindowReport {
+            from_tick: open.tick,
+            to_tick: close.tick,
+            wall_s,
+            ticks_per_s: if wall_s > 0.0 {
+                (close.tick - open.tick) as f64 / wall_s
+            } else {
+                0.0
+            },
+            tick_period: (!h.is_empty()).then(|| Periodic {
+                ticks: h.len(),
+                p50_ms: ms(h.value_at_quantile(0.5)),
+                p99_ms: ms(h.value_at_quantile(0.99)),
+                max_ms: ms(h.max()),
+            }),
+            cpu_s: close.cpu.minus(open.cpu),
+        })
+    }
+
+    /// What was measured, for a run of `agents` agents in `agent_processes` processes.
+    pub fn finish(&self, agents: u32, agent_processes: usize) -> Measured {
+        Measured {
+            agents,
+            agent_processes,
+            start: self.start,
+            window: self.window_report(),
+            memory: self.memory.clone(),
+        }
+    }
+}
+
+fn point(tick: u64, procs: &Procs) -> Point {
+    Point {
+        at: Instant::now(),
+        tick,
+        cpu: ClassCpu::read(procs),
+    }
+}
+
+fn sample_memory(tick: u64, procs: &Procs) -> MemorySample {
     let mems: Vec<Memory> = procs
         .agents
         .iter()
         .filter_map(|a| memory_of(a.pid))
         .collect();
-    let r = Resources {
-        agents_sampled: mems.len(),
+    MemorySample {
+        sampled_at_tick: tick,
+        agent_processes_sampled: mems.len(),
         agent_pss_kib_median: median(mems.iter().map(|m| m.pss_kib).collect()),
         agent_rss_kib_median: median(mems.iter().map(|m| m.rss_kib).collect()),
+        agent_pss_kib_total: mems.iter().map(|m| m.pss_kib).sum(),
         world: memory_of(procs.world.pid),
         monitor: memory_of(procs.monitor.pid),
-        sampled_at_tick: tick,
-    };
-    let path = out.join("resources.json");
-    match serde_json::to_vec_pretty(&r) {
-        Ok(json) => {
-            if let Err(e) = std::fs::write(&path, json) {
-                warn!("cannot write {}: {e}", path.display());
-            }
-        }
-        Err(e) => warn!("resources not serializable: {e}"),
+        launcher: memory_of(std::process::id()),
     }
 }
 
@@ -95,5 +364,33 @@ mod tests {
         let m = parse_smaps_rollup(text).expect("both fields");
         assert_eq!((m.pss_kib, m.rss_kib), (4100, 9216));
         assert!(parse_smaps_rollup("Rss: 1 kB\n").is_none());
+    }
+
+    #[test]
+    fn cpu_time_is_utime_plus_stime_counted_after_the_command_name() {
+        // A command name with spaces and a parenthesis must not shift the fields.
+        let line = "4242 (nod (x) y) S 1 4242 4242 0 -1 4194560 500 0 0 0 250 37 0 0 20 0 9 0";
+        assert_eq!(parse_stat_cpu(line), Some(2.87));
+        assert_eq!(parse_stat_cpu("4242 (short) S 1"), None);
+        // This process has a stat file, and its CPU time only grows.
+        let a = cpu_of(std::process::id()).expect("own stat");
+        let spin = (0..2_000_000u64).fold(0u64, |s, i| s.wrapping_add(i * i));
+        assert!(spin > 0);
+        assert!(cpu_of(std::process::id()).expect("own stat") >= a);
+    }
+
+    #[test]
+    fn only_consecutive_ticks_inside_the_window_are_timed() {
+        let meter = Meter::new(Instant::now(), 40);
+        let clock = meter.clock();
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + std::time::Duration::from_millis(n);
+        // Window: ticks 10 to 30. Tick 9 -> 10 starts outside it; 12 -> 14 skips one.
+        for (at, tick) in [(0, 9), (5, 10), (7, 11), (10, 12), (30, 14), (31, 15)] {
+            clock.arrived(ms(at), tick);
+        }
+        let p = clock.0.lock().expect("lock");
+        assert_eq!(p.us.len(), 3, "10->11, 11->12 and 14->15");
+        assert_eq!(p.us.max(), p.us.highest_equivalent(3000));
     }
 }

@@ -9,32 +9,79 @@ use anyhow::{anyhow, bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{codec, WorldState};
+use tokio::sync::watch;
 use tokio::time::Instant;
 use tracing::warn;
-use zenoh::handlers::RingChannel;
+use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
 use super::children::Children;
 use super::faults::Chaos;
 use super::proc::{Proc, Procs};
-use super::resources;
+use super::resources::{Meter, TickClock};
 use crate::config::RunConfig;
 use crate::zenoh_cfg;
+
+/// The launcher's own client session (the operator's, with `--secure`), subscribed to
+/// the world's state before any agent starts, so that it sees the world's first state:
+/// every state's arrival is timed in Zenoh's callback (`TickClock`), and the latest waits
+/// in `latest` for the watch loop, which skips those it has no use for.
+pub(super) struct Observer {
+    session: zenoh::Session,
+    keys: Keys,
+    latest: watch::Receiver<Option<Sample>>,
+    states: Subscriber<()>,
+}
+
+impl Observer {
+    pub async fn open(cfg: &RunConfig, children: &Children<'_>, clock: TickClock) -> Result<Self> {
+        let (keys, config) = zenoh_cfg::observer(
+            &children.endpoint,
+            &cfg.run_name,
+            cfg.secure
+                .as_deref()
+                .map(crate::secure::layout::operator_config),
+        )?;
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("opening the launcher's Zenoh session")?;
+        let (tx, latest) = watch::channel(None);
+        let states = session
+            .declare_subscriber(keys.world_state())
+            .callback(move |sample| {
+                if let Ok(tick) = codec::state_tick(&sample.payload().to_bytes()) {
+                    clock.arrived(Instant::now(), tick);
+                }
+                tx.send_replace(Some(sample));
+            })
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("subscribing to the world state")?;
+        Ok(Self {
+            session,
+            keys,
+            latest,
+            states,
+        })
+    }
+}
 
 /// Watches the run until the world has ended and the monitor has written its files.
 pub(super) async fn supervise(
     cfg: &RunConfig,
     children: &Children<'_>,
     procs: &mut Procs,
+    observer: Observer,
+    meter: &mut Meter,
 ) -> Result<()> {
-    let (session, keys) = open_observer(cfg, children).await?;
-    let states = session
-        .declare_subscriber(keys.world_state())
-        .with(RingChannel::new(1))
-        .await
-        .map_err(|e| anyhow!("{e}"))
-        .context("subscribing to the world state")?;
-    let mut watch = Watch::new(cfg, procs.agents.len());
+    let Observer {
+        session,
+        keys,
+        mut latest,
+        states,
+    } = observer;
+    let mut watch = Watch::new(cfg, procs.agents.len(), meter);
     let mut refresh = tokio::time::interval(Duration::from_millis(50));
     // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
     let interrupted = crate::roles::shutdown_on_signals()?;
@@ -49,8 +96,11 @@ pub(super) async fn supervise(
                     break Err(e);
                 }
             }
-            sample = states.recv_async() => {
-                let Ok(sample) = sample else { continue };
+            changed = latest.changed() => {
+                if changed.is_err() {
+                    continue;
+                }
+                let Some(sample) = latest.borrow_and_update().clone() else { continue };
                 watch.on_state(&sample, procs);
                 // A fault just injected is reported at once: a world left without live
                 // agents runs its remaining ticks in milliseconds, and a report waiting
@@ -65,28 +115,13 @@ pub(super) async fn supervise(
         }
     };
     watch.bar.finish_and_clear();
+    drop(states);
     let _ = session.close().await;
     result?;
     if watch.monitor_done {
         return Ok(());
     }
     monitor_finished(&mut procs.monitor).await
-}
-
-/// The launcher's own client session (the operator's, with `--secure`).
-async fn open_observer(cfg: &RunConfig, children: &Children<'_>) -> Result<(zenoh::Session, Keys)> {
-    let (keys, config) = zenoh_cfg::observer(
-        &children.endpoint,
-        &cfg.run_name,
-        cfg.secure
-            .as_deref()
-            .map(crate::secure::layout::operator_config),
-    )?;
-    let session = zenoh::open(config)
-        .await
-        .map_err(|e| anyhow!("{e}"))
-        .context("opening the launcher's Zenoh session")?;
-    Ok((session, keys))
 }
 
 /// The world's exit ends the watch: the run is over, or failed.
@@ -119,21 +154,20 @@ async fn monitor_finished(monitor: &mut Proc) -> Result<()> {
 /// The watch loop's state.
 struct Watch<'a> {
     cfg: &'a RunConfig,
+    meter: &'a mut Meter,
     chaos: Chaos,
     bar: ProgressBar,
-    ticks_total: u64,
     /// When the tick rate was last measured, and the tick then.
     rate: Option<(Instant, u64)>,
     ticks_per_s: f64,
     last_bar: Instant,
-    resources_written: bool,
     /// Per agent process: whether it has ended on its own.
     dead_agents: Vec<bool>,
     monitor_done: bool,
 }
 
 impl<'a> Watch<'a> {
-    fn new(cfg: &'a RunConfig, agents: usize) -> Self {
+    fn new(cfg: &'a RunConfig, agents: usize, meter: &'a mut Meter) -> Self {
         let ticks_total = cfg.scenario.ticks();
         let bar = if cfg.quiet {
             ProgressBar::with_draw_target(Some(ticks_total), ProgressDrawTarget::hidden())
@@ -147,13 +181,12 @@ impl<'a> Watch<'a> {
         );
         Self {
             cfg,
+            meter,
             chaos: Chaos::new(cfg.faults.clone(), cfg.scenario.seed, cfg.agent_hosts()),
             bar,
-            ticks_total,
             rate: None,
             ticks_per_s: 0.0,
             last_bar: Instant::now(),
-            resources_written: false,
             dead_agents: vec![false; agents],
             monitor_done: false,
         }
@@ -180,18 +213,30 @@ impl<'a> Watch<'a> {
         }
     }
 
-    /// A world state: due faults, the tick rate, the bar, and the memory sample at half
-    /// time.
+    /// A world state: the meter, due faults, the tick rate and the bar.
     fn on_state(&mut self, sample: &Sample, procs: &mut Procs) {
         let now = Instant::now();
-        // Decoding a big state every tick costs the world CPU on a small machine: only
-        // when a fault or recovery is pending or the bar is due.
-        if !self.chaos.pending() && now.duration_since(self.last_bar) < Duration::from_millis(200) {
+        let bytes = sample.payload().to_bytes();
+        if let Ok(tick) = codec::state_tick(&bytes) {
+            self.meter.on_tick(tick, procs);
+        }
+        // Decoding a big state every tick costs CPU that the world needs on a small
+        // machine: only the first, and when a fault or recovery is pending or the bar is
+        // due.
+        let first = self.meter.wants_first_state();
+        if !first
+            && !self.chaos.pending()
+            && now.duration_since(self.last_bar) < Duration::from_millis(200)
+        {
             return;
         }
-        let Ok(state) = codec::decode::<WorldState>(&sample.payload().to_bytes()) else {
+        let Ok(state) = codec::decode::<WorldState>(&bytes) else {
             return;
         };
+        if first {
+            self.meter
+                .on_first_state(now, state.robots.iter().all(|r| r.alive));
+        }
         // Faults hit a running run only (check() keeps them before the end).
         if state.finished {
             self.chaos.run_over();
@@ -202,10 +247,6 @@ impl<'a> Watch<'a> {
         if now.duration_since(self.last_bar) >= Duration::from_millis(200) || state.finished {
             self.last_bar = now;
             self.draw(&state);
-        }
-        if !self.resources_written && state.tick * 2 >= self.ticks_total {
-            self.resources_written = true;
-            resources::write(&self.cfg.out, state.tick, procs);
         }
     }
 

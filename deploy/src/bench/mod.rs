@@ -1,10 +1,12 @@
-//! `nodswarm bench ...`, three benchmarks that print figures: `filter`, how the world step
+//! `nodswarm bench ...`, benchmarks that print figures. `scale` (its own module, with the
+//! bare bus's round trip in `bus`) runs whole swarms over the bus. The others run the
+//! cores in this process, with no bus: `filter`, how the world step
 //! with collision avoidance, the filter and the closest pair grow with the number of
 //! robots at the default scenario's density (per-tick medians), `checkpoint`, what the
 //! world's per-tick commit (event log and checkpoint) costs against the tick itself, and
 //! `memory`, the peak resident memory of the one-process reference (`sim`, its rows
-//! streamed to files as the monitor streams them) for runs of increasing length. All run
-//! the cores in this process, with no bus; the flags are in `cli/bench.rs`.
+//! streamed to files as the monitor streams them) for runs of increasing length. The flags
+//! are in `cli/bench.rs`.
 
 use std::time::Instant;
 
@@ -15,11 +17,16 @@ use nodswarm_world_core::safety::{closest_pair, filter, SafetyParams};
 use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs, MemoryBenchArgs};
 use crate::error::UsageError;
 
-pub fn run(cmd: BenchCommand) -> Result<()> {
+mod bus;
+mod scale;
+
+pub async fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Filter(a) => filter_bench(&a),
         BenchCommand::Checkpoint(a) => checkpoint_bench(&a),
         BenchCommand::Memory(a) => memory_bench(&a),
+        BenchCommand::Scale(a) => scale::scale(&a).await,
+        BenchCommand::Echo(a) => bus::echo(&a).await,
     }
 }
 
