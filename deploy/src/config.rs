@@ -239,6 +239,7 @@ pub(crate) struct RunConfig {
 impl RunConfig {
     pub fn from_args(args: RunArgs) -> Result<Self> {
         let scenario = scenario_of(&args.scenario)?;
+        check_trajectory_every(args.trajectory_every, &scenario)?;
         let clock = ClockConfig::from_args(&args.clock)?;
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
@@ -468,6 +469,20 @@ impl MonitorConfig {
     }
 }
 
+/// Rows of trajectories.csv carry each agent's opinion from its telemetry, which agents
+/// publish every `telemetry_every` ticks: a row between two would have none.
+fn check_trajectory_every(every: u64, scenario: &Scenario) -> Result<()> {
+    let telemetry = u64::from(scenario.telemetry_every);
+    if every % telemetry != 0 {
+        return Err(UsageError(format!(
+            "--trajectory-every {every}: must be a multiple of the scenario's \
+             telemetry_every ({telemetry}), the ticks on which agents report their opinion"
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 /// `nodswarm sim`.
 #[derive(Debug)]
 pub(crate) struct SimConfig {
@@ -479,6 +494,7 @@ pub(crate) struct SimConfig {
 impl SimConfig {
     pub fn from_args(args: SimArgs) -> Result<Self> {
         let scenario = scenario_of(&args.scenario)?;
+        check_trajectory_every(args.trajectory_every, &scenario)?;
         Ok(Self {
             out: out_dir(args.out, &scenario, "-sim"),
             scenario,
@@ -696,6 +712,18 @@ mod tests {
         let e = run_config(&flags).expect_err("several agents per secure process accepted");
         assert!(usage_message(e)
             .starts_with("--agents-per-process: above 1 is not supported with --secure"),);
+    }
+
+    #[test]
+    fn trajectory_rows_fall_on_ticks_with_telemetry() {
+        // The default scenario's agents report every 5th tick.
+        assert!(run_config(&["--trajectory-every", "10"]).is_ok());
+        let e = run_config(&["--trajectory-every", "3"]).expect_err("3 is not a multiple of 5");
+        assert_eq!(
+            usage_message(e),
+            "--trajectory-every 3: must be a multiple of the scenario's telemetry_every (5), \
+             the ticks on which agents report their opinion"
+        );
     }
 
     fn agent_config(flags: &[&str]) -> Result<AgentConfig> {

@@ -9,8 +9,12 @@ use clap::Parser;
 use nodswarm::cli::{Cli, Command};
 use nodswarm::UsageError;
 
-/// Tokio worker threads of an agent process.
-const AGENT_WORKER_THREADS: usize = 2;
+/// Tokio worker threads of an agent process of one agent: one, since a second only adds
+/// wake-ups (measured: 3.3 against 4.3 context switches per agent-step at 100 agents,
+/// `docs/performance.md`).
+const AGENT_WORKER_THREADS: usize = 1;
+/// ... and of a process hosting many agents (`--ids`), whose agents may run on both cores.
+const HOST_WORKER_THREADS: usize = 2;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -34,11 +38,15 @@ fn main() -> ExitCode {
         .init();
 
     let mut builder = tokio::runtime::Builder::new_multi_thread();
-    if let Command::Agent(_) = cli.command {
+    if let Command::Agent(a) = &cli.command {
         // An agent process, of one agent or of many (`--ids`), is mostly waiting: a small
-        // runtime whatever the machine's size, its agents' tasks sharing two threads
-        // (Zenoh's own runtimes are apart: `ZENOH_RUNTIME`).
-        builder.worker_threads(AGENT_WORKER_THREADS);
+        // runtime whatever the machine's size (Zenoh's own runtimes are apart:
+        // `ZENOH_RUNTIME`).
+        builder.worker_threads(if a.ids.is_some() {
+            HOST_WORKER_THREADS
+        } else {
+            AGENT_WORKER_THREADS
+        });
     }
     let runtime = match builder.enable_all().build() {
         Ok(rt) => rt,

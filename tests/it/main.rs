@@ -2,6 +2,7 @@
 //! per agent) talking over Zenoh on a free loopback port, and checks what a user of the
 //! swarm cares about: allocations, conservation of trash, determinism, recovery.
 
+mod bench;
 mod bus;
 mod chaos;
 mod cli;

@@ -5,7 +5,8 @@
 //! - `null`: a real `run` whose agents only answer each observation with a fixed command
 //!   (`agent --null`): the floor of the bus at N;
 //! - `nodswarm`: a real `run`, one agent per process;
-//! - `nodswarm-kK`: a real `run` with K agents per process, for N >= `--multi-from`.
+//! - `null-kK`, `nodswarm-kK`: the same with K agents per process, for N >= `--multi-from`
+//!   (sizes above `--single-up-to` run only these).
 //!
 //! Before them, once: the bare bus's round trip (`bus.rs`), whose inverse is the ceiling
 //! for one agent. Every `run` is the launcher's own (`launch::swarm`), measured from
@@ -24,24 +25,29 @@ use crate::cli::bench::ScaleBenchArgs;
 use crate::cli::{Cli, Command};
 use crate::config::RunConfig;
 use crate::error::UsageError;
-use crate::launch::{self, ClassCpu, Measured};
+use crate::launch::{self, Measured, PerClass};
 use crate::plots::{self, Curve};
 
-/// What one run of the table is.
+/// What one run of the table is: the one-process reference, or a swarm over the bus of
+/// null or nodswarm agents, `per_process` agents in each agent process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Variant {
     Sim,
-    Null,
+    Null { per_process: u32 },
     Nodswarm { per_process: u32 },
 }
 
 impl Variant {
     fn label(self) -> String {
-        match self {
-            Variant::Sim => "sim".into(),
-            Variant::Null => "null".into(),
-            Variant::Nodswarm { per_process: 1 } => "nodswarm".into(),
-            Variant::Nodswarm { per_process } => format!("nodswarm-k{per_process}"),
+        let (name, k) = match self {
+            Variant::Sim => return "sim".into(),
+            Variant::Null { per_process } => ("null", per_process),
+            Variant::Nodswarm { per_process } => ("nodswarm", per_process),
+        };
+        if k == 1 {
+            name.into()
+        } else {
+            format!("{name}-k{k}")
         }
     }
 }
@@ -52,6 +58,7 @@ struct Plan {
     sizes: Vec<u32>,
     ticks: Option<u64>,
     multi_from: u32,
+    single_up_to: u32,
     per_process: u32,
     rounds: u64,
     out: PathBuf,
@@ -70,6 +77,7 @@ impl Plan {
                 sizes: vec![1, 4],
                 ticks: Some(100),
                 multi_from: 4,
+                single_up_to: 4,
                 per_process: 2,
                 rounds: 100,
                 out,
@@ -79,6 +87,7 @@ impl Plan {
                 sizes: a.agents.clone(),
                 ticks: a.ticks,
                 multi_from: a.multi_from,
+                single_up_to: a.single_up_to,
                 per_process: a.agents_per_process,
                 rounds: a.rounds,
                 out,
@@ -97,16 +106,19 @@ impl Plan {
             .unwrap_or_else(|| (40_000 / u64::from(n)).clamp(200, 4000))
     }
 
+    /// The reference, then each process split's floor and nodswarm.
     fn variants(&self, n: u32) -> Vec<Variant> {
-        let mut v = vec![
-            Variant::Sim,
-            Variant::Null,
-            Variant::Nodswarm { per_process: 1 },
-        ];
+        let mut v = vec![Variant::Sim];
+        let mut splits = Vec::new();
+        if n <= self.single_up_to {
+            splits.push(1);
+        }
         if n >= self.multi_from && self.per_process < n {
-            v.push(Variant::Nodswarm {
-                per_process: self.per_process,
-            });
+            splits.push(self.per_process);
+        }
+        for per_process in splits {
+            v.push(Variant::Null { per_process });
+            v.push(Variant::Nodswarm { per_process });
         }
         v
     }
@@ -130,7 +142,9 @@ struct Row {
     pss_kib_per_process: Option<u64>,
     pss_kib_per_agent: Option<f64>,
     /// CPU microseconds per agent-step, by class of process.
-    cpu_us_per_agent_step: Option<ClassCpu>,
+    cpu_us_per_agent_step: Option<PerClass>,
+    /// Context switches per agent-step, by class of process.
+    switches_per_agent_step: Option<PerClass>,
     deaths: usize,
     rejoins: u64,
     missed_commands: u64,
@@ -249,7 +263,10 @@ fn run_config(plan: &Plan, n: u32, variant: Variant) -> Result<RunConfig> {
     line.extend(["--agents".into(), n.to_string()]);
     line.extend(["--out".into(), dir.display().to_string()]);
     match variant {
-        Variant::Null => line.push("--null-agents".into()),
+        Variant::Null { per_process } => {
+            line.push("--null-agents".into());
+            line.extend(["--agents-per-process".into(), per_process.to_string()]);
+        }
         Variant::Nodswarm { per_process } => {
             line.extend(["--agents-per-process".into(), per_process.to_string()]);
         }
@@ -284,6 +301,7 @@ fn sim_row(plan: &Plan, n: u32) -> Result<Row> {
         pss_kib_per_process: None,
         pss_kib_per_agent: None,
         cpu_us_per_agent_step: None,
+        switches_per_agent_step: None,
         deaths: 0,
         rejoins: 0,
         missed_commands: 0,
@@ -316,7 +334,6 @@ fn row_of(
         );
     };
     let steps = (w.to_tick - w.from_tick) as f64 * f64::from(n);
-    let per_step = |s: f64| if steps > 0.0 { s * 1e6 / steps } else { 0.0 };
     Ok(Row {
         variant: variant.label(),
         agents: n,
@@ -333,12 +350,8 @@ fn row_of(
             .memory
             .as_ref()
             .map(|x| x.agent_pss_kib_total as f64 / f64::from(n)),
-        cpu_us_per_agent_step: Some(ClassCpu {
-            world: per_step(w.cpu_s.world),
-            monitor: per_step(w.cpu_s.monitor),
-            agents: per_step(w.cpu_s.agents),
-            launcher: per_step(w.cpu_s.launcher),
-        }),
+        cpu_us_per_agent_step: (steps > 0.0).then(|| w.cpu_s.scaled(1e6 / steps)),
+        switches_per_agent_step: (steps > 0.0).then(|| w.switches.scaled(1.0 / steps)),
         deaths: summary.deaths.len(),
         rejoins: summary.rejoins,
         missed_commands: summary.missed_commands,
@@ -347,7 +360,7 @@ fn row_of(
 
 fn print_header() {
     println!(
-        "{:<14} {:>6} {:>5} {:>9} {:>11} {:>8} {:>8} {:>8} {:>9} {:>9} {:>28} {:>7}",
+        "{:<14} {:>6} {:>5} {:>9} {:>11} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7}",
         "variant",
         "agents",
         "procs",
@@ -359,6 +372,7 @@ fn print_header() {
         "PSS/proc",
         "PSS/agent",
         "CPU us/agent-step w/m/a/l",
+        "switches/agent-step w/m/a/l",
         "deaths"
     );
 }
@@ -372,8 +386,14 @@ fn print_row(r: &Row) {
             c.world, c.monitor, c.agents, c.launcher
         )
     });
+    let switches = r.switches_per_agent_step.map_or("-".into(), |c| {
+        format!(
+            "{:.1}/{:.1}/{:.1}/{:.1}",
+            c.world, c.monitor, c.agents, c.launcher
+        )
+    });
     println!(
-        "{:<14} {:>6} {:>5} {:>9.1} {:>11.0} {:>8} {:>8} {:>8} {:>9} {:>9} {:>28} {:>7}",
+        "{:<14} {:>6} {:>5} {:>9.1} {:>11.0} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7}",
         r.variant,
         r.agents,
         r.processes,
@@ -385,6 +405,7 @@ fn print_row(r: &Row) {
         kib(r.pss_kib_per_process.map(|k| k as f64)),
         kib(r.pss_kib_per_agent),
         cpu,
+        switches,
         r.deaths
     );
 }
@@ -410,10 +431,15 @@ fn targets(bus: &RoundTrip, rows: &[Row]) -> Vec<Target> {
         }),
         met: one.map(|r| r.ticks_per_s >= 0.75 * bus.ceiling_ticks_per_s),
     });
-    for null in rows.iter().filter(|r| r.variant == "null") {
-        let ours = find("nodswarm", null.agents);
+    for null in rows.iter().filter(|r| r.variant.starts_with("null")) {
+        let ours_label = null.variant.replacen("null", "nodswarm", 1);
+        let ours = find(&ours_label, null.agents);
+        let split = match null.variant.strip_prefix("null-k") {
+            Some(k) => format!(" ({k} per process)"),
+            None => String::new(),
+        };
         t.push(Target {
-            what: format!("{} agents against the null-agent floor", null.agents),
+            what: format!("{} agents{split} against the null-agent floor", null.agents),
             wanted: format!(">= 70% of {:.1} ticks/s", null.ticks_per_s),
             measured: ours.map_or("-".into(), |r| {
                 format!(
@@ -518,13 +544,20 @@ mod tests {
 
     #[test]
     fn each_size_runs_sim_null_and_nodswarm_and_big_ones_also_in_shared_processes() {
-        let plan = Plan::from_args(&args(&["--agents", "10,1000", "--out", "o"])).expect("valid");
-        assert_eq!(plan.variants(10).len(), 3);
+        let plan =
+            Plan::from_args(&args(&["--agents", "10,1000,10000", "--out", "o"])).expect("valid");
+        let labels = |n| {
+            plan.variants(n)
+                .into_iter()
+                .map(Variant::label)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(labels(10), ["sim", "null", "nodswarm"]);
         assert_eq!(
-            plan.variants(1000)[3],
-            Variant::Nodswarm { per_process: 100 }
+            labels(1000),
+            ["sim", "null", "nodswarm", "null-k100", "nodswarm-k100"]
         );
-        assert_eq!(plan.variants(1000)[3].label(), "nodswarm-k100");
+        assert_eq!(labels(10000), ["sim", "null-k100", "nodswarm-k100"]);
         // About 40 000 agent-steps, within 200 to 4 000 ticks.
         assert_eq!(
             (plan.ticks(1), plan.ticks(100), plan.ticks(1000)),
@@ -540,7 +573,7 @@ mod tests {
         let out = tmp.path().display().to_string();
         let plan = Plan::from_args(&args(&["--agents", "48", "--ticks", "120", "--out", &out]))
             .expect("valid");
-        let cfg = run_config(&plan, 48, Variant::Null).expect("valid");
+        let cfg = run_config(&plan, 48, Variant::Null { per_process: 1 }).expect("valid");
         assert!(cfg.null_agents && cfg.quiet);
         assert_eq!((cfg.scenario.robots.count, cfg.scenario.ticks()), (48, 120));
         let default = nodswarm_world_core::Scenario::default_scenario();
@@ -564,6 +597,7 @@ mod tests {
             pss_kib_per_process: Some(1400),
             pss_kib_per_agent: Some(1400.0),
             cpu_us_per_agent_step: None,
+            switches_per_agent_step: None,
             deaths: 0,
             rejoins: 0,
             missed_commands: 0,
@@ -590,6 +624,13 @@ mod tests {
         assert_eq!(met("1 agent against the bare bus"), Some(true)); // 1900 >= 1875
         assert_eq!(met("1 agents against the null"), Some(true));
         assert_eq!(met("100 agents against the null"), Some(false)); // 139 < 140
+        let multi = [row("null-k10", 100, 300.0), row("nodswarm-k10", 100, 290.0)];
+        let t = targets(&bus, &multi);
+        let same_split = t
+            .iter()
+            .find(|t| t.what.contains("10 per process"))
+            .expect("k10");
+        assert_eq!(same_split.met, Some(true));
         assert_eq!(met("1 000 agent processes"), None);
         assert_eq!(met("10 000 agents"), None);
         assert_eq!(met("private memory"), Some(true));

@@ -38,6 +38,10 @@ pub struct ScaleBenchArgs {
     /// Swarms of at least this many agents also run in multi-agent processes.
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub multi_from: u32,
+    /// Swarms of more agents than this run only in multi-agent processes (10 000
+    /// single-agent processes would not fit this kind of machine).
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    pub single_up_to: u32,
     /// Agents per process in those runs.
     #[arg(long, value_name = "K", default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..))]
     pub agents_per_process: u32,

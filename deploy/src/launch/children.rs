@@ -357,7 +357,7 @@ mod tests {
             "--resume-grace-s",
             "4",
             "--trajectory-every",
-            "2",
+            "10",
             "--agent-state",
             "--durable",
         ]);
@@ -389,7 +389,7 @@ mod tests {
         };
         assert_eq!(m.out, PathBuf::from("some/run"));
         assert!(m.resume);
-        assert_eq!(m.trajectory_every, 2);
+        assert_eq!(m.trajectory_every, 10);
         assert_eq!(m.zenoh.connect, vec!["tcp/127.0.0.1:7500".to_owned()]);
         assert_eq!(m.zenoh.run, "r7");
         let Command::Agent(a) = parse(children.agent_line(2..3).args()) else {

@@ -29,7 +29,7 @@ use children::Children;
 pub(crate) use proc::AGENT_ZENOH_RUNTIME;
 use proc::{Proc, Procs};
 use resources::Meter;
-pub(crate) use resources::{ClassCpu, Measured};
+pub(crate) use resources::{Measured, PerClass};
 
 pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
     let (summary, _) = swarm(&cfg).await?;

@@ -6,7 +6,8 @@
 //!   the period of every tick in it (the interval between two consecutive world states as
 //!   the launcher receives them, p50 and p99), and the CPU time (user and system) each
 //!   class of process spent in it (world, monitor, agents, the launcher itself), read from
-//!   `/proc/<pid>/stat`;
+//!   `/proc/<pid>/stat`, and the context switches of their threads
+//!   (`/proc/<pid>/task/*/status`);
 //! - memory at half time: proportional (PSS) and resident (RSS) memory per process from
 //!   `/proc/<pid>/smaps_rollup`.
 //!
@@ -69,28 +70,63 @@ fn parse_stat_cpu(text: &str) -> Option<f64> {
     Some((utime + stime) as f64 / USER_HZ)
 }
 
+/// Context switches (voluntary and not) of every thread of process `pid` so far: each
+/// voluntary one is a thread going to sleep, so about one wake-up.
+fn switches_of(pid: u32) -> Option<f64> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
+    let mut total = 0u64;
+    for task in tasks.flatten() {
+        if let Ok(text) = std::fs::read_to_string(task.path().join("status")) {
+            total += parse_switches(&text);
+        }
+    }
+    Some(total as f64)
+}
+
+fn parse_switches(status: &str) -> u64 {
+    status
+        .lines()
+        .filter(|l| {
+            l.starts_with("voluntary_ctxt_switches:")
+                || l.starts_with("nonvoluntary_ctxt_switches:")
+        })
+        .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        .sum()
+}
+
 /// The upper median (0 for none).
 fn median(mut v: Vec<u64>) -> u64 {
     v.sort_unstable();
     v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
-/// CPU seconds so far of each class of process.
+/// One figure for each class of process (CPU seconds, context switches).
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
-pub(crate) struct ClassCpu {
+pub(crate) struct PerClass {
     pub world: f64,
     pub monitor: f64,
     pub agents: f64,
     pub launcher: f64,
 }
 
-impl ClassCpu {
-    fn read(procs: &Procs) -> Self {
+impl PerClass {
+    /// `of(pid)` of every process, agents summed.
+    fn read(procs: &Procs, of: impl Fn(u32) -> Option<f64>) -> Self {
         Self {
-            world: cpu_of(procs.world.pid).unwrap_or(0.0),
-            monitor: cpu_of(procs.monitor.pid).unwrap_or(0.0),
-            agents: procs.agents.iter().filter_map(|a| cpu_of(a.pid)).sum(),
-            launcher: cpu_of(std::process::id()).unwrap_or(0.0),
+            world: of(procs.world.pid).unwrap_or(0.0),
+            monitor: of(procs.monitor.pid).unwrap_or(0.0),
+            agents: procs.agents.iter().filter_map(|a| of(a.pid)).sum(),
+            launcher: of(std::process::id()).unwrap_or(0.0),
+        }
+    }
+
+    /// Each figure times `k`.
+    pub fn scaled(self, k: f64) -> Self {
+        Self {
+            world: self.world * k,
+            monitor: self.monitor * k,
+            agents: self.agents * k,
+            launcher: self.launcher * k,
         }
     }
 
@@ -133,12 +169,13 @@ impl TickClock {
     }
 }
 
-/// One end of the window: when, at which tick, and the CPU spent so far.
+/// One end of the window: when, at which tick, and the CPU and context switches so far.
 #[derive(Debug, Clone, Copy)]
 struct Point {
     at: Instant,
     tick: u64,
-    cpu: ClassCpu,
+    cpu: PerClass,
+    switches: PerClass,
 }
 
 /// The launcher's measurement of one run.
@@ -194,7 +231,9 @@ pub(crate) struct WindowReport {
     pub ticks_per_s: f64,
     pub tick_period: Option<Periodic>,
     /// CPU seconds each class spent in the window.
-    pub cpu_s: ClassCpu,
+    pub cpu_s: PerClass,
+    /// Context switches of each class's threads in the window.
+    pub switches: PerClass,
 }
 
 /// Everything measured, as `resources.json` holds it.
@@ -304,6 +343,7 @@ impl Meter {
                 max_ms: ms(h.max()),
             }),
             cpu_s: close.cpu.minus(open.cpu),
+            switches: close.switches.minus(open.switches),
         })
     }
 
@@ -323,7 +363,8 @@ fn point(tick: u64, procs: &Procs) -> Point {
     Point {
         at: Instant::now(),
         tick,
-        cpu: ClassCpu::read(procs),
+        cpu: PerClass::read(procs, cpu_of),
+        switches: PerClass::read(procs, switches_of),
     }
 }
 
@@ -377,6 +418,16 @@ mod tests {
         let spin = (0..2_000_000u64).fold(0u64, |s, i| s.wrapping_add(i * i));
         assert!(spin > 0);
         assert!(cpu_of(std::process::id()).expect("own stat") >= a);
+    }
+
+    #[test]
+    fn switches_add_the_voluntary_and_the_other_ones_of_every_thread() {
+        let status =
+            "Name:\tnodswarm\nvoluntary_ctxt_switches:\t120\nnonvoluntary_ctxt_switches:\t7\n";
+        assert_eq!(parse_switches(status), 127);
+        let mine = switches_of(std::process::id()).expect("own threads");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        assert!(switches_of(std::process::id()).expect("own threads") > mine);
     }
 
     #[test]

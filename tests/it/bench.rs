@@ -1,0 +1,124 @@
+//! `nodswarm bench scale --quick`: the benchmark keeps working end to end (no figure is
+//! asserted: machines are shared and noisy). Every variant runs at every size, each run
+//! is a whole swarm that finishes with every agent joined, and the table's figures are
+//! consistent with one another and with the runs' own files.
+
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::harness::*;
+
+#[test]
+fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("bench");
+    let mut cmd = nodswarm();
+    cmd.args(["bench", "scale", "--quick", "--out"]).arg(&out);
+    let r = finish(
+        spawn_logged(cmd, dir.path(), "bench"),
+        dir.path(),
+        "bench",
+        Duration::from_secs(600),
+    );
+    assert!(r.status.success(), "{}\n{}", r.stdout, r.stderr);
+    let bench: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).expect("bench.json"))
+            .expect("bench.json is JSON");
+    let bus = &bench["bus"];
+    assert!(bus["p50_us"].as_f64().expect("p50") > 0.0);
+    assert!(bus["p99_us"].as_f64() >= bus["p50_us"].as_f64());
+    assert_eq!(bus["rounds"], 100);
+    assert!(bench["machine"]["cores"].as_u64().expect("cores") >= 1);
+    assert!(bench["machine"]["zenoh"]
+        .as_str()
+        .expect("zenoh")
+        .starts_with("v1."));
+
+    let rows = bench["rows"].as_array().expect("rows");
+    let variants: Vec<(String, u64, u64)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["variant"].as_str().expect("variant").to_owned(),
+                r["agents"].as_u64().expect("agents"),
+                r["processes"].as_u64().expect("processes"),
+            )
+        })
+        .collect();
+    let want = [
+        ("sim", 1, 0),
+        ("null", 1, 1),
+        ("nodswarm", 1, 1),
+        ("sim", 4, 0),
+        ("null", 4, 4),
+        ("nodswarm", 4, 4),
+        ("null-k2", 4, 2),
+        ("nodswarm-k2", 4, 2),
+    ];
+    assert_eq!(
+        variants,
+        want.map(|(v, n, p)| (v.to_owned(), n, p)).to_vec(),
+        "one row per variant and size, with its processes"
+    );
+    for r in rows {
+        let what = format!("{} at {}", r["variant"], r["agents"]);
+        let ticks_per_s = r["ticks_per_s"].as_f64().expect("ticks/s");
+        assert!(ticks_per_s > 0.0, "{what}");
+        let steps = r["agent_steps_per_s"].as_f64().expect("agent-steps/s");
+        let agents = r["agents"].as_f64().expect("agents");
+        assert!(
+            (steps - ticks_per_s * agents).abs() < 1e-6 * steps,
+            "{what}"
+        );
+        assert_eq!(r["ticks"], 100, "{what}");
+        if r["variant"] == "sim" {
+            continue;
+        }
+        // A real swarm: everyone joined before the first tick, nobody died or rejoined.
+        assert_eq!(r["all_joined"], true, "{what}");
+        assert!(r["startup_s"].as_f64().expect("startup") > 0.0, "{what}");
+        assert!(
+            r["tick_p99_ms"].as_f64() >= r["tick_p50_ms"].as_f64(),
+            "{what}"
+        );
+        assert!(
+            r["pss_kib_per_process"].as_u64().expect("PSS") > 0,
+            "{what}"
+        );
+        let cpu = &r["cpu_us_per_agent_step"];
+        for class in ["world", "monitor", "agents", "launcher"] {
+            assert!(cpu[class].as_f64().expect(class) >= 0.0, "{what}: {class}");
+        }
+        // The run's own folder holds the monitor's summary of the same run.
+        let run = out.join("runs").join(format!(
+            "{}-{}",
+            r["variant"].as_str().expect("variant"),
+            r["agents"]
+        ));
+        let s = summary(&run);
+        assert_eq!(s["finished"], true, "{what}");
+        assert_eq!(s["ticks"], r["ticks"], "{what}");
+        assert_trash_conserved(&s);
+    }
+    // Null agents hold still: no robot ever changes patch.
+    for null in ["null-1", "null-4", "null-k2-4"] {
+        assert_eq!(
+            summary(&out.join("runs").join(null))["switches_total"],
+            0,
+            "{null}"
+        );
+    }
+
+    let targets = bench["targets"].as_array().expect("targets");
+    assert!(targets
+        .iter()
+        .any(|t| t["what"] == "1 agent against the bare bus" && t["met"].is_boolean()));
+    // Nothing at 1 000 or 10 000 agents ran: those targets say so rather than guess.
+    for t in targets {
+        if t["what"].as_str().expect("what").contains("000 agent") {
+            assert!(t["met"].is_null(), "{t}");
+        }
+    }
+    assert!(out.join("scale.png").exists() && out.join("scale.svg").exists());
+}
