@@ -36,9 +36,14 @@ pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
     std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
     write_scenario(&cfg.out, &cfg.scenario)?;
     let exe = std::env::current_exe().context("locating the nodswarm executable")?;
-    let bounds = config::plan_bounds(&cfg.scenario);
+    let bounds = config::plan_bounds(&cfg.scenario, cfg.agents_per_process);
+    let per_process = if cfg.agents_per_process > 1 {
+        format!(" ({} per process)", cfg.agents_per_process)
+    } else {
+        String::new()
+    };
     println!(
-        "nodswarm chaos: seeds {} to {}, {} agents, {} ticks, lease {} ms; runs in {}",
+        "nodswarm chaos: seeds {} to {}, {} agents{per_process}, {} ticks, lease {} ms; runs in {}",
         cfg.first,
         cfg.first + cfg.seeds - 1,
         cfg.scenario.robots.count,
@@ -79,6 +84,7 @@ pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
                     &Expect {
                         faults: &faults,
                         lease_ms: cfg.lease_ms,
+                        agents_per_process: cfg.agents_per_process,
                         without_faults: reference.ok(),
                     },
                 )),
@@ -149,6 +155,12 @@ fn run_args(cfg: &ChaosConfig, dir: &Path, seed: Option<u64>) -> Vec<String> {
     ];
     if cfg.agent_state {
         a.push("--agent-state".into());
+    }
+    if cfg.agents_per_process > 1 {
+        a.extend([
+            "--agents-per-process".into(),
+            cfg.agents_per_process.to_string(),
+        ]);
     }
     if let Some(seed) = seed {
         a.extend(["--chaos".into(), format!("random:{seed}")]);
@@ -264,6 +276,7 @@ mod tests {
             seeds: 1,
             lease_ms: 2000,
             resume_grace_s: 10.0,
+            agents_per_process: 1,
             agent_state: true,
             timeout: Duration::from_secs(60),
             out: PathBuf::from("c"),
@@ -275,5 +288,15 @@ mod tests {
              --quiet --out c/seed-7 --agent-state --chaos random:7"
         );
         assert!(!command_line(&run_args(&cfg, Path::new("c/x"), None)).contains("--chaos"));
+        // With several agents per process, the replay and the run without faults host
+        // them the same way.
+        let cfg = ChaosConfig {
+            agents_per_process: 3,
+            ..cfg
+        };
+        for seed in [Some(7), None] {
+            let line = command_line(&run_args(&cfg, Path::new("c/x"), seed));
+            assert!(line.contains(" --agents-per-process 3"), "{line}");
+        }
     }
 }

@@ -139,7 +139,11 @@ impl ClockConfig {
 
 /// The chaos plan: `random:SEED` (a plan drawn from SEED for this scenario's agents and
 /// duration), the file named by --chaos if there is one, else the text itself.
-fn chaos_plan(plan: Option<&str>, scenario: &Scenario) -> Result<Vec<Fault>> {
+fn chaos_plan(
+    plan: Option<&str>,
+    scenario: &Scenario,
+    agents_per_process: u32,
+) -> Result<Vec<Fault>> {
     let Some(plan) = plan else {
         return Ok(Vec::new());
     };
@@ -149,7 +153,10 @@ fn chaos_plan(plan: Option<&str>, scenario: &Scenario) -> Result<Vec<Fault>> {
                 "--chaos {plan}: expected random:SEED with SEED a whole number"
             ))
         })?;
-        return Ok(chaos::random::draw(seed, plan_bounds(scenario)));
+        return Ok(chaos::random::draw(
+            seed,
+            plan_bounds(scenario, agents_per_process),
+        ));
     }
     let path = Path::new(plan);
     let text = if path.is_file() {
@@ -161,10 +168,12 @@ fn chaos_plan(plan: Option<&str>, scenario: &Scenario) -> Result<Vec<Fault>> {
     chaos::parse(&text).map_err(|e| UsageError(format!("--chaos: {e}")).into())
 }
 
-/// What a random plan for `scenario` must fit.
-pub(crate) fn plan_bounds(scenario: &Scenario) -> chaos::random::Bounds {
+/// What a random plan for `scenario` with `agents_per_process` agents in each process
+/// must fit.
+pub(crate) fn plan_bounds(scenario: &Scenario, agents_per_process: u32) -> chaos::random::Bounds {
     chaos::random::Bounds {
         agents: scenario.robots.count,
+        agents_per_process,
         duration_s: scenario.duration_s,
     }
 }
@@ -255,7 +264,7 @@ impl RunConfig {
             )
             .into());
         }
-        let faults = chaos_plan(args.chaos.as_deref(), &scenario)?;
+        let faults = chaos_plan(args.chaos.as_deref(), &scenario, args.agents_per_process)?;
         let secure = match &args.secure {
             Some(dir) => Some(secure_dir(dir, scenario.robots.count)?),
             None => None,
@@ -497,6 +506,8 @@ pub(crate) struct ChaosConfig {
     pub seeds: u64,
     pub lease_ms: u64,
     pub resume_grace_s: f64,
+    /// Agents hosted by each agent process, at least 1 (`run --agents-per-process`).
+    pub agents_per_process: u32,
     pub agent_state: bool,
     pub timeout: Duration,
     /// The campaign's folder; nothing is in it yet.
@@ -524,6 +535,9 @@ impl ChaosConfig {
         }
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
+        if args.agents_per_process == 0 {
+            return Err(UsageError("--agents-per-process: must be 1 or more".into()).into());
+        }
         let mut scenario = scenario_of(&ScenarioArgs {
             scenario: args.scenario,
             agents: Some(args.agents),
@@ -544,6 +558,7 @@ impl ChaosConfig {
             seeds: args.seeds,
             lease_ms: args.lease_ms,
             resume_grace_s: args.resume_grace_s,
+            agents_per_process: args.agents_per_process,
             agent_state: args.agent_state,
             timeout: Duration::from_secs(args.timeout_s),
             out,
@@ -662,10 +677,19 @@ mod tests {
         let cfg = run_config(&flags).expect("valid");
         let bounds = chaos::random::Bounds {
             agents: 4,
+            agents_per_process: 1,
             duration_s: 30.0,
         };
         assert_eq!(cfg.faults, chaos::random::draw(7, bounds));
         assert!(!cfg.faults.is_empty());
+        // With several agents per process, the plan is drawn for its processes.
+        let shared = [&flags[..], &["--agents-per-process", "3"]].concat();
+        let cfg = run_config(&shared).expect("valid");
+        let bounds = chaos::random::Bounds {
+            agents_per_process: 3,
+            ..bounds
+        };
+        assert_eq!(cfg.faults, chaos::random::draw(7, bounds));
         let e = run_config(&["--chaos", "random:x"]).expect_err("a bad seed accepted");
         assert!(usage_message(e).starts_with("--chaos random:x: "));
     }
@@ -789,6 +813,11 @@ mod tests {
         }
         let e = chaos_config(&["--agents", "0"]).expect_err("no agents accepted");
         assert!(usage_message(e).ends_with("(from --agents)"));
+        assert_eq!(cfg.agents_per_process, 1);
+        let cfg = chaos_config(&["--agents-per-process", "3"]).expect("valid");
+        assert_eq!(cfg.agents_per_process, 3);
+        let e = chaos_config(&["--agents-per-process", "0"]).expect_err("0 accepted");
+        assert_eq!(usage_message(e), "--agents-per-process: must be 1 or more");
     }
 
     #[test]

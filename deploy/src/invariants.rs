@@ -19,9 +19,16 @@
 //!   earlier than its delay, and none comes unasked; only an agent's may be missing, when
 //!   the run ended before it was due (the launcher then does not do it);
 //! - `consequences-on-record`: each world restart has its `resumed` event, each monitor
-//!   kill lies in a monitor gap (one gap per restart at most); a killed agent dies or rejoins, an agent hung past its lease
-//!   dies, a restarted one rejoins; every death and every rejoin follows a fault on that
-//!   agent; the summary counts the deaths and rejoins of `events.csv`;
+//!   kill lies in a monitor gap (one gap per restart at most); a killed agent dies or
+//!   rejoins, an agent hung past its lease dies, a restarted one rejoins; every death and
+//!   every rejoin follows a fault on that agent; the summary counts the deaths and
+//!   rejoins of `events.csv`. A fault on an agent hits its process (`run
+//!   --agents-per-process`), so every agent it hosts: each of them must die, and rejoin,
+//!   as one agent alone would. While neither the world nor the monitor was hit nearby, a
+//!   killed agent dies within half its lease (its token goes with the connection), one
+//!   hung past its lease dies no sooner than half the lease and before it is continued,
+//!   one hung for less than half its lease does not die, and the agents of one process
+//!   die within half a lease of each other;
 //! - `same-as-without-faults`: a plan that only kills and restarts the world ends with
 //!   the summary of the run without faults (apart from pids and wall-clock figures).
 //!
@@ -31,6 +38,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
+use std::ops::Range;
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -160,6 +168,9 @@ pub struct Expect<'a> {
     pub faults: &'a [Fault],
     /// The agents' lease: a hang longer than this (and a second) is a death.
     pub lease_ms: u64,
+    /// Agents hosted by each agent process (`run --agents-per-process`), at least 1: a
+    /// fault on an agent hits every agent of its process.
+    pub agents_per_process: u32,
     /// The summary of the same run without faults, to which a plan of world kills only
     /// must lead.
     pub without_faults: Option<&'a Summary>,
@@ -476,6 +487,86 @@ impl<'a> Reported<'a> {
     }
 }
 
+/// What a fault took down: the world, the monitor, or one agent process with the agents
+/// it hosts (one agent, with one agent per process).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Hit {
+    World,
+    Monitor,
+    Agents(Range<u32>),
+}
+
+/// The name the launcher gives the process hosting `ids` (`agent 3`, `agents 0..4`).
+fn process_name(ids: &Range<u32>) -> String {
+    if ids.len() == 1 {
+        format!("agent {}", ids.start)
+    } else {
+        format!("agents {}..{}", ids.start, ids.end)
+    }
+}
+
+/// Agent `id` in messages: with the process it shares, if it shares one.
+fn agent_of(id: u32, ids: &Range<u32>) -> String {
+    if ids.len() == 1 {
+        format!("agent {id}")
+    } else {
+        format!(
+            "agent {id} of its process (agents {}..{})",
+            ids.start, ids.end
+        )
+    }
+}
+
+/// The process of `hosts` that hosts agent `id` (agent `id` alone if none does).
+fn host_of(hosts: &[Range<u32>], id: u32) -> Range<u32> {
+    hosts
+        .iter()
+        .find(|h| h.contains(&id))
+        .cloned()
+        .unwrap_or(id..id.saturating_add(1))
+}
+
+/// `agents` as the whole processes of `hosts` they make up, in order, each once; `None`
+/// if they are not: an agent missing from its process, a repeat, or out of order.
+fn whole_processes(hosts: &[Range<u32>], agents: &[u32]) -> Option<Vec<Range<u32>>> {
+    let mut processes = Vec::new();
+    let mut rest = agents;
+    while let Some(&first) = rest.first() {
+        let host = hosts.iter().find(|h| h.start == first)?.clone();
+        let n = host.len();
+        if rest.len() < n || !rest[..n].iter().copied().eq(host.clone()) {
+            return None;
+        }
+        if processes
+            .last()
+            .is_some_and(|p: &Range<u32>| p.start >= host.start)
+        {
+            return None;
+        }
+        processes.push(host);
+        rest = &rest[n..];
+    }
+    Some(processes)
+}
+
+/// What the launcher adds to a fault's report when it hit processes of several agents:
+/// ` (its process, agents 0..4)`, ` (their processes, agents 0..4, 4..8)`, with `;` for
+/// `,` as `events.csv` writes them.
+fn shared_suffix(hits: &[Hit]) -> String {
+    let shared: Vec<String> = hits
+        .iter()
+        .filter_map(|h| match h {
+            Hit::Agents(ids) if ids.len() > 1 => Some(format!("{}..{}", ids.start, ids.end)),
+            _ => None,
+        })
+        .collect();
+    match shared.len() {
+        0 => String::new(),
+        1 => format!(" (its process; agents {})", shared[0]),
+        _ => format!(" (their processes; agents {})", shared.join("; ")),
+    }
+}
+
 /// A fault of the plan that was done, the processes it hit and their recoveries.
 #[derive(Debug, Clone)]
 struct Done<'a> {
@@ -483,7 +574,7 @@ struct Done<'a> {
     wall_ms: u64,
     /// The simulated time it was done at.
     t_s: f64,
-    hits: Vec<Process>,
+    hits: Vec<Hit>,
     /// For each hit, the wall time of its recovery on record.
     recovered_ms: Vec<Option<u64>>,
 }
@@ -498,13 +589,15 @@ struct Faults<'a> {
     finished_ms: u64,
 }
 
-/// The recovery the launcher reports for a fault `action` on `who`.
-fn recovery_text(action: Action, who: Process) -> String {
-    match (action, who) {
-        (Action::Kill, Process::World) => "restart world (resume)".into(),
-        (Action::Kill, Process::Monitor) => "restart monitor (resume)".into(),
-        (Action::Kill, Process::Agent(id)) => format!("restart agent {id}"),
-        (Action::Stop, who) => format!("cont {who}"),
+/// The recovery the launcher reports for a fault `action` on `hit`.
+fn recovery_text(action: Action, hit: &Hit) -> String {
+    match (action, hit) {
+        (Action::Kill, Hit::World) => "restart world (resume)".into(),
+        (Action::Kill, Hit::Monitor) => "restart monitor (resume)".into(),
+        (Action::Kill, Hit::Agents(ids)) => format!("restart {}", process_name(ids)),
+        (Action::Stop, Hit::World) => "cont world".into(),
+        (Action::Stop, Hit::Monitor) => "cont monitor".into(),
+        (Action::Stop, Hit::Agents(ids)) => format!("cont {}", process_name(ids)),
     }
 }
 
@@ -531,6 +624,7 @@ impl<'a> Faults<'a> {
             );
         }
         let agents = r.world.robots.len();
+        let hosts = crate::config::split_ids(agents as u32, e.agents_per_process);
         let mut done = Vec::new();
         for (f, inj) in e.faults.iter().zip(&injections) {
             let t = inj.t_s.unwrap_or(f64::NAN);
@@ -549,7 +643,33 @@ impl<'a> Faults<'a> {
                 }
                 continue;
             }
-            let want = format!("{} {}", f.action, f.target);
+            // A fault on an agent hits its whole process; a choice of agents hits each
+            // chosen agent's process once, so at most as many processes as it names.
+            let (hits, right_agents) = match f.target {
+                Target::One(Process::Agent(id)) => {
+                    let host = host_of(&hosts, id);
+                    let right = inj.agents.iter().copied().eq(host.clone());
+                    (vec![Hit::Agents(host)], right)
+                }
+                Target::One(Process::World) => (vec![Hit::World], inj.agents.is_empty()),
+                Target::One(Process::Monitor) => (vec![Hit::Monitor], inj.agents.is_empty()),
+                Target::Agents(_) | Target::Percent(_) => {
+                    match whole_processes(&hosts, &inj.agents) {
+                        Some(processes) => (
+                            processes.iter().cloned().map(Hit::Agents).collect(),
+                            (1..=chaos::count_of(f.target, agents)).contains(&processes.len()),
+                        ),
+                        None => (
+                            inj.agents
+                                .iter()
+                                .map(|&a| Hit::Agents(a..a.saturating_add(1)))
+                                .collect(),
+                            false,
+                        ),
+                    }
+                }
+            };
+            let want = format!("{} {}{}", f.action, f.target, shared_suffix(&hits));
             if inj.what != want {
                 v.push(
                     "faults-on-record",
@@ -557,15 +677,6 @@ impl<'a> Faults<'a> {
                 );
                 continue;
             }
-            let (hits, right_agents) = match f.target {
-                Target::One(Process::Agent(id)) => (vec![Process::Agent(id)], inj.agents == [id]),
-                Target::One(p) => (vec![p], inj.agents.is_empty()),
-                Target::Agents(_) | Target::Percent(_) => (
-                    inj.agents.iter().map(|&a| Process::Agent(a)).collect(),
-                    (1..=chaos::count_of(f.target, agents)).contains(&inj.agents.len())
-                        && inj.agents.iter().all(|&a| (a as usize) < agents),
-                ),
-            };
             if !right_agents {
                 v.push(
                     "faults-on-record",
@@ -603,10 +714,18 @@ impl<'a> Faults<'a> {
         let mut used = vec![false; self.recoveries.len()];
         for (due, i, k) in wanted {
             let d = &self.done[i];
-            let who = d.hits[k];
+            let who = &d.hits[k];
             let text = recovery_text(d.fault.action, who);
+            // A recovery names every agent of the process it brings back.
+            let agents: Vec<u32> = match who {
+                Hit::Agents(ids) => ids.clone().collect(),
+                Hit::World | Hit::Monitor => Vec::new(),
+            };
             let found = self.recoveries.iter().enumerate().position(|(j, x)| {
-                !used[j] && x.what == text && x.row.wall_ms + TOLERANCE_MS >= due
+                !used[j]
+                    && x.what == text
+                    && x.agents == agents
+                    && x.row.wall_ms + TOLERANCE_MS >= due
             });
             match found {
                 Some(j) => {
@@ -614,7 +733,7 @@ impl<'a> Faults<'a> {
                     self.done[i].recovered_ms[k] = Some(self.recoveries[j].row.wall_ms);
                 }
                 None => {
-                    let overtaken = matches!(who, Process::Agent(_))
+                    let overtaken = matches!(who, Hit::Agents(_))
                         && due.saturating_add(END_SLACK_MS) >= self.finished_ms;
                     if !overtaken {
                         v.push(
@@ -702,52 +821,139 @@ impl<'a> Faults<'a> {
                 (d.wall_ms.saturating_sub(END_SLACK_MS), until)
             })
             .collect();
+        // Half the lease parts a kill's deaths (the token goes with the connection at once)
+        // from a hang's (the token goes when the lease runs out).
+        let half_lease_ms = e.lease_ms / 2;
         for d in &self.done {
-            for (k, who) in d.hits.iter().enumerate() {
-                let Process::Agent(id) = *who else { continue };
-                let f = d.fault;
-                if f.action == Action::Kill
-                    && ran_on(d.wall_ms)
-                    && of_agent(id, &["died", "rejoined", "joined"], d.wall_ms).is_none()
-                {
-                    v.push(C, format!("`{f}`: agent {id} neither died nor rejoined"));
-                }
-                let long = f
-                    .recover_after_s
-                    .is_none_or(|s| s * 1000.0 >= (e.lease_ms + 1000) as f64);
-                let watched_until = d.wall_ms + e.lease_ms + 2000;
-                let quiet = outages
-                    .iter()
-                    .all(|&(a, b)| b < d.wall_ms || a > watched_until);
-                if f.action == Action::Stop
-                    && long
-                    && quiet
-                    && ran_on(watched_until)
-                    && of_agent(id, &["died"], d.wall_ms).is_none()
-                {
-                    v.push(
-                        C,
-                        format!(
-                            "`{f}`: agent {id} hung past its lease ({} ms) was not declared dead",
-                            e.lease_ms
-                        ),
-                    );
-                }
-                if let Some(at) = d.recovered_ms[k] {
-                    let died = r.events.iter().any(|x| {
-                        x.event == "died"
-                            && x.agent == Some(id)
-                            && x.wall_ms + TOLERANCE_MS >= d.wall_ms
-                            && x.wall_ms <= at + TOLERANCE_MS
-                    });
-                    let must_rejoin = f.action == Action::Kill || died;
-                    if must_rejoin
-                        && ran_on(at)
-                        && of_agent(id, &["rejoined", "joined"], at).is_none()
+            let f = d.fault;
+            let watched_until = d.wall_ms + e.lease_ms + 2000;
+            // Neither the world nor the monitor was hit around this fault: the deaths of
+            // its agents are its own, and come when its kind of fault makes them come.
+            let quiet = outages
+                .iter()
+                .all(|&(a, b)| b < d.wall_ms || a > watched_until);
+            let hang_ms = f.recover_after_s.map(|s| s * 1000.0);
+            let long = hang_ms.is_none_or(|ms| ms >= (e.lease_ms + 1000) as f64);
+            let short = hang_ms.is_some_and(|ms| ms < half_lease_ms as f64);
+            for (k, hit) in d.hits.iter().enumerate() {
+                let Hit::Agents(ids) = hit else { continue };
+                let recovered = d.recovered_ms[k];
+                // The deaths of this process's agents of this fault, to see them together.
+                let mut deaths_ms = Vec::new();
+                for id in ids.clone() {
+                    let who = agent_of(id, ids);
+                    let death = of_agent(id, &["died"], d.wall_ms);
+                    if f.action == Action::Kill && ran_on(d.wall_ms) {
+                        match death {
+                            Some(x) if quiet => {
+                                deaths_ms.push(x.wall_ms);
+                                if x.wall_ms > d.wall_ms + half_lease_ms {
+                                    v.push(
+                                        C,
+                                        format!(
+                                            "`{f}`: {who} died {} ms after the kill, later than \
+                                             half its lease ({half_lease_ms} ms)",
+                                            x.wall_ms - d.wall_ms
+                                        ),
+                                    );
+                                }
+                            }
+                            Some(_) => {}
+                            None if quiet => v.push(C, format!("`{f}`: {who} did not die")),
+                            None => {
+                                if of_agent(id, &["rejoined", "joined"], d.wall_ms).is_none() {
+                                    v.push(C, format!("`{f}`: {who} neither died nor rejoined"));
+                                }
+                            }
+                        }
+                    }
+                    if f.action == Action::Stop && long && quiet && ran_on(watched_until) {
+                        match death {
+                            None => v.push(
+                                C,
+                                format!(
+                                    "`{f}`: {who} hung past its lease ({} ms) was not declared \
+                                     dead",
+                                    e.lease_ms
+                                ),
+                            ),
+                            Some(x) if x.wall_ms + TOLERANCE_MS < d.wall_ms + half_lease_ms => {
+                                deaths_ms.push(x.wall_ms);
+                                v.push(
+                                    C,
+                                    format!(
+                                        "`{f}`: {who} died {} ms after the stop, sooner than \
+                                         half its lease ({half_lease_ms} ms)",
+                                        x.wall_ms.saturating_sub(d.wall_ms)
+                                    ),
+                                )
+                            }
+                            Some(x)
+                                if recovered.is_some_and(|at| x.wall_ms > at + TOLERANCE_MS) =>
+                            {
+                                deaths_ms.push(x.wall_ms);
+                                v.push(
+                                    C,
+                                    format!(
+                                        "`{f}`: {who} was declared dead only after its cont \
+                                         (seq {})",
+                                        x.seq
+                                    ),
+                                )
+                            }
+                            Some(x) => deaths_ms.push(x.wall_ms),
+                        }
+                    }
+                    if let (Action::Stop, true, true, Some(at)) =
+                        (f.action, short, quiet, recovered)
                     {
+                        // Up to the cont only: a fault right after it may kill the process.
+                        let died = r.events.iter().find(|x| {
+                            x.event == "died"
+                                && x.agent == Some(id)
+                                && x.wall_ms + TOLERANCE_MS >= d.wall_ms
+                                && x.wall_ms < at
+                        });
+                        if let Some(x) = died {
+                            v.push(
+                                C,
+                                format!(
+                                    "`{f}`: {who} died (seq {}) of a hang shorter than half its \
+                                     lease ({half_lease_ms} ms)",
+                                    x.seq
+                                ),
+                            );
+                        }
+                    }
+                    if let Some(at) = recovered {
+                        let died = r.events.iter().any(|x| {
+                            x.event == "died"
+                                && x.agent == Some(id)
+                                && x.wall_ms + TOLERANCE_MS >= d.wall_ms
+                                && x.wall_ms <= at + TOLERANCE_MS
+                        });
+                        let must_rejoin = f.action == Action::Kill || died;
+                        if must_rejoin
+                            && ran_on(at)
+                            && of_agent(id, &["rejoined", "joined"], at).is_none()
+                        {
+                            v.push(C, format!("`{f}`: {who} did not rejoin after its recovery"));
+                        }
+                    }
+                }
+                // One process, one connection: its agents' tokens go together.
+                if let (Some(first), Some(last)) = (deaths_ms.iter().min(), deaths_ms.iter().max())
+                {
+                    if last - first > half_lease_ms {
                         v.push(
                             C,
-                            format!("`{f}`: agent {id} did not rejoin after its recovery"),
+                            format!(
+                                "`{f}`: the agents of its process (agents {}..{}) died {} ms \
+                                 apart, more than half their lease ({half_lease_ms} ms)",
+                                ids.start,
+                                ids.end,
+                                last - first
+                            ),
                         );
                     }
                 }
@@ -774,9 +980,11 @@ impl<'a> Faults<'a> {
     fn explained(&self, r: &Record, v: &mut Violations) {
         let mut causes: BTreeMap<u32, (Vec<u64>, Vec<u64>)> = BTreeMap::new();
         for d in &self.done {
-            for who in &d.hits {
-                if let Process::Agent(id) = *who {
-                    causes.entry(id).or_default().0.push(d.wall_ms);
+            for hit in &d.hits {
+                if let Hit::Agents(ids) = hit {
+                    for id in ids.clone() {
+                        causes.entry(id).or_default().0.push(d.wall_ms);
+                    }
                 }
             }
         }
@@ -1120,6 +1328,7 @@ mod tests {
             &Expect {
                 faults: &faults,
                 lease_ms: 1000,
+                agents_per_process: 1,
                 without_faults: None,
             },
         );
@@ -1135,6 +1344,7 @@ mod tests {
             &Expect {
                 faults: &faults,
                 lease_ms: 1000,
+                agents_per_process: 1,
                 without_faults: Some(&r.summary),
             },
         );
@@ -1216,6 +1426,7 @@ mod tests {
             &Expect {
                 faults: &faults,
                 lease_ms: 1000,
+                agents_per_process: 1,
                 without_faults: Some(&reference),
             },
         );
@@ -1224,6 +1435,337 @@ mod tests {
                 && v.detail.starts_with("switches_total: 1 against 0")),
             "{found:?}"
         );
+    }
+
+    /// Four agents, two per process: agent 1 killed at 1 s (its process, agents 0 and 1,
+    /// dies and comes back 0.5 s later), agent 2 hung at 1.5 s for 3 s, past a 1 s lease
+    /// (agents 2 and 3 die after the lease and rejoin after the cont).
+    const SHARED_PLAN: &str =
+        "kill agent 1 at 1 s, restart after 0.5 s; stop agent 2 at 1.5 s, cont after 3 s";
+
+    /// The run of `SHARED_PLAN`, its event log first changed by `edit`; everything else
+    /// (seqs, `events.csv`, deaths and rejoins of the checkpoint and the summary) follows
+    /// from the log, as in a real run.
+    fn shared_record(edit: impl FnOnce(&mut Vec<WorldEvent>)) -> Record {
+        let mut r = record();
+        let fault = |id, what: &str, agents: Vec<u32>, wall_ms| EventKind::Fault {
+            id,
+            what: what.into(),
+            agents,
+            wall_ms,
+        };
+        let joined = |agent, pid, rejoin| EventKind::Joined { agent, pid, rejoin };
+        let mut log = r.world_log[..2].to_vec();
+        log.extend([
+            event(0, 0, 1001, joined(0, 100, false)),
+            event(0, 0, 1001, joined(1, 100, false)),
+            event(0, 0, 1002, joined(2, 101, false)),
+            event(0, 0, 1002, joined(3, 101, false)),
+            event(0, 0, 1003, EventKind::Started { agents: 4 }),
+            r.world_log[5].clone(),
+            event(
+                0,
+                20,
+                10_030,
+                fault(
+                    1,
+                    "kill agent 1 (its process, agents 0..2) at t = 1.00 s",
+                    vec![0, 1],
+                    10_000,
+                ),
+            ),
+            event(0, 20, 10_004, EventKind::Died { agent: 0 }),
+            event(0, 20, 10_005, EventKind::Died { agent: 1 }),
+            event(
+                0,
+                20,
+                10_540,
+                fault(2, "restart agents 0..2", vec![0, 1], 10_520),
+            ),
+            event(0, 20, 10_560, joined(0, 102, true)),
+            event(0, 20, 10_561, joined(1, 102, true)),
+            event(
+                0,
+                30,
+                12_010,
+                fault(
+                    3,
+                    "stop agent 2 (its process, agents 2..4) at t = 1.50 s",
+                    vec![2, 3],
+                    12_000,
+                ),
+            ),
+            event(0, 30, 12_900, EventKind::Died { agent: 2 }),
+            event(0, 30, 12_901, EventKind::Died { agent: 3 }),
+            event(
+                0,
+                30,
+                15_010,
+                fault(4, "cont agents 2..4", vec![2, 3], 15_000),
+            ),
+            event(0, 30, 15_100, joined(2, 101, true)),
+            event(0, 30, 15_101, joined(3, 101, true)),
+            event(0, 40, 30_000, EventKind::Finished),
+        ]);
+        edit(&mut log);
+        for (seq, e) in log.iter_mut().enumerate() {
+            e.seq = seq as u64;
+        }
+        let deaths: Vec<Death> = log
+            .iter()
+            .filter_map(|e| match e.kind {
+                EventKind::Died { agent } => Some(Death {
+                    agent,
+                    t_s: e.t_s,
+                    tick: e.tick,
+                }),
+                _ => None,
+            })
+            .collect();
+        let rejoins = log
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::Joined { rejoin: true, .. }))
+            .count() as u64;
+        r.events = log
+            .iter()
+            .map(|e| EventLine::from(&EventRow::new(e)))
+            .collect();
+        r.world_log = log;
+        r.world.robots = vec![
+            robot(0, 102, Some(PatchId::One)),
+            robot(1, 102, None),
+            robot(2, 101, None),
+            robot(3, 101, None),
+        ];
+        r.world.deaths = deaths.clone();
+        r.world.counters.rejoins = rejoins;
+        r.summary.agents = 4;
+        r.summary.agents_alive = 4;
+        r.summary.agent_pids = vec![Some(102), Some(102), Some(101), Some(101)];
+        r.summary.deaths = deaths
+            .iter()
+            .map(|d| DeathSummary {
+                agent: d.agent,
+                t_s: d.t_s,
+            })
+            .collect();
+        r.summary.rejoins = rejoins;
+        r
+    }
+
+    /// Every violation of `r` under `plan` with two agents per process and a 1 s lease.
+    fn shared_violations(r: &Record, plan: &str) -> Vec<Violation> {
+        let faults = chaos::parse(plan).expect("plan");
+        check(
+            r,
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                agents_per_process: 2,
+                without_faults: None,
+            },
+        )
+    }
+
+    /// Whether `found` holds a violation of `invariant` whose detail contains `text`.
+    fn names(found: &[Violation], invariant: &str, text: &str) -> bool {
+        found
+            .iter()
+            .any(|v| v.invariant == invariant && v.detail.contains(text))
+    }
+
+    #[test]
+    fn every_agent_of_a_killed_or_hung_process_dying_and_rejoining_breaks_nothing() {
+        assert_eq!(
+            shared_violations(&shared_record(|_| {}), SHARED_PLAN),
+            vec![]
+        );
+        // `kill 2 agents` that drew agents of both processes hit them both, once each.
+        let r = shared_record(|log| {
+            log.truncate(7);
+            let both = EventKind::Fault {
+                id: 1,
+                what: "kill 2 agents (their processes, agents 0..2, 2..4) at t = 1.00 s".into(),
+                agents: vec![0, 1, 2, 3],
+                wall_ms: 10_000,
+            };
+            log.push(event(0, 20, 10_030, both));
+            log.extend((0..4).map(|agent| event(0, 20, 10_004, EventKind::Died { agent })));
+            log.push(event(0, 40, 30_000, EventKind::Finished));
+        });
+        assert_eq!(shared_violations(&r, "kill 2 agents at 1 s"), vec![]);
+    }
+
+    #[test]
+    fn one_agent_of_a_killed_process_that_does_not_die_is_named() {
+        // Agent 0 shared agent 1's process, yet neither died nor rejoined.
+        let r = shared_record(|log| {
+            log.retain(|e| {
+                !matches!(
+                    e.kind,
+                    EventKind::Died { agent: 0 }
+                        | EventKind::Joined {
+                            agent: 0,
+                            rejoin: true,
+                            ..
+                        }
+                )
+            })
+        });
+        let found = shared_violations(&r, SHARED_PLAN);
+        assert!(!found.is_empty());
+        assert!(
+            found
+                .iter()
+                .all(|v| v.invariant == "consequences-on-record"),
+            "{found:?}"
+        );
+        assert!(
+            names(
+                &found,
+                "consequences-on-record",
+                "`kill agent 1 at 1 s, restart after 0.5 s`: agent 0 of its process (agents \
+                 0..2) did not die"
+            ),
+            "{found:?}"
+        );
+        assert!(
+            names(
+                &found,
+                "consequences-on-record",
+                "agent 0 of its process (agents 0..2) did not rejoin"
+            ),
+            "{found:?}"
+        );
+    }
+
+    #[test]
+    fn one_agent_of_a_hung_process_that_outlives_the_lease_is_named() {
+        let r =
+            shared_record(|log| log.retain(|e| !matches!(e.kind, EventKind::Died { agent: 2 })));
+        let found = shared_violations(&r, SHARED_PLAN);
+        assert!(
+            names(
+                &found,
+                "consequences-on-record",
+                "agent 2 of its process (agents 2..4) hung past its lease (1000 ms) was not \
+                 declared dead"
+            ),
+            "{found:?}"
+        );
+    }
+
+    #[test]
+    fn deaths_at_the_wrong_time_for_their_fault_or_apart_from_their_process_are_flagged() {
+        // Agent 1 dies a second after the kill (a lease's death, not a kill's), 1 s after
+        // agent 0; agents 2 and 3 die 0.1 s into the hang (a kill's death, not a lease's).
+        let r = shared_record(|log| {
+            for e in log.iter_mut() {
+                match e.kind {
+                    EventKind::Died { agent: 1 } => e.wall_ms = 11_000,
+                    EventKind::Died { agent: 2 | 3 } => e.wall_ms = 12_100,
+                    _ => {}
+                }
+            }
+        });
+        let found = shared_violations(&r, SHARED_PLAN);
+        for text in [
+            "agent 1 of its process (agents 0..2) died 1000 ms after the kill, later than half \
+             its lease (500 ms)",
+            "the agents of its process (agents 0..2) died 996 ms apart",
+            "agent 2 of its process (agents 2..4) died 100 ms after the stop, sooner than half \
+             its lease (500 ms)",
+            "agent 3 of its process (agents 2..4) died 100 ms after the stop",
+        ] {
+            assert!(
+                names(&found, "consequences-on-record", text),
+                "{text}: {found:?}"
+            );
+        }
+        // A hang shorter than half the lease kills nobody.
+        let r = shared_record(|log| {
+            for e in log.iter_mut() {
+                if let EventKind::Fault { id: 4, wall_ms, .. } = &mut e.kind {
+                    *wall_ms = 12_300;
+                }
+                if let EventKind::Died { agent: 2 | 3 } = e.kind {
+                    e.wall_ms = 12_200;
+                }
+            }
+        });
+        let found = shared_violations(
+            &r,
+            "kill agent 1 at 1 s, restart after 0.5 s; stop agent 2 at 1.5 s, cont after 0.3 s",
+        );
+        assert!(
+            names(
+                &found,
+                "consequences-on-record",
+                "agent 2 of its process (agents 2..4) died (seq"
+            ),
+            "{found:?}"
+        );
+    }
+
+    #[test]
+    fn a_fault_or_recovery_that_names_part_of_a_process_is_flagged() {
+        // The kill's report names agent 1 alone, the restart brings back agent 0 alone.
+        let r = shared_record(|log| {
+            for e in log.iter_mut() {
+                if let EventKind::Fault { id, agents, .. } = &mut e.kind {
+                    match id {
+                        1 => *agents = vec![1],
+                        2 => *agents = vec![0],
+                        _ => {}
+                    }
+                }
+            }
+        });
+        let found = shared_violations(&r, SHARED_PLAN);
+        assert!(
+            names(&found, "faults-on-record", "hit agents [1]"),
+            "{found:?}"
+        );
+        assert!(
+            names(&found, "recoveries-on-record", "no `restart agents 0..2`"),
+            "{found:?}"
+        );
+        // The run of shared processes is not one of a process per agent.
+        let faults = chaos::parse(SHARED_PLAN).expect("plan");
+        let found = check(
+            &shared_record(|_| {}),
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                agents_per_process: 1,
+                without_faults: None,
+            },
+        );
+        assert!(
+            names(
+                &found,
+                "faults-on-record",
+                "reports `kill agent 1 (its process"
+            ),
+            "{found:?}"
+        );
+    }
+
+    #[test]
+    fn agents_make_whole_processes_only_all_of_each_once_in_order() {
+        let hosts = crate::config::split_ids(5, 2);
+        assert_eq!(whole_processes(&hosts, &[0, 1, 4]), Some(vec![0..2, 4..5]));
+        assert_eq!(whole_processes(&hosts, &[]), Some(vec![]));
+        for agents in [
+            &[1][..],
+            &[0],
+            &[0, 1, 0, 1],
+            &[2, 3, 0, 1],
+            &[0, 1, 3],
+            &[7],
+        ] {
+            assert_eq!(whole_processes(&hosts, agents), None, "{agents:?}");
+        }
     }
 
     #[test]

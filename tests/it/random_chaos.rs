@@ -103,3 +103,113 @@ fn a_random_plan_is_replayed_from_its_seed_and_a_bad_seed_is_refused() {
     assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("--chaos random:abc"), "{}", r.stderr);
 }
+
+/// Seeds 5 and 6 of six agents in processes of three over 3000 ticks: a plan that only
+/// kills the world (its summary must equal the run without faults, also in processes of
+/// three), then one that kills and restarts agent 0's process, hangs agent 2's briefly,
+/// and kills the monitor and the world.
+const SHARED_FIRST: u64 = 5;
+
+#[test]
+fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("campaign");
+    // Six agents in two processes of three. The seeds' plans kill and hang agents, so
+    // processes; the checker expects every agent of a hit process to die and come back
+    // with it. The lease is the campaign's (the hangs of the plans stay far under it or a
+    // second past it) and each run has a generous limit.
+    let (first, seeds) = (SHARED_FIRST, 2u64);
+    let per_run = 300u64;
+    let mut cmd = nodswarm();
+    cmd.args([
+        "chaos",
+        "--seeds",
+        &seeds.to_string(),
+        "--first",
+        &first.to_string(),
+        "--agents",
+        "6",
+        "--agents-per-process",
+        "3",
+        "--ticks",
+        "3000",
+        "--lease-ms",
+        "2000",
+        "--timeout-s",
+        &per_run.to_string(),
+        "--out",
+    ])
+    .arg(&out);
+    let child = spawn_logged(cmd, dir.path(), "chaos");
+    let limit = Duration::from_secs((seeds + 1) * (per_run + 30));
+    let r = finish(child, dir.path(), "chaos", limit);
+    assert!(
+        r.status.success(),
+        "a seed broke an invariant:\n{}\n{}",
+        r.stdout,
+        r.stderr
+    );
+    assert!(
+        r.stdout.contains("6 agents (3 per process)"),
+        "{}",
+        r.stdout
+    );
+    let mut processes_hit = 0;
+    for seed in first..first + seeds {
+        let run = out.join(format!("seed-{seed}"));
+        // `run --chaos random:SEED --agents-per-process 3` drew the plan the campaign
+        // checked against.
+        let plan = std::fs::read_to_string(run.join("chaos-plan.txt")).expect("plan file");
+        let log = std::fs::read_to_string(run.join("launcher.log")).expect("launcher log");
+        let inline = plan.lines().collect::<Vec<_>>().join("; ");
+        assert!(log.contains(&inline), "seed {seed}: {inline} not in\n{log}");
+        let rows = csv_rows(&run.join("events.csv"));
+        // Every fault on agents names whole processes: 0, 1, 2 or 3, 4, 5.
+        for row in rows.iter().filter(|r| r["event"] == "fault") {
+            let d = &row["detail"];
+            if d.contains("agent") {
+                assert!(row["agent"].is_empty(), "seed {seed}: {d}");
+                assert!(
+                    d.ends_with("(agents [0 1 2])")
+                        || d.ends_with("(agents [3 4 5])")
+                        || d.ends_with("(agents [0 1 2 3 4 5])"),
+                    "seed {seed}: {d}"
+                );
+            }
+            if d.starts_with("kill agent ") && d.contains(" at t = ") {
+                processes_hit += 1;
+                // Each agent of the killed process died after the kill (the world may log
+                // a death before the launcher's report of the kill reaches it, but not
+                // before the kill's wall time).
+                let kill_ms: u64 = row["wall_ms"].parse().expect("wall_ms");
+                let ids = if d.ends_with("(agents [0 1 2])") {
+                    0..3
+                } else {
+                    3..6
+                };
+                for id in ids {
+                    assert!(
+                        rows.iter().any(|x| x["event"] == "died"
+                            && x["agent"] == id.to_string()
+                            && x["wall_ms"].parse::<u64>().expect("wall_ms") + 50 >= kill_ms),
+                        "seed {seed}: agent {id} did not die of `{d}`"
+                    );
+                }
+            }
+        }
+        let s = summary(&run);
+        assert_eq!(s["finished"], true);
+        assert_trash_conserved(&s);
+    }
+    assert!(
+        processes_hit >= 1,
+        "no seed killed a process:\n{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout
+            .contains(&format!("{seeds} of {seeds} seeds passed")),
+        "{}",
+        r.stdout
+    );
+}

@@ -7,18 +7,24 @@
 //! monitor always come back (kill-restart or stop-cont), times lie in the first half of
 //! the run (a fault hits a running world, and recoveries, which are wall time, have room
 //! before the end), delays are short (0.05 to 4 s). About one plan in four only kills and
-//! restarts the world: such a run must end exactly as the run without faults. Pure: it
-//! reads no clock and no OS randomness.
+//! restarts the world: such a run must end exactly as the run without faults. With
+//! several agents per process, a fault on one agent names an agent of a process drawn
+//! uniformly among the processes (a fault on an agent hits its whole process); with one
+//! agent per process the draw is the same as it always was. Pure: it reads no clock and
+//! no OS randomness.
 
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 
 use super::{Action, Fault, Process, Target};
 
-/// What a plan must fit: the run's agents and its simulated length.
+/// What a plan must fit: the run's agents, how many share a process, and its simulated
+/// length.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
     pub agents: u32,
+    /// Agents hosted by each agent process (`run --agents-per-process`), at least 1.
+    pub agents_per_process: u32,
     pub duration_s: f64,
 }
 
@@ -85,9 +91,28 @@ fn pick_kind(rng: &mut ChaCha8Rng) -> Kind {
     Kind::KillWorld
 }
 
+/// An agent of a process drawn uniformly among the run's agent processes: consecutive
+/// ranges of `per` ids, the last one shorter if `per` does not divide `agents` (as the
+/// launcher splits them). With one agent per process this is one draw of an agent.
+fn agent(rng: &mut ChaCha8Rng, agents: u32, per: u32) -> u32 {
+    let agents = agents.max(1);
+    let per = per.clamp(1, agents);
+    let process = rng.random_range(0..agents.div_ceil(per));
+    if per == 1 {
+        return process;
+    }
+    let start = process * per;
+    rng.random_range(start..(start + per).min(agents))
+}
+
 /// One fault of `kind` at `at_s`.
-fn fault(rng: &mut ChaCha8Rng, kind: Kind, at_s: f64, agents: u32) -> Fault {
-    let agent = Target::One(Process::Agent(rng.random_range(0..agents.max(1))));
+fn fault(rng: &mut ChaCha8Rng, kind: Kind, at_s: f64, bounds: Bounds) -> Fault {
+    let agents = bounds.agents;
+    let agent = Target::One(Process::Agent(agent(
+        rng,
+        agents,
+        bounds.agents_per_process,
+    )));
     let (action, target, recover) = match kind {
         Kind::KillAgentRestart => (Action::Kill, agent, delay(rng, (0.05, 0.6))),
         Kind::KillAgent => (Action::Kill, agent, None),
@@ -156,7 +181,7 @@ pub fn draw(seed: u64, bounds: Bounds) -> Vec<Fault> {
         } else {
             pick_kind(&mut rng)
         };
-        faults.push(fault(&mut rng, kind, hundredths(at), bounds.agents));
+        faults.push(fault(&mut rng, kind, hundredths(at), bounds));
     }
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     faults
@@ -179,6 +204,7 @@ mod tests {
 
     const BOUNDS: Bounds = Bounds {
         agents: 5,
+        agents_per_process: 1,
         duration_s: 200.0,
     };
 
@@ -198,11 +224,23 @@ mod tests {
             BOUNDS,
             Bounds {
                 agents: 1,
+                agents_per_process: 1,
                 duration_s: 5.0,
             },
             Bounds {
                 agents: 40,
+                agents_per_process: 1,
                 duration_s: 1000.0,
+            },
+            Bounds {
+                agents: 10,
+                agents_per_process: 3,
+                duration_s: 200.0,
+            },
+            Bounds {
+                agents: 3,
+                agents_per_process: 8,
+                duration_s: 50.0,
             },
         ] {
             for seed in 0..500 {
@@ -227,6 +265,48 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn with_one_agent_per_process_a_seed_draws_the_plan_it_always_drew() {
+        // Seed 1 of the campaign's default bounds, as drawn before processes could host
+        // several agents: campaigns and replays of old seeds are unchanged.
+        assert_eq!(
+            inline(&draw(1, BOUNDS)),
+            "stop world at 11.23 s, cont after 0.22 s; kill agent 1 at 21.99 s, restart \
+             after 0.31 s; kill world at 28.99 s, restart after 1.26 s; kill agent 4 at \
+             35.22 s, restart after 0.55 s; kill 2 agents at 54.64 s; kill monitor at 61.94 \
+             s, restart after 0.33 s"
+        );
+    }
+
+    #[test]
+    fn with_several_agents_per_process_each_process_is_named_as_often() {
+        // Five agents, four per process: processes 0..4 and 4..5. Drawn by agent, agent 4
+        // would be named one time in five; drawn by process, one time in two.
+        let bounds = Bounds {
+            agents_per_process: 4,
+            ..BOUNDS
+        };
+        let named: Vec<u32> = (0..400)
+            .flat_map(|s| draw(s, bounds))
+            .filter_map(|f| match f.target {
+                Target::One(Process::Agent(id)) => Some(id),
+                _ => None,
+            })
+            .collect();
+        assert!(named.iter().all(|&id| id < 5), "{named:?}");
+        let last = named.iter().filter(|&&id| id == 4).count() as f64;
+        let share = last / named.len() as f64;
+        assert!(
+            (0.4..=0.6).contains(&share),
+            "agent 4 named in {share} of {}",
+            named.len()
+        );
+        // Every agent of the first process is named now and then.
+        for id in 0..4 {
+            assert!(named.contains(&id), "agent {id} never named");
         }
     }
 

@@ -25,6 +25,10 @@ pub struct ChaosArgs {
     /// Seed of the scenario's random streams, the same in every run (overrides seed).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// Agents hosted by each agent process, as `run --agents-per-process`: a fault on an
+    /// agent hits its whole process, and the checker expects every agent there to share it.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub agents_per_process: u32,
     /// Agents' Zenoh lease: an agent hung longer than this and a second must be dead.
     #[arg(long, value_name = "MS", default_value_t = 2000)]
     pub lease_ms: u64,
