@@ -104,58 +104,61 @@ fn a_random_plan_is_replayed_from_its_seed_and_a_bad_seed_is_refused() {
     assert!(r.stderr.contains("--chaos random:abc"), "{}", r.stderr);
 }
 
-/// Seeds 5 and 6 of six agents in processes of three over 3000 ticks: a plan that only
-/// kills the world (its summary must equal the run without faults, also in processes of
-/// three), then one that kills and restarts agent 0's process, hangs agent 2's briefly,
-/// and kills the monitor and the world.
-const SHARED_FIRST: u64 = 5;
+/// Seeds of six agents in processes of three over 3000 ticks without a world kill: 11
+/// hangs agents' processes briefly and past the lease, and hangs the monitor; 15 hangs
+/// agent 0's process briefly, then kills and restarts the processes of two drawn agents
+/// right after its cont.
+const SHARED_SEEDS: [u64; 2] = [11, 15];
 
 #[test]
 fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("campaign");
-    // Six agents in two processes of three. The seeds' plans kill and hang agents, so
-    // processes; the checker expects every agent of a hit process to die and come back
-    // with it. The lease is the campaign's (the hangs of the plans stay far under it or a
-    // second past it) and each run has a generous limit.
-    let (first, seeds) = (SHARED_FIRST, 2u64);
+    // The lease is the campaign's (the hangs of the plans stay far under it or a second
+    // past it) and each run has a generous limit.
     let per_run = 300u64;
-    let mut cmd = nodswarm();
-    cmd.args([
-        "chaos",
-        "--seeds",
-        &seeds.to_string(),
-        "--first",
-        &first.to_string(),
-        "--agents",
-        "6",
-        "--agents-per-process",
-        "3",
-        "--ticks",
-        "3000",
-        "--lease-ms",
-        "2000",
-        "--timeout-s",
-        &per_run.to_string(),
-        "--out",
-    ])
-    .arg(&out);
-    let child = spawn_logged(cmd, dir.path(), "chaos");
-    let limit = Duration::from_secs((seeds + 1) * (per_run + 30));
-    let r = finish(child, dir.path(), "chaos", limit);
-    assert!(
-        r.status.success(),
-        "a seed broke an invariant:\n{}\n{}",
-        r.stdout,
-        r.stderr
-    );
-    assert!(
-        r.stdout.contains("6 agents (3 per process)"),
-        "{}",
-        r.stdout
-    );
     let mut processes_hit = 0;
-    for seed in first..first + seeds {
+    for seed in SHARED_SEEDS {
+        let out = dir.path().join(format!("campaign-{seed}"));
+        let mut cmd = nodswarm();
+        cmd.args([
+            "chaos",
+            "--seeds",
+            "1",
+            "--first",
+            &seed.to_string(),
+            "--agents",
+            "6",
+            "--agents-per-process",
+            "3",
+            "--ticks",
+            "3000",
+            "--lease-ms",
+            "2000",
+            "--timeout-s",
+            &per_run.to_string(),
+            "--out",
+        ])
+        .arg(&out);
+        let name = format!("chaos-{seed}");
+        let child = spawn_logged(cmd, dir.path(), &name);
+        let r = finish(
+            child,
+            dir.path(),
+            &name,
+            Duration::from_secs(2 * (per_run + 30)),
+        );
+        assert!(
+            r.status.success(),
+            "seed {seed} broke an invariant:\n{}\n{}",
+            r.stdout,
+            r.stderr
+        );
+        assert!(
+            r.stdout.contains("6 agents (3 per process)"),
+            "{}",
+            r.stdout
+        );
+        assert!(r.stdout.contains("1 of 1 seeds passed"), "{}", r.stdout);
         let run = out.join(format!("seed-{seed}"));
         // `run --chaos random:SEED --agents-per-process 3` drew the plan the campaign
         // checked against.
@@ -164,29 +167,28 @@ fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole(
         let inline = plan.lines().collect::<Vec<_>>().join("; ");
         assert!(log.contains(&inline), "seed {seed}: {inline} not in\n{log}");
         let rows = csv_rows(&run.join("events.csv"));
-        // Every fault on agents names whole processes: 0, 1, 2 or 3, 4, 5.
         for row in rows.iter().filter(|r| r["event"] == "fault") {
             let d = &row["detail"];
-            if d.contains("agent") {
-                assert!(row["agent"].is_empty(), "seed {seed}: {d}");
-                assert!(
-                    d.ends_with("(agents [0 1 2])")
-                        || d.ends_with("(agents [3 4 5])")
-                        || d.ends_with("(agents [0 1 2 3 4 5])"),
-                    "seed {seed}: {d}"
-                );
+            if !d.contains("agent") {
+                continue;
             }
-            if d.starts_with("kill agent ") && d.contains(" at t = ") {
-                processes_hit += 1;
-                // Each agent of the killed process died after the kill (the world may log
-                // a death before the launcher's report of the kill reaches it, but not
+            // Every fault on agents names whole processes: 0, 1, 2 or 3, 4, 5.
+            assert!(row["agent"].is_empty(), "seed {seed}: {d}");
+            let ids: Vec<u32> = if d.ends_with("(agents [0 1 2])") {
+                (0..3).collect()
+            } else if d.ends_with("(agents [3 4 5])") {
+                (3..6).collect()
+            } else if d.ends_with("(agents [0 1 2 3 4 5])") {
+                (0..6).collect()
+            } else {
+                panic!("seed {seed}: {d} names part of a process")
+            };
+            if d.starts_with("kill ") && d.contains(" at t = ") {
+                processes_hit += ids.len() / 3;
+                // Each agent of a killed process died after the kill (the world may log a
+                // death before the launcher's report of the kill reaches it, but not
                 // before the kill's wall time).
                 let kill_ms: u64 = row["wall_ms"].parse().expect("wall_ms");
-                let ids = if d.ends_with("(agents [0 1 2])") {
-                    0..3
-                } else {
-                    3..6
-                };
                 for id in ids {
                     assert!(
                         rows.iter().any(|x| x["event"] == "died"
@@ -201,15 +203,5 @@ fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole(
         assert_eq!(s["finished"], true);
         assert_trash_conserved(&s);
     }
-    assert!(
-        processes_hit >= 1,
-        "no seed killed a process:\n{}",
-        r.stdout
-    );
-    assert!(
-        r.stdout
-            .contains(&format!("{seeds} of {seeds} seeds passed")),
-        "{}",
-        r.stdout
-    );
+    assert!(processes_hit >= 1, "no seed killed a process");
 }
