@@ -103,3 +103,105 @@ fn a_random_plan_is_replayed_from_its_seed_and_a_bad_seed_is_refused() {
     assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("--chaos random:abc"), "{}", r.stderr);
 }
+
+/// Seeds of six agents in processes of three over 3000 ticks without a world kill: 11
+/// hangs agents' processes briefly and past the lease, and hangs the monitor; 15 hangs
+/// agent 0's process briefly, then kills and restarts the processes of two drawn agents
+/// right after its cont.
+const SHARED_SEEDS: [u64; 2] = [11, 15];
+
+#[test]
+fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The lease is the campaign's (the hangs of the plans stay far under it or a second
+    // past it) and each run has a generous limit.
+    let per_run = 300u64;
+    let mut processes_hit = 0;
+    for seed in SHARED_SEEDS {
+        let out = dir.path().join(format!("campaign-{seed}"));
+        let mut cmd = nodswarm();
+        cmd.args([
+            "chaos",
+            "--seeds",
+            "1",
+            "--first",
+            &seed.to_string(),
+            "--agents",
+            "6",
+            "--agents-per-process",
+            "3",
+            "--ticks",
+            "3000",
+            "--lease-ms",
+            "2000",
+            "--timeout-s",
+            &per_run.to_string(),
+            "--out",
+        ])
+        .arg(&out);
+        let name = format!("chaos-{seed}");
+        let child = spawn_logged(cmd, dir.path(), &name);
+        let r = finish(
+            child,
+            dir.path(),
+            &name,
+            Duration::from_secs(2 * (per_run + 30)),
+        );
+        assert!(
+            r.status.success(),
+            "seed {seed} broke an invariant:\n{}\n{}",
+            r.stdout,
+            r.stderr
+        );
+        assert!(
+            r.stdout.contains("6 agents (3 per process)"),
+            "{}",
+            r.stdout
+        );
+        assert!(r.stdout.contains("1 of 1 seeds passed"), "{}", r.stdout);
+        let run = out.join(format!("seed-{seed}"));
+        // `run --chaos random:SEED --agents-per-process 3` drew the plan the campaign
+        // checked against.
+        let plan = std::fs::read_to_string(run.join("chaos-plan.txt")).expect("plan file");
+        let log = std::fs::read_to_string(run.join("launcher.log")).expect("launcher log");
+        let inline = plan.lines().collect::<Vec<_>>().join("; ");
+        assert!(log.contains(&inline), "seed {seed}: {inline} not in\n{log}");
+        let rows = csv_rows(&run.join("events.csv"));
+        for row in rows.iter().filter(|r| r["event"] == "fault") {
+            let d = &row["detail"];
+            if !d.contains("agent") {
+                continue;
+            }
+            // Every fault on agents names whole processes: 0, 1, 2 or 3, 4, 5.
+            assert!(row["agent"].is_empty(), "seed {seed}: {d}");
+            let ids: Vec<u32> = if d.ends_with("(agents [0 1 2])") {
+                (0..3).collect()
+            } else if d.ends_with("(agents [3 4 5])") {
+                (3..6).collect()
+            } else if d.ends_with("(agents [0 1 2 3 4 5])") {
+                (0..6).collect()
+            } else {
+                panic!("seed {seed}: {d} names part of a process")
+            };
+            if d.starts_with("kill ") && d.contains(" at t = ") {
+                processes_hit += ids.len() / 3;
+                // Each agent of a killed process died after the kill (the world may log a
+                // death before the launcher's report of the kill reaches it, but not
+                // before the kill's wall time).
+                let kill_ms: u64 = row["wall_ms"].parse().expect("wall_ms");
+                for id in ids {
+                    assert!(
+                        rows.iter().any(|x| x["event"] == "died"
+                            && x["agent"] == id.to_string()
+                            && x["wall_ms"].parse::<u64>().expect("wall_ms") + 50 >= kill_ms),
+                        "seed {seed}: agent {id} did not die of `{d}`"
+                    );
+                }
+            }
+        }
+        let s = summary(&run);
+        assert_eq!(s["finished"], true);
+        assert_trash_conserved(&s);
+    }
+    assert!(processes_hit >= 1, "no seed killed a process");
+}
