@@ -12,4 +12,5 @@ mod hostile;
 mod multi;
 mod random_chaos;
 mod secure;
+mod storm;
 mod swarm;

@@ -151,11 +151,25 @@ impl WorldLoop {
         let start_by = Instant::now() + self.opts.join_timeout;
         info!(robots = n, "waiting for agents to join");
         self.starting = true;
+        let mut reread_at = Instant::now();
         loop {
             // Joined and present: a holder whose session dropped (and is reconnecting)
-            // does not count until its token is back.
-            let joined = self.present_agents().len() as u32;
-            if joined == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
+            // does not count until its token is back (looked at only once all joined:
+            // this runs after every input of a storm).
+            let joined = self.world.live_agents().count() as u32;
+            let present = if joined == n {
+                self.present_agents().len() as u32
+            } else {
+                0
+            };
+            if joined == n && present < n && Instant::now() >= reread_at {
+                // Every robot joined but some holders' tokens were never seen: the news
+                // can lag far behind the join under a storm, so ask the bus, once a second.
+                reread_at = Instant::now() + Duration::from_secs(1);
+                self.reread_presence().await?;
+                continue;
+            }
+            if present == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
                 break;
             }
             match self.wait_until(start_by).await? {
@@ -172,9 +186,13 @@ impl WorldLoop {
                 }
             }
         }
+        if self.present_agents().len() < self.world.live_agents().count() {
+            self.reread_presence().await?;
+        }
         self.starting = false;
-        // Holders still without a token at tick 0 are gone for good: dead, as they would
-        // have been the moment their token went once the run is under way.
+        // Holders still without a token at tick 0, even on the bus, are gone for good:
+        // dead, as they would have been the moment their token went once the run is under
+        // way.
         let present = self.present_agents();
         let mut events = Vec::new();
         for id in self.world.live_agents().collect::<Vec<_>>() {
