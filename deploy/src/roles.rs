@@ -14,7 +14,7 @@ use nodswarm_world_bus::persist::Store;
 use nodswarm_world_bus::shell::WorldOptions;
 use nodswarm_world_core::World;
 use tokio_util::sync::CancellationToken;
-use tracing::{info, warn};
+use tracing::info;
 
 use crate::config::{AgentConfig, MonitorConfig, WorldConfig, WorldStart};
 use crate::error::UsageError;
@@ -79,7 +79,6 @@ fn open_world(cfg: &WorldConfig) -> Result<(World, Store, bool)> {
 
 pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     let (world, store, resumed) = open_world(&cfg)?;
-    raise_open_files(world.robot_count())?;
     let opts = WorldOptions {
         keys: cfg.keys,
         clock: cfg.clock.world_clock(),
@@ -108,40 +107,6 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     Ok(())
 }
 
-/// Files the world keeps open besides one socket per client session: its logs, state
-/// files, the listening socket, Zenoh's own.
-const WORLD_SPARE_FILES: u64 = 256;
-
-/// The world's router holds one socket per client session, one per agent process: raises
-/// the soft limit on open files (often 1 024) to the hard limit, and warns when even that
-/// is short of one per robot, the most agent processes a run of these robots can have.
-fn raise_open_files(robots: u32) -> Result<()> {
-    use nix::sys::resource::{getrlimit, setrlimit, Resource};
-    let (soft, hard) = getrlimit(Resource::RLIMIT_NOFILE).context("reading RLIMIT_NOFILE")?;
-    // An unlimited hard limit still stops at the kernel's `fs.nr_open`.
-    let nr_open = std::fs::read_to_string("/proc/sys/fs/nr_open")
-        .ok()
-        .and_then(|s| s.trim().parse::<u64>().ok())
-        .unwrap_or(1 << 20);
-    let target = hard.min(nr_open);
-    if soft < target {
-        setrlimit(Resource::RLIMIT_NOFILE, target, hard).with_context(|| {
-            format!("raising the open-file limit RLIMIT_NOFILE from {soft} to {target}")
-        })?;
-    }
-    let wanted = u64::from(robots) + WORLD_SPARE_FILES;
-    if hard < wanted {
-        warn!(
-            hard_limit = hard,
-            wanted,
-            "RLIMIT_NOFILE (`ulimit -Hn`) is below one open file per robot: the world may \
-             refuse agent sessions beyond it; raise the hard limit or host several agents \
-             per process"
-        );
-    }
-    Ok(())
-}
-
 /// Runs the agents of `cfg.ids` in this process, each its own task on one session
 /// (`nodswarm_agent_bus::host`), until every one has ended. It fails if any agent failed,
 /// naming each; a refusal by the world is bad input (exit 2) when it is every failure.
@@ -156,10 +121,7 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
     let options = |id| AgentOptions {
         keys: keys.clone(),
         id,
-        // Long: a world answers joins in order, and one busy with a storm of them answers
-        // this one late rather than never; a query that times out is asked again, and a
-        // query to a world that went away ends at once.
-        join_timeout: Duration::from_secs(30),
+        join_timeout: Duration::from_secs(2),
         // Short: asking a live world costs one query, and an agent continued after a hang
         // (SIGSTOP) learns within this long that it was declared dead.
         silence_before_rejoin: Duration::from_secs(1),

@@ -13,5 +13,4 @@ mod hostile;
 mod multi;
 mod random_chaos;
 mod secure;
-mod storm;
 mod swarm;

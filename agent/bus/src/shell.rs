@@ -547,8 +547,7 @@ async fn join(
                     }
                     Err(e) => warn!(agent = id, "undecodable join reply: {e}"),
                 },
-                // A world busy past `join_timeout` (or one that went away): ask again.
-                Err(e) => warn!(agent = id, attempt, "join query failed: {e:?}"),
+                Err(e) => warn!(agent = id, "join query failed: {e:?}"),
             }
         }
         if attempt % 10 == 1 {
@@ -558,29 +557,13 @@ async fn join(
                 "no world answered yet; retrying"
             );
         }
-        // No world yet (or it is busy): back off, 100 ms more each time, up to 1 s, spread
-        // by a factor in [0.5, 1.5) of this process's own so that thousands of agents
-        // started together do not ask again together.
-        let pause = join_pause(attempt, me.claim);
+        // No world yet (or it is busy): back off, 100 ms more each time, up to 1 s.
+        let pause = Duration::from_millis(100 * u64::from(attempt.min(10)));
         tokio::select! {
             _ = shutdown.cancelled() => return Ok(Joined::Ended(AgentExit::Interrupted)),
             _ = tokio::time::sleep(pause) => {}
         }
     }
-}
-
-/// The pause after join attempt `attempt` (from 1): 100 ms times the attempt, at most
-/// 1 s, times a factor in [0.5, 1.5) drawn from `salt` and the attempt.
-fn join_pause(attempt: u32, salt: u64) -> Duration {
-    // splitmix64's finaliser: any salt, even 0, gives a well-spread draw.
-    let mut x = salt ^ u64::from(attempt).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    x ^= x >> 31;
-    let base_ms = 100 * u64::from(attempt.clamp(1, 10));
-    // base * x / 2^64 is in [0, base): the pause is in [base / 2, 3 base / 2).
-    let spread_ms = ((u128::from(base_ms) * u128::from(x)) >> 64) as u64;
-    Duration::from_millis(base_ms / 2 + spread_ms)
 }
 
 fn hostname() -> String {
@@ -647,25 +630,6 @@ mod tests {
         assert_eq!(
             drops.0.lock().expect("lock").tally(),
             "malformed_observation=2 foreign_observation=2 implausible_observation=1"
-        );
-    }
-
-    #[test]
-    fn join_pauses_grow_to_about_a_second_and_differ_between_processes() {
-        for attempt in 1..=30 {
-            let base_ms = 100 * u64::from(attempt.min(10));
-            let pause_ms = join_pause(attempt, 0xabc).as_millis() as u64;
-            assert!(
-                pause_ms >= base_ms / 2 && pause_ms < base_ms * 3 / 2,
-                "{pause_ms}"
-            );
-        }
-        let first: std::collections::BTreeSet<_> =
-            (0..100u64).map(|salt| join_pause(1, salt)).collect();
-        assert!(
-            first.len() > 50,
-            "100 processes, {} distinct pauses",
-            first.len()
         );
     }
 

@@ -127,13 +127,6 @@ impl<I> InboxReceiver<I> {
         })
     }
 
-    /// The next request if one is waiting, whatever waits in the other lanes: for a role
-    /// that answers a burst of requests together (the world commits a burst of joins
-    /// once, then answers each in order).
-    pub fn try_recv_request(&mut self) -> Option<I> {
-        self.requests.try_recv().ok()
-    }
-
     /// What each lane dropped so far.
     pub fn lost(&self) -> Lost {
         let [p, r, d] = &self.lost;
@@ -296,9 +289,6 @@ mod tests {
         assert_eq!(rx.recv().await, Some("agent 3 gone"));
         assert_eq!(rx.recv().await, Some("join"));
         assert_eq!(rx.recv().await, Some("garbage"));
-        inbox.offer(&inbox.requests, "join 2");
-        assert_eq!(rx.try_recv_request(), Some("join 2"), "requests only");
-        assert_eq!(rx.try_recv_request(), None);
         drop(inbox);
         for _ in 0..3 {
             assert_eq!(rx.recv().await, Some("garbage"));

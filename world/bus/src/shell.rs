@@ -40,13 +40,10 @@ pub async fn run(
 ) -> Result<WorldState, WorldError> {
     let n = world.robot_count();
     let (inbox, rx) = Inbox::new(opts.inbox.unwrap_or(4 * n as usize + 1024));
-    // The publishers first (one per robot: seconds at thousands of robots while thousands
-    // of sessions open), and only then the token and the join queryable: no agent's join
-    // waits behind them, and agents that come early find no world yet and ask again.
-    let out = Outputs::declare(&session, &opts.keys, n, store).await?;
     // Kept until the run returns, and dropped after the loop and its publishers.
     let _declared = inputs::declare(&session, &opts.keys, &inbox).await?;
     drop(inbox);
+    let out = Outputs::declare(&session, &opts.keys, n, store).await?;
     WorldLoop::new(world, out, rx, session.clone(), opts, shutdown)
         .run(resumed)
         .await

@@ -14,7 +14,7 @@ use nodswarm_bus::{InboxReceiver, Lost};
 use nodswarm_protocol::wall::session_token;
 use nodswarm_protocol::{
     codec, Command, DropCounter, DropKind, EventKind, EventLogChunk, FaultAck, FaultReport,
-    JoinReply, JoinRequest, WorldEvent, WorldState,
+    JoinReply, JoinRequest, WorldState,
 };
 use nodswarm_world_core::{Claimant, CommandRejection, JoinRefusal, World};
 use tokio::time::Instant;
@@ -36,12 +36,6 @@ const LOG_CHUNK: usize = 4096;
 /// How long the world waits for the answer when it re-reads the agents' liveliness.
 const PRESENCE_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// Joins applied together and committed once before any of them is answered. A storm of
-/// joins (thousands of processes started at once) then costs one checkpoint per batch
-/// instead of one per join, and the world answers every query, in order, long before its
-/// asker would give up.
-const JOIN_BATCH: usize = 256;
-
 /// The world, what it writes to, what it reads from, and what the loop knows beyond the
 /// world: liveliness, drops, the latest commands.
 pub(super) struct WorldLoop {
@@ -56,9 +50,6 @@ pub(super) struct WorldLoop {
     pub(super) shutdown: CancellationToken,
     pub(super) monitor_alive: bool,
     monitor_tokens: u32,
-    /// Before tick 0 of a fresh run: a holder whose token goes is waited for, not declared
-    /// dead (see `on_agent_gone`).
-    starting: bool,
     /// The agent processes whose liveliness token is present, per robot id: a robot's
     /// agent is dead when its holder's instance leaves this set.
     tokens: HashMap<u32, BTreeSet<u64>>,
@@ -105,7 +96,6 @@ impl WorldLoop {
             shutdown,
             monitor_alive: false,
             monitor_tokens: 0,
-            starting: false,
             tokens: HashMap::new(),
             drops: DropCounter::default(),
             latest: vec![None; n],
@@ -150,26 +140,9 @@ impl WorldLoop {
         let n = self.world.robot_count();
         let start_by = Instant::now() + self.opts.join_timeout;
         info!(robots = n, "waiting for agents to join");
-        self.starting = true;
-        let mut reread_at = Instant::now();
         loop {
-            // Joined and present: a holder whose session dropped (and is reconnecting)
-            // does not count until its token is back (looked at only once all joined:
-            // this runs after every input of a storm).
             let joined = self.world.live_agents().count() as u32;
-            let present = if joined == n {
-                self.present_agents().len() as u32
-            } else {
-                0
-            };
-            if joined == n && present < n && Instant::now() >= reread_at {
-                // Every robot joined but some holders' tokens were never seen: the news
-                // can lag far behind the join under a storm, so ask the bus, once a second.
-                reread_at = Instant::now() + Duration::from_secs(1);
-                self.reread_presence().await?;
-                continue;
-            }
-            if present == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
+            if joined == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
                 break;
             }
             match self.wait_until(start_by).await? {
@@ -186,23 +159,8 @@ impl WorldLoop {
                 }
             }
         }
-        if self.present_agents().len() < self.world.live_agents().count() {
-            self.reread_presence().await?;
-        }
-        self.starting = false;
-        // Holders still without a token at tick 0, even on the bus, are gone for good:
-        // dead, as they would have been the moment their token went once the run is under
-        // way.
-        let present = self.present_agents();
-        let mut events = Vec::new();
-        for id in self.world.live_agents().collect::<Vec<_>>() {
-            if !present.contains(&id) {
-                warn!(agent = id, "its token is gone at the start: dead");
-                events.extend(self.world.mark_dead(id));
-            }
-        }
         let started = self.world.live_agents().count() as u32;
-        events.extend(self.world.initial_trash_events());
+        let mut events = self.world.initial_trash_events();
         events.push(self.world.event(EventKind::Started { agents: started }));
         self.out.commit(&self.world, events).await?;
         // The state at t = 0, everyone joined: the first row of every time series.
@@ -433,18 +391,7 @@ impl WorldLoop {
 
     /// Robot `id`'s agent is gone: its robot stops, it owes no command, and the death is
     /// committed.
-    /// Before tick 0 nothing has happened to a robot yet, and a token that goes is most
-    /// often a session that dropped under a start-up storm and is reconnecting by itself:
-    /// the world waits for it (`start` counts only present holders, and marks dead at tick
-    /// 0 those still missing) instead of recording a death and then a rejoin.
     async fn on_agent_gone(&mut self, id: u32) -> Result<(), WorldError> {
-        if self.starting {
-            debug!(
-                agent = id,
-                "its token went before the start: waiting for it"
-            );
-            return Ok(());
-        }
         if let Some(event) = self.world.mark_dead(id) {
             info!(
                 agent = id,
@@ -517,46 +464,8 @@ impl WorldLoop {
         self.monitor_alive = self.monitor_tokens > 0;
     }
 
-    /// A join request, and the join requests waiting behind it (up to `JOIN_BATCH`): each
-    /// applied in order, their events committed once, then each answered in order, with a
-    /// grant or the reason for a refusal. A request of another kind ends the batch and is
-    /// handled after it.
-    async fn on_join(&mut self, first: Query) -> Result<(), WorldError> {
-        let mut answers = Vec::new();
-        let mut events = Vec::new();
-        let mut next = Some(Input::Join(first));
-        let mut other = None;
-        while let Some(input) = next.take() {
-            let Input::Join(query) = input else {
-                other = Some(input);
-                break;
-            };
-            let (reply, event) = self.join_reply(&query);
-            events.extend(event);
-            answers.push((query, reply));
-            if answers.len() < JOIN_BATCH {
-                next = self.rx.try_recv_request();
-            }
-        }
-        if !events.is_empty() {
-            self.out.commit(&self.world, events).await?;
-        }
-        for (query, reply) in answers {
-            let bytes = codec::encode(&reply)?;
-            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-                warn!("could not answer a join query: {e}");
-            }
-        }
-        if let Some(input) = other {
-            // Not a join (the batch took only joins), so this recursion ends here.
-            Box::pin(self.on_input(input)).await?;
-        }
-        Ok(())
-    }
-
-    /// What a join request gets, and the event it emits (committed by the caller before
-    /// the reply is sent).
-    fn join_reply(&mut self, query: &Query) -> (JoinReply, Option<WorldEvent>) {
+    /// A join request: answered with a grant, or refused with the reason.
+    async fn on_join(&mut self, query: Query) -> Result<(), WorldError> {
         let reply = match query.payload().map(|p| p.to_bytes()) {
             None => {
                 self.drop_input(DropKind::Malformed, "join query without a payload");
@@ -571,15 +480,19 @@ impl WorldLoop {
                         reason: format!("bad join request: {e}"),
                     }
                 }
-                Ok(req) => return self.join(query, req),
+                Ok(req) => self.join(&query, req).await?,
             },
         };
-        (reply, None)
+        let bytes = codec::encode(&reply)?;
+        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+            warn!("could not answer a join query: {e}");
+        }
+        Ok(())
     }
 
     /// A decoded join request on the key of its own agent joins the world, unless another
     /// live process holds the robot. Every refusal is counted.
-    fn join(&mut self, query: &Query, req: JoinRequest) -> (JoinReply, Option<WorldEvent>) {
+    async fn join(&mut self, query: &Query, req: JoinRequest) -> Result<JoinReply, WorldError> {
         let key_id = self.out.keys.agent_id_of(query.key_expr().as_str());
         if key_id != Some(req.agent) {
             let reason = format!(
@@ -588,7 +501,7 @@ impl WorldLoop {
                 query.key_expr()
             );
             self.drop_input(DropKind::WrongKey, &reason);
-            return (JoinReply::Refused { reason }, None);
+            return Ok(JoinReply::Refused { reason });
         }
         let who = Claimant {
             pid: req.pid,
@@ -596,27 +509,30 @@ impl WorldLoop {
             claim: req.claim,
         };
         let holder_live = self.holder_live(req.agent);
-        let refused = match self
-            .world
-            .join(req.agent, who, session_token(), holder_live)
-        {
-            Ok((grant, event)) => return (JoinReply::Accepted(grant), event),
-            Err(refusal) => refusal,
-        };
-        let reply = match refused {
-            JoinRefusal::Over => JoinReply::Over,
-            JoinRefusal::Held { pid } => {
-                let detail = format!("agent {} asked by pid {}", req.agent, req.pid);
-                self.drop_input(DropKind::JoinHeld, &detail);
-                JoinReply::Held { pid }
-            }
-            refusal @ JoinRefusal::NoSuchRobot { .. } => {
-                let reason = format!("no robot {}: {refusal}", req.agent);
-                self.drop_input(DropKind::UnknownAgent, &reason);
-                JoinReply::Refused { reason }
-            }
-        };
-        (reply, None)
+        Ok(
+            match self
+                .world
+                .join(req.agent, who, session_token(), holder_live)
+            {
+                Ok((grant, event)) => {
+                    if let Some(event) = event {
+                        self.out.commit(&self.world, vec![event]).await?;
+                    }
+                    JoinReply::Accepted(grant)
+                }
+                Err(JoinRefusal::Over) => JoinReply::Over,
+                Err(JoinRefusal::Held { pid }) => {
+                    let detail = format!("agent {} asked by pid {}", req.agent, req.pid);
+                    self.drop_input(DropKind::JoinHeld, &detail);
+                    JoinReply::Held { pid }
+                }
+                Err(refusal @ JoinRefusal::NoSuchRobot { .. }) => {
+                    let reason = format!("no robot {}: {refusal}", req.agent);
+                    self.drop_input(DropKind::UnknownAgent, &reason);
+                    JoinReply::Refused { reason }
+                }
+            },
+        )
     }
 
     /// A state query: the last state published.
@@ -680,14 +596,6 @@ impl WorldLoop {
             warn!("could not answer a fault report: {e}");
         }
         Ok(())
-    }
-
-    /// The robots joined whose holder's token is present.
-    fn present_agents(&self) -> BTreeSet<u32> {
-        self.world
-            .live_agents()
-            .filter(|id| self.holder_live(*id))
-            .collect()
     }
 
     /// Whether the process holding robot `id` has its liveliness token present.
