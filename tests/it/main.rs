@@ -13,4 +13,5 @@ mod hostile;
 mod multi;
 mod random_chaos;
 mod secure;
+mod storm;
 mod swarm;

@@ -483,18 +483,23 @@ fn targets(bus: &RoundTrip, rows: &[Row]) -> Vec<Target> {
         }),
         met: multi.map(|r| r.ticks_per_s >= 10.0 && r.pss_kib_per_agent.is_some_and(|k| k <= 64.0)),
     });
-    let single: Vec<&Row> = rows
+    // The binary's pages are shared by every agent process: the largest swarm of
+    // single-agent processes is where the private part shows.
+    let largest = rows
         .iter()
-        .filter(|r| r.variant == "nodswarm" && r.agents >= 10)
-        .collect();
-    let worst = single.iter().filter_map(|r| r.pss_kib_per_process).max();
+        .filter(|r| r.variant == "nodswarm" && r.pss_kib_per_process.is_some())
+        .max_by_key(|r| r.agents);
     t.push(Target {
-        what: "private memory per single-agent process (10 agents or more)".into(),
+        what: "private memory per single-agent process (largest swarm)".into(),
         wanted: "<= 1.5 MiB".into(),
-        measured: worst.map_or("-".into(), |k| {
-            format!("{:.2} MiB at most", k as f64 / 1024.0)
+        measured: largest.map_or("-".into(), |r| {
+            format!(
+                "{:.2} MiB at {} agents",
+                r.pss_kib_per_process.unwrap_or(0) as f64 / 1024.0,
+                r.agents
+            )
         }),
-        met: worst.map(|k| k <= 1536),
+        met: largest.map(|r| r.pss_kib_per_process.is_some_and(|k| k <= 1536)),
     });
     t
 }
