@@ -412,34 +412,20 @@ impl WorldLoop {
     /// that did not complete in time changes nothing: a death is never inferred from a
     /// slow reply.
     pub(super) async fn reread_presence(&mut self) -> Result<(), WorldError> {
-        let asked_at = Instant::now();
-        let replies = match self
-            .session
-            .liveliness()
-            .get(self.out.keys.alive_agents_all())
-            .timeout(PRESENCE_QUERY_TIMEOUT)
-            .await
-        {
-            Ok(replies) => replies,
+        let read =
+            super::inputs::agent_tokens(&self.session, &self.out.keys, PRESENCE_QUERY_TIMEOUT)
+                .await;
+        let tokens = match read {
+            Ok(Some(tokens)) => tokens,
+            Ok(None) => {
+                warn!("the liveliness query timed out: keeping the world's view");
+                return Ok(());
+            }
             Err(e) => {
                 warn!("could not re-read the agents' liveliness: {e}");
                 return Ok(());
             }
         };
-        let mut tokens: HashMap<u32, BTreeSet<u64>> = HashMap::new();
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Some((id, instance)) =
-                    self.out.keys.agent_token_of(sample.key_expr().as_str())
-                {
-                    tokens.entry(id).or_default().insert(instance);
-                }
-            }
-        }
-        if asked_at.elapsed() >= PRESENCE_QUERY_TIMEOUT {
-            warn!("the liveliness query timed out: keeping the world's view");
-            return Ok(());
-        }
         self.tokens = tokens;
         let gone: Vec<u32> = self
             .world
