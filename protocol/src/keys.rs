@@ -50,6 +50,14 @@ impl fmt::Display for RunName {
     }
 }
 
+/// Robots per group in per-agent keys: robot `id` is named `<id / 100>/<id>`
+/// (`agent/17/1742/cmd`), so that no node of the key tree has more than about a hundred
+/// children. Zenoh's router walks every child of a node to match a key against it (when
+/// it routes a key for the first time, and again after any declaration anywhere), so flat
+/// keys made every agent's first message and every join cost O(N), and a swarm of
+/// thousands stalled the router past the agents' leases.
+pub const GROUP: u32 = 100;
+
 /// Builds every key of one run.
 #[derive(Debug, Clone)]
 pub struct Keys {
@@ -73,29 +81,29 @@ impl Keys {
 
     /// World to agent `id`: the observation of one tick (bincode).
     pub fn observation(&self, id: u32) -> String {
-        format!("{}/agent/{id}/obs", self.root)
+        format!("{}/agent/{}/obs", self.root, robot(id))
     }
     /// Agent `id` to world: its velocity command for one tick (bincode).
     pub fn command(&self, id: u32) -> String {
-        format!("{}/agent/{id}/cmd", self.root)
+        format!("{}/agent/{}/cmd", self.root, robot(id))
     }
     /// Every agent's command key, for the world's one subscriber.
     pub fn commands_all(&self) -> String {
-        format!("{}/agent/*/cmd", self.root)
+        format!("{}/agent/*/*/cmd", self.root)
     }
     /// Agent `id` to monitor: its internal state (bincode).
     pub fn telemetry(&self, id: u32) -> String {
-        format!("{}/agent/{id}/telemetry", self.root)
+        format!("{}/agent/{}/telemetry", self.root, robot(id))
     }
     pub fn telemetry_all(&self) -> String {
-        format!("{}/agent/*/telemetry", self.root)
+        format!("{}/agent/*/*/telemetry", self.root)
     }
     /// Queryable of the world through which agent `id` joins.
     pub fn join(&self, id: u32) -> String {
-        format!("{}/world/join/{id}", self.root)
+        format!("{}/world/join/{}", self.root, robot(id))
     }
     pub fn join_all(&self) -> String {
-        format!("{}/world/join/*", self.root)
+        format!("{}/world/join/*/*", self.root)
     }
     /// The world's authoritative snapshot, once per tick (bincode).
     pub fn world_state(&self) -> String {
@@ -127,31 +135,31 @@ impl Keys {
     /// `instance` (random per process), so that the world can tell a robot's current
     /// agent from another process claiming the same robot.
     pub fn alive_agent(&self, id: u32, instance: u64) -> String {
-        format!("{}/alive/agent/{id}/{instance:016x}", self.root)
+        format!("{}/alive/agent/{}/{instance:016x}", self.root, robot(id))
     }
     /// The liveliness tokens of every process of robot `id`, for access-control rules.
     pub fn alive_agent_any(&self, id: u32) -> String {
-        format!("{}/alive/agent/{id}/*", self.root)
+        format!("{}/alive/agent/{}/*", self.root, robot(id))
     }
     pub fn alive_agents_all(&self) -> String {
-        format!("{}/alive/agent/*/*", self.root)
+        format!("{}/alive/agent/*/*/*", self.root)
     }
     /// Every key of the run, at any depth.
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)
     }
 
-    /// The agent id in a per-agent key (`.../agent/<id>/...`, `.../alive/agent/<id>/...`,
-    /// `.../world/join/<id>`), or `None` for a key that is not one of this run's.
+    /// The agent id in a per-agent key (`.../agent/<group>/<id>/...`,
+    /// `.../alive/agent/<group>/<id>/...`, `.../world/join/<group>/<id>`), or `None` for a
+    /// key that is not one of this run's (a group that is not the id's included).
     pub fn agent_id_of(&self, key: &str) -> Option<u32> {
         let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?;
         let mut parts = rest.split('/');
-        let id = match (parts.next()?, parts.next()?) {
-            ("agent", id) => id,
-            ("alive", "agent") | ("world", "join") => parts.next()?,
-            _ => return None,
-        };
-        id.parse().ok()
+        match (parts.next()?, parts.next()?) {
+            ("agent", group) => parse_robot(group, parts.next()?),
+            ("alive", "agent") | ("world", "join") => parse_robot(parts.next()?, parts.next()?),
+            _ => None,
+        }
     }
 
     /// The robot id and process instance of an agent's liveliness token key, or `None`
@@ -160,12 +168,25 @@ impl Keys {
         let rest = key
             .strip_prefix(&self.root)?
             .strip_prefix("/alive/agent/")?;
-        let (id, instance) = rest.split_once('/')?;
-        if instance.len() != 16 {
+        let mut parts = rest.split('/');
+        let id = parse_robot(parts.next()?, parts.next()?)?;
+        let instance = parts.next()?;
+        if instance.len() != 16 || parts.next().is_some() {
             return None;
         }
-        Some((id.parse().ok()?, u64::from_str_radix(instance, 16).ok()?))
+        Some((id, u64::from_str_radix(instance, 16).ok()?))
     }
+}
+
+/// Robot `id` in a key: its group, then itself.
+fn robot(id: u32) -> String {
+    format!("{}/{id}", id / GROUP)
+}
+
+/// The robot named by `group/id` in a key, if the group is the id's.
+fn parse_robot(group: &str, id: &str) -> Option<u32> {
+    let id: u32 = id.parse().ok()?;
+    (group.parse::<u32>().ok()? == id / GROUP).then_some(id)
 }
 
 #[cfg(test)]
@@ -187,8 +208,13 @@ mod tests {
         assert_eq!(keys.agent_id_of(&keys.telemetry(3)), Some(3));
         assert_eq!(keys.agent_id_of(&keys.alive_agent(999, 5)), Some(999));
         assert_eq!(keys.agent_id_of(&keys.join(5)), Some(5));
-        assert_eq!(keys.agent_id_of("nodswarm/r1/agent/x/cmd"), None);
-        assert_eq!(keys.agent_id_of("nodswarm/r2/agent/1/cmd"), None);
+        assert_eq!(keys.command(1742), "nodswarm/r1/agent/17/1742/cmd");
+        assert_eq!(keys.agent_id_of(&keys.command(1742)), Some(1742));
+        assert_eq!(keys.agent_id_of("nodswarm/r1/agent/0/x/cmd"), None);
+        assert_eq!(keys.agent_id_of("nodswarm/r2/agent/0/1/cmd"), None);
+        // A group that is not the id's names no robot: keys are one name per robot.
+        assert_eq!(keys.agent_id_of("nodswarm/r1/agent/3/1742/cmd"), None);
+        assert_eq!(keys.agent_id_of("nodswarm/r1/agent/1/cmd"), None);
         assert_eq!(keys.agent_id_of(&keys.world_state()), None);
     }
 
@@ -202,11 +228,14 @@ mod tests {
             Some((0, u64::MAX))
         );
         for bad in [
-            "nodswarm/r1/alive/agent/42",
-            "nodswarm/r1/alive/agent/42/xyz",
-            "nodswarm/r1/alive/agent/42/00000000000000001",
-            "nodswarm/r1/alive/agent/x/0000000000000001",
-            "nodswarm/r2/alive/agent/1/0000000000000001",
+            "nodswarm/r1/alive/agent/0/42",
+            "nodswarm/r1/alive/agent/0/42/xyz",
+            "nodswarm/r1/alive/agent/0/42/00000000000000001",
+            "nodswarm/r1/alive/agent/0/x/0000000000000001",
+            "nodswarm/r1/alive/agent/42/0000000000000001",
+            "nodswarm/r1/alive/agent/1/42/0000000000000001",
+            "nodswarm/r1/alive/agent/0/42/0000000000000001/x",
+            "nodswarm/r2/alive/agent/0/1/0000000000000001",
             "nodswarm/r1/alive/monitor",
         ] {
             assert_eq!(keys.agent_token_of(bad), None, "{bad}");

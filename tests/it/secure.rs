@@ -128,8 +128,8 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
             (sub, n)
         }
     };
-    let (_own, own_obs) = counter(format!("{root}/agent/3/obs")).await;
-    let (_other, other_obs) = counter(format!("{root}/agent/4/obs")).await;
+    let (_own, own_obs) = counter(format!("{root}/agent/0/3/obs")).await;
+    let (_other, other_obs) = counter(format!("{root}/agent/0/4/obs")).await;
     // A second session with the same credentials that only subscribes to everything: it
     // may at most receive agent 3's own traffic.
     let s2 = open(client(Some(&sec.join("agent-3.json5")), &endpoint, &ca))
@@ -137,7 +137,7 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
         .expect("a second session");
     let foreign = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
     let f = foreign.clone();
-    let own_prefix = format!("{root}/agent/3/");
+    let own_prefix = format!("{root}/agent/0/3/");
     let _all = s2
         .declare_subscriber(format!("{root}/**"))
         .callback(move |sample| {
@@ -157,18 +157,18 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
             velocity: nalgebra::Vector2::new(0.2, 0.0),
         };
         s.put(
-            format!("{root}/agent/4/cmd"),
+            format!("{root}/agent/0/4/cmd"),
             codec::encode(&forged).expect("encodes"),
         )
         .await
         .expect("put");
-        s.put(format!("{root}/agent/4/cmd"), vec![0xAB; 16])
+        s.put(format!("{root}/agent/0/4/cmd"), vec![0xAB; 16])
             .await
             .expect("put");
     }
     // The control: garbage on agent 3's own key does reach the world (and is counted).
     for _ in 0..10 {
-        s.put(format!("{root}/agent/3/cmd"), vec![0xCD; 16])
+        s.put(format!("{root}/agent/0/3/cmd"), vec![0xCD; 16])
             .await
             .expect("put");
     }
@@ -181,7 +181,7 @@ async fn only_credentialed_processes_get_in_and_an_agent_reaches_only_its_own_ke
         claim: 2,
     };
     let replies = s
-        .get(format!("{root}/world/join/4"))
+        .get(format!("{root}/world/join/0/4"))
         .payload(codec::encode(&req).expect("encodes"))
         .timeout(Duration::from_secs(2))
         .await

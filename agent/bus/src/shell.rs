@@ -22,7 +22,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
-use zenoh::pubsub::Publisher;
+use zenoh::key_expr::KeyExpr;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
@@ -52,6 +52,14 @@ pub struct AgentOptions {
 }
 
 const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
+
+/// Silences in a row are noticed after 1, 2, 4 and then 8 times `silence_before_rejoin`.
+const MAX_SILENCE_FACTOR: u32 = 8;
+
+/// A join query that timed out is asked again with twice the wait, up to this many times
+/// `join_timeout`: a world busy with a storm of joins answers in its own time, and a
+/// query asked again while the first waits in its queue only adds to the queue.
+const MAX_JOIN_WAIT_FACTOR: u32 = 16;
 
 /// The saved state if one fits the grant, else a fresh core; and where to save from now
 /// on (two files rewritten in turn, `agent-N-a.snap` and `agent-N-b.snap`).
@@ -246,26 +254,28 @@ pub async fn run(
         })
         .await
         .map_err(zerr("subscribe to its observations"))?;
+    // Keys declared once (the wire then carries a number), not publishers: a publisher
+    // announces an interest in matching subscribers, which the router weighs against
+    // every face it serves each time anything is declared, so that a storm of thousands
+    // of agents starting at once stalled it past their leases.
     let commands = session
-        .declare_publisher(keys.command(id))
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::InteractiveHigh)
-        .express(true)
+        .declare_keyexpr(keys.command(id))
         .await
-        .map_err(zerr("declare its command publisher"))?;
+        .map_err(zerr("declare its command key"))?;
     let telemetry = session
-        .declare_publisher(keys.telemetry(id))
-        // Block: the monitor records the opinion trajectories from telemetry.
-        .congestion_control(CongestionControl::Block)
+        .declare_keyexpr(keys.telemetry(id))
         .await
-        .map_err(zerr("declare its telemetry publisher"))?;
+        .map_err(zerr("declare its telemetry key"))?;
 
     let grant = match join(&session, &opts, me, &shutdown).await? {
         Joined::Granted(grant) => grant,
         Joined::Ended(exit) => return Ok(exit),
     };
     let (core, save_to) = initial_core(&opts, &grant)?;
-    let silence = opts.silence_before_rejoin;
+    // The first silence is noticed after `silence_before_rejoin`; each further one in a
+    // row waits twice as long, up to `MAX_SILENCE_FACTOR` times: a world that is slow to
+    // start (thousands of agents joining) is asked less and less often, not flooded.
+    let mut silence = opts.silence_before_rejoin;
     let mut agent = Agent {
         session,
         opts,
@@ -292,6 +302,12 @@ pub async fn run(
                 Err(_elapsed) => Input::Silence,
             },
         };
+        silence = match input {
+            Input::Silence => {
+                (silence * 2).min(agent.opts.silence_before_rejoin * MAX_SILENCE_FACTOR)
+            }
+            _ => agent.opts.silence_before_rejoin,
+        };
         let exit = match input {
             Input::Observation(obs) => agent.on_observation(&obs).await?,
             Input::Silence => agent.on_silence(&shutdown).await?,
@@ -311,8 +327,8 @@ pub async fn run(
 struct Agent {
     session: Session,
     opts: AgentOptions,
-    commands: Publisher<'static>,
-    telemetry: Publisher<'static>,
+    commands: KeyExpr<'static>,
+    telemetry: KeyExpr<'static>,
     grant: JoinGrant,
     core: AgentCore,
     save_to: Option<Slots>,
@@ -337,8 +353,11 @@ impl Agent {
         let Some(bytes) = self.command_for(obs).await? else {
             return Ok(None);
         };
-        self.commands
-            .put(bytes)
+        self.session
+            .put(&self.commands, bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .express(true)
             .await
             .map_err(|source| AgentError::Zenoh {
                 id,
@@ -396,7 +415,13 @@ impl Agent {
         if obs.tick % u64::from(self.grant.telemetry_every.max(1)) == 0 {
             let t = codec::encode(&decision.telemetry)
                 .map_err(|source| AgentError::Encode { id, source })?;
-            if let Err(e) = self.telemetry.put(t).await {
+            // Block: the monitor records the opinion trajectories from telemetry.
+            let sent = self
+                .session
+                .put(&self.telemetry, t)
+                .congestion_control(CongestionControl::Block)
+                .await;
+            if let Err(e) = sent {
                 debug!(agent = id, "telemetry not sent: {e}");
             }
         }
@@ -471,7 +496,8 @@ enum Joined {
 /// Asks the world to join until it accepts, says the run is over, or refuses for good (or
 /// `shutdown` fires). The number of attempts is not bounded: a robot waits for its world as long as
 /// it runs, and for a previous agent of its robot to be gone (`JoinReply::Held`). Each
-/// attempt is bounded (`join_timeout`), and so is the pause between two (at most 1 s).
+/// attempt waits for its answer at most `join_timeout`, twice that after one that timed out,
+/// and so on up to `MAX_JOIN_WAIT_FACTOR` times; the pause between two is at most 1 s.
 async fn join(
     session: &Session,
     opts: &AgentOptions,
@@ -489,12 +515,14 @@ async fn join(
     let payload = codec::encode(&request).map_err(|source| AgentError::Encode { id, source })?;
     let started = Instant::now();
     let mut attempt = 0u32;
+    let mut wait = opts.join_timeout;
     loop {
         attempt += 1;
+        let asked_at = Instant::now();
         let replies = session
             .get(opts.keys.join(id))
             .payload(payload.clone())
-            .timeout(opts.join_timeout)
+            .timeout(wait)
             .await
             .map_err(|source| AgentError::Zenoh {
                 id,
@@ -556,6 +584,11 @@ async fn join(
                 waited_s = started.elapsed().as_secs(),
                 "no world answered yet; retrying"
             );
+        }
+        // Unanswered for the whole wait: the world is there but busy; wait longer next
+        // time. (With no world at all the query ends at once, unanswered.)
+        if asked_at.elapsed() >= wait {
+            wait = (wait * 2).min(opts.join_timeout * MAX_JOIN_WAIT_FACTOR);
         }
         // No world yet (or it is busy): back off, 100 ms more each time, up to 1 s.
         let pause = Duration::from_millis(100 * u64::from(attempt.min(10)));

@@ -381,7 +381,7 @@ mod tests {
         assert!(!agent1.is_empty());
         for k in &agent1 {
             assert!(
-                k.contains("/agent/1/") || k.ends_with("/join/1") || k.ends_with("/alive/agent/1"),
+                k.contains("/agent/0/1/") || k.ends_with("/join/0/1"),
                 "agent 1 may touch {k}"
             );
         }

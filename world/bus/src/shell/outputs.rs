@@ -2,14 +2,21 @@
 //! event goes through first. An event is committed (event log, then checkpoint) before it
 //! is published, so nothing is published that a resumed world would not know. Nothing here
 //! changes the world.
+//!
+//! Joins are committed in bursts: a join's event waits in `deferred` and its answer in
+//! `answers` until the next commit (the loop flushes once the inputs already waiting are
+//! handled), so a launch storm of N joins writes a few checkpoints, not N, and no agent
+//! holds a grant the log does not back.
 
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::wall::now_ms;
 use nodswarm_protocol::{codec, EventKind, WorldEvent, WorldState};
 use nodswarm_world_core::World;
-use tracing::info;
+use tracing::{info, warn};
+use zenoh::key_expr::KeyExpr;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Query;
 use zenoh::Session;
 
 use super::options::{zenoh_err, WorldError};
@@ -20,14 +27,24 @@ pub(super) struct Outputs {
     pub(super) keys: Keys,
     state: Publisher<'static>,
     events: Publisher<'static>,
-    observations: Vec<Publisher<'static>>,
+    session: Session,
+    /// Each robot's observation key, declared once (the wire carries a number, not the
+    /// string). Not a publisher each: a publisher announces an interest in matching
+    /// subscribers, and the router checks every subscriber declared later against every
+    /// such interest, which made a world of 10 000 robots take minutes to declare and a
+    /// launch storm's every join cost the router O(N).
+    observations: Vec<KeyExpr<'static>>,
+    /// Events emitted but not committed yet (joins), committed before any later one.
+    deferred: Vec<WorldEvent>,
+    /// Join queries and their encoded answers, sent after the next commit.
+    answers: Vec<(Query, Vec<u8>)>,
     /// The last state published, the answer to a state query.
     pub(super) latest_state: Vec<u8>,
     pub(super) store: Store,
 }
 
 impl Outputs {
-    /// Declares one observation publisher per robot, then the state and event publishers.
+    /// Declares each robot's observation key, then the state and event publishers.
     pub(super) async fn declare(
         session: &Session,
         keys: &Keys,
@@ -38,12 +55,9 @@ impl Outputs {
         for id in 0..robots {
             observations.push(
                 session
-                    .declare_publisher(keys.observation(id))
-                    .congestion_control(CongestionControl::Block)
-                    .priority(Priority::InteractiveHigh)
-                    .express(true)
+                    .declare_keyexpr(keys.observation(id))
                     .await
-                    .map_err(zenoh_err("declare an observation publisher"))?,
+                    .map_err(zenoh_err("declare an observation key"))?,
             );
         }
         Ok(Self {
@@ -60,7 +74,10 @@ impl Outputs {
                 .await
                 .map_err(zenoh_err("declare the event publisher"))?,
             keys: keys.clone(),
+            session: session.clone(),
             observations,
+            deferred: Vec::new(),
+            answers: Vec::new(),
             latest_state: Vec::new(),
             store,
         })
@@ -70,28 +87,34 @@ impl Outputs {
     pub(super) async fn observe(&self, world: &World, id: u32) -> Result<(), WorldError> {
         if let Some(obs) = world.observation(id) {
             let bytes = codec::encode(&obs)?;
-            self.observations[id as usize]
-                .put(bytes)
+            self.session
+                .put(&self.observations[id as usize], bytes)
+                .congestion_control(CongestionControl::Block)
+                .priority(Priority::InteractiveHigh)
+                .express(true)
                 .await
                 .map_err(zenoh_err("publish an observation"))?;
         }
         Ok(())
     }
 
-    /// Commits the world as it is now with `events` (the events emitted since the last
-    /// commit), then publishes the events: nothing is published that a resumed world
-    /// would not know.
+    /// Commits the world as it is now with the deferred events and then `events` (the
+    /// events emitted since the last commit), then publishes the events and sends the
+    /// answers waiting for a commit: nothing is published that a resumed world would not
+    /// know.
     pub(super) async fn commit(
         &mut self,
         world: &World,
-        mut events: Vec<WorldEvent>,
+        events: Vec<WorldEvent>,
     ) -> Result<(), WorldError> {
+        let mut all = std::mem::take(&mut self.deferred);
+        all.extend(events);
         let wall_ms = now_ms();
-        for e in &mut events {
+        for e in &mut all {
             e.wall_ms = wall_ms;
         }
-        self.store.commit(world, &events)?;
-        for e in events {
+        self.store.commit(world, &all)?;
+        for e in all {
             if !matches!(
                 e.kind,
                 EventKind::Pickup { .. } | EventKind::TrashPlaced { .. }
@@ -103,7 +126,41 @@ impl Outputs {
                 .await
                 .map_err(zenoh_err("publish an event"))?;
         }
+        self.send_answers().await;
         Ok(())
+    }
+
+    /// Keeps `event` for the next commit.
+    pub(super) fn defer(&mut self, event: WorldEvent) {
+        self.deferred.push(event);
+    }
+
+    /// Keeps the answer to a join query until the next commit.
+    pub(super) fn answer_after_commit(&mut self, query: Query, answer: Vec<u8>) {
+        self.answers.push((query, answer));
+    }
+
+    /// Whether events or answers wait for a commit.
+    pub(super) fn has_deferred(&self) -> bool {
+        !self.deferred.is_empty() || !self.answers.is_empty()
+    }
+
+    /// Commits the deferred events, if any, and sends the answers waiting for them.
+    pub(super) async fn flush(&mut self, world: &World) -> Result<(), WorldError> {
+        if self.deferred.is_empty() {
+            self.send_answers().await;
+            Ok(())
+        } else {
+            self.commit(world, Vec::new()).await
+        }
+    }
+
+    async fn send_answers(&mut self) {
+        for (query, answer) in self.answers.drain(..) {
+            if let Err(e) = query.reply(query.key_expr().clone(), answer).await {
+                warn!("could not answer a join query: {e}");
+            }
+        }
     }
 
     /// Publishes `state` and keeps it for state queries.

@@ -33,6 +33,9 @@ const MONITOR_LINGER: Duration = Duration::from_secs(30);
 /// Events per answer to an event-log query.
 const LOG_CHUNK: usize = 4096;
 
+/// At most this many inputs are handled before the joins among them are committed.
+const JOIN_BATCH: usize = 1024;
+
 /// How long the world waits for the answer when it re-reads the agents' liveliness.
 const PRESENCE_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -278,8 +281,24 @@ impl WorldLoop {
         Ok(final_state)
     }
 
-    /// Dispatches one input to its method.
+    /// Handles `input`; if it left a join uncommitted, handles the inputs already waiting
+    /// too (at most `JOIN_BATCH` in all), then commits the joins among them at once and
+    /// answers them: a burst of joins costs one checkpoint, not one each.
     pub(super) async fn on_input(&mut self, input: Input) -> Result<(), WorldError> {
+        self.dispatch(input).await?;
+        let mut handled = 1;
+        while self.out.has_deferred() && handled < JOIN_BATCH {
+            let Ok(next) = self.rx.try_recv() else {
+                break;
+            };
+            self.dispatch(next).await?;
+            handled += 1;
+        }
+        self.out.flush(&self.world).await
+    }
+
+    /// Dispatches one input to its method.
+    async fn dispatch(&mut self, input: Input) -> Result<(), WorldError> {
         self.account_lost_inputs().await?;
         match input {
             Input::Command(cmd) => self.on_command(cmd),
@@ -470,9 +489,7 @@ impl WorldLoop {
             },
         };
         let bytes = codec::encode(&reply)?;
-        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-            warn!("could not answer a join query: {e}");
-        }
+        self.out.answer_after_commit(query, bytes);
         Ok(())
     }
 
@@ -502,7 +519,7 @@ impl WorldLoop {
             {
                 Ok((grant, event)) => {
                     if let Some(event) = event {
-                        self.out.commit(&self.world, vec![event]).await?;
+                        self.out.defer(event);
                     }
                     JoinReply::Accepted(grant)
                 }
