@@ -425,9 +425,16 @@ mod tests {
         let status =
             "Name:\tnodswarm\nvoluntary_ctxt_switches:\t120\nnonvoluntary_ctxt_switches:\t7\n";
         assert_eq!(parse_switches(status), 127);
-        let mine = switches_of(std::process::id()).expect("own threads");
+        // This thread's own count (the process's sum can fall when other test threads
+        // end): a sleep is a voluntary switch, and the sum over threads holds it.
+        let own = || {
+            parse_switches(&std::fs::read_to_string("/proc/thread-self/status").expect("status"))
+        };
+        let before = own();
         std::thread::sleep(std::time::Duration::from_millis(5));
-        assert!(switches_of(std::process::id()).expect("own threads") > mine);
+        let after = own();
+        assert!(after > before);
+        assert!(switches_of(std::process::id()).expect("own threads") >= after as f64);
     }
 
     #[test]

@@ -52,6 +52,9 @@ pub(super) struct WorldLoop {
     pub(super) opts: WorldOptions,
     pub(super) shutdown: CancellationToken,
     pub(super) monitor_alive: bool,
+    /// The world waited a join timeout for a gone monitor and went on without it: it
+    /// does not wait again until the monitor is back and gone once more.
+    pub(super) monitor_waived: bool,
     monitor_tokens: u32,
     /// The agent processes whose liveliness token is present, per robot id: a robot's
     /// agent is dead when its holder's instance leaves this set.
@@ -98,6 +101,7 @@ impl WorldLoop {
             opts,
             shutdown,
             monitor_alive: false,
+            monitor_waived: false,
             monitor_tokens: 0,
             tokens: HashMap::new(),
             drops: DropCounter::default(),
@@ -158,6 +162,8 @@ impl WorldLoop {
                         monitor = self.monitor_alive,
                         "join timeout: starting with the agents present"
                     );
+                    // The monitor had the same time: the ticks do not wait for it again.
+                    self.monitor_waived = !self.monitor_alive;
                     break;
                 }
             }
@@ -467,6 +473,9 @@ impl WorldLoop {
             self.monitor_tokens = self.monitor_tokens.saturating_sub(1);
         }
         self.monitor_alive = self.monitor_tokens > 0;
+        if self.monitor_alive {
+            self.monitor_waived = false;
+        }
     }
 
     /// A join request: answered with a grant, or refused with the reason.

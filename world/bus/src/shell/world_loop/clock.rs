@@ -54,12 +54,12 @@ impl WorldLoop {
 
     /// In lockstep the monitor is a participant: without it the time series would lose
     /// rows, so the world waits for it to come back (a restarted monitor), at most the
-    /// join timeout.
+    /// join timeout, once: after that it goes on without it until it is back.
     pub(super) async fn wait_for_monitor(&mut self) -> Result<(), WorldError> {
-        if !(matches!(self.opts.clock, Clock::Lockstep { .. })
+        let waits = matches!(self.opts.clock, Clock::Lockstep { .. })
             && self.opts.wait_for_monitor
-            && !self.monitor_alive)
-        {
+            && !self.monitor_alive;
+        if !waits || self.monitor_waived {
             return Ok(());
         }
         warn!(
@@ -76,6 +76,7 @@ impl WorldLoop {
                         tick = self.world.tick(),
                         "no monitor within the join timeout: going on without it"
                     );
+                    self.monitor_waived = true;
                     break;
                 }
             }
