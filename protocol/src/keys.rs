@@ -245,11 +245,11 @@ mod tests {
     #[test]
     fn access_control_patterns_are_the_same_keys_under_any_run_name() {
         let any = Keys::any_run();
-        assert_eq!(any.command(3), "nodswarm/*/agent/3/cmd");
-        assert_eq!(any.commands_all(), "nodswarm/*/agent/*/cmd");
-        assert_eq!(any.join(5), "nodswarm/*/world/join/5");
+        assert_eq!(any.command(3), "nodswarm/*/agent/0/3/cmd");
+        assert_eq!(any.commands_all(), "nodswarm/*/agent/*/*/cmd");
+        assert_eq!(any.join(205), "nodswarm/*/world/join/2/205");
         assert_eq!(any.alive_monitor(), "nodswarm/*/alive/monitor");
-        assert_eq!(any.alive_agent_any(4), "nodswarm/*/alive/agent/4/*");
+        assert_eq!(any.alive_agent_any(4), "nodswarm/*/alive/agent/0/4/*");
         assert_eq!(any.everything(), "nodswarm/*/**");
         let one = Keys::new(&RunName::new("r1").expect("valid"));
         assert_eq!(
