@@ -19,9 +19,16 @@ use tracing::info;
 use crate::config::{AgentConfig, MonitorConfig, WorldConfig, WorldStart};
 use crate::error::UsageError;
 
-/// A token cancelled by SIGINT or SIGTERM.
+/// The process's one token cancelled by SIGINT or SIGTERM. Installing a handler takes the
+/// signals' default action away for the rest of the process, so every caller (a command
+/// that runs several swarms, `bench scale`) shares the first one: once cancelled, it stays
+/// cancelled.
 pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
     use tokio::signal::unix::{signal, SignalKind};
+    static TOKEN: std::sync::OnceLock<CancellationToken> = std::sync::OnceLock::new();
+    if let Some(token) = TOKEN.get() {
+        return Ok(token.clone());
+    }
     let token = CancellationToken::new();
     let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let mut int = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
@@ -33,7 +40,7 @@ pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
         }
         t.cancel();
     });
-    Ok(token)
+    Ok(TOKEN.get_or_init(|| token).clone())
 }
 
 /// Installs the signal handlers, opens a session on `config`, runs `shell` on it and

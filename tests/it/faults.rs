@@ -173,6 +173,50 @@ fn an_agent_restarted_after_a_kill_rejoins_and_drives_its_robot_again() {
     assert_trash_conserved(&s);
 }
 
+/// SIGTERM while the launcher is still starting its agent processes: every process it
+/// started is stopped, none left running in its own process group.
+#[test]
+fn terminating_the_launcher_while_it_starts_agents_leaves_no_process_behind() {
+    const AGENTS: usize = 600;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run_name = format!("sigterm-start-{}", std::process::id());
+    let mut cmd = nodswarm();
+    cmd.args(["run", "--agents", &AGENTS.to_string(), "--duration", "1", "--quiet"])
+        .args(["--run", &run_name])
+        .arg("--out")
+        .arg(out);
+    let launcher = spawn_logged(cmd, out, "launcher");
+    // The first agent's log appears when its process is spawned; the other 599 follow in
+    // batches of 50 with a pause between them.
+    let first = out.join("logs/agent-0.log");
+    let until = std::time::Instant::now() + Duration::from_secs(120);
+    while !first.exists() && std::time::Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(first.exists(), "the launcher never started an agent");
+    let pid = launcher.id().to_string();
+    assert!(std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .expect("kill runs")
+        .success());
+    let r = finish(launcher, out, "launcher", Duration::from_secs(120));
+    assert!(!r.status.success(), "a terminated run reported success");
+    assert!(r.stderr.contains("interrupted"), "{}", r.stderr);
+    let started = std::fs::read_dir(out.join("logs"))
+        .expect("logs")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("agent-"))
+        .count();
+    eprintln!("{started} of {AGENTS} agent processes had been started");
+    assert_eq!(
+        find_process(&[&run_name], Duration::from_millis(200)),
+        None,
+        "a process of the terminated run is still running"
+    );
+}
+
 #[test]
 fn interrupting_the_launcher_stops_every_child_and_keeps_the_partial_files() {
     let dir = tempfile::tempdir().expect("tempdir");

@@ -39,7 +39,8 @@ pub struct AgentOptions {
     /// Each join query waits this long for the world's answer.
     pub join_timeout: Duration,
     /// After this long without an observation the agent asks the world whether it still
-    /// knows it (a re-join by the same process keeps the session when it does).
+    /// knows it (a re-join by the same process keeps the session when it does); after four
+    /// of the world's ticks if those are longer.
     pub silence_before_rejoin: Duration,
     /// The robot's own disk: the agent saves its decision state here after every step and
     /// resumes from it when restarted. Without it, a restarted agent starts afresh from its
@@ -53,8 +54,51 @@ pub struct AgentOptions {
 
 const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
 
-/// Silences in a row are noticed after 1, 2, 4 and then 8 times `silence_before_rejoin`.
+/// Silences in a row are noticed after 1, 2, 4 and then 8 times the first one (which is
+/// `silence_before_rejoin`, or longer for a slow world: `SILENCE_PACES`).
 const MAX_SILENCE_FACTOR: u32 = 8;
+
+/// A silence is counted from this many times the world's pace (the median of the last
+/// `PACE_WINDOW` gaps between observations) when that is longer than
+/// `silence_before_rejoin`: a world that ticks once every 2 s, as one carrying 10 000 robots
+/// on two cores can, is slow, not silent, and thousands of agents asking it whether it still
+/// knows them at every tick slowed it further.
+const SILENCE_PACES: u32 = 4;
+
+/// Gaps between observations the pace is the median of: one long gap (a world restarted)
+/// does not move it.
+const PACE_WINDOW: usize = 8;
+
+/// The world's pace as this agent sees it: the last `PACE_WINDOW` gaps between
+/// observations.
+#[derive(Debug, Default)]
+struct Pace {
+    gaps: std::collections::VecDeque<Duration>,
+    last: Option<Instant>,
+}
+
+impl Pace {
+    /// An observation arrived at `at`.
+    fn observed(&mut self, at: Instant) {
+        if let Some(last) = self.last.replace(at) {
+            if self.gaps.len() == PACE_WINDOW {
+                self.gaps.pop_front();
+            }
+            self.gaps.push_back(at.saturating_duration_since(last));
+        }
+    }
+
+    /// How long without an observation is a silence: `base`, or `SILENCE_PACES` times the
+    /// median gap if that is longer. Until `PACE_WINDOW` gaps are known, `base`.
+    fn silence(&self, base: Duration) -> Duration {
+        if self.gaps.len() < PACE_WINDOW {
+            return base;
+        }
+        let mut gaps: Vec<Duration> = self.gaps.iter().copied().collect();
+        gaps.sort_unstable();
+        base.max(gaps[gaps.len() / 2] * SILENCE_PACES)
+    }
+}
 
 /// A join query that timed out is asked again with twice the wait, up to this many times
 /// `join_timeout`: a world busy with a storm of joins answers in its own time, and a
@@ -276,6 +320,7 @@ pub async fn run(
     // row waits twice as long, up to `MAX_SILENCE_FACTOR` times: a world that is slow to
     // start (thousands of agents joining) is asked less and less often, not flooded.
     let mut silence = opts.silence_before_rejoin;
+    let mut pace = Pace::default();
     let mut agent = Agent {
         session,
         opts,
@@ -302,11 +347,14 @@ pub async fn run(
                 Err(_elapsed) => Input::Silence,
             },
         };
+        let first = pace.silence(agent.opts.silence_before_rejoin);
         silence = match input {
-            Input::Silence => {
-                (silence * 2).min(agent.opts.silence_before_rejoin * MAX_SILENCE_FACTOR)
+            Input::Silence => (silence * 2).min(first * MAX_SILENCE_FACTOR),
+            Input::Observation(_) => {
+                pace.observed(Instant::now());
+                pace.silence(agent.opts.silence_before_rejoin)
             }
-            _ => agent.opts.silence_before_rejoin,
+            _ => first,
         };
         let exit = match input {
             Input::Observation(obs) => agent.on_observation(&obs).await?,
@@ -635,6 +683,39 @@ mod tests {
 
     fn bytes(obs: &Observation) -> Vec<u8> {
         codec::encode(obs).expect("encodes")
+    }
+
+    /// Observations at `gaps` (in ms) after a start, as a pace.
+    fn pace_of(gaps_ms: &[u64]) -> Pace {
+        let mut pace = Pace::default();
+        let mut at = Instant::now();
+        pace.observed(at);
+        for &g in gaps_ms {
+            at += Duration::from_millis(g);
+            pace.observed(at);
+        }
+        pace
+    }
+
+    #[test]
+    fn a_slow_world_is_given_four_of_its_own_ticks_before_it_counts_as_silent() {
+        let base = Duration::from_secs(1);
+        // A fast world, and one whose pace is not known yet: the configured silence.
+        assert_eq!(pace_of(&[10; PACE_WINDOW]).silence(base), base);
+        assert_eq!(pace_of(&[2_000; PACE_WINDOW - 1]).silence(base), base);
+        // A world ticking every 2 s: 8 s.
+        assert_eq!(
+            pace_of(&[2_000; PACE_WINDOW]).silence(base),
+            Duration::from_millis(2_000 * u64::from(SILENCE_PACES))
+        );
+        // One long gap (a world restarted) among fast ticks does not stretch the silence.
+        let mut gaps = [10; PACE_WINDOW];
+        gaps[PACE_WINDOW - 1] = 30_000;
+        assert_eq!(pace_of(&gaps).silence(base), base);
+        // The pace follows the world: fast again after a slow spell.
+        let mut gaps = vec![2_000; PACE_WINDOW];
+        gaps.extend([10; PACE_WINDOW]);
+        assert_eq!(pace_of(&gaps).silence(base), base);
     }
 
     #[test]

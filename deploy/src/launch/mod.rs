@@ -21,6 +21,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use nodswarm_monitor_core::Summary;
+use tokio_util::sync::CancellationToken;
 use tracing::{info, warn};
 
 use crate::config::RunConfig;
@@ -44,10 +45,22 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         // The plan as run (a random one included), to replay it with `--chaos PLAN`.
         info!(plan = %crate::chaos::inline(&cfg.faults), "chaos plan");
     }
+    // Ctrl-C (SIGINT) or SIGTERM from here on stops every child started so far: a launcher
+    // killed by the default action would leave its children (each in its own process
+    // group) running, thousands of them in a large start.
+    let interrupted = crate::roles::shutdown_on_signals()?;
     let mut children = Children::new(cfg)?;
-    let mut world = start_world(&mut children).await?;
+    let mut world = tokio::select! {
+        world = start_world(&mut children) => world?,
+        // Dropping the start kills the world it was waiting for (`kill_on_drop`).
+        _ = interrupted.cancelled() => bail!(INTERRUPTED),
+    };
     let mut meter = Meter::new(tokio::time::Instant::now(), cfg.scenario.ticks());
-    let observer = match supervise::Observer::open(cfg, &children, meter.clock()).await {
+    let opened = tokio::select! {
+        opened = supervise::Observer::open(cfg, &children, meter.clock()) => opened,
+        _ = interrupted.cancelled() => Err(anyhow::anyhow!(INTERRUPTED)),
+    };
+    let observer = match opened {
         Ok(observer) => observer,
         Err(e) => {
             world.stop(Duration::from_secs(5)).await;
@@ -55,7 +68,7 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         }
     };
     meter.launching(tokio::time::Instant::now());
-    let mut procs = start_monitor_and_agents(&children, world).await?;
+    let mut procs = start_monitor_and_agents(&children, world, &interrupted).await?;
     info!(
         agents = children.agent_hosts().iter().map(|h| h.len()).sum::<usize>(),
         processes = procs.agents.len(),
@@ -64,7 +77,9 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         faults = cfg.faults.len(),
         "swarm started"
     );
-    let outcome = supervise::supervise(cfg, &children, &mut procs, observer, &mut meter).await;
+    let outcome =
+        supervise::supervise(cfg, &children, &mut procs, observer, &mut meter, &interrupted)
+            .await;
     let measured = meter.finish(cfg.scenario.robots.count, procs.agents.len());
     measured.write(&cfg.out);
     procs.stop_all().await;
@@ -112,15 +127,26 @@ async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
     }
 }
 
-/// Starts the monitor, then the agent processes in id order; if one cannot be started,
-/// stops what was started.
-async fn start_monitor_and_agents(children: &Children<'_>, mut world: Proc) -> Result<Procs> {
+/// What a run stopped by SIGINT or SIGTERM reports.
+const INTERRUPTED: &str = "interrupted: stopped every process";
+
+/// Starts the monitor, then the agent processes in id order; if one cannot be started, or
+/// `interrupted` is cancelled meanwhile, stops what was started.
+async fn start_monitor_and_agents(
+    children: &Children<'_>,
+    mut world: Proc,
+    interrupted: &CancellationToken,
+) -> Result<Procs> {
     let mut monitor = children.monitor(false)?;
     let hosts = children.agent_hosts();
     let mut agents = Vec::with_capacity(hosts.len());
     let mut started = 0;
     for ids in &hosts {
-        match children.agent(ids.clone(), false) {
+        let spawned = match interrupted.is_cancelled() {
+            true => Err(anyhow::anyhow!(INTERRUPTED)),
+            false => children.agent(ids.clone(), false),
+        };
+        match spawned {
             Ok(p) => agents.push(p),
             Err(e) => {
                 warn!("{e:#}");

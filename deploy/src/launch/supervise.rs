@@ -11,6 +11,7 @@ use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{codec, WorldState};
 use tokio::sync::watch;
 use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
 use tracing::warn;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
@@ -74,6 +75,7 @@ pub(super) async fn supervise(
     procs: &mut Procs,
     observer: Observer,
     meter: &mut Meter,
+    interrupted: &CancellationToken,
 ) -> Result<()> {
     let Observer {
         session,
@@ -83,11 +85,10 @@ pub(super) async fn supervise(
     } = observer;
     let mut watch = Watch::new(cfg, procs.agents.len(), meter);
     let mut refresh = tokio::time::interval(Duration::from_millis(50));
-    // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
-    let interrupted = crate::roles::shutdown_on_signals()?;
     let result = loop {
         tokio::select! {
-            _ = interrupted.cancelled() => break Err(anyhow!("interrupted: stopped every process")),
+            // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
+            _ = interrupted.cancelled() => break Err(anyhow!(super::INTERRUPTED)),
             status = procs.world.child.wait(), if !watch.chaos.world_down => {
                 break world_ended(status, &procs.world);
             }

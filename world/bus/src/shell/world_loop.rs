@@ -432,8 +432,7 @@ impl WorldLoop {
     }
 
     /// Re-reads every agent's liveliness token from the bus and makes it the world's view:
-    /// the repair for a presence change the inbox had no room for, and the check before
-    /// counting a command as missed. A robot whose holder has no token is dead. An answer
+    /// the repair for a presence change the inbox had no room for. A robot whose holder has no token is dead. An answer
     /// that did not complete in time changes nothing: a death is never inferred from a
     /// slow reply.
     pub(super) async fn reread_presence(&mut self) -> Result<(), WorldError> {

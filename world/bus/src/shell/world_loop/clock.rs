@@ -128,8 +128,12 @@ impl WorldLoop {
                 _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
                     if Instant::now() >= deadline_at {
                         // Before counting a command as missed: is its agent still there?
-                        // Its death may have been lost in a flood.
-                        self.reread_presence().await?;
+                        // Its death may have been lost in a flood, and then the inbox counted
+                        // the loss. Only then is every token read again: the world is the
+                        // router, and its own liveliness query makes Zenoh drop every cached
+                        // route, so at thousands of agents an unconditional re-read made the
+                        // next tick route each message afresh, miss more, and re-read again.
+                        self.account_lost_inputs().await?;
                         let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
                         let missed = pending.len() as u64;
                         self.world.count_missed_commands(missed);
