@@ -125,7 +125,8 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
         keys,
         zenoh,
     } = cfg;
-    let options = |id| AgentOptions {
+    let alone = ids.len() == 1;
+    let options = move |id| AgentOptions {
         keys: keys.clone(),
         id,
         join_timeout: Duration::from_secs(2),
@@ -134,6 +135,7 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
         silence_before_rejoin: Duration::from_secs(1),
         state_dir: state_dir.clone(),
         null,
+        express: alone,
     };
     if ids.len() > 1 {
         info!(agents = ?ids, "hosting {} agents", ids.len());

@@ -50,6 +50,11 @@ pub struct AgentOptions {
     /// observation with a command to stand still, and does nothing else (no decision, no
     /// telemetry, no saved state).
     pub null: bool,
+    /// Send each command at once (`express`), as its own TCP write. Right for an agent
+    /// alone in its process; agents hosted many to a process leave it off, so that their
+    /// commands of one tick share batches (Zenoh sends a batch when it is full or after
+    /// about a millisecond) instead of costing the router one read and one wake-up each.
+    pub express: bool,
 }
 
 const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
@@ -405,7 +410,7 @@ impl Agent {
             .put(&self.commands, bytes)
             .congestion_control(CongestionControl::Block)
             .priority(Priority::InteractiveHigh)
-            .express(true)
+            .express(self.opts.express)
             .await
             .map_err(|source| AgentError::Zenoh {
                 id,

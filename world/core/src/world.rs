@@ -279,6 +279,11 @@ impl World {
             .map(|(i, _)| i as u32)
     }
 
+    /// The pid of the process that last joined robot `id` (None before any join).
+    pub fn pid_of(&self, id: u32) -> Option<u32> {
+        self.robot(id)?.pid
+    }
+
     fn robot(&self, id: u32) -> Option<&Robot> {
         self.robots.get(id as usize)
     }

@@ -34,6 +34,9 @@ pub(super) struct Outputs {
     /// such interest, which made a world of 10 000 robots take minutes to declare and a
     /// launch storm's every join cost the router O(N).
     observations: Vec<KeyExpr<'static>>,
+    /// Each robot's command and telemetry keys, declared here only to be routed fast
+    /// (never put on): see `declare`.
+    _routed: Vec<KeyExpr<'static>>,
     /// Events emitted but not committed yet (joins), committed before any later one.
     deferred: Vec<WorldEvent>,
     /// Join queries and their encoded answers, sent after the next commit.
@@ -60,6 +63,22 @@ impl Outputs {
                     .map_err(zenoh_err("declare an observation key"))?,
             );
         }
+        // The agents' command and telemetry keys, declared on the router's own session so
+        // that the router holds a resource for each. An agent is a client, and a key a
+        // client declares (`declare_keyexpr`) gives the router none: Zenoh 1.10 then routes
+        // every put on it afresh, walking the key tree, with no cached route. At 10 000
+        // agents that walk took half the world's CPU, and the world ran 1.3 ticks/s.
+        let mut routed = Vec::with_capacity(2 * robots as usize);
+        for id in 0..robots {
+            for key in [keys.command(id), keys.telemetry(id)] {
+                routed.push(
+                    session
+                        .declare_keyexpr(key)
+                        .await
+                        .map_err(zenoh_err("declare an agent's key"))?,
+                );
+            }
+        }
         Ok(Self {
             state: session
                 .declare_publisher(keys.world_state())
@@ -76,6 +95,7 @@ impl Outputs {
             keys: keys.clone(),
             session: session.clone(),
             observations,
+            _routed: routed,
             deferred: Vec::new(),
             answers: Vec::new(),
             latest_state: Vec::new(),
@@ -83,15 +103,38 @@ impl Outputs {
         })
     }
 
-    /// Sends robot `id` what it senses now, if its agent is live.
-    pub(super) async fn observe(&self, world: &World, id: u32) -> Result<(), WorldError> {
+    /// Sends each robot of `ids` (in id order) what it senses now, if its agent is live.
+    ///
+    /// An agent process may host many robots (consecutive ids), all reached through one
+    /// Zenoh session: their observations are batched, and only the last one for each
+    /// process is `express`, which sends the batch at once. Express on every one (one TCP
+    /// write and one wake-up of the sending thread each) made the world's thread wait for
+    /// room in the sending queue for most of a tick at 10 000 robots in ten processes. A
+    /// process is told apart by the pid its agents joined with; pids that collide across
+    /// hosts only cost the batching delay (about a millisecond), never a message.
+    pub(super) async fn observe_all(
+        &self,
+        world: &World,
+        ids: impl IntoIterator<Item = u32>,
+    ) -> Result<(), WorldError> {
+        let mut ids = ids.into_iter().peekable();
+        while let Some(id) = ids.next() {
+            let last_of_process = ids
+                .peek()
+                .is_none_or(|&next| world.pid_of(next) != world.pid_of(id));
+            self.observe(world, id, last_of_process).await?;
+        }
+        Ok(())
+    }
+
+    async fn observe(&self, world: &World, id: u32, express: bool) -> Result<(), WorldError> {
         if let Some(obs) = world.observation(id) {
             let bytes = codec::encode(&obs)?;
             self.session
                 .put(&self.observations[id as usize], bytes)
                 .congestion_control(CongestionControl::Block)
                 .priority(Priority::InteractiveHigh)
-                .express(true)
+                .express(express)
                 .await
                 .map_err(zenoh_err("publish an observation"))?;
         }

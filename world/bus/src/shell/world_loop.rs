@@ -263,9 +263,7 @@ impl WorldLoop {
                 _ = tokio::time::sleep_until(until) => {}
                 _ = self.shutdown.cancelled() => break,
                 _ = resend.tick() => {
-                    for &id in &staying {
-                        self.out.observe(&self.world, id).await?;
-                    }
+                    self.out.observe_all(&self.world, staying.iter().copied()).await?;
                 }
                 input = self.rx.recv() => {
                     match input {

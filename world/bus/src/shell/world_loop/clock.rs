@@ -96,9 +96,9 @@ impl WorldLoop {
         resend: Duration,
     ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
         let pending: BTreeSet<u32> = self.world.live_agents().collect();
-        for &id in &pending {
-            self.out.observe(&self.world, id).await?;
-        }
+        self.out
+            .observe_all(&self.world, pending.iter().copied())
+            .await?;
         self.slot = Some(TickSlot {
             commands: vec![None; self.world.robot_count() as usize],
             pending,
@@ -141,9 +141,7 @@ impl WorldLoop {
                         break;
                     }
                     let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
-                    for &id in &pending {
-                        self.out.observe(&self.world, id).await?;
-                    }
+                    self.out.observe_all(&self.world, pending).await?;
                     resend_at += resend;
                 }
             }
@@ -158,9 +156,8 @@ impl WorldLoop {
         &mut self,
         max_age_ticks: u64,
     ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
-        for id in self.world.live_agents().collect::<Vec<_>>() {
-            self.out.observe(&self.world, id).await?;
-        }
+        let ids: Vec<u32> = self.world.live_agents().collect();
+        self.out.observe_all(&self.world, ids).await?;
         self.next_tick_at += Duration::from_secs_f64(self.world.scenario().dt_s);
         let tick_end = self.next_tick_at;
         loop {
