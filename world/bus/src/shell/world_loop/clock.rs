@@ -129,10 +129,9 @@ impl WorldLoop {
                     if Instant::now() >= deadline_at {
                         // Before counting a command as missed: is its agent still there?
                         // Its death may have been lost in a flood, and then the inbox counted
-                        // the loss. Only then is every token read again: the world is the
-                        // router, and its own liveliness query makes Zenoh drop every cached
-                        // route, so at thousands of agents an unconditional re-read made the
-                        // next tick route each message afresh, miss more, and re-read again.
+                        // the loss. Only then is every token read again: at 10 000 agents a
+                        // read of every token took a sixth of the world's thread, and reading
+                        // at every deadline made a slow tick slower still.
                         self.account_lost_inputs().await?;
                         let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
                         let missed = pending.len() as u64;
