@@ -182,10 +182,17 @@ fn terminating_the_launcher_while_it_starts_agents_leaves_no_process_behind() {
     let out = dir.path();
     let run_name = format!("sigterm-start-{}", std::process::id());
     let mut cmd = nodswarm();
-    cmd.args(["run", "--agents", &AGENTS.to_string(), "--duration", "1", "--quiet"])
-        .args(["--run", &run_name])
-        .arg("--out")
-        .arg(out);
+    cmd.args([
+        "run",
+        "--agents",
+        &AGENTS.to_string(),
+        "--duration",
+        "1",
+        "--quiet",
+    ])
+    .args(["--run", &run_name])
+    .arg("--out")
+    .arg(out);
     let launcher = spawn_logged(cmd, out, "launcher");
     // The first agent's log appears when its process is spawned; the other 599 follow in
     // batches of 50 with a pause between them.

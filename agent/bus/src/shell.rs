@@ -352,13 +352,12 @@ pub async fn run(
                 Err(_elapsed) => Input::Silence,
             },
         };
+        if let Input::Observation(_) = input {
+            pace.observed(Instant::now());
+        }
         let first = pace.silence(agent.opts.silence_before_rejoin);
         silence = match input {
             Input::Silence => (silence * 2).min(first * MAX_SILENCE_FACTOR),
-            Input::Observation(_) => {
-                pace.observed(Instant::now());
-                pace.silence(agent.opts.silence_before_rejoin)
-            }
             _ => first,
         };
         let exit = match input {

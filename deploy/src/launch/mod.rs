@@ -77,9 +77,15 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         faults = cfg.faults.len(),
         "swarm started"
     );
-    let outcome =
-        supervise::supervise(cfg, &children, &mut procs, observer, &mut meter, &interrupted)
-            .await;
+    let outcome = supervise::supervise(
+        cfg,
+        &children,
+        &mut procs,
+        observer,
+        &mut meter,
+        &interrupted,
+    )
+    .await;
     let measured = meter.finish(cfg.scenario.robots.count, procs.agents.len());
     measured.write(&cfg.out);
     procs.stop_all().await;
@@ -142,9 +148,10 @@ async fn start_monitor_and_agents(
     let mut agents = Vec::with_capacity(hosts.len());
     let mut started = 0;
     for ids in &hosts {
-        let spawned = match interrupted.is_cancelled() {
-            true => Err(anyhow::anyhow!(INTERRUPTED)),
-            false => children.agent(ids.clone(), false),
+        let spawned = if interrupted.is_cancelled() {
+            Err(anyhow::anyhow!(INTERRUPTED))
+        } else {
+            children.agent(ids.clone(), false)
         };
         match spawned {
             Ok(p) => agents.push(p),
