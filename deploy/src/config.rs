@@ -230,6 +230,10 @@ pub(crate) struct RunConfig {
     pub lease_ms: u64,
     /// Agents hosted by each agent process, at least 1.
     pub agents_per_process: u32,
+    /// Agent processes starting at once (0: no limit).
+    pub launch_window: usize,
+    /// Niceness added to every agent process.
+    pub agent_nice: i32,
     /// Null agents: the bus's floor, robots standing still.
     pub null_agents: bool,
     pub quiet: bool,
@@ -299,6 +303,8 @@ impl RunConfig {
             run_name,
             lease_ms: args.lease_ms,
             agents_per_process: args.agents_per_process,
+            launch_window: args.launch_window,
+            agent_nice: args.agent_nice,
             null_agents: args.null_agents,
             quiet: args.quiet,
             trajectory_every: args.trajectory_every,

@@ -63,6 +63,13 @@ const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
 /// `silence_before_rejoin`, or longer for a slow world: `SILENCE_PACES`).
 const MAX_SILENCE_FACTOR: u32 = 8;
 
+/// Before the world's first observation (it waits for every robot's agent to join), up to
+/// 64 times: each of thousands of agents that have joined asking every 8 s whether it is
+/// still known kept a world busy starting 5 000 processes at hundreds of answers a second.
+/// A world that lost a joined agent meanwhile (its session dropped) only starts once that
+/// agent has asked again, so this delays such a start; it changes nothing after it.
+const MAX_SILENCE_FACTOR_BEFORE_START: u32 = 64;
+
 /// A silence is counted from this many times the world's pace (the median of the last
 /// `PACE_WINDOW` gaps between observations) when that is longer than
 /// `silence_before_rejoin`: a world that ticks once every 2 s, as one carrying 10 000 robots
@@ -94,14 +101,22 @@ impl Pace {
     }
 
     /// How long without an observation is a silence: `base`, or `SILENCE_PACES` times the
-    /// median gap if that is longer. Until `PACE_WINDOW` gaps are known, `base`.
+    /// median gap if that is longer. Until `PACE_WINDOW` gaps are known, the lower median
+    /// of those known, and no more than `MAX_SILENCE_FACTOR` times `base` (the longest
+    /// silence of the doubling): a world ticking every 5 s (5 000 agent processes on two
+    /// cores) had every agent asking it at every one of its first ticks, which slowed it
+    /// until sessions expired; and one long gap early on stretches the silence no further.
     fn silence(&self, base: Duration) -> Duration {
-        if self.gaps.len() < PACE_WINDOW {
+        if self.gaps.is_empty() {
             return base;
         }
         let mut gaps: Vec<Duration> = self.gaps.iter().copied().collect();
         gaps.sort_unstable();
-        base.max(gaps[gaps.len() / 2] * SILENCE_PACES)
+        let paced = gaps[(gaps.len() - 1) / 2] * SILENCE_PACES;
+        if self.gaps.len() < PACE_WINDOW {
+            return base.max(paced.min(base * MAX_SILENCE_FACTOR));
+        }
+        base.max(paced)
     }
 }
 
@@ -356,8 +371,13 @@ pub async fn run(
             pace.observed(Instant::now());
         }
         let first = pace.silence(agent.opts.silence_before_rejoin);
+        let cap = if pace.last.is_some() {
+            MAX_SILENCE_FACTOR
+        } else {
+            MAX_SILENCE_FACTOR_BEFORE_START
+        };
         silence = match input {
-            Input::Silence => (silence * 2).min(first * MAX_SILENCE_FACTOR),
+            Input::Silence => (silence * 2).min(first * cap),
             _ => first,
         };
         let exit = match input {
@@ -706,7 +726,18 @@ mod tests {
         let base = Duration::from_secs(1);
         // A fast world, and one whose pace is not known yet: the configured silence.
         assert_eq!(pace_of(&[10; PACE_WINDOW]).silence(base), base);
-        assert_eq!(pace_of(&[2_000; PACE_WINDOW - 1]).silence(base), base);
+        assert_eq!(pace_of(&[]).silence(base), base);
+        // A slow world's first ticks: four of them, at most the longest silence of the
+        // doubling (8 s) until the pace is known.
+        assert_eq!(
+            pace_of(&[500, 700]).silence(base),
+            Duration::from_millis(500 * u64::from(SILENCE_PACES))
+        );
+        assert_eq!(
+            pace_of(&[5_000; PACE_WINDOW - 1]).silence(base),
+            base * MAX_SILENCE_FACTOR
+        );
+        assert_eq!(pace_of(&[30_000]).silence(base), base * MAX_SILENCE_FACTOR);
         // A world ticking every 2 s: 8 s.
         assert_eq!(
             pace_of(&[2_000; PACE_WINDOW]).silence(base),

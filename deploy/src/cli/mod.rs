@@ -81,7 +81,8 @@ pub struct ClockArgs {
     /// Lockstep: how long a tick waits for a live agent's command before moving on.
     #[arg(long, value_name = "MS", default_value_t = 2000)]
     pub deadline_ms: u64,
-    /// How long the world waits for every agent (and the monitor) before tick 0.
+    /// How long the world waits before tick 0 for the next agent to join (and for the
+    /// monitor): it starts with the agents present once this passes with no new join.
     #[arg(long, value_name = "S", default_value_t = 120.0)]
     pub join_timeout_s: f64,
 }
@@ -105,6 +106,16 @@ pub struct RunArgs {
     /// fewer). A fault on one of them hits its process, so every agent it hosts.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub agents_per_process: u32,
+    /// Agent processes started and not yet on the bus at any time (0: start them all at
+    /// once). The next one starts once the liveliness tokens of a previous one's agents
+    /// are seen, so that the router never has thousands of sessions to accept at once.
+    #[arg(long, value_name = "P", default_value_t = 32)]
+    pub launch_window: usize,
+    /// Niceness added to every agent process (0 to 19): the world and its router keep
+    /// the CPU they need when thousands of agents wake at once on a few cores.
+    #[arg(long, value_name = "N", default_value_t = 10,
+          value_parser = clap::value_parser!(i32).range(0..=19))]
+    pub agent_nice: i32,
     /// Null agents (`nodswarm agent --null`): every robot stands still, and the run
     /// measures the bus's own floor for this swarm (what `bench scale` compares with).
     #[arg(long, conflicts_with_all = ["agent_state", "chaos"])]

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use nodswarm_protocol::keys::RunName;
 
-use super::proc::Proc;
+use super::proc::{Kind, Proc};
 use crate::config::{ClockConfig, RunConfig};
 
 /// How a child reaches the bus: `--listen` (the world) or `--connect` the endpoint, the
@@ -262,7 +262,7 @@ impl<'a> Children<'a> {
             "world".into(),
             &args,
             self.log("world"),
-            false,
+            Kind::Role,
             resume,
         )
     }
@@ -290,7 +290,7 @@ impl<'a> Children<'a> {
             "monitor".into(),
             &args,
             self.log("monitor"),
-            false,
+            Kind::Role,
             resume,
         )
     }
@@ -300,7 +300,10 @@ impl<'a> Children<'a> {
     pub fn agent(&self, ids: Range<u32>, restart: bool) -> Result<Proc> {
         let (name, log) = host_names(&ids);
         let args = self.agent_line(ids).args();
-        Proc::spawn(&self.exe, name, &args, self.log(&log), true, restart)
+        let kind = Kind::Agent {
+            nice: self.cfg.agent_nice,
+        };
+        Proc::spawn(&self.exe, name, &args, self.log(&log), kind, restart)
     }
 }
 

@@ -342,6 +342,7 @@ async fn restart_world(children: &Children<'_>) -> Result<Proc> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::launch::proc::Kind;
     use crate::config::split_ids;
 
     #[test]
@@ -434,7 +435,7 @@ mod tests {
             name.to_owned(),
             &["-c".to_owned(), script.to_owned()],
             dir.join(format!("{name}.log")),
-            false,
+            Kind::Role,
             false,
         )
         .expect("spawns")

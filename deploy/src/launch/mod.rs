@@ -7,12 +7,14 @@
 //! - `proc`: one child process (spawn, signal, stop) and the ordered stop of all;
 //! - `children`: the children's command lines, built from the configuration;
 //! - `supervise`: the observer session, the progress bar and the watch loop;
+//! - `pacing`: agent processes started no faster than the router takes them in;
 //! - `faults`: the chaos plan as it unfolds (signals, restarts, fault reports);
 //! - `resources`: what the run cost (start-up, ticks/s, tick periods, CPU by process class,
 //!   memory), measured from outside into `resources.json`.
 
 mod children;
 mod faults;
+mod pacing;
 mod proc;
 mod resources;
 mod supervise;
@@ -67,8 +69,15 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
             return Err(e);
         }
     };
+    let pacer = match world_ready(cfg, &observer, &interrupted).await {
+        Ok(pacer) => pacer,
+        Err(e) => {
+            world.stop(Duration::from_secs(5)).await;
+            return Err(e);
+        }
+    };
     meter.launching(tokio::time::Instant::now());
-    let mut procs = start_monitor_and_agents(&children, world, &interrupted).await?;
+    let mut procs = start_monitor_and_agents(&children, world, pacer, &interrupted).await?;
     info!(
         agents = children.agent_hosts().iter().map(|h| h.len()).sum::<usize>(),
         processes = procs.agents.len(),
@@ -133,6 +142,22 @@ async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
     }
 }
 
+/// Waits for the world to take joins (its token on the bus), then makes the pacer of the
+/// agents' start.
+async fn world_ready(
+    cfg: &RunConfig,
+    observer: &supervise::Observer,
+    interrupted: &CancellationToken,
+) -> Result<pacing::Pacer> {
+    // A world declares 3 keys per robot before it takes joins: seconds at thousands.
+    let within = Duration::from_secs(60) + Duration::from_millis(10) * cfg.scenario.robots.count;
+    tokio::select! {
+        ready = observer.world_ready(within) => ready?,
+        _ = interrupted.cancelled() => bail!(INTERRUPTED),
+    }
+    observer.pacer(cfg.launch_window).await
+}
+
 /// What a run stopped by SIGINT or SIGTERM reports.
 const INTERRUPTED: &str = "interrupted: stopped every process";
 
@@ -141,17 +166,16 @@ const INTERRUPTED: &str = "interrupted: stopped every process";
 async fn start_monitor_and_agents(
     children: &Children<'_>,
     mut world: Proc,
+    mut pacer: pacing::Pacer,
     interrupted: &CancellationToken,
 ) -> Result<Procs> {
     let mut monitor = children.monitor(false)?;
     let hosts = children.agent_hosts();
     let mut agents = Vec::with_capacity(hosts.len());
-    let mut started = 0;
     for ids in &hosts {
-        let spawned = if interrupted.is_cancelled() {
-            Err(anyhow::anyhow!(INTERRUPTED))
-        } else {
-            children.agent(ids.clone(), false)
+        let spawned = match pacer.admit(interrupted).await {
+            Ok(()) => children.agent(ids.clone(), false),
+            Err(e) => Err(e),
         };
         match spawned {
             Ok(p) => agents.push(p),
@@ -161,12 +185,7 @@ async fn start_monitor_and_agents(
                 return Err(e);
             }
         }
-        // Let the router accept in batches of about 50 agents rather than all at once.
-        let before = started;
-        started += ids.len();
-        if started / 50 > before / 50 {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
+        pacer.started(ids.clone());
     }
     Ok(Procs {
         world,

@@ -22,6 +22,17 @@ pub(crate) const AGENT_ZENOH_RUNTIME: &str =
     "(rx:(handover:app),tx:(handover:app),net:(handover:app),acc:(handover:app),app:(worker_threads:1))";
 
 /// One child process of the launcher.
+/// What a child is, for how it is started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Kind {
+    /// The world or the monitor: the default priority.
+    Role,
+    /// An agent process, its niceness raised by `nice` (`--agent-nice`): thousands of
+    /// agents waking at once on two cores starved the world's router of the CPU it needs
+    /// to read their links, until their sessions expired.
+    Agent { nice: i32 },
+}
+
 pub(super) struct Proc {
     pub name: String,
     pub child: Child,
@@ -36,7 +47,7 @@ impl Proc {
         name: String,
         args: &[String],
         log: PathBuf,
-        agent: bool,
+        kind: Kind,
         append: bool,
     ) -> Result<Self> {
         let file = std::fs::OpenOptions::new()
@@ -47,7 +58,16 @@ impl Proc {
             .open(&log)
             .with_context(|| format!("opening log file {}", log.display()))?;
         let err = file.try_clone().context("duplicating a log file handle")?;
-        let mut cmd = Command::new(exe);
+        // An agent with a niceness runs under `nice`, which sets it and execs the
+        // agent in its place (same pid): every thread the agent makes inherits it.
+        let mut cmd = match kind {
+            Kind::Agent { nice } if nice != 0 => {
+                let mut cmd = Command::new("nice");
+                cmd.arg("-n").arg(nice.to_string()).arg(exe);
+                cmd
+            }
+            _ => Command::new(exe),
+        };
         cmd.args(args)
             .stdin(Stdio::null())
             .stdout(file)
@@ -56,7 +76,7 @@ impl Proc {
             // stops the children in order.
             .process_group(0)
             .kill_on_drop(true);
-        if agent && std::env::var_os("ZENOH_RUNTIME").is_none() {
+        if matches!(kind, Kind::Agent { .. }) && std::env::var_os("ZENOH_RUNTIME").is_none() {
             cmd.env("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME);
         }
         let child = cmd

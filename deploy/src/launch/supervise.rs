@@ -66,6 +66,41 @@ impl Observer {
             states,
         })
     }
+
+    /// Waits until the world's liveliness token is on the bus: it declares it once it
+    /// takes joins, after a key per robot (seconds at thousands of robots). Agents started
+    /// before would open their sessions while the router is busy with those declarations.
+    pub async fn world_ready(&self, within: Duration) -> Result<()> {
+        let (tx, mut up) = watch::channel(false);
+        let _token = self
+            .session
+            .liveliness()
+            .declare_subscriber(self.keys.alive_world())
+            .history(true)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Put {
+                    tx.send_replace(true);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("subscribing to the world's liveliness token")?;
+        tokio::time::timeout(within, up.wait_for(|up| *up))
+            .await
+            .map_err(|_| {
+                anyhow!(
+                    "the world did not declare its liveliness token within {} s",
+                    within.as_secs()
+                )
+            })?
+            .map_err(|_| anyhow!("the world's token subscriber closed"))?;
+        Ok(())
+    }
+
+    /// The pacer of the agents' start, on this session (`--launch-window`).
+    pub async fn pacer(&self, window: usize) -> Result<super::pacing::Pacer> {
+        super::pacing::Pacer::new(window, &self.session, &self.keys).await
+    }
 }
 
 /// Watches the run until the world has ended and the monitor has written its files.

@@ -15,8 +15,8 @@
 //! Agent N may publish only `agent/N/cmd` and `agent/N/telemetry`, subscribe only to
 //! `agent/N/obs`, query only `world/join/N` and hold only the token `alive/agent/N`; the
 //! router sends it nothing else. The monitor may read state, events, the event log and
-//! telemetry and publish its statistics; the operator may read state and statistics and
-//! report faults. Keys are matched under any run name (`nodswarm/*/...`), spelled only by
+//! telemetry and publish its statistics; the operator may read state and statistics,
+//! report faults and see the world's and the agents' tokens (to pace the start). Keys are matched under any run name (`nodswarm/*/...`), spelled only by
 //! `protocol/src/keys.rs` (`Keys::any_run`). Secrets are written with mode 0600. The
 //! folder's file names and manifest are in `layout.rs`; nothing here opens a session.
 
@@ -179,7 +179,7 @@ fn monitor_rules(k: &Keys) -> Vec<Value> {
 }
 
 /// The operator (the launcher's own view): state and statistics in, the state and fault
-/// reports on request.
+/// reports on request, the world's and the agents' tokens seen (to pace the start).
 fn operator_rules(k: &Keys) -> Vec<Value> {
     let asks = vec![k.world_state(), k.world_fault()];
     [
@@ -189,6 +189,20 @@ fn operator_rules(k: &Keys) -> Vec<Value> {
             vec![k.world_state(), k.monitor_stats()],
         ),
         query("operator-ask", "operator-answers", asks.clone(), asks),
+        vec![
+            rule(
+                "operator-arrivals".into(),
+                &["declare_liveliness_subscriber"],
+                &["ingress"],
+                vec![k.alive_world(), k.alive_agents_all()],
+            ),
+            rule(
+                "operator-arrived".into(),
+                &["liveliness_token"],
+                &["egress"],
+                vec![k.alive_world(), k.alive_agents_all()],
+            ),
+        ],
     ]
     .concat()
 }

@@ -40,10 +40,12 @@ pub async fn run(
 ) -> Result<WorldState, WorldError> {
     let n = world.robot_count();
     let (inbox, rx) = Inbox::new(opts.inbox.unwrap_or(4 * n as usize + 1024));
+    // The outputs first: declaring a key per robot takes seconds at thousands of robots,
+    // and the inputs end with the world's token, which tells agents to come.
+    let out = Outputs::declare(&session, &opts.keys, n, store).await?;
     // Kept until the run returns, and dropped after the loop and its publishers.
     let _declared = inputs::declare(&session, &opts.keys, &inbox).await?;
     drop(inbox);
-    let out = Outputs::declare(&session, &opts.keys, n, store).await?;
     WorldLoop::new(world, out, rx, session.clone(), opts, shutdown)
         .run(resumed)
         .await

@@ -45,18 +45,13 @@ pub(super) struct Declared {
     _token: LivelinessToken,
 }
 
-/// Declares the world's liveliness token and everything that feeds `inbox`.
+/// Declares everything that feeds `inbox`, then the world's liveliness token: the token
+/// says that the world takes joins (the launcher starts agents once it is seen).
 pub(super) async fn declare(
     session: &Session,
     keys: &Keys,
     inbox: &Inbox<Input>,
 ) -> Result<Declared, WorldError> {
-    let token = session
-        .liveliness()
-        .declare_token(keys.alive_world())
-        .await
-        .map_err(zenoh_err("declare the world's liveliness token"))?;
-
     let command_keys = keys.clone();
     let commands = inbox
         .subscribe(
@@ -142,6 +137,11 @@ pub(super) async fn declare(
             )
             .await?,
     ];
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive_world())
+        .await
+        .map_err(zenoh_err("declare the world's liveliness token"))?;
     Ok(Declared {
         _queryables: queryables,
         _subscribers: vec![monitor_token, agent_tokens, commands],

@@ -143,14 +143,21 @@ impl WorldLoop {
 
     /// Before tick 0: waits for every robot's agent (and the monitor), so that a run does
     /// not depend on how fast processes start; then logs the initial trash and the start.
+    /// The join timeout counts from the last join: thousands of processes starting take
+    /// longer than any fixed bound, and the world waits as long as agents keep coming.
     async fn start(&mut self) -> Result<(), WorldError> {
         let n = self.world.robot_count();
-        let start_by = Instant::now() + self.opts.join_timeout;
+        let mut start_by = Instant::now() + self.opts.join_timeout;
+        let mut progress = 0;
         info!(robots = n, "waiting for agents to join");
         loop {
             let joined = self.world.live_agents().count() as u32;
             if joined == n && (self.monitor_alive || !self.opts.wait_for_monitor) {
                 break;
+            }
+            if joined > progress {
+                progress = joined;
+                start_by = Instant::now() + self.opts.join_timeout;
             }
             match self.wait_until(start_by).await? {
                 Waited::Handled => {}

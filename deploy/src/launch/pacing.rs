@@ -1,0 +1,215 @@
+//! Starting agent processes no faster than the world's router takes them in: at most
+//! `--launch-window` processes are started and not yet on the bus at any time. A process
+//! is on the bus once the launcher's observer session has seen the liveliness token of
+//! every agent it hosts; the next one starts when a place in the window frees.
+//!
+//! Without it, thousands of processes started at once each open a session, and Zenoh's
+//! router spends O(N) on every session it accepts (its session's admin space lists every
+//! open transport on each new link): at 5 000 processes the router stalled past the
+//! agents' leases, sessions expired and agents rejoined. A window bounds the sessions
+//! being accepted at once, whatever N.
+
+use std::collections::{HashSet, VecDeque};
+use std::ops::Range;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{anyhow, Context, Result};
+use nodswarm_protocol::keys::Keys;
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+use tracing::warn;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::SampleKind;
+
+/// How long the start waits for a new token before it starts the next process anyway:
+/// a world that lets no session in (a wrong address, a refused credential) is then
+/// reported by its join timeout, not by a launcher stuck at its first window.
+const STALL: Duration = Duration::from_secs(20);
+
+/// The robots whose agent has put its liveliness token on the bus since the start.
+#[derive(Clone)]
+struct Seen {
+    ids: Arc<Mutex<HashSet<u32>>>,
+    /// The number of robots in `ids`, to wait on.
+    count: watch::Sender<usize>,
+}
+
+impl Seen {
+    fn new() -> Self {
+        Self {
+            ids: Arc::new(Mutex::new(HashSet::new())),
+            count: watch::Sender::new(0),
+        }
+    }
+
+    /// Robot `id`'s agent put its token.
+    fn note(&self, id: u32) {
+        let mut ids = self.ids.lock().expect("arrivals lock");
+        if ids.insert(id) {
+            self.count.send_replace(ids.len());
+        }
+    }
+
+    fn all(&self, ids: &Range<u32>) -> bool {
+        let seen = self.ids.lock().expect("arrivals lock");
+        ids.clone().all(|id| seen.contains(&id))
+    }
+
+    /// Subscribes to the agents' tokens on `session` and notes each robot seen.
+    async fn watch(&self, session: &zenoh::Session, keys: &Keys) -> Result<Subscriber<()>> {
+        let seen = self.clone();
+        let keys = keys.clone();
+        session
+            .liveliness()
+            .declare_subscriber(keys.alive_agents_all())
+            .callback(move |sample| {
+                if sample.kind() != SampleKind::Put {
+                    return;
+                }
+                if let Some((id, _)) = keys.agent_token_of(sample.key_expr().as_str()) {
+                    seen.note(id);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("subscribing to the agents' liveliness tokens")
+    }
+}
+
+/// Admits agent processes into a window of `window` (0: no window, all at once).
+pub(super) struct Pacer {
+    window: usize,
+    seen: Option<Seen>,
+    _tokens: Option<Subscriber<()>>,
+    /// Processes started whose agents are not all on the bus yet, in start order.
+    starting: VecDeque<Range<u32>>,
+}
+
+impl Pacer {
+    pub async fn new(window: usize, session: &zenoh::Session, keys: &Keys) -> Result<Self> {
+        if window == 0 {
+            return Ok(Self::with(0, None, None));
+        }
+        let seen = Seen::new();
+        let tokens = seen.watch(session, keys).await?;
+        Ok(Self::with(window, Some(seen), Some(tokens)))
+    }
+
+    fn with(window: usize, seen: Option<Seen>, tokens: Option<Subscriber<()>>) -> Self {
+        Self {
+            window,
+            seen,
+            _tokens: tokens,
+            starting: VecDeque::new(),
+        }
+    }
+
+    /// Waits until a process may start; `Err` if the launcher was interrupted meanwhile.
+    pub async fn admit(&mut self, interrupted: &CancellationToken) -> Result<()> {
+        let Some(seen) = &self.seen else {
+            return Ok(());
+        };
+        let mut count = seen.count.subscribe();
+        loop {
+            self.starting.retain(|ids| !seen.all(ids));
+            if self.starting.len() < self.window {
+                return Ok(());
+            }
+            tokio::select! {
+                _ = interrupted.cancelled() => return Err(anyhow!(super::INTERRUPTED)),
+                changed = tokio::time::timeout(STALL, count.changed()) => match changed {
+                    Ok(Ok(())) => {}
+                    // No token for a while: start the next one anyway (the world's join
+                    // timeout reports agents that never join).
+                    Ok(Err(_)) | Err(_) => {
+                        warn!(
+                            starting = self.starting.len(),
+                            "no agent came on the bus for {} s; starting the next anyway",
+                            STALL.as_secs()
+                        );
+                        self.starting.pop_front();
+                    }
+                },
+            }
+        }
+    }
+
+    /// Notes that the process hosting `ids` was started.
+    pub fn started(&mut self, ids: Range<u32>) {
+        if self.seen.is_some() {
+            self.starting.push_back(ids);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::time::Instant;
+
+    /// A window of 2 processes of 2 agents each: the third process starts once every agent
+    /// of the first is on the bus, not when only one of them is.
+    #[tokio::test(start_paused = true)]
+    async fn a_process_starts_once_a_place_in_the_window_frees() {
+        let seen = Seen::new();
+        let mut pacer = Pacer::with(2, Some(seen.clone()), None);
+        let go = CancellationToken::new();
+        for ids in [0..2, 2..4] {
+            pacer.admit(&go).await.expect("room in the window");
+            pacer.started(ids);
+        }
+        let t0 = Instant::now();
+        let arrive = tokio::spawn({
+            let seen = seen.clone();
+            async move {
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                seen.note(0);
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                seen.note(3);
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                seen.note(1);
+            }
+        });
+        pacer.admit(&go).await.expect("admitted");
+        // Robot 3 alone does not free process 2..4 (robot 2 is missing); robot 1 frees 0..2.
+        assert_eq!(t0.elapsed(), Duration::from_secs(3));
+        assert_eq!(pacer.starting, VecDeque::from([2..4]));
+        arrive.await.expect("arrivals");
+    }
+
+    /// A world that lets no agent in does not hold the start forever: after `STALL` with no
+    /// new token the next process starts, one stall per place.
+    #[tokio::test(start_paused = true)]
+    async fn a_start_with_no_token_goes_on_after_a_stall() {
+        let mut pacer = Pacer::with(1, Some(Seen::new()), None);
+        let go = CancellationToken::new();
+        pacer.admit(&go).await.expect("room in the window");
+        pacer.started(0..1);
+        let t0 = Instant::now();
+        pacer.admit(&go).await.expect("admitted after a stall");
+        assert_eq!(t0.elapsed(), STALL);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn an_interrupted_start_stops_waiting() {
+        let mut pacer = Pacer::with(1, Some(Seen::new()), None);
+        let go = CancellationToken::new();
+        pacer.admit(&go).await.expect("room in the window");
+        pacer.started(0..1);
+        go.cancel();
+        let e = pacer.admit(&go).await.expect_err("interrupted");
+        assert_eq!(e.to_string(), super::super::INTERRUPTED);
+    }
+
+    #[tokio::test]
+    async fn no_window_admits_everything_at_once() {
+        let mut pacer = Pacer::with(0, None, None);
+        let go = CancellationToken::new();
+        for id in 0..1000 {
+            pacer.admit(&go).await.expect("no window");
+            pacer.started(id..id + 1);
+        }
+        assert!(pacer.starting.is_empty());
+    }
+}
