@@ -371,9 +371,14 @@ impl WorldConfig {
     pub fn from_args(args: WorldArgs) -> Result<Self> {
         let clock = ClockConfig::from_args(&args.clock)?;
         check_resume_grace(args.resume_grace_s)?;
-        let start = match args.resume {
-            Some(dir) => WorldStart::Resume(dir),
-            None => WorldStart::Fresh {
+        let persisted = args
+            .state_dir
+            .as_ref()
+            .filter(|dir| args.resume_if_any && nodswarm_world_bus::persist::has_checkpoint(dir));
+        let start = match (args.resume, persisted) {
+            (Some(dir), _) => WorldStart::Resume(dir),
+            (None, Some(dir)) => WorldStart::Resume(dir.clone()),
+            (None, None) => WorldStart::Fresh {
                 scenario: Box::new(scenario_of(&args.scenario)?),
                 state_dir: args.state_dir,
             },

@@ -11,6 +11,7 @@ mod forged_monitor;
 mod harness;
 mod hostile;
 mod multi;
+mod multihost;
 mod random_chaos;
 mod secure;
 mod storm;

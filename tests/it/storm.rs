@@ -1,5 +1,6 @@
-//! A launch storm: a few hundred single-agent processes started at once all join, none is
-//! declared dead and none rejoins, however long the world takes to answer them all.
+//! A launch storm: a few hundred single-agent processes started at once (no start window)
+//! all join, none is declared dead and none rejoins, however long the world takes to answer
+//! them all.
 
 use std::time::Duration;
 
@@ -25,6 +26,9 @@ fn three_hundred_agent_processes_started_at_once_all_join_and_none_dies_or_rejoi
             "10000",
             "--join-timeout-s",
             "500",
+            // All at once: no start window (`run` paces starts by default).
+            "--launch-window",
+            "0",
         ],
         out.path(),
         LIMIT,

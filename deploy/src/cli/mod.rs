@@ -171,6 +171,11 @@ pub struct WorldArgs {
     /// from the checkpoint).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["scenario", "agents", "duration", "seed", "state_dir"])]
     pub resume: Option<PathBuf>,
+    /// With --state-dir: resume the run persisted there if there is one (its scenario
+    /// then comes from the checkpoint, as with --resume), else start afresh. One command
+    /// line for a service manager that restarts a killed world.
+    #[arg(long, requires = "state_dir")]
+    pub resume_if_any: bool,
     /// fsync every commit: the state also survives a power loss, at a cost per tick.
     #[arg(long)]
     pub durable: bool,

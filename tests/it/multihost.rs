@@ -1,0 +1,239 @@
+//! Several hosts on one machine: `deploy/multihost.sh` puts the world, the monitor and two
+//! agent hosts in network namespaces of their own, joined by a bridge, and runs a swarm
+//! across the links, in both topologies (agents connected to the world's router, or to a
+//! stock Zenoh router on their own host). Needs root, as the script does; CI runs as root.
+//!
+//! Faults are on the wall clock (`--cut-at`, `--restart-world-at`), so those runs tick in
+//! real time (`--realtime`): a lockstep run this small would end before the fault.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use crate::harness::*;
+
+/// A run of a few tens of seconds beside other tests on two cores.
+const LIMIT: Duration = Duration::from_secs(420);
+
+/// The agents' lease in the fault runs, and how late beyond it a death may be noticed on a
+/// loaded machine (the router checks a lease at a fraction of it, and the world reads the
+/// token's end from its inbox).
+const LEASE_MS: u64 = 3000;
+const SLACK_MS: u64 = 3000;
+
+const AGENTS: u64 = 8;
+
+fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/multihost.sh")
+}
+
+/// The stock router for topology `routers`: `ZENOHD`, else `zenohd` on the PATH (`.ci/run`
+/// installs the published one of the same Zenoh version).
+fn zenohd() -> String {
+    std::env::var("ZENOHD").unwrap_or_else(|_| "zenohd".into())
+}
+
+/// Runs the script with `args` into `out`; its one-line result, checked to be there.
+fn multihost(args: &[&str], out: &Path) -> Finished {
+    let mut cmd = Command::new("bash");
+    cmd.arg(script())
+        .args(["--bin", env!("CARGO_BIN_EXE_nodswarm")])
+        .args(["--agents", &AGENTS.to_string()])
+        .arg("--out")
+        .arg(out)
+        .args(args);
+    let child = spawn_logged(cmd, out, "multihost");
+    let r = finish(child, out, "multihost", LIMIT);
+    assert!(
+        r.status.success(),
+        "multihost failed ({}):\n{}\n{}",
+        r.status,
+        r.stdout,
+        r.stderr
+    );
+    assert!(
+        r.stdout.starts_with("multihost "),
+        "no one-line result: {}",
+        r.stdout
+    );
+    r
+}
+
+/// The wall-clock time (ms) of each step the script's fault schedule took.
+fn faults(out: &Path) -> Vec<(u64, String)> {
+    std::fs::read_to_string(out.join("faults.log"))
+        .expect("faults.log")
+        .lines()
+        .map(|l| {
+            let (ms, what) = l.split_once(' ').expect("`ms what`");
+            (ms.parse().expect("ms"), what.to_owned())
+        })
+        .collect()
+}
+
+fn at(steps: &[(u64, String)], what: &str) -> u64 {
+    steps
+        .iter()
+        .find(|(_, w)| w == what)
+        .unwrap_or_else(|| panic!("no `{what}` in {steps:?}"))
+        .0
+}
+
+/// Every robot ran to the end with its agent, and the trash balances.
+fn assert_whole(s: &serde_json::Value) {
+    assert_eq!(s["finished"], true, "{s}");
+    assert_eq!(u(s, "agents"), AGENTS, "{s}");
+    assert_eq!(u(s, "agents_alive"), AGENTS, "every agent alive at the end: {s}");
+    assert_trash_conserved(s);
+    assert!(u(s, "trash_collected_total") > 0, "nothing collected: {s}");
+}
+
+/// `seq` runs 0, 1, 2, ... without a hole or a repeat.
+fn assert_seqs_whole(events: &[std::collections::BTreeMap<String, String>]) {
+    for (i, e) in events.iter().enumerate() {
+        assert_eq!(e["seq"], i.to_string(), "events.csv seq out of order at row {i}");
+    }
+}
+
+fn agent_of(e: &std::collections::BTreeMap<String, String>) -> Option<u64> {
+    e["agent"].parse().ok()
+}
+
+fn wall(e: &std::collections::BTreeMap<String, String>) -> u64 {
+    e["wall_ms"].parse().expect("wall_ms")
+}
+
+fn swarm_finishes_across_the_links(topology: &str) {
+    let out = tempfile::tempdir().expect("tempdir");
+    let mut args = vec!["--topology", topology, "--duration", "20"];
+    let z = zenohd();
+    if topology == "routers" {
+        args.extend(["--zenohd", &z]);
+    }
+    args.extend(PATIENT);
+    multihost(&args, out.path());
+    let s = summary(out.path());
+    assert_whole(&s);
+    assert_eq!(s["deaths"].as_array().map(Vec::len), Some(0), "no death: {s}");
+    // One process per agent host: two pids, each shared by half the robots.
+    let pids: Vec<u64> = s["agent_pids"]
+        .as_array()
+        .expect("agent_pids")
+        .iter()
+        .map(|p| p.as_u64().expect("a pid per robot"))
+        .collect();
+    let half = (AGENTS / 2) as usize;
+    assert!(pids[..half].iter().all(|p| *p == pids[0]), "{pids:?}");
+    assert!(pids[half..].iter().all(|p| *p == pids[half]), "{pids:?}");
+    assert_ne!(pids[0], pids[half], "the two agent hosts share a process: {pids:?}");
+}
+
+#[test]
+fn a_swarm_over_two_agent_hosts_connected_to_the_worlds_router_finishes() {
+    swarm_finishes_across_the_links("direct");
+}
+
+#[test]
+fn a_swarm_over_two_agent_hosts_each_behind_a_stock_zenoh_router_finishes() {
+    swarm_finishes_across_the_links("routers");
+}
+
+/// Cut the first agent host's link for 8 s: its agents die within their lease of the cut,
+/// the second host's do not, and once the link is back the cut host's agents rejoin and
+/// run to the end.
+fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
+    let out = tempfile::tempdir().expect("tempdir");
+    let lease = LEASE_MS.to_string();
+    let z = zenohd();
+    let mut args = vec![
+        "--topology",
+        topology,
+        "--realtime",
+        "--duration",
+        "30",
+        "--lease-ms",
+        &lease,
+        "--cut-at",
+        "8",
+        "--cut-for",
+        "8",
+    ];
+    if topology == "routers" {
+        args.extend(["--zenohd", &z]);
+    }
+    multihost(&args, out.path());
+    let s = summary(out.path());
+    assert_whole(&s);
+    let steps = faults(out.path());
+    let (cut, restore) = (at(&steps, "cut"), at(&steps, "restore"));
+    let events = csv_rows(&out.path().join("events.csv"));
+    assert_seqs_whole(&events);
+    let half = AGENTS / 2;
+    for e in events.iter().filter(|e| e["event"] == "died") {
+        let id = agent_of(e).expect("a death names its agent");
+        assert!(id < half, "agent {id}, on the host whose link stayed up, died");
+        assert!(
+            wall(e) >= cut,
+            "agent {id} died before the cut ({} < {cut})",
+            wall(e)
+        );
+    }
+    for id in 0..half {
+        let died = events
+            .iter()
+            .find(|e| e["event"] == "died" && agent_of(e) == Some(id))
+            .unwrap_or_else(|| panic!("agent {id} behind the cut link never died"));
+        // Behind a router on its own host the agent's session stays up: its token goes
+        // when that router's link to the world expires, which the script gives the
+        // agents' lease too.
+        assert!(
+            wall(died) <= cut + LEASE_MS + SLACK_MS,
+            "agent {id} died {} ms after the cut, beyond {LEASE_MS} ms + {SLACK_MS} ms",
+            wall(died) - cut
+        );
+        let back = events
+            .iter()
+            .find(|e| {
+                e["event"] == "joined" && agent_of(e) == Some(id) && wall(e) >= restore
+            })
+            .unwrap_or_else(|| panic!("agent {id} did not rejoin after the link came back"));
+        assert!(wall(back) > wall(died));
+    }
+}
+
+#[test]
+fn cutting_an_agent_hosts_link_kills_its_agents_within_their_lease_and_they_rejoin() {
+    a_cut_link_kills_that_hosts_agents_and_they_rejoin("direct");
+}
+
+#[test]
+fn cutting_a_router_hosts_link_kills_its_agents_and_they_rejoin_when_it_returns() {
+    a_cut_link_kills_that_hosts_agents_and_they_rejoin("routers");
+}
+
+/// Kill the world host's world and restart it with `--resume`: the run resumes and ends,
+/// the trash balances and the event log has no hole.
+#[test]
+fn the_world_host_restarted_mid_run_resumes_the_swarm() {
+    let out = tempfile::tempdir().expect("tempdir");
+    multihost(
+        &[
+            "--realtime",
+            "--duration",
+            "30",
+            "--restart-world-at",
+            "8",
+            "--lease-ms",
+            "10000",
+        ],
+        out.path(),
+    );
+    let s = summary(out.path());
+    assert_whole(&s);
+    let events = csv_rows(&out.path().join("events.csv"));
+    assert_seqs_whole(&events);
+    assert!(
+        events.iter().any(|e| e["event"] == "resumed"),
+        "no resume in the log"
+    );
+}
