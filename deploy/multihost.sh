@@ -29,6 +29,7 @@ usage() {
 Options: --topology direct|routers  --agents N (even, >= 2)  --duration S  --seed N
          --secure (TLS, users and access control across the links; direct only)
          --agent-state  --realtime (fixed wall-clock ticks instead of lockstep)
+         --process-per-agent (one agent process per robot; always so with --secure)
          --lease-ms MS (agents' lease, default 3000)  --deadline-ms MS (default 2000)
          --out DIR  --bin PATH (nodswarm)  --zenohd PATH  --cut-at S --cut-for D
          --restart-world-at S
@@ -36,6 +37,7 @@ EOF
 }
 
 topology=direct agents=12 duration=30 seed=1 secure=0 agent_state=0 lease_ms=3000 realtime=0
+per_agent=0
 deadline_ms=2000 out="" bin="" zenohd="" cut_at="" cut_for="" restart_at=""
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -46,6 +48,7 @@ while [ $# -gt 0 ]; do
         --secure) secure=1; shift ;;
         --agent-state) agent_state=1; shift ;;
         --realtime) realtime=1; shift ;;
+        --process-per-agent) per_agent=1; shift ;;
         --lease-ms) lease_ms="$2"; shift 2 ;;
         --deadline-ms) deadline_ms="$2"; shift 2 ;;
         --out) out="$2"; shift 2 ;;
@@ -156,6 +159,8 @@ start_world() {
     on "$ns_w" world "$bin" world "${common[@]}" "${sec_world[@]}" --listen "$world_ep" \
         --resume-grace-s 30 "${world_flags[@]}"
     world_pid=$last_pid
+    # Killed on purpose by the schedule: no job report from bash.
+    disown "$world_pid"
 }
 start_world
 # The world takes joins once its port is open (it declares its keys first; a few seconds
@@ -183,11 +188,14 @@ start_agents() {
     fi
     local flags=(--ids "$lo..$hi" --lease-ms "$lease_ms")
     [ "$agent_state" = 1 ] && flags+=(--state-dir "$out/agent-state-$k")
-    if [ "$secure" = 1 ]; then
-        # One user per agent: one process per robot, each with its own credentials.
+    if [ "$secure" = 1 ] || [ "$per_agent" = 1 ]; then
+        # One process per robot; with --secure each is its own user, with its own
+        # credentials.
         for id in $(seq "$lo" $((hi - 1))); do
-            on "$ns" "agent-$id" "$bin" agent "${common[@]}" --id "$id" --lease-ms "$lease_ms" \
-                --config "$out/secure/agent-$id.json5" --connect "$ep"
+            local own=(--id "$id" --lease-ms "$lease_ms")
+            [ "$secure" = 1 ] && own+=(--config "$out/secure/agent-$id.json5")
+            [ "$agent_state" = 1 ] && own+=(--state-dir "$out/agent-state-$k")
+            on "$ns" "agent-$id" "$bin" agent "${common[@]}" "${own[@]}" --connect "$ep"
         done
     else
         on "$ns" "agents-$k" "$bin" agent "${common[@]}" "${flags[@]}" --connect "$ep"
@@ -231,7 +239,7 @@ limit=$(( $(date +%s) + 1800 ))
 while kill -0 "$monitor_pid" 2>/dev/null; do
     if [ -f "$out/.resume" ]; then
         rm -f "$out/.resume"
-        wait "$world_pid" 2>/dev/null || true
+        while kill -0 "$world_pid" 2>/dev/null; do sleep 0.05; done
         start_world
     fi
     [ "$(date +%s)" -lt "$limit" ] || die "the run did not end within 30 min"

@@ -83,7 +83,11 @@ fn at(steps: &[(u64, String)], what: &str) -> u64 {
 fn assert_whole(s: &serde_json::Value) {
     assert_eq!(s["finished"], true, "{s}");
     assert_eq!(u(s, "agents"), AGENTS, "{s}");
-    assert_eq!(u(s, "agents_alive"), AGENTS, "every agent alive at the end: {s}");
+    assert_eq!(
+        u(s, "agents_alive"),
+        AGENTS,
+        "every agent alive at the end: {s}"
+    );
     assert_trash_conserved(s);
     assert!(u(s, "trash_collected_total") > 0, "nothing collected: {s}");
 }
@@ -91,7 +95,11 @@ fn assert_whole(s: &serde_json::Value) {
 /// `seq` runs 0, 1, 2, ... without a hole or a repeat.
 fn assert_seqs_whole(events: &[std::collections::BTreeMap<String, String>]) {
     for (i, e) in events.iter().enumerate() {
-        assert_eq!(e["seq"], i.to_string(), "events.csv seq out of order at row {i}");
+        assert_eq!(
+            e["seq"],
+            i.to_string(),
+            "events.csv seq out of order at row {i}"
+        );
     }
 }
 
@@ -114,7 +122,11 @@ fn swarm_finishes_across_the_links(topology: &str) {
     multihost(&args, out.path());
     let s = summary(out.path());
     assert_whole(&s);
-    assert_eq!(s["deaths"].as_array().map(Vec::len), Some(0), "no death: {s}");
+    assert_eq!(
+        s["deaths"].as_array().map(Vec::len),
+        Some(0),
+        "no death: {s}"
+    );
     // One process per agent host: two pids, each shared by half the robots.
     let pids: Vec<u64> = s["agent_pids"]
         .as_array()
@@ -125,7 +137,10 @@ fn swarm_finishes_across_the_links(topology: &str) {
     let half = (AGENTS / 2) as usize;
     assert!(pids[..half].iter().all(|p| *p == pids[0]), "{pids:?}");
     assert!(pids[half..].iter().all(|p| *p == pids[half]), "{pids:?}");
-    assert_ne!(pids[0], pids[half], "the two agent hosts share a process: {pids:?}");
+    assert_ne!(
+        pids[0], pids[half],
+        "the two agent hosts share a process: {pids:?}"
+    );
 }
 
 #[test]
@@ -171,7 +186,10 @@ fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
     let half = AGENTS / 2;
     for e in events.iter().filter(|e| e["event"] == "died") {
         let id = agent_of(e).expect("a death names its agent");
-        assert!(id < half, "agent {id}, on the host whose link stayed up, died");
+        assert!(
+            id < half,
+            "agent {id}, on the host whose link stayed up, died"
+        );
         assert!(
             wall(e) >= cut,
             "agent {id} died before the cut ({} < {cut})",
@@ -194,7 +212,9 @@ fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
         let back = events
             .iter()
             .find(|e| {
-                e["event"] == "joined" && agent_of(e) == Some(id) && wall(e) >= restore
+                (e["event"] == "joined" || e["event"] == "rejoined")
+                    && agent_of(e) == Some(id)
+                    && wall(e) >= restore
             })
             .unwrap_or_else(|| panic!("agent {id} did not rejoin after the link came back"));
         assert!(wall(back) > wall(died));
@@ -211,29 +231,76 @@ fn cutting_a_router_hosts_link_kills_its_agents_and_they_rejoin_when_it_returns(
     a_cut_link_kills_that_hosts_agents_and_they_rejoin("routers");
 }
 
-/// Kill the world host's world and restart it with `--resume`: the run resumes and ends,
-/// the trash balances and the event log has no hole.
-#[test]
-fn the_world_host_restarted_mid_run_resumes_the_swarm() {
+/// Kill the world host's world and start it again with the same command line (it resumes
+/// from its state folder): the run resumes and ends with every agent, the trash balances
+/// and the event log has no hole. Returns the run's summary.
+fn a_restarted_world_resumes_the_swarm(extra: &[&str]) -> serde_json::Value {
     let out = tempfile::tempdir().expect("tempdir");
-    multihost(
-        &[
-            "--realtime",
-            "--duration",
-            "30",
-            "--restart-world-at",
-            "8",
-            "--lease-ms",
-            "10000",
-        ],
-        out.path(),
-    );
+    let mut args = vec![
+        "--realtime",
+        "--duration",
+        "30",
+        "--restart-world-at",
+        "8",
+        // Generous: the agents' sessions drop with the world; what is tested is the resume.
+        "--lease-ms",
+        "10000",
+    ];
+    args.extend(extra);
+    multihost(&args, out.path());
     let s = summary(out.path());
     assert_whole(&s);
     let events = csv_rows(&out.path().join("events.csv"));
     assert_seqs_whole(&events);
-    assert!(
-        events.iter().any(|e| e["event"] == "resumed"),
-        "no resume in the log"
-    );
+    let kill = at(&faults(out.path()), "kill-world");
+    let resumed: Vec<_> = events.iter().filter(|e| e["event"] == "resumed").collect();
+    assert_eq!(resumed.len(), 1, "one resume in the log");
+    assert!(wall(resumed[0]) > kill, "the resume follows the kill");
+    s
+}
+
+#[test]
+fn the_world_host_restarted_mid_run_resumes_the_swarm() {
+    a_restarted_world_resumes_the_swarm(&[]);
+}
+
+#[test]
+fn a_world_restarted_behind_stock_routers_resumes_the_swarm() {
+    let z = zenohd();
+    a_restarted_world_resumes_the_swarm(&["--topology", "routers", "--zenohd", &z]);
+}
+
+/// The secure bus across the links: TLS, one user per agent process (so one process per
+/// robot), access control; the world restarted mid-run takes every agent back.
+#[test]
+fn a_secure_swarm_across_the_links_resumes_after_a_world_restart() {
+    let s = a_restarted_world_resumes_the_swarm(&["--secure"]);
+    let mut pids: Vec<u64> = s["agent_pids"]
+        .as_array()
+        .expect("agent_pids")
+        .iter()
+        .map(|p| p.as_u64().expect("a pid per robot"))
+        .collect();
+    pids.sort_unstable();
+    pids.dedup();
+    assert_eq!(pids.len() as u64, AGENTS, "one process per robot: {s}");
+}
+
+#[test]
+fn the_script_names_a_bad_argument() {
+    let out = Command::new("bash")
+        .arg(script())
+        .args(["--agents", "3"])
+        .output()
+        .expect("bash runs");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--agents: an even number"), "{err}");
+    let out = Command::new("bash")
+        .arg(script())
+        .args(["--topology", "mesh"])
+        .output()
+        .expect("bash runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--topology"));
 }

@@ -342,8 +342,8 @@ async fn restart_world(children: &Children<'_>) -> Result<Proc> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::launch::proc::Kind;
     use crate::config::split_ids;
+    use crate::launch::proc::Kind;
 
     #[test]
     fn a_target_that_is_down_already_is_hit_no_more() {

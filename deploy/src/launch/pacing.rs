@@ -80,6 +80,8 @@ impl Seen {
 /// Admits agent processes into a window of `window` (0: no window, all at once).
 pub(super) struct Pacer {
     window: usize,
+    /// How long without a new token before the next process starts anyway (`STALL`).
+    stall: Duration,
     seen: Option<Seen>,
     _tokens: Option<Subscriber<()>>,
     /// Processes started whose agents are not all on the bus yet, in start order.
@@ -89,16 +91,22 @@ pub(super) struct Pacer {
 impl Pacer {
     pub async fn new(window: usize, session: &zenoh::Session, keys: &Keys) -> Result<Self> {
         if window == 0 {
-            return Ok(Self::with(0, None, None));
+            return Ok(Self::with(0, STALL, None, None));
         }
         let seen = Seen::new();
         let tokens = seen.watch(session, keys).await?;
-        Ok(Self::with(window, Some(seen), Some(tokens)))
+        Ok(Self::with(window, STALL, Some(seen), Some(tokens)))
     }
 
-    fn with(window: usize, seen: Option<Seen>, tokens: Option<Subscriber<()>>) -> Self {
+    fn with(
+        window: usize,
+        stall: Duration,
+        seen: Option<Seen>,
+        tokens: Option<Subscriber<()>>,
+    ) -> Self {
         Self {
             window,
+            stall,
             seen,
             _tokens: tokens,
             starting: VecDeque::new(),
@@ -118,7 +126,7 @@ impl Pacer {
             }
             tokio::select! {
                 _ = interrupted.cancelled() => return Err(anyhow!(super::INTERRUPTED)),
-                changed = tokio::time::timeout(STALL, count.changed()) => match changed {
+                changed = tokio::time::timeout(self.stall, count.changed()) => match changed {
                     Ok(Ok(())) => {}
                     // No token for a while: start the next one anyway (the world's join
                     // timeout reports agents that never join).
@@ -126,7 +134,7 @@ impl Pacer {
                         warn!(
                             starting = self.starting.len(),
                             "no agent came on the bus for {} s; starting the next anyway",
-                            STALL.as_secs()
+                            self.stall.as_secs()
                         );
                         self.starting.pop_front();
                     }
@@ -146,54 +154,59 @@ impl Pacer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tokio::time::Instant;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// Longer than any test waits: no test here reaches it unless it means to.
+    const NEVER: Duration = Duration::from_secs(600);
 
     /// A window of 2 processes of 2 agents each: the third process starts once every agent
-    /// of the first is on the bus, not when only one of them is.
-    #[tokio::test(start_paused = true)]
+    /// of the first is on the bus, not when only one of them is, nor when one of the second.
+    #[tokio::test]
     async fn a_process_starts_once_a_place_in_the_window_frees() {
         let seen = Seen::new();
-        let mut pacer = Pacer::with(2, Some(seen.clone()), None);
+        let mut pacer = Pacer::with(2, NEVER, Some(seen.clone()), None);
         let go = CancellationToken::new();
         for ids in [0..2, 2..4] {
             pacer.admit(&go).await.expect("room in the window");
             pacer.started(ids);
         }
-        let t0 = Instant::now();
+        let last_came = Arc::new(AtomicBool::new(false));
         let arrive = tokio::spawn({
-            let seen = seen.clone();
+            let (seen, last_came) = (seen.clone(), last_came.clone());
             async move {
-                tokio::time::sleep(Duration::from_secs(1)).await;
-                seen.note(0);
-                tokio::time::sleep(Duration::from_secs(1)).await;
-                seen.note(3);
-                tokio::time::sleep(Duration::from_secs(1)).await;
+                for id in [0, 3] {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    seen.note(id);
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                last_came.store(true, Ordering::SeqCst);
                 seen.note(1);
             }
         });
         pacer.admit(&go).await.expect("admitted");
-        // Robot 3 alone does not free process 2..4 (robot 2 is missing); robot 1 frees 0..2.
-        assert_eq!(t0.elapsed(), Duration::from_secs(3));
-        assert_eq!(pacer.starting, VecDeque::from([2..4]));
+        assert!(
+            last_came.load(Ordering::SeqCst),
+            "admitted before robot 1's token, the last of process 0..2"
+        );
+        assert_eq!(pacer.starting.iter().collect::<Vec<_>>(), vec![&(2..4)]);
         arrive.await.expect("arrivals");
     }
 
-    /// A world that lets no agent in does not hold the start forever: after `STALL` with no
-    /// new token the next process starts, one stall per place.
-    #[tokio::test(start_paused = true)]
+    /// A world that lets no agent in does not hold the start forever: with no new token
+    /// for the stall the next process starts, and the oldest one leaves the window.
+    #[tokio::test]
     async fn a_start_with_no_token_goes_on_after_a_stall() {
-        let mut pacer = Pacer::with(1, Some(Seen::new()), None);
+        let mut pacer = Pacer::with(1, Duration::from_millis(50), Some(Seen::new()), None);
         let go = CancellationToken::new();
         pacer.admit(&go).await.expect("room in the window");
         pacer.started(0..1);
-        let t0 = Instant::now();
         pacer.admit(&go).await.expect("admitted after a stall");
-        assert_eq!(t0.elapsed(), STALL);
+        assert!(pacer.starting.is_empty());
     }
 
-    #[tokio::test(start_paused = true)]
+    #[tokio::test]
     async fn an_interrupted_start_stops_waiting() {
-        let mut pacer = Pacer::with(1, Some(Seen::new()), None);
+        let mut pacer = Pacer::with(1, NEVER, Some(Seen::new()), None);
         let go = CancellationToken::new();
         pacer.admit(&go).await.expect("room in the window");
         pacer.started(0..1);
@@ -204,12 +217,25 @@ mod tests {
 
     #[tokio::test]
     async fn no_window_admits_everything_at_once() {
-        let mut pacer = Pacer::with(0, None, None);
+        let mut pacer = Pacer::with(0, NEVER, None, None);
         let go = CancellationToken::new();
         for id in 0..1000 {
             pacer.admit(&go).await.expect("no window");
             pacer.started(id..id + 1);
         }
         assert!(pacer.starting.is_empty());
+    }
+
+    /// A token seen twice (an agent whose session reconnected) counts once.
+    #[test]
+    fn a_robot_seen_again_counts_once() {
+        let seen = Seen::new();
+        let count = seen.count.subscribe();
+        for id in [4, 4, 5, 4] {
+            seen.note(id);
+        }
+        assert_eq!(*count.borrow(), 2);
+        assert!(seen.all(&(4..6)));
+        assert!(!seen.all(&(4..7)));
     }
 }

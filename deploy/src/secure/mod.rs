@@ -399,13 +399,17 @@ mod tests {
                 "agent 1 may touch {k}"
             );
         }
-        // Route declarations are the only egress rules with wildcards.
+        // Route declarations are the only egress rules with wildcards, beside the
+        // operator's view of the agents' tokens (which carry no data).
         for r in rules {
             let keys = r["key_exprs"].to_string();
             if keys.contains("agent/*") || keys.contains("join/*") {
                 let id = r["id"].as_str().expect("id");
                 assert!(
-                    id.ends_with("-routes") || id.starts_with("monitor-") || id == "world-all",
+                    id.ends_with("-routes")
+                        || id.starts_with("monitor-")
+                        || id.starts_with("operator-arriv")
+                        || id == "world-all",
                     "wildcard in {id}"
                 );
             }

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Offline checks of the deployment files: the systemd units with `systemd-analyze verify`
+# (against the nodswarm binary given, as units name /usr/local/bin/nodswarm) and the
+# Kubernetes manifests against the Kubernetes schema (`kubernetes-validate --strict`).
+# Any message from either is a failure. Usage: deploy/check-deploy-files.sh NODSWARM_BIN
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+bin="$(realpath "${1:?usage: check-deploy-files.sh NODSWARM_BIN}")"
+[ -x "$bin" ] || { echo "check-deploy-files: $bin is not executable" >&2; exit 2; }
+
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+for unit in "$here"/systemd/*.service; do
+    sed "s|/usr/local/bin/nodswarm|$bin|g" "$unit" >"$tmp/$(basename "$unit")"
+done
+# A template is verified through an instance of it: a robot id and a range of ids.
+cp "$tmp/nodswarm-agent@.service" "$tmp/nodswarm-agent@3.service"
+cp "$tmp/nodswarm-agent@.service" "$tmp/nodswarm-agent@0..100.service"
+report="$(cd "$tmp" && systemd-analyze verify nodswarm-world.service nodswarm-monitor.service \
+    nodswarm-agent@3.service nodswarm-agent@0..100.service 2>&1)" || true
+if [ -n "$report" ]; then
+    echo "systemd units:"; echo "$report"; exit 1
+fi
+echo "systemd units: verified"
+
+kubernetes-validate --strict --quiet "$here"/kubernetes/*.yaml
+echo "kubernetes manifests: valid"
