@@ -16,7 +16,8 @@
 # Faults (wall-clock seconds after the agents start):
 #   --cut-at S --cut-for D   take agents-1's link down at S for D seconds;
 #   --restart-world-at S     kill the world host's world (SIGKILL) at S and restart it
-#                            one second later (it resumes from its state folder).
+#                            one second later (it resumes from its state folder);
+#   --kill-agents-at S       kill agents-1's agent processes (SIGKILL) at S, for good.
 #
 # With no arguments: 12 robots, 30 simulated seconds, topology direct. It prints one line
 # (`multihost ...`) and leaves the run's folder (--out); it removes its namespaces on exit,
@@ -32,13 +33,13 @@ Options: --topology direct|routers  --agents N (even, >= 2)  --duration S  --see
          --process-per-agent (one agent process per robot; always so with --secure)
          --lease-ms MS (agents' lease, default 3000)  --deadline-ms MS (default 2000)
          --out DIR  --bin PATH (nodswarm)  --zenohd PATH  --cut-at S --cut-for D
-         --restart-world-at S
+         --restart-world-at S  --kill-agents-at S
 EOF
 }
 
 topology=direct agents=12 duration=30 seed=1 secure=0 agent_state=0 lease_ms=3000 realtime=0
 per_agent=0
-deadline_ms=2000 out="" bin="" zenohd="" cut_at="" cut_for="" restart_at=""
+deadline_ms=2000 out="" bin="" zenohd="" cut_at="" cut_for="" restart_at="" kill_at=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --topology) topology="$2"; shift 2 ;;
@@ -57,6 +58,7 @@ while [ $# -gt 0 ]; do
         --cut-at) cut_at="$2"; shift 2 ;;
         --cut-for) cut_for="$2"; shift 2 ;;
         --restart-world-at) restart_at="$2"; shift 2 ;;
+        --kill-agents-at) kill_at="$2"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) echo "multihost: unknown argument '$1' (see --help)" >&2; exit 2 ;;
     esac
@@ -72,6 +74,7 @@ if [ -n "$cut_at$cut_for" ]; then
     is_uint "$cut_at" && is_uint "$cut_for" || die "--cut-at and --cut-for: whole seconds, both"
 fi
 [ -z "$restart_at" ] || is_uint "$restart_at" || die "--restart-world-at: whole seconds"
+[ -z "$kill_at" ] || is_uint "$kill_at" || die "--kill-agents-at: whole seconds"
 [ "$secure" = 0 ] || [ "$topology" = direct ] || die "--secure: with --topology direct only"
 [ "$(id -u)" -eq 0 ] || die "needs root (it makes network namespaces)"
 command -v ip >/dev/null || die "needs the ip command (iproute2)"
@@ -101,7 +104,10 @@ pids=()
 cleanup() {
     local code=$?
     trap - EXIT INT TERM
-    for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+    for p in "${pids[@]}"; do
+        disown "$p" 2>/dev/null || true
+        kill -KILL "$p" 2>/dev/null || true
+    done
     # Every process left in a namespace of ours, then the namespaces (their veths go too).
     for ns in "${hosts[@]}" "$ns_br"; do
         for p in $(ip netns pids "$ns" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
@@ -183,7 +189,7 @@ start_agents() {
         # noticed as fast as a cut agent would be.
         on "$ns" "zenohd-$k" "$zenohd" --no-multicast-scouting \
             --listen "tcp/$addr:7447" --connect "$world_ep" \
-            --cfg "transport/link/tx/lease:$lease_ms"
+            --cfg "transport/link/tx/lease:$lease_ms" --cfg "plugins_loading/enabled:false"
         ep="tcp/$addr:7447"
     fi
     local flags=(--ids "$lo..$hi" --lease-ms "$lease_ms")
@@ -196,11 +202,14 @@ start_agents() {
             [ "$secure" = 1 ] && own+=(--config "$out/secure/agent-$id.json5")
             [ "$agent_state" = 1 ] && own+=(--state-dir "$out/agent-state-$k")
             on "$ns" "agent-$id" "$bin" agent "${common[@]}" "${own[@]}" --connect "$ep"
+            if [ "$k" = 1 ]; then host1_pids+=("$last_pid"); fi
         done
     else
         on "$ns" "agents-$k" "$bin" agent "${common[@]}" "${flags[@]}" --connect "$ep"
+        if [ "$k" = 1 ]; then host1_pids+=("$last_pid"); fi
     fi
 }
+host1_pids=()
 start_agents 1 0 "$half" "$ns_a1" 10.77.0.3
 start_agents 2 "$half" "$agents" "$ns_a2" 10.77.0.4
 t0=$(date +%s.%N)
@@ -212,6 +221,7 @@ faults() {
     local a=()
     [ -n "$cut_at" ] && a+=("$cut_at cut" "$((cut_at + cut_for)) restore")
     [ -n "$restart_at" ] && a+=("$restart_at kill-world" "$((restart_at + 1)) resume-world")
+    [ -n "$kill_at" ] && a+=("$kill_at kill-agents")
     printf '%s\n' "${a[@]}" | sort -n | while read -r at what; do
         [ -n "$at" ] || continue
         local wait
@@ -221,6 +231,7 @@ faults() {
             cut) ip -n "$ns_br" link set "port2-$tag" down ;;
             restore) ip -n "$ns_br" link set "port2-$tag" up ;;
             kill-world) kill -KILL "$world_pid" 2>/dev/null || true ;;
+            kill-agents) for p in "${host1_pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done ;;
             resume-world) ;;
         esac
         echo "$(ms_now) $what" >>"$out/faults.log"
@@ -228,7 +239,7 @@ faults() {
     done
 }
 : >"$out/faults.log"
-if [ -n "$cut_at$restart_at" ]; then
+if [ -n "$cut_at$restart_at$kill_at" ]; then
     faults &
     pids+=($!)
 fi
