@@ -104,10 +104,7 @@ pids=()
 cleanup() {
     local code=$?
     trap - EXIT INT TERM
-    for p in "${pids[@]}"; do
-        disown "$p" 2>/dev/null || true
-        kill -KILL "$p" 2>/dev/null || true
-    done
+    for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
     # Every process left in a namespace of ours, then the namespaces (their veths go too).
     for ns in "${hosts[@]}" "$ns_br"; do
         for p in $(ip netns pids "$ns" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
@@ -144,6 +141,8 @@ on() {
     ip netns exec "$ns" "$@" >>"$out/logs/$log.log" 2>&1 &
     pids+=($!)
     last_pid=$!
+    # Faults kill these on purpose: no job reports from bash; `kill -0` polls them.
+    disown "$last_pid"
 }
 
 common=(--run "$run")
@@ -165,8 +164,6 @@ start_world() {
     on "$ns_w" world "$bin" world "${common[@]}" "${sec_world[@]}" --listen "$world_ep" \
         --resume-grace-s 30 "${world_flags[@]}"
     world_pid=$last_pid
-    # Killed on purpose by the schedule: no job report from bash.
-    disown "$world_pid"
 }
 start_world
 # The world takes joins once its port is open (it declares its keys first; a few seconds
@@ -227,6 +224,10 @@ faults() {
         local wait
         wait=$(awk -v t0="$t0" -v at="$at" -v now="$(date +%s.%N)" 'BEGIN { w = t0 + at - now; print (w > 0 ? w : 0) }')
         sleep "$wait"
+        # The time of a step is taken just before it is done: a killed process's agents
+        # can be declared dead before the kill command returns.
+        local t
+        t=$(ms_now)
         case "$what" in
             cut) ip -n "$ns_br" link set "port2-$tag" down ;;
             restore) ip -n "$ns_br" link set "port2-$tag" up ;;
@@ -234,8 +235,8 @@ faults() {
             kill-agents) for p in "${host1_pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done ;;
             resume-world) ;;
         esac
-        echo "$(ms_now) $what" >>"$out/faults.log"
-        [ "$what" = resume-world ] && echo "$(ms_now) resume-world" >"$out/.resume"
+        echo "$t $what" >>"$out/faults.log"
+        [ "$what" = resume-world ] && echo "$t resume-world" >"$out/.resume"
     done
 }
 : >"$out/faults.log"
@@ -256,7 +257,6 @@ while kill -0 "$monitor_pid" 2>/dev/null; do
     [ "$(date +%s)" -lt "$limit" ] || die "the run did not end within 30 min"
     sleep 0.2
 done
-wait "$monitor_pid" || true
 
 python3 - "$out" "$topology" "$agents" "$t0" <<'EOF'
 import json, sys
