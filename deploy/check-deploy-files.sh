@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Offline checks of the deployment files: the systemd units with `systemd-analyze verify`
 # (against the nodswarm binary given, as units name /usr/local/bin/nodswarm) and the
-# Kubernetes manifests against the Kubernetes schema (`kubernetes-validate --strict`).
+# Kubernetes manifests against the Kubernetes schema (`python3 -m kubernetes_validate --strict`).
 # Any message from either is a failure. Usage: deploy/check-deploy-files.sh NODSWARM_BIN
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -23,5 +23,5 @@ if [ -n "$report" ]; then
 fi
 echo "systemd units: verified"
 
-kubernetes-validate --strict --quiet "$here"/kubernetes/*.yaml
+python3 -m kubernetes_validate --strict --quiet "$here"/kubernetes/*.yaml
 echo "kubernetes manifests: valid"

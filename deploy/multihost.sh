@@ -95,6 +95,8 @@ half=$((agents / 2))
 # Namespace names unique to this invocation, so that runs side by side do not collide;
 # the same addresses in each, as every run has its own bridge.
 tag="nsw$$"
+# Interface names hold at most 15 bytes: "e3-" and a pid of up to 7 digits fit.
+if_tag="n$$"
 ns_br="$tag-br" ns_w="$tag-w" ns_m="$tag-m" ns_a1="$tag-a1" ns_a2="$tag-a2"
 hosts=("$ns_w" "$ns_m" "$ns_a1" "$ns_a2")
 addrs=(10.77.0.1 10.77.0.2 10.77.0.3 10.77.0.4)
@@ -123,15 +125,15 @@ ip -n "$ns_br" link set lo up
 for i in 0 1 2 3; do
     ns="${hosts[$i]}"
     ip netns add "$ns"
-    ip link add "eth$i-$tag" type veth peer name "port$i-$tag"
-    ip link set "eth$i-$tag" netns "$ns"
-    ip link set "port$i-$tag" netns "$ns_br"
-    ip -n "$ns" link set "eth$i-$tag" name eth0
+    ip link add "e$i-$if_tag" type veth peer name "p$i-$if_tag"
+    ip link set "e$i-$if_tag" netns "$ns"
+    ip link set "p$i-$if_tag" netns "$ns_br"
+    ip -n "$ns" link set "e$i-$if_tag" name eth0
     ip -n "$ns" addr add "${addrs[$i]}/24" dev eth0
     ip -n "$ns" link set eth0 up
     ip -n "$ns" link set lo up
-    ip -n "$ns_br" link set "port$i-$tag" master br0
-    ip -n "$ns_br" link set "port$i-$tag" up
+    ip -n "$ns_br" link set "p$i-$if_tag" master br0
+    ip -n "$ns_br" link set "p$i-$if_tag" up
 done
 
 # On a host: `on NS LOG cmd...` starts cmd in the background in namespace NS.
@@ -229,8 +231,8 @@ faults() {
         local t
         t=$(ms_now)
         case "$what" in
-            cut) ip -n "$ns_br" link set "port2-$tag" down ;;
-            restore) ip -n "$ns_br" link set "port2-$tag" up ;;
+            cut) ip -n "$ns_br" link set "p2-$if_tag" down ;;
+            restore) ip -n "$ns_br" link set "p2-$if_tag" up ;;
             kill-world) kill -KILL "$world_pid" 2>/dev/null || true ;;
             kill-agents) for p in "${host1_pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done ;;
             resume-world) ;;
