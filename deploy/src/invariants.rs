@@ -30,7 +30,8 @@
 //!   one hung for less than half its lease does not die, and the agents of one process
 //!   die within half a lease of each other;
 //! - `same-as-without-faults`: a plan that only kills and restarts the world ends with
-//!   the summary of the run without faults (apart from pids and wall-clock figures).
+//!   the summary of the run without faults (apart from pids, wall-clock figures and the
+//!   monitor's own kinds of `dropped`).
 //!
 //! Wall times in `events.csv` come from one machine's clock (the launcher's for faults,
 //! the world's for the rest), so they can be compared; `TOLERANCE_MS` absorbs the order
@@ -1036,11 +1037,18 @@ fn same_as_without_faults(r: &Record, e: &Expect<'_>, v: &mut Violations) {
     if !chaos::random::world_kills_only(e.faults) {
         return;
     }
+    let world_kinds: Vec<&str> = DropKind::WORLD.iter().map(|k| k.summary_key()).collect();
     let comparable = |s: &Summary| {
         let mut value = serde_json::to_value(s).unwrap_or_default();
         if let Some(o) = value.as_object_mut() {
             o.remove("agent_pids");
             o.remove("wall");
+            // The monitor's own rejections are not the run's outcome: a resumed world
+            // publishes states again from its checkpoint's tick, which the monitor drops
+            // as stale (three world kills within a second gave 9).
+            if let Some(d) = o.get_mut("dropped").and_then(|d| d.as_object_mut()) {
+                d.retain(|k, _| world_kinds.contains(&k.as_str()));
+            }
         }
         value
     };
@@ -1433,6 +1441,36 @@ mod tests {
         assert!(
             found.iter().any(|v| v.invariant == "same-as-without-faults"
                 && v.detail.starts_with("switches_total: 1 against 0")),
+            "{found:?}"
+        );
+    }
+
+    /// States a resumed world publishes again are dropped by the monitor as stale: the
+    /// monitor's kinds of `dropped` may differ, the world's may not.
+    #[test]
+    fn a_world_only_plan_may_differ_in_the_monitors_drops_only() {
+        let mut r = record();
+        let reference = r.summary.clone();
+        let faults = chaos::parse("kill world at 1 s, restart after 1 s").expect("plan");
+        let expect = Expect {
+            faults: &faults,
+            lease_ms: 1000,
+            agents_per_process: 1,
+            without_faults: Some(&reference),
+        };
+        r.summary.dropped.insert("stale_state".into(), 9);
+        let found = check(&r, &expect);
+        assert!(
+            !found
+                .iter()
+                .any(|v| v.invariant == "same-as-without-faults"),
+            "{found:?}"
+        );
+        r.summary.dropped.insert("stale_tick".into(), 1);
+        let found = check(&r, &expect);
+        assert!(
+            found.iter().any(|v| v.invariant == "same-as-without-faults"
+                && v.detail.contains("stale_tick")),
             "{found:?}"
         );
     }
