@@ -2,7 +2,8 @@
 # Offline checks of the deployment files: the systemd units with `systemd-analyze verify`
 # (against the nodswarm binary given, as units name /usr/local/bin/nodswarm) and the
 # Kubernetes manifests against the Kubernetes schema (`python3 -m kubernetes_validate --strict`).
-# Any message from either is a failure. Usage: deploy/check-deploy-files.sh NODSWARM_BIN
+# Any message from either is a failure; then the Prometheus configuration (`promtool`)
+# and the Grafana dashboard. Usage: deploy/check-deploy-files.sh NODSWARM_BIN
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 bin="$(realpath "${1:?usage: check-deploy-files.sh NODSWARM_BIN}")"
@@ -25,3 +26,17 @@ echo "systemd units: verified"
 
 python3 -m kubernetes_validate --strict --quiet "$here"/kubernetes/*.yaml
 echo "kubernetes manifests: valid"
+
+# The Prometheus scrape configuration, with Prometheus's own checker; the Grafana
+# dashboard is JSON whose every query names a nodswarm metric.
+promtool check config "$here/prometheus/prometheus.yml" >/dev/null
+echo "prometheus configuration: valid"
+python3 - "$here/grafana/nodswarm.json" <<'PY'
+import json, re, sys
+d = json.load(open(sys.argv[1]))
+exprs = [t["expr"] for p in d["panels"] for t in p["targets"]]
+bad = [e for e in exprs if not re.search(r"\bnodswarm_[a-z_]+", e)]
+if not exprs or bad:
+    sys.exit(f"grafana dashboard: queries without a nodswarm metric: {bad}")
+print(f"grafana dashboard: {len(d['panels'])} panels, {len(exprs)} queries")
+PY

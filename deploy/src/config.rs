@@ -24,7 +24,10 @@ use crate::chaos::{self, Action, Fault, Process, Target};
 use crate::cli::analyze::ModelArgs;
 use crate::cli::chaos::ChaosArgs;
 use crate::cli::experiment::SeedArgs;
-use crate::cli::{AgentArgs, ClockArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, WorldArgs};
+use crate::cli::{
+    AgentArgs, ClockArgs, HttpArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, ViewArgs,
+    WorldArgs,
+};
 use crate::error::UsageError;
 use crate::zenoh_cfg::{self, Role};
 
@@ -247,6 +250,8 @@ pub(crate) struct RunConfig {
     pub resume_grace_s: f64,
     /// The `secure init` folder, canonical.
     pub secure: Option<PathBuf>,
+    /// Where the monitor serves metrics and the live view (`--http`).
+    pub http: Option<HttpConfig>,
 }
 
 impl RunConfig {
@@ -314,6 +319,16 @@ impl RunConfig {
             checkpoint: !args.no_checkpoint,
             resume_grace_s: args.resume_grace_s,
             secure,
+            http: match HttpConfig::from_args(&args.http)? {
+                Some(h) if h.addr.port() == 0 => {
+                    return Err(UsageError(
+                        "--http: name a port (a restarted monitor comes back on the same one)"
+                            .into(),
+                    )
+                    .into())
+                }
+                h => h,
+            },
         })
     }
 
@@ -462,6 +477,63 @@ impl AgentConfig {
     }
 }
 
+/// `--http ADDR [--http-linger-s S]`, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct HttpConfig {
+    pub addr: std::net::SocketAddr,
+    pub linger: Duration,
+}
+
+impl HttpConfig {
+    pub fn from_args(args: &HttpArgs) -> Result<Option<Self>> {
+        let Some(addr) = &args.http else {
+            return Ok(None);
+        };
+        let addr = http_addr("--http", addr)?;
+        let s = args.http_linger_s;
+        if !(s.is_finite() && (0.0..=86_400.0).contains(&s)) {
+            return Err(UsageError(format!("--http-linger-s {s}: must be 0 to 86400")).into());
+        }
+        Ok(Some(Self {
+            addr,
+            linger: Duration::from_secs_f64(s),
+        }))
+    }
+}
+
+/// A `HOST:PORT` to serve on, with the flag named if it is not one.
+fn http_addr(flag: &str, addr: &str) -> Result<std::net::SocketAddr> {
+    addr.parse().map_err(|_| {
+        UsageError(format!(
+            "{flag} {addr}: not an address to serve on, HOST:PORT such as 127.0.0.1:9464"
+        ))
+        .into()
+    })
+}
+
+/// `nodswarm view`.
+#[derive(Debug)]
+pub(crate) struct ViewConfig {
+    pub out_dir: PathBuf,
+    pub addr: std::net::SocketAddr,
+}
+
+impl ViewConfig {
+    pub fn from_args(args: ViewArgs) -> Result<Self> {
+        if !args.out_dir.join("summary.json").is_file() {
+            return Err(UsageError(format!(
+                "{}: not a run's output folder (no summary.json)",
+                args.out_dir.display()
+            ))
+            .into());
+        }
+        Ok(Self {
+            addr: http_addr("--http", &args.http)?,
+            out_dir: args.out_dir,
+        })
+    }
+}
+
 /// `nodswarm monitor`.
 #[derive(Debug)]
 pub(crate) struct MonitorConfig {
@@ -469,6 +541,7 @@ pub(crate) struct MonitorConfig {
     pub sample_s: f64,
     pub trajectory_every: u64,
     pub resume: bool,
+    pub http: Option<HttpConfig>,
     pub keys: Keys,
     pub zenoh: zenoh::Config,
 }
@@ -485,6 +558,7 @@ impl MonitorConfig {
             sample_s: args.sample_s,
             trajectory_every: args.trajectory_every,
             resume: args.resume,
+            http: HttpConfig::from_args(&args.http)?,
         })
     }
 }

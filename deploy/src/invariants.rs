@@ -1251,6 +1251,15 @@ mod tests {
             ticks_total: 40,
             dt_s: 0.05,
             finished: true,
+            arena: nodswarm_protocol::ArenaGeometry {
+                half_width_m: 1.5,
+                half_height_m: 1.0,
+                patches: nodswarm_protocol::PatchGeometry {
+                    inner_x_m: 0.5,
+                    outer_x_m: 1.0,
+                    half_height_m: 0.75,
+                },
+            },
             patches,
             robots: vec![robot(0, 100, Some(PatchId::One)), robot(1, 102, None)],
             deaths: vec![Death {
@@ -1307,6 +1316,7 @@ mod tests {
                 .chain([("inconsistent_state".to_owned(), 2)])
                 .collect(),
             monitor_gaps: Vec::new(),
+            arena: world.arena,
             wall: WallClock::default(),
         };
         let piece = |x, y, patch, picked| Piece {

@@ -26,6 +26,7 @@ mod report;
 mod roles;
 mod secure;
 mod sim;
+mod view;
 mod zenoh_cfg;
 
 use anyhow::Result;
@@ -33,7 +34,9 @@ use anyhow::Result;
 pub use error::UsageError;
 
 use cli::Command;
-use config::{AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, WorldConfig};
+use config::{
+    AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, ViewConfig, WorldConfig,
+};
 
 /// Runs one parsed command to its end: flags are validated into a configuration first,
 /// then the command runs on that configuration only.
@@ -44,6 +47,7 @@ pub async fn dispatch(command: Command) -> Result<()> {
         Command::Agent(args) => roles::agent(AgentConfig::from_args(args)?).await,
         Command::Monitor(args) => roles::monitor(MonitorConfig::from_args(args)?).await,
         Command::Sim(args) => sim::run(SimConfig::from_args(args)?),
+        Command::View(args) => view::replay(ViewConfig::from_args(args)?).await,
         Command::Chaos(args) => campaign::run(ChaosConfig::from_args(args)?).await,
         Command::Analyze(cmd) => analyze::run(cmd),
         Command::Experiment(cmd) => experiment::run(cmd),

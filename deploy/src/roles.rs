@@ -51,6 +51,13 @@ where
     Fut: Future<Output = T>,
 {
     let shutdown = shutdown_on_signals()?;
+    if !crate::zenoh_cfg::closes_dead_links_at_once() {
+        tracing::warn!(
+            "this binary was built outside the repository's cargo configuration: a cut link \
+             can stall every session of the world's router for up to 10 s (build with \
+             `cargo build` in the checkout, not `cargo install`)"
+        );
+    }
     let session = zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
@@ -173,6 +180,13 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
 }
 
 pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {
+    let feed = cfg.http.as_ref().map(|_| nodswarm_monitor_web::Feed::new());
+    let web = match (&cfg.http, &feed) {
+        (Some(http), Some(feed)) => Some(
+            crate::view::start(http.addr, nodswarm_monitor_web::Source::Live(feed.clone())).await?,
+        ),
+        _ => None,
+    };
     let opts = MonitorOptions {
         keys: cfg.keys,
         out_dir: cfg.out,
@@ -180,6 +194,7 @@ pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {
         trajectory_every_ticks: cfg.trajectory_every,
         publish_every: Duration::from_secs(1),
         resume: cfg.resume,
+        feed,
     };
     let summary = with_session(cfg.zenoh, |session, shutdown| {
         nodswarm_monitor_bus::shell::run(session, opts, shutdown)
@@ -187,5 +202,16 @@ pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {
     .await?
     .context("monitor")?;
     info!(finished = summary.finished, "monitor done");
+    if let (Some(web), Some(http)) = (web, &cfg.http) {
+        // The final frame and metrics stay up for a last look or scrape.
+        if !http.linger.is_zero() {
+            let shutdown = shutdown_on_signals()?;
+            tokio::select! {
+                _ = tokio::time::sleep(http.linger) => {}
+                _ = shutdown.cancelled() => {}
+            }
+        }
+        web.stop().await;
+    }
     Ok(())
 }

@@ -119,6 +119,18 @@ pub(crate) fn observer(
 }
 
 /// A JSON list of endpoints.
+/// Whether Zenoh was built to close a TCP or TLS link at once (`SO_LINGER` 0) rather
+/// than after up to 10 s. Zenoh 1.10 closes a link on one of the two threads that receive
+/// for every session; when the peer vanished without a word (a cut link, a host powered
+/// off) its socket still holds unsent bytes, and a lingering close holds that thread until
+/// they drain or 10 s pass. Two such closes stop the router: no session is read, and the
+/// leases of the other vanished peers are not checked. Zenoh reads both values when it is
+/// compiled; the repository's `.cargo/config.toml` sets them, which `cargo build` in the
+/// checkout applies and `cargo install` does not.
+pub(crate) fn closes_dead_links_at_once() -> bool {
+    option_env!("TCP_LINGER_TIMEOUT") == Some("0") && option_env!("TLS_LINGER_TIMEOUT") == Some("0")
+}
+
 fn endpoint_list(endpoints: &[String]) -> String {
     serde_json::Value::from(endpoints.to_vec()).to_string()
 }
@@ -194,5 +206,15 @@ mod tests {
         };
         let e = keys(&args).expect_err("wildcard run name accepted");
         assert!(e.to_string().contains("--run"), "{e:#}");
+    }
+
+    /// The build this test runs in is the one the repository ships: without it a cut
+    /// link stalls the world's router (tests/it/multihost.rs shows the stall).
+    #[test]
+    fn zenoh_is_built_to_close_a_dead_link_at_once() {
+        assert!(
+            closes_dead_links_at_once(),
+            "TCP_LINGER_TIMEOUT and TLS_LINGER_TIMEOUT are not 0 in .cargo/config.toml"
+        );
     }
 }

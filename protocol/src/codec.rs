@@ -11,7 +11,7 @@ use crate::messages::{
     WorldEvent, WorldState,
 };
 
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 const MAGIC: [u8; 2] = *b"NS";
 const HEADER_LEN: usize = 5;
 /// No message may claim more than this many bytes of allocation while decoding: a hostile
@@ -189,6 +189,15 @@ mod tests {
             ticks_total: 100,
             dt_s: 0.05,
             finished: false,
+            arena: ArenaGeometry {
+                half_width_m: 1.5,
+                half_height_m: 1.0,
+                patches: PatchGeometry {
+                    inner_x_m: 0.5,
+                    outer_x_m: 1.0,
+                    half_height_m: 0.75,
+                },
+            },
             patches: [
                 PatchTrash {
                     initial: 40,
@@ -338,6 +347,15 @@ mod tests {
                 ticks_total: 0,
                 dt_s: 0.05,
                 finished: false,
+                arena: ArenaGeometry {
+                    half_width_m: 1.5,
+                    half_height_m: 1.0,
+                    patches: PatchGeometry {
+                        inner_x_m: 0.5,
+                        outer_x_m: 1.0,
+                        half_height_m: 0.75,
+                    },
+                },
                 patches: Default::default(),
                 robots: vec![],
                 deaths: vec![],

@@ -250,6 +250,15 @@ pub struct RobotSnapshot {
     pub time_in_patch_s: [f64; 2],
 }
 
+/// Where the robots move: the arena [-half_width_m, half_width_m] x [-half_height_m,
+/// half_height_m] and the two patches in it; for a listener that draws the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ArenaGeometry {
+    pub half_width_m: f64,
+    pub half_height_m: f64,
+    pub patches: PatchGeometry,
+}
+
 /// The world's authoritative state after a step (or before tick 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldState {
@@ -259,6 +268,7 @@ pub struct WorldState {
     pub ticks_total: u64,
     pub dt_s: f64,
     pub finished: bool,
+    pub arena: ArenaGeometry,
     pub patches: [PatchTrash; 2],
     pub robots: Vec<RobotSnapshot>,
     pub deaths: Vec<Death>,

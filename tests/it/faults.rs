@@ -53,7 +53,6 @@ fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32
     let id_flag = format!("--id {victim} ");
     let victim_pid = find_process(&["agent", &id_flag, &run_name], Duration::from_secs(60))
         .unwrap_or_else(|| panic!("agent {victim} process not found"));
-    let victim_args = cmdline(victim_pid);
     assert!(
         wait_for_text(
             &out.join("logs/world.log"),
@@ -63,6 +62,13 @@ fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32
         "the world never started"
     );
     std::thread::sleep(Duration::from_millis(300));
+    // Read now, not when found: an agent is started through `nice`, which becomes the
+    // agent in the same process, and until then the line is nice's.
+    let victim_args = cmdline(victim_pid);
+    assert!(
+        victim_args[0].ends_with("nodswarm"),
+        "agent {victim}'s process runs {victim_args:?}"
+    );
     let status = std::process::Command::new("kill")
         .args(["-9", &victim_pid.to_string()])
         .status()

@@ -111,6 +111,16 @@ fn wall(e: &std::collections::BTreeMap<String, String>) -> u64 {
     e["wall_ms"].parse().expect("wall_ms")
 }
 
+/// The pid of each robot's agent process, in robot order.
+fn agent_pids(s: &serde_json::Value) -> Vec<u64> {
+    s["agent_pids"]
+        .as_array()
+        .expect("agent_pids")
+        .iter()
+        .map(|p| p.as_u64().expect("a pid per robot"))
+        .collect()
+}
+
 fn swarm_finishes_across_the_links(topology: &str) {
     let out = tempfile::tempdir().expect("tempdir");
     let mut args = vec!["--topology", topology, "--duration", "20"];
@@ -128,12 +138,7 @@ fn swarm_finishes_across_the_links(topology: &str) {
         "no death: {s}"
     );
     // One process per agent host: two pids, each shared by half the robots.
-    let pids: Vec<u64> = s["agent_pids"]
-        .as_array()
-        .expect("agent_pids")
-        .iter()
-        .map(|p| p.as_u64().expect("a pid per robot"))
-        .collect();
+    let pids = agent_pids(&s);
     let half = (AGENTS / 2) as usize;
     assert!(pids[..half].iter().all(|p| *p == pids[0]), "{pids:?}");
     assert!(pids[half..].iter().all(|p| *p == pids[half]), "{pids:?}");
@@ -153,10 +158,17 @@ fn a_swarm_over_two_agent_hosts_each_behind_a_stock_zenoh_router_finishes() {
     swarm_finishes_across_the_links("routers");
 }
 
+/// The lockstep deadline the script gives the world (its `--deadline-ms` default); in a
+/// real-time run an agent whose commands stop for longer is stalled, not late.
+const DEADLINE_MS: u64 = 2000;
+
 /// Cut the first agent host's link for 8 s: its agents die within their lease of the cut,
-/// the second host's do not, and once the link is back the cut host's agents rejoin and
-/// run to the end.
-fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
+/// the second host's neither die nor stall beyond the deadline, and once the link is back
+/// the cut host's agents rejoin and run to the end. Returns the run's output folder.
+fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(
+    topology: &str,
+    extra: &[&str],
+) -> tempfile::TempDir {
     let out = tempfile::tempdir().expect("tempdir");
     let lease = LEASE_MS.to_string();
     let z = zenohd();
@@ -176,6 +188,7 @@ fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
     if topology == "routers" {
         args.extend(["--zenohd", &z]);
     }
+    args.extend(extra);
     multihost(&args, out.path());
     let s = summary(out.path());
     assert_whole(&s);
@@ -219,16 +232,131 @@ fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(topology: &str) {
             .unwrap_or_else(|| panic!("agent {id} did not rejoin after the link came back"));
         assert!(wall(back) > wall(died));
     }
+    let rows = csv_rows(&out.path().join("trajectories.csv"));
+    let dt_ms = dt_ms(&rows);
+    for id in half..AGENTS {
+        let longest = longest_silence(&rows, id);
+        assert!(
+            longest as f64 * dt_ms <= DEADLINE_MS as f64,
+            "agent {id}, whose link stayed up, sent nothing for {longest} ticks of {dt_ms} ms \
+             while the other host was cut: beyond the {DEADLINE_MS} ms deadline"
+        );
+    }
+    out
+}
+
+/// The tick length of a run, from the first trajectory row after tick 0.
+fn dt_ms(rows: &[std::collections::BTreeMap<String, String>]) -> f64 {
+    let r = rows
+        .iter()
+        .find(|r| r["tick"] != "0")
+        .expect("trajectories.csv has a row after tick 0");
+    let t: f64 = r["t_s"].parse().expect("t_s");
+    let tick: f64 = r["tick"].parse().expect("tick");
+    t / tick * 1000.0
+}
+
+/// The longest stretch, in ticks, in which agent `id` was alive but the world had nothing
+/// from it: between two trajectory rows (every few ticks) with its telemetry (sent with
+/// each command; `z` empty without it), less the rows' spacing.
+fn longest_silence(rows: &[std::collections::BTreeMap<String, String>], id: u64) -> u64 {
+    let tick = |r: &std::collections::BTreeMap<String, String>| -> u64 {
+        r["tick"].parse().expect("tick")
+    };
+    let mine: Vec<_> = rows
+        .iter()
+        .filter(|r| r["agent"] == id.to_string())
+        .collect();
+    let spacing = mine.get(1).map_or(1, |r| tick(r));
+    let heard: Vec<u64> = mine
+        .iter()
+        .filter(|r| r["alive"] != "true" || !r["z"].is_empty())
+        .map(|r| tick(r))
+        .collect();
+    heard
+        .windows(2)
+        .map(|w| w[1] - w[0] - spacing)
+        .max()
+        .unwrap_or(0)
+}
+
+/// Agent `id`'s opinion in the last tick before `before` and in the first from `from` on
+/// that the world has it for.
+fn opinion_around(
+    rows: &[std::collections::BTreeMap<String, String>],
+    id: u64,
+    before: u64,
+    from: u64,
+) -> (f64, f64) {
+    let tick = |r: &std::collections::BTreeMap<String, String>| -> u64 {
+        r["tick"].parse().expect("tick")
+    };
+    let mine: Vec<_> = rows
+        .iter()
+        .filter(|r| r["agent"] == id.to_string() && !r["z"].is_empty())
+        .map(|r| (tick(r), r["z"].parse::<f64>().expect("z")))
+        .collect();
+    let last = mine.iter().rev().find(|(t, _)| *t < before);
+    let next = mine.iter().find(|(t, _)| *t >= from);
+    match (last, next) {
+        (Some((_, a)), Some((_, b))) => (*a, *b),
+        _ => panic!("agent {id} has no opinion before tick {before} or from tick {from}"),
+    }
 }
 
 #[test]
 fn cutting_an_agent_hosts_link_kills_its_agents_within_their_lease_and_they_rejoin() {
-    a_cut_link_kills_that_hosts_agents_and_they_rejoin("direct");
+    a_cut_link_kills_that_hosts_agents_and_they_rejoin("direct", &[]);
 }
 
 #[test]
 fn cutting_a_router_hosts_link_kills_its_agents_and_they_rejoin_when_it_returns() {
-    a_cut_link_kills_that_hosts_agents_and_they_rejoin("routers");
+    a_cut_link_kills_that_hosts_agents_and_they_rejoin("routers", &[]);
+}
+
+/// One process (one session) per robot: each cut session is closed at its own lease
+/// expiry, and those closes must not stall the world's router for the host still up.
+#[test]
+fn cutting_a_host_of_one_process_per_agent_stalls_no_other_host() {
+    a_cut_link_kills_that_hosts_agents_and_they_rejoin("direct", &["--process-per-agent"]);
+}
+
+/// The secure bus (TLS, a user per agent process, access control) across a cut link, with
+/// `--agent-state`: the cut agents come back with the opinion they had, not afresh.
+#[test]
+fn a_secure_swarm_survives_a_cut_link_and_its_agents_resume_their_opinions() {
+    let out = a_cut_link_kills_that_hosts_agents_and_they_rejoin(
+        "direct",
+        &["--secure", "--agent-state"],
+    );
+    let events = csv_rows(&out.path().join("events.csv"));
+    let rows = csv_rows(&out.path().join("trajectories.csv"));
+    let tick_of = |what: &str, id: u64| -> u64 {
+        events
+            .iter()
+            .rev()
+            .find(|e| e["event"] == what && agent_of(e) == Some(id))
+            .map(|e| e["tick"].parse().expect("tick"))
+            .unwrap_or_else(|| panic!("agent {id}: no `{what}`"))
+    };
+    // A fresh start has |z| = z0, every robot's opinion at tick 0.
+    let z0 = opinion_around(&rows, 0, u64::MAX, 0).1.abs();
+    let mut told_apart = 0;
+    for id in 0..AGENTS / 2 {
+        let (cut, back) = (tick_of("died", id), tick_of("rejoined", id));
+        let (before, after) = opinion_around(&rows, id, cut, back);
+        let fresh = z0.copysign(after);
+        if (before - fresh).abs() < 0.02 {
+            continue; // its opinion was where a fresh one starts: nothing to tell apart
+        }
+        told_apart += 1;
+        assert!(
+            (after - before).abs() * 2.0 < (after - fresh).abs(),
+            "agent {id} came back with z = {after}: not its z = {before} from before the \
+             cut but a fresh start ({fresh})"
+        );
+    }
+    assert!(told_apart > 0, "no cut agent's opinion had left z0 = {z0}");
 }
 
 /// Kill the world host's world and start it again with the same command line (it resumes
@@ -275,12 +403,7 @@ fn a_world_restarted_behind_stock_routers_resumes_the_swarm() {
 #[test]
 fn a_secure_swarm_across_the_links_resumes_after_a_world_restart() {
     let s = a_restarted_world_resumes_the_swarm(&["--secure"]);
-    let mut pids: Vec<u64> = s["agent_pids"]
-        .as_array()
-        .expect("agent_pids")
-        .iter()
-        .map(|p| p.as_u64().expect("a pid per robot"))
-        .collect();
+    let mut pids = agent_pids(&s);
     pids.sort_unstable();
     pids.dedup();
     assert_eq!(pids.len() as u64, AGENTS, "one process per robot: {s}");
@@ -288,19 +411,17 @@ fn a_secure_swarm_across_the_links_resumes_after_a_world_restart() {
 
 #[test]
 fn the_script_names_a_bad_argument() {
-    let out = Command::new("bash")
-        .arg(script())
-        .args(["--agents", "3"])
-        .output()
-        .expect("bash runs");
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let refused = |args: &[&str]| -> String {
+        let out = Command::new("bash")
+            .arg(script())
+            .args(args)
+            .output()
+            .expect("bash runs");
+        assert_eq!(out.status.code(), Some(2), "{args:?} accepted");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = refused(&["--agents", "3"]);
     assert!(err.contains("--agents: an even number"), "{err}");
-    let out = Command::new("bash")
-        .arg(script())
-        .args(["--topology", "mesh"])
-        .output()
-        .expect("bash runs");
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--topology"));
+    let err = refused(&["--topology", "mesh"]);
+    assert!(err.contains("--topology"), "{err}");
 }

@@ -35,6 +35,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Run a scenario in one process, without the bus: the reference the swarm must equal.
     Sim(SimArgs),
+    /// Replay a finished run's files in the web view: play, pause and a time slider.
+    View(ViewArgs),
     /// Run seeds of random fault plans and check each run's invariants.
     Chaos(chaos::ChaosArgs),
     /// Benchmarks that print figures.
@@ -149,6 +151,8 @@ pub struct RunArgs {
     /// one user per process, access control. Used on loopback too.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
+    #[command(flatten)]
+    pub http: HttpArgs,
 }
 
 #[derive(Args, Debug)]
@@ -235,6 +239,8 @@ pub struct MonitorArgs {
     #[arg(long)]
     pub resume: bool,
     #[command(flatten)]
+    pub http: HttpArgs,
+    #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
@@ -248,6 +254,30 @@ pub struct SimArgs {
     /// Ticks between rows of trajectories.csv.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub trajectory_every: u64,
+}
+
+/// Where the monitor serves its metrics and web view.
+#[derive(Args, Debug, Clone, Default)]
+pub struct HttpArgs {
+    /// Serve Prometheus metrics (/metrics) and the live web view (/) on ADDR, HOST:PORT
+    /// (for example 127.0.0.1:9464; port 0 picks a free one).
+    #[arg(long, value_name = "ADDR")]
+    pub http: Option<String>,
+    /// With --http: go on serving the final frame and metrics this long after the run has
+    /// ended (for a last scrape, or a last look).
+    #[arg(long, value_name = "S", default_value_t = 0.0, requires = "http")]
+    pub http_linger_s: f64,
+}
+
+/// `nodswarm view`.
+#[derive(Args, Debug)]
+pub struct ViewArgs {
+    /// A finished run's output folder (summary.json, trajectories.csv, trash.csv,
+    /// events.csv, timeseries.csv).
+    pub out_dir: PathBuf,
+    /// Where to serve the replay, HOST:PORT.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+    pub http: String,
 }
 
 // One set of Zenoh flags for every role; `zenoh_cfg.rs` turns them into a Zenoh

@@ -98,6 +98,7 @@ pub(super) struct MonitorLine<'a> {
     pub out: &'a Path,
     pub trajectory_every: u64,
     pub resume: bool,
+    pub http: Option<&'a crate::config::HttpConfig>,
     pub bus: Bus<'a>,
 }
 
@@ -112,6 +113,14 @@ impl MonitorLine<'_> {
         ];
         if self.resume {
             a.push("--resume".into());
+        }
+        if let Some(h) = self.http {
+            a.extend([
+                "--http".into(),
+                h.addr.to_string(),
+                "--http-linger-s".into(),
+                h.linger.as_secs_f64().to_string(),
+            ]);
         }
         self.bus.push_to(&mut a);
         a
@@ -233,6 +242,7 @@ impl<'a> Children<'a> {
             out: &self.cfg.out,
             trajectory_every: self.cfg.trajectory_every,
             resume,
+            http: self.cfg.http.as_ref(),
             bus: self.bus(false, crate::secure::layout::monitor_config),
         }
     }

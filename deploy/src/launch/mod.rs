@@ -51,6 +51,12 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
     // killed by the default action would leave its children (each in its own process
     // group) running, thousands of them in a large start.
     let interrupted = crate::roles::shutdown_on_signals()?;
+    if let Some(http) = &cfg.http {
+        eprintln!(
+            "live view: http://{}/   metrics: http://{}/metrics",
+            http.addr, http.addr
+        );
+    }
     let mut children = Children::new(cfg)?;
     let mut world = tokio::select! {
         world = start_world(&mut children) => world?,

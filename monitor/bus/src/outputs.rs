@@ -315,7 +315,9 @@ mod tests {
         use super::*;
         use nalgebra::Vector2;
         use nodswarm_protocol::snapshot::{self, SnapshotKind};
-        use nodswarm_protocol::{PatchTrash, RobotSnapshot, Telemetry, WorldState};
+        use nodswarm_protocol::{
+            ArenaGeometry, PatchGeometry, PatchTrash, RobotSnapshot, Telemetry, WorldState,
+        };
 
         const TICKS: u64 = 300;
 
@@ -326,6 +328,15 @@ mod tests {
                 ticks_total: TICKS,
                 dt_s: 0.05,
                 finished: false,
+                arena: ArenaGeometry {
+                    half_width_m: 1.5,
+                    half_height_m: 1.0,
+                    patches: PatchGeometry {
+                        inner_x_m: 0.5,
+                        outer_x_m: 1.0,
+                        half_height_m: 0.75,
+                    },
+                },
                 patches: [PatchTrash {
                     initial: 0,
                     added: 0,

@@ -28,6 +28,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
 use nodswarm_monitor_core::aggregate::{Aggregator, Summary, Verdict, WallClock};
+use nodswarm_monitor_web::{Feed, FRAME_EVERY};
 
 pub use crate::outputs::write as write_outputs;
 use crate::outputs::{Committed, OutputError, Streams};
@@ -44,6 +45,8 @@ pub struct MonitorOptions {
     pub publish_every: Duration,
     /// Continue from the snapshot a previous monitor of this run left in `out_dir`.
     pub resume: bool,
+    /// The live web view and metrics, handed a frame every `FRAME_EVERY` (`--http`).
+    pub feed: Option<Feed>,
 }
 
 /// The monitor's snapshot in its output folder (`monitor-a.snap`, `monitor-b.snap`, saved
@@ -78,7 +81,8 @@ impl From<DeclareError> for MonitorError {
 }
 
 enum Input {
-    State(WorldState),
+    /// Boxed: a state is three times the size of the other inputs.
+    State(Box<WorldState>),
     Event(WorldEvent),
     Telemetry(Telemetry),
     Bad(DropKind),
@@ -128,6 +132,8 @@ pub async fn run(
     })?;
     let mut monitor = Monitor::start(session, opts, stats_pub).await?;
     let mut publish = tokio::time::interval(monitor.opts.publish_every);
+    let mut frames = tokio::time::interval(FRAME_EVERY);
+    frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         if monitor.agg.is_finished() {
             // Started (or restarted) after the end: nothing more will come.
@@ -136,6 +142,7 @@ pub async fn run(
         let flow = tokio::select! {
             _ = shutdown.cancelled() => Flow::End,
             _ = publish.tick() => monitor.on_publish_tick().await,
+            _ = frames.tick(), if monitor.opts.feed.is_some() => monitor.on_frame_tick(),
             _ = tokio::time::sleep_until(monitor.next_snapshot) => monitor.on_snapshot_tick(),
             input = rx.recv() => match input {
                 None => Flow::End,
@@ -171,7 +178,7 @@ async fn subscribe(
                 session,
                 keys.world_state(),
                 "subscribe to the world state",
-                |s| decoded(&s, Input::State, DropKind::MalformedState),
+                |s| decoded(&s, |w| Input::State(Box::new(w)), DropKind::MalformedState),
             )
             .await?,
         inbox
@@ -290,7 +297,7 @@ impl Monitor {
 
     async fn apply(&mut self, input: Input) -> Flow {
         match input {
-            Input::State(s) => self.on_state(s).await,
+            Input::State(s) => self.on_state(*s).await,
             Input::Event(e) => {
                 self.on_event(e).await;
                 Flow::Continue
@@ -330,6 +337,9 @@ impl Monitor {
             return Flow::Continue;
         }
         self.last_state_at = Instant::now();
+        if let Some(feed) = &self.opts.feed {
+            feed.on_state(tick);
+        }
         if self.first.is_none() && tick > 0 {
             self.first = Some((Instant::now(), tick));
         }
@@ -384,6 +394,14 @@ impl Monitor {
         }
     }
 
+    /// Hands the live view its frame and metrics.
+    fn on_frame_tick(&mut self) -> Flow {
+        if let Some(feed) = &self.opts.feed {
+            feed.publish(&self.agg, self.ticks_per_s);
+        }
+        Flow::Continue
+    }
+
     /// Often (what a restart loses is what came after the last snapshot), but never more
     /// than a tenth of the time on saving. The rows handed out are appended and flushed
     /// first, so that the snapshot says how far each file is committed; if they cannot be
@@ -409,7 +427,7 @@ impl Monitor {
             let verdict = match input {
                 Input::Telemetry(t) => self.agg.on_telemetry(t),
                 Input::Event(e) => self.agg.on_event(e),
-                Input::State(s) => self.agg.on_state(s),
+                Input::State(s) => self.agg.on_state(*s),
                 Input::Bad(kind) => {
                     self.agg.count_drop(kind);
                     Verdict::Dropped(kind)
@@ -429,6 +447,9 @@ impl Monitor {
         }
         let wall = self.wall_clock();
         publish_stats(&self.stats_pub, &self.agg, wall.ticks_per_s).await;
+        if let Some(feed) = &self.opts.feed {
+            feed.publish(&self.agg, wall.ticks_per_s);
+        }
         if lost > 0 {
             warn!(
                 lost,

@@ -14,7 +14,9 @@
 
 use std::collections::BTreeMap;
 
-use nodswarm_protocol::{DropKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState};
+use nodswarm_protocol::{
+    ArenaGeometry, DropKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState,
+};
 use serde::{Deserialize, Serialize};
 
 pub use crate::gaps::Gap;
@@ -29,6 +31,7 @@ use crate::tables::{AgentRow, EventRow, StreamedRows};
 use crate::tally::LogTally;
 use crate::trajectory::Trajectories;
 use crate::vetting::{self, RunFacts};
+use crate::view::{self, Frame, Notice, PatchView, RobotView};
 
 /// The kinds of input the monitor drops, in the order of `summary.json`'s `dropped`
 /// (after the world's).
@@ -123,6 +126,8 @@ pub struct Summary {
     /// `--resume`): the time series has no rows and the trajectories no telemetry there;
     /// every total above comes from the world's cumulative counters and is complete.
     pub monitor_gaps: Vec<Gap>,
+    /// The arena and its patches, for a reader that draws the run (`nodswarm view`).
+    pub arena: ArenaGeometry,
     pub wall: WallClock,
 }
 
@@ -509,6 +514,7 @@ impl Aggregator {
             infeasible_solves: s.safety.infeasible_solves,
             dropped,
             monitor_gaps: self.gaps.gaps().to_vec(),
+            arena: s.arena,
             wall,
         })
     }
@@ -569,6 +575,63 @@ impl Aggregator {
             .collect()
     }
 
+    /// What a live view draws now (none before the first state).
+    pub fn frame(&self) -> Option<Frame> {
+        let s = self.state.as_ref()?;
+        let robots: Vec<RobotView> = s
+            .robots
+            .iter()
+            .map(|r| {
+                let tel = self.telemetry.get(&r.id);
+                RobotView {
+                    id: r.id,
+                    x: r.position.x,
+                    y: r.position.y,
+                    z: tel.map(|t| t.z),
+                    b: tel.map(|t| t.b),
+                    q: tel.map(|t| t.q),
+                    patch: view::patch_number(r.patch),
+                    switches: r.switches,
+                    alive: r.alive,
+                }
+            })
+            .collect();
+        let trash = self
+            .ledger
+            .pieces()
+            .iter()
+            .filter(|p| p.picked.is_none())
+            .map(|p| [p.x, p.y])
+            .collect();
+        // Only the tail is looked at: the listed kinds among the latest events.
+        let mut notices: Vec<Notice> = self
+            .feed
+            .events()
+            .iter()
+            .rev()
+            .filter(|e| view::is_notice(&e.kind))
+            .take(view::NOTICES)
+            .map(|e| Notice::of(&EventRow::new(e)))
+            .collect();
+        notices.reverse();
+        Some(Frame {
+            tick: s.tick,
+            t_s: s.t_s,
+            ticks_total: s.ticks_total,
+            finished: s.finished,
+            arena: s.arena,
+            alive: robots.iter().filter(|r| r.alive).count() as u32,
+            robots,
+            trash,
+            patches: [0, 1].map(|i| PatchView {
+                collected: s.patches[i].collected,
+                remaining: s.patches[i].remaining,
+            }),
+            allocation: self.allocation(),
+            notices,
+        })
+    }
+
     /// The rows of `events.csv`: every event taken, in seq order.
     pub fn event_rows(&self) -> Vec<EventRow> {
         self.feed.events().iter().map(EventRow::new).collect()
@@ -579,7 +642,7 @@ impl Aggregator {
 mod tests {
     use super::*;
     use nalgebra::Vector2;
-    use nodswarm_protocol::{EventKind, PatchTrash, RobotSnapshot, WorldCounters};
+    use nodswarm_protocol::{EventKind, PatchGeometry, PatchTrash, RobotSnapshot, WorldCounters};
 
     const TICKS: u64 = 10;
     const RUN: u64 = 77;
@@ -676,6 +739,15 @@ mod tests {
             ticks_total: TICKS,
             dt_s: 0.5,
             finished: tick == TICKS,
+            arena: ArenaGeometry {
+                half_width_m: 1.5,
+                half_height_m: 1.0,
+                patches: PatchGeometry {
+                    inner_x_m: 0.5,
+                    outer_x_m: 1.0,
+                    half_height_m: 0.75,
+                },
+            },
             patches: [
                 PatchTrash {
                     initial: 5,

@@ -3,7 +3,8 @@
 //! time series (`series`), the trajectory store (`trajectory`), the trash ledger
 //! (`ledger`), the event feed (`feed`), what the world's confirmed log says (`tally`) and
 //! the gap tracker (`gaps`), and checks every input first (`vetting`); `tables` defines
-//! the columns of every CSV file once, to write and to read back. No clock, no I/O: the crate
+//! the columns of every CSV file once, to write and to read back; `view` is what a web view
+//! draws, live from the aggregate or replayed from a run's files. No clock, no I/O: the crate
 //! depends on neither zenoh nor tokio, and `.ci/run` checks that it stays so. The monitor
 //! process (`nodswarm-monitor-bus`) and the one-process reference (`sim`) feed it.
 
@@ -16,6 +17,7 @@ pub mod tables;
 pub mod tally;
 pub mod trajectory;
 pub mod vetting;
+pub mod view;
 
 pub use aggregate::{Aggregator, LogFill, Stats, Summary, Verdict};
 pub use tables::{StreamedRows, Tables, TrajectoryRow};

@@ -491,6 +491,40 @@ impl Row for EventRow {
     }
 }
 
+/// Every `event` name `EventRow::new` writes.
+pub const EVENT_NAMES: [&str; 11] = [
+    "joined",
+    "rejoined",
+    "died",
+    "pickup",
+    "trash-initial",
+    "trash-added",
+    "signal",
+    "started",
+    "finished",
+    "fault",
+    "resumed",
+];
+
+impl ReadRow for EventRow {
+    fn read_fields(f: &Fields<'_>) -> Result<Self, String> {
+        let name: String = f.get("event")?;
+        let event = EVENT_NAMES
+            .iter()
+            .find(|n| **n == name)
+            .ok_or_else(|| format!("event: no event {name:?}"))?;
+        Ok(EventRow {
+            seq: f.get("seq")?,
+            tick: f.get("tick")?,
+            t_s: f.get("t_s")?,
+            wall_ms: f.get("wall_ms")?,
+            event,
+            agent: f.opt("agent")?,
+            detail: f.get("detail")?,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -561,6 +595,32 @@ mod tests {
         assert_eq!(parse::<Sample>(&render(&samples)), Ok(samples));
         assert_eq!(parse::<TrajectoryRow>(&render(&rows)), Ok(rows));
         assert_eq!(parse::<Piece>(&render(&pieces)), Ok(pieces));
+        let events: Vec<EventRow> = [
+            EventKind::Died { agent: 3 },
+            EventKind::Fault {
+                id: 1,
+                what: "kill agent 3, then 4".into(),
+                agents: vec![3, 4],
+                wall_ms: 99,
+            },
+            EventKind::Finished,
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(seq, kind)| {
+            EventRow::new(&WorldEvent {
+                seq: seq as u64,
+                tick: 7,
+                t_s: 0.35,
+                wall_ms: 1234,
+                kind,
+            })
+        })
+        .collect();
+        assert_eq!(parse::<EventRow>(&render(&events)), Ok(events));
+        let e = parse::<EventRow>("seq,tick,t_s,wall_ms,event,agent,detail\n0,0,0,0,exploded,,\n")
+            .expect_err("unknown event");
+        assert!(e.reason.contains("exploded"), "{e}");
     }
 
     #[test]

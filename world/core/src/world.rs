@@ -5,8 +5,8 @@
 
 use nalgebra::Vector2;
 use nodswarm_protocol::{
-    Command, Death, DropKind, EventKind, JoinGrant, Observation, PatchGeometry, PatchId,
-    PatchTrash, RobotSnapshot, SafetyStats, WorldCounters, WorldEvent, WorldState,
+    ArenaGeometry, Command, Death, DropKind, EventKind, JoinGrant, Observation, PatchGeometry,
+    PatchId, PatchTrash, RobotSnapshot, SafetyStats, WorldCounters, WorldEvent, WorldState,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -523,6 +523,11 @@ impl World {
             ticks_total: self.ticks_total,
             dt_s: self.scenario.dt_s,
             finished: self.is_finished(),
+            arena: ArenaGeometry {
+                half_width_m: self.scenario.arena.half_width_m,
+                half_height_m: self.scenario.arena.half_height_m,
+                patches: self.scenario.patches,
+            },
             patches: self.accounting,
             robots: self
                 .robots

@@ -1,0 +1,89 @@
+//! The web side of the monitor as the binary runs it: `monitor --http` and `run --http`
+//! serve the live view and metrics (`start`), `nodswarm view OUT_DIR` replays a finished
+//! run from its files (`replay`).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use nodswarm_monitor_core::tables::{self, EventRow};
+use nodswarm_monitor_core::view::Replay;
+use nodswarm_monitor_core::Summary;
+use nodswarm_monitor_web::Source;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+use tracing::{info, warn};
+
+use crate::config::ViewConfig;
+use crate::error::UsageError;
+
+/// A web server running in the background.
+#[derive(Debug)]
+pub(crate) struct Web {
+    stop: CancellationToken,
+    task: JoinHandle<std::io::Result<()>>,
+}
+
+impl Web {
+    pub async fn stop(self) {
+        self.stop.cancel();
+        match self.task.await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => warn!("the web server failed: {e}"),
+            Err(e) => warn!("the web server task failed: {e}"),
+        }
+    }
+}
+
+/// Binds `addr` and serves `source` on it until stopped; an address that cannot be bound
+/// is a usage error naming it.
+pub(crate) async fn start(addr: SocketAddr, source: Source) -> Result<Web> {
+    let listener = nodswarm_monitor_web::bind(&addr.to_string())
+        .await
+        .map_err(|e| UsageError(e.to_string()))?;
+    let bound = listener.local_addr().context("the web server's address")?;
+    info!(url = %format!("http://{bound}/"), "serving the web view and /metrics");
+    let stop = CancellationToken::new();
+    let task = tokio::spawn(nodswarm_monitor_web::serve(listener, source, stop.clone()));
+    Ok(Web { stop, task })
+}
+
+/// `nodswarm view`: serves the replay of `cfg.out_dir` until Ctrl-C.
+pub(crate) async fn replay(cfg: ViewConfig) -> Result<()> {
+    let replay = load(&cfg.out_dir)?;
+    let frames = replay.len();
+    let web = start(cfg.addr, Source::Replay(Arc::new(replay))).await?;
+    println!(
+        "replaying {} ({frames} frames) on http://{}/ (Ctrl-C to stop)",
+        cfg.out_dir.display(),
+        cfg.addr
+    );
+    tokio::signal::ctrl_c()
+        .await
+        .context("waiting for Ctrl-C")?;
+    web.stop().await;
+    Ok(())
+}
+
+/// A run's files as a replay; a file that is missing or broken is a usage error naming it.
+fn load(dir: &std::path::Path) -> Result<Replay> {
+    let bad =
+        |what: String| -> anyhow::Error { UsageError(format!("{}: {what}", dir.display())).into() };
+    let text = |name: &str| -> Result<String> {
+        std::fs::read_to_string(dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))
+    };
+    let summary: Summary = serde_json::from_str(&text("summary.json")?)
+        .map_err(|e| bad(format!("summary.json: {e}")))?;
+    let tables = nodswarm_monitor_bus::outputs::read_tables(dir).map_err(|e| bad(e.to_string()))?;
+    let events: Vec<EventRow> =
+        tables::parse(&text("events.csv")?).map_err(|e| bad(e.to_string()))?;
+    Replay::new(
+        summary.arena,
+        summary.ticks,
+        tables.trajectories,
+        tables.trash,
+        events,
+        &tables.timeseries,
+    )
+    .map_err(|e| bad(e.to_string()))
+}
