@@ -25,7 +25,25 @@ fi
 echo "systemd units: verified"
 
 python3 -m kubernetes_validate --strict --quiet "$here"/kubernetes/*.yaml
+# The sweep's Job: as many pods as the parts its --shard names.
+python3 - "$here/kubernetes/sweep.yaml" <<'PY'
+import re, sys, yaml
+job = [d for d in yaml.safe_load_all(open(sys.argv[1])) if d["kind"] == "Job"][0]
+spec = job["spec"]
+args = spec["template"]["spec"]["containers"][0]["args"]
+parts = [int(m.group(1)) for a in args for m in [re.search(r"--shard=\$\(JOB_COMPLETION_INDEX\)/(\d+)", a)] if m]
+if parts != [spec["completions"]] or spec["parallelism"] > spec["completions"]:
+    sys.exit(f"kubernetes/sweep.yaml: --shard names {parts} parts, the Job has {spec['completions']} completions")
+PY
 echo "kubernetes manifests: valid"
+
+# The SLURM job script parses, and every shipped sweep plans (it is read as a user's would
+# be: `nodswarm sweep --plan`).
+bash -n "$here/slurm/sweep.sbatch"
+for spec in "$here"/sweeps/*.toml; do
+    "$bin" sweep "$spec" --plan >/dev/null
+done
+echo "slurm script and sweep specs: valid"
 
 # The Prometheus scrape configuration, with Prometheus's own checker; the Grafana
 # dashboard is JSON whose every query names a nodswarm metric.

@@ -24,11 +24,13 @@ use crate::chaos::{self, Action, Fault, Process, Target};
 use crate::cli::analyze::ModelArgs;
 use crate::cli::chaos::ChaosArgs;
 use crate::cli::experiment::SeedArgs;
+use crate::cli::sweep::SweepArgs;
 use crate::cli::{
     AgentArgs, ClockArgs, HttpArgs, MonitorArgs, RunArgs, ScenarioArgs, SimArgs, ViewArgs,
     WorldArgs,
 };
 use crate::error::UsageError;
+use crate::sweep::spec::{self as sweep_spec, Plan, Shard};
 use crate::zenoh_cfg::{self, Role};
 
 /// The scenario in the file at `path`, validated.
@@ -593,6 +595,101 @@ impl SimConfig {
             out: out_dir(args.out, &scenario, "-sim"),
             scenario,
             trajectory_every: args.trajectory_every,
+        })
+    }
+}
+
+/// `nodswarm sweep`: what to do, with the spec planned and every flag checked.
+#[derive(Debug)]
+pub(crate) enum SweepConfig {
+    /// Run this part of the plan into `out`, then report if asked.
+    Run {
+        plan: Plan,
+        out: PathBuf,
+        shard: Shard,
+        jobs: usize,
+        report: bool,
+        /// Print the plan only.
+        plan_only: bool,
+    },
+    /// Join the parts' folders into `out`, then report if asked.
+    Merge {
+        parts: Vec<PathBuf>,
+        out: PathBuf,
+        report: bool,
+    },
+    /// Report on the results already in `out`.
+    Report { out: PathBuf },
+    /// Print the figures of a finished run's folder.
+    Measure { run_dir: PathBuf },
+}
+
+impl SweepConfig {
+    pub fn from_args(args: SweepArgs) -> Result<Self> {
+        if let Some(run_dir) = args.measure {
+            if !run_dir.join("summary.json").is_file() {
+                return Err(UsageError(format!(
+                    "--measure: {} is not a run's output folder (no summary.json)",
+                    run_dir.display()
+                ))
+                .into());
+            }
+            return Ok(Self::Measure { run_dir });
+        }
+        if !args.merge.is_empty() {
+            let out = args.out.ok_or_else(|| {
+                UsageError("--merge: needs --out DIR for the joined table".into())
+            })?;
+            for part in &args.merge {
+                if !part.join("sweep.json").is_file() {
+                    return Err(UsageError(format!(
+                        "--merge: {} is not a sweep's results folder (no sweep.json)",
+                        part.display()
+                    ))
+                    .into());
+                }
+            }
+            return Ok(Self::Merge {
+                parts: args.merge,
+                out,
+                report: args.report,
+            });
+        }
+        let Some(spec) = args.spec else {
+            // clap asks for SPEC unless --merge, --report or --measure: this is --report.
+            let out = args.out.ok_or_else(|| {
+                UsageError("--report: needs --out DIR, a sweep's results folder".into())
+            })?;
+            if !out.join("runs.csv").is_file() {
+                return Err(
+                    UsageError(format!("--report: {} holds no runs.csv", out.display())).into(),
+                );
+            }
+            return Ok(Self::Report { out });
+        };
+        let shard = match &args.shard {
+            Some(text) => Shard::parse(text).map_err(|e| UsageError(format!("--shard: {e}")))?,
+            None => Shard::WHOLE,
+        };
+        let jobs = match args.jobs {
+            Some(0) => return Err(UsageError("--jobs: must be at least 1".into()).into()),
+            Some(j) => j,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        let plan = sweep_spec::load(&spec)?;
+        let out = args.out.unwrap_or_else(|| {
+            let stem = spec
+                .file_stem()
+                .map_or("sweep".into(), |s| s.to_string_lossy().into_owned());
+            PathBuf::from("out").join(format!("sweep-{stem}"))
+        });
+        Ok(Self::Run {
+            plan,
+            out,
+            shard,
+            jobs,
+            report: args.report,
+            plan_only: args.plan,
         })
     }
 }

@@ -1125,6 +1125,8 @@ mod tests {
             held_back_m: 0.0,
             switches: 0,
             time_in_patch_s: [1.0, 0.0],
+            observations_lost: 0,
+            commands_lost: 0,
         }
     }
 
@@ -1306,6 +1308,8 @@ mod tests {
             deaths: vec![DeathSummary { agent: 1, t_s: 1.0 }],
             missed_commands: 0,
             rejoins: 1,
+            observations_lost_total: 0,
+            commands_lost_total: 0,
             min_pair_distance_m: None,
             safety_violations: 0,
             infeasible_solves: 0,

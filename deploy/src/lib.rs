@@ -3,11 +3,12 @@
 //! declares the modules and dispatches a parsed command to its module; it holds no logic.
 //!
 //! Imports run one way, never back: `main` -> `dispatch` -> the commands (`launch`,
-//! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `secure`) -> `config` ->
-//! `cli`, `chaos`, `zenoh_cfg`, `secure::layout`, the cores and the protocol. Besides
-//! `config`, commands use the leaves `outputs`, `report`, `plots`, `declustering`,
-//! `invariants` and `error`; `launch` takes the signal token from `roles`, `experiment`
-//! the loop of `sim`, and `bench` runs swarms through `launch` and the loop of `sim`. `cli` imports nothing of the crate.
+//! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `sweep`, `secure`) ->
+//! `config` -> `cli`, `chaos`, `sweep::spec`, `zenoh_cfg`, `secure::layout`, the cores and
+//! the protocol. Besides `config`, commands use the leaves `outputs`, `report`, `plots`,
+//! `declustering`, `invariants` and `error`; `launch` takes the signal token from `roles`,
+//! `experiment` and `sweep` the loop of `sim`, and `bench` runs swarms through `launch`
+//! and the loop of `sim`. `cli` imports nothing of the crate.
 
 mod analyze;
 mod bench;
@@ -26,6 +27,7 @@ mod report;
 mod roles;
 mod secure;
 mod sim;
+mod sweep;
 mod view;
 mod zenoh_cfg;
 
@@ -35,7 +37,8 @@ pub use error::UsageError;
 
 use cli::Command;
 use config::{
-    AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, ViewConfig, WorldConfig,
+    AgentConfig, ChaosConfig, MonitorConfig, RunConfig, SimConfig, SweepConfig, ViewConfig,
+    WorldConfig,
 };
 
 /// Runs one parsed command to its end: flags are validated into a configuration first,
@@ -51,6 +54,7 @@ pub async fn dispatch(command: Command) -> Result<()> {
         Command::Chaos(args) => campaign::run(ChaosConfig::from_args(args)?).await,
         Command::Analyze(cmd) => analyze::run(cmd),
         Command::Experiment(cmd) => experiment::run(cmd),
+        Command::Sweep(args) => sweep::run(SweepConfig::from_args(args)?),
         Command::Bench(cmd) => bench::run(cmd).await,
         Command::Secure(cmd) => secure::run(cmd),
     }

@@ -24,6 +24,7 @@ fn main() -> ExitCode {
         | Command::Analyze(_)
         | Command::Sim(_)
         | Command::Experiment(_)
+        | Command::Sweep(_)
         | Command::Secure(_) => "warn,nodswarm=info",
         // Benchmarks print their own figures; the swarms they run log only trouble.
         Command::Bench(_) => "warn",

@@ -60,8 +60,22 @@ pub(crate) fn simulate_into(
     scenario: &Scenario,
     sample_every_s: f64,
     trajectory_every_ticks: u64,
+    rows: impl FnMut(StreamedRows, &Aggregator) -> Result<()>,
+) -> Result<(Aggregator, WallClock)> {
+    simulate_removing(scenario, sample_every_s, trajectory_every_ticks, &[], rows)
+}
+
+/// `simulate_into`, removing agents during the run: each `(tick, id)` of `removals`
+/// (sorted by tick) marks agent `id` dead at the start of that tick, as the world does
+/// when an agent's liveliness token goes; its robot stops where it is.
+pub(crate) fn simulate_removing(
+    scenario: &Scenario,
+    sample_every_s: f64,
+    trajectory_every_ticks: u64,
+    removals: &[(u64, u32)],
     mut rows: impl FnMut(StreamedRows, &Aggregator) -> Result<()>,
 ) -> Result<(Aggregator, WallClock)> {
+    debug_assert!(removals.windows(2).all(|w| w[0].0 <= w[1].0));
     let mut world = World::new(scenario);
     let mut agg = Aggregator::new(sample_every_s, trajectory_every_ticks);
     let mut agents = Vec::with_capacity(scenario.robots.count as usize);
@@ -82,7 +96,13 @@ pub(crate) fn simulate_into(
     taken(agg.on_state(world.snapshot()))?;
     let started = Instant::now();
     let mut commands = vec![None; agents.len()];
+    let mut removals = removals.iter().peekable();
     while !world.is_finished() {
+        while let Some((_, id)) = removals.next_if(|(tick, _)| *tick <= world.tick()) {
+            if let Some(e) = world.mark_dead(*id) {
+                logged(&mut agg, e)?;
+            }
+        }
         for e in world.begin_tick() {
             logged(&mut agg, e)?;
         }

@@ -11,7 +11,7 @@ use crate::messages::{
     WorldEvent, WorldState,
 };
 
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 const MAGIC: [u8; 2] = *b"NS";
 const HEADER_LEN: usize = 5;
 /// No message may claim more than this many bytes of allocation while decoding: a hostile
@@ -179,6 +179,10 @@ mod tests {
             arrive_radius_m: 0.05,
             substeps: 4,
             stall_s: 10.0,
+            policy: Policy::ResponseThreshold,
+            response_theta: 0.1,
+            response_rate_per_s: 0.2,
+            random_rate_per_s: 0.01,
         }
     }
 
@@ -219,6 +223,8 @@ mod tests {
                 held_back_m: 0.0,
                 switches: 1,
                 time_in_patch_s: [0.5, 0.1],
+                observations_lost: 0,
+                commands_lost: 0,
             }],
             deaths: vec![Death {
                 agent: 2,

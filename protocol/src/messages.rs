@@ -108,10 +108,85 @@ pub struct ModelParams {
     /// robot forever).
     #[serde(default = "default_stall_s")]
     pub stall_s: f64,
+    /// The decision rule that moves the robot between patches (`docs/model.md`, "Policies
+    /// beside NOD"): the paper's opinion dynamics unless the scenario picks a baseline.
+    #[serde(default)]
+    pub policy: Policy,
+    /// `response-threshold`: the stimulus at which the switching rate is half its most.
+    #[serde(default = "default_response_theta")]
+    pub response_theta: f64,
+    /// `response-threshold`: the most switches per second, reached as the stimulus grows.
+    #[serde(default = "default_response_rate_per_s")]
+    pub response_rate_per_s: f64,
+    /// `random`: switches per second, at any time.
+    #[serde(default = "default_random_rate_per_s")]
+    pub random_rate_per_s: f64,
 }
 
 fn default_stall_s() -> f64 {
     10.0
+}
+
+fn default_response_theta() -> f64 {
+    0.1
+}
+
+fn default_response_rate_per_s() -> f64 {
+    0.2
+}
+
+fn default_random_rate_per_s() -> f64 {
+    0.01
+}
+
+/// How a robot decides which patch to work in. Every policy senses the same things (its
+/// own position, patch and pickups), computes the same efficiency q, and drives to
+/// waypoints drawn the same way; they differ only in when the robot changes patch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Policy {
+    /// The paper's nonlinear opinion dynamics coupled to the robot's motion.
+    #[default]
+    Nod,
+    /// Switch the moment q in the patch worked in falls below q_min.
+    Threshold,
+    /// Switch at a rate that grows with the stimulus tanh(q_min) - tanh(q).
+    ResponseThreshold,
+    /// Never switch: the initial allocation.
+    Fixed,
+    /// Switch at a constant rate, whatever the robot senses.
+    Random,
+}
+
+impl Policy {
+    pub const ALL: [Policy; 5] = [
+        Policy::Nod,
+        Policy::Threshold,
+        Policy::ResponseThreshold,
+        Policy::Fixed,
+        Policy::Random,
+    ];
+
+    /// The name the scenario and the tables use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Policy::Nod => "nod",
+            Policy::Threshold => "threshold",
+            Policy::ResponseThreshold => "response-threshold",
+            Policy::Fixed => "fixed",
+            Policy::Random => "random",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+}
+
+impl std::fmt::Display for Policy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Query payload of an agent asking to join.
@@ -248,6 +323,9 @@ pub struct RobotSnapshot {
     /// Entries into a patch other than the last one visited.
     pub switches: u64,
     pub time_in_patch_s: [f64; 2],
+    /// Observations and commands the scenario's lossy links dropped (`[links]`).
+    pub observations_lost: u64,
+    pub commands_lost: u64,
 }
 
 /// Where the robots move: the arena [-half_width_m, half_width_m] x [-half_height_m,

@@ -1,13 +1,17 @@
 //! One agent's decision state and its per-tick step: efficiency and bias from what the
 //! robot sensed, waypoints from its own seeded RNG, the opinion integrated over the tick
-//! with the measured position as x, and the velocity command of the coupled model. It
+//! with the measured position as x, and the velocity command of the coupled model; or,
+//! under a baseline policy (`Policy`), the patch the robot is committed to, changed by that
+//! policy's rule, and the waypoint navigation NOD does once committed. It
 //! knows only its own robot's observation: no other agent, no clock, no I/O (the shell
 //! saves this state and sends the command). What comes from the bus is checked before it
 //! touches the state: a grant or an observation outside the model's domain (NaN, an
 //! infinity, an empty range) is refused (`Implausible`) and leaves the agent as it was.
 
 use nalgebra::Vector2;
-use nodswarm_protocol::{JoinGrant, ModelParams, Observation, PatchGeometry, PatchId, Telemetry};
+use nodswarm_protocol::{
+    JoinGrant, ModelParams, Observation, PatchGeometry, PatchId, Policy, Telemetry,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -39,7 +43,13 @@ pub struct AgentCore {
     params: ModelParams,
     patches: PatchGeometry,
     rng: ChaCha8Rng,
+    /// The opinion. Under a baseline policy it is `commitment * z0_abs`: no dynamics, only
+    /// the sign the rule sets (so the telemetry, the tables and the monitor read every
+    /// policy the same way).
     z: f64,
+    /// Under a baseline policy, the patch the robot works in or heads for: +1 for patch 1,
+    /// -1 for patch 2. Unused by NOD, whose commitment is the sign of z.
+    commitment: f64,
     u: f64,
     /// +1 after entering patch 1, -1 after entering patch 2, 0 before any patch.
     s: f64,
@@ -133,8 +143,15 @@ pub fn check_grant(grant: &JoinGrant) -> Result<(), Implausible> {
         ("model.eps", m.eps),
         ("model.arrive_radius_m", m.arrive_radius_m),
         ("model.stall_s", m.stall_s),
+        ("model.response_theta", m.response_theta),
     ] {
         positive(field, value, MAX_PARAMETER)?;
+    }
+    for (field, value) in [
+        ("model.response_rate_per_s", m.response_rate_per_s),
+        ("model.random_rate_per_s", m.random_rate_per_s),
+    ] {
+        within(field, value, 0.0, MAX_PARAMETER)?;
     }
     within("model.q_min", m.q_min, -MAX_PARAMETER, MAX_PARAMETER)?;
     within("model.z0_abs", m.z0_abs, 0.0, MAX_PARAMETER)?;
@@ -161,17 +178,32 @@ pub fn check_observation(obs: &Observation) -> Result<(), Implausible> {
 
 impl AgentCore {
     /// A fresh agent at the pose the world granted, with sign(z(0)) = sign(x(0)); a grant
-    /// the model cannot run on is refused.
+    /// the model cannot run on is refused. A baseline robot starting at x = 0 exactly has
+    /// no side: it commits to a patch by a fair coin from its own stream.
     pub fn new(grant: &JoinGrant) -> Result<Self, Implausible> {
         check_grant(grant)?;
         let p = &grant.model;
+        let mut rng = agent_rng(grant.seed, grant.agent);
         let x0 = grant.position.x;
-        let z = if x0 > 0.0 {
-            p.z0_abs
+        let side = if x0 > 0.0 {
+            1.0
         } else if x0 < 0.0 {
-            -p.z0_abs
+            -1.0
         } else {
             0.0
+        };
+        let (z, commitment) = match p.policy {
+            Policy::Nod => (side * p.z0_abs, side),
+            _ => {
+                let c = if side != 0.0 {
+                    side
+                } else if rng.random::<bool>() {
+                    1.0
+                } else {
+                    -1.0
+                };
+                (c * p.z0_abs, c)
+            }
         };
         let mut core = Self {
             id: grant.agent,
@@ -179,8 +211,9 @@ impl AgentCore {
             seed: grant.seed,
             params: *p,
             patches: grant.patches,
-            rng: agent_rng(grant.seed, grant.agent),
+            rng,
             z,
+            commitment,
             u: p.u,
             s: 0.0,
             last_patch: None,
@@ -200,6 +233,10 @@ impl AgentCore {
 
     pub fn z(&self) -> f64 {
         self.z
+    }
+
+    pub fn policy(&self) -> Policy {
+        self.params.policy
     }
 
     /// Whether this saved state can drive the robot of `grant`: the same robot in the same
@@ -242,13 +279,18 @@ impl AgentCore {
 
     /// The current waypoint (x_bar(z), y_bar) in metres: l times the model's
     /// (rho / l) tanh(k z), that is rho tanh(k z), which lies between x = 0 and the draw
-    /// rho in the patch that z favours.
+    /// rho in the patch that z favours. A baseline robot heads for the draw itself in the
+    /// patch it is committed to, (commitment rho, y_bar): where NOD's waypoint lies once
+    /// committed (tanh(k z) = +-1).
     pub fn waypoint(&self) -> Vector2<f64> {
-        let l = self.l();
-        Vector2::new(
-            l * model::waypoint_x(self.z, self.rho_m / l, self.params.k),
-            self.y_bar_m,
-        )
+        let x = match self.params.policy {
+            Policy::Nod => {
+                let l = self.l();
+                l * model::waypoint_x(self.z, self.rho_m / l, self.params.k)
+            }
+            _ => self.commitment * self.rho_m,
+        };
+        Vector2::new(x, self.y_bar_m)
     }
 
     /// Updates the agent from the observation of one tick and returns its command for
@@ -307,6 +349,9 @@ impl AgentCore {
             self.waypoint_best_t_s = obs.t_s;
         }
         let waypoint = self.waypoint();
+        if self.params.policy != Policy::Nod {
+            return self.advance_baseline(obs, q, b, waypoint);
+        }
         let dynamics = Coupled {
             d: p.d,
             u: self.u,
@@ -349,6 +394,97 @@ impl AgentCore {
             telemetry,
         }
     }
+
+    /// The tick of a baseline policy, from the efficiency q, the NOD bias b (reported for
+    /// comparison, used by none of them) and the waypoint: the command is NOD's committed
+    /// motion, (K_x (x_bar - x), K_y (y_bar - y)) with the waypoint in the committed patch
+    /// (eta = 0: no pull toward the middle); then the policy's rule may change the patch,
+    /// which takes effect at the next tick, as NOD's integrated opinion does.
+    fn advance_baseline(
+        &mut self,
+        obs: &Observation,
+        q: f64,
+        b: f64,
+        waypoint: Vector2<f64>,
+    ) -> Decision {
+        let p = self.params;
+        let position = obs.position;
+        let velocity = Vector2::new(
+            p.kx * (waypoint.x - position.x),
+            p.ky * (waypoint.y - position.y),
+        );
+        let telemetry = Telemetry {
+            agent: self.id,
+            tick: obs.tick,
+            t_s: obs.t_s,
+            z: self.z,
+            b,
+            u: self.u,
+            q,
+            s: self.s,
+            target: PatchId::favoured_by(self.z),
+            waypoint,
+            position,
+            opinion_switches: self.opinion_switches,
+        };
+        if self.switches(q, obs.dt_s) {
+            self.commitment = -self.commitment;
+            self.z = self.commitment * p.z0_abs;
+            self.opinion_switches += 1;
+            // The new patch's waypoint, drawn now so that the robot heads there at once.
+            self.draw_waypoint();
+            self.waypoint_best_t_s = obs.t_s;
+        }
+        Decision {
+            velocity,
+            telemetry,
+        }
+    }
+
+    /// Whether the baseline rule moves the robot to the other patch at the end of this
+    /// tick of `dt_s`. The robot "works" in its patch once it has entered the patch it is
+    /// committed to (s, the sign of the patch entered last, equals the commitment); q is
+    /// that patch's efficiency, reset on entering. The rates are per second, turned into
+    /// the chance of a switch within the tick, 1 - exp(-rate dt), from the robot's stream.
+    fn switches(&mut self, q: f64, dt_s: f64) -> bool {
+        let p = self.params;
+        let working = self.s != 0.0 && self.s == self.commitment;
+        match p.policy {
+            Policy::Nod | Policy::Fixed => false,
+            Policy::Threshold => working && q < p.q_min,
+            Policy::ResponseThreshold => {
+                let stimulus = if working {
+                    response_stimulus(q, p.q_min)
+                } else {
+                    0.0
+                };
+                let rate = p.response_rate_per_s * response(stimulus, p.response_theta);
+                rate > 0.0 && self.chance(rate, dt_s)
+            }
+            Policy::Random => p.random_rate_per_s > 0.0 && self.chance(p.random_rate_per_s, dt_s),
+        }
+    }
+
+    /// One draw from the robot's stream: true with probability 1 - exp(-rate dt), the
+    /// chance that a Poisson process of this rate fires within dt.
+    fn chance(&mut self, rate_per_s: f64, dt_s: f64) -> bool {
+        let p = -(-rate_per_s * dt_s).exp_m1();
+        self.rng.random::<f64>() < p
+    }
+}
+
+/// The response-threshold stimulus of a robot working at efficiency q: how far tanh(q)
+/// has fallen below tanh(q_min), the NOD bias b = s (tanh q - tanh q_min) of a robot in
+/// its patch with the sign turned toward leaving; 0 while q is at or above q_min.
+pub fn response_stimulus(q: f64, q_min: f64) -> f64 {
+    (q_min.tanh() - q.tanh()).max(0.0)
+}
+
+/// The response function T(s) = s^2 / (s^2 + theta^2) of the fixed response-threshold
+/// model: 0 without stimulus, 1/2 at s = theta, toward 1 as s grows.
+pub fn response(stimulus: f64, theta: f64) -> f64 {
+    let s2 = stimulus * stimulus;
+    s2 / (s2 + theta * theta)
 }
 
 #[cfg(test)]
@@ -384,6 +520,10 @@ mod tests {
                 arrive_radius_m: 0.05,
                 substeps: 4,
                 stall_s: 10.0,
+                policy: Policy::Nod,
+                response_theta: 0.1,
+                response_rate_per_s: 0.2,
+                random_rate_per_s: 0.01,
             },
             telemetry_every: 1,
         }
@@ -587,6 +727,198 @@ mod tests {
                 assert_eq!(2.0 * x, x2, "{speed_max_mps} m/s: x at {t} s");
             }
         }
+    }
+
+    /// `g` under `policy`.
+    fn under(mut g: JoinGrant, policy: Policy) -> JoinGrant {
+        g.model.policy = policy;
+        g
+    }
+
+    /// The grant of `a_robot_that_cannot_move_never_switches`: q = 1.000001 whatever the
+    /// robot does (q0 and eps huge, no trash), below q_min = 1.5 unless told otherwise.
+    fn constant_q(policy: Policy, q_min: f64) -> JoinGrant {
+        let mut g = under(grant(0.75), policy);
+        g.model.q_min = q_min;
+        g.model.q0 = 1.000001e9;
+        g.model.eps = 1.0e9;
+        g
+    }
+
+    /// The ticks at which z changed sign in a closed loop.
+    fn switch_ticks(traj: &[(f64, f64, f64)]) -> Vec<usize> {
+        traj.windows(2)
+            .enumerate()
+            .filter(|(_, w)| w[0].1 * w[1].1 < 0.0)
+            .map(|(i, _)| i + 1)
+            .collect()
+    }
+
+    #[test]
+    fn the_threshold_rule_switches_the_tick_after_q_falls_below_q_min_and_only_then() {
+        // q = 1.000001 < q_min from the first tick, in the patch the robot starts in: the
+        // rule fires at tick 0, z has the other sign from tick 1 on, and a robot that
+        // cannot move never enters the other patch, so it never works there and never
+        // switches back.
+        let stuck = closed_loop_of(&constant_q(Policy::Threshold, 1.5), 0.05, 30.0, 0.0);
+        assert_eq!(switch_ticks(&stuck), vec![1]);
+        assert!(stuck[0].1 > 0.0 && stuck[1].1 < 0.0);
+        // q above q_min: never.
+        let content = closed_loop_of(&constant_q(Policy::Threshold, 0.9), 0.05, 30.0, 0.2);
+        assert!(switch_ticks(&content).is_empty());
+        // A free robot with no trash: q = (0 + q0) / (d / l + eps) falls below q_min once
+        // it has travelled d = l (q0 / q_min - eps) in the patch; the rule fires on the
+        // first tick it does, the robot drives to the other patch, works there, and
+        // leaves it the same way.
+        let g = under(grant(0.75), Policy::Threshold);
+        let m = g.model;
+        let crossing_m = g.patches.outer_x_m * (m.q0 / m.q_min - m.eps);
+        let mut agent = AgentCore::new(&g).expect("plausible grant");
+        let mut p = g.position;
+        // The distance travelled in the patch entered last, as the agent counts it.
+        let mut entered: Option<PatchId> = None;
+        let mut previous: Option<(Vector2<f64>, Option<PatchId>)> = None;
+        let mut travelled = 0.0;
+        let mut q_before = f64::INFINITY;
+        let mut switched_at = Vec::new();
+        for tick in 0..(240.0 / 0.05) as u64 {
+            let patch = g.patches.patch_at(p);
+            if let Some(now) = patch {
+                if entered != Some(now) {
+                    (entered, travelled) = (Some(now), 0.0);
+                } else if let Some((before, Some(was))) = previous {
+                    if was == now {
+                        travelled += (p - before).norm();
+                    }
+                }
+            }
+            previous = Some((p, patch));
+            let d = agent
+                .step(&Observation {
+                    patch,
+                    ..observation(tick, p)
+                })
+                .expect("plausible");
+            if d.telemetry.z * agent.z() < 0.0 {
+                assert!(
+                    d.telemetry.q < m.q_min && q_before >= m.q_min,
+                    "switched at q = {} after q = {q_before}",
+                    d.telemetry.q
+                );
+                assert!(
+                    travelled >= crossing_m && travelled < crossing_m + 0.2 * 0.05,
+                    "switched after {travelled} m in the patch, q crosses q_min at {crossing_m} m"
+                );
+                switched_at.push(patch);
+            }
+            q_before = d.telemetry.q;
+            let v = d.velocity;
+            p += if v.norm() > 0.2 {
+                v * (0.2 / v.norm())
+            } else {
+                v
+            } * 0.05;
+        }
+        assert!(switched_at.len() >= 3, "only {switched_at:?}");
+        assert_eq!(
+            switched_at[..3],
+            [Some(PatchId::One), Some(PatchId::Two), Some(PatchId::One)]
+        );
+    }
+
+    #[test]
+    fn a_fixed_robot_never_switches_and_stays_in_its_patch() {
+        for x0 in [0.75, -0.75] {
+            let traj = closed_loop_of(&under(grant(x0), Policy::Fixed), 0.05, 300.0, 0.2);
+            assert!(switch_ticks(&traj).is_empty());
+            // It reaches its waypoints in its own patch and never crosses x = 0.
+            assert!(traj.iter().all(|&(_, z, x)| z * x0 > 0.0 && x * x0 > 0.0));
+        }
+    }
+
+    /// Seconds to the first switch of the constant-q robot under `g`, over `seeds` seeds.
+    fn mean_first_switch_s(g: &JoinGrant, seeds: u64, duration_s: f64) -> f64 {
+        let mut total = 0.0;
+        for seed in 0..seeds {
+            let g = JoinGrant { seed, ..g.clone() };
+            let traj = closed_loop_of(&g, 0.05, duration_s, 0.0);
+            let first = switch_ticks(&traj).first().copied().expect("switched") as f64;
+            total += first * 0.05;
+        }
+        total / seeds as f64
+    }
+
+    #[test]
+    fn the_response_threshold_rule_switches_at_the_rate_its_stimulus_sets() {
+        // q = 1.000001 held: stimulus s = tanh(1.5) - tanh(1.000001) = 0.1435. With theta =
+        // s the response is 1/2, so the rate is r / 2 and the first switch comes after an
+        // exponential time of mean 2 / r (1 - exp(-rate dt) per tick: the mean number of
+        // ticks is 1 / (1 - exp(-rate dt)), within 1 % of 1 / (rate dt) here).
+        let s = response_stimulus(1.000001, 1.5);
+        assert!((s - 0.1435).abs() < 1e-3, "{s}");
+        assert!((response(s, s) - 0.5).abs() < 1e-12);
+        let mut g = constant_q(Policy::ResponseThreshold, 1.5);
+        g.model.response_theta = s;
+        g.model.response_rate_per_s = 1.0;
+        // 400 seeds: the mean of 400 exponentials of mean 2 s has a standard error of
+        // 0.1 s; 4 of them either way.
+        let mean = mean_first_switch_s(&g, 400, 200.0);
+        assert!(
+            (mean - 2.0).abs() < 0.4,
+            "mean first switch {mean} s, expected 2 s"
+        );
+        // theta three times the stimulus: T = 1 / 10, mean 10 s.
+        g.model.response_theta = 3.0 * s;
+        let mean = mean_first_switch_s(&g, 400, 400.0);
+        assert!(
+            (mean - 10.0).abs() < 2.0,
+            "mean first switch {mean} s, expected 10 s"
+        );
+        // No stimulus (q above q_min): never.
+        let content = closed_loop_of(
+            &constant_q(Policy::ResponseThreshold, 0.9),
+            0.05,
+            300.0,
+            0.0,
+        );
+        assert!(switch_ticks(&content).is_empty());
+    }
+
+    #[test]
+    fn a_random_robot_switches_at_its_rate_whatever_it_senses() {
+        // 0.5 switches per second over 2 000 s: Poisson with mean 1 000 (1 - exp(-rate dt)
+        // per tick: 0.9875 of that), standard deviation 32; 4 of them either way. A robot
+        // with plenty of efficiency switches as often as one with none.
+        let mut g = under(grant(0.75), Policy::Random);
+        g.model.random_rate_per_s = 0.5;
+        let expected = 2000.0 / 0.05 * -(-0.5f64 * 0.05).exp_m1();
+        for q_min in [0.9, 1.5] {
+            let mut g = constant_q(Policy::Random, q_min);
+            g.model.random_rate_per_s = 0.5;
+            let n = switch_ticks(&closed_loop_of(&g, 0.05, 2000.0, 0.0)).len() as f64;
+            assert!(
+                (n - expected).abs() < 4.0 * expected.sqrt(),
+                "{n} switches, expected {expected}"
+            );
+        }
+        g.model.random_rate_per_s = 0.0;
+        assert!(switch_ticks(&closed_loop_of(&g, 0.05, 300.0, 0.2)).is_empty());
+    }
+
+    #[test]
+    fn a_baseline_robot_at_x_0_commits_by_its_own_coin() {
+        let sides: Vec<f64> = (0..64)
+            .map(|seed| {
+                let g = JoinGrant {
+                    seed,
+                    ..under(grant(0.0), Policy::Fixed)
+                };
+                AgentCore::new(&g).expect("plausible").z()
+            })
+            .collect();
+        assert!(sides.iter().all(|z| z.abs() == 1.0));
+        let ones = sides.iter().filter(|z| **z > 0.0).count();
+        assert!((16..=48).contains(&ones), "{ones} of 64 to patch 1");
     }
 
     #[test]

@@ -11,6 +11,7 @@ pub mod bench;
 pub mod chaos;
 pub mod experiment;
 pub mod secure;
+pub mod sweep;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -42,6 +43,9 @@ pub enum Command {
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Many runs of the one-process reference over a grid of parameters and seeds, on
+    /// every core; their figures in one table, and a report comparing the policies.
+    Sweep(sweep::SweepArgs),
     /// The paper's Section IV claims measured over many seeds.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),

@@ -356,6 +356,8 @@ mod tests {
                         held_back_m: 0.0,
                         switches: 0,
                         time_in_patch_s: [0.0; 2],
+                        observations_lost: 0,
+                        commands_lost: 0,
                     })
                     .collect(),
                 deaths: Vec::new(),

@@ -114,6 +114,12 @@ pub struct Summary {
     pub deaths: Vec<DeathSummary>,
     pub missed_commands: u64,
     pub rejoins: u64,
+    /// Observations and commands the scenario's lossy links dropped (`[links]`), over all
+    /// robots; per robot in `agents.csv`.
+    #[serde(default)]
+    pub observations_lost_total: u64,
+    #[serde(default)]
+    pub commands_lost_total: u64,
     /// Closest two robots came over the run (among pairs within the neighbour range).
     pub min_pair_distance_m: Option<f64>,
     /// Ticks after which some pair was closer than the safety radius.
@@ -509,6 +515,8 @@ impl Aggregator {
                 .collect(),
             missed_commands: c.missed_commands,
             rejoins: c.rejoins,
+            observations_lost_total: s.robots.iter().map(|r| r.observations_lost).sum(),
+            commands_lost_total: s.robots.iter().map(|r| r.commands_lost).sum(),
             min_pair_distance_m: s.safety.min_pair_distance_m,
             safety_violations: s.safety.violation_ticks,
             infeasible_solves: s.safety.infeasible_solves,
@@ -570,6 +578,8 @@ impl Aggregator {
                     held_back_m: r.held_back_m,
                     time_in_patch_s: r.time_in_patch_s,
                     final_z: tel.map(|t| t.z),
+                    observations_lost: r.observations_lost,
+                    commands_lost: r.commands_lost,
                 }
             })
             .collect()
@@ -777,6 +787,8 @@ mod tests {
                     held_back_m: 0.0,
                     switches: u64::from(i == 2),
                     time_in_patch_s: [0.0; 2],
+                    observations_lost: 0,
+                    commands_lost: 0,
                 })
                 .collect(),
             deaths: Vec::new(),

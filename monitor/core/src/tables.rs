@@ -353,6 +353,9 @@ pub struct AgentRow {
     pub held_back_m: f64,
     pub time_in_patch_s: [f64; 2],
     pub final_z: Option<f64>,
+    /// Observations and commands the lossy links dropped (`[links]`).
+    pub observations_lost: u64,
+    pub commands_lost: u64,
 }
 
 impl Row for AgentRow {
@@ -369,13 +372,15 @@ impl Row for AgentRow {
         "time_patch1_s",
         "time_patch2_s",
         "final_z",
+        "observations_lost",
+        "commands_lost",
     ];
 
     /// Distances with 6 decimals, times with 3, z with 6.
     fn write_fields(&self, out: &mut String) {
         let _ = write!(
             out,
-            "{},{},{},{},{},{},{:.6},{:.6},{:.3},{:.3},{}",
+            "{},{},{},{},{},{},{:.6},{:.6},{:.3},{:.3},{},{},{}",
             self.agent,
             self.pid.map_or(String::new(), |p| p.to_string()),
             self.alive,
@@ -388,6 +393,8 @@ impl Row for AgentRow {
             self.time_in_patch_s[0],
             self.time_in_patch_s[1],
             self.final_z.map_or(String::new(), |z| format!("{z:.6}")),
+            self.observations_lost,
+            self.commands_lost,
         );
     }
 }

@@ -7,6 +7,7 @@
 //! and the one-process reference (`sim`) drive it.
 
 pub mod grid;
+pub mod links;
 pub mod safety;
 pub mod scenario;
 pub mod world;

@@ -2,7 +2,9 @@
 //! value is in range before anything starts; each refusal names the field and the reason.
 //! It reads no file: the caller hands in the text (the default one is compiled in).
 
-use nodswarm_protocol::{ModelParams, PatchGeometry, PatchId};
+use nodswarm_protocol::{ModelParams, PatchGeometry, PatchId, Policy};
+
+pub use crate::links::{Links, Loss};
 use serde::{Deserialize, Serialize};
 
 /// The default scenario (`world/core/scenarios/default.toml`, also shipped as
@@ -48,6 +50,9 @@ pub struct Scenario {
     /// Collision avoidance (off unless the scenario turns it on).
     #[serde(default)]
     pub safety: Safety,
+    /// Loss and delay on the links between the world and the agents (none unless set).
+    #[serde(default)]
+    pub links: Links,
 }
 
 /// The world's collision-avoidance filter (control barrier functions, see `safety.rs`).
@@ -180,6 +185,8 @@ pub struct RobotOverride {
     pub ky: Option<f64>,
     pub u: Option<f64>,
     pub speed_max_mps: Option<f64>,
+    /// This robot's decision rule, in place of `model.policy`.
+    pub policy: Option<Policy>,
 }
 
 /// An environment signal: "at t = `t_s` set u = `u` for robot `robot`".
@@ -222,6 +229,7 @@ impl Scenario {
             m.kx = o.kx.unwrap_or(m.kx);
             m.ky = o.ky.unwrap_or(m.ky);
             m.u = o.u.unwrap_or(m.u);
+            m.policy = o.policy.unwrap_or(m.policy);
         }
         m
     }
@@ -306,6 +314,7 @@ impl Scenario {
         self.validate_model()?;
         self.validate_robots()?;
         self.validate_safety()?;
+        self.validate_links()?;
         self.validate_report_and_signals()
     }
 
@@ -390,6 +399,17 @@ impl Scenario {
         if m.substeps == 0 || m.substeps > 1000 {
             return Err(invalid("model.substeps", "must be 1 to 1000"));
         }
+        check("model.response_theta", m.response_theta, Bound::COEFFICIENT)?;
+        check(
+            "model.response_rate_per_s",
+            m.response_rate_per_s,
+            Bound::RATE_PER_S,
+        )?;
+        check(
+            "model.random_rate_per_s",
+            m.random_rate_per_s,
+            Bound::RATE_PER_S,
+        )?;
         Ok(())
     }
 
@@ -449,6 +469,31 @@ impl Scenario {
             return Err(invalid(
                 "safety.sensing_radius_m",
                 "must be at least safety.safety_radius_m",
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_links(&self) -> Result<(), ScenarioError> {
+        let l = &self.links;
+        for (direction, loss) in [("observations", l.observations), ("commands", l.commands)] {
+            for (name, p) in loss.probabilities() {
+                if !(0.0..=1.0).contains(&p) {
+                    return Err(invalid(
+                        format!("links.{direction}.{name}"),
+                        format!("must be a probability in [0, 1] (got {p})"),
+                    ));
+                }
+            }
+        }
+        if l.delay_ticks > Links::MAX_DELAY_TICKS {
+            return Err(invalid(
+                "links.delay_ticks",
+                format!(
+                    "must be at most {} (got {})",
+                    Links::MAX_DELAY_TICKS,
+                    l.delay_ticks
+                ),
             ));
         }
         Ok(())
@@ -521,6 +566,8 @@ impl Bound {
     const GAIN: Self = Self::Positive { max: 1e9 };
     /// A robot's own speed limit may be 0 (it stands still).
     const OVERRIDE_SPEED_MPS: Self = Self::NonNegativeAtMost { max: 100.0 };
+    /// A baseline policy's switching rate; 0 never switches.
+    const RATE_PER_S: Self = Self::NonNegativeAtMost { max: 1e3 };
 }
 
 /// `value` of `field` within `bound`, or the error that names the field and the range.
@@ -714,6 +761,102 @@ mod tests {
         })
         .expect_err("string accepted");
         assert!(err.to_string().contains("d"), "{err}");
+    }
+
+    #[test]
+    fn the_policy_is_nod_unless_set_and_a_robot_may_have_its_own() {
+        let s = Scenario::default_scenario();
+        assert_eq!(s.model.policy, Policy::Nod);
+        let mut s = with_value("model.policy", "threshold").expect("valid");
+        assert_eq!(s.model_for(3).policy, Policy::Threshold);
+        s.robots.overrides.push(RobotOverride {
+            id: 3,
+            policy: Some(Policy::Fixed),
+            ..RobotOverride::default()
+        });
+        assert_eq!(s.model_for(3).policy, Policy::Fixed);
+        assert_eq!(s.model_for(2).policy, Policy::Threshold);
+        let err = message_of(with_value("model.policy", "greedy"));
+        assert!(
+            err.contains("greedy") && err.contains("response-threshold"),
+            "{err}"
+        );
+        assert_eq!(
+            message_of(with_value("model.random_rate_per_s", -0.5)),
+            "model.random_rate_per_s: must be a finite number >= 0 (got -0.5)"
+        );
+        assert_eq!(
+            field_of(with_value("model.response_theta", 0.0)),
+            "model.response_theta"
+        );
+    }
+
+    #[test]
+    fn links_are_perfect_unless_set_and_their_probabilities_are_checked() {
+        assert!(!Scenario::default_scenario().links.active());
+        let s = with(|t| {
+            let mut links = toml::Table::new();
+            let mut obs = toml::Table::new();
+            obs.insert("model".into(), "bernoulli".into());
+            obs.insert("loss".into(), 0.25.into());
+            links.insert("observations".into(), obs.into());
+            links.insert("delay_ticks".into(), 2.into());
+            t.insert("links".into(), links.into());
+        })
+        .expect("valid");
+        assert_eq!(s.links.observations, Loss::Bernoulli { loss: 0.25 });
+        assert_eq!((s.links.commands, s.links.delay_ticks), (Loss::None, 2));
+        let bad = |edit: fn(&mut Links)| {
+            let mut s = Scenario::default_scenario();
+            edit(&mut s.links);
+            s.validate().expect_err("accepted").to_string()
+        };
+        assert_eq!(
+            bad(|l| l.commands = Loss::Bernoulli { loss: 1.5 }),
+            "links.commands.loss: must be a probability in [0, 1] (got 1.5)"
+        );
+        assert!(bad(|l| l.observations = Loss::GilbertElliott {
+            p_good_to_bad: 0.1,
+            p_bad_to_good: f64::NAN,
+            loss_good: 0.0,
+            loss_bad: 1.0
+        })
+        .starts_with("links.observations.p_bad_to_good"));
+        assert!(bad(|l| l.delay_ticks = 5000).starts_with("links.delay_ticks"));
+        let err = with(|t| {
+            let mut links = toml::Table::new();
+            let mut obs = toml::Table::new();
+            obs.insert("model".into(), "bernoulli".into());
+            obs.insert("los".into(), 0.25.into());
+            links.insert("observations".into(), obs.into());
+            t.insert("links".into(), links.into());
+        })
+        .expect_err("a typo accepted");
+        assert!(err.to_string().contains("los"), "{err}");
+        let err = with(|t| {
+            let mut links = toml::Table::new();
+            let mut obs = toml::Table::new();
+            obs.insert("model".into(), "bernoulli".into());
+            obs.insert("loss_bad".into(), 0.25.into());
+            links.insert("observations".into(), obs.into());
+            t.insert("links".into(), links.into());
+        })
+        .expect_err("a field of another model accepted");
+        assert!(
+            err.to_string()
+                .contains("loss_bad is not a value of model bernoulli"),
+            "{err}"
+        );
+        // The scenario, links included, goes through TOML and back unchanged.
+        let mut s = Scenario::default_scenario();
+        s.links.commands = Loss::GilbertElliott {
+            p_good_to_bad: 0.1,
+            p_bad_to_good: 0.5,
+            loss_good: 0.0,
+            loss_bad: 1.0,
+        };
+        let text = toml::to_string(&s).expect("serializes");
+        assert_eq!(Scenario::from_toml(&text), Ok(s));
     }
 
     #[test]

@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::grid::Grid;
+use crate::links::RobotLink;
 use crate::scenario::{RobotPlacement, Safety, Scenario, TrashPlacement};
 
 /// Who asks to join a robot: the process's pid (for the log), its public instance and its
@@ -84,6 +85,9 @@ struct Robot {
     switches: u64,
     time_in_patch_s: [f64; 2],
     u_signal: Option<f64>,
+    /// Its link to its agent (`[links]`).
+    #[serde(default)]
+    link: RobotLink,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -113,6 +117,16 @@ pub struct World {
     next_event_seq: u64,
     /// See `JoinGrant::run_id`; 0 until the shell names the run.
     run_id: u64,
+    /// The fates of the messages on the links (`links.rs`), drawn from nowhere else.
+    links_rng: ChaCha8Rng,
+}
+
+/// The stream of the links' fates: the world's seed, a stream no agent or other part of
+/// the world draws from (the world's own is 0, agent i's is i + 1).
+fn links_rng(seed: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(u64::MAX - 1);
+    rng
 }
 
 fn uniform_in_patch(rng: &mut ChaCha8Rng, g: &PatchGeometry, patch: PatchId) -> Vector2<f64> {
@@ -187,6 +201,7 @@ impl World {
                     switches: 0,
                     time_in_patch_s: [0.0; 2],
                     u_signal: None,
+                    link: RobotLink::default(),
                 }
             })
             .collect();
@@ -231,6 +246,7 @@ impl World {
             safety: SafetyStats::default(),
             next_event_seq: 0,
             run_id: 0,
+            links_rng: links_rng(scenario.seed),
         }
     }
 
@@ -277,6 +293,13 @@ impl World {
             .enumerate()
             .filter(|(_, r)| r.alive)
             .map(|(i, _)| i as u32)
+    }
+
+    /// The live agents whose observation of this tick reaches them: those the lockstep
+    /// world sends one to and waits for.
+    pub fn observed_agents(&self) -> impl Iterator<Item = u32> + '_ {
+        self.live_agents()
+            .filter(|id| !self.robots[*id as usize].link.observation_lost)
     }
 
     /// The pid of the process that last joined robot `id` (None before any join).
@@ -343,6 +366,7 @@ impl World {
                 robot.claim = Some(who.claim);
                 robot.picked_since_join = 0;
                 robot.picked_last_step = 0;
+                robot.link.reset();
                 event = Some(EventKind::Joined {
                     agent: id,
                     pid: who.pid,
@@ -381,6 +405,7 @@ impl World {
         robot.alive = false;
         robot.session = None;
         robot.velocity = Vector2::zeros();
+        robot.link.reset();
         self.deaths.push(Death {
             agent: id,
             t_s,
@@ -389,8 +414,15 @@ impl World {
         Some(self.event(EventKind::Died { agent: id }))
     }
 
-    /// Applies the trash events and environment signals scheduled for this tick.
+    /// Applies the trash events and environment signals scheduled for this tick, and draws
+    /// the fates of this tick's messages on the links (`[links]`), robot by robot.
     pub fn begin_tick(&mut self) -> Vec<WorldEvent> {
+        let links = self.scenario.links;
+        if links.active() {
+            for robot in &mut self.robots {
+                robot.link.draw(&links, &mut self.links_rng);
+            }
+        }
         let mut events = Vec::new();
         while let Some(&(tick, what)) = self.schedule.get(self.next_scheduled) {
             if tick > self.tick {
@@ -425,9 +457,13 @@ impl World {
         events
     }
 
-    /// What robot `id` senses at the start of this tick, if its agent is live.
+    /// What robot `id` senses at the start of this tick, if its agent is live and the link
+    /// does not lose it this tick.
     pub fn observation(&self, id: u32) -> Option<Observation> {
         let r = self.robot(id)?;
+        if r.link.observation_lost {
+            return None;
+        }
         Some(Observation {
             agent: id,
             holder: r.instance.filter(|_| r.session.is_some())?,
@@ -476,6 +512,19 @@ impl World {
         );
         let step = StepParams::of(&self.scenario);
         let safety = self.scenario.safety;
+        let links = self.scenario.links;
+        let delivered: Vec<Option<Vector2<f64>>>;
+        let commands = if links.active() {
+            delivered = self
+                .robots
+                .iter_mut()
+                .zip(commands)
+                .map(|(r, c)| r.link.deliver(&links, r.alive, *c))
+                .collect();
+            &delivered[..]
+        } else {
+            commands
+        };
         let mut velocities = clip_commands(&self.robots, commands);
         if safety.enabled {
             velocities = filter_for_safety(
@@ -545,6 +594,8 @@ impl World {
                     held_back_m: r.held_back_m,
                     switches: r.switches,
                     time_in_patch_s: r.time_in_patch_s,
+                    observations_lost: r.link.observations_lost,
+                    commands_lost: r.link.commands_lost,
                 })
                 .collect(),
             deaths: self.deaths.clone(),
@@ -887,6 +938,78 @@ mod tests {
         assert!(w.mark_dead(4).is_some());
         assert_eq!(w.holder(4), None);
         assert!(w.join(4, next, 4243, true).is_ok());
+    }
+
+    /// Runs `w` for `ticks` ticks with every live agent commanding `v` whenever its
+    /// observation reaches it; returns, per tick, which robots were observed.
+    fn drive(w: &mut World, ticks: u64, v: Vector2<f64>) -> Vec<Vec<bool>> {
+        let mut seen = Vec::new();
+        for _ in 0..ticks {
+            w.begin_tick();
+            let observed: Vec<bool> = (0..w.robot_count())
+                .map(|id| w.observation(id).is_some())
+                .collect();
+            let commands: Vec<_> = observed.iter().map(|o| o.then_some(v)).collect();
+            w.end_tick(&commands);
+            seen.push(observed);
+        }
+        seen
+    }
+
+    #[test]
+    fn lossy_links_drop_the_same_messages_for_the_same_seed_and_hold_the_last_command() {
+        let mut s = scenario();
+        s.links.observations = crate::links::Loss::Bernoulli { loss: 0.3 };
+        s.links.commands = crate::links::Loss::Bernoulli { loss: 0.3 };
+        let v = Vector2::new(0.01, 0.0);
+        let mut a = joined_world(&s);
+        let mut b = joined_world(&s);
+        let seen_a = drive(&mut a, 200, v);
+        assert_eq!(
+            seen_a,
+            drive(&mut b, 200, v),
+            "the same seed, another pattern"
+        );
+        assert_eq!(a.snapshot(), b.snapshot());
+        let lost: u64 = a
+            .snapshot()
+            .robots
+            .iter()
+            .map(|r| r.observations_lost)
+            .sum();
+        let unseen = seen_a.iter().flatten().filter(|o| !**o).count() as u64;
+        assert_eq!(lost, unseen);
+        let n = 200.0 * f64::from(a.robot_count());
+        assert!((lost as f64 / n - 0.3).abs() < 0.05, "{lost} of {n}");
+        let mut c = joined_world(&Scenario {
+            seed: s.seed + 1,
+            ..s.clone()
+        });
+        assert_ne!(
+            seen_a,
+            drive(&mut c, 200, v),
+            "another seed, the same pattern"
+        );
+        // Every robot moved at v on every tick, lost or not: a lost observation or command
+        // holds the command in effect (here v from the first delivered tick on).
+        for r in a.snapshot().robots {
+            assert!(r.commands_lost > 0);
+            assert!(
+                (r.velocity - v).norm() < 1e-12,
+                "robot {} at {:?}",
+                r.id,
+                r.velocity
+            );
+        }
+        // Without links: a robot without a command stands still.
+        let mut p = joined_world(&scenario());
+        p.begin_tick();
+        p.end_tick(&vec![None; p.robot_count() as usize]);
+        assert!(p
+            .snapshot()
+            .robots
+            .iter()
+            .all(|r| r.velocity == Vector2::zeros()));
     }
 
     #[test]

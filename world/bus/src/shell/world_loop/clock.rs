@@ -89,13 +89,14 @@ impl WorldLoop {
 
     /// Sends every live agent its observation and waits for its command for this tick,
     /// re-sending every `resend`, until all are in or `deadline` has passed (the missing
-    /// ones are counted and their robots stand still).
+    /// ones are counted and their robots stand still). An agent whose observation the
+    /// scenario's lossy links drop this tick is neither sent one nor waited for.
     async fn lockstep(
         &mut self,
         deadline: Duration,
         resend: Duration,
     ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
-        let pending: BTreeSet<u32> = self.world.live_agents().collect();
+        let pending: BTreeSet<u32> = self.world.observed_agents().collect();
         self.out
             .observe_all(&self.world, pending.iter().copied())
             .await?;
@@ -155,7 +156,7 @@ impl WorldLoop {
         &mut self,
         max_age_ticks: u64,
     ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
-        let ids: Vec<u32> = self.world.live_agents().collect();
+        let ids: Vec<u32> = self.world.observed_agents().collect();
         self.out.observe_all(&self.world, ids).await?;
         self.next_tick_at += Duration::from_secs_f64(self.world.scenario().dt_s);
         let tick_end = self.next_tick_at;
@@ -179,7 +180,7 @@ impl WorldLoop {
                 }
             }
         }
-        let live = self.world.live_agents().count() as u64;
+        let live = self.world.observed_agents().count() as u64;
         let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
         self.world.count_missed_commands(live.saturating_sub(fresh));
         Ok(commands)

@@ -1,0 +1,593 @@
+//! A sweep's specification (TOML) and its plan: every run it asks for, numbered, each with
+//! its scenario built and validated before the first run starts. A run is one case, one
+//! point of the grid and one seed; runs are numbered case by case, then point by point
+//! (the grid's keys in the order written, the last varying fastest), then seed by seed.
+//!
+//! ```toml
+//! scenario = "default.toml"     # relative to this file; the built-in default if absent
+//! seeds = 10                    # seeds 1 to 10, or a list: [3, 7]
+//! [set]                         # every run: any scenario field, as "section.key"
+//! duration_s = 120.0
+//! [grid]                        # every combination
+//! "model.policy" = ["nod", "threshold", "response-threshold", "fixed", "random"]
+//! [[case]]                      # optional; without cases, one case "base"
+//! name = "killed"
+//! set = { "sweep.kill_share" = 0.2, "sweep.kill_at_s" = 60.0 }
+//! ```
+//!
+//! Besides scenario fields, four keys belong to the sweep: `sweep.robots` (the scenario at
+//! this many robots and its own density, `Scenario::at_density`), `sweep.kill_share` (the
+//! share of the agents removed, chosen by the run's seed), `sweep.kill_at_s` (when) and
+//! `sweep.link_loss` (Bernoulli loss of this probability on both links, `[links]`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use nodswarm_protocol::Policy;
+use nodswarm_world_core::scenario::DEFAULT_SCENARIO_TOML;
+use nodswarm_world_core::Scenario;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+
+use crate::error::UsageError;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpecFile {
+    scenario: Option<PathBuf>,
+    seeds: Seeds,
+    #[serde(default)]
+    set: toml::Table,
+    #[serde(default)]
+    grid: toml::Table,
+    #[serde(default, rename = "case")]
+    cases: Vec<CaseFile>,
+    /// Random-policy runs switch at the rate NOD's twin run measured (same scenario and
+    /// seed under NOD), unless this is false or the grid sets `model.random_rate_per_s`.
+    #[serde(default = "yes")]
+    match_random_rate: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum Seeds {
+    Count(u64),
+    List(Vec<u64>),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CaseFile {
+    name: String,
+    #[serde(default)]
+    set: toml::Table,
+}
+
+/// Agents removed from a run: `ids` at `tick`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Kill {
+    pub at_s: f64,
+    pub tick: u64,
+    pub ids: Vec<u32>,
+}
+
+/// One run of the sweep, ready to simulate.
+#[derive(Debug, Clone)]
+pub struct Planned {
+    pub index: usize,
+    pub case: String,
+    /// The grid's values at this run, as written in the table (key order of the grid).
+    pub point: Vec<String>,
+    pub seed: u64,
+    pub scenario: Scenario,
+    pub kill: Option<Kill>,
+    /// Whether the random policy's rate is to be matched to NOD's twin run.
+    pub match_random_rate: bool,
+}
+
+impl Planned {
+    /// The policy of the swarm (`model.policy`; per-robot overrides aside).
+    pub fn policy(&self) -> Policy {
+        self.scenario.model.policy
+    }
+}
+
+/// Every run of a spec, and what identifies the sweep.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub grid_keys: Vec<String>,
+    pub runs: Vec<Planned>,
+    /// A checksum of every run's scenario and faults: two plans with the same are the
+    /// same sweep (shards of one sweep must agree on it to be merged).
+    pub fingerprint: String,
+}
+
+/// Part `index` of `count` disjoint parts of a sweep: the runs whose number is `index`
+/// modulo `count` (dealt out in turn, so that every part gets a share of every case).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// "I/N" with 0 <= I < N.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let (i, n) = text
+            .split_once('/')
+            .ok_or_else(|| format!("{text:?} is not I/N"))?;
+        let index: usize = i
+            .trim()
+            .parse()
+            .map_err(|_| format!("{i:?} is not a part number"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("{n:?} is not a number of parts"))?;
+        if count == 0 || index >= count {
+            return Err(format!(
+                "part {index} of {count}: I must be 0 to N-1 and N at least 1"
+            ));
+        }
+        Ok(Self { index, count })
+    }
+
+    pub fn holds(&self, run: usize) -> bool {
+        run % self.count == self.index
+    }
+}
+
+const SWEEP_KEYS: [&str; 4] = [
+    "sweep.robots",
+    "sweep.kill_share",
+    "sweep.kill_at_s",
+    "sweep.link_loss",
+];
+
+/// Reads and plans the spec at `path`.
+pub fn load(path: &Path) -> Result<Plan> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| UsageError(format!("sweep spec {}: cannot read: {e}", path.display())))?;
+    let base_dir = path.parent().unwrap_or(Path::new("."));
+    plan(&text, base_dir).map_err(|e| {
+        let message = format!("sweep spec {}: {e:#}", path.display());
+        UsageError(message).into()
+    })
+}
+
+/// Plans the spec `text`, whose scenario path is relative to `base_dir`.
+pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
+    let spec: SpecFile = toml::from_str(text).context("not a sweep spec")?;
+    let base_text = match &spec.scenario {
+        Some(p) => {
+            let path = base_dir.join(p);
+            std::fs::read_to_string(&path)
+                .with_context(|| format!("scenario: cannot read {}", path.display()))?
+        }
+        None => DEFAULT_SCENARIO_TOML.to_string(),
+    };
+    let base: toml::Table = toml::from_str(&base_text).context("scenario: not TOML")?;
+    let spec = SpecFile {
+        set: flattened(spec.set),
+        grid: flattened(spec.grid),
+        cases: spec
+            .cases
+            .into_iter()
+            .map(|c| CaseFile {
+                set: flattened(c.set),
+                ..c
+            })
+            .collect(),
+        ..spec
+    };
+    let seeds = match spec.seeds {
+        Seeds::Count(0) => anyhow::bail!("seeds: must be at least 1"),
+        Seeds::Count(n) => (1..=n).collect(),
+        Seeds::List(list) if list.is_empty() => anyhow::bail!("seeds: the list is empty"),
+        Seeds::List(list) => list,
+    };
+    let mut grid: Vec<(String, Vec<toml::Value>)> = Vec::new();
+    for (key, values) in &spec.grid {
+        let values = match values {
+            toml::Value::Array(a) if !a.is_empty() => a.clone(),
+            _ => anyhow::bail!("grid.\"{key}\": must be a non-empty list of values"),
+        };
+        grid.push((key.clone(), values));
+    }
+    let cases = if spec.cases.is_empty() {
+        vec![CaseFile {
+            name: "base".into(),
+            set: toml::Table::new(),
+        }]
+    } else {
+        spec.cases
+    };
+    for (i, c) in cases.iter().enumerate() {
+        if c.name.is_empty() || c.name.contains([',', '"', '\n']) {
+            anyhow::bail!("case[{i}].name: must be non-empty, without commas or quotes");
+        }
+        if cases[..i].iter().any(|d| d.name == c.name) {
+            anyhow::bail!("case[{i}].name: case \"{}\" is listed twice", c.name);
+        }
+    }
+    let random_rate_in_grid = spec.set.contains_key("model.random_rate_per_s")
+        || grid.iter().any(|(k, _)| k == "model.random_rate_per_s");
+
+    let mut runs = Vec::new();
+    let mut hasher = crc32fast::Hasher::new();
+    for case in &cases {
+        for point in points(&grid) {
+            let mut settings: BTreeMap<String, toml::Value> = BTreeMap::new();
+            let layers = [
+                spec.set.iter().collect::<Vec<_>>(),
+                case.set.iter().collect(),
+                grid.iter().map(|(k, _)| k).zip(point.iter()).collect(),
+            ];
+            for (key, value) in layers.into_iter().flatten() {
+                settings.insert(key.clone(), value.clone());
+            }
+            let label = || {
+                let values: Vec<String> = grid
+                    .iter()
+                    .zip(&point)
+                    .map(|((k, _), v)| format!("{k} = {v}"))
+                    .collect();
+                format!("case \"{}\" at [{}]", case.name, values.join(", "))
+            };
+            let (scenario, kill_share, kill_at_s) =
+                realize(&base, &settings).with_context(label)?;
+            let random_rate_case_set = case.set.contains_key("model.random_rate_per_s");
+            for &seed in &seeds {
+                let scenario = Scenario {
+                    seed,
+                    ..scenario.clone()
+                };
+                let kill = kill_share.map(|share| kill_of(&scenario, share, kill_at_s));
+                let index = runs.len();
+                let canonical = toml::to_string(&scenario).context("scenario to TOML")?;
+                hasher.update(canonical.as_bytes());
+                hasher.update(format!("{kill:?}").as_bytes());
+                runs.push(Planned {
+                    index,
+                    case: case.name.clone(),
+                    point: point.iter().map(cell).collect(),
+                    seed,
+                    scenario,
+                    kill,
+                    match_random_rate: spec.match_random_rate
+                        && !random_rate_in_grid
+                        && !random_rate_case_set,
+                });
+            }
+        }
+    }
+    hasher.update(format!("{}", spec.match_random_rate).as_bytes());
+    Ok(Plan {
+        grid_keys: grid.into_iter().map(|(k, _)| k).collect(),
+        fingerprint: format!("{:08x}-{}", hasher.finalize(), runs.len()),
+        runs,
+    })
+}
+
+/// `table` with its sub-tables spelled out as dotted keys: `[set] model.u = 1.1` (a table
+/// `model` in TOML) means `"model.u" = 1.1`, as does `[set.model] u = 1.1`.
+fn flattened(table: toml::Table) -> toml::Table {
+    let mut flat = toml::Table::new();
+    for (key, value) in table {
+        match value {
+            toml::Value::Table(sub) => {
+                for (k, v) in flattened(sub) {
+                    flat.insert(format!("{key}.{k}"), v);
+                }
+            }
+            other => {
+                flat.insert(key, other);
+            }
+        }
+    }
+    flat
+}
+
+/// Every combination of the grid's values, the last key varying fastest.
+fn points(grid: &[(String, Vec<toml::Value>)]) -> Vec<Vec<toml::Value>> {
+    let mut points = vec![Vec::new()];
+    for (_, values) in grid {
+        points = points
+            .into_iter()
+            .flat_map(|p| {
+                values.iter().map(move |v| {
+                    let mut q = p.clone();
+                    q.push(v.clone());
+                    q
+                })
+            })
+            .collect();
+    }
+    points
+}
+
+/// A value as the results table writes it: strings bare, the rest as TOML.
+pub fn cell(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// The base scenario with `settings` applied, validated, and the sweep's own settings.
+fn realize(
+    base: &toml::Table,
+    settings: &BTreeMap<String, toml::Value>,
+) -> Result<(Scenario, Option<f64>, f64)> {
+    let mut table = base.clone();
+    let mut robots = None;
+    let (mut kill_share, mut kill_at_s) = (None, None);
+    for (key, value) in settings {
+        match key.as_str() {
+            "sweep.robots" => {
+                let n = value
+                    .as_integer()
+                    .and_then(|n| u32::try_from(n).ok())
+                    .with_context(|| format!("{key}: must be a whole number of robots"))?;
+                robots = Some(n);
+            }
+            "sweep.kill_share" => {
+                let share = number(value)
+                    .filter(|s| (0.0..1.0).contains(s))
+                    .with_context(|| format!("{key}: must be a number in [0, 1)"))?;
+                kill_share = Some(share);
+            }
+            "sweep.kill_at_s" => {
+                let at = number(value)
+                    .filter(|t| t.is_finite() && *t >= 0.0)
+                    .with_context(|| format!("{key}: must be a time >= 0 in seconds"))?;
+                kill_at_s = Some(at);
+            }
+            "sweep.link_loss" => {
+                let p = number(value)
+                    .filter(|p| (0.0..=1.0).contains(p))
+                    .with_context(|| format!("{key}: must be a probability in [0, 1]"))?;
+                for direction in ["observations", "commands"] {
+                    let mut loss = toml::Table::new();
+                    loss.insert("model".into(), "bernoulli".into());
+                    loss.insert("loss".into(), p.into());
+                    set_path(&mut table, &format!("links.{direction}"), loss.into())?;
+                }
+            }
+            k if k.starts_with("sweep.") => anyhow::bail!(
+                "{k}: not a key of the sweep (those are {})",
+                SWEEP_KEYS.join(", ")
+            ),
+            _ => set_path(&mut table, key, value.clone())?,
+        }
+    }
+    let text = toml::to_string(&table).context("scenario to TOML")?;
+    let mut scenario = Scenario::from_toml(&text).context("scenario")?;
+    if let Some(n) = robots {
+        scenario = scenario.at_density(n).context("scenario at sweep.robots")?;
+    }
+    match (kill_share, kill_at_s) {
+        (Some(_), None) => anyhow::bail!("sweep.kill_share: needs sweep.kill_at_s"),
+        (None, Some(_)) => anyhow::bail!("sweep.kill_at_s: needs sweep.kill_share"),
+        (Some(_), Some(at)) if at >= scenario.duration_s => anyhow::bail!(
+            "sweep.kill_at_s: {at} s is not before the end of the run ({} s)",
+            scenario.duration_s
+        ),
+        _ => {}
+    }
+    Ok((scenario, kill_share, kill_at_s.unwrap_or(0.0)))
+}
+
+fn number(v: &toml::Value) -> Option<f64> {
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+/// Sets `path` ("duration_s", "model.policy", "robots.count") in `table`, making the
+/// sections on the way; a section in the way that is not a table is an error.
+fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
+    let mut parts: Vec<&str> = path.split('.').collect();
+    let last = parts
+        .pop()
+        .filter(|p| !p.is_empty())
+        .with_context(|| format!("\"{path}\": not a field"))?;
+    let mut here = table;
+    for part in parts {
+        here = here
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .with_context(|| format!("\"{path}\": {part} is not a section"))?;
+    }
+    here.insert(last.to_string(), value);
+    Ok(())
+}
+
+/// The agents a kill of `share` removes: round(share n) ids drawn without replacement by a
+/// stream of the run's seed that no agent or world uses.
+fn kill_of(scenario: &Scenario, share: f64, at_s: f64) -> Kill {
+    let n = scenario.robots.count;
+    let k = (share * f64::from(n)).round() as usize;
+    let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
+    rng.set_stream(u64::MAX);
+    let mut ids: Vec<u32> = rand::seq::index::sample(&mut rng, n as usize, k)
+        .into_iter()
+        .map(|i| i as u32)
+        .collect();
+    ids.sort_unstable();
+    Kill {
+        at_s,
+        tick: scenario.tick_at(at_s),
+        ids,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planned(text: &str) -> Result<Plan> {
+        plan(text, Path::new("."))
+    }
+
+    #[test]
+    fn runs_are_cases_times_grid_points_times_seeds_in_a_fixed_order() {
+        let p = planned(
+            r#"
+            seeds = [4, 5]
+            [set]
+            duration_s = 10.0
+            [grid]
+            "model.policy" = ["nod", "fixed"]
+            "robots.count" = [2, 3, 4]
+            [[case]]
+            name = "a"
+            [[case]]
+            name = "b"
+            set = { "model.u" = 1.1 }
+            "#,
+        )
+        .expect("plans");
+        assert_eq!(p.runs.len(), 2 * 2 * 3 * 2);
+        assert_eq!(p.grid_keys, ["model.policy", "robots.count"]);
+        let r = &p.runs[7];
+        assert_eq!((r.index, r.case.as_str(), r.seed), (7, "a", 5));
+        // Point 3 of (nod, fixed) x (2, 3, 4), the second seed.
+        assert_eq!(r.point, ["fixed", "2"]);
+        assert_eq!(r.scenario.model.policy, Policy::Fixed);
+        assert_eq!(r.scenario.robots.count, 2);
+        assert_eq!(r.scenario.duration_s, 10.0);
+        assert_eq!(p.runs[12].case, "b");
+        assert_eq!(p.runs[12].scenario.model.u, 1.1);
+        assert_eq!(p.runs[0].scenario.model.u, 1.3);
+        // The same spec plans the same sweep; any change of a run makes another.
+        let again = planned(
+            r#"
+            seeds = [4, 5]
+            [set]
+            duration_s = 10.0
+            [grid]
+            "model.policy" = ["nod", "fixed"]
+            "robots.count" = [2, 3, 4]
+            [[case]]
+            name = "a"
+            [[case]]
+            name = "b"
+            set = { "model.u" = 1.1 }
+            "#,
+        )
+        .expect("plans");
+        assert_eq!(again.fingerprint, p.fingerprint);
+        let other = planned("seeds = [4, 5]\n[set]\nduration_s = 11.0\n").expect("plans");
+        assert_ne!(other.fingerprint, p.fingerprint);
+    }
+
+    #[test]
+    fn a_bad_value_is_refused_before_any_run_naming_the_case_the_point_and_the_field() {
+        let err = planned(
+            r#"
+            seeds = 2
+            [grid]
+            "model.sigma" = [0.1, -1.0]
+            "#,
+        )
+        .expect_err("accepted");
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("case \"base\" at [model.sigma = -1.0]"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("model.sigma: must be a finite number"),
+            "{msg}"
+        );
+        for (text, needle) in [
+            ("seeds = 0", "seeds"),
+            ("seeds = 1\n[grid]\n\"model.u\" = []", "grid.\"model.u\""),
+            (
+                "seeds = 1\n[set]\n\"sweep.kill_share\" = 0.2",
+                "needs sweep.kill_at_s",
+            ),
+            (
+                "seeds = 1\n[set]\n\"sweep.kill_share\" = 1.5\n\"sweep.kill_at_s\" = 1.0",
+                "[0, 1)",
+            ),
+            (
+                "seeds = 1\n[set]\n\"sweep.speed\" = 1",
+                "not a key of the sweep",
+            ),
+            ("seeds = 1\n[set]\n\"model.nope\" = 1", "nope"),
+            ("seeds = 1\n[set]\n\"model.policy\" = \"greedy\"", "greedy"),
+            ("seeds = 1\nfoo = 2", "foo"),
+        ] {
+            let msg = format!("{:#}", planned(text).expect_err(text));
+            assert!(msg.contains(needle), "{text}: {msg}");
+        }
+    }
+
+    #[test]
+    fn dotted_keys_and_sub_tables_set_the_same_field_and_shards_partition_the_runs() {
+        let quoted = planned("seeds = 1\n[set]\n\"model.u\" = 1.1\n").expect("plans");
+        let bare = planned("seeds = 1\n[set]\nmodel.u = 1.1\n").expect("plans");
+        let section = planned("seeds = 1\n[set.model]\nu = 1.1\n").expect("plans");
+        assert_eq!(quoted.fingerprint, bare.fingerprint);
+        assert_eq!(quoted.fingerprint, section.fingerprint);
+        assert_eq!(bare.runs[0].scenario.model.u, 1.1);
+        // The rest of [model] is the scenario's.
+        assert_eq!(bare.runs[0].scenario.model.d, 1.0);
+        let shards: Vec<Shard> = (0..3).map(|i| Shard { index: i, count: 3 }).collect();
+        for run in 0..20 {
+            assert_eq!(shards.iter().filter(|s| s.holds(run)).count(), 1);
+        }
+        assert_eq!(Shard::parse("2/3"), Ok(shards[2]));
+        for bad in ["3/3", "1", "a/2", "0/0"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn link_loss_sets_bernoulli_loss_both_ways() {
+        let p = planned("seeds = 1\n[grid]\n\"sweep.link_loss\" = [0.0, 0.25]\n").expect("plans");
+        let l = p.runs[1].scenario.links;
+        assert_eq!(
+            l.observations,
+            nodswarm_world_core::scenario::Loss::Bernoulli { loss: 0.25 }
+        );
+        assert_eq!(l.commands, l.observations);
+        assert_eq!(p.runs[1].point, ["0.25"]);
+        let err = format!(
+            "{:#}",
+            planned("seeds = 1\n[set]\n\"sweep.link_loss\" = 2").expect_err("2")
+        );
+        assert!(err.contains("probability"), "{err}");
+    }
+
+    #[test]
+    fn a_kill_removes_the_share_of_agents_the_seed_picks_at_the_tick_of_its_time() {
+        let p = planned(
+            r#"
+            seeds = [1, 2]
+            [set]
+            "sweep.kill_share" = 0.25
+            "sweep.kill_at_s" = 60.0
+            "sweep.robots" = 100
+            "#,
+        )
+        .expect("plans");
+        let (a, b) = (&p.runs[0], &p.runs[1]);
+        assert_eq!(a.scenario.robots.count, 100);
+        let ka = a.kill.as_ref().expect("a kill");
+        assert_eq!((ka.ids.len(), ka.tick), (25, 1200));
+        assert!(ka.ids.windows(2).all(|w| w[0] < w[1]) && ka.ids[24] < 100);
+        // Another seed, other agents; the same seed, the same ones.
+        assert_ne!(ka.ids, b.kill.as_ref().expect("a kill").ids);
+        assert_eq!(ka, &kill_of(&a.scenario, 0.25, 60.0));
+    }
+}

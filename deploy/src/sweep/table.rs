@@ -1,0 +1,343 @@
+//! A sweep's results folder: `sweep.json` (which sweep, which part, which columns) and
+//! `runs.csv`, one row per finished run, appended as runs finish and sorted by run number
+//! once the part is complete. A folder is resumed only by the same part of the same sweep;
+//! a row cut short by a kill is dropped and its run done again. Parts are merged into one
+//! table after checking that every run is in exactly one of them.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs::{File, OpenOptions};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::sweep::spec::Shard;
+
+pub const RUNS: &str = "runs.csv";
+pub const MANIFEST: &str = "sweep.json";
+
+/// What identifies a results folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// The plan's fingerprint: the same for every part of one sweep.
+    pub fingerprint: String,
+    pub runs_total: usize,
+    pub shard: Shard,
+    pub grid_keys: Vec<String>,
+    pub columns: Vec<String>,
+}
+
+/// One finished run's row, its cells in the manifest's column order; cell 0 is the run
+/// number.
+pub type Record = Vec<String>;
+
+fn run_of(record: &Record, path: &Path) -> Result<usize> {
+    record
+        .first()
+        .and_then(|c| c.parse().ok())
+        .with_context(|| format!("{}: a row without a run number", path.display()))
+}
+
+/// Reads `dir`'s manifest.
+pub fn manifest(dir: &Path) -> Result<Manifest> {
+    let path = dir.join(MANIFEST);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a sweep manifest", path.display()))
+}
+
+/// The complete rows of `dir/runs.csv` by run number, and whether the file ended in a
+/// row cut short (no line end), which is left out.
+fn rows(dir: &Path, columns: usize) -> Result<(BTreeMap<usize, Record>, bool)> {
+    let path = dir.join(RUNS);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
+    let cut = complete.len() < text.len();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(complete.as_bytes());
+    let mut out = BTreeMap::new();
+    for (i, record) in reader.records().enumerate() {
+        let record = record.with_context(|| format!("{}: row {}", path.display(), i + 1))?;
+        if record.len() != columns {
+            bail!(
+                "{}: row {} has {} cells, the header {columns}",
+                path.display(),
+                i + 1,
+                record.len()
+            );
+        }
+        let record: Record = record.iter().map(str::to_string).collect();
+        let run = run_of(&record, &path)?;
+        if out.insert(run, record).is_some() {
+            bail!("{}: run {run} is there twice", path.display());
+        }
+    }
+    Ok((out, cut))
+}
+
+/// Writes `rows` (sorted by run number) under the header of `m` to `dir/runs.csv`, through
+/// a temporary file so that a reader never sees half a table.
+fn write_all(dir: &Path, m: &Manifest, rows: &BTreeMap<usize, Record>) -> Result<()> {
+    let path = dir.join(RUNS);
+    let tmp = dir.join(format!("{RUNS}.tmp"));
+    {
+        let mut w = csv::Writer::from_path(&tmp)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        w.write_record(&m.columns)?;
+        for r in rows.values() {
+            w.write_record(r)?;
+        }
+        w.flush()?;
+    }
+    std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn write_manifest(dir: &Path, m: &Manifest) -> Result<()> {
+    let path = dir.join(MANIFEST);
+    std::fs::write(&path, serde_json::to_string_pretty(m)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Appends finished runs to a results folder.
+#[derive(Debug)]
+pub struct Appender {
+    path: PathBuf,
+    writer: csv::Writer<File>,
+}
+
+impl Appender {
+    pub fn append(&mut self, record: &Record) -> Result<()> {
+        self.writer.write_record(record)?;
+        self.writer
+            .flush()
+            .with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}
+
+/// Opens `dir` for the part `m`: a new or empty folder gets `m` and a header; a folder of
+/// the same part of the same sweep is resumed. Returns the appender and the runs already
+/// done.
+pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let done = if dir.join(MANIFEST).is_file() {
+        let found = manifest(dir)?;
+        if found.fingerprint != m.fingerprint || found.columns != m.columns {
+            bail!(
+                "{} holds the results of another sweep (fingerprint {}, this one {}): \
+                 use another --out",
+                dir.display(),
+                found.fingerprint,
+                m.fingerprint
+            );
+        }
+        if found.shard != m.shard {
+            bail!(
+                "{} holds part {}/{} of this sweep, not {}/{}: use another --out",
+                dir.display(),
+                found.shard.index,
+                found.shard.count,
+                m.shard.index,
+                m.shard.count
+            );
+        }
+        if dir.join(RUNS).is_file() {
+            let (rows, cut) = rows(dir, m.columns.len())?;
+            if cut {
+                tracing::warn!(
+                    "{}: its last row was cut short; that run is done again",
+                    dir.display()
+                );
+                write_all(dir, m, &rows)?;
+            }
+            for run in rows.keys() {
+                if !m.shard.holds(*run) || *run >= m.runs_total {
+                    bail!("{}: run {run} does not belong to this part", dir.display());
+                }
+            }
+            rows.into_keys().collect()
+        } else {
+            write_all(dir, m, &BTreeMap::new())?;
+            BTreeSet::new()
+        }
+    } else {
+        write_manifest(dir, m)?;
+        write_all(dir, m, &BTreeMap::new())?;
+        BTreeSet::new()
+    };
+    let path = dir.join(RUNS);
+    let file = OpenOptions::new()
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let writer = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(file);
+    Ok((Appender { path, writer }, done))
+}
+
+/// Sorts a finished part's table by run number.
+pub fn sort(dir: &Path, m: &Manifest) -> Result<()> {
+    let (rows, _) = rows(dir, m.columns.len())?;
+    write_all(dir, m, &rows)
+}
+
+/// The rows of a results folder, by run number, with its manifest.
+pub fn read(dir: &Path) -> Result<(Manifest, BTreeMap<usize, Record>)> {
+    let m = manifest(dir)?;
+    let (rows, _) = rows(dir, m.columns.len())?;
+    Ok((m, rows))
+}
+
+/// Joins the parts' folders into `out`: they must be parts of one sweep, and every run of
+/// it must be in exactly one of them.
+pub fn merge(parts: &[PathBuf], out: &Path) -> Result<(Manifest, usize)> {
+    let mut first: Option<(PathBuf, Manifest)> = None;
+    let mut all: BTreeMap<usize, (PathBuf, Record)> = BTreeMap::new();
+    for part in parts {
+        let (m, rows) = read(part)?;
+        match &first {
+            None => first = Some((part.clone(), m)),
+            Some((p0, m0)) => {
+                if m.fingerprint != m0.fingerprint || m.columns != m0.columns {
+                    bail!(
+                        "{} and {} are parts of different sweeps (fingerprints {} and {})",
+                        p0.display(),
+                        part.display(),
+                        m0.fingerprint,
+                        m.fingerprint
+                    );
+                }
+            }
+        }
+        for (run, record) in rows {
+            if let Some((other, _)) = all.get(&run) {
+                bail!(
+                    "run {run} is in both {} and {}: a part was run twice or overlaps",
+                    other.display(),
+                    part.display()
+                );
+            }
+            all.insert(run, (part.clone(), record));
+        }
+    }
+    let (_, m0) = first.context("--merge: no parts")?;
+    let missing: Vec<usize> = (0..m0.runs_total)
+        .filter(|r| !all.contains_key(r))
+        .collect();
+    if !missing.is_empty() {
+        let shown: Vec<String> = missing.iter().take(10).map(|r| r.to_string()).collect();
+        bail!(
+            "{} of {} runs are in no part (runs {}{}): a part is missing or unfinished",
+            missing.len(),
+            m0.runs_total,
+            shown.join(", "),
+            if missing.len() > 10 { ", ..." } else { "" }
+        );
+    }
+    let merged = Manifest {
+        shard: Shard::WHOLE,
+        ..m0
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let rows: BTreeMap<usize, Record> = all.into_iter().map(|(k, (_, r))| (k, r)).collect();
+    write_manifest(out, &merged)?;
+    write_all(out, &merged, &rows)?;
+    let n = rows.len();
+    Ok((merged, n))
+}
+
+/// Appends one line to a file, for tests that cut a table short.
+#[cfg(test)]
+fn append_raw(path: &Path, text: &str) {
+    use std::io::Write;
+    let mut f = OpenOptions::new().append(true).open(path).expect("opens");
+    f.write_all(text.as_bytes()).expect("writes");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn manifest_of(shard: Shard) -> Manifest {
+        Manifest {
+            fingerprint: "abc-6".into(),
+            runs_total: 6,
+            shard,
+            grid_keys: vec!["model.policy".into()],
+            columns: vec!["run".into(), "case".into(), "x".into()],
+        }
+    }
+
+    fn record(run: usize) -> Record {
+        vec![
+            run.to_string(),
+            "base, with a comma".into(),
+            format!("{}", run * 10),
+        ]
+    }
+
+    #[test]
+    fn a_part_resumes_with_its_finished_rows_and_drops_a_row_cut_short() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let m = manifest_of(Shard::WHOLE);
+        let (mut a, done) = open(dir.path(), &m).expect("opens");
+        assert!(done.is_empty());
+        a.append(&record(2)).expect("appends");
+        a.append(&record(0)).expect("appends");
+        drop(a);
+        append_raw(&dir.path().join(RUNS), "5,base,5");
+        let (mut a, done) = open(dir.path(), &m).expect("resumes");
+        assert_eq!(done.into_iter().collect::<Vec<_>>(), [0, 2]);
+        a.append(&record(5)).expect("appends");
+        drop(a);
+        sort(dir.path(), &m).expect("sorts");
+        let (_, rows) = read(dir.path()).expect("reads");
+        assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [0, 2, 5]);
+        assert_eq!(rows[&5], record(5));
+        // Another sweep, or another part of this one, is refused.
+        let other = Manifest {
+            fingerprint: "def-6".into(),
+            ..m.clone()
+        };
+        let err = open(dir.path(), &other)
+            .expect_err("another sweep")
+            .to_string();
+        assert!(err.contains("another sweep"), "{err}");
+        let part = manifest_of(Shard { index: 1, count: 2 });
+        let err = open(dir.path(), &part)
+            .expect_err("another part")
+            .to_string();
+        assert!(err.contains("part 0/1"), "{err}");
+    }
+
+    #[test]
+    fn a_merge_takes_every_run_once_and_refuses_a_gap_or_a_double() {
+        let root = tempfile::tempdir().expect("tempdir");
+        let part = |i: usize, runs: &[usize]| {
+            let dir = root.path().join(format!("part{i}"));
+            let m = manifest_of(Shard { index: i, count: 2 });
+            let (mut a, _) = open(&dir, &m).expect("opens");
+            for r in runs {
+                a.append(&record(*r)).expect("appends");
+            }
+            dir
+        };
+        let (p0, p1) = (part(0, &[0, 2, 4]), part(1, &[5, 3, 1]));
+        let out = root.path().join("all");
+        let (m, n) = merge(&[p0.clone(), p1.clone()], &out).expect("merges");
+        assert_eq!((n, m.shard), (6, Shard::WHOLE));
+        let (_, rows) = read(&out).expect("reads");
+        assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3, 4, 5]);
+        let err = merge(&[p0.clone()], &out).expect_err("a gap").to_string();
+        assert!(
+            err.contains("3 of 6 runs are in no part (runs 1, 3, 5)"),
+            "{err}"
+        );
+        let err = merge(&[p0.clone(), p0.clone(), p1], &out)
+            .expect_err("a double")
+            .to_string();
+        assert!(err.contains("run 0 is in both"), "{err}");
+    }
+}
