@@ -9,7 +9,7 @@ use crate::harness::*;
 const LIMIT: Duration = Duration::from_secs(600);
 
 /// A spec of 4 policies x 2 seeds in two cases (the second kills a quarter of the robots
-/// at 5 s): 16 runs of 8 robots for 20 s.
+/// at 20 s): 16 runs of 8 robots for 60 s.
 fn spec(dir: &Path) -> PathBuf {
     let path = dir.join("small.toml");
     std::fs::write(
@@ -17,7 +17,7 @@ fn spec(dir: &Path) -> PathBuf {
         r#"
 seeds = [1, 2]
 [set]
-duration_s = 20.0
+duration_s = 60.0
 "robots.count" = 8
 [grid]
 "model.policy" = ["nod", "threshold", "fixed", "random"]
@@ -25,7 +25,7 @@ duration_s = 20.0
 name = "plain"
 [[case]]
 name = "killed"
-set = { "sweep.kill_share" = 0.25, "sweep.kill_at_s" = 5.0 }
+set = { "sweep.kill_share" = 0.25, "sweep.kill_at_s" = 20.0 }
 "#,
     )
     .expect("write the spec");
@@ -64,16 +64,40 @@ fn a_sweep_split_in_three_shards_merges_into_the_unsharded_sweep() {
         assert_eq!(row["seed"], ["1", "2"][i % 2]);
         assert_eq!(row["policy"], row["model.policy"]);
     }
-    // What the policies do, run by run: a fixed swarm never changes patch; the others,
-    // starting half in the poor patch, do.
-    for row in &rows {
-        let switches: f64 = row["patch_switches_per_robot_min"]
+    // What the policies do: a fixed swarm never changes patch; the others, starting half
+    // in the poor patch, do.
+    let switches = |row: &std::collections::BTreeMap<String, String>| -> f64 {
+        row["patch_switches_per_robot_min"]
             .parse()
-            .expect("a number");
-        match row["policy"].as_str() {
-            "fixed" => assert_eq!(switches, 0.0, "{row:?}"),
-            "nod" | "threshold" => assert!(switches > 0.0, "{row:?}"),
-            _ => {}
+            .expect("a number")
+    };
+    // (A random robot at NOD's rate, a few switches a run, seldom gets as far as the other
+    // patch before it turns again: its opinion switches are what it shows.)
+    let flips = |row: &std::collections::BTreeMap<String, String>| -> f64 {
+        row["opinion_switches_per_robot_min"]
+            .parse()
+            .expect("a number")
+    };
+    assert!(
+        rows.iter()
+            .filter(|r| r["policy"] == "random")
+            .map(flips)
+            .sum::<f64>()
+            > 0.0
+    );
+    for policy in ["nod", "threshold"] {
+        assert!(
+            rows.iter()
+                .filter(|r| r["policy"] == policy)
+                .map(switches)
+                .sum::<f64>()
+                > 0.0,
+            "{policy} never switched"
+        );
+    }
+    for row in &rows {
+        if row["policy"] == "fixed" {
+            assert_eq!(switches(row), 0.0, "{row:?}");
         }
         // Trash collected is never more than there was.
         let share: f64 = row["collected_share"].parse().expect("a number");

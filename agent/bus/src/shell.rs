@@ -332,7 +332,7 @@ pub async fn run(
         .map_err(zerr("declare its telemetry key"))?;
 
     let grant = match join(&session, &opts, me, &shutdown).await? {
-        Joined::Granted(grant) => grant,
+        Joined::Granted(grant) => *grant,
         Joined::Ended(exit) => return Ok(exit),
     };
     let (core, save_to) = initial_core(&opts, &grant)?;
@@ -533,7 +533,7 @@ impl Agent {
             "no observation; asking the world"
         );
         let g = match join(&self.session, &self.opts, self.me, shutdown).await? {
-            Joined::Granted(g) => g,
+            Joined::Granted(g) => *g,
             Joined::Ended(exit) => return Ok(Some(exit)),
         };
         if g.session != self.grant.session {
@@ -560,7 +560,7 @@ impl Agent {
 
 /// How asking to join ended.
 enum Joined {
-    Granted(JoinGrant),
+    Granted(Box<JoinGrant>),
     /// The world said the run is over, or `shutdown` fired.
     Ended(AgentExit),
 }
@@ -612,7 +612,7 @@ async fn join(
                         match check_grant(&grant) {
                             Ok(()) => {
                                 info!(agent = id, tick = grant.tick, attempt, "joined the world");
-                                return Ok(Joined::Granted(grant));
+                                return Ok(Joined::Granted(Box::new(grant)));
                             }
                             // Not from a world (the world validated its scenario): keep
                             // asking, a real answer may follow.

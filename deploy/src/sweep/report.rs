@@ -165,6 +165,9 @@ fn verdict(c: &Contrast, better: Better) -> &'static str {
 /// A group of runs: the case and the grid values other than the policy.
 type Group = String;
 
+/// Each policy's estimate of one figure in one group.
+type PolicyEstimates = Vec<(Policy, Estimate)>;
+
 /// Runs by group, then by policy (in `Policy::ALL` order), each run's cells by column.
 type Grouped<'a> = BTreeMap<Group, BTreeMap<usize, (Policy, Vec<&'a table::Record>)>>;
 
@@ -233,7 +236,7 @@ pub fn write(out: &Path) -> Result<()> {
         }
     );
     // Estimates by figure, group, policy: for the tables and the plots.
-    let mut estimates: BTreeMap<&str, Vec<(Group, Vec<(Policy, Estimate)>)>> = BTreeMap::new();
+    let mut estimates: BTreeMap<&str, Vec<(Group, PolicyEstimates)>> = BTreeMap::new();
     for label in &order {
         let by_policy = &grouped[label];
         let _ = writeln!(md, "## {label}\n");
@@ -427,12 +430,7 @@ fn colour(p: Policy) -> RGBColor {
 
 /// One figure across the groups: a dot per policy at its mean with its interval, the
 /// policies side by side within each group.
-fn plot(
-    out: &Path,
-    name: &str,
-    what: &str,
-    groups: &[(Group, Vec<(Policy, Estimate)>)],
-) -> Result<()> {
+fn plot(out: &Path, name: &str, what: &str, groups: &[(Group, PolicyEstimates)]) -> Result<()> {
     let (lo, hi) = groups
         .iter()
         .flat_map(|(_, v)| v.iter())
@@ -451,7 +449,7 @@ fn plot(
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     what: &str,
-    groups: &[(Group, Vec<(Policy, Estimate)>)],
+    groups: &[(Group, PolicyEstimates)],
     lo: f64,
     hi: f64,
 ) -> Result<()>

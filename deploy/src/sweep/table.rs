@@ -330,7 +330,9 @@ mod tests {
         assert_eq!((n, m.shard), (6, Shard::WHOLE));
         let (_, rows) = read(&out).expect("reads");
         assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3, 4, 5]);
-        let err = merge(&[p0.clone()], &out).expect_err("a gap").to_string();
+        let err = merge(std::slice::from_ref(&p0), &out)
+            .expect_err("a gap")
+            .to_string();
         assert!(
             err.contains("3 of 6 runs are in no part (runs 1, 3, 5)"),
             "{err}"
