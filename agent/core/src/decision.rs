@@ -369,7 +369,22 @@ impl AgentCore {
             l * dynamics.h(self.z, x),
             p.ky * (self.y_bar_m - position.y),
         );
-        let telemetry = Telemetry {
+        let telemetry = self.telemetry(obs, q, b, waypoint);
+
+        let z_next = dynamics.integrate_z(self.z, x, obs.dt_s, p.substeps);
+        if z_next * self.z < 0.0 {
+            self.opinion_switches += 1;
+        }
+        self.z = z_next;
+        Decision {
+            velocity,
+            telemetry,
+        }
+    }
+
+    /// What the agent reports for the tick of `obs`, before its opinion moves on.
+    fn telemetry(&self, obs: &Observation, q: f64, b: f64, waypoint: Vector2<f64>) -> Telemetry {
+        Telemetry {
             agent: self.id,
             tick: obs.tick,
             t_s: obs.t_s,
@@ -380,18 +395,8 @@ impl AgentCore {
             s: self.s,
             target: PatchId::favoured_by(self.z),
             waypoint,
-            position,
+            position: obs.position,
             opinion_switches: self.opinion_switches,
-        };
-
-        let z_next = dynamics.integrate_z(self.z, x, obs.dt_s, p.substeps);
-        if z_next * self.z < 0.0 {
-            self.opinion_switches += 1;
-        }
-        self.z = z_next;
-        Decision {
-            velocity,
-            telemetry,
         }
     }
 
@@ -413,20 +418,7 @@ impl AgentCore {
             p.kx * (waypoint.x - position.x),
             p.ky * (waypoint.y - position.y),
         );
-        let telemetry = Telemetry {
-            agent: self.id,
-            tick: obs.tick,
-            t_s: obs.t_s,
-            z: self.z,
-            b,
-            u: self.u,
-            q,
-            s: self.s,
-            target: PatchId::favoured_by(self.z),
-            waypoint,
-            position,
-            opinion_switches: self.opinion_switches,
-        };
+        let telemetry = self.telemetry(obs, q, b, waypoint);
         if self.switches(q, obs.dt_s) {
             self.commitment = -self.commitment;
             self.z = self.commitment * p.z0_abs;

@@ -457,6 +457,10 @@ mod tests {
         .expect("plans");
         assert_eq!(p.runs.len(), 2 * 2 * 3 * 2);
         assert_eq!(p.grid_keys, ["model.policy", "robots.count"]);
+        // The grid's keys in the order written, not sorted.
+        let reversed = planned("seeds = 1\n[grid]\n\"robots.count\" = [2]\n\"model.d\" = [1.0]\n")
+            .expect("plans");
+        assert_eq!(reversed.grid_keys, ["robots.count", "model.d"]);
         let r = &p.runs[7];
         assert_eq!((r.index, r.case.as_str(), r.seed), (7, "a", 5));
         // Point 3 of (nod, fixed) x (2, 3, 4), the second seed.
@@ -467,20 +471,22 @@ mod tests {
         assert_eq!(p.runs[12].case, "b");
         assert_eq!(p.runs[12].scenario.model.u, 1.1);
         assert_eq!(p.runs[0].scenario.model.u, 1.3);
-        // The same spec plans the same sweep; any change of a run makes another.
+        // The same sweep written otherwise (sections in another order, sub-tables for
+        // dotted keys) is the same sweep; any change of a run makes another.
         let again = planned(
             r#"
             seeds = [4, 5]
+            [grid]
+            model.policy = ["nod", "fixed"]
+            robots.count = [2, 3, 4]
             [set]
             duration_s = 10.0
-            [grid]
-            "model.policy" = ["nod", "fixed"]
-            "robots.count" = [2, 3, 4]
             [[case]]
             name = "a"
             [[case]]
             name = "b"
-            set = { "model.u" = 1.1 }
+            [case.set.model]
+            u = 1.1
             "#,
         )
         .expect("plans");

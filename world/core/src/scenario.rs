@@ -791,19 +791,25 @@ mod tests {
         );
     }
 
-    #[test]
-    fn links_are_perfect_unless_set_and_their_probabilities_are_checked() {
-        assert!(!Scenario::default_scenario().links.active());
-        let s = with(|t| {
+    /// The default scenario with `[links.observations]` set to `fields`.
+    fn with_observation_loss(fields: &[(&str, toml::Value)]) -> Result<Scenario, ScenarioError> {
+        with(|t| {
+            let observations: toml::Table = fields
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.clone()))
+                .collect();
             let mut links = toml::Table::new();
-            let mut obs = toml::Table::new();
-            obs.insert("model".into(), "bernoulli".into());
-            obs.insert("loss".into(), 0.25.into());
-            links.insert("observations".into(), obs.into());
+            links.insert("observations".into(), observations.into());
             links.insert("delay_ticks".into(), 2.into());
             t.insert("links".into(), links.into());
         })
-        .expect("valid");
+    }
+
+    #[test]
+    fn links_are_perfect_unless_set_and_their_probabilities_are_checked() {
+        assert!(!Scenario::default_scenario().links.active());
+        let s = with_observation_loss(&[("model", "bernoulli".into()), ("loss", 0.25.into())])
+            .expect("valid");
         assert_eq!(s.links.observations, Loss::Bernoulli { loss: 0.25 });
         assert_eq!((s.links.commands, s.links.delay_ticks), (Loss::None, 2));
         let bad = |edit: fn(&mut Links)| {
@@ -823,28 +829,22 @@ mod tests {
         })
         .starts_with("links.observations.p_bad_to_good"));
         assert!(bad(|l| l.delay_ticks = 5000).starts_with("links.delay_ticks"));
-        let err = with(|t| {
-            let mut links = toml::Table::new();
-            let mut obs = toml::Table::new();
-            obs.insert("model".into(), "bernoulli".into());
-            obs.insert("los".into(), 0.25.into());
-            links.insert("observations".into(), obs.into());
-            t.insert("links".into(), links.into());
-        })
-        .expect_err("a typo accepted");
+        let err = with_observation_loss(&[("model", "bernoulli".into()), ("los", 0.25.into())])
+            .expect_err("a typo accepted");
         assert!(err.to_string().contains("los"), "{err}");
-        let err = with(|t| {
-            let mut links = toml::Table::new();
-            let mut obs = toml::Table::new();
-            obs.insert("model".into(), "bernoulli".into());
-            obs.insert("loss_bad".into(), 0.25.into());
-            links.insert("observations".into(), obs.into());
-            t.insert("links".into(), links.into());
-        })
-        .expect_err("a field of another model accepted");
+        let err =
+            with_observation_loss(&[("model", "bernoulli".into()), ("loss_bad", 0.25.into())])
+                .expect_err("a field of another model accepted");
         assert!(
             err.to_string()
                 .contains("loss_bad is not a value of model bernoulli"),
+            "{err}"
+        );
+        let err = with_observation_loss(&[("model", "gilbert-elliott".into())])
+            .expect_err("a model without its values accepted");
+        assert!(
+            err.to_string()
+                .contains("model gilbert-elliott needs p_good_to_bad"),
             "{err}"
         );
         // The scenario, links included, goes through TOML and back unchanged.
