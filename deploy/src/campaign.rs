@@ -36,7 +36,7 @@ pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
     std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
     write_scenario(&cfg.out, &cfg.scenario)?;
     let exe = std::env::current_exe().context("locating the nodswarm executable")?;
-    let bounds = config::plan_bounds(&cfg.scenario, cfg.agents_per_process);
+    let bounds = config::plan_bounds(&cfg.scenario, cfg.agents_per_process, cfg.lease_ms);
     let per_process = if cfg.agents_per_process > 1 {
         format!(" ({} per process)", cfg.agents_per_process)
     } else {

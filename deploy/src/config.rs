@@ -142,12 +142,13 @@ impl ClockConfig {
     }
 }
 
-/// The chaos plan: `random:SEED` (a plan drawn from SEED for this scenario's agents and
-/// duration), the file named by --chaos if there is one, else the text itself.
+/// The chaos plan: `random:SEED` (a plan drawn from SEED for this scenario's agents,
+/// duration and lease), the file named by --chaos if there is one, else the text itself.
 fn chaos_plan(
     plan: Option<&str>,
     scenario: &Scenario,
     agents_per_process: u32,
+    lease_ms: u64,
 ) -> Result<Vec<Fault>> {
     let Some(plan) = plan else {
         return Ok(Vec::new());
@@ -160,7 +161,7 @@ fn chaos_plan(
         })?;
         return Ok(chaos::random::draw(
             seed,
-            plan_bounds(scenario, agents_per_process),
+            plan_bounds(scenario, agents_per_process, lease_ms),
         ));
     }
     let path = Path::new(plan);
@@ -174,12 +175,17 @@ fn chaos_plan(
 }
 
 /// What a random plan for `scenario` with `agents_per_process` agents in each process
-/// must fit.
-pub(crate) fn plan_bounds(scenario: &Scenario, agents_per_process: u32) -> chaos::random::Bounds {
+/// and the agents' lease `lease_ms` must fit.
+pub(crate) fn plan_bounds(
+    scenario: &Scenario,
+    agents_per_process: u32,
+    lease_ms: u64,
+) -> chaos::random::Bounds {
     chaos::random::Bounds {
         agents: scenario.robots.count,
         agents_per_process,
         duration_s: scenario.duration_s,
+        lease_ms,
     }
 }
 
@@ -276,7 +282,12 @@ impl RunConfig {
             )
             .into());
         }
-        let faults = chaos_plan(args.chaos.as_deref(), &scenario, args.agents_per_process)?;
+        let faults = chaos_plan(
+            args.chaos.as_deref(),
+            &scenario,
+            args.agents_per_process,
+            args.lease_ms,
+        )?;
         let secure = match &args.secure {
             Some(dir) => Some(secure_dir(dir, scenario.robots.count)?),
             None => None,
@@ -877,6 +888,7 @@ mod tests {
             agents: 4,
             agents_per_process: 1,
             duration_s: 30.0,
+            lease_ms: 3000,
         };
         assert_eq!(cfg.faults, chaos::random::draw(7, bounds));
         assert!(!cfg.faults.is_empty());

@@ -265,9 +265,13 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
     let run = format!("flood-{}", std::process::id());
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
-    // A short deadline: if the death were lost in the flood, every later tick would miss
-    // the dead agent's command and wait it out. A small inbox, so that the flood
-    // certainly overflows it.
+    // If the death were lost in the flood, every later tick would miss the dead agent's
+    // command and wait out its deadline: thousands of misses. Noticed, it costs at most
+    // the tick in flight when the agent died. The deadline is long (10 s) so that a death
+    // which a flooded router on a loaded 2-core machine takes a second or more to report
+    // still lands within that one tick; a live agent's command shed in the flood costs
+    // only until the world sends the observation again (a quarter of the deadline). A
+    // small inbox, so that the flood certainly overflows it.
     let world_args = [
         "--scenario",
         scenario,
@@ -276,7 +280,7 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
         "--duration",
         DURATION_S,
         "--deadline-ms",
-        "1000",
+        "10000",
         "--inbox",
         "8",
     ];

@@ -206,21 +206,26 @@ fn one_process_of_three_agents_drives_a_world_of_two_and_fails_for_the_third_alo
 fn a_hung_process_of_two_agents_loses_both_after_the_lease_and_both_come_back() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path();
-    // The hang is told by the lease alone (3 s); the process stays stopped for 5 s, so
-    // both its agents are declared dead before it goes on.
+    // The hang is told by the lease alone: 6 s, twice the default, so that on a loaded
+    // 2-core machine no process but the stopped one (whose agents run niced) goes
+    // unheard that long. The process stays stopped for 15 s, two and a half leases, so
+    // both its agents are declared dead well before it goes on. In real time, so that
+    // the run is still going when it does (a lockstep run of two agents would race
+    // through any fixed number of ticks meanwhile): the cont comes about 20 s into a
+    // 40 s run, which leaves its agents 20 s to rejoin.
     let r = run_swarm(
         &[
             "--agents",
             "4",
             "--agents-per-process",
             "2",
-            // Long enough in wall time too that the continue comes well before the end.
+            "--realtime",
             "--duration",
-            "1000",
+            "40",
             "--lease-ms",
-            "3000",
+            "6000",
             "--chaos",
-            "stop agent 3 at 5s, cont after 5s",
+            "stop agent 3 at 5s, cont after 15s",
         ],
         out,
         LIMIT,
@@ -264,4 +269,29 @@ fn a_hung_process_of_two_agents_loses_both_after_the_lease_and_both_come_back() 
             .any(|r| r["event"] == "fault" && r["detail"].starts_with("cont agents 2..4")),
         "the cont not on record"
     );
+    // Both die of the lease: not sooner than half of it after the stop (a death at once
+    // would be a lost connection, not a hang told by its lease) and before the cont.
+    let wall = |event: &str, prefix: &str| -> u64 {
+        rows.iter()
+            .find(|r| r["event"] == event && r["detail"].starts_with(prefix))
+            .and_then(|r| r["wall_ms"].parse().ok())
+            .unwrap_or_else(|| panic!("no {event} `{prefix}` with a wall time"))
+    };
+    let (stop_ms, cont_ms) = (
+        wall("fault", "stop agent 3"),
+        wall("fault", "cont agents 2..4"),
+    );
+    for id in ["2", "3"] {
+        let died_ms: u64 = rows
+            .iter()
+            .find(|r| r["event"] == "died" && r["agent"] == id)
+            .and_then(|r| r["wall_ms"].parse().ok())
+            .expect("a death with a wall time");
+        assert!(
+            died_ms >= stop_ms + 3000 && died_ms < cont_ms,
+            "agent {id} died at {died_ms} ms, the stop at {stop_ms} ms and the cont at \
+             {cont_ms} ms: not told by a 6 s lease\n{}",
+            log()
+        );
+    }
 }

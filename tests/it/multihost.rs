@@ -158,12 +158,16 @@ fn a_swarm_over_two_agent_hosts_each_behind_a_stock_zenoh_router_finishes() {
     swarm_finishes_across_the_links("routers");
 }
 
-/// The lockstep deadline the script gives the world (its `--deadline-ms` default); in a
-/// real-time run an agent whose commands stop for longer is stalled, not late.
-const DEADLINE_MS: u64 = 2000;
+/// The longest an agent on the uncut host may go unheard while the other host is cut, in
+/// real time. What this guards against is a router stalled by the cut: closing a dead link
+/// with Zenoh's 10 s `SO_LINGER` blocked one of its two receive threads for 10 s, so two
+/// such closes silenced every other session for 10 s (docs/running.md, "Cut links"). Half
+/// of that still fails such a stall, and leaves a loaded 2-core machine (agents niced,
+/// other tests beside them) room for the second or two it may hold a process back.
+const STALL_BOUND_MS: u64 = 5000;
 
 /// Cut the first agent host's link for 8 s: its agents die within their lease of the cut,
-/// the second host's neither die nor stall beyond the deadline, and once the link is back
+/// the second host's neither die nor go unheard for `STALL_BOUND_MS`, and once the link is back
 /// the cut host's agents rejoin and run to the end. Returns the run's output folder.
 fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(
     topology: &str,
@@ -237,9 +241,9 @@ fn a_cut_link_kills_that_hosts_agents_and_they_rejoin(
     for id in half..AGENTS {
         let longest = longest_silence(&rows, id);
         assert!(
-            longest as f64 * dt_ms <= DEADLINE_MS as f64,
+            longest as f64 * dt_ms <= STALL_BOUND_MS as f64,
             "agent {id}, whose link stayed up, sent nothing for {longest} ticks of {dt_ms} ms \
-             while the other host was cut: beyond the {DEADLINE_MS} ms deadline"
+             while the other host was cut: beyond {STALL_BOUND_MS} ms"
         );
     }
     out

@@ -6,14 +6,19 @@ use std::time::Duration;
 
 use crate::harness::*;
 
+/// The agents' lease in these campaigns: three times the campaign's default, so that
+/// only the plans' hangs, never a starved process, outlast it.
+const LEASE_MS: &str = "6000";
+
 #[test]
 fn a_few_random_fault_plans_keep_every_invariant() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("campaign");
     // Seeds 1 to 3 of the default campaign: three plans of 6, 4 and 5 faults on world,
-    // monitor and agents, some overlapping. The lease is generous (detection is not what
-    // is tested here, and a loaded machine must not turn a slow agent into a dead one),
-    // and the hangs of these plans stay far from it or far past it.
+    // monitor and agents, some overlapping. The lease is long (detection is not what is
+    // tested here: an agent process niced and starved for a second or two on a loaded
+    // 2-core machine must not become an unplanned death), and a plan's hangs are drawn in
+    // leases, so they stay under a fifth of it or 1.5 to 2 leases past it.
     let seeds = 3u64;
     let per_run = 300u64;
     let mut cmd = nodswarm();
@@ -28,7 +33,7 @@ fn a_few_random_fault_plans_keep_every_invariant() {
         "--ticks",
         "4000",
         "--lease-ms",
-        "2000",
+        LEASE_MS,
         "--timeout-s",
         &per_run.to_string(),
         "--out",
@@ -113,8 +118,8 @@ const SHARED_SEEDS: [u64; 2] = [11, 15];
 #[test]
 fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole() {
     let dir = tempfile::tempdir().expect("tempdir");
-    // The lease is the campaign's (the hangs of the plans stay far under it or a second
-    // past it) and each run has a generous limit.
+    // The lease is the one above (the plans' hangs, drawn in leases, stay far under it
+    // or well past it) and each run has a generous limit.
     let per_run = 300u64;
     let mut processes_hit = 0;
     for seed in SHARED_SEEDS {
@@ -133,7 +138,7 @@ fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole(
             "--ticks",
             "3000",
             "--lease-ms",
-            "2000",
+            LEASE_MS,
             "--timeout-s",
             &per_run.to_string(),
             "--out",

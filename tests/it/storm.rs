@@ -29,6 +29,13 @@ fn three_hundred_agent_processes_started_at_once_all_join_and_none_dies_or_rejoi
             // All at once: no start window (`run` paces starts by default).
             "--launch-window",
             "0",
+            // What this test is about is the start: a join lost or timed out, a session
+            // refused, a world that answers before its keys are declared (each of which
+            // shows as a missing agent, a death before tick 0 or a rejoin). A lease that a
+            // niced agent process starved behind 300 others and a parallel build could
+            // outlast is not: ten seconds, more than three times the default.
+            "--lease-ms",
+            "10000",
         ],
         out.path(),
         LIMIT,

@@ -18,14 +18,16 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{Action, Fault, Process, Target};
 
-/// What a plan must fit: the run's agents, how many share a process, and its simulated
-/// length.
+/// What a plan must fit: the run's agents, how many share a process, its simulated
+/// length and the agents' lease, which sets how long a hang lasts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
     pub agents: u32,
     /// Agents hosted by each agent process (`run --agents-per-process`), at least 1.
     pub agents_per_process: u32,
     pub duration_s: f64,
+    /// The agents' lease (`--lease-ms`).
+    pub lease_ms: u64,
 }
 
 /// The faults a plan is drawn from, each with its weight (out of 100).
@@ -60,10 +62,20 @@ const PERCENTS: [f64; 4] = [10.0, 20.0, 25.0, 50.0];
 /// Faults fall in this part of the run (fractions of its duration).
 const WINDOW: (f64, f64) = (0.05, 0.5);
 
-/// A short hang lasts less than half of a 1 s lease (no death is due); a long one outlasts
-/// a 2 s lease by a second or more (the world must declare the agent dead).
-const STOP_SHORT_S: (f64, f64) = (0.05, 0.4);
-const STOP_LONG_S: (f64, f64) = (3.0, 4.0);
+/// Hangs of an agent, in leases: a short one lasts at most a fifth of the lease (no death
+/// is due: the checker wants under half), a long one 1.5 to 2 leases (the world must
+/// declare the agent dead: the checker wants the lease and a second, so leases of 2 s and
+/// more). In leases rather than seconds so that a longer lease, which a loaded machine
+/// needs, keeps every plan's meaning; at the campaign's 2 s lease these are 0.05 to 0.4 s
+/// and 3 to 4 s, exactly the ranges of the plans drawn before hangs followed the lease.
+const STOP_SHORT_LEASES: (f64, f64) = (0.025, 0.2);
+const STOP_LONG_LEASES: (f64, f64) = (1.5, 2.0);
+
+/// `leases` in seconds for a lease of `lease_ms`.
+fn in_leases((lo, hi): (f64, f64), lease_ms: u64) -> (f64, f64) {
+    let lease_s = lease_ms as f64 / 1000.0;
+    (lo * lease_s, hi * lease_s)
+}
 
 /// Rounded down to 0.01: short to print, and never past the bound it was drawn under.
 fn hundredths(x: f64) -> f64 {
@@ -116,8 +128,16 @@ fn fault(rng: &mut ChaCha8Rng, kind: Kind, at_s: f64, bounds: Bounds) -> Fault {
     let (action, target, recover) = match kind {
         Kind::KillAgentRestart => (Action::Kill, agent, delay(rng, (0.05, 0.6))),
         Kind::KillAgent => (Action::Kill, agent, None),
-        Kind::StopAgentShort => (Action::Stop, agent, delay(rng, STOP_SHORT_S)),
-        Kind::StopAgentLong => (Action::Stop, agent, delay(rng, STOP_LONG_S)),
+        Kind::StopAgentShort => (
+            Action::Stop,
+            agent,
+            delay(rng, in_leases(STOP_SHORT_LEASES, bounds.lease_ms)),
+        ),
+        Kind::StopAgentLong => (
+            Action::Stop,
+            agent,
+            delay(rng, in_leases(STOP_LONG_LEASES, bounds.lease_ms)),
+        ),
         Kind::KillSomeAgents => {
             let target = if rng.random_bool(0.5) {
                 Target::Agents(rng.random_range(1..=(agents / 2).max(1)))
@@ -206,6 +226,7 @@ mod tests {
         agents: 5,
         agents_per_process: 1,
         duration_s: 200.0,
+        lease_ms: 2000,
     };
 
     #[test]
@@ -226,21 +247,25 @@ mod tests {
                 agents: 1,
                 agents_per_process: 1,
                 duration_s: 5.0,
+                lease_ms: 2000,
             },
             Bounds {
                 agents: 40,
                 agents_per_process: 1,
                 duration_s: 1000.0,
+                lease_ms: 2000,
             },
             Bounds {
                 agents: 10,
                 agents_per_process: 3,
                 duration_s: 200.0,
+                lease_ms: 2000,
             },
             Bounds {
                 agents: 3,
                 agents_per_process: 8,
                 duration_s: 50.0,
+                lease_ms: 2000,
             },
         ] {
             for seed in 0..500 {
@@ -255,7 +280,8 @@ mod tests {
                         "seed {seed}: {f}"
                     );
                     if let Some(d) = f.recover_after_s {
-                        assert!(d > 0.0 && d <= STOP_LONG_S.1, "seed {seed}: {f}");
+                        let longest = in_leases(STOP_LONG_LEASES, bounds.lease_ms).1;
+                        assert!(d > 0.0 && d <= longest, "seed {seed}: {f}");
                     }
                     if matches!(f.target, Target::One(Process::World | Process::Monitor)) {
                         assert!(f.recover_after_s.is_some(), "seed {seed}: {f}");
@@ -307,6 +333,31 @@ mod tests {
         // Every agent of the first process is named now and then.
         for id in 0..4 {
             assert!(named.contains(&id), "agent {id} never named");
+        }
+    }
+
+    #[test]
+    fn an_agent_s_hang_is_short_of_half_its_lease_or_past_it_by_a_second_whatever_the_lease() {
+        // What the run's checker requires of a hang's consequence (no death under half
+        // the lease, a death past the lease and a second), at the campaign's lease and at
+        // the longer one a loaded machine needs.
+        for lease_ms in [2000u64, 6000] {
+            let bounds = Bounds { lease_ms, ..BOUNDS };
+            let hangs: Vec<f64> = (0..300)
+                .flat_map(|s| draw(s, bounds))
+                .filter(|f| {
+                    f.action == Action::Stop && matches!(f.target, Target::One(Process::Agent(_)))
+                })
+                .filter_map(|f| f.recover_after_s)
+                .collect();
+            let lease_s = lease_ms as f64 / 1000.0;
+            let short = hangs.iter().filter(|&&d| d < lease_s / 2.0).count();
+            let long = hangs.iter().filter(|&&d| d >= lease_s + 1.0).count();
+            assert_eq!(short + long, hangs.len(), "lease {lease_ms} ms: {hangs:?}");
+            assert!(
+                short > 10 && long > 10,
+                "lease {lease_ms} ms: {short} short, {long} long"
+            );
         }
     }
 
