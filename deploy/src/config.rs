@@ -620,8 +620,12 @@ pub(crate) enum SweepConfig {
     },
     /// Report on the results already in `out`.
     Report { out: PathBuf },
-    /// Print the figures of a finished run's folder.
-    Measure { run_dir: PathBuf },
+    /// Print the figures of a finished run's folder; re-allocation from `kill_at_s` if
+    /// given (`--kill-at`), else from the kill its events record.
+    Measure {
+        run_dir: PathBuf,
+        kill_at_s: Option<f64>,
+    },
 }
 
 impl SweepConfig {
@@ -634,7 +638,16 @@ impl SweepConfig {
                 ))
                 .into());
             }
-            return Ok(Self::Measure { run_dir });
+            let kill_at_s = match args.kill_at {
+                Some(t) if !(t.is_finite() && t >= 0.0) => {
+                    return Err(UsageError(format!(
+                        "--kill-at: value {t} must be a time in seconds of the run, >= 0"
+                    ))
+                    .into())
+                }
+                t => t,
+            };
+            return Ok(Self::Measure { run_dir, kill_at_s });
         }
         if !args.merge.is_empty() {
             let out = args.out.ok_or_else(|| {
@@ -668,11 +681,12 @@ impl SweepConfig {
             return Ok(Self::Report { out });
         };
         let shard = match &args.shard {
-            Some(text) => Shard::parse(text).map_err(|e| UsageError(format!("--shard: {e}")))?,
+            Some(text) => Shard::parse(text)
+                .map_err(|e| UsageError(format!("--shard: value {text:?} {e}")))?,
             None => Shard::WHOLE,
         };
         let jobs = match args.jobs {
-            Some(0) => return Err(UsageError("--jobs: must be at least 1".into()).into()),
+            Some(0) => return Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
             Some(j) => j,
             None => std::thread::available_parallelism().map_or(1, |n| n.get()),
         };

@@ -118,3 +118,62 @@ fn the_safety_filter_can_be_checked_scene_by_scene() {
     assert_eq!(r.status.code(), Some(2));
     assert!(r.stderr.contains("safety_radius_m"), "{}", r.stderr);
 }
+
+#[test]
+fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allowed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let spec = dir.path().join("ok.toml");
+    std::fs::write(&spec, "seeds = 1\n[set]\nduration_s = 5.0\n").expect("write");
+    let spec = spec.to_str().expect("utf-8");
+    // A folder that passes --measure's check (it has a summary.json).
+    let run_dir = dir.path().join("run");
+    std::fs::create_dir_all(&run_dir).expect("mkdir");
+    std::fs::write(run_dir.join("summary.json"), "{}").expect("write");
+    let run_dir = run_dir.to_str().expect("utf-8");
+    for (args, needles) in [
+        (vec!["run", "--agents", "many"], vec!["--agents", "'many'"]),
+        (
+            vec!["run", "--lease-ms", "5"],
+            vec!["--lease-ms", "100 to 600000"],
+        ),
+        (
+            vec!["sim", "--trajectory-every", "0"],
+            vec!["--trajectory-every", "'0'", "1.."],
+        ),
+        (
+            vec!["sim", "--duration", "soon"],
+            vec!["--duration", "'soon'"],
+        ),
+        (
+            vec!["sweep", spec, "--jobs", "0"],
+            vec!["--jobs: value 0 must be at least 1"],
+        ),
+        (
+            vec!["sweep", spec, "--shard", "3/3"],
+            vec!["--shard: value \"3/3\" is not a part I/N, I from 0 to N-1 of N parts"],
+        ),
+        (
+            vec!["sweep", spec, "--shard", "half"],
+            vec!["--shard: value \"half\" is not a part I/N"],
+        ),
+        (
+            vec!["sweep", "--measure", run_dir, "--kill-at=-1"],
+            vec!["--kill-at: value -1 must be a time in seconds of the run, >= 0"],
+        ),
+        (
+            vec!["sweep", "--measure", run_dir, "--kill-at", "soon"],
+            vec!["--kill-at", "'soon'"],
+        ),
+        (vec!["sweep", spec, "--kill-at", "5"], vec!["--measure"]),
+    ] {
+        let r = run_bad(&args);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {}", r.stderr);
+        for needle in needles {
+            assert!(
+                r.stderr.contains(needle),
+                "{args:?}: wants {needle:?} in {}",
+                r.stderr
+            );
+        }
+    }
+}

@@ -1,8 +1,11 @@
 //! `nodswarm sweep`: a small grid of policies and seeds, split into shards and merged,
 //! resumed after being cut short, and checked against the distributed swarm.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use crate::harness::*;
 
@@ -228,6 +231,9 @@ fn a_sweep_split_in_three_shards_merges_into_the_unsharded_sweep() {
         assert!(report.contains(png), "{report}");
         assert!(std::fs::metadata(merged.join(png)).expect(png).len() > 1000);
     }
+    // Its figures: each mean, interval and verdict is the one recomputed here from
+    // runs.csv by the textbook formulas.
+    assert_report_figures(&report, &csv_rows(&merged.join("runs.csv")));
 }
 
 #[test]
@@ -336,5 +342,369 @@ fn the_distributed_swarm_gives_the_figures_of_the_reference_run() {
             assert_eq!(&row[*h], v, "{policy}: {h}");
         }
         assert!(row["collected"].parse::<u64>().expect("a count") > 0);
+    }
+}
+
+type CsvRow = BTreeMap<String, String>;
+
+/// The figures the report tests check: the table heading, the column, whether higher
+/// (Some(true)) or lower (Some(false)) is better.
+const CHECKED: [(&str, &str, Option<bool>); 4] = [
+    (
+        "pieces collected per minute",
+        "collection_per_min",
+        Some(true),
+    ),
+    (
+        "allocation error, mean over the run",
+        "allocation_error",
+        Some(false),
+    ),
+    (
+        "patch switches per robot per minute",
+        "patch_switches_per_robot_min",
+        None,
+    ),
+    (
+        "re-allocation after the kill (s)",
+        "realloc_after_kill_s",
+        Some(false),
+    ),
+];
+
+/// The 97.5 % quantile of Student's t.
+fn t975(df: f64) -> f64 {
+    StudentsT::new(0.0, 1.0, df)
+        .expect("a t distribution")
+        .inverse_cdf(0.975)
+}
+
+/// n, mean, sample sd and the 95 % half-width of the mean (0 for one value).
+fn estimate(xs: &[f64]) -> (usize, f64, f64, f64) {
+    let n = xs.len();
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (n, mean, 0.0, 0.0);
+    }
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    (n, mean, sd, t975((n - 1) as f64) * sd / (n as f64).sqrt())
+}
+
+/// The report prints four significant digits.
+fn close(printed: f64, exact: f64) -> bool {
+    printed == exact || (printed - exact).abs() <= 1e-3 * exact.abs() + 1e-6
+}
+
+/// "M [L, H]" (with " n = k" when runs lack the figure): M, L, H.
+fn interval(cell: &str) -> (f64, f64, f64) {
+    let num = |t: &str| -> f64 { t.trim().parse().unwrap_or_else(|_| panic!("{cell:?}")) };
+    let (m, rest) = cell.split_once(" [").unwrap_or_else(|| panic!("{cell:?}"));
+    let (lo_hi, _) = rest.split_once(']').unwrap_or_else(|| panic!("{cell:?}"));
+    let (lo, hi) = lo_hi.split_once(", ").unwrap_or_else(|| panic!("{cell:?}"));
+    (num(m), num(lo), num(hi))
+}
+
+/// A markdown table's rows by their first cell, each with its cells by column heading.
+fn md_table(lines: &[&str]) -> BTreeMap<String, BTreeMap<String, String>> {
+    let cells = |l: &str| -> Vec<String> {
+        let inner = l.trim().trim_start_matches('|').trim_end_matches('|');
+        inner.split(" | ").map(|c| c.trim().to_string()).collect()
+    };
+    let header = cells(lines[0]);
+    lines[2..]
+        .iter()
+        .map(|l| {
+            let row = cells(l);
+            assert_eq!(row.len(), header.len(), "{l}");
+            let by: BTreeMap<String, String> = header.iter().cloned().zip(row.clone()).collect();
+            (row[0].clone(), by)
+        })
+        .collect()
+}
+
+/// Checks the report's tables, case by case, against the runs of `rows`: each policy's
+/// mean and 95 % interval (Student's t over its seeds), and NOD against each baseline
+/// (the difference of the means, its Welch interval, Hedges' g and the verdict).
+fn assert_report_figures(report: &str, rows: &[CsvRow]) {
+    let sections: Vec<&str> = report.split("\n## ").skip(1).collect();
+    let mut checked = 0;
+    for case in ["plain", "killed"] {
+        let section = sections
+            .iter()
+            .find(|s| s.starts_with(&format!("{case}\n")))
+            .unwrap_or_else(|| panic!("no section {case}: {report}"));
+        let lines: Vec<&str> = section.lines().collect();
+        let mut tables = lines
+            .split(|l| !l.starts_with('|'))
+            .filter(|t| !t.is_empty());
+        let estimates = md_table(tables.next().expect("the policies' table"));
+        let contrasts = md_table(tables.next().expect("NOD against the baselines"));
+        let values = |policy: &str, column: &str| -> Vec<f64> {
+            rows.iter()
+                .filter(|r| r["case"] == case && r["policy"] == policy)
+                .filter_map(|r| r[column].parse().ok())
+                .collect()
+        };
+        for (heading, column, higher) in CHECKED {
+            let nod = values("nod", column);
+            if nod.is_empty() && values("threshold", column).is_empty() {
+                // A figure no run has (no kill in this case) is left out of the table.
+                assert!(!estimates["nod"].contains_key(heading), "{case}: {heading}");
+                continue;
+            }
+            for policy in ["nod", "threshold", "fixed", "random"] {
+                let (n, mean, _, half) = estimate(&values(policy, column));
+                let cell = &estimates[policy][heading];
+                let (m, lo, hi) = interval(cell);
+                assert!(
+                    close(m, mean) && close(lo, mean - half) && close(hi, mean + half),
+                    "{case}, {policy}, {column}: {cell} against {mean} +- {half}"
+                );
+                assert_eq!(
+                    cell.contains(" n = "),
+                    n < 2,
+                    "{case} {policy} {column}: {cell}"
+                );
+                checked += 1;
+            }
+            for baseline in ["threshold", "fixed", "random"] {
+                let (a, b) = (values("nod", column), values(baseline, column));
+                let cell = &contrasts[baseline][heading];
+                if a.len() < 2 || b.len() < 2 {
+                    assert_eq!(cell, "too few runs", "{case} {baseline} {column}");
+                    continue;
+                }
+                let ((na, ma, sa, _), (nb, mb, sb, _)) = (estimate(&a), estimate(&b));
+                let (na, nb) = (na as f64, nb as f64);
+                let (va, vb) = (sa * sa / na, sb * sb / nb);
+                let diff = ma - mb;
+                let half = if va + vb > 0.0 {
+                    let df = (va + vb).powi(2) / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
+                    t975(df) * (va + vb).sqrt()
+                } else {
+                    0.0
+                };
+                let (d, lo, hi) = interval(cell);
+                assert!(
+                    close(d, diff) && close(lo, diff - half) && close(hi, diff + half),
+                    "{case}, NOD against {baseline}, {column}: {cell} against {diff} +- {half}"
+                );
+                let pooled =
+                    (((na - 1.0) * sa * sa + (nb - 1.0) * sb * sb) / (na + nb - 2.0)).sqrt();
+                if pooled > 0.0 {
+                    let g = diff / pooled * (1.0 - 3.0 / (4.0 * (na + nb) - 9.0));
+                    let printed: f64 = cell
+                        .split(", g = ")
+                        .nth(1)
+                        .and_then(|r| r.split(", ").next())
+                        .and_then(|g| g.parse().ok())
+                        .unwrap_or_else(|| panic!("no g in {cell:?}"));
+                    assert!(
+                        close(printed, g),
+                        "{case} {baseline} {column}: g {printed} against {g}"
+                    );
+                }
+                let verdict = match (diff.abs() > half, higher) {
+                    (false, _) => "no clear difference",
+                    (true, None) if diff > 0.0 => "NOD higher",
+                    (true, None) => "NOD lower",
+                    (true, Some(up)) if up == (diff > 0.0) => "**NOD better**",
+                    (true, Some(_)) => "**NOD worse**",
+                };
+                assert!(
+                    cell.ends_with(&format!(", {verdict}")),
+                    "{case}, NOD against {baseline}, {column}: {cell}, wants {verdict}"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 40, "only {checked} figures checked");
+}
+
+/// Re-allocation after `t0` by the definition of docs/experiments.md, recomputed from a
+/// run's tables: at each recorded tick the allocation error |n1 / n - r1 / r| (n live
+/// robots with an opinion, n1 of them with z > 0; r pieces lying in the world, placed by
+/// then and not yet picked, r1 of them in patch 1), and the time from t0 to the first tick
+/// at or after it from which the error stays within max(0.1, 1 / n) for 10 s, the 10 s
+/// ending within the run.
+fn realloc_after(run: &Path, t0: f64) -> Option<f64> {
+    let trash: Vec<(String, f64, Option<f64>)> = csv_rows(&run.join("trash.csv"))
+        .iter()
+        .map(|r| {
+            (
+                r["patch"].clone(),
+                r["placed_t_s"].parse().expect("placed_t_s"),
+                r["picked_t_s"].parse().ok(),
+            )
+        })
+        .collect();
+    let mut frames: Vec<(f64, Option<f64>, f64)> = Vec::new();
+    let rows = csv_rows(&run.join("trajectories.csv"));
+    for tick in rows.chunk_by(|a, b| a["tick"] == b["tick"]) {
+        let t: f64 = tick[0]["t_s"].parse().expect("t_s");
+        let z: Vec<f64> = tick
+            .iter()
+            .filter(|r| r["alive"] == "true")
+            .filter_map(|r| r["z"].parse().ok())
+            .collect();
+        let lying = |patch: &str| {
+            trash
+                .iter()
+                .filter(|(p, placed, picked)| {
+                    p == patch && *placed <= t && picked.is_none_or(|x| x > t)
+                })
+                .count() as f64
+        };
+        let (r1, r2) = (lying("1"), lying("2"));
+        let n = z.len() as f64;
+        let n1 = z.iter().filter(|z| **z > 0.0).count() as f64;
+        let error = (n > 0.0 && r1 + r2 > 0.0).then(|| (n1 / n - r1 / (r1 + r2)).abs());
+        frames.push((t, error, (1.0 / n.max(1.0)).max(0.1)));
+    }
+    let end: f64 = summary(run)["sim_time_s"].as_f64().expect("sim_time_s");
+    let after: Vec<_> = frames.iter().filter(|f| f.0 >= t0).collect();
+    after.iter().enumerate().find_map(|(i, start)| {
+        let holds = after[i..]
+            .iter()
+            .take_while(|f| f.0 < start.0 + 10.0)
+            .all(|f| f.1.is_none_or(|e| e <= f.2));
+        (holds && start.1.is_some() && start.0 + 10.0 <= end + 1e-9).then_some(start.0 - t0)
+    })
+}
+
+/// The run `a_run_with_agents_killed_is_measured_from_its_kill` makes: its length and seed.
+const KILLED_RUN_S: &str = "60.0";
+const KILLED_SEED: &str = "1";
+
+#[test]
+fn a_run_with_agents_killed_is_measured_from_its_kill() {
+    // The distributed swarm with two agents killed by its chaos plan: --measure takes the
+    // kill from the run's events.csv (the fault the world logged), and its re-allocation
+    // time is the one recomputed here from the run's own tables. --kill-at names another.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let default = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml"),
+    )
+    .expect("default scenario");
+    let text = default
+        .replace(
+            "duration_s = 120.0",
+            &format!("duration_s = {KILLED_RUN_S}"),
+        )
+        .replace("count = 12 ", "count = 8 ");
+    assert!(
+        text.contains("count = 8 "),
+        "the default scenario changed shape"
+    );
+    let scenario = d.join("killed.toml");
+    std::fs::write(&scenario, text).expect("write");
+    let run = d.join("run");
+    let mut args = vec![
+        "--scenario",
+        s(&scenario),
+        "--seed",
+        KILLED_SEED,
+        "--trajectory-every",
+        "5",
+        "--chaos",
+        "kill 2 agents at 20 s",
+    ];
+    args.extend(PATIENT);
+    let r = run_swarm(&args, &run, LIMIT);
+    assert!(r.status.success(), "{}\n{}", r.stdout, r.stderr);
+    let faults: Vec<CsvRow> = csv_rows(&run.join("events.csv"))
+        .into_iter()
+        .filter(|e| e["event"] == "fault")
+        .collect();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert!(
+        faults[0]["detail"].starts_with("kill 2 agents"),
+        "{faults:?}"
+    );
+    let t0: f64 = faults[0]["t_s"].parse().expect("t_s");
+    assert!((20.0..25.0).contains(&t0), "the kill logged at {t0} s");
+    let measured = |extra: &[&str], name: &str| -> CsvRow {
+        let mut a = vec!["--measure", s(&run)];
+        a.extend(extra);
+        let m = sweep(&a, d, name);
+        assert!(m.status.success(), "{}", m.stderr);
+        let mut lines = m.stdout.lines();
+        let header = lines.next().expect("header").split(',');
+        header
+            .zip(lines.next().expect("values").split(','))
+            .map(|(h, v)| (h.to_string(), v.to_string()))
+            .collect()
+    };
+    let expected = realloc_after(&run, t0).expect("the swarm re-allocates after the kill");
+    let row = measured(&[], "measure");
+    let got: f64 = row["realloc_after_kill_s"]
+        .parse()
+        .unwrap_or_else(|_| panic!("{row:?}"));
+    assert!((got - expected).abs() < 1e-9, "{got} against {expected}");
+    // From another instant, given by hand: the value from that instant.
+    let other = 5.0;
+    let row = measured(&["--kill-at", "5"], "measure-at-5");
+    let expected = realloc_after(&run, other);
+    let got: Option<f64> = row["realloc_after_kill_s"].parse().ok();
+    assert_eq!(
+        got.map(|g| (g * 1e6).round()),
+        expected.map(|e| (e * 1e6).round())
+    );
+}
+
+#[test]
+fn a_refused_spec_value_is_named_as_the_user_wrote_it_with_exit_status_2() {
+    // Each refusal names where the key was written, the key, the value and what is
+    // allowed, on one line, before any run: never the scenario the sweep built from it.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    for (i, (text, needle)) in [
+        (
+            "seeds = 2\n[grid]\n\"model.policy\" = [\"nod\", \"no-such-policy\"]\n",
+            "case \"base\" at [model.policy = \"no-such-policy\"]: grid key \"model.policy\": \
+             value \"no-such-policy\" is not one of nod, threshold, response-threshold, fixed, \
+             random",
+        ),
+        (
+            "seeds = 1\n[[case]]\nname = \"slow\"\nset = { \"robots.speed_max_mps\" = \"fast\" }\n",
+            "case \"slow\" set key \"robots.speed_max_mps\": value \"fast\" is refused: invalid \
+             type: string \"fast\", expected f64",
+        ),
+        (
+            "seeds = 1\n[set]\n\"model.sigma\" = -0.5\n",
+            "set key \"model.sigma\": value -0.5 must be a finite number",
+        ),
+        (
+            "seeds = 1\n[set]\n\"modle.sigma\" = 0.5\n",
+            "set key \"modle.sigma\": modle is not a field of the scenario (expected one of \
+             `name`,",
+        ),
+        (
+            "seeds = 1\n[grid]\nduration_s = [60.0, 10.0]\n[[case]]\nname = \"killed\"\n\
+             set = { \"sweep.kill_share\" = 0.25, \"sweep.kill_at_s\" = 20.0 }\n",
+            "case \"killed\" at [duration_s = 10.0]: case \"killed\" set key \
+             \"sweep.kill_at_s\": value 20.0 must be before the end of the run (duration_s = \
+             10 s)",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let spec = d.join(format!("bad{i}.toml"));
+        std::fs::write(&spec, text).expect("write");
+        let out = d.join(format!("out{i}"));
+        let r = sweep(&[s(&spec), "--out", s(&out)], d, &format!("bad{i}"));
+        assert_eq!(r.status.code(), Some(2), "{text}: {}", r.stderr);
+        let expected = format!("sweep spec {}: {needle}", spec.display());
+        assert!(
+            r.stderr.contains(&expected),
+            "{text}:\n{}\nwants\n{expected}",
+            r.stderr
+        );
+        assert!(!r.stderr.contains("TOML parse error"), "{}", r.stderr);
+        assert_eq!(r.stderr.trim().lines().count(), 1, "{}", r.stderr);
+        assert!(!out.exists(), "a refused sweep wrote {}", out.display());
     }
 }

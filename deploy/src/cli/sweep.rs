@@ -37,4 +37,14 @@ pub struct SweepArgs {
     /// CSV, to compare the distributed swarm with the reference.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["spec", "shard", "merge", "report"])]
     pub measure: Option<PathBuf>,
+    /// With --measure: when agents were killed (seconds of simulated time), to measure
+    /// re-allocation after the kill from. Default: when the world logged the first fault
+    /// of the run's chaos plan that killed agents (its events.csv); none without one.
+    #[arg(
+        long,
+        value_name = "S",
+        requires = "measure",
+        allow_negative_numbers = true
+    )]
+    pub kill_at: Option<f64>,
 }

@@ -4,7 +4,8 @@
 //! that a sweep cut short resumes where it stopped. `--shard I/N` runs one of N disjoint
 //! parts (for a cluster's job array), `--merge` joins the parts, `--report` compares the
 //! policies (`report`), `--measure` prints the figures of a run's folder from `run` or
-//! `sim` (the same figures, from the same files).
+//! `sim` (the same figures, from the same files; re-allocation after a kill from the kill
+//! its `events.csv` records, or `--kill-at`).
 
 pub mod metrics;
 mod report;
@@ -16,6 +17,7 @@ use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use nodswarm_monitor_core::tables::{EventRow, Row as _};
 use nodswarm_monitor_core::Summary;
 use nodswarm_protocol::Policy;
 use nodswarm_world_core::Scenario;
@@ -60,7 +62,7 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
             Ok(())
         }
         SweepConfig::Report { out } => report::write(&out),
-        SweepConfig::Measure { run_dir } => measure_folder(&run_dir),
+        SweepConfig::Measure { run_dir, kill_at_s } => measure_folder(&run_dir, kill_at_s),
     }
 }
 
@@ -260,8 +262,25 @@ fn run_one(run: &Planned) -> Result<Record> {
     Ok(record)
 }
 
-/// `--measure`: the figures of a finished run's folder, as a header and one row.
-fn measure_folder(dir: &Path) -> Result<()> {
+/// When agents were first killed in a run, by what its folder records: the simulated time
+/// at which the world logged the first fault of the chaos plan that killed agents
+/// (`events.csv`, event `fault`, detail `kill agent N ...` or `kill K agents ...`; the
+/// world's and the monitor's kills, and faults skipped, do not count). None if no fault
+/// killed an agent.
+pub(crate) fn kill_time(events: &[EventRow]) -> Option<f64> {
+    events
+        .iter()
+        .find(|e| {
+            e.event == "fault"
+                && e.detail.starts_with("kill ")
+                && (e.agent.is_some() || e.detail.contains(" agents"))
+        })
+        .map(|e| e.t_s)
+}
+
+/// `--measure`: the figures of a finished run's folder, as a header and one row;
+/// re-allocation after a kill from `kill_at_s`, or else from the kill its events record.
+fn measure_folder(dir: &Path, kill_at_s: Option<f64>) -> Result<()> {
     let summary: Summary = serde_json::from_str(
         &std::fs::read_to_string(dir.join("summary.json"))
             .with_context(|| format!("cannot read {}", dir.join("summary.json").display()))?,
@@ -275,13 +294,69 @@ fn measure_folder(dir: &Path) -> Result<()> {
     let scenario = crate::config::read_scenario(&dir.join("scenario.toml"))?;
     let tables = nodswarm_monitor_bus::outputs::read_tables(dir)
         .with_context(|| format!("reading the tables of {}", dir.display()))?;
+    let kill_s = match kill_at_s {
+        Some(t) => Some(t),
+        None => {
+            let path = dir.join(EventRow::FILE);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let events: Vec<EventRow> = nodswarm_monitor_core::tables::parse(&text)
+                .with_context(|| format!("reading {}", path.display()))?;
+            kill_time(&events)
+        }
+    };
     let m = metrics::measure(
         &summary,
         &tables.trajectories,
         &tables.trash,
-        moments(&scenario, None),
+        moments(&scenario, kill_s),
     );
     println!("{}", metrics::COLUMNS.join(","));
     println!("{}", m.cells().join(","));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(t_s: f64, event: &'static str, agent: Option<u32>, detail: &str) -> EventRow {
+        EventRow {
+            seq: 0,
+            tick: (t_s * 20.0) as u64,
+            t_s,
+            wall_ms: 0,
+            event,
+            agent,
+            detail: detail.into(),
+        }
+    }
+
+    #[test]
+    fn the_kill_of_a_run_is_the_first_fault_that_killed_agents() {
+        let mut events = vec![
+            event(0.0, "started", None, "8 agents"),
+            event(8.0, "fault", None, "kill world at t = 8.00 s"),
+            event(9.5, "fault", None, "restart world (resume)"),
+            event(12.0, "fault", Some(3), "stop agent 3 at t = 12.00 s"),
+            event(
+                15.0,
+                "fault",
+                None,
+                "skipped (target gone): kill agent 9 at 15 s",
+            ),
+            event(16.0, "died", Some(2), ""),
+        ];
+        assert_eq!(kill_time(&events), None);
+        events.push(event(
+            20.05,
+            "fault",
+            None,
+            "kill 2 agents at t = 20.00 s (agents [1 6])",
+        ));
+        events.push(event(30.0, "fault", Some(4), "kill agent 4 at t = 30.00 s"));
+        assert_eq!(kill_time(&events), Some(20.05));
+        events.remove(6);
+        assert_eq!(kill_time(&events), Some(30.0));
+    }
 }

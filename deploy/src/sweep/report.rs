@@ -598,31 +598,41 @@ mod tests {
 
     #[test]
     fn an_estimate_and_a_contrast_follow_their_textbook_definitions() {
-        // 1, 2, 3, 4, 5: mean 3, sd sqrt(2.5), t(4) = 2.7764.
-        let e = estimate(&[1.0, 2.0, 3.0, 4.0, 5.0]).expect("values");
-        assert_eq!((e.n, e.mean), (5, 3.0));
-        assert!((e.sd - 2.5f64.sqrt()).abs() < 1e-12);
-        assert!(
-            (e.half - 2.7764 * 2.5f64.sqrt() / 5f64.sqrt()).abs() < 1e-3,
-            "{}",
-            e.half
-        );
-        // Equal spreads, means 2 apart: g = 2 / sd times the small-sample correction
-        // 1 - 3 / (4 (5 + 5) - 9); Welch's df is 8 here, t(8) = 2.3060.
-        let b = estimate(&[3.0, 4.0, 5.0, 6.0, 7.0]).expect("values");
-        let c = contrast(&e, &b).expect("enough runs");
-        assert_eq!(c.diff, -2.0);
-        assert!((c.g - (-2.0 / 2.5f64.sqrt()) * (1.0 - 3.0 / 31.0)).abs() < 1e-12);
-        assert!(
-            (c.half - 2.3060 * (2.0 * 2.5 / 5.0f64).sqrt()).abs() < 1e-3,
-            "{}",
-            c.half
-        );
-        assert_eq!(verdict(&c, Better::Lower), "no clear difference");
-        let far = estimate(&[13.0, 14.0, 15.0, 16.0, 17.0]).expect("values");
-        let c = contrast(&e, &far).expect("enough runs");
+        // By hand. NOD a = 1, 2, 3: n = 3, mean 2, variance ((1 + 0 + 1) / 2) = 1, sd 1;
+        // t(2) = 4.3027 (table), half-width 4.3027 * 1 / sqrt(3) = 2.4841.
+        let a = estimate(&[1.0, 2.0, 3.0]).expect("values");
+        assert_eq!((a.n, a.mean, a.sd), (3, 2.0, 1.0));
+        assert!((a.half - 2.4841).abs() < 1e-3, "{}", a.half);
+        // The baseline b = 2, 4, 6, 8, 10: n = 5, mean 6, variance (16 + 4 + 0 + 4 + 16) / 4
+        // = 10; t(4) = 2.7764, half-width 2.7764 * sqrt(10 / 5) = 3.9264.
+        let b = estimate(&[2.0, 4.0, 6.0, 8.0, 10.0]).expect("values");
+        assert_eq!((b.n, b.mean), (5, 6.0));
+        assert!((b.sd - 10f64.sqrt()).abs() < 1e-12);
+        assert!((b.half - 3.9264).abs() < 1e-3, "{}", b.half);
+        // Unequal variances and sizes, so that Welch and the pooled test differ.
+        // diff = 2 - 6 = -4. Welch: va = 1 / 3, vb = 10 / 5 = 2, se = sqrt(7 / 3) = 1.52753;
+        // df = (7/3)^2 / ((1/3)^2 / 2 + 2^2 / 4) = (49/9) / (19/18) = 98/19 = 5.1579;
+        // t(5.1579), interpolated in 1/df between t(5) = 2.5706 and t(6) = 2.4469:
+        // 1/5.1579 = 0.19388, (0.2 - 0.19388) / (0.2 - 0.16667) = 0.1837, so
+        // 2.5706 - 0.1837 * 0.1237 = 2.548 (to within 0.001); half = 2.548 * 1.52753 = 3.892.
+        // The pooled test would give s_p^2 = (2 * 1 + 4 * 10) / 6 = 7, half =
+        // t(6) sqrt(7 (1/3 + 1/5)) = 2.4469 * 1.93218 = 4.728; Welch's se with the pooled
+        // df, 2.4469 * 1.52753 = 3.738.
+        let c = contrast(&a, &b).expect("enough runs");
+        assert_eq!(c.diff, -4.0);
+        assert!((c.half - 3.892).abs() < 0.005, "{}", c.half);
+        // Hedges' g: diff / s_p with s_p = sqrt(7) = 2.64575, times the correction
+        // 1 - 3 / (4 (3 + 5) - 9) = 1 - 3/23 = 0.869565: -4 / 2.64575 * 0.869565 = -1.31466.
+        assert!((c.g - (-1.31466)).abs() < 1e-4, "{}", c.g);
+        // |diff| = 4 > 3.892: a clear difference by Welch (the pooled 4.728 would say none).
         assert_eq!(verdict(&c, Better::Lower), "**NOD better**");
         assert_eq!(verdict(&c, Better::Higher), "**NOD worse**");
-        assert!(contrast(&estimate(&[1.0]).expect("one"), &far).is_none());
+        assert_eq!(verdict(&c, Better::Neither), "NOD lower");
+        // b shifted down by 1 (1, 3, 5, 7, 9): diff -3, the same half-width 3.892, not clear.
+        let near = estimate(&[1.0, 3.0, 5.0, 7.0, 9.0]).expect("values");
+        let c = contrast(&a, &near).expect("enough runs");
+        assert_eq!(c.diff, -3.0);
+        assert_eq!(verdict(&c, Better::Lower), "no clear difference");
+        assert!(contrast(&estimate(&[1.0]).expect("one"), &b).is_none());
     }
 }

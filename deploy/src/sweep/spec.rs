@@ -19,14 +19,19 @@
 //! this many robots and its own density, `Scenario::at_density`), `sweep.kill_share` (the
 //! share of the agents removed, chosen by the run's seed), `sweep.kill_at_s` (when) and
 //! `sweep.link_loss` (Bernoulli loss of this probability on both links, `[links]`).
+//!
+//! A refused value is reported as the user wrote it: the section it was written in
+//! (`[set]`, a case's `set`, `[grid]`), the key, the value and what is allowed, and, when
+//! it fails only at some runs, the case and the grid point. The scenario every run is built
+//! from is never shown as TOML text: the user did not write it.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use nodswarm_protocol::Policy;
-use nodswarm_world_core::scenario::DEFAULT_SCENARIO_TOML;
-use nodswarm_world_core::Scenario;
+use nodswarm_world_core::scenario::{DEFAULT_SCENARIO_TOML, MAX_ROBOTS};
+use nodswarm_world_core::{Scenario, ScenarioError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -37,7 +42,8 @@ use crate::error::UsageError;
 #[serde(deny_unknown_fields)]
 struct SpecFile {
     scenario: Option<PathBuf>,
-    seeds: Seeds,
+    /// A count or a list (`seeds_of`): read by hand, so that a bad one is named.
+    seeds: toml::Value,
     #[serde(default)]
     set: toml::Table,
     #[serde(default)]
@@ -52,13 +58,6 @@ struct SpecFile {
 
 fn yes() -> bool {
     true
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-enum Seeds {
-    Count(u64),
-    List(Vec<u64>),
 }
 
 #[derive(Debug, Deserialize)]
@@ -119,22 +118,24 @@ pub struct Shard {
 impl Shard {
     pub const WHOLE: Shard = Shard { index: 0, count: 1 };
 
-    /// "I/N" with 0 <= I < N.
+    /// "I/N" with 0 <= I < N; the error says what is wrong, not the text (its caller
+    /// names the flag and the value).
     pub fn parse(text: &str) -> Result<Self, String> {
+        let allowed = "a part I/N, I from 0 to N-1 of N parts";
         let (i, n) = text
             .split_once('/')
-            .ok_or_else(|| format!("{text:?} is not I/N"))?;
+            .ok_or_else(|| format!("is not {allowed}"))?;
         let index: usize = i
             .trim()
             .parse()
-            .map_err(|_| format!("{i:?} is not a part number"))?;
+            .map_err(|_| format!("is not {allowed}: {i:?} is not a part number"))?;
         let count: usize = n
             .trim()
             .parse()
-            .map_err(|_| format!("{n:?} is not a number of parts"))?;
+            .map_err(|_| format!("is not {allowed}: {n:?} is not a number of parts"))?;
         if count == 0 || index >= count {
             return Err(format!(
-                "part {index} of {count}: I must be 0 to N-1 and N at least 1"
+                "is not {allowed}: part {index} of {count} is not one of them"
             ));
         }
         Ok(Self { index, count })
@@ -166,11 +167,15 @@ pub fn load(path: &Path) -> Result<Plan> {
 /// Plans the spec `text`, whose scenario path is relative to `base_dir`.
 pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
     let spec: SpecFile = toml::from_str(text).context("not a sweep spec")?;
+    // The base scenario must be one by itself: its refusals then name lines of the file
+    // the user wrote, not of a scenario the sweep made up.
     let base_text = match &spec.scenario {
         Some(p) => {
             let path = base_dir.join(p);
-            std::fs::read_to_string(&path)
-                .with_context(|| format!("scenario: cannot read {}", path.display()))?
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("scenario: cannot read {}", path.display()))?;
+            Scenario::from_toml(&text).with_context(|| format!("scenario {}", path.display()))?;
+            text
         }
         None => DEFAULT_SCENARIO_TOML.to_string(),
     };
@@ -188,17 +193,15 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
             .collect(),
         ..spec
     };
-    let seeds = match spec.seeds {
-        Seeds::Count(0) => anyhow::bail!("seeds: must be at least 1"),
-        Seeds::Count(n) => (1..=n).collect(),
-        Seeds::List(list) if list.is_empty() => anyhow::bail!("seeds: the list is empty"),
-        Seeds::List(list) => list,
-    };
+    let seeds = seeds_of(&spec.seeds)?;
     let mut grid: Vec<(String, Vec<toml::Value>)> = Vec::new();
     for (key, values) in &spec.grid {
         let values = match values {
             toml::Value::Array(a) if !a.is_empty() => a.clone(),
-            _ => anyhow::bail!("grid.\"{key}\": must be a non-empty list of values"),
+            other => anyhow::bail!(
+                "grid key \"{key}\": value {other} is not a non-empty list; a grid key takes \
+                 the list of values its runs take, as [{other}]"
+            ),
         };
         grid.push((key.clone(), values));
     }
@@ -212,7 +215,10 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
     };
     for (i, c) in cases.iter().enumerate() {
         if c.name.is_empty() || c.name.contains([',', '"', '\n']) {
-            anyhow::bail!("case[{i}].name: must be non-empty, without commas or quotes");
+            anyhow::bail!(
+                "case[{i}].name: {:?} must be non-empty, without commas or quotes",
+                c.name
+            );
         }
         if cases[..i].iter().any(|d| d.name == c.name) {
             anyhow::bail!("case[{i}].name: case \"{}\" is listed twice", c.name);
@@ -225,14 +231,25 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
     let mut hasher = crc32fast::Hasher::new();
     for case in &cases {
         for point in points(&grid) {
-            let mut settings: BTreeMap<String, toml::Value> = BTreeMap::new();
+            // Later layers override earlier ones; each setting keeps where it was written.
+            let mut settings: BTreeMap<String, Setting> = BTreeMap::new();
             let layers = [
-                spec.set.iter().collect::<Vec<_>>(),
-                case.set.iter().collect(),
-                grid.iter().map(|(k, _)| k).zip(point.iter()).collect(),
+                (Source::Set, spec.set.iter().collect::<Vec<_>>()),
+                (Source::Case(case.name.clone()), case.set.iter().collect()),
+                (
+                    Source::Grid,
+                    grid.iter().map(|(k, _)| k).zip(point.iter()).collect(),
+                ),
             ];
-            for (key, value) in layers.into_iter().flatten() {
-                settings.insert(key.clone(), value.clone());
+            for (source, layer) in layers {
+                for (key, value) in layer {
+                    let setting = Setting {
+                        key: key.clone(),
+                        value: value.clone(),
+                        source: source.clone(),
+                    };
+                    settings.insert(key.clone(), setting);
+                }
             }
             let label = || {
                 let values: Vec<String> = grid
@@ -240,7 +257,11 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
                     .zip(&point)
                     .map(|((k, _), v)| format!("{k} = {v}"))
                     .collect();
-                format!("case \"{}\" at [{}]", case.name, values.join(", "))
+                if values.is_empty() {
+                    format!("case \"{}\"", case.name)
+                } else {
+                    format!("case \"{}\" at [{}]", case.name, values.join(", "))
+                }
             };
             let (scenario, kill_share, kill_at_s) =
                 realize(&base, &settings).with_context(label)?;
@@ -322,68 +343,263 @@ pub fn cell(v: &toml::Value) -> String {
     }
 }
 
+/// The seeds of `seeds = N` (1 to N) or `seeds = [a, b]`.
+fn seeds_of(value: &toml::Value) -> Result<Vec<u64>> {
+    let allowed = "a count of at least 1 (seeds 1 to N) or a non-empty list of whole \
+                   numbers >= 0";
+    let seed = |v: &toml::Value| v.as_integer().and_then(|i| u64::try_from(i).ok());
+    match value {
+        toml::Value::Integer(n) if *n >= 1 => Ok((1..=*n as u64).collect()),
+        toml::Value::Array(list) if !list.is_empty() => list
+            .iter()
+            .map(|v| {
+                seed(v).with_context(|| format!("seeds: {v} in the list is not a seed ({allowed})"))
+            })
+            .collect(),
+        other => anyhow::bail!("seeds: value {other} is not {allowed}"),
+    }
+}
+
+/// Where the spec wrote a setting, as a refusal names it.
+#[derive(Debug, Clone, PartialEq)]
+enum Source {
+    Set,
+    Case(String),
+    Grid,
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Source::Set => f.write_str("set"),
+            Source::Case(name) => write!(f, "case \"{name}\" set"),
+            Source::Grid => f.write_str("grid"),
+        }
+    }
+}
+
+/// One value the spec gives a run: its key and value as written, and where.
+#[derive(Debug, Clone)]
+struct Setting {
+    key: String,
+    value: toml::Value,
+    source: Source,
+}
+
+impl Setting {
+    /// `grid key "model.policy": value "greedy"`: what a refusal of this setting starts with.
+    fn named(&self) -> String {
+        format!("{} key \"{}\": value {}", self.source, self.key, self.value)
+    }
+
+    /// The refusal of this setting for `reason`, which follows the value as a predicate
+    /// ("must be ...", "is not one of ...").
+    fn refused(&self, reason: impl std::fmt::Display) -> anyhow::Error {
+        anyhow::anyhow!("{} {reason}", self.named())
+    }
+}
+
 /// The base scenario with `settings` applied, validated, and the sweep's own settings.
 fn realize(
     base: &toml::Table,
-    settings: &BTreeMap<String, toml::Value>,
+    settings: &BTreeMap<String, Setting>,
 ) -> Result<(Scenario, Option<f64>, f64)> {
     let mut table = base.clone();
     let mut robots = None;
     let (mut kill_share, mut kill_at_s) = (None, None);
-    for (key, value) in settings {
+    for (key, s) in settings {
+        let value = &s.value;
         match key.as_str() {
             "sweep.robots" => {
                 let n = value
                     .as_integer()
                     .and_then(|n| u32::try_from(n).ok())
-                    .with_context(|| format!("{key}: must be a whole number of robots"))?;
-                robots = Some(n);
+                    .filter(|n| (1..=MAX_ROBOTS).contains(n))
+                    .ok_or_else(|| {
+                        s.refused(format_args!(
+                            "must be a whole number of robots, 1 to {MAX_ROBOTS}"
+                        ))
+                    })?;
+                robots = Some((n, s));
             }
             "sweep.kill_share" => {
                 let share = number(value)
-                    .filter(|s| (0.0..1.0).contains(s))
-                    .with_context(|| format!("{key}: must be a number in [0, 1)"))?;
-                kill_share = Some(share);
+                    .filter(|x| (0.0..1.0).contains(x))
+                    .ok_or_else(|| {
+                        s.refused("must be a number in [0, 1), the share of the agents")
+                    })?;
+                kill_share = Some((share, s));
             }
             "sweep.kill_at_s" => {
                 let at = number(value)
                     .filter(|t| t.is_finite() && *t >= 0.0)
-                    .with_context(|| format!("{key}: must be a time >= 0 in seconds"))?;
-                kill_at_s = Some(at);
+                    .ok_or_else(|| s.refused("must be a time in seconds, >= 0"))?;
+                kill_at_s = Some((at, s));
             }
             "sweep.link_loss" => {
                 let p = number(value)
                     .filter(|p| (0.0..=1.0).contains(p))
-                    .with_context(|| format!("{key}: must be a probability in [0, 1]"))?;
+                    .ok_or_else(|| s.refused("must be a probability in [0, 1]"))?;
                 for direction in ["observations", "commands"] {
                     let mut loss = toml::Table::new();
                     loss.insert("model".into(), "bernoulli".into());
                     loss.insert("loss".into(), p.into());
-                    set_path(&mut table, &format!("links.{direction}"), loss.into())?;
+                    set_path(&mut table, &format!("links.{direction}"), loss.into())
+                        .map_err(|e| s.refused(format_args!("is refused: {e}")))?;
                 }
             }
-            k if k.starts_with("sweep.") => anyhow::bail!(
-                "{k}: not a key of the sweep (those are {})",
-                SWEEP_KEYS.join(", ")
-            ),
-            _ => set_path(&mut table, key, value.clone())?,
+            k if k.starts_with("sweep.") => {
+                return Err(anyhow::anyhow!(
+                    "{} key \"{k}\": not a key of the sweep (those are {})",
+                    s.source,
+                    SWEEP_KEYS.join(", ")
+                ))
+            }
+            _ => set_path(&mut table, key, value.clone())
+                .map_err(|e| s.refused(format_args!("is refused: {e}")))?,
         }
     }
-    let text = toml::to_string(&table).context("scenario to TOML")?;
-    let mut scenario = Scenario::from_toml(&text).context("scenario")?;
-    if let Some(n) = robots {
-        scenario = scenario.at_density(n).context("scenario at sweep.robots")?;
+    let mut scenario = Scenario::deserialize(toml::Value::Table(table))
+        .map_err(|e| not_a_scenario(&e, settings))?;
+    scenario
+        .validate()
+        .map_err(|e| out_of_range(&e, settings))?;
+    if let Some((n, s)) = robots {
+        scenario = scenario.at_density(n).map_err(|e| {
+            s.refused(format_args!(
+                "is refused: the scenario at this many robots and its own density has {e}"
+            ))
+        })?;
     }
     match (kill_share, kill_at_s) {
-        (Some(_), None) => anyhow::bail!("sweep.kill_share: needs sweep.kill_at_s"),
-        (None, Some(_)) => anyhow::bail!("sweep.kill_at_s: needs sweep.kill_share"),
-        (Some(_), Some(at)) if at >= scenario.duration_s => anyhow::bail!(
-            "sweep.kill_at_s: {at} s is not before the end of the run ({} s)",
-            scenario.duration_s
-        ),
+        (Some((_, s)), None) => {
+            return Err(s.refused("needs \"sweep.kill_at_s\" too, the time of the kill"))
+        }
+        (None, Some((_, s))) => {
+            return Err(s.refused("needs \"sweep.kill_share\" too, the share killed"))
+        }
+        (Some(_), Some((at, s))) if at >= scenario.duration_s => {
+            return Err(s.refused(format_args!(
+                "must be before the end of the run (duration_s = {} s)",
+                scenario.duration_s
+            )))
+        }
         _ => {}
     }
-    Ok((scenario, kill_share, kill_at_s.unwrap_or(0.0)))
+    Ok((
+        scenario,
+        kill_share.map(|(x, _)| x),
+        kill_at_s.map_or(0.0, |(t, _)| t),
+    ))
+}
+
+/// A scenario field's type or name refused: the setting that wrote it, when one did.
+/// Deserializing a `toml::Value` leaves no span, so the error's text ends with the path
+/// of the field (`in \`model.policy\``): that is how the setting is found.
+fn not_a_scenario(e: &toml::de::Error, settings: &BTreeMap<String, Setting>) -> anyhow::Error {
+    let message = e.message().trim();
+    let shown = e.to_string();
+    let path = shown
+        .lines()
+        .find_map(|l| l.strip_prefix("in `")?.strip_suffix('`'))
+        .unwrap_or("");
+    // "unknown field `nope`, expected one of `u`, `d`": the field the key named.
+    let unknown = message
+        .strip_prefix("unknown field `")
+        .and_then(|m| m.split_once('`'))
+        .map(|(field, rest)| (field, rest.trim_start_matches(", ")));
+    if let Some((field, allowed)) = unknown {
+        let key = if path.is_empty() {
+            field.to_string()
+        } else {
+            format!("{path}.{field}")
+        };
+        let section = if path.is_empty() {
+            "the scenario"
+        } else {
+            path
+        };
+        // The key itself, a key that made a section of that name ("modle.sigma"), or a
+        // key whose value holds it (an entry of "trash.events").
+        let below = format!("{key}.");
+        let by = writer(settings, &key)
+            .or_else(|| settings.values().find(|s| s.key.starts_with(&below)));
+        return match by {
+            Some(s) if s.key == key || s.key.starts_with(&below) => anyhow::anyhow!(
+                "{} key \"{}\": {field} is not a field of {section} ({allowed})",
+                s.source,
+                s.key
+            ),
+            Some(s) => s.refused(format_args!("is refused: {message}")),
+            None => anyhow::anyhow!("the scenario with the spec's values: {message} in {section}"),
+        };
+    }
+    // "unknown variant `greedy`, expected one of `nod`, ...": say what the choices are.
+    if let Some(s) = writer(settings, path) {
+        return match message
+            .strip_prefix("unknown variant `")
+            .and_then(|m| m.split_once("`, expected one of "))
+        {
+            Some((_, choices)) => {
+                s.refused(format_args!("is not one of {}", choices.replace('`', "")))
+            }
+            None => s.refused(format_args!("is refused: {message}")),
+        };
+    }
+    // A section the spec made or changed lacks a field: name the keys written into it.
+    let at = if path.is_empty() {
+        String::new()
+    } else {
+        format!(" in {path}")
+    };
+    let written: Vec<String> = settings
+        .values()
+        .filter(|s| path.is_empty() || s.key.starts_with(&format!("{path}.")))
+        .map(|s| format!("{} key \"{}\"", s.source, s.key))
+        .collect();
+    if written.is_empty() {
+        anyhow::anyhow!("the scenario with the spec's values: {message}{at}")
+    } else {
+        anyhow::anyhow!(
+            "the scenario with the spec's values: {message}{at} (written by {})",
+            written.join(", ")
+        )
+    }
+}
+
+/// A value out of range: the setting of that field, or, when no setting wrote the field
+/// (values valid alone but not together), the settings of the run.
+fn out_of_range(e: &ScenarioError, settings: &BTreeMap<String, Setting>) -> anyhow::Error {
+    let ScenarioError::Invalid { field, reason } = e else {
+        return anyhow::anyhow!("the scenario with the spec's values: {e}");
+    };
+    let writer = writer(settings, field);
+    match writer {
+        Some(s) if s.key == *field => s.refused(reason),
+        Some(s) => s.refused(format_args!("is refused: {field}: {reason}")),
+        None => {
+            let all: Vec<String> = settings
+                .values()
+                .filter(|s| !s.key.starts_with("sweep."))
+                .map(|s| format!("\"{}\" = {}", s.key, s.value))
+                .collect();
+            anyhow::anyhow!(
+                "the scenario with the spec's values ({}) is refused: {field}: {reason}",
+                all.join(", ")
+            )
+        }
+    }
+}
+
+/// The setting that wrote scenario field `field`: its own key, or a key it lies within
+/// ("trash.events[0].t_s" was written by "trash.events").
+fn writer<'a>(settings: &'a BTreeMap<String, Setting>, field: &str) -> Option<&'a Setting> {
+    settings.values().find(|s| {
+        field == s.key
+            || field
+                .strip_prefix(s.key.as_str())
+                .is_some_and(|rest| rest.starts_with(['.', '[']))
+    })
 }
 
 fn number(v: &toml::Value) -> Option<f64> {
@@ -392,19 +608,19 @@ fn number(v: &toml::Value) -> Option<f64> {
 
 /// Sets `path` ("duration_s", "model.policy", "robots.count") in `table`, making the
 /// sections on the way; a section in the way that is not a table is an error.
-fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
+fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), String> {
     let mut parts: Vec<&str> = path.split('.').collect();
     let last = parts
         .pop()
-        .filter(|p| !p.is_empty())
-        .with_context(|| format!("\"{path}\": not a field"))?;
+        .filter(|p| !p.is_empty() && parts.iter().all(|q| !q.is_empty()))
+        .ok_or_else(|| "not a field: a key is \"section.field\"".to_string())?;
     let mut here = table;
     for part in parts {
         here = here
             .entry(part)
             .or_insert_with(|| toml::Value::Table(toml::Table::new()))
             .as_table_mut()
-            .with_context(|| format!("\"{path}\": {part} is not a section"))?;
+            .ok_or_else(|| format!("{part} is a value of the scenario, not a section"))?;
     }
     here.insert(last.to_string(), value);
     Ok(())
@@ -507,35 +723,104 @@ mod tests {
         .expect_err("accepted");
         let msg = format!("{err:#}");
         assert!(
-            msg.contains("case \"base\" at [model.sigma = -1.0]"),
+            msg.contains(
+                "case \"base\" at [model.sigma = -1.0]: grid key \"model.sigma\": value -1.0 \
+                 must be a finite number"
+            ),
             "{msg}"
         );
-        assert!(
-            msg.contains("model.sigma: must be a finite number"),
-            "{msg}"
-        );
+        // Each refusal names the key where the user wrote it, the value and what is
+        // allowed; none shows the scenario the sweep built, which the user never wrote.
         for (text, needle) in [
-            ("seeds = 0", "seeds"),
-            ("seeds = 1\n[grid]\n\"model.u\" = []", "grid.\"model.u\""),
+            (
+                "seeds = 1\n[grid]\n\"model.policy\" = [\"nod\", \"no-such-policy\"]",
+                "case \"base\" at [model.policy = \"no-such-policy\"]: grid key \
+                 \"model.policy\": value \"no-such-policy\" is not one of nod, threshold, \
+                 response-threshold, fixed, random",
+            ),
+            (
+                "seeds = 1\n[[case]]\nname = \"k\"\nset = { \"model.policy\" = \"greedy\" }",
+                "case \"k\" set key \"model.policy\": value \"greedy\" is not one of nod,",
+            ),
+            (
+                "seeds = 1\n[set]\n\"robots.count\" = \"many\"",
+                "set key \"robots.count\": value \"many\" is refused: invalid type: string \
+                 \"many\", expected u32",
+            ),
+            (
+                "seeds = 1\n[set]\n\"robots.count\" = 0",
+                "set key \"robots.count\": value 0 must be 1 to 10000",
+            ),
+            (
+                "seeds = 1\n[set]\n\"model.nope\" = 1",
+                "set key \"model.nope\": nope is not a field of model (expected one of `d`,",
+            ),
+            (
+                "seeds = 1\n[set]\nnope = 1",
+                "set key \"nope\": nope is not a field of the scenario (expected one of `name`,",
+            ),
+            (
+                "seeds = 1\n[set]\n\"name.x\" = 1",
+                "set key \"name.x\": value 1 is refused: name is a value of the scenario, not \
+                 a section",
+            ),
+            (
+                "seeds = 0",
+                "seeds: value 0 is not a count of at least 1 (seeds 1 to N) or a non-empty list",
+            ),
+            ("seeds = \"ten\"", "seeds: value \"ten\" is not a count"),
+            ("seeds = [1, -2]", "seeds: -2 in the list is not a seed"),
+            (
+                "seeds = 1\n[grid]\n\"model.u\" = []",
+                "grid key \"model.u\": value [] is not a non-empty list",
+            ),
+            (
+                "seeds = 1\n[grid]\n\"model.u\" = 1.1",
+                "grid key \"model.u\": value 1.1 is not a non-empty list",
+            ),
             (
                 "seeds = 1\n[set]\n\"sweep.kill_share\" = 0.2",
-                "needs sweep.kill_at_s",
+                "set key \"sweep.kill_share\": value 0.2 needs \"sweep.kill_at_s\" too",
             ),
             (
                 "seeds = 1\n[set]\n\"sweep.kill_share\" = 1.5\n\"sweep.kill_at_s\" = 1.0",
-                "[0, 1)",
+                "set key \"sweep.kill_share\": value 1.5 must be a number in [0, 1)",
+            ),
+            (
+                "seeds = 1\n[grid]\n\"sweep.robots\" = [10, -3]",
+                "grid key \"sweep.robots\": value -3 must be a whole number of robots, 1 to \
+                 10000",
+            ),
+            (
+                "seeds = 1\n[set]\n\"sweep.link_loss\" = \"half\"",
+                "set key \"sweep.link_loss\": value \"half\" must be a probability in [0, 1]",
             ),
             (
                 "seeds = 1\n[set]\n\"sweep.speed\" = 1",
-                "not a key of the sweep",
+                "set key \"sweep.speed\": not a key of the sweep (those are sweep.robots, \
+                 sweep.kill_share, sweep.kill_at_s, sweep.link_loss)",
             ),
-            ("seeds = 1\n[set]\n\"model.nope\" = 1", "nope"),
-            ("seeds = 1\n[set]\n\"model.policy\" = \"greedy\"", "greedy"),
-            ("seeds = 1\nfoo = 2", "foo"),
+            // Valid alone, not together: the case and the point where they meet.
+            (
+                "seeds = 1\n[grid]\nduration_s = [120.0, 30.0]\n[[case]]\nname = \"killed\"\n\
+                 set = { \"sweep.kill_share\" = 0.2, \"sweep.kill_at_s\" = 60.0 }",
+                "case \"killed\" at [duration_s = 30.0]: case \"killed\" set key \
+                 \"sweep.kill_at_s\": value 60.0 must be before the end of the run \
+                 (duration_s = 30 s)",
+            ),
+            (
+                "seeds = 1\n[grid]\n\"arena.half_width_m\" = [1.6, 0.5]",
+                "case \"base\" at [arena.half_width_m = 0.5]: the scenario with the spec's \
+                 values (\"arena.half_width_m\" = 0.5) is refused: patches:",
+            ),
         ] {
             let msg = format!("{:#}", planned(text).expect_err(text));
-            assert!(msg.contains(needle), "{text}: {msg}");
+            assert!(msg.contains(needle), "{text}:\n{msg}\nwants\n{needle}");
+            assert!(!msg.contains("TOML parse error"), "{text}: {msg}");
         }
+        // The spec's own text is the user's: there, a line number helps.
+        let msg = format!("{:#}", planned("seeds = 1\nfoo = 2").expect_err("foo"));
+        assert!(msg.contains("line 2") && msg.contains("foo"), "{msg}");
     }
 
     #[test]
