@@ -649,6 +649,12 @@ impl SweepConfig {
             };
             return Ok(Self::Measure { run_dir, kill_at_s });
         }
+        if let Some(t) = args.kill_at {
+            return Err(UsageError(format!(
+                "--kill-at: value {t} is a time for --measure RUN_DIR, which is not given"
+            ))
+            .into());
+        }
         if !args.merge.is_empty() {
             let out = args.out.ok_or_else(|| {
                 UsageError("--merge: needs --out DIR for the joined table".into())

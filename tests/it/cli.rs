@@ -164,7 +164,10 @@ fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allow
             vec!["sweep", "--measure", run_dir, "--kill-at", "soon"],
             vec!["--kill-at", "'soon'"],
         ),
-        (vec!["sweep", spec, "--kill-at", "5"], vec!["--measure"]),
+        (
+            vec!["sweep", spec, "--kill-at", "5"],
+            vec!["--kill-at: value 5 is a time for --measure RUN_DIR, which is not given"],
+        ),
     ] {
         let r = run_bad(&args);
         assert_eq!(r.status.code(), Some(2), "{args:?}: {}", r.stderr);

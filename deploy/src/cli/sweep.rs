@@ -40,11 +40,6 @@ pub struct SweepArgs {
     /// With --measure: when agents were killed (seconds of simulated time), to measure
     /// re-allocation after the kill from. Default: when the world logged the first fault
     /// of the run's chaos plan that killed agents (its events.csv); none without one.
-    #[arg(
-        long,
-        value_name = "S",
-        requires = "measure",
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub kill_at: Option<f64>,
 }

@@ -205,6 +205,7 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
         };
         grid.push((key.clone(), values));
     }
+    let named_cases = spec.cases.len();
     let cases = if spec.cases.is_empty() {
         vec![CaseFile {
             name: "base".into(),
@@ -263,8 +264,18 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
                     format!("case \"{}\" at [{}]", case.name, values.join(", "))
                 }
             };
-            let (scenario, kill_share, kill_at_s) =
-                realize(&base, &settings).with_context(label)?;
+            // The case and the point, unless the refusal says all there is to say: no
+            // grid, and no case named or the refusal names its case already.
+            let (scenario, kill_share, kill_at_s) = realize(&base, &settings).map_err(|e| {
+                let own = format!("case \"{}\" set ", case.name);
+                let whole =
+                    grid.is_empty() && (named_cases == 0 || e.to_string().starts_with(&own));
+                if whole {
+                    e
+                } else {
+                    e.context(label())
+                }
+            })?;
             let random_rate_case_set = case.set.contains_key("model.random_rate_per_s");
             for &seed in &seeds {
                 let scenario = Scenario {
