@@ -446,20 +446,26 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
                 .collect()
         };
         for (heading, column, higher) in CHECKED {
-            let nod = values("nod", column);
-            if nod.is_empty() && values("threshold", column).is_empty() {
+            let policies = ["nod", "threshold", "fixed", "random"];
+            if policies.iter().all(|p| values(p, column).is_empty()) {
                 // A figure no run has (no kill in this case) is left out of the table.
                 assert!(!estimates["nod"].contains_key(heading), "{case}: {heading}");
                 continue;
             }
-            for policy in ["nod", "threshold", "fixed", "random"] {
-                let (n, mean, _, half) = estimate(&values(policy, column));
+            for policy in policies {
+                let xs = values(policy, column);
                 let cell = &estimates[policy][heading];
+                if xs.is_empty() {
+                    assert_eq!(cell, "-", "{case} {policy} {column}");
+                    continue;
+                }
+                let (n, mean, _, half) = estimate(&xs);
                 let (m, lo, hi) = interval(cell);
                 assert!(
                     close(m, mean) && close(lo, mean - half) && close(hi, mean + half),
                     "{case}, {policy}, {column}: {cell} against {mean} +- {half}"
                 );
+                // "n = k" marks runs that lack the figure, of the 2 of each policy.
                 assert_eq!(
                     cell.contains(" n = "),
                     n < 2,
@@ -470,6 +476,10 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
             for baseline in ["threshold", "fixed", "random"] {
                 let (a, b) = (values("nod", column), values(baseline, column));
                 let cell = &contrasts[baseline][heading];
+                if a.is_empty() || b.is_empty() {
+                    assert_eq!(cell, "-", "{case} {baseline} {column}");
+                    continue;
+                }
                 if a.len() < 2 || b.len() < 2 {
                     assert_eq!(cell, "too few runs", "{case} {baseline} {column}");
                     continue;
