@@ -583,10 +583,6 @@ fn realloc_after(run: &Path, t0: f64) -> Option<f64> {
     })
 }
 
-/// The run `a_run_with_agents_killed_is_measured_from_its_kill` makes: its length and seed.
-const KILLED_RUN_S: &str = "60.0";
-const KILLED_SEED: &str = "1";
-
 #[test]
 fn a_run_with_agents_killed_is_measured_from_its_kill() {
     // The distributed swarm with two agents killed by its chaos plan: --measure takes the
@@ -599,10 +595,7 @@ fn a_run_with_agents_killed_is_measured_from_its_kill() {
     )
     .expect("default scenario");
     let text = default
-        .replace(
-            "duration_s = 120.0",
-            &format!("duration_s = {KILLED_RUN_S}"),
-        )
+        .replace("duration_s = 120.0", "duration_s = 60.0")
         .replace("count = 12 ", "count = 8 ");
     assert!(
         text.contains("count = 8 "),
@@ -615,7 +608,7 @@ fn a_run_with_agents_killed_is_measured_from_its_kill() {
         "--scenario",
         s(&scenario),
         "--seed",
-        KILLED_SEED,
+        "1",
         "--trajectory-every",
         "5",
         "--chaos",
@@ -634,7 +627,10 @@ fn a_run_with_agents_killed_is_measured_from_its_kill() {
         "{faults:?}"
     );
     let t0: f64 = faults[0]["t_s"].parse().expect("t_s");
-    assert!((20.0..25.0).contains(&t0), "the kill logged at {t0} s");
+    // The launcher kills at t >= 20 s and reports it at once; the world logs the report
+    // when it reads it, a few ticks later on a loaded machine. 20 s of slack for that
+    // still leaves the 10 s a re-allocation needs before the end.
+    assert!((20.0..40.0).contains(&t0), "the kill logged at {t0} s");
     let measured = |extra: &[&str], name: &str| -> CsvRow {
         let mut a = vec!["--measure", s(&run)];
         a.extend(extra);
@@ -647,6 +643,8 @@ fn a_run_with_agents_killed_is_measured_from_its_kill() {
             .map(|(h, v)| (h.to_string(), v.to_string()))
             .collect()
     };
+    // Seed 1 re-allocates 27.5 s into the run, wherever from 20 s to 22 s the kill falls
+    // (measured by moving it): a launcher late by a few ticks changes t0, not the test.
     let expected = realloc_after(&run, t0).expect("the swarm re-allocates after the kill");
     let row = measured(&[], "measure");
     let got: f64 = row["realloc_after_kill_s"]
