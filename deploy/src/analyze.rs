@@ -399,13 +399,17 @@ fn sensitivity(a: &ModelArgs) -> Result<()> {
 fn diagram(a: &DiagramArgs) -> Result<()> {
     let p = a.model.params()?;
     if !(a.from.is_finite() && a.to.is_finite() && a.from < a.to) {
-        return Err(UsageError("--from/--to: need finite numbers with from < to".into()).into());
+        return Err(UsageError(format!(
+            "--from {} --to {}: need finite numbers with from < to",
+            a.from, a.to
+        ))
+        .into());
     }
     if !(2..=100_000).contains(&a.steps) {
-        return Err(UsageError("--steps: must be 2 to 100000".into()).into());
+        return Err(UsageError(format!("--steps {}: must be 2 to 100000", a.steps)).into());
     }
     if a.param != DiagramParam::B && a.from <= 0.0 {
-        return Err(UsageError("--from: u and kx must stay > 0".into()).into());
+        return Err(UsageError(format!("--from {}: u and kx must stay > 0", a.from)).into());
     }
     let mut rows = Vec::new();
     for i in 0..a.steps {

@@ -93,14 +93,17 @@ fn out_dir(out: Option<PathBuf>, scenario: &Scenario, tag: &str) -> PathBuf {
 
 fn check_resume_grace(s: f64) -> Result<()> {
     if !(s.is_finite() && s > 0.0 && s <= 3600.0) {
-        return Err(UsageError("--resume-grace-s: must be a number in (0, 3600]".into()).into());
+        return Err(UsageError(format!(
+            "--resume-grace-s {s}: must be a number in (0, 3600]"
+        ))
+        .into());
     }
     Ok(())
 }
 
 fn check_lease(lease_ms: u64) -> Result<()> {
     if !(100..=600_000).contains(&lease_ms) {
-        return Err(UsageError("--lease-ms: must be 100 to 600000".into()).into());
+        return Err(UsageError(format!("--lease-ms {lease_ms}: must be 100 to 600000")).into());
     }
     Ok(())
 }
@@ -116,10 +119,18 @@ pub(crate) struct ClockConfig {
 impl ClockConfig {
     fn from_args(args: &ClockArgs) -> Result<Self> {
         if args.deadline_ms == 0 || args.deadline_ms > 600_000 {
-            return Err(UsageError("--deadline-ms: must be 1 to 600000".into()).into());
+            return Err(UsageError(format!(
+                "--deadline-ms {}: must be 1 to 600000",
+                args.deadline_ms
+            ))
+            .into());
         }
         if !(args.join_timeout_s.is_finite() && args.join_timeout_s > 0.0) {
-            return Err(UsageError("--join-timeout-s: must be a number > 0".into()).into());
+            return Err(UsageError(format!(
+                "--join-timeout-s {}: must be a number > 0",
+                args.join_timeout_s
+            ))
+            .into());
         }
         Ok(Self {
             realtime: args.realtime,
@@ -270,7 +281,7 @@ impl RunConfig {
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
         if args.agents_per_process == 0 {
-            return Err(UsageError("--agents-per-process: must be 1 or more".into()).into());
+            return Err(UsageError("--agents-per-process 0: must be 1 or more".into()).into());
         }
         if args.agents_per_process > 1 && args.secure.is_some() {
             // `secure init` makes one user per agent, allowed that agent's keys only: one
@@ -562,7 +573,11 @@ pub(crate) struct MonitorConfig {
 impl MonitorConfig {
     pub fn from_args(args: MonitorArgs) -> Result<Self> {
         if !(args.sample_s.is_finite() && args.sample_s > 0.0) {
-            return Err(UsageError("--sample-s: must be a number > 0".into()).into());
+            return Err(UsageError(format!(
+                "--sample-s {}: must be a number > 0",
+                args.sample_s
+            ))
+            .into());
         }
         Ok(Self {
             keys: zenoh_cfg::keys(&args.zenoh)?,
@@ -746,7 +761,7 @@ pub(crate) struct ChaosConfig {
 impl ChaosConfig {
     pub fn from_args(args: ChaosArgs) -> Result<Self> {
         if !(1..=100_000).contains(&args.seeds) {
-            return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+            return Err(UsageError(format!("--seeds {}: must be 1 to 100000", args.seeds)).into());
         }
         if args.first.checked_add(args.seeds).is_none() {
             return Err(UsageError(format!(
@@ -757,15 +772,21 @@ impl ChaosConfig {
             .into());
         }
         if !(100..=10_000_000).contains(&args.ticks) {
-            return Err(UsageError("--ticks: must be 100 to 10000000".into()).into());
+            return Err(
+                UsageError(format!("--ticks {}: must be 100 to 10000000", args.ticks)).into(),
+            );
         }
         if !(1..=86_400).contains(&args.timeout_s) {
-            return Err(UsageError("--timeout-s: must be 1 to 86400".into()).into());
+            return Err(UsageError(format!(
+                "--timeout-s {}: must be 1 to 86400",
+                args.timeout_s
+            ))
+            .into());
         }
         check_lease(args.lease_ms)?;
         check_resume_grace(args.resume_grace_s)?;
         if args.agents_per_process == 0 {
-            return Err(UsageError("--agents-per-process: must be 1 or more".into()).into());
+            return Err(UsageError("--agents-per-process 0: must be 1 or more".into()).into());
         }
         let mut scenario = scenario_of(&ScenarioArgs {
             scenario: args.scenario,
@@ -799,7 +820,7 @@ impl SeedArgs {
     /// The scenario to repeat over the seeds: `--scenario`, or the shipped one.
     pub(crate) fn base_scenario(&self, shipped_toml: &str) -> Result<Scenario> {
         if self.seeds == 0 || self.seeds > 100_000 {
-            return Err(UsageError("--seeds: must be 1 to 100000".into()).into());
+            return Err(UsageError(format!("--seeds {}: must be 1 to 100000", self.seeds)).into());
         }
         match &self.scenario {
             Some(p) => read_scenario(p),
@@ -890,14 +911,14 @@ mod tests {
             "{m}"
         );
         let e = run_config(&["--lease-ms", "99"]).expect_err("short lease accepted");
-        assert_eq!(usage_message(e), "--lease-ms: must be 100 to 600000");
+        assert_eq!(usage_message(e), "--lease-ms 99: must be 100 to 600000");
         let e = run_config(&["--resume-grace-s", "0"]).expect_err("no grace accepted");
         assert_eq!(
             usage_message(e),
-            "--resume-grace-s: must be a number in (0, 3600]"
+            "--resume-grace-s 0: must be a number in (0, 3600]"
         );
         let e = run_config(&["--deadline-ms", "0"]).expect_err("no deadline accepted");
-        assert_eq!(usage_message(e), "--deadline-ms: must be 1 to 600000");
+        assert_eq!(usage_message(e), "--deadline-ms 0: must be 1 to 600000");
     }
 
     #[test]
@@ -945,7 +966,10 @@ mod tests {
         assert_eq!(cfg.agent_hosts(), vec![0..4, 4..6]);
         assert_eq!(run_config(&[]).expect("valid").agents_per_process, 1);
         let e = run_config(&["--agents-per-process", "0"]).expect_err("0 accepted");
-        assert_eq!(usage_message(e), "--agents-per-process: must be 1 or more");
+        assert_eq!(
+            usage_message(e),
+            "--agents-per-process 0: must be 1 or more"
+        );
         let flags = ["--agents-per-process", "2", "--secure", "no/such/folder"];
         let e = run_config(&flags).expect_err("several agents per secure process accepted");
         assert!(usage_message(e)
@@ -1044,10 +1068,10 @@ mod tests {
         assert_eq!(cfg.scenario.robots.count, 3);
         assert_eq!((cfg.first, cfg.seeds), (1, 3));
         for (flags, flag) in [
-            (&["--seeds", "0"][..], "--seeds: "),
-            (&["--ticks", "10"][..], "--ticks: "),
-            (&["--timeout-s", "0"][..], "--timeout-s: "),
-            (&["--lease-ms", "5"][..], "--lease-ms: "),
+            (&["--seeds", "0"][..], "--seeds 0: "),
+            (&["--ticks", "10"][..], "--ticks 10: "),
+            (&["--timeout-s", "0"][..], "--timeout-s 0: "),
+            (&["--lease-ms", "5"][..], "--lease-ms 5: "),
             (&["--first", &u64::MAX.to_string()][..], "--first "),
         ] {
             let e = chaos_config(flags).expect_err("accepted");
@@ -1059,7 +1083,10 @@ mod tests {
         let cfg = chaos_config(&["--agents-per-process", "3"]).expect("valid");
         assert_eq!(cfg.agents_per_process, 3);
         let e = chaos_config(&["--agents-per-process", "0"]).expect_err("0 accepted");
-        assert_eq!(usage_message(e), "--agents-per-process: must be 1 or more");
+        assert_eq!(
+            usage_message(e),
+            "--agents-per-process 0: must be 1 or more"
+        );
     }
 
     #[test]

@@ -134,7 +134,31 @@ fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allow
         (vec!["run", "--agents", "many"], vec!["--agents", "'many'"]),
         (
             vec!["run", "--lease-ms", "5"],
-            vec!["--lease-ms", "100 to 600000"],
+            vec!["--lease-ms 5: must be 100 to 600000"],
+        ),
+        (
+            vec!["run", "--deadline-ms", "0"],
+            vec!["--deadline-ms 0: must be 1 to 600000"],
+        ),
+        (
+            vec!["run", "--join-timeout-s=-3"],
+            vec!["--join-timeout-s -3: must be a number > 0"],
+        ),
+        (
+            vec!["run", "--resume-grace-s", "7200"],
+            vec!["--resume-grace-s 7200: must be a number in (0, 3600]"],
+        ),
+        (
+            vec!["run", "--agents-per-process", "0"],
+            vec!["--agents-per-process 0: must be 1 or more"],
+        ),
+        (
+            vec!["chaos", "--seeds", "0"],
+            vec!["--seeds 0: must be 1 to 100000"],
+        ),
+        (
+            vec!["chaos", "--ticks", "5"],
+            vec!["--ticks 5: must be 100 to 10000000"],
         ),
         (
             vec!["sim", "--trajectory-every", "0"],
