@@ -46,17 +46,35 @@ pub fn manifest(dir: &Path) -> Result<Manifest> {
     serde_json::from_str(&text).with_context(|| format!("{}: not a sweep manifest", path.display()))
 }
 
-/// The complete rows of `dir/runs.csv` by run number, and whether the file ended in a
-/// row cut short (no line end), which is left out.
-fn rows(dir: &Path, columns: usize) -> Result<(BTreeMap<usize, Record>, bool)> {
+/// The complete rows of `dir/runs.csv` by run number, and whether the file must be
+/// written again: it ended in a row cut short (no line end), which is left out, or it
+/// has no whole header line yet (emptied, or cut while the header was written), which a
+/// resume would otherwise take its first row for. A header other than `columns` is
+/// another table's and refused.
+fn rows(dir: &Path, columns: &[String]) -> Result<(BTreeMap<usize, Record>, bool)> {
     let path = dir.join(RUNS);
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
+    if complete.is_empty() {
+        return Ok((BTreeMap::new(), true));
+    }
     let cut = complete.len() < text.len();
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .from_reader(complete.as_bytes());
+    let header = reader
+        .headers()
+        .with_context(|| format!("{}: its header", path.display()))?;
+    if !header.iter().eq(columns.iter().map(String::as_str)) {
+        bail!(
+            "{}: its header is not this sweep's columns (found {:?}): it is another table; \
+             use another --out",
+            path.display(),
+            header.iter().collect::<Vec<_>>().join(","),
+        );
+    }
+    let columns = columns.len();
     let mut out = BTreeMap::new();
     for (i, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("{}: row {}", path.display(), i + 1))?;
@@ -143,10 +161,11 @@ pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
             );
         }
         if dir.join(RUNS).is_file() {
-            let (rows, cut) = rows(dir, m.columns.len())?;
-            if cut {
+            let (rows, rewrite) = rows(dir, &m.columns)?;
+            if rewrite {
                 tracing::warn!(
-                    "{}: its last row was cut short; that run is done again",
+                    "{}: {RUNS} ended in a line cut short (a row, or the header); it is \
+                     written again and a cut run is done again",
                     dir.display()
                 );
                 write_all(dir, m, &rows)?;
@@ -179,14 +198,14 @@ pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
 
 /// Sorts a finished part's table by run number.
 pub fn sort(dir: &Path, m: &Manifest) -> Result<()> {
-    let (rows, _) = rows(dir, m.columns.len())?;
+    let (rows, _) = rows(dir, &m.columns)?;
     write_all(dir, m, &rows)
 }
 
 /// The rows of a results folder, by run number, with its manifest.
 pub fn read(dir: &Path) -> Result<(Manifest, BTreeMap<usize, Record>)> {
     let m = manifest(dir)?;
-    let (rows, _) = rows(dir, m.columns.len())?;
+    let (rows, _) = rows(dir, &m.columns)?;
     Ok((m, rows))
 }
 
@@ -310,6 +329,32 @@ mod tests {
             .expect_err("another part")
             .to_string();
         assert!(err.contains("part 0/1"), "{err}");
+    }
+
+    #[test]
+    fn an_emptied_table_resumes_with_every_run_to_do_and_a_foreign_header_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let m = manifest_of(Shard::WHOLE);
+        let runs = dir.path().join(RUNS);
+        let (mut a, _) = open(dir.path(), &m).expect("opens");
+        a.append(&record(1)).expect("appends");
+        drop(a);
+        // Emptied (`: > runs.csv`), or cut inside its header: no run is done, and the
+        // first row written after the resume must not become the header.
+        for left in ["", "run,ca"] {
+            std::fs::write(&runs, left).expect("write");
+            let (mut a, done) = open(dir.path(), &m).expect("resumes");
+            assert!(done.is_empty(), "{left:?}: {done:?}");
+            a.append(&record(3)).expect("appends");
+            drop(a);
+            let (_, rows) = read(dir.path()).expect("reads");
+            assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [3], "{left:?}");
+            assert_eq!(rows[&3], record(3));
+        }
+        // A header of other columns is another table, not this sweep's.
+        std::fs::write(&runs, "run,policy,y\n0,nod,1\n").expect("write");
+        let err = format!("{:#}", open(dir.path(), &m).expect_err("a foreign header"));
+        assert!(err.contains("header is not this sweep's columns"), "{err}");
     }
 
     #[test]
