@@ -33,14 +33,35 @@ use crate::error::UsageError;
 use crate::sweep::spec::{self as sweep_spec, Plan, Shard};
 use crate::zenoh_cfg::{self, Role};
 
+/// The most a scenario file or a chaos plan file may hold: the largest shipped scenario
+/// is under 10 KiB, and a file past this is not one (`/dev/zero`, a log named by mistake),
+/// which must be refused before it is read into memory.
+pub(crate) const MAX_INPUT_BYTES: u64 = 1 << 20;
+
+/// The text of the file at `path`, read only up to `MAX_INPUT_BYTES` (a device or a pipe
+/// has no length to check first): the reason in words when it cannot be read, is longer,
+/// or is not UTF-8.
+pub(crate) fn read_bounded(path: &Path) -> std::result::Result<String, String> {
+    use std::io::Read as _;
+    let file =
+        std::fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_INPUT_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    if bytes.len() as u64 > MAX_INPUT_BYTES {
+        return Err(format!(
+            "{} is longer than {MAX_INPUT_BYTES} bytes, the most such a file may hold",
+            path.display()
+        ));
+    }
+    String::from_utf8(bytes).map_err(|_| format!("{} is not UTF-8 text", path.display()))
+}
+
 /// The scenario in the file at `path`, validated.
 pub(crate) fn read_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        UsageError(format!(
-            "scenario: cannot read scenario {}: {e}",
-            path.display()
-        ))
-    })?;
+    let text = read_bounded(path)
+        .map_err(|why| UsageError(format!("scenario: cannot use scenario file: {why}")))?;
     Ok(Scenario::from_toml(&text).map_err(|e| UsageError(format!("scenario: {e}")))?)
 }
 
@@ -175,10 +196,11 @@ fn chaos_plan(
             plan_bounds(scenario, agents_per_process, lease_ms),
         ));
     }
+    // Every inline fault has spaces (`kill agent 3 at 5s`); a word without one names a
+    // file, and a missing file is said to be missing rather than parsed as a plan.
     let path = Path::new(plan);
-    let text = if path.is_file() {
-        std::fs::read_to_string(path)
-            .map_err(|e| UsageError(format!("--chaos: cannot read {plan}: {e}")))?
+    let text = if path.exists() || !plan.trim().contains(char::is_whitespace) {
+        read_bounded(path).map_err(|why| UsageError(format!("--chaos {plan}: {why}")))?
     } else {
         plan.to_owned()
     };
@@ -919,6 +941,29 @@ mod tests {
         );
         let e = run_config(&["--deadline-ms", "0"]).expect_err("no deadline accepted");
         assert_eq!(usage_message(e), "--deadline-ms 0: must be 1 to 600000");
+    }
+
+    #[test]
+    fn a_missing_plan_file_is_named_and_an_endless_scenario_is_refused_unread() {
+        let e = run_config(&["--chaos", "/no/such/plan.txt"]).expect_err("a missing file");
+        let m = usage_message(e);
+        assert!(
+            m.starts_with("--chaos /no/such/plan.txt: cannot read /no/such/plan.txt"),
+            "{m}"
+        );
+        // An inline plan is still a plan.
+        let cfg =
+            run_config(&["--duration", "30", "--chaos", "kill agent 1 at 5s"]).expect("valid");
+        assert_eq!(cfg.faults.len(), 1);
+        // A device that never ends is read up to the bound, then refused.
+        let e = run_config(&["--scenario", "/dev/zero"]).expect_err("an endless file");
+        let m = usage_message(e);
+        assert!(m.contains("/dev/zero is longer than 1048576 bytes"), "{m}");
+        let dir = tempfile::tempdir().expect("tempdir");
+        let big = dir.path().join("big.toml");
+        std::fs::write(&big, vec![b'#'; (MAX_INPUT_BYTES + 1) as usize]).expect("write");
+        let e = run_config(&["--chaos", big.to_str().expect("utf-8")]).expect_err("a big plan");
+        assert!(usage_message(e).contains("longer than"));
     }
 
     #[test]
