@@ -34,6 +34,7 @@ mod zenoh_cfg;
 use anyhow::Result;
 
 pub use error::UsageError;
+pub use roles::end_with_launcher;
 
 use cli::Command;
 use config::{

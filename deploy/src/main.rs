@@ -18,6 +18,17 @@ const HOST_WORKER_THREADS: usize = 2;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // A role started by `nodswarm run` ends with its launcher: decided before any thread
+    // exists, and before the role does anything.
+    if matches!(
+        cli.command,
+        Command::World(_) | Command::Agent(_) | Command::Monitor(_)
+    ) {
+        if let Err(e) = nodswarm::end_with_launcher() {
+            say(&format!("nodswarm: {e:#}"));
+            return ExitCode::FAILURE;
+        }
+    }
     let default_filter = match cli.command {
         Command::Run(_)
         | Command::Chaos(_)
@@ -52,7 +63,7 @@ fn main() -> ExitCode {
     let runtime = match builder.enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("nodswarm: cannot start the async runtime: {e}");
+            say(&format!("nodswarm: cannot start the async runtime: {e}"));
             return ExitCode::FAILURE;
         }
     };
@@ -60,7 +71,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("nodswarm: {e:#}");
+            say(&format!("nodswarm: {e:#}"));
             if e.downcast_ref::<UsageError>().is_some() {
                 ExitCode::from(2)
             } else {
@@ -68,4 +79,11 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// Prints `line` on stderr, which may be a closed terminal by now (SIGHUP stops a run
+/// whose terminal went away): `eprintln!` would then panic.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
 }

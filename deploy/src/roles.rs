@@ -1,12 +1,16 @@
 //! Each role's entry point (`world`, `agent`, `monitor`): a validated configuration in, a
 //! Zenoh session opened, the role's shell run until it finishes or a signal arrives, the
-//! session closed. No flag is checked here (`config.rs` did that) and no role logic lives
-//! here (the shells own it).
+//! session closed. Also what every role does about its life as a process: the stop
+//! signals (SIGINT, SIGTERM, SIGHUP), heard while the session opens too, a router that does
+//! not answer reported, and the end of a child of `nodswarm run` with its launcher. No
+//! flag is checked here (`config.rs` did that) and no role logic lives here (the shells
+//! own it).
 
 use std::future::Future;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use nix::sys::signal::Signal;
 use nodswarm_agent_bus::host::Outcome;
 use nodswarm_agent_bus::shell::{AgentError, AgentOptions};
 use nodswarm_monitor_bus::shell::MonitorOptions;
@@ -19,10 +23,76 @@ use tracing::info;
 use crate::config::{AgentConfig, MonitorConfig, WorldConfig, WorldStart};
 use crate::error::UsageError;
 
-/// The process's one token cancelled by SIGINT or SIGTERM. Installing a handler takes the
+/// The environment variable in which `nodswarm run` hands each child it starts its own
+/// pid (`end_with_launcher`). Roles started by hand or by systemd have none.
+pub(crate) const LAUNCHER_PID_ENV: &str = "NODSWARM_LAUNCHER_PID";
+
+/// For a role started by `nodswarm run`: asks the kernel to SIGKILL this process when its
+/// launcher ends, however it ends (`kill -9` included, which the launcher cannot act on),
+/// and fails if the launcher ended before that request was made (this process would then
+/// be an orphan already). To be called first thing in `main`, before any thread exists.
+///
+/// SIGKILL and not SIGTERM: a child the launcher had stopped (SIGSTOP, a hang fault)
+/// acts on no other signal, and a launcher that is gone reports nothing, so a role's
+/// clean exit would be for no one. The kernel sends the signal when the *thread* that
+/// started this process ends: the launcher starts its children from one thread that
+/// lives as long as it does (`launch::proc`).
+pub fn end_with_launcher() -> Result<()> {
+    let Some(value) = std::env::var_os(LAUNCHER_PID_ENV) else {
+        return Ok(());
+    };
+    let launcher: i32 = value
+        .to_str()
+        .and_then(|v| v.parse().ok())
+        .with_context(|| format!("{LAUNCHER_PID_ENV} is not a pid: {value:?}"))?;
+    nix::sys::prctl::set_pdeathsig(Signal::SIGKILL)
+        .context("asking to end with the launcher (PR_SET_PDEATHSIG)")?;
+    let parent = nix::unistd::getppid().as_raw();
+    if parent != launcher {
+        anyhow::bail!(
+            "the launcher that started this process (pid {launcher}) is gone; not starting \
+             ({LAUNCHER_PID_ENV} is set by `nodswarm run` for its children only)"
+        );
+    }
+    Ok(())
+}
+
+/// The name of the signal that cancelled `shutdown_on_signals`'s token, once one did.
+static STOPPED_BY: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
+
+/// The signal that stopped this process, if one did.
+pub(crate) fn stop_signal() -> Option<&'static str> {
+    STOPPED_BY.get().copied()
+}
+
+/// Whether `signal` was ignored when this process started (`nohup` ignores SIGHUP): the
+/// kernel's `SigIgn` mask in `/proc/self/status`, read before any handler is installed.
+fn ignored_at_start(signal: Signal) -> bool {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigIgn:"))
+        .and_then(|mask| u64::from_str_radix(mask.trim(), 16).ok())
+        .is_some_and(|mask| mask & (1 << (signal as i32 - 1)) != 0)
+}
+
+/// The next delivery of `signal`, or never if it has no handler.
+async fn next(signal: &mut Option<tokio::signal::unix::Signal>) {
+    match signal {
+        Some(s) => {
+            s.recv().await;
+        }
+        None => std::future::pending().await,
+    }
+}
+
+/// The process's one token cancelled by SIGINT (Ctrl-C), SIGTERM or SIGHUP (its terminal
+/// closed, its ssh session dropped; unless SIGHUP was ignored when the process started,
+/// as `nohup` does, which keeps it running as asked). Installing a handler takes the
 /// signals' default action away for the rest of the process, so every caller (a command
-/// that runs several swarms, `bench scale`) shares the first one: once cancelled, it stays
-/// cancelled.
+/// that runs several swarms, `bench scale`) shares the first one: once cancelled, it
+/// stays cancelled. A second stop signal ends the process at once, with status 128 + the
+/// signal's number, for a stop that hangs.
 pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
     use tokio::signal::unix::{signal, SignalKind};
     static TOKEN: std::sync::OnceLock<CancellationToken> = std::sync::OnceLock::new();
@@ -32,20 +102,114 @@ pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
     let token = CancellationToken::new();
     let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let mut int = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+    let mut hup = match ignored_at_start(Signal::SIGHUP) {
+        true => None,
+        false => Some(signal(SignalKind::hangup()).context("installing the SIGHUP handler")?),
+    };
     let t = token.clone();
     tokio::spawn(async move {
-        tokio::select! {
-            _ = term.recv() => {}
-            _ = int.recv() => {}
+        let mut first = true;
+        loop {
+            let received = tokio::select! {
+                _ = term.recv() => Signal::SIGTERM,
+                _ = int.recv() => Signal::SIGINT,
+                _ = next(&mut hup) => Signal::SIGHUP,
+            };
+            if !first {
+                tracing::warn!("{received} again: exiting at once");
+                std::process::exit(128 + received as i32);
+            }
+            first = false;
+            let _ = STOPPED_BY.set(received.as_str());
+            info!("{received}: stopping");
+            t.cancel();
         }
-        t.cancel();
     });
     Ok(TOKEN.get_or_init(|| token).clone())
 }
 
+/// How long a session may take to open before the role says that no router answers, and
+/// the longest pause between two such reports (each waits twice the one before).
+const FIRST_NO_ROUTER_REPORT: Duration = Duration::from_secs(1);
+const MAX_NO_ROUTER_REPORT: Duration = Duration::from_secs(600);
+
+/// Opens a session on `config`: `None` if `shutdown` fired first. A client retries its
+/// router until it answers (`connect/timeout_ms` -1), which could be forever, so while it
+/// waits it says so: once after `FIRST_NO_ROUTER_REPORT` with the endpoints, then at
+/// doubling intervals with how long it has tried.
+async fn open_session(
+    config: zenoh::Config,
+    shutdown: &CancellationToken,
+) -> Result<Option<zenoh::Session>> {
+    let endpoints = config
+        .get_json("connect/endpoints")
+        .unwrap_or_else(|_| "[]".to_owned());
+    let started = tokio::time::Instant::now();
+    let mut pause = FIRST_NO_ROUTER_REPORT;
+    let mut report_at = started + pause;
+    let open = zenoh::open(config).into_future();
+    tokio::pin!(open);
+    loop {
+        tokio::select! {
+            opened = &mut open => {
+                let session = opened
+                    .map_err(|e| anyhow::anyhow!("{e}"))
+                    .context("opening the Zenoh session")?;
+                return Ok(Some(session));
+            }
+            _ = shutdown.cancelled() => {
+                info!(
+                    connect = %endpoints,
+                    "stopped before the Zenoh session opened"
+                );
+                return Ok(None);
+            }
+            _ = tokio::time::sleep_until(report_at) => {
+                let tried_s = started.elapsed().as_secs();
+                if pause == FIRST_NO_ROUTER_REPORT {
+                    tracing::warn!(
+                        connect = %endpoints,
+                        "no router answers at {endpoints}; still trying (Ctrl-C stops)"
+                    );
+                } else {
+                    tracing::warn!(
+                        connect = %endpoints,
+                        tried_s,
+                        "still no router at {endpoints} after {tried_s} s; still trying"
+                    );
+                }
+                pause = (pause * 2).min(MAX_NO_ROUTER_REPORT);
+                report_at += pause;
+            }
+        }
+    }
+}
+
+/// Says that no router answers at `endpoints` while `session` (the world's, a router) has
+/// no link to one, at the growing intervals of `open_session`, until it has.
+async fn report_unlinked(session: zenoh::Session, endpoints: String) {
+    let started = tokio::time::Instant::now();
+    let mut pause = FIRST_NO_ROUTER_REPORT;
+    loop {
+        tokio::time::sleep(pause).await;
+        if session.info().routers_zid().await.next().is_some() {
+            return;
+        }
+        let tried_s = started.elapsed().as_secs();
+        tracing::warn!(
+            connect = %endpoints,
+            tried_s,
+            "no router answers at {endpoints} after {tried_s} s; serving this world's \
+             clients meanwhile, still trying"
+        );
+        pause = (pause * 2).min(MAX_NO_ROUTER_REPORT);
+    }
+}
+
 /// Installs the signal handlers, opens a session on `config`, runs `shell` on it and
-/// closes the session, whatever `shell` returned.
-async fn with_session<T, F, Fut>(config: zenoh::Config, shell: F) -> Result<T>
+/// closes the session, whatever `shell` returned; `None` if a signal stopped the process
+/// before the session opened.
+async fn with_session<T, F, Fut>(config: zenoh::Config, shell: F) -> Result<Option<T>>
 where
     F: FnOnce(zenoh::Session, CancellationToken) -> Fut,
     Fut: Future<Output = T>,
@@ -58,13 +222,12 @@ where
              `cargo build` in the checkout, not `cargo install`)"
         );
     }
-    let session = zenoh::open(config)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .context("opening the Zenoh session")?;
+    let Some(session) = open_session(config, &shutdown).await? else {
+        return Ok(None);
+    };
     let result = shell(session.clone(), shutdown).await;
     let _ = session.close().await;
-    Ok(result)
+    Ok(Some(result))
 }
 
 /// The world and its store: resumed from a state folder, or new from the scenario.
@@ -103,7 +266,15 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
         resume_grace: Duration::from_secs_f64(cfg.resume_grace_s),
         inbox: cfg.inbox,
     };
-    let state = with_session(cfg.zenoh, |session, shutdown| {
+    // A world that also connects (to a router on another host) runs while that router is
+    // away, its own clients served; it says so until the link is up.
+    let links = cfg
+        .zenoh
+        .get_json("connect/endpoints")
+        .ok()
+        .filter(|l| l != "[]");
+    let Some(state) = with_session(cfg.zenoh, |session, shutdown| {
+        let unlinked = links.map(|l| tokio::spawn(report_unlinked(session.clone(), l)));
         let scenario = world.scenario();
         info!(
             scenario = scenario.name,
@@ -113,10 +284,20 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
             tick = world.tick(),
             "world up"
         );
-        nodswarm_world_bus::shell::run(world, store, resumed, session, opts, shutdown)
+        let run = nodswarm_world_bus::shell::run(world, store, resumed, session, opts, shutdown);
+        async move {
+            let state = run.await;
+            if let Some(reporter) = unlinked {
+                reporter.abort();
+            }
+            state
+        }
     })
     .await?
-    .context("world")?;
+    else {
+        return Ok(());
+    };
+    let state = state.context("world")?;
     info!(ticks = state.tick, "world done");
     Ok(())
 }
@@ -147,10 +328,13 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
     if ids.len() > 1 {
         info!(agents = ?ids, "hosting {} agents", ids.len());
     }
-    let outcomes = with_session(zenoh, |session, shutdown| async move {
+    let Some(outcomes) = with_session(zenoh, |session, shutdown| async move {
         nodswarm_agent_bus::host::run_all(&session, ids, options, &shutdown).await
     })
-    .await?;
+    .await?
+    else {
+        return Ok(());
+    };
     let mut failures = Vec::new();
     let mut all_refused = true;
     for (id, outcome) in outcomes {
@@ -196,11 +380,17 @@ pub(crate) async fn monitor(cfg: MonitorConfig) -> Result<()> {
         resume: cfg.resume,
         feed,
     };
-    let summary = with_session(cfg.zenoh, |session, shutdown| {
+    let Some(summary) = with_session(cfg.zenoh, |session, shutdown| {
         nodswarm_monitor_bus::shell::run(session, opts, shutdown)
     })
     .await?
-    .context("monitor")?;
+    else {
+        if let Some(web) = web {
+            web.stop().await;
+        }
+        return Ok(());
+    };
+    let summary = summary.context("monitor")?;
     info!(finished = summary.finished, "monitor done");
     if let (Some(web), Some(http)) = (web, &cfg.http) {
         // The final frame and metrics stay up for a last look or scrape.

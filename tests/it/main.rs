@@ -10,6 +10,7 @@ mod faults;
 mod forged_monitor;
 mod harness;
 mod hostile;
+mod lifecycle;
 mod links;
 mod multi;
 mod multihost;

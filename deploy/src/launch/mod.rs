@@ -47,9 +47,9 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         // The plan as run (a random one included), to replay it with `--chaos PLAN`.
         info!(plan = %crate::chaos::inline(&cfg.faults), "chaos plan");
     }
-    // Ctrl-C (SIGINT) or SIGTERM from here on stops every child started so far: a launcher
-    // killed by the default action would leave its children (each in its own process
-    // group) running, thousands of them in a large start.
+    // Ctrl-C (SIGINT), SIGTERM or SIGHUP from here on stops every child started so far, in
+    // order. A launcher that dies otherwise (SIGKILL) takes its children with it: each
+    // asked the kernel to end with it (`roles::end_with_launcher`).
     let interrupted = crate::roles::shutdown_on_signals()?;
     if let Some(http) = &cfg.http {
         eprintln!(
@@ -61,12 +61,12 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
     let mut world = tokio::select! {
         world = start_world(&mut children) => world?,
         // Dropping the start kills the world it was waiting for (`kill_on_drop`).
-        _ = interrupted.cancelled() => bail!(INTERRUPTED),
+        _ = interrupted.cancelled() => return Err(stopped_by_signal()),
     };
     let mut meter = Meter::new(tokio::time::Instant::now(), cfg.scenario.ticks());
     let opened = tokio::select! {
         opened = supervise::Observer::open(cfg, &children, meter.clock()) => opened,
-        _ = interrupted.cancelled() => Err(anyhow::anyhow!(INTERRUPTED)),
+        _ = interrupted.cancelled() => Err(stopped_by_signal()),
     };
     let observer = match opened {
         Ok(observer) => observer,
@@ -159,13 +159,18 @@ async fn world_ready(
     let within = Duration::from_secs(60) + Duration::from_millis(10) * cfg.scenario.robots.count;
     tokio::select! {
         ready = observer.world_ready(within) => ready?,
-        _ = interrupted.cancelled() => bail!(INTERRUPTED),
+        _ = interrupted.cancelled() => return Err(stopped_by_signal()),
     }
     observer.pacer(cfg.launch_window).await
 }
 
-/// What a run stopped by SIGINT or SIGTERM reports.
-const INTERRUPTED: &str = "interrupted: stopped every process";
+/// What a run stopped by SIGINT, SIGTERM or SIGHUP reports, naming the signal.
+fn stopped_by_signal() -> anyhow::Error {
+    anyhow::anyhow!(
+        "interrupted by {}: stopped every process",
+        crate::roles::stop_signal().unwrap_or("a signal")
+    )
+}
 
 /// Starts the monitor, then the agent processes in id order; if one cannot be started, or
 /// `interrupted` is cancelled meanwhile, stops what was started.

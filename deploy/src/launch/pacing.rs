@@ -125,7 +125,7 @@ impl Pacer {
                 return Ok(());
             }
             tokio::select! {
-                _ = interrupted.cancelled() => return Err(anyhow!(super::INTERRUPTED)),
+                _ = interrupted.cancelled() => return Err(super::stopped_by_signal()),
                 changed = tokio::time::timeout(self.stall, count.changed()) => match changed {
                     Ok(Ok(())) => {}
                     // No token for a while: start the next one anyway (the world's join
@@ -212,7 +212,7 @@ mod tests {
         pacer.started(0..1);
         go.cancel();
         let e = pacer.admit(&go).await.expect_err("interrupted");
-        assert_eq!(e.to_string(), super::super::INTERRUPTED);
+        assert_eq!(e.to_string(), super::super::stopped_by_signal().to_string());
     }
 
     #[tokio::test]

@@ -1,6 +1,9 @@
 //! Handles on the run's child processes: start one with its own log file and process
 //! group, signal it, stop it (SIGTERM, then SIGKILL after a grace), and stop them all in
-//! order. It knows nothing of the children's flags or of the chaos plan.
+//! order. Every child is forked by one thread that lasts as long as the launcher and is
+//! told the launcher's pid, so that it ends with the launcher however the launcher ends
+//! (`roles::end_with_launcher`). It knows nothing of the children's flags or of the chaos
+//! plan.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -79,8 +82,11 @@ impl Proc {
         if matches!(kind, Kind::Agent { .. }) && std::env::var_os("ZENOH_RUNTIME").is_none() {
             cmd.env("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME);
         }
-        let child = cmd
-            .spawn()
+        cmd.env(
+            crate::roles::LAUNCHER_PID_ENV,
+            std::process::id().to_string(),
+        );
+        let child = spawn_from_lasting_thread(cmd)
             .with_context(|| format!("starting {name} ({})", exe.display()))?;
         let pid = child.id().unwrap_or(0);
         Ok(Self {
@@ -158,6 +164,47 @@ impl Proc {
     pub fn tail(&self, lines: usize) -> String {
         tail(&self.log, lines)
     }
+}
+
+/// A request to the forking thread: the command, the runtime whose process driver reaps
+/// the child, and where to send the child.
+type SpawnRequest = (
+    Command,
+    tokio::runtime::Handle,
+    std::sync::mpsc::SyncSender<std::io::Result<Child>>,
+);
+
+/// Starts `cmd` from the launcher's forking thread, which is started on first use and never
+/// ends. A child asks the kernel for SIGKILL when its parent ends, and the kernel sends it
+/// when the *thread* that forked it ends, not the process: a child forked by one of
+/// tokio's threads could be killed while the launcher runs on (a blocking-pool thread ends
+/// after 10 s idle, and a worker that runs `block_in_place`, as Zenoh's blocking calls do,
+/// may join that pool).
+fn spawn_from_lasting_thread(cmd: Command) -> std::io::Result<Child> {
+    static FORKER: std::sync::OnceLock<std::io::Result<std::sync::mpsc::Sender<SpawnRequest>>> =
+        std::sync::OnceLock::new();
+    let forker = FORKER.get_or_init(|| {
+        let (tx, rx) = std::sync::mpsc::channel::<SpawnRequest>();
+        std::thread::Builder::new()
+            .name("nodswarm-forker".into())
+            .spawn(move || {
+                for (mut cmd, runtime, reply) in rx {
+                    let _in_runtime = runtime.enter();
+                    let _ = reply.send(cmd.spawn());
+                }
+            })
+            .map(|_| tx)
+    });
+    let forker = match forker {
+        Ok(forker) => forker,
+        Err(e) => return Err(std::io::Error::new(e.kind(), format!("the forking thread: {e}"))),
+    };
+    let (reply, child) = std::sync::mpsc::sync_channel(1);
+    let gone = || std::io::Error::other("the forking thread is gone");
+    forker
+        .send((cmd, tokio::runtime::Handle::current(), reply))
+        .map_err(|_| gone())?;
+    child.recv().map_err(|_| gone())?
 }
 
 fn tail(path: &Path, lines: usize) -> String {

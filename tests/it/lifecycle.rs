@@ -1,0 +1,258 @@
+//! The processes of a run as an operator sees them: every child of `nodswarm run` ends
+//! with its launcher however the launcher ends, a closed terminal (SIGHUP) stops a run as
+//! Ctrl-C does, a role that cannot reach its router says so and still stops on a signal,
+//! and a clean run prints no error. The children of a run are found by walking `/proc`
+//! for this run's unique name on their command line (other tests run beside these).
+
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use crate::harness::*;
+
+/// The live (not zombie) processes whose command line holds `--run NAME`, but for `not`:
+/// a run's world, monitor and agents (the launcher too, unless it is `not`).
+fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
+    let mut found = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return found;
+    };
+    for entry in entries.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if Some(pid) == not {
+            continue;
+        }
+        // A zombie has ended; only its parent's wait is missing (init's, for an orphan).
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
+        if matches!(state, None | Some("Z" | "X")) {
+            continue;
+        }
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
+            found.push((pid, args.join(" ")));
+        }
+    }
+    found
+}
+
+/// Waits until `probe` holds, at most `limit`; whether it did.
+fn within(limit: Duration, mut probe: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + limit;
+    loop {
+        if probe() {
+            return true;
+        }
+        if Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(pid: u32, name: &str) {
+    let sent = Command::new("kill")
+        .args([&format!("-{name}"), &pid.to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success(), "kill -{name} {pid} failed");
+}
+
+/// How many agents the long runs here start, each in its own process under `nice` (the
+/// launcher's default `--agent-nice`).
+const AGENTS: usize = 3;
+
+/// Starts `nodswarm run` for `--duration 600` simulated seconds in real time, which no test
+/// waits for: only the launcher's end, or a signal, can end its children in time. The
+/// launcher leads its own process group, as a shell's job does. Returns once the world,
+/// the monitor and every agent process are running.
+fn start_long_run(out: &Path, name: &str) -> Child {
+    let mut cmd = nodswarm();
+    cmd.args(["run", "--realtime", "--duration", "600", "--quiet"])
+        .args(["--agents", &AGENTS.to_string(), "--run", name])
+        .args(PATIENT)
+        .arg("--out")
+        .arg(out);
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let mut launcher = spawn_logged(cmd, out, "launcher");
+    let log = out.join("launcher.stderr");
+    // Starting three agents and the world's first ticks takes seconds; 120 s on a loaded
+    // machine.
+    let started = within(Duration::from_secs(120), || {
+        std::fs::read_to_string(&log).is_ok_and(|t| t.contains("swarm started"))
+    });
+    if !started {
+        let _ = launcher.kill();
+        let _ = launcher.wait();
+        panic!(
+            "the run did not start within 120 s:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+    }
+    let children = processes_of_run(name, Some(launcher.id()));
+    assert_eq!(
+        children.len(),
+        AGENTS + 2,
+        "not a world, a monitor and {AGENTS} agents: {children:#?}"
+    );
+    launcher
+}
+
+/// `kill -9` of the launcher, the leader of its process group, and of it only: the
+/// children (each in a process group of its own, out of reach of a signal to the
+/// launcher's group) end too, at once, since each asked the kernel for SIGKILL when its
+/// launcher ends. Bound: 10 s for the kernel's kills to be scheduled on a loaded machine;
+/// without them the children would run for the rest of the run's 600 s.
+#[test]
+fn killing_the_launcher_with_sigkill_ends_every_child() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let name = format!("lifecycle-kill-{}", std::process::id());
+    let mut launcher = start_long_run(out, &name);
+    signal(launcher.id(), "KILL");
+    let _ = launcher.wait();
+    let gone = within(Duration::from_secs(10), || {
+        processes_of_run(&name, None).is_empty()
+    });
+    let left = processes_of_run(&name, None);
+    for (pid, _) in &left {
+        signal(*pid, "KILL");
+    }
+    assert!(
+        gone,
+        "children of a launcher killed with SIGKILL still run 10 s later: {left:#?}"
+    );
+}
+
+/// SIGHUP, what a closed terminal or a dropped ssh session sends: the launcher stops every
+/// child in order, as on Ctrl-C, says so, and the monitor writes what it had. Bound: the
+/// launcher's own stop grace (5 s for the agents, 5 s for the world, 10 s for the
+/// monitor), doubled for a loaded machine, plus 20 s.
+#[test]
+fn a_hangup_stops_a_run_like_ctrl_c_and_says_so() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let name = format!("lifecycle-hup-{}", std::process::id());
+    let mut launcher = start_long_run(out, &name);
+    signal(launcher.id(), "HUP");
+    let status = wait_bounded(&mut launcher, Duration::from_secs(60), "the hung-up launcher");
+    let stderr = std::fs::read_to_string(out.join("launcher.stderr")).unwrap_or_default();
+    let left = processes_of_run(&name, None);
+    for (pid, _) in &left {
+        signal(*pid, "KILL");
+    }
+    assert!(left.is_empty(), "children left after SIGHUP: {left:#?}");
+    assert!(!status.success(), "a hung-up run reported success");
+    assert!(
+        stderr.contains("interrupted by SIGHUP: stopped every process"),
+        "the launcher did not say it was stopped: {stderr}"
+    );
+    assert_eq!(summary(out)["finished"], false, "no partial summary");
+}
+
+/// A role started with a launcher's pid that is not its parent's (the launcher died
+/// between starting it and its first instruction) does not start: it would be an orphan
+/// from its first instruction.
+#[test]
+fn a_child_whose_launcher_is_gone_does_not_start() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut cmd = role(&["agent", "--id", "0"], "--connect", &endpoint, "orphan");
+    // Pid 1 is never this test's own pid, the agent's parent.
+    cmd.env("NODSWARM_LAUNCHER_PID", "1");
+    let agent = spawn_logged(cmd, dir.path(), "agent");
+    let r = finish(agent, dir.path(), "agent", Duration::from_secs(30));
+    assert!(!r.status.success(), "an orphan agent ran: {}", r.stderr);
+    assert!(r.stderr.contains("launcher"), "{}", r.stderr);
+}
+
+/// Starts `args` connecting to a loopback port nobody listens on, waits until it says it
+/// cannot reach a router there (`also`, when given, must follow), sends `sig` and asserts
+/// it ends within 10 s: a stop is one cancelled wait, and 10 s covers a loaded machine.
+fn stops_while_connecting(args: &[&str], sig: &str, also: Option<&str>) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let name = args[0];
+    let cmd = role(args, "--connect", &endpoint, "nobody-listens");
+    let mut child = spawn_logged(cmd, dir.path(), name);
+    let log = dir.path().join(format!("{name}.stderr"));
+    let said = |needle: &str| std::fs::read_to_string(&log).is_ok_and(|t| t.contains(needle));
+    // The first report comes after 1 s of trying, the next 2 s later.
+    let reported = within(Duration::from_secs(30), || {
+        said(&format!("no router answers at [\"{endpoint}\"]"))
+            && also.is_none_or(|n| said(n))
+    });
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    if !reported {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("{name} did not say it cannot reach {endpoint} within 30 s:\n{text}");
+    }
+    signal(child.id(), sig);
+    let stopped_by = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("poll") {
+            break status;
+        }
+        if Instant::now() > stopped_by {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{name} ignored SIG{sig} while connecting to {endpoint}:\n{text}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(status.success(), "{name} stopped by SIG{sig}: {status}\n{text}");
+    assert!(
+        text.contains("stopped before the Zenoh session opened"),
+        "{text}"
+    );
+}
+
+#[test]
+fn an_agent_with_no_router_says_so_and_stops_on_sigint_and_sigterm() {
+    let agent = ["agent", "--id", "0"];
+    stops_while_connecting(&agent, "INT", None);
+    // The second report, 2 s after the first, says how long it has tried.
+    stops_while_connecting(&agent, "TERM", Some("still no router at"));
+}
+
+#[test]
+fn a_monitor_with_no_router_says_so_and_stops_on_sigint_and_sigterm() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().to_str().expect("a UTF-8 folder");
+    let monitor = ["monitor", "--out", out];
+    stops_while_connecting(&monitor, "INT", None);
+    stops_while_connecting(&monitor, "TERM", None);
+}
+
+/// A run that goes well prints no ERROR line on the terminal (stdout and stderr of `run`).
+/// The launcher's own Zenoh session once logged one in about 1 of 8 such runs (an answer
+/// to a subscription it had just dropped), so the run is repeated.
+#[test]
+fn a_clean_run_prints_no_error() {
+    for attempt in 0..4 {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let r = run_swarm(
+            &["--agents", "1", "--duration", "20"],
+            dir.path(),
+            Duration::from_secs(300),
+        );
+        assert!(r.status.success(), "run {attempt} failed: {}", r.stderr);
+        let errors: Vec<&str> = r
+            .stdout
+            .lines()
+            .chain(r.stderr.lines())
+            .filter(|l| l.contains("ERROR"))
+            .collect();
+        assert!(errors.is_empty(), "run {attempt} printed {errors:#?}");
+    }
+}
