@@ -102,9 +102,10 @@ pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
     let token = CancellationToken::new();
     let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let mut int = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
-    let mut hup = match ignored_at_start(Signal::SIGHUP) {
-        true => None,
-        false => Some(signal(SignalKind::hangup()).context("installing the SIGHUP handler")?),
+    let mut hup = if ignored_at_start(Signal::SIGHUP) {
+        None
+    } else {
+        Some(signal(SignalKind::hangup()).context("installing the SIGHUP handler")?)
     };
     let t = token.clone();
     tokio::spawn(async move {
@@ -137,46 +138,49 @@ const MAX_NO_ROUTER_REPORT: Duration = Duration::from_secs(600);
 /// router until it answers (`connect/timeout_ms` -1), which could be forever, so while it
 /// waits it says so: once after `FIRST_NO_ROUTER_REPORT` with the endpoints, then at
 /// doubling intervals with how long it has tried.
+///
+/// Zenoh 1.10's `open(..).await` blocks the thread that awaits it until the session is
+/// open (its future is `ready(self.wait())`), so nothing else on that thread, a signal's
+/// cancellation included, could run: it opens on a thread of its own, which a stop leaves
+/// behind (the process ends without waiting for it, as it would not for a tokio blocking
+/// task).
 async fn open_session(
     config: zenoh::Config,
     shutdown: &CancellationToken,
 ) -> Result<Option<zenoh::Session>> {
+    use zenoh::Wait as _;
     let endpoints = config
         .get_json("connect/endpoints")
         .unwrap_or_else(|_| "[]".to_owned());
+    let (opened_tx, mut opened) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("zenoh-open".into())
+        .spawn(move || {
+            let _ = opened_tx.send(zenoh::open(config).wait());
+        })
+        .context("starting the thread that opens the Zenoh session")?;
     let started = tokio::time::Instant::now();
     let mut pause = FIRST_NO_ROUTER_REPORT;
     let mut report_at = started + pause;
-    let open = zenoh::open(config).into_future();
-    tokio::pin!(open);
     loop {
         tokio::select! {
-            opened = &mut open => {
+            opened = &mut opened => {
                 let session = opened
+                    .context("the thread opening the Zenoh session ended")?
                     .map_err(|e| anyhow::anyhow!("{e}"))
                     .context("opening the Zenoh session")?;
                 return Ok(Some(session));
             }
             _ = shutdown.cancelled() => {
-                info!(
-                    connect = %endpoints,
-                    "stopped before the Zenoh session opened"
-                );
+                info!("stopped before the Zenoh session opened");
                 return Ok(None);
             }
             _ = tokio::time::sleep_until(report_at) => {
                 let tried_s = started.elapsed().as_secs();
                 if pause == FIRST_NO_ROUTER_REPORT {
-                    tracing::warn!(
-                        connect = %endpoints,
-                        "no router answers at {endpoints}; still trying (Ctrl-C stops)"
-                    );
+                    tracing::warn!("no router answers at {endpoints}; still trying (Ctrl-C stops)");
                 } else {
-                    tracing::warn!(
-                        connect = %endpoints,
-                        tried_s,
-                        "still no router at {endpoints} after {tried_s} s; still trying"
-                    );
+                    tracing::warn!("still no router at {endpoints} after {tried_s} s; still trying");
                 }
                 pause = (pause * 2).min(MAX_NO_ROUTER_REPORT);
                 report_at += pause;
@@ -197,8 +201,6 @@ async fn report_unlinked(session: zenoh::Session, endpoints: String) {
         }
         let tried_s = started.elapsed().as_secs();
         tracing::warn!(
-            connect = %endpoints,
-            tried_s,
             "no router answers at {endpoints} after {tried_s} s; serving this world's \
              clients meanwhile, still trying"
         );

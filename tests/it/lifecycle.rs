@@ -26,7 +26,9 @@ fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
         }
         // A zombie has ended; only its parent's wait is missing (init's, for an orphan).
         let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
-        let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
+        let state = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next());
         if matches!(state, None | Some("Z" | "X")) {
             continue;
         }
@@ -143,7 +145,11 @@ fn a_hangup_stops_a_run_like_ctrl_c_and_says_so() {
     let name = format!("lifecycle-hup-{}", std::process::id());
     let mut launcher = start_long_run(out, &name);
     signal(launcher.id(), "HUP");
-    let status = wait_bounded(&mut launcher, Duration::from_secs(60), "the hung-up launcher");
+    let status = wait_bounded(
+        &mut launcher,
+        Duration::from_secs(60),
+        "the hung-up launcher",
+    );
     let stderr = std::fs::read_to_string(out.join("launcher.stderr")).unwrap_or_default();
     let left = processes_of_run(&name, None);
     for (pid, _) in &left {
@@ -187,8 +193,7 @@ fn stops_while_connecting(args: &[&str], sig: &str, also: Option<&str>) {
     let said = |needle: &str| std::fs::read_to_string(&log).is_ok_and(|t| t.contains(needle));
     // The first report comes after 1 s of trying, the next 2 s later.
     let reported = within(Duration::from_secs(30), || {
-        said(&format!("no router answers at [\"{endpoint}\"]"))
-            && also.is_none_or(|n| said(n))
+        said(&format!("no router answers at [\"{endpoint}\"]")) && also.is_none_or(&said)
     });
     let text = std::fs::read_to_string(&log).unwrap_or_default();
     if !reported {
@@ -210,7 +215,10 @@ fn stops_while_connecting(args: &[&str], sig: &str, also: Option<&str>) {
         std::thread::sleep(Duration::from_millis(20));
     };
     let text = std::fs::read_to_string(&log).unwrap_or_default();
-    assert!(status.success(), "{name} stopped by SIG{sig}: {status}\n{text}");
+    assert!(
+        status.success(),
+        "{name} stopped by SIG{sig}: {status}\n{text}"
+    );
     assert!(
         text.contains("stopped before the Zenoh session opened"),
         "{text}"
@@ -235,24 +243,36 @@ fn a_monitor_with_no_router_says_so_and_stops_on_sigint_and_sigterm() {
 }
 
 /// A run that goes well prints no ERROR line on the terminal (stdout and stderr of `run`).
-/// The launcher's own Zenoh session once logged one in about 1 of 8 such runs (an answer
-/// to a subscription it had just dropped), so the run is repeated.
+/// The launcher's own Zenoh session logged `ERROR ... Unknown interest` when it dropped a
+/// subscription before the router's answer to it came: a race, which 12 of 16 runs of one
+/// agent, four side by side, lost. So sixteen runs, four at a time (a run of one agent
+/// takes about a second).
 #[test]
 fn a_clean_run_prints_no_error() {
-    for attempt in 0..4 {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let r = run_swarm(
-            &["--agents", "1", "--duration", "20"],
-            dir.path(),
-            Duration::from_secs(300),
-        );
-        assert!(r.status.success(), "run {attempt} failed: {}", r.stderr);
-        let errors: Vec<&str> = r
-            .stdout
-            .lines()
-            .chain(r.stderr.lines())
-            .filter(|l| l.contains("ERROR"))
+    for batch in 0..4 {
+        let runs: Vec<_> = (0..4)
+            .map(|i| {
+                std::thread::spawn(move || {
+                    let dir = tempfile::tempdir().expect("tempdir");
+                    let r = run_swarm(
+                        &["--agents", "1", "--duration", "20"],
+                        dir.path(),
+                        Duration::from_secs(300),
+                    );
+                    (batch * 4 + i, r)
+                })
+            })
             .collect();
-        assert!(errors.is_empty(), "run {attempt} printed {errors:#?}");
+        for run in runs {
+            let (n, r) = run.join().expect("a run's thread");
+            assert!(r.status.success(), "run {n} failed: {}", r.stderr);
+            let errors: Vec<&str> = r
+                .stdout
+                .lines()
+                .chain(r.stderr.lines())
+                .filter(|l| l.contains("ERROR"))
+                .collect();
+            assert!(errors.is_empty(), "run {n} printed {errors:#?}");
+        }
     }
 }

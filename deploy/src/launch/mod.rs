@@ -75,7 +75,7 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
             return Err(e);
         }
     };
-    let pacer = match world_ready(cfg, &observer, &interrupted).await {
+    let mut pacer = match world_ready(cfg, &observer, &interrupted).await {
         Ok(pacer) => pacer,
         Err(e) => {
             world.stop(Duration::from_secs(5)).await;
@@ -83,7 +83,7 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         }
     };
     meter.launching(tokio::time::Instant::now());
-    let mut procs = start_monitor_and_agents(&children, world, pacer, &interrupted).await?;
+    let mut procs = start_monitor_and_agents(&children, world, &mut pacer, &interrupted).await?;
     info!(
         agents = children.agent_hosts().iter().map(|h| h.len()).sum::<usize>(),
         processes = procs.agents.len(),
@@ -101,6 +101,12 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
         &interrupted,
     )
     .await;
+    // The pacer's subscription to the agents' tokens ends with the observer's session, not
+    // when the last agent has started: the router answers a subscription with a final
+    // message, and Zenoh logged one that came after the subscription was dropped as
+    // `ERROR ... Unknown interest` on the terminal (a run of one agent drops it within a
+    // millisecond; 12 of 16 such runs side by side did).
+    drop(pacer);
     let measured = meter.finish(cfg.scenario.robots.count, procs.agents.len());
     measured.write(&cfg.out);
     procs.stop_all().await;
@@ -177,7 +183,7 @@ fn stopped_by_signal() -> anyhow::Error {
 async fn start_monitor_and_agents(
     children: &Children<'_>,
     mut world: Proc,
-    mut pacer: pacing::Pacer,
+    pacer: &mut pacing::Pacer,
     interrupted: &CancellationToken,
 ) -> Result<Procs> {
     let mut monitor = children.monitor(false)?;

@@ -197,7 +197,12 @@ fn spawn_from_lasting_thread(cmd: Command) -> std::io::Result<Child> {
     });
     let forker = match forker {
         Ok(forker) => forker,
-        Err(e) => return Err(std::io::Error::new(e.kind(), format!("the forking thread: {e}"))),
+        Err(e) => {
+            return Err(std::io::Error::new(
+                e.kind(),
+                format!("the forking thread: {e}"),
+            ))
+        }
     };
     let (reply, child) = std::sync::mpsc::sync_channel(1);
     let gone = || std::io::Error::other("the forking thread is gone");

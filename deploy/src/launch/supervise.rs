@@ -32,13 +32,6 @@ pub(super) struct Observer {
     keys: Keys,
     latest: watch::Receiver<Option<Sample>>,
     states: Subscriber<()>,
-    /// Whether the world's liveliness token has been seen.
-    world_up: watch::Receiver<bool>,
-    /// The subscriber behind `world_up`, kept until the session closes. Its history comes
-    /// as the tokens that exist and then a final message; a subscriber dropped as soon as
-    /// the world's token came could be gone before that final message, which Zenoh then
-    /// logged as `ERROR ... Unknown interest` on the launcher's terminal.
-    world_token: Subscriber<()>,
 }
 
 impl Observer {
@@ -66,26 +59,11 @@ impl Observer {
             .await
             .map_err(|e| anyhow!("{e}"))
             .context("subscribing to the world state")?;
-        let (up_tx, world_up) = watch::channel(false);
-        let world_token = session
-            .liveliness()
-            .declare_subscriber(keys.alive_world())
-            .history(true)
-            .callback(move |sample| {
-                if sample.kind() == zenoh::sample::SampleKind::Put {
-                    up_tx.send_replace(true);
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("{e}"))
-            .context("subscribing to the world's liveliness token")?;
         Ok(Self {
             session,
             keys,
             latest,
             states,
-            world_up,
-            world_token,
         })
     }
 
@@ -93,7 +71,20 @@ impl Observer {
     /// takes joins, after a key per robot (seconds at thousands of robots). Agents started
     /// before would open their sessions while the router is busy with those declarations.
     pub async fn world_ready(&self, within: Duration) -> Result<()> {
-        let mut up = self.world_up.clone();
+        let (tx, mut up) = watch::channel(false);
+        let _token = self
+            .session
+            .liveliness()
+            .declare_subscriber(self.keys.alive_world())
+            .history(true)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Put {
+                    tx.send_replace(true);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("subscribing to the world's liveliness token")?;
         tokio::time::timeout(within, up.wait_for(|up| *up))
             .await
             .map_err(|_| {
@@ -126,8 +117,6 @@ pub(super) async fn supervise(
         keys,
         mut latest,
         states,
-        world_up: _,
-        world_token,
     } = observer;
     let mut watch = Watch::new(cfg, procs.agents.len(), meter);
     let mut refresh = tokio::time::interval(Duration::from_millis(50));
@@ -162,7 +151,7 @@ pub(super) async fn supervise(
         }
     };
     watch.bar.finish_and_clear();
-    drop((states, world_token));
+    drop(states);
     let _ = session.close().await;
     result?;
     if watch.monitor_done {
