@@ -75,7 +75,7 @@ const AGENTS: usize = 3;
 /// Starts `nodswarm run` for `--duration 600` simulated seconds in real time, which no test
 /// waits for: only the launcher's end, or a signal, can end its children in time. The
 /// launcher leads its own process group, as a shell's job does. Returns once the world,
-/// the monitor and every agent process are running.
+/// the monitor and every agent process are running and the world ticks.
 fn start_long_run(out: &Path, name: &str) -> Child {
     let mut cmd = nodswarm();
     cmd.args(["run", "--realtime", "--duration", "600", "--quiet"])
@@ -86,10 +86,10 @@ fn start_long_run(out: &Path, name: &str) -> Child {
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
     let mut launcher = spawn_logged(cmd, out, "launcher");
     let log = out.join("launcher.stderr");
-    // Starting three agents and the world's first ticks takes seconds; 120 s on a loaded
-    // machine.
+    // The world starts its ticks once the monitor and every agent are on the bus. That
+    // takes seconds; 120 s on a loaded machine.
     let started = within(Duration::from_secs(120), || {
-        std::fs::read_to_string(&log).is_ok_and(|t| t.contains("swarm started"))
+        std::fs::read_to_string(out.join("logs/world.log")).is_ok_and(|t| t.contains("run started"))
     });
     if !started {
         let _ = launcher.kill();
