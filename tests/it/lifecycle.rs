@@ -242,6 +242,42 @@ fn a_monitor_with_no_router_says_so_and_stops_on_sigint_and_sigterm() {
     stops_while_connecting(&monitor, "TERM", None);
 }
 
+/// A world that listens and also connects, to a router nobody runs: it says so, runs on
+/// for its own clients, and stops on SIGINT and on SIGTERM within 10 s (one cancelled
+/// wait; 10 s covers a loaded machine).
+#[test]
+fn a_world_whose_router_does_not_answer_says_so_and_stops_on_sigint_and_sigterm() {
+    for sig in ["INT", "TERM"] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let away = format!("tcp/127.0.0.1:{}", free_port());
+        let (mut world, _) = spawn_world(dir.path(), "world", |endpoint| {
+            let mut c = role(&["world"], "--listen", endpoint, "unlinked");
+            c.args(["--connect", &away]);
+            c
+        });
+        let log = dir.path().join("world.stderr");
+        let said = within(Duration::from_secs(30), || {
+            std::fs::read_to_string(&log)
+                .is_ok_and(|t| t.contains(&format!("no router answers at [\"{away}\"]")))
+        });
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if !said {
+            let _ = world.kill();
+            let _ = world.wait();
+            panic!("the world did not say {away} does not answer within 30 s:\n{text}");
+        }
+        signal(world.id(), sig);
+        let ended = within(Duration::from_secs(10), || {
+            world.try_wait().expect("poll").is_some()
+        });
+        if !ended {
+            let _ = world.kill();
+            let _ = world.wait();
+        }
+        assert!(ended, "the world ignored SIG{sig}:\n{text}");
+    }
+}
+
 /// A run that goes well prints no ERROR line on the terminal (stdout and stderr of `run`).
 /// The launcher's own Zenoh session logged `ERROR ... Unknown interest` when it dropped a
 /// subscription before the router's answer to it came: a race, which 12 of 16 runs of one
