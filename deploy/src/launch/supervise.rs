@@ -122,8 +122,8 @@ pub(super) async fn supervise(
     let mut refresh = tokio::time::interval(Duration::from_millis(50));
     let result = loop {
         tokio::select! {
-            // Ctrl-C (SIGINT) or SIGTERM: stop every child, then report.
-            _ = interrupted.cancelled() => break Err(anyhow!(super::INTERRUPTED)),
+            // Ctrl-C (SIGINT), SIGTERM or SIGHUP: stop every child, then report.
+            _ = interrupted.cancelled() => break Err(super::stopped_by_signal()),
             status = procs.world.child.wait(), if !watch.chaos.world_down => {
                 break world_ended(status, &procs.world);
             }
