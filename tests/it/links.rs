@@ -1,7 +1,8 @@
 //! Lossy links and baseline policies over the bus: the world drops observations and
 //! commands from the run's seed, in lockstep, so the distributed swarm loses exactly the
 //! messages the one-process reference loses, and agents of every policy run as their own
-//! processes.
+//! processes. And an agent that misses observations (a hung agent of a realtime world)
+//! keeps its opinion on simulated time.
 
 use std::path::Path;
 use std::time::Duration;
@@ -106,16 +107,55 @@ fn lossy_links_drop_the_same_messages_in_the_distributed_run_as_in_the_reference
         .sum();
     assert_eq!(total, obs_lost);
     assert!(agents.iter().all(|a| a["observations_lost"] != "0"));
-    // The threshold robot's opinion takes only the values +-|z(0)|, NOD's many.
-    let opinions = |agent: &str| -> Vec<f64> {
-        csv_rows(&run_dir.join("trajectories.csv"))
-            .into_iter()
+    // Each policy ran as its robot's agent, and its rule is what moved it. Per robot, its
+    // recorded opinions (the ticks whose observation arrived) with the q and s beside them.
+    let rows = csv_rows(&run_dir.join("trajectories.csv"));
+    let opinions = |agent: &str| -> Vec<(f64, f64, f64)> {
+        rows.iter()
             .filter(|r| r["agent"] == agent && !r["z"].is_empty())
-            .map(|r| r["z"].parse().expect("z"))
+            .map(|r| {
+                let f = |k: &str| r[k].parse::<f64>().expect(k);
+                (f("z"), f("q"), f("s"))
+            })
             .collect()
     };
-    assert!(opinions("1").iter().all(|z: &f64| z.abs() == 1.0));
-    assert!(opinions("0").iter().any(|z: &f64| z.abs() != 1.0));
+    // The scenario's q_min (empty-start.toml): below it a robot's own efficiency says leave.
+    let q_min = 1.5;
+    // Whether a baseline robot was working in the patch it is committed to below q_min at
+    // a recorded tick: the only state from which either rule may switch (over ticks whose
+    // observation was lost the agent holds its last inputs, so nothing new can fire).
+    let pressed = |&(z, q, s): &(f64, f64, f64)| q < q_min && s == z.signum();
+    for (agent, policy) in [("1", "threshold"), ("2", "response-threshold")] {
+        let o = opinions(agent);
+        assert!(o.len() > 400, "{policy}: {} recorded ticks", o.len());
+        assert!(
+            o.iter().all(|(z, _, _)| z.abs() == 1.0),
+            "{policy}: |z| != 1"
+        );
+        let switches: Vec<usize> = (1..o.len()).filter(|&i| o[i - 1].0 != o[i].0).collect();
+        // Every robot starts in the empty patch 2, so its q falls below q_min within
+        // seconds: both rules fire in 30 s (the response-threshold's at the rate
+        // r T(S) ~ 0.2 /s of a strong stimulus; its draws are the seed's, the same in both
+        // runs).
+        assert!(!switches.is_empty(), "{policy}: never switched");
+        for &i in &switches {
+            assert!(pressed(&o[i - 1]), "{policy} switched from {:?}", o[i - 1]);
+        }
+        if policy == "threshold" {
+            // The threshold rule fires at the first such tick, every time.
+            for i in 1..o.len() {
+                assert_eq!(
+                    pressed(&o[i - 1]),
+                    o[i - 1].0 != o[i].0,
+                    "threshold at recorded tick {i}: {:?} then {:?}",
+                    o[i - 1],
+                    o[i]
+                );
+            }
+        }
+    }
+    // NOD's opinion moves continuously, through many values.
+    assert!(opinions("0").iter().any(|(z, _, _)| z.abs() != 1.0));
 }
 
 /// The pid `run` recorded for `agent` in its agents.csv.
@@ -125,4 +165,82 @@ fn agents_pid(run_dir: &Path, agent: &str) -> String {
         .find(|r| r["agent"] == agent)
         .map(|r| r["pid"].clone())
         .expect("agent row")
+}
+
+#[test]
+fn a_realtime_agent_that_misses_two_seconds_of_ticks_keeps_its_opinion_on_simulated_time() {
+    // Robot 1 cannot move (speed limit 0) and stands between the patches (s = 0, so
+    // b = 0), with an attention (u = 0.9) that lets its opinion drift slowly from -1 toward
+    // 0 over the whole run: its inputs never change, so its z at tick k is a function of k
+    // alone, the same bits whichever ticks its agent saw. Its process is stopped for 2 s
+    // of a realtime run (a lease of 10 s: it stays a member), so it skips some 40 ticks and
+    // then takes the newest observation; at every tick it answered, its opinion must be
+    // the one-process reference's, where it saw every tick.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = std::fs::read_to_string(scenario("empty-start.toml")).expect("scenario")
+        + r#"
+[[robots.overrides]]
+id = 1
+x_m = -0.2
+y_m = 0.0
+speed_max_mps = 0.0
+u = 0.9
+"#;
+    let path = dir.path().join("stuck.toml");
+    std::fs::write(&path, text).expect("write");
+    let args = [
+        "--scenario",
+        path.to_str().expect("utf-8"),
+        "--agents",
+        "3",
+        "--duration",
+        "12",
+        "--seed",
+        "3",
+    ];
+    let run_dir = dir.path().join("run");
+    let mut run_args = args.to_vec();
+    run_args.extend(PATIENT);
+    run_args.extend(["--realtime", "--chaos", "stop agent 1 at 3s, cont after 2s"]);
+    let r = run_swarm(&run_args, &run_dir, LIMIT);
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    assert_eq!(
+        summary(&run_dir)["deaths"].as_array().map(Vec::len),
+        Some(0)
+    );
+    let sim_dir = dir.path().join("sim");
+    let mut cmd = nodswarm();
+    cmd.arg("sim").args(args).arg("--out").arg(&sim_dir);
+    let child = spawn_logged(cmd, dir.path(), "sim");
+    let s = finish(child, dir.path(), "sim", LIMIT);
+    assert!(s.status.success(), "sim failed: {}", s.stderr);
+
+    let opinions = |d: &Path| -> Vec<(u64, String)> {
+        csv_rows(&d.join("trajectories.csv"))
+            .into_iter()
+            .filter(|r| r["agent"] == "1" && !r["z"].is_empty())
+            .map(|r| (r["tick"].parse().expect("tick"), r["z"].clone()))
+            .collect()
+    };
+    let reference: std::collections::BTreeMap<u64, String> =
+        opinions(&sim_dir).into_iter().collect();
+    assert_eq!(reference.len(), 240, "the reference sees every tick");
+    let first: f64 = reference[&0].parse().expect("z");
+    let last: f64 = reference[&239].parse().expect("z");
+    assert!(last - first > 0.2, "z drifted only from {first} to {last}");
+    let answered = opinions(&run_dir);
+    // The hang took effect: a run of ticks without an answer, most of the 2 s (40 ticks).
+    let longest_gap = answered.windows(2).map(|w| w[1].0 - w[0].0).max();
+    assert!(
+        longest_gap.is_some_and(|g| g >= 25),
+        "no gap of the hang: longest {longest_gap:?}"
+    );
+    assert!(answered.len() > 100, "{} ticks answered", answered.len());
+    for (tick, z) in &answered {
+        assert_eq!(
+            Some(z),
+            reference.get(tick),
+            "robot 1 at tick {tick}, after its gap of {longest_gap:?} ticks"
+        );
+    }
 }

@@ -68,6 +68,14 @@ pub struct AgentCore {
     waypoint_best_m: f64,
     waypoint_best_t_s: f64,
     opinion_switches: u64,
+    /// The tick at whose start the opinion stands: one past the tick stepped last (the
+    /// grant's tick before the first step, and after a re-join). An observation of a later
+    /// tick first carries the opinion, and a baseline's draws, over the ticks in between,
+    /// whose observations never came: simulated time, not a count of messages.
+    z_tick: u64,
+    /// The x the opinion holds over those ticks, in metres: the last measured one (the
+    /// grant's position before the first observation).
+    held_x_m: f64,
 }
 
 /// What counts as progress toward a waypoint, in units of l (1 cm at l = 1 m).
@@ -81,6 +89,14 @@ const MAX_POSITION_M: f64 = 1e4;
 const MAX_DT_S: f64 = 60.0;
 const MAX_PARAMETER: f64 = f64::MAX;
 const MAX_SUBSTEPS: u32 = 1000;
+
+/// The longest gap between two observations whose simulated time the opinion is carried
+/// over, in seconds: a longer one counts as this long. Over a gap the agent holds its
+/// inputs, so z follows one autonomous one-dimensional flow toward one equilibrium, which
+/// it has reached long before (the opinion's own time scale is 1 / d, 1 s in every
+/// shipped scenario); the bound keeps the work of one observation bounded (at most
+/// `MAX_GAP_S / dt_s` ticks of `substeps` RK4 steps). The longest tick accepted is as long.
+pub const MAX_GAP_S: f64 = MAX_DT_S;
 
 /// A value from the bus the decision core refuses, with the field it came in.
 #[derive(Debug, Clone, PartialEq)]
@@ -226,6 +242,8 @@ impl AgentCore {
             waypoint_best_m: f64::INFINITY,
             waypoint_best_t_s: grant.tick as f64 * grant.dt_s,
             opinion_switches: 0,
+            z_tick: grant.tick,
+            held_x_m: grant.position.x,
         };
         core.draw_waypoint();
         Ok(core)
@@ -246,10 +264,15 @@ impl AgentCore {
     }
 
     /// Continues this state under a new session: the world counts pickups from zero for
-    /// each session, so the pickups seen so far start over too.
+    /// each session, so the pickups seen so far start over too. The opinion's clock starts
+    /// again at the grant's tick, from the grant's position: the time the robot had no
+    /// agent (the world stopped it; this state was not deciding) is not integrated, and
+    /// the opinion continues from where it stood (docs/model.md).
     pub fn rebind(&mut self, grant: &JoinGrant) {
         self.picked_seen = 0;
         self.waypoint_best_t_s = grant.tick as f64 * grant.dt_s;
+        self.z_tick = grant.tick;
+        self.held_x_m = grant.position.x;
     }
 
     fn draw_waypoint(&mut self) {
@@ -294,9 +317,10 @@ impl AgentCore {
     }
 
     /// Updates the agent from the observation of one tick and returns its command for
-    /// that tick. The opinion is advanced over the tick with x held at the measured x. An
-    /// observation outside the model's domain, or one that would drive the opinion to a
-    /// non-finite value, is refused and leaves the agent exactly as it was.
+    /// that tick. The opinion is first carried over the ticks it did not observe since
+    /// the one it stands at (`catch_up`), then advanced over this tick with x held at the
+    /// measured x. An observation outside the model's domain, or one that would drive the
+    /// opinion to a non-finite value, is refused and leaves the agent exactly as it was.
     pub fn step(&mut self, obs: &Observation) -> Result<Decision, Implausible> {
         check_observation(obs)?;
         let before = self.clone();
@@ -310,6 +334,10 @@ impl AgentCore {
     }
 
     fn advance(&mut self, obs: &Observation) -> Decision {
+        self.catch_up(obs);
+        // After this step z stands at the start of the next tick, and holds this x.
+        self.z_tick = obs.tick + 1;
+        self.held_x_m = obs.position.x;
         let p = self.params;
         if let Some(u) = obs.u_signal {
             self.u = u;
@@ -352,16 +380,7 @@ impl AgentCore {
         if self.params.policy != Policy::Nod {
             return self.advance_baseline(obs, q, b, waypoint);
         }
-        let dynamics = Coupled {
-            d: p.d,
-            u: self.u,
-            b,
-            kz: p.kz,
-            kx: p.kx,
-            k: p.k,
-            sigma: p.sigma,
-            rho_over_l: self.rho_m / l,
-        };
+        let dynamics = self.dynamics(b);
         // The model runs in units of l: x enters as x / l, dx/dt leaves times l. y is not
         // coupled to z, and K_y (y_bar - y) is the same in any unit.
         let x = position.x / l;
@@ -379,6 +398,65 @@ impl AgentCore {
         Decision {
             velocity,
             telemetry,
+        }
+    }
+
+    /// The coupled model at this instant, with bias `b`.
+    fn dynamics(&self, b: f64) -> Coupled {
+        let p = self.params;
+        Coupled {
+            d: p.d,
+            u: self.u,
+            b,
+            kz: p.kz,
+            kx: p.kx,
+            k: p.k,
+            sigma: p.sigma,
+            rho_over_l: self.rho_m / self.l(),
+        }
+    }
+
+    /// Carries the agent from the tick its opinion stands at to the tick of `obs`, over
+    /// the ticks in between, whose observations never came (lost on the link, or skipped
+    /// by an agent slower than a realtime world): a zero-order hold of its last inputs,
+    /// the measured x, q (so b), s and u, as they were after its last step. NOD integrates
+    /// z over each of those ticks as over an observed one (`substeps` RK4 steps of
+    /// dt / `substeps`), counting a change of sign as a switch; a baseline evaluates its
+    /// rule at each (one draw per tick for the Poisson rules), so that a robot that misses
+    /// observations decides at the pace of simulated time. Nothing happens for the tick
+    /// after the last one stepped, for that tick again (a resend, a world resumed from it)
+    /// or an earlier one (a world gone back in time): never zero or negative time. At most
+    /// `MAX_GAP_S` of a longer gap is carried over.
+    fn catch_up(&mut self, obs: &Observation) {
+        let missed = obs.tick.saturating_sub(self.z_tick);
+        if missed == 0 {
+            return;
+        }
+        // dt_s is at most MAX_DT_S = MAX_GAP_S (checked), so at least one tick.
+        let most = ((MAX_GAP_S / obs.dt_s).floor() as u64).max(1);
+        let ticks = missed.min(most);
+        let p = self.params;
+        let q = self.efficiency();
+        let b = model::bias(q, self.s, p.q_min);
+        match p.policy {
+            Policy::Nod => {
+                let dynamics = self.dynamics(b);
+                let x = self.held_x_m / self.l();
+                for _ in 0..ticks {
+                    let z_next = dynamics.integrate_z(self.z, x, obs.dt_s, p.substeps);
+                    if z_next * self.z < 0.0 {
+                        self.opinion_switches += 1;
+                    }
+                    self.z = z_next;
+                }
+            }
+            _ => {
+                for tick in obs.tick - ticks..obs.tick {
+                    if self.switches(q, obs.dt_s) {
+                        self.switch_patch(tick as f64 * obs.dt_s);
+                    }
+                }
+            }
         }
     }
 
@@ -420,17 +498,23 @@ impl AgentCore {
         );
         let telemetry = self.telemetry(obs, q, b, waypoint);
         if self.switches(q, obs.dt_s) {
-            self.commitment = -self.commitment;
-            self.z = self.commitment * p.z0_abs;
-            self.opinion_switches += 1;
-            // The new patch's waypoint, drawn now so that the robot heads there at once.
-            self.draw_waypoint();
-            self.waypoint_best_t_s = obs.t_s;
+            self.switch_patch(obs.t_s);
         }
         Decision {
             velocity,
             telemetry,
         }
+    }
+
+    /// A baseline robot's switch, decided in the tick at `t_s`: committed to the other
+    /// patch from the next tick on.
+    fn switch_patch(&mut self, t_s: f64) {
+        self.commitment = -self.commitment;
+        self.z = self.commitment * self.params.z0_abs;
+        self.opinion_switches += 1;
+        // The new patch's waypoint, drawn now so that the robot heads there at once.
+        self.draw_waypoint();
+        self.waypoint_best_t_s = t_s;
     }
 
     /// Whether the baseline rule moves the robot to the other patch at the end of this
@@ -545,10 +629,25 @@ mod tests {
         duration_s: f64,
         speed_max_mps: f64,
     ) -> Vec<(f64, f64, f64)> {
+        let (rows, _) = lossy_loop_of(g, dt_s, duration_s, speed_max_mps, |_| true);
+        rows.into_iter().map(|(_, t, z, x)| (t, z, x)).collect()
+    }
+
+    /// The closed loop of `closed_loop_of` over a link that delivers the observation of
+    /// tick k only if `delivered(k)`; the robot moves on its last command over the others,
+    /// as the world's links hold it. (tick, t, z, x) per delivered tick, and the agent.
+    fn lossy_loop_of(
+        g: &JoinGrant,
+        dt_s: f64,
+        duration_s: f64,
+        speed_max_mps: f64,
+        mut delivered: impl FnMut(u64) -> bool,
+    ) -> (Vec<(u64, f64, f64, f64)>, AgentCore) {
         let mut agent = AgentCore::new(g).expect("plausible grant");
         let mut p = g.position;
         let ticks = (duration_s / dt_s).round() as u64;
         let mut out = Vec::new();
+        let mut v = Vector2::zeros();
         for tick in 0..ticks {
             let obs = Observation {
                 agent: 0,
@@ -563,17 +662,24 @@ mod tests {
                 u_signal: None,
                 finished: false,
             };
-            let d = agent.step(&obs).expect("plausible observation");
-            out.push((obs.t_s, d.telemetry.z, p.x));
-            let v = d.velocity;
-            let v = if v.norm() > speed_max_mps {
-                v * (speed_max_mps / v.norm())
-            } else {
-                v
-            };
+            if delivered(tick) {
+                let d = agent.step(&obs).expect("plausible observation");
+                out.push((tick, obs.t_s, d.telemetry.z, p.x));
+                v = if d.velocity.norm() > speed_max_mps {
+                    d.velocity * (speed_max_mps / d.velocity.norm())
+                } else {
+                    d.velocity
+                };
+            }
             p += v * dt_s;
         }
-        out
+        (out, agent)
+    }
+
+    /// Bernoulli loss of `loss` from a stream of its own (not the agent's).
+    fn bernoulli(loss: f64, seed: u64) -> impl FnMut(u64) -> bool {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_1055);
+        move |_| rng.random::<f64>() >= loss
     }
 
     /// The first time z changes sign.
@@ -895,6 +1001,262 @@ mod tests {
         }
         g.model.random_rate_per_s = 0.0;
         assert!(switch_ticks(&closed_loop_of(&g, 0.05, 300.0, 0.2)).is_empty());
+    }
+
+    /// The lossless closed loop's observations and the agent's telemetry, tick by tick.
+    fn observed_loop(g: &JoinGrant, duration_s: f64) -> Vec<(Observation, Telemetry)> {
+        let mut agent = AgentCore::new(g).expect("plausible grant");
+        let mut p = g.position;
+        let mut out = Vec::new();
+        for tick in 0..(duration_s / 0.05).round() as u64 {
+            let obs = Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(tick, p)
+            };
+            let d = agent.step(&obs).expect("plausible");
+            let v = d.velocity;
+            p += if v.norm() > 0.2 {
+                v * (0.2 / v.norm())
+            } else {
+                v
+            } * 0.05;
+            out.push((obs, d.telemetry));
+        }
+        out
+    }
+
+    #[test]
+    fn a_robot_that_misses_every_other_observation_has_the_lossless_opinion_within_the_hold_error()
+    {
+        // The lossless robot over 60 s, through its first switch; a second agent gets the
+        // same observations at even ticks only, every other one lost. The positions are
+        // the lossless robot's, so what differs is the agent's handling of the gap alone.
+        let g = grant(0.75);
+        let lossless = observed_loop(&g, 60.0);
+        let mut lossy = AgentCore::new(&g).expect("plausible grant");
+        let m = g.model;
+        let (dt, l) = (0.05, g.patches.outer_x_m);
+        // The tolerance. Over a lost tick the lossy agent holds x and b of the tick before,
+        // so its field f(z) = -d z + u tanh z + b - K_z eta(z) (z - x / l) differs from the
+        // lossless agent's by at most delta_k = |b_held - b_k| + K_z eta(z) |x_held - x_k| / l
+        // (u is the same; b also differs at a delivered tick by what the chords between
+        // delivered positions miss of the path, counted the same way). Where |z| >= Z, the
+        // flow's rate of spreading is at most
+        //   df/dz = -d + u sech^2 z - K_z eta(z) (1 - z (z - x / l) / sigma^2) <= L(Z)
+        //   L(Z) = -d + u sech^2 Z + K_z eta(Z) (1 + Z (Z + 2) / sigma^2)
+        // (|x| / l <= 2; for Z > sigma both terms only fall as |z| grows), negative while
+        // the robot is committed (-0.27 /s at Z = 0.8), positive as z nears 0. Over tick k
+        // both opinions lie where |z| >= Z_k = min(|z_k|, |z_{k+1}|) - E (the lossless z
+        // moves monotonically within a tick, a 1-D flow, and the lossy one is within E of
+        // it), so (Groenwall over each tick)
+        //   E_{k+1} = exp(L(Z_k) dt) E_k + dt delta_k,  E_0 = 0,
+        // plus 1e-9 for RK4's error and rounding (RK4 at h = dt / 4 follows the flow's
+        // spreading to 1e-11 per tick). Checked while Z_k >= 0.4 (past it, near the
+        // switch, L grows to several per second and the bound says nothing).
+        let spread = |z: f64| {
+            -m.d + m.u / z.cosh().powi(2)
+                + m.kz * model::eta(z, m.sigma) * (1.0 + z * (z + 2.0) / (m.sigma * m.sigma))
+        };
+        assert!(spread(0.8) < -0.2, "L(0.8) = {}", spread(0.8));
+        let mut bound = 0.0f64;
+        let mut held = (0.0, 0.0);
+        let (mut checked_to, mut committed) = (0, true);
+        let mut worst = 0.0f64;
+        let mut lossy_first_switch = None;
+        for (k, (obs, tel)) in lossless.iter().enumerate() {
+            if obs.tick % 2 == 0 {
+                let d = lossy.step(obs).expect("plausible");
+                held = (d.telemetry.b, obs.position.x);
+                let z = d.telemetry.z;
+                if z * g.position.x < 0.0 && lossy_first_switch.is_none() {
+                    lossy_first_switch = Some(obs.tick);
+                }
+                if committed {
+                    let error = (z - tel.z).abs();
+                    worst = worst.max(error / (bound + 1e-9));
+                    assert!(
+                        error <= bound + 1e-9,
+                        "tick {}: z {z} against the lossless {}, {error} over the bound {bound}",
+                        obs.tick,
+                        tel.z
+                    );
+                    checked_to = obs.tick;
+                }
+            }
+            let Some((_, next)) = lossless.get(k + 1) else {
+                break;
+            };
+            let z_low = tel.z.abs().min(next.z.abs()) - bound * 1.01 - dt * 1e-3;
+            committed = committed && z_low >= 0.4 && tel.z * next.z > 0.0;
+            let delta = (held.0 - tel.b).abs()
+                + m.kz * model::eta(z_low.max(0.4), m.sigma) * (held.1 - obs.position.x).abs() / l;
+            bound = (spread(z_low.max(0.4)) * dt).exp() * bound + dt * delta;
+        }
+        let lossless_switch = lossless
+            .windows(2)
+            .find(|w| w[0].1.z * w[1].1.z < 0.0)
+            .map(|w| w[1].0.tick)
+            .expect("the lossless robot switches");
+        eprintln!(
+            "checked to tick {checked_to}, bound then {bound}, worst error/bound {worst}, \
+             switch at tick {lossless_switch} lossless, {lossy_first_switch:?} lossy"
+        );
+        // The check covers the run until z has fallen to 0.4 (at 38.6 s; the switch comes
+        // at 48 s, after the slow passage past the fold), and the bound is small beside the
+        // lag of a robot that runs its opinion at half speed (z rises from 1 toward 1.2 in
+        // the first seconds, then falls).
+        assert!(
+            checked_to as f64 * dt > 35.0,
+            "checked only to tick {checked_to}"
+        );
+        assert!(bound < 0.02, "the bound grew to {bound}");
+        // And it switches at the first delivered tick after the lossless robot does, or
+        // one before: the hold's difference, small at the switch, moves it by a tick.
+        let lossy_switch = lossy_first_switch.expect("the lossy robot switches");
+        assert!(
+            lossy_switch + 2 >= lossless_switch && lossy_switch <= lossless_switch + 2,
+            "switch at tick {lossy_switch} against {lossless_switch}"
+        );
+    }
+
+    #[test]
+    fn an_agent_that_skips_ticks_keeps_pace_with_simulated_time() {
+        // A robot that cannot move, with q fixed (`constant_q`): its inputs never change,
+        // so holding them over a gap is exact, and an agent that skips ticks (as a slow
+        // agent of a realtime world does, taking the newest observation) must have, at
+        // every tick it sees, the very opinion of one that saw every tick.
+        let g = constant_q(Policy::Nod, 3.0);
+        let p = g.position;
+        let mut every = AgentCore::new(&g).expect("plausible grant");
+        let z_at: Vec<f64> = (0..3000u64)
+            .map(|tick| {
+                let obs = Observation {
+                    patch: g.patches.patch_at(p),
+                    ..observation(tick, p)
+                };
+                every.step(&obs).expect("plausible").telemetry.z
+            })
+            .collect();
+        // z moves from 1 toward its equilibrium over the first tens of seconds.
+        assert!(
+            (z_at[0] - z_at[600]).abs() > 0.05,
+            "{} {}",
+            z_at[0],
+            z_at[600]
+        );
+        let mut skipping = AgentCore::new(&g).expect("plausible grant");
+        let mut gaps = ChaCha8Rng::seed_from_u64(3);
+        let (mut tick, mut last) = (0u64, 0u64);
+        let mut seen = 0;
+        while tick < 1000 {
+            let obs = Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(tick, p)
+            };
+            let z = skipping.step(&obs).expect("plausible").telemetry.z;
+            assert_eq!(z.to_bits(), z_at[tick as usize].to_bits(), "tick {tick}");
+            seen += 1;
+            last = tick;
+            // Gaps of 1 to 9 ticks, and one of 3 s.
+            tick += if tick == 100 {
+                60
+            } else {
+                gaps.random_range(1..=9)
+            };
+        }
+        assert!(seen < 300, "skipped too little: {seen} of 1000 seen");
+        // A gap longer than MAX_GAP_S counts as MAX_GAP_S long: observed again 100 s after
+        // tick 1000 (2 000 ticks), the opinion stands where 60 s (1 200 ticks) put it.
+        let later = last + 2000;
+        let z = skipping
+            .step(&Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(later, p)
+            })
+            .expect("plausible")
+            .telemetry
+            .z;
+        let gap_ticks = (MAX_GAP_S / 0.05) as usize;
+        assert_eq!(z.to_bits(), z_at[last as usize + 1 + gap_ticks].to_bits());
+        // The same tick again, or an earlier one (a world gone back in time), carries
+        // nothing over: z is where the step before left it.
+        let stood = skipping.z();
+        let again = skipping
+            .step(&Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(later, p)
+            })
+            .expect("plausible");
+        assert_eq!(again.telemetry.z.to_bits(), stood.to_bits());
+        let stood = skipping.z();
+        let earlier = skipping
+            .step(&Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(later - 50, p)
+            })
+            .expect("plausible");
+        assert_eq!(earlier.telemetry.z.to_bits(), stood.to_bits());
+        // A re-join (after a death, or a restart from the state folder) restarts the clock
+        // at the grant: the time without an agent is not integrated.
+        let stood = skipping.z();
+        skipping.rebind(&JoinGrant {
+            tick: later + 400,
+            ..g.clone()
+        });
+        let rejoined = skipping
+            .step(&Observation {
+                patch: g.patches.patch_at(p),
+                ..observation(later + 400, p)
+            })
+            .expect("plausible");
+        assert_eq!(rejoined.telemetry.z.to_bits(), stood.to_bits());
+    }
+
+    #[test]
+    fn the_poisson_policies_switch_at_their_rates_per_simulated_second_when_half_the_observations_are_lost(
+    ) {
+        // `random` at 0.5 switches per second over 2 000 s: the same expectation as in
+        // `a_random_robot_switches_at_its_rate_whatever_it_senses`, whatever is lost,
+        // since it draws once for every tick that passed (counted by the agent; a robot
+        // that drew only on delivered ticks would make half as many).
+        let mut g = constant_q(Policy::Random, 1.5);
+        g.model.random_rate_per_s = 0.5;
+        let expected = 2000.0 / 0.05 * -(-0.5f64 * 0.05).exp_m1();
+        let (rows, agent) = lossy_loop_of(&g, 0.05, 2000.0, 0.0, bernoulli(0.5, 1));
+        let n = agent.opinion_switches as f64;
+        assert!(
+            (n - expected).abs() < 4.0 * expected.sqrt(),
+            "{n} switches, expected {expected}"
+        );
+        // What the telemetry of the delivered ticks shows: a sign change wherever a gap
+        // held an odd number of switches, nearly all of them at this rate.
+        assert!(rows.len() < 24_000, "{} delivered", rows.len());
+        let seen = rows.windows(2).filter(|w| w[0].2 * w[1].2 < 0.0).count() as f64;
+        assert!(seen <= n && seen > 0.9 * n, "{seen} seen of {n}");
+        // `response-threshold` at a held stimulus: the mean first switch after 2 s of
+        // simulated time, as without loss (`the_response_threshold_rule_...`).
+        let s = response_stimulus(1.000001, 1.5);
+        let mut g = constant_q(Policy::ResponseThreshold, 1.5);
+        g.model.response_theta = s;
+        g.model.response_rate_per_s = 1.0;
+        let mut total = 0.0;
+        for seed in 0..400 {
+            let g = JoinGrant { seed, ..g.clone() };
+            let (rows, _) = lossy_loop_of(&g, 0.05, 200.0, 0.0, bernoulli(0.5, seed));
+            let first = rows
+                .windows(2)
+                .find(|w| w[0].2 * w[1].2 < 0.0)
+                .map(|w| w[1].1)
+                .expect("switched");
+            total += first;
+        }
+        let mean = total / 400.0;
+        // 0.1 s standard error, plus the wait for the next delivered tick (0.05 s on
+        // average at this loss).
+        assert!(
+            (mean - 2.0).abs() < 0.45,
+            "mean first switch {mean} s, expected 2 s"
+        );
     }
 
     #[test]

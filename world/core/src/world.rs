@@ -940,18 +940,38 @@ mod tests {
         assert!(w.join(4, next, 4243, true).is_ok());
     }
 
-    /// Runs `w` for `ticks` ticks with every live agent commanding `v` whenever its
-    /// observation reaches it; returns, per tick, which robots were observed.
-    fn drive(w: &mut World, ticks: u64, v: Vector2<f64>) -> Vec<Vec<bool>> {
+    /// What one tick did to one robot: whether its observation reached its agent, its
+    /// count of lost commands after the tick, and the velocity it moved on.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct TickOf {
+        observed: bool,
+        commands_lost: u64,
+        velocity: Vector2<f64>,
+    }
+
+    /// Runs `w` for `ticks` ticks with every live agent commanding `v(k)` at tick k
+    /// whenever its observation reaches it; returns, per tick, what each robot saw and did.
+    fn drive(w: &mut World, ticks: u64, v: impl Fn(u64) -> Vector2<f64>) -> Vec<Vec<TickOf>> {
         let mut seen = Vec::new();
-        for _ in 0..ticks {
+        for k in 0..ticks {
             w.begin_tick();
             let observed: Vec<bool> = (0..w.robot_count())
                 .map(|id| w.observation(id).is_some())
                 .collect();
-            let commands: Vec<_> = observed.iter().map(|o| o.then_some(v)).collect();
+            let commands: Vec<_> = observed.iter().map(|o| o.then_some(v(k))).collect();
             w.end_tick(&commands);
-            seen.push(observed);
+            let robots = w.snapshot().robots;
+            seen.push(
+                observed
+                    .iter()
+                    .zip(&robots)
+                    .map(|(&observed, r)| TickOf {
+                        observed,
+                        commands_lost: r.commands_lost,
+                        velocity: r.velocity,
+                    })
+                    .collect(),
+            );
         }
         seen
     }
@@ -961,7 +981,9 @@ mod tests {
         let mut s = scenario();
         s.links.observations = crate::links::Loss::Bernoulli { loss: 0.3 };
         s.links.commands = crate::links::Loss::Bernoulli { loss: 0.3 };
-        let v = Vector2::new(0.01, 0.0);
+        // A command that differs at every tick, so that holding the last one delivered
+        // shows as that one and not as any other.
+        let v = |k: u64| Vector2::new(0.01 + 1e-5 * k as f64, 0.0);
         let mut a = joined_world(&s);
         let mut b = joined_world(&s);
         let seen_a = drive(&mut a, 200, v);
@@ -977,7 +999,7 @@ mod tests {
             .iter()
             .map(|r| r.observations_lost)
             .sum();
-        let unseen = seen_a.iter().flatten().filter(|o| !**o).count() as u64;
+        let unseen = seen_a.iter().flatten().filter(|o| !o.observed).count() as u64;
         assert_eq!(lost, unseen);
         let n = 200.0 * f64::from(a.robot_count());
         assert!((lost as f64 / n - 0.3).abs() < 0.05, "{lost} of {n}");
@@ -985,20 +1007,44 @@ mod tests {
             seed: s.seed + 1,
             ..s.clone()
         });
+        let observed = |seen: &[Vec<TickOf>]| -> Vec<Vec<bool>> {
+            seen.iter()
+                .map(|t| t.iter().map(|o| o.observed).collect())
+                .collect()
+        };
         assert_ne!(
-            seen_a,
-            drive(&mut c, 200, v),
+            observed(&seen_a),
+            observed(&drive(&mut c, 200, v)),
             "another seed, the same pattern"
         );
-        // Every robot moved at v on every tick, lost or not: a lost observation or command
-        // holds the command in effect (here v from the first delivered tick on).
-        for r in a.snapshot().robots {
-            assert!(r.commands_lost > 0);
+        // Every robot, at every tick, moved on the last command that reached the world (a
+        // tick whose observation was lost sends none; a lost command raises the count),
+        // and stood still before the first one: a lost message holds the command in effect.
+        for id in 0..a.robot_count() as usize {
+            let mut held: Option<Vector2<f64>> = None;
+            let mut lost_before = 0;
+            let mut holds = 0;
+            for (k, tick) in seen_a.iter().map(|t| t[id]).enumerate() {
+                let command_lost = tick.commands_lost > lost_before;
+                lost_before = tick.commands_lost;
+                assert!(!command_lost || tick.observed, "robot {id} tick {k}");
+                if tick.observed && !command_lost {
+                    held = Some(v(k as u64));
+                } else if held.is_some() {
+                    holds += 1;
+                }
+                // The velocity the world reports is the displacement over dt: the command
+                // to rounding (1e-12; two ticks' commands differ by 1e-5).
+                let expected = held.unwrap_or_else(Vector2::zeros);
+                assert!(
+                    (tick.velocity - expected).norm() < 1e-12,
+                    "robot {id} at tick {k}: {:?}, expected {expected:?}",
+                    tick.velocity
+                );
+            }
             assert!(
-                (r.velocity - v).norm() < 1e-12,
-                "robot {} at {:?}",
-                r.id,
-                r.velocity
+                lost_before > 0 && holds > 20,
+                "robot {id}: {holds} held ticks"
             );
         }
         // Without links: a robot without a command stands still.
