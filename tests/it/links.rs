@@ -57,6 +57,9 @@ fn lossy_links_drop_the_same_messages_in_the_distributed_run_as_in_the_reference
         "30",
         "--seed",
         "5",
+        // Every tick in trajectories.csv, so that every answered one is checked.
+        "--trajectory-every",
+        "1",
     ];
     let run_dir = dir.path().join("run");
     let mut run_args = args.to_vec();
@@ -197,6 +200,8 @@ u = 0.9
         "12",
         "--seed",
         "3",
+        "--trajectory-every",
+        "1",
     ];
     let run_dir = dir.path().join("run");
     let mut run_args = args.to_vec();
@@ -243,4 +248,49 @@ u = 0.9
             "robot 1 at tick {tick}, after its gap of {longest_gap:?} ticks"
         );
     }
+}
+
+#[test]
+fn random_matched_to_nod_switches_as_often_as_nod_when_half_the_messages_are_lost() {
+    // The sweep gives each `random` run the rate its NOD twin switched at (same scenario,
+    // seed and links). Both rules must then keep simulated time under loss, or the match
+    // breaks: a robot that integrates (or draws) only on the ticks whose observation
+    // arrived runs at half the rate, and before the fix `random` made 11 switches here to
+    // NOD's 49. Pooled over 10 seeds of the default scenario (some 50 switches each), two
+    // Poisson counts of one rate differ by less than 3 standard deviations of their
+    // difference, sqrt(n1 + n2).
+    let dir = tempfile::tempdir().expect("tempdir");
+    let spec = dir.path().join("spec.toml");
+    std::fs::write(
+        &spec,
+        "seeds = 10\n[set]\n\"sweep.link_loss\" = 0.5\n[grid]\n\"model.policy\" = [\"nod\", \"random\"]\n",
+    )
+    .expect("write");
+    let out = dir.path().join("out");
+    let mut cmd = nodswarm();
+    cmd.arg("sweep")
+        .arg(&spec)
+        .arg("--out")
+        .arg(&out)
+        .args(["--jobs", "2"]);
+    let child = spawn_logged(cmd, dir.path(), "sweep");
+    let s = finish(child, dir.path(), "sweep", LIMIT);
+    assert!(s.status.success(), "sweep failed: {}", s.stderr);
+    let rows = csv_rows(&out.join("runs.csv"));
+    let switches = |policy: &str| -> f64 {
+        rows.iter()
+            .filter(|r| r["policy"] == policy)
+            .map(|r| {
+                let f = |k: &str| r[k].parse::<f64>().expect(k);
+                f("opinion_switches_per_robot_min") * f("robot_minutes")
+            })
+            .sum::<f64>()
+            .round()
+    };
+    let (nod, random) = (switches("nod"), switches("random"));
+    assert!(nod > 20.0, "NOD switched only {nod} times");
+    assert!(
+        (random - nod).abs() < 3.0 * (random + nod).sqrt(),
+        "random {random} switches against NOD's {nod}"
+    );
 }
