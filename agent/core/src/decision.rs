@@ -1,6 +1,7 @@
 //! One agent's decision state and its per-tick step: efficiency and bias from what the
 //! robot sensed, waypoints from its own seeded RNG, the opinion integrated over the tick
-//! with the measured position as x, and the velocity command of the coupled model; or,
+//! with the measured position as x (and first over the ticks whose observation never
+//! came, its last inputs held), and the velocity command of the coupled model; or,
 //! under a baseline policy (`Policy`), the patch the robot is committed to, changed by that
 //! policy's rule, and the waypoint navigation NOD does once committed. It
 //! knows only its own robot's observation: no other agent, no clock, no I/O (the shell
