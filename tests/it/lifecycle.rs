@@ -278,6 +278,53 @@ fn a_world_whose_router_does_not_answer_says_so_and_stops_on_sigint_and_sigterm(
     }
 }
 
+/// A world whose agents are all gone (here: none ever joined, and the join timeout
+/// started the run without them) steps ticks that wait for nothing; it still stops on
+/// SIGINT and on SIGTERM within 10 s (one tick's work; 10 s covers a loaded machine),
+/// not after the two million ticks left.
+#[test]
+fn a_world_without_live_agents_stops_on_sigint_and_sigterm() {
+    for sig in ["INT", "TERM"] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (mut world, _) = spawn_world(dir.path(), "world", |endpoint| {
+            let mut c = role(&["world"], "--listen", endpoint, "agentless");
+            c.args([
+                "--agents",
+                "1",
+                "--join-timeout-s",
+                "1",
+                "--duration",
+                "100000",
+            ]);
+            c
+        });
+        let log = dir.path().join("world.stderr");
+        let started = within(Duration::from_secs(60), || {
+            std::fs::read_to_string(&log).is_ok_and(|t| t.contains("run started agents=0"))
+        });
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if !started {
+            let _ = world.kill();
+            let _ = world.wait();
+            panic!("the world did not start without agents within 60 s:\n{text}");
+        }
+        signal(world.id(), sig);
+        let ended = within(Duration::from_secs(10), || {
+            world.try_wait().expect("poll").is_some()
+        });
+        if !ended {
+            let _ = world.kill();
+            let _ = world.wait();
+        }
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        assert!(ended, "the world without agents ignored SIG{sig}:\n{text}");
+        assert!(
+            text.contains("interrupted before the run finished"),
+            "{text}"
+        );
+    }
+}
+
 /// A run that goes well prints no ERROR line on the terminal (stdout and stderr of `run`).
 /// The launcher's own Zenoh session logged `ERROR ... Unknown interest` when it dropped a
 /// subscription before the router's answer to it came: a race, which 12 of 16 runs of one

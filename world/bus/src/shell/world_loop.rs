@@ -120,6 +120,12 @@ impl WorldLoop {
         }
         self.next_tick_at = Instant::now();
         while !self.world.is_finished() {
+            // A tick with no live agent waits for nothing, so nothing in it looks at the
+            // stop: without this a world whose agents are all gone ignored SIGINT and
+            // SIGTERM until it had stepped every tick left.
+            if self.shutdown.is_cancelled() {
+                return Err(WorldError::Interrupted);
+            }
             self.wait_for_monitor().await?;
             self.tick().await?;
         }
