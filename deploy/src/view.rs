@@ -82,6 +82,7 @@ fn load(dir: &std::path::Path) -> Result<Replay> {
         summary.ticks,
         tables.trajectories,
         tables.trash,
+        usize::try_from(summary.trash_initial_total).unwrap_or(usize::MAX),
         events,
         &tables.timeseries,
     )

@@ -1,6 +1,7 @@
 //! The monitor's `/metrics` scraped by a real Prometheus server (`prometheus` on the PATH,
 //! or `PROMETHEUS`; `.ci/run` installs Debian's), read back through Prometheus's HTTP API
-//! and checked against the run's `summary.json`.
+//! and checked against the run's `summary.json`. The run's links lose messages
+//! (`[links]`), so that the link model's counters are not zero.
 
 use std::path::Path;
 use std::process::Command;
@@ -40,6 +41,25 @@ fn start_prometheus(dir: &Path, target: u16) -> (std::process::Child, u16) {
     (spawn_logged(cmd, dir, "prometheus"), port)
 }
 
+/// The default scenario with links that lose a fifth of the observations and of the
+/// commands.
+fn lossy_scenario(dir: &Path) -> std::path::PathBuf {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml");
+    let text = std::fs::read_to_string(base).expect("default scenario")
+        + r#"
+[links.observations]
+model = "bernoulli"
+loss = 0.2
+
+[links.commands]
+model = "bernoulli"
+loss = 0.2
+"#;
+    let path = dir.join("lossy.toml");
+    std::fs::write(&path, text).expect("write the scenario");
+    path
+}
+
 /// The value of an instant query that returns one series, if it does.
 fn query(prom: u16, q: &str) -> Option<f64> {
     let (status, body) = http_get(prom, &format!("/api/v1/query?query={}", query_escape(q)))?;
@@ -63,8 +83,11 @@ fn prometheus_scrapes_the_monitor_and_reads_back_what_the_summary_says() {
     let (mut prom, prom_port) = start_prometheus(dir.path(), http);
     let addr = format!("127.0.0.1:{http}");
     let linger = LINGER_S.to_string();
+    let lossy = lossy_scenario(dir.path());
     let mut cmd = nodswarm();
     cmd.args(["run", "--agents", "8", "--duration", "20", "--quiet"])
+        .arg("--scenario")
+        .arg(&lossy)
         .args(["--http", &addr, "--http-linger-s", &linger])
         .args(PATIENT)
         .arg("--out")
@@ -102,6 +125,15 @@ fn prometheus_scrapes_the_monitor_and_reads_back_what_the_summary_says() {
         query(prom_port, "nodswarm_patch_switches_total"),
         Some(u(&s, "switches_total") as f64)
     );
+    // The messages the links dropped, as the summary counts them.
+    for key in ["observations_lost_total", "commands_lost_total"] {
+        assert!(u(&s, key) > 0, "{key}: the links lost nothing: {s}");
+        assert_eq!(
+            query(prom_port, &format!("nodswarm_{key}")),
+            Some(u(&s, key) as f64),
+            "{key}"
+        );
+    }
     let in_patches = query(prom_port, "sum(nodswarm_agents_in_patch)").expect("in patch");
     assert_eq!(in_patches, u(&s, "agents") as f64, "every robot somewhere");
     let ticks_seen = query(prom_port, "nodswarm_tick_duration_seconds_count").expect("count");

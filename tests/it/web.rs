@@ -2,9 +2,13 @@
 //! (`chromedriver` on the PATH, or `CHROMEDRIVER`; `chromium` at `CHROMIUM` or
 //! /usr/bin/chromium; `.ci/run` installs Debian's). The page's own state is read from
 //! `window.nodswarm` (the frame it drew) and from its table, and checked against the run's
-//! files. Screenshots go to `target/artefacts/`.
+//! files. Screenshots go to `target/artefacts/`. Raw HTTP clients of `/api/stream` (one
+//! that reads, one that never reads, one that never finishes its request) stand beside the
+//! browser where a page's behaviour toward the server is what is tested.
 
 use std::collections::BTreeMap;
+use std::io::{Read, Write};
+use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -13,14 +17,9 @@ use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
 
 use crate::harness::*;
+use nodswarm_monitor_web::FRAME_EVERY;
 
 const WAIT: Duration = Duration::from_secs(60);
-
-/// How far the frame on screen may trail the monitor's newest, in ticks of the real-time
-/// run (20 ticks/s): two frame intervals (2 x 100 ms) and 800 ms for a browser and a
-/// WebDriver round trip on a loaded machine. A page that stops drawing, or queues frames
-/// behind, falls further back than this within the seconds the test watches.
-const MAX_LAG_TICKS: i64 = 20;
 
 fn artefacts() -> PathBuf {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/artefacts");
@@ -137,6 +136,37 @@ fn assert_frame_is_the_worlds(frame: &Value, rows: &BTreeMap<u64, Vec<BTreeMap<S
     }
 }
 
+/// The newest frame the monitor serves: its tick and when it was read.
+fn served_tick(port: u16) -> (u64, Instant) {
+    let (status, body) = http_get(port, "/api/frame").expect("the monitor answers /api/frame");
+    assert_eq!(status, 200, "{body}");
+    let f: Value = serde_json::from_str(&body).expect("frame JSON");
+    (f["tick"].as_u64().expect("tick"), Instant::now())
+}
+
+/// Wall time per tick of the run, measured between two served frames.
+fn tick_period(from: (u64, Instant), to: (u64, Instant)) -> Duration {
+    assert!(
+        to.0 > from.0,
+        "the run did not advance: {} then {}",
+        from.0,
+        to.0
+    );
+    to.1.duration_since(from.1) / u32::try_from(to.0 - from.0).expect("ticks")
+}
+
+/// How many ticks of `period` the page may trail what the server served before a read
+/// that took `read`. The stream sends the newest frame at most one `FRAME_EVERY` after
+/// the server has it; the browser hands it to the page's script, and the script draws it,
+/// in the same event loop a WebDriver call waits on, so that delivery takes no longer than
+/// such a call (`read`, measured on the same loaded machine). Doubled, plus one tick at
+/// each end for the rounding: a page that stops drawing, or queues frames behind, trails
+/// by more as the run goes on, however loaded the machine.
+fn lag_bound_ticks(period: Duration, read: Duration) -> u64 {
+    let window = 2 * (FRAME_EVERY + read);
+    (window.as_secs_f64() / period.as_secs_f64()).ceil() as u64 + 2
+}
+
 #[test]
 fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -162,12 +192,13 @@ fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
     let launcher = spawn_logged(cmd, &out, "launcher");
     let d = driver(dir.path());
     let rt = tokio::runtime::Runtime::new().expect("runtime");
-    let (seen, lag) = rt.block_on(async {
+    let (seen, lag, bound) = rt.block_on(async {
         let c = browser(&d).await;
         let served = poll(WAIT, || {
             http_get(http, "/api/frame").filter(|(s, _)| *s == 200)
         });
         assert!(served.is_some(), "the monitor never served a frame");
+        let start = served_tick(http);
         c.goto(&format!("http://{addr}/"))
             .await
             .expect("open the page");
@@ -178,30 +209,50 @@ fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
         )
         .await;
         // A frame on screen of a tick `trajectories.csv` has (every 5th), taken in one
-        // read; then the newest the monitor has (`MAX_LAG_TICKS`).
-        let frame = until(
-            &c,
-            "(f => f && f.tick > 40 && f.tick % 5 === 0 ? f : null)(window.nodswarm.frame)",
-            WAIT,
-        )
-        .await;
-        let (_, newest) = http_get(http, "/api/frame").expect("newest frame");
-        let newest: Value = serde_json::from_str(&newest).expect("frame JSON");
-        let lag = newest["tick"].as_u64().expect("tick") as i64
-            - frame["tick"].as_u64().expect("tick") as i64;
-        // The allocation plot grows as the run goes on.
-        let before = js(&c, "window.nodswarm.history.length")
-            .await
-            .as_u64()
-            .expect("len");
-        tokio::time::sleep(Duration::from_secs(2)).await;
-        let after = js(&c, "window.nodswarm.history.length")
-            .await
-            .as_u64()
-            .expect("len");
+        // read, and what the server served just before that read.
+        let end = Instant::now() + WAIT;
+        let (frame, before, read) = loop {
+            let before = served_tick(http);
+            let t0 = Instant::now();
+            let f = js(
+                &c,
+                "(f => f && f.tick > 40 && f.tick % 5 === 0 ? f : null)(window.nodswarm.frame)",
+            )
+            .await;
+            let read = t0.elapsed();
+            if !f.is_null() {
+                break (f, before, read);
+            }
+            assert!(
+                Instant::now() < end,
+                "the page never drew a frame past tick 40"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        let lag = before.0 as i64 - frame["tick"].as_u64().expect("tick") as i64;
+        let bound = lag_bound_ticks(tick_period(start, before), read);
+        // The allocation plot grows as the run goes on: it has a new point once the page
+        // has a newer frame, within the same bound of the run's ticks.
+        let len = "window.nodswarm.history.length";
+        let before_len = js(&c, len).await.as_u64().expect("len");
+        let from = served_tick(http);
+        let mut slowest = Duration::ZERO;
+        let end = Instant::now() + WAIT;
+        let grown_at = loop {
+            let t0 = Instant::now();
+            let now = js(&c, len).await.as_u64().expect("len");
+            slowest = slowest.max(t0.elapsed());
+            if now > before_len {
+                break served_tick(http);
+            }
+            assert!(Instant::now() < end, "the allocation plot did not grow");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        let plot_bound = lag_bound_ticks(tick_period(start, grown_at), slowest);
         assert!(
-            after > before,
-            "the allocation plot did not grow: {before} then {after}"
+            grown_at.0 - from.0 <= plot_bound,
+            "the plot grew only after {} ticks (at most {plot_bound})",
+            grown_at.0 - from.0
         );
         screenshot(&c, "live.png").await;
         // The kill at 12 s: the robot drawn dead, its table row says so, the list has it.
@@ -234,17 +285,205 @@ fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
         assert!(notices.contains("fault"), "{notices}");
         screenshot(&c, "live-killed.png").await;
         let _ = c.close().await;
-        (frame, lag)
+        (frame, lag, bound)
     });
     let r = finish(launcher, &out, "launcher", Duration::from_secs(300));
     assert!(r.status.success(), "run failed: {}", r.stderr);
     assert!(
-        (0..=MAX_LAG_TICKS).contains(&lag),
-        "the page was {lag} ticks behind the monitor's newest frame (at most {MAX_LAG_TICKS})"
+        lag <= bound as i64,
+        "the page was {lag} ticks behind what the monitor served before the read (at most {bound})"
     );
     assert_frame_is_the_worlds(&seen, &trajectories(&out));
+    assert_eq!(
+        seen["trash"].as_array().map(Vec::len),
+        Some(patch_sum(&seen, "remaining") as usize),
+        "the trash drawn is the trash the frame counts on the ground"
+    );
     let s = summary(&out);
     assert_eq!(u(&s, "agents_alive"), 11, "{s}");
+}
+
+/// `frame.patches[*][key]`, summed.
+fn patch_sum(frame: &Value, key: &str) -> u64 {
+    frame["patches"]
+        .as_array()
+        .expect("patches")
+        .iter()
+        .map(|p| p[key].as_u64().expect("count"))
+        .sum()
+}
+
+/// A raw client of `/api/stream` on `port`: sends the request (all of it, or with
+/// `complete` false only its first line, as a client that stalls mid-request).
+fn stream_client(port: u16, complete: bool) -> TcpStream {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).expect("connect");
+    let request = if complete {
+        format!(
+            "GET /api/stream HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\
+             Accept: text/event-stream\r\n\r\n"
+        )
+    } else {
+        "GET /api/stream HTTP/1.1\r\n".to_owned()
+    };
+    s.write_all(request.as_bytes()).expect("request");
+    s
+}
+
+/// Reads `s` until the peer closes it (or resets it), for at most `limit`; the text, and
+/// whether it was closed.
+fn read_until_closed(s: &mut TcpStream, limit: Duration) -> (String, bool) {
+    let end = Instant::now() + limit;
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 1 << 16];
+    s.set_read_timeout(Some(Duration::from_millis(500)))
+        .expect("read timeout");
+    loop {
+        match s.read(&mut buf) {
+            Ok(0) => return (String::from_utf8_lossy(&bytes).into_owned(), true),
+            Ok(n) => bytes.extend_from_slice(&buf[..n]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => return (String::from_utf8_lossy(&bytes).into_owned(), true),
+        }
+        if Instant::now() > end {
+            return (String::from_utf8_lossy(&bytes).into_owned(), false);
+        }
+    }
+}
+
+/// The `data:` of the server-sent event named `name` in a stream's text.
+fn event_data(text: &str, name: &str) -> Option<Value> {
+    let tag = format!("event: {name}\ndata: ");
+    let at = text.rfind(&tag)? + tag.len();
+    let line = text[at..].lines().next()?;
+    serde_json::from_str(line).ok()
+}
+
+/// `report.md` and every plot it shows are in `out`.
+fn assert_report_and_plots(out: &Path) {
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md written");
+    let plots: Vec<&str> = md
+        .split("](")
+        .skip(1)
+        .filter_map(|rest| rest.split(')').next())
+        .filter(|target| target.ends_with(".png"))
+        .collect();
+    assert!(!plots.is_empty(), "report.md shows no plot:\n{md}");
+    for p in plots {
+        let len = std::fs::metadata(out.join(p)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{p}: shown by report.md, not written");
+    }
+}
+
+#[test]
+fn a_realtime_run_watched_to_its_end_by_pages_and_stalled_clients_ends_well_and_the_page_keeps_the_final_state(
+) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("run");
+    let http = free_port();
+    let addr = format!("127.0.0.1:{http}");
+    const AGENTS: usize = 6;
+    let mut cmd = nodswarm();
+    cmd.args([
+        "run",
+        "--agents",
+        "6",
+        "--duration",
+        "8",
+        "--realtime",
+        "--quiet",
+    ])
+    .args(["--http", &addr, "--http-linger-s", "2"])
+    .arg("--out")
+    .arg(&out);
+    std::fs::create_dir_all(&out).expect("out");
+    let mut launcher = spawn_logged(cmd, &out, "launcher");
+    let d = driver(dir.path());
+    let served = poll(WAIT, || {
+        http_get(http, "/api/frame").filter(|(s, _)| *s == 200)
+    });
+    assert!(served.is_some(), "the monitor never served a frame");
+    // Beside the browser's page: a client that reads the stream to its end, one that
+    // never reads, and one that never finishes its request.
+    let reader = std::thread::spawn(move || {
+        let mut s = stream_client(http, true);
+        read_until_closed(&mut s, Duration::from_secs(300))
+    });
+    let mut never_reads = stream_client(http, true);
+    let mut stalls = stream_client(http, false);
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    let c = rt.block_on(async {
+        let c = browser(&d).await;
+        c.goto(&format!("http://{addr}/"))
+            .await
+            .expect("open the page");
+        until(
+            &c,
+            "window.nodswarm.mode === 'live' && window.nodswarm.frame",
+            WAIT,
+        )
+        .await;
+        c
+    });
+    // The monitor ends, with the page and the clients still there; 8 s of run, 2 s of
+    // linger and the servers' bounded close (the old monitor never ended: killed after
+    // 30 s, exit status 1, no report).
+    let status = wait_bounded(&mut launcher, Duration::from_secs(300), "the launcher");
+    let stderr = std::fs::read_to_string(out.join("launcher.stderr")).unwrap_or_default();
+    assert!(status.success(), "run failed ({status}): {stderr}");
+    assert_report_and_plots(&out);
+    let s = summary(&out);
+    assert_eq!(s["finished"], true, "{s}");
+    // The page, after the monitor is gone: the final frame, its table full, and it says the
+    // run finished.
+    rt.block_on(async {
+        until(&c, "window.nodswarm.ended", WAIT).await;
+        let frame = js(&c, "window.nodswarm.frame").await;
+        assert_eq!(frame["finished"], true, "{frame}");
+        assert_eq!(frame["tick"].as_u64(), Some(u(&s, "ticks")));
+        assert_eq!(
+            patch_sum(&frame, "collected"),
+            u(&s, "trash_collected_total")
+        );
+        assert_eq!(
+            patch_sum(&frame, "remaining"),
+            u(&s, "trash_remaining_total")
+        );
+        let state = c
+            .find(Locator::Id("state"))
+            .await
+            .expect("state")
+            .text()
+            .await
+            .expect("text");
+        assert_eq!(state, "run finished");
+        let rows = c
+            .find_all(Locator::Css("#agents tr"))
+            .await
+            .expect("table rows");
+        assert_eq!(rows.len(), AGENTS, "the agents table at the end");
+        screenshot(&c, "live-finished.png").await;
+        let _ = c.close().await;
+    });
+    // The reading client got the final frame as the stream's last event, then the end.
+    let (text, closed) = reader.join().expect("reader");
+    assert!(closed, "the stream was never closed");
+    let last = event_data(&text, "end").unwrap_or_else(|| {
+        panic!(
+            "no end event: ...{}",
+            &text[text.len().saturating_sub(300)..]
+        )
+    });
+    assert_eq!(last["finished"], true, "{last}");
+    assert_eq!(last["tick"].as_u64(), Some(u(&s, "ticks")));
+    // The clients that did not read, or stalled, were disconnected.
+    for (what, s) in [("never reads", &mut never_reads), ("stalls", &mut stalls)] {
+        let (_, closed) = read_until_closed(s, Duration::from_secs(10));
+        assert!(closed, "the client that {what} is still connected");
+    }
 }
 
 #[test]
@@ -297,27 +536,64 @@ fn the_replay_page_plays_a_finished_run_from_its_files() {
             .await
             .expect("attr");
         assert_eq!(max, Some((frames - 1).to_string()));
-        // Any frame shows its tick's robots and the trash on the ground then.
+        // The first, a middle and the last frame show their tick's robots, and the trash
+        // as `timeseries.csv` counts it at that tick: the state the tick starts from, so a
+        // piece picked in tick k (`picked_t_s` k dt in `trash.csv`) is on the ground in the
+        // frame of tick k and collected from k + 1 on; the initial pieces, `trash.csv`'s
+        // first rows, lie from the first frame.
         let trash = csv_rows(&out.join("trash.csv"));
-        for i in [0, frames / 2, frames - 1] {
+        let initial = u(&summary(&out), "trash_initial_total") as usize;
+        assert!(
+            trash.iter().any(|p| p["picked_t_s"] == "0"),
+            "no piece picked in tick 0: the first frame does not test the convention"
+        );
+        let series: BTreeMap<u64, BTreeMap<String, String>> = csv_rows(&out.join("timeseries.csv"))
+            .into_iter()
+            .map(|r| (r["tick"].parse().expect("tick"), r))
+            .collect();
+        let ticks: Vec<u64> = rows.keys().copied().collect();
+        let middle = (ticks.len() / 2..ticks.len())
+            .find(|&i| series.contains_key(&ticks[i]))
+            .expect("a frame in the second half on a timeseries.csv row");
+        for i in [0, middle, ticks.len() - 1] {
             js(&c, &format!("window.nodswarm.load({i}).then(() => true)")).await;
             until(&c, &format!("window.nodswarm.index === {i}"), WAIT).await;
             let frame = js(&c, "window.nodswarm.frame").await;
             assert_frame_is_the_worlds(&frame, &rows);
+            let tick = frame["tick"].as_u64().expect("tick");
             let t = frame["t_s"].as_f64().expect("t_s");
-            let on_ground = trash
+            let time = |v: &str| v.parse::<f64>().expect("a time");
+            let mut on_ground: Vec<(u64, u64)> = trash
                 .iter()
-                .filter(|p| p["placed_t_s"].parse::<f64>().expect("placed") <= t)
-                .filter(|p| {
-                    p["picked_t_s"].is_empty()
-                        || p["picked_t_s"].parse::<f64>().expect("picked") > t
+                .enumerate()
+                .filter(|(k, p)| *k < initial || time(&p["placed_t_s"]) < t)
+                .filter(|(_, p)| p["picked_t_s"].is_empty() || time(&p["picked_t_s"]) >= t)
+                .map(|(_, p)| (time(&p["x"]).to_bits(), time(&p["y"]).to_bits()))
+                .collect();
+            let mut drawn: Vec<(u64, u64)> = frame["trash"]
+                .as_array()
+                .expect("trash")
+                .iter()
+                .map(|xy| {
+                    (
+                        xy[0].as_f64().expect("x").to_bits(),
+                        xy[1].as_f64().expect("y").to_bits(),
+                    )
                 })
-                .count();
-            assert_eq!(
-                frame["trash"].as_array().map(Vec::len),
-                Some(on_ground),
-                "trash at {t} s"
-            );
+                .collect();
+            on_ground.sort_unstable();
+            drawn.sort_unstable();
+            assert_eq!(drawn, on_ground, "the pieces drawn at tick {tick}");
+            let row = series
+                .get(&tick)
+                .unwrap_or_else(|| panic!("timeseries.csv has no tick {tick}"));
+            for key in ["collected", "remaining"] {
+                assert_eq!(
+                    patch_sum(&frame, key),
+                    row[key].parse::<u64>().expect("count"),
+                    "trash {key} at tick {tick}: the frame against timeseries.csv"
+                );
+            }
         }
         // Play from the start: the frames advance by themselves; pause stops them.
         js(&c, "window.nodswarm.load(0).then(() => true)").await;

@@ -448,7 +448,10 @@ impl Monitor {
         let wall = self.wall_clock();
         publish_stats(&self.stats_pub, &self.agg, wall.ticks_per_s).await;
         if let Some(feed) = &self.opts.feed {
+            // The final frame, then the end of the live view: every open page gets it as
+            // its last event and keeps it, and no stream holds the web server open.
             feed.publish(&self.agg, wall.ticks_per_s);
+            feed.close();
         }
         if lost > 0 {
             warn!(

@@ -606,12 +606,18 @@ impl Aggregator {
                 }
             })
             .collect();
+        // The trash of the state's tick, like its counts: the ledger follows events, which
+        // can be ticks ahead of the newest state (`view::trash_at`).
+        let initial: u64 = s.patches.iter().map(|p| p.initial).sum();
         let trash = self
             .ledger
             .pieces()
             .iter()
-            .filter(|p| p.picked.is_none())
-            .map(|p| [p.x, p.y])
+            .enumerate()
+            .filter(|(i, p)| {
+                view::trash_at(p, (*i as u64) < initial, s.t_s) == view::TrashAt::OnGround
+            })
+            .map(|(_, p)| [p.x, p.y])
             .collect();
         // Only the tail is looked at: the listed kinds among the latest events.
         let mut notices: Vec<Notice> = self

@@ -3,6 +3,12 @@
 //! deaths, rejoins and faults. A live frame comes from the aggregate (`Aggregator::frame`);
 //! a replayed one from a finished run's files (`Replay`), so the web page is the same for
 //! both. Pure: serving the frames is the shell's.
+//!
+//! A frame of tick k shows the world's state of tick k, what tick k starts from, as
+//! `timeseries.csv` and the world's counters do: an event of tick k (a placement at its
+//! beginning, a pickup at its end, both stamped `t_s` = k dt in `trash.csv`) shows from
+//! the frame of tick k + 1 on. The initial trash, placed before tick 0, is on the ground
+//! from the first frame (`trash_at`).
 
 use std::collections::BTreeMap;
 
@@ -31,6 +37,28 @@ pub fn is_notice(kind: &EventKind) -> bool {
             | EventKind::Signal { .. }
             | EventKind::Finished
     )
+}
+
+/// Where a piece of trash is in the state at `t_s` (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrashAt {
+    /// Not placed yet.
+    Unplaced,
+    OnGround,
+    Collected,
+}
+
+/// Where `piece` is in the state at `t_s`; `initial`: it is part of the trash placed before
+/// tick 0. The times compared are the same product tick x dt on both sides, exact through
+/// the tables' shortest round-trip decimals.
+pub fn trash_at(piece: &Piece, initial: bool, t_s: f64) -> TrashAt {
+    if !(initial || piece.placed_t_s < t_s) {
+        return TrashAt::Unplaced;
+    }
+    match piece.picked {
+        Some((picked_t_s, _)) if picked_t_s < t_s => TrashAt::Collected,
+        _ => TrashAt::OnGround,
+    }
 }
 
 /// One robot as drawn.
@@ -199,6 +227,8 @@ pub struct Replay {
     /// Each robot's patch switches up to each drawn tick, counted from the rows.
     switches: Vec<Vec<u64>>,
     pieces: Vec<Piece>,
+    /// The first this many pieces are the initial trash.
+    initial_pieces: usize,
     events: Vec<EventRow>,
     history: Vec<HistoryPoint>,
 }
@@ -218,12 +248,15 @@ pub enum ReplayError {
 }
 
 impl Replay {
-    /// The run drawn from its rows; `ticks_total` is the run's length (`summary.json`).
+    /// The run drawn from its rows; `ticks_total` is the run's length and `initial_pieces`
+    /// its initial trash (`summary.json`'s `ticks`, `trash_initial_total`), the first rows
+    /// of `trash.csv`, which lists pieces in the order they were placed.
     pub fn new(
         arena: ArenaGeometry,
         ticks_total: u64,
         trajectories: Vec<TrajectoryRow>,
         pieces: Vec<Piece>,
+        initial_pieces: usize,
         events: Vec<EventRow>,
         series: &[Sample],
     ) -> Result<Self, ReplayError> {
@@ -271,6 +304,7 @@ impl Replay {
             ticks,
             switches,
             pieces,
+            initial_pieces,
             events,
             history: series.iter().map(HistoryPoint::from).collect(),
         })
@@ -301,11 +335,12 @@ impl Replay {
         let t = rows[0].t_s;
         let mut patches = [PatchView::default(); 2];
         let mut trash = Vec::new();
-        for p in self.pieces.iter().filter(|p| p.placed_t_s <= t) {
+        for (i, p) in self.pieces.iter().enumerate() {
             let view = &mut patches[p.patch.index()];
-            match p.picked {
-                Some((picked_t, _)) if picked_t <= t => view.collected += 1,
-                _ => {
+            match trash_at(p, i < self.initial_pieces, t) {
+                TrashAt::Unplaced => {}
+                TrashAt::Collected => view.collected += 1,
+                TrashAt::OnGround => {
                     view.remaining += 1;
                     trash.push([p.x, p.y]);
                 }
@@ -408,7 +443,7 @@ mod tests {
     }
 
     /// Two robots over three drawn ticks: robot 1 crosses from patch 2 to patch 1 and dies;
-    /// one of two pieces in patch 1 is picked at tick 5.
+    /// one of two pieces in patch 1 is picked in tick 4.
     fn replay() -> Replay {
         let (one, two) = (Some(PatchId::One), Some(PatchId::Two));
         let rows = vec![
@@ -425,7 +460,7 @@ mod tests {
                 y: 0.1,
                 patch: PatchId::One,
                 placed_t_s: 0.0,
-                picked: Some((0.5, 0)),
+                picked: Some((0.4, 0)),
             },
             Piece {
                 x: 1.2,
@@ -440,7 +475,7 @@ mod tests {
             event(1, 5, "pickup", Some(0)),
             event(2, 8, "died", Some(1)),
         ];
-        Replay::new(arena(), 10, rows, pieces, events, &[]).expect("replayable")
+        Replay::new(arena(), 10, rows, pieces, 2, events, &[]).expect("replayable")
     }
 
     #[test]
@@ -455,7 +490,7 @@ mod tests {
         assert_eq!(
             f1.trash,
             vec![[1.2, -0.1]],
-            "the piece picked at 0.5 s is gone"
+            "the piece picked in tick 4 (0.4 s) is gone by tick 5"
         );
         assert_eq!(
             f1.patches[0],
@@ -484,13 +519,42 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_shows_the_trash_as_its_tick_starts_like_the_worlds_state() {
+        let dt_s = 0.1;
+        let piece = |placed_tick: u64, picked_tick: Option<u64>| Piece {
+            x: 1.0,
+            y: 0.0,
+            patch: PatchId::One,
+            placed_t_s: placed_tick as f64 * dt_s,
+            picked: picked_tick.map(|k| (k as f64 * dt_s, 0)),
+        };
+        let at = |k: u64| k as f64 * dt_s;
+        // Initial trash picked in tick 0: on the ground in the state of tick 0, as
+        // timeseries.csv's first row counts it, collected from tick 1 on.
+        let first = piece(0, Some(0));
+        assert_eq!(trash_at(&first, true, at(0)), TrashAt::OnGround);
+        assert_eq!(trash_at(&first, true, at(1)), TrashAt::Collected);
+        // Trash added in tick 7 (also a scheduled placement at t = 0): from tick 8 on.
+        let added = piece(7, Some(9));
+        assert_eq!(trash_at(&added, false, at(7)), TrashAt::Unplaced);
+        assert_eq!(trash_at(&added, false, at(8)), TrashAt::OnGround);
+        assert_eq!(trash_at(&added, false, at(9)), TrashAt::OnGround);
+        assert_eq!(trash_at(&added, false, at(10)), TrashAt::Collected);
+        assert_eq!(
+            trash_at(&piece(0, None), false, at(0)),
+            TrashAt::Unplaced,
+            "added at t = 0, after the state of tick 0"
+        );
+    }
+
+    #[test]
     fn a_table_missing_a_robot_at_some_tick_is_refused() {
         let rows = vec![
             row(0, 0, 1.0, None, true),
             row(0, 1, 1.0, None, true),
             row(5, 0, 1.0, None, true),
         ];
-        let e = Replay::new(arena(), 5, rows, vec![], vec![], &[]).expect_err("ragged accepted");
+        let e = Replay::new(arena(), 5, rows, vec![], 0, vec![], &[]).expect_err("ragged accepted");
         assert!(
             matches!(
                 e,
@@ -503,7 +567,7 @@ mod tests {
             "{e}"
         );
         assert_eq!(
-            Replay::new(arena(), 5, vec![], vec![], vec![], &[]).expect_err("empty"),
+            Replay::new(arena(), 5, vec![], vec![], 0, vec![], &[]).expect_err("empty"),
             ReplayError::Empty
         );
     }

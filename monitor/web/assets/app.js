@@ -1,7 +1,9 @@
 // The nodswarm view: draws frames from the monitor (live, pushed as server-sent events)
 // or from a finished run (replay, fetched one at a time). Robots are drawn on a canvas;
-// a frame that arrives while one is being drawn replaces it. `window.nodswarm` holds the
-// frame on screen, for tests and for the curious.
+// a frame that arrives while one is being drawn replaces it. When a live run is over the
+// server sends its final frame as an `end` event and closes the stream: the page keeps
+// that frame on screen, table included, and does not reconnect. `window.nodswarm` holds
+// the frame on screen, for tests and for the curious.
 "use strict";
 
 const view = (window.nodswarm = {
@@ -10,6 +12,7 @@ const view = (window.nodswarm = {
   framesDrawn: 0,
   history: [], // {t_s, allocation, alive}
   connected: false,
+  ended: false, // live: the server said the view is over
 });
 
 const $ = (id) => document.getElementById(id);
@@ -101,7 +104,7 @@ function drawAllocation() {
 }
 
 const fmt = (v, d = 3) => (v === null || v === undefined ? "" : v.toFixed(d));
-let lastTable = 0;
+let lastTable = -Infinity; // the first frame's table is drawn at once
 
 function drawTable(f, force) {
   // A table of a thousand rows is rebuilt at most twice a second.
@@ -175,14 +178,27 @@ function live() {
     pending = JSON.parse(m.data);
     if (first) requestAnimationFrame(drawPending);
   };
-  es.onerror = () => {
+  // The last event: the final frame (null if the world never sent a state), drawn at
+  // once and kept; the stream is closed so that the browser does not reconnect.
+  es.addEventListener("end", (m) => {
+    es.close();
     view.connected = false;
-    if (view.frame && view.frame.finished) {
-      setState("run finished (monitor gone)", "ended");
-      es.close();
-    } else {
-      setState("connection lost, retrying", "lost");
+    view.ended = true;
+    pending = null;
+    const f = JSON.parse(m.data);
+    if (f) {
+      const last = view.history[view.history.length - 1];
+      if (!last || f.t_s > last.t_s) view.history.push({ t_s: f.t_s, allocation: f.allocation, alive: f.alive });
+      show(f, true);
     }
+    if (view.frame && view.frame.finished) setState("run finished", "ended");
+    else setState("monitor stopped before the run's end", "ended");
+  });
+  es.onerror = () => {
+    if (view.ended) return;
+    view.connected = false;
+    // The frame on screen stays; the browser retries on its own.
+    setState("connection lost, retrying", "lost");
   };
 }
 

@@ -5,7 +5,13 @@
 //!
 //! Live frames go out through a `watch` channel: a slow browser gets the newest frame when
 //! it is ready for one, never a queue of old ones, and each frame is serialized once
-//! however many browsers watch.
+//! however many browsers watch. The monitor never waits on a browser: handing a frame
+//! over is a `send_replace`.
+//!
+//! A live view ends (`Feed::close`: the monitor's run is over, or the server stops): every
+//! stream then sends the newest frame once more as its last event (`end`) and closes, and
+//! a page keeps that frame on screen. The server stops within a bounded time however its
+//! clients behave (`server::serve`).
 
 pub mod metrics;
 mod server;
@@ -32,10 +38,17 @@ pub struct Feed {
 /// How often the monitor hands a frame over: what a browser can draw.
 pub const FRAME_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
 
+/// What the streams read: the newest frame as JSON (none before the world's first state),
+/// and whether the view has ended (no newer frame will come).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Latest {
+    pub frame: Option<Arc<str>>,
+    pub over: bool,
+}
+
 #[derive(Debug)]
 struct Inner {
-    /// The newest frame as JSON.
-    frame: watch::Sender<Option<Arc<str>>>,
+    frame: watch::Sender<Latest>,
     history: Mutex<History>,
     metrics: metrics::Metrics,
     /// The last state's tick and when it came.
@@ -52,7 +65,7 @@ impl Feed {
     pub fn new() -> Self {
         Feed {
             inner: Arc::new(Inner {
-                frame: watch::channel(None).0,
+                frame: watch::channel(Latest::default()).0,
                 history: Mutex::new(History::new(HISTORY_POINTS)),
                 metrics: metrics::Metrics::new(),
                 last_state: Mutex::new(None),
@@ -77,7 +90,8 @@ impl Feed {
         }
     }
 
-    /// The aggregate's frame and metrics now.
+    /// The aggregate's frame and metrics now (after `close`, the metrics only: the frame
+    /// the streams ended with stays the one `/api/frame` serves).
     pub fn publish(&self, agg: &Aggregator, ticks_per_s: f64) {
         let Some(frame) = agg.frame() else {
             return;
@@ -85,16 +99,43 @@ impl Feed {
         if let Some(v) = metrics::Values::of(agg, ticks_per_s) {
             self.inner.metrics.update(v);
         }
+        if self.inner.frame.borrow().over {
+            return;
+        }
         lock(&self.inner.history).push(HistoryPoint::of(&frame));
         match serde_json::to_string(&frame) {
             Ok(json) => {
-                self.inner.frame.send_replace(Some(json.into()));
+                self.inner.frame.send_modify(|l| {
+                    if !l.over {
+                        l.frame = Some(json.into());
+                    }
+                });
             }
             Err(e) => tracing::warn!("frame not serializable: {e}"),
         }
     }
 
-    fn frames(&self) -> watch::Receiver<Option<Arc<str>>> {
+    /// Ends the live view: every stream sends the newest frame as its last event and
+    /// closes, and a stream opened later gets that frame and closes at once. Called by the
+    /// monitor once its final frame is published, and by the server when it stops.
+    pub fn close(&self) {
+        self.inner.frame.send_modify(|l| l.over = true);
+    }
+
+    /// Whether `close` was called.
+    pub fn is_closed(&self) -> bool {
+        self.inner.frame.borrow().over
+    }
+
+    /// A frame as it goes out, for the server's tests (a frame of any size, no aggregate).
+    #[cfg(test)]
+    fn put_json(&self, json: &str) {
+        self.inner
+            .frame
+            .send_modify(|l| l.frame = Some(json.into()));
+    }
+
+    fn frames(&self) -> watch::Receiver<Latest> {
         self.inner.frame.subscribe()
     }
 

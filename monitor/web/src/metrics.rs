@@ -41,6 +41,10 @@ pub struct Values {
     pub deaths: u64,
     pub rejoins: u64,
     pub missed_commands: u64,
+    /// Observations and commands the lossy links dropped (`[links]`; `summary.json`'s
+    /// `observations_lost_total`, `commands_lost_total`).
+    pub observations_lost: u64,
+    pub commands_lost: u64,
     pub monitor_gaps: u64,
     pub monitor_gap_s: f64,
 }
@@ -68,6 +72,8 @@ impl Values {
             deaths: summary.deaths.len() as u64,
             rejoins: summary.rejoins,
             missed_commands: summary.missed_commands,
+            observations_lost: summary.observations_lost_total,
+            commands_lost: summary.commands_lost_total,
             monitor_gaps: summary.monitor_gaps.len() as u64,
             monitor_gap_s: summary
                 .monitor_gaps
@@ -277,6 +283,18 @@ fn families(v: &Values) -> Vec<Family> {
             v.missed_commands as f64,
         ),
         one(
+            "observations_lost",
+            "Observations the lossy links ([links]) dropped on their way to the agents",
+            true,
+            v.observations_lost as f64,
+        ),
+        one(
+            "commands_lost",
+            "Commands the lossy links ([links]) dropped on their way to the world",
+            true,
+            v.commands_lost as f64,
+        ),
+        one(
             "monitor_gaps",
             "Stretches of the run a restarted monitor did not see",
             true,
@@ -343,6 +361,8 @@ mod tests {
             deaths: 1,
             rejoins: 0,
             missed_commands: 3,
+            observations_lost: 7,
+            commands_lost: 9,
             monitor_gaps: 1,
             monitor_gap_s: 1.5,
         }
@@ -379,6 +399,8 @@ mod tests {
         assert_eq!(s["nodswarm_trash_remaining{patch=\"2\"}"], 6.0);
         assert_eq!(s["nodswarm_dropped_inputs_total{kind=\"stale_tick\"}"], 2.0);
         assert_eq!(s["nodswarm_monitor_gap_seconds_total"], 1.5);
+        assert_eq!(s["nodswarm_observations_lost_total"], 7.0);
+        assert_eq!(s["nodswarm_commands_lost_total"], 9.0);
         assert_eq!(s["nodswarm_sim_time_seconds"], 20.0);
         assert_eq!(s["nodswarm_tick_duration_seconds_count"], 3.0);
         assert!((s["nodswarm_tick_duration_seconds_sum"] - 0.006).abs() < 1e-12);
