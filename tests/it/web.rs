@@ -563,27 +563,29 @@ fn the_replay_page_plays_a_finished_run_from_its_files() {
             let tick = frame["tick"].as_u64().expect("tick");
             let t = frame["t_s"].as_f64().expect("t_s");
             let time = |v: &str| v.parse::<f64>().expect("a time");
-            let mut on_ground: Vec<(u64, u64)> = trash
+            let mut on_ground: Vec<[f64; 2]> = trash
                 .iter()
                 .enumerate()
                 .filter(|(k, p)| *k < initial || time(&p["placed_t_s"]) < t)
                 .filter(|(_, p)| p["picked_t_s"].is_empty() || time(&p["picked_t_s"]) >= t)
-                .map(|(_, p)| (time(&p["x"]).to_bits(), time(&p["y"]).to_bits()))
+                .map(|(_, p)| [time(&p["x"]), time(&p["y"])])
                 .collect();
-            let mut drawn: Vec<(u64, u64)> = frame["trash"]
+            let mut drawn: Vec<[f64; 2]> = frame["trash"]
                 .as_array()
                 .expect("trash")
                 .iter()
-                .map(|xy| {
-                    (
-                        xy[0].as_f64().expect("x").to_bits(),
-                        xy[1].as_f64().expect("y").to_bits(),
-                    )
-                })
+                .map(|xy| [0, 1].map(|i| xy[i].as_f64().expect("coordinate")))
                 .collect();
-            on_ground.sort_unstable();
-            drawn.sort_unstable();
-            assert_eq!(drawn, on_ground, "the pieces drawn at tick {tick}");
+            on_ground.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+            drawn.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+            assert_eq!(drawn.len(), on_ground.len(), "pieces drawn at tick {tick}");
+            for (d, g) in drawn.iter().zip(&on_ground) {
+                // The same f64 both ways, up to the JSON parser's last bit.
+                assert!(
+                    (d[0] - g[0]).abs() < 1e-12 && (d[1] - g[1]).abs() < 1e-12,
+                    "a piece drawn at tick {tick}: {d:?}, trash.csv {g:?}"
+                );
+            }
             let row = series
                 .get(&tick)
                 .unwrap_or_else(|| panic!("timeseries.csv has no tick {tick}"));

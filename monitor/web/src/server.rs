@@ -393,9 +393,16 @@ mod tests {
             "no last frame as an end event: ...{}",
             &text[text.len().saturating_sub(200)..]
         );
-        // The stalled client's connection is closed: reading it now comes to an end.
-        let (_, closed) = read_to_end(&mut stalled, Duration::from_secs(60)).await;
+        // The stalled client's connection was closed, not waited for: reading it now comes
+        // to an end before its stream's last event, which was queued behind the frames its
+        // full socket held.
+        let (bytes, closed) = read_to_end(&mut stalled, Duration::from_secs(60)).await;
         assert!(closed, "the stalled client's connection is still open");
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(
+            !text.contains("event: end"),
+            "the stalled client's stream was written to its end: the server waited on it"
+        );
     }
 
     #[tokio::test]
