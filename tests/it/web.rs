@@ -156,14 +156,15 @@ fn tick_period(from: (u64, Instant), to: (u64, Instant)) -> Duration {
 }
 
 /// How many ticks of `period` the page may trail what the server served before a read
-/// that took `read`. The stream sends the newest frame at most one `FRAME_EVERY` after
-/// the server has it; the browser hands it to the page's script, and the script draws it,
-/// in the same event loop a WebDriver call waits on, so that delivery takes no longer than
-/// such a call (`read`, measured on the same loaded machine). Doubled, plus one tick at
-/// each end for the rounding: a page that stops drawing, or queues frames behind, trails
-/// by more as the run goes on, however loaded the machine.
+/// that took `read`. The monitor hands a frame over every `FRAME_EVERY`, one of them late
+/// on a loaded machine; the stream sends the newest at most one `FRAME_EVERY` after the
+/// server has it; the browser hands it to the page's script, which draws it, in the same
+/// event loop a WebDriver call waits on, so that delivery takes no longer than such a
+/// call (`read`, measured on the same machine under the same load), and the read itself
+/// takes as long again. One tick at each end for the rounding. A page that stops drawing,
+/// or queues frames behind, trails by more as the run goes on, however loaded the machine.
 fn lag_bound_ticks(period: Duration, read: Duration) -> u64 {
-    let window = 2 * (FRAME_EVERY + read);
+    let window = 3 * FRAME_EVERY + 2 * read;
     (window.as_secs_f64() / period.as_secs_f64()).ceil() as u64 + 2
 }
 
@@ -198,7 +199,10 @@ fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
             http_get(http, "/api/frame").filter(|(s, _)| *s == 200)
         });
         assert!(served.is_some(), "the monitor never served a frame");
-        let start = served_tick(http);
+        // The tick period is measured from a tick the run has reached running (past the
+        // joins at its start, during which the world's clock may wait).
+        let start = poll(WAIT, || Some(served_tick(http)).filter(|(k, _)| *k >= 20))
+            .expect("the run never reached tick 20");
         c.goto(&format!("http://{addr}/"))
             .await
             .expect("open the page");

@@ -12,7 +12,7 @@ const view = (window.nodswarm = {
   framesDrawn: 0,
   history: [], // {t_s, allocation, alive}
   connected: false,
-  ended: false, // live: the server said the view is over
+  ended: false, // live: the server said the run is over
 });
 
 const $ = (id) => document.getElementById(id);
@@ -179,11 +179,10 @@ function live() {
     if (first) requestAnimationFrame(drawPending);
   };
   // The last event: the final frame (null if the world never sent a state), drawn at
-  // once and kept; the stream is closed so that the browser does not reconnect.
+  // once and kept. After the run's end the stream is closed, so that the browser does not
+  // reconnect; a monitor stopped before the end may come back (`--resume` on the same
+  // address), so the browser goes on trying, with the frame on screen meanwhile.
   es.addEventListener("end", (m) => {
-    es.close();
-    view.connected = false;
-    view.ended = true;
     pending = null;
     const f = JSON.parse(m.data);
     if (f) {
@@ -191,14 +190,20 @@ function live() {
       if (!last || f.t_s > last.t_s) view.history.push({ t_s: f.t_s, allocation: f.allocation, alive: f.alive });
       show(f, true);
     }
-    if (view.frame && view.frame.finished) setState("run finished", "ended");
-    else setState("monitor stopped before the run's end", "ended");
+    view.connected = false;
+    if (view.frame && view.frame.finished) {
+      es.close();
+      view.ended = true;
+      setState("run finished", "ended");
+    } else {
+      setState("monitor stopped before the run's end, retrying", "lost");
+    }
   });
   es.onerror = () => {
     if (view.ended) return;
-    view.connected = false;
     // The frame on screen stays; the browser retries on its own.
-    setState("connection lost, retrying", "lost");
+    if (view.connected) setState("connection lost, retrying", "lost");
+    view.connected = false;
   };
 }
 
