@@ -27,7 +27,9 @@ fn artefacts() -> PathBuf {
     dir
 }
 
-/// A child serving on `port` (chromedriver, `nodswarm view`), stopped when dropped.
+/// A child serving on `port` (chromedriver, `nodswarm view`), stopped when dropped, with
+/// its process group if it leads one (chromedriver's: the browser it started is in it, and
+/// would outlive a test that fails before closing its session).
 struct Driver {
     child: Child,
     port: u16,
@@ -35,16 +37,23 @@ struct Driver {
 
 impl Drop for Driver {
     fn drop(&mut self) {
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            let _ = nix::sys::signal::killpg(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
 }
 
 fn driver(dir: &Path) -> Driver {
+    use std::os::unix::process::CommandExt;
     let port = free_port();
     let bin = std::env::var("CHROMEDRIVER").unwrap_or_else(|_| "chromedriver".into());
     let mut cmd = Command::new(bin);
-    cmd.arg(format!("--port={port}"));
+    cmd.arg(format!("--port={port}")).process_group(0);
     let child = spawn_logged(cmd, dir, "chromedriver");
     let up = poll(WAIT, || http_get(port, "/status").map(|_| ()));
     assert!(up.is_some(), "chromedriver did not come up");
