@@ -189,6 +189,17 @@ pub fn spawn_world(
     unreachable!("the last attempt returns or panics")
 }
 
+/// The arguments of the process whose `/proc` folder is `proc_dir`, if it is still there.
+pub fn command_line(proc_dir: &Path) -> Option<Vec<String>> {
+    let cmdline = std::fs::read(proc_dir.join("cmdline")).ok()?;
+    Some(
+        cmdline
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect(),
+    )
+}
+
 /// The pid of the process whose command line contains every one of `needles`.
 pub fn find_process(needles: &[&str], limit: Duration) -> Option<u32> {
     let until = Instant::now() + limit;
@@ -197,13 +208,9 @@ pub fn find_process(needles: &[&str], limit: Duration) -> Option<u32> {
             let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
                 continue;
             };
-            let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            let Some(args) = command_line(&entry.path()) else {
                 continue;
             };
-            let args: Vec<String> = cmdline
-                .split(|b| *b == 0)
-                .map(|a| String::from_utf8_lossy(a).into_owned())
-                .collect();
             let joined = args.join(" ");
             if needles.iter().all(|n| joined.contains(n)) {
                 return Some(pid);

@@ -32,13 +32,9 @@ fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
         if matches!(state, None | Some("Z" | "X")) {
             continue;
         }
-        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+        let Some(args) = command_line(&entry.path()) else {
             continue;
         };
-        let args: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|a| String::from_utf8_lossy(a).into_owned())
-            .collect();
         if args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
             found.push((pid, args.join(" ")));
         }
@@ -242,86 +238,86 @@ fn a_monitor_with_no_router_says_so_and_stops_on_sigint_and_sigterm() {
     stops_while_connecting(&monitor, "TERM", None);
 }
 
-/// A world that listens and also connects, to a router nobody runs: it says so, runs on
-/// for its own clients, and stops on SIGINT and on SIGTERM within 10 s (one cancelled
-/// wait; 10 s covers a loaded machine).
+/// Starts a world by hand with `args` under run name `run`, waits (at most `ready_for`)
+/// until its log says `ready`, sends it `sig` and asserts that it ends within 10 s (one
+/// cancelled wait or one tick's work; 10 s covers a loaded machine). `what` describes the
+/// world in the failure messages. Returns the world's log.
+fn world_stops_on(
+    sig: &str,
+    run: &str,
+    args: &[&str],
+    ready: &str,
+    ready_for: Duration,
+    what: &str,
+) -> String {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (mut world, _) = spawn_world(dir.path(), "world", |endpoint| {
+        let mut c = role(&["world"], "--listen", endpoint, run);
+        c.args(args);
+        c
+    });
+    let log = dir.path().join("world.stderr");
+    let said = within(ready_for, || {
+        std::fs::read_to_string(&log).is_ok_and(|t| t.contains(ready))
+    });
+    if !said {
+        let _ = world.kill();
+        let _ = world.wait();
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        panic!("the world {what} did not log `{ready}` within {ready_for:?}:\n{text}");
+    }
+    signal(world.id(), sig);
+    let ended = within(Duration::from_secs(10), || {
+        world.try_wait().expect("poll").is_some()
+    });
+    if !ended {
+        let _ = world.kill();
+        let _ = world.wait();
+    }
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(ended, "the world {what} ignored SIG{sig}:\n{text}");
+    text
+}
+
+/// A world that listens for its clients but whose `--connect` reaches nothing says so
+/// (it serves its own clients meanwhile) and stops on SIGINT and on SIGTERM.
 #[test]
 fn a_world_whose_router_does_not_answer_says_so_and_stops_on_sigint_and_sigterm() {
     for sig in ["INT", "TERM"] {
-        let dir = tempfile::tempdir().expect("tempdir");
         let away = format!("tcp/127.0.0.1:{}", free_port());
-        let (mut world, _) = spawn_world(dir.path(), "world", |endpoint| {
-            let mut c = role(&["world"], "--listen", endpoint, "unlinked");
-            c.args(["--connect", &away]);
-            c
-        });
-        let log = dir.path().join("world.stderr");
-        let said = within(Duration::from_secs(30), || {
-            std::fs::read_to_string(&log)
-                .is_ok_and(|t| t.contains(&format!("no router answers at [\"{away}\"]")))
-        });
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        if !said {
-            let _ = world.kill();
-            let _ = world.wait();
-            panic!("the world did not say {away} does not answer within 30 s:\n{text}");
-        }
-        signal(world.id(), sig);
-        let ended = within(Duration::from_secs(10), || {
-            world.try_wait().expect("poll").is_some()
-        });
-        if !ended {
-            let _ = world.kill();
-            let _ = world.wait();
-        }
-        assert!(ended, "the world ignored SIG{sig}:\n{text}");
+        let _ = world_stops_on(
+            sig,
+            "unlinked",
+            &["--connect", &away],
+            &format!("no router answers at [\"{away}\"]"),
+            Duration::from_secs(30),
+            "whose router does not answer",
+        );
     }
 }
 
 /// A world whose agents are all gone (here: none ever joined, and the join timeout
 /// started the run without them) steps ticks that wait for nothing; it still stops on
-/// SIGINT and on SIGTERM within 10 s (one tick's work; 10 s covers a loaded machine),
-/// not after the two million ticks left.
+/// SIGINT and on SIGTERM, not after the two million ticks left.
 #[test]
 fn a_world_without_live_agents_stops_on_sigint_and_sigterm() {
     for sig in ["INT", "TERM"] {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let (mut world, _) = spawn_world(dir.path(), "world", |endpoint| {
-            let mut c = role(&["world"], "--listen", endpoint, "agentless");
-            c.args([
+        let log = world_stops_on(
+            sig,
+            "agentless",
+            &[
                 "--agents",
                 "1",
                 "--join-timeout-s",
                 "1",
                 "--duration",
                 "100000",
-            ]);
-            c
-        });
-        let log = dir.path().join("world.stderr");
-        let started = within(Duration::from_secs(60), || {
-            std::fs::read_to_string(&log).is_ok_and(|t| t.contains("run started agents=0"))
-        });
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        if !started {
-            let _ = world.kill();
-            let _ = world.wait();
-            panic!("the world did not start without agents within 60 s:\n{text}");
-        }
-        signal(world.id(), sig);
-        let ended = within(Duration::from_secs(10), || {
-            world.try_wait().expect("poll").is_some()
-        });
-        if !ended {
-            let _ = world.kill();
-            let _ = world.wait();
-        }
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        assert!(ended, "the world without agents ignored SIG{sig}:\n{text}");
-        assert!(
-            text.contains("interrupted before the run finished"),
-            "{text}"
+            ],
+            "run started agents=0",
+            Duration::from_secs(60),
+            "without agents",
         );
+        assert!(log.contains("interrupted before the run finished"), "{log}");
     }
 }
 
