@@ -807,6 +807,43 @@ impl<'a> Faults<'a> {
             })
         };
         let ran_on = |from_ms: u64| from_ms.saturating_add(END_SLACK_MS) < self.finished_ms;
+        let joined_between = |id: u32, from_ms: u64, to_ms: u64| {
+            r.events.iter().any(|x| {
+                x.agent == Some(id)
+                    && (x.event == "joined" || x.event == "rejoined")
+                    && x.wall_ms + TOLERANCE_MS >= from_ms
+                    && x.wall_ms <= to_ms + TOLERANCE_MS
+            })
+        };
+        // The kills of agent `id`'s process, at their wall times, with when it restarted.
+        let kills_of = |id: u32| {
+            self.done
+                .iter()
+                .filter(|d| d.fault.action == Action::Kill)
+                .flat_map(move |d| {
+                    d.hits
+                        .iter()
+                        .zip(&d.recovered_ms)
+                        .filter_map(move |(hit, rec)| match hit {
+                            Hit::Agents(ids) if ids.contains(&id) => Some((d.wall_ms, *rec)),
+                            _ => None,
+                        })
+                })
+        };
+        // A kill that finds agent `id` restarted but not joined yet: a loaded machine may
+        // start the new process more slowly than a fast lockstep run reaches its next
+        // fault. Its process had no session, so it can neither die nor have rejoined.
+        let unjoined_at = |id: u32, at_ms: u64| {
+            kills_of(id).any(|(_, restarted)| {
+                restarted.is_some_and(|r| r < at_ms && !joined_between(id, r, at_ms))
+            })
+        };
+        // A restart whose process a later kill ended before it joined: no rejoin is due.
+        let killed_before_joining = |id: u32, restarted_ms: u64| {
+            kills_of(id).any(|(kill_ms, _)| {
+                kill_ms > restarted_ms && !joined_between(id, restarted_ms, kill_ms)
+            })
+        };
         // Spans in which the world was down or waiting for the monitor.
         let outages: Vec<(u64, u64)> = self
             .done
@@ -844,7 +881,8 @@ impl<'a> Faults<'a> {
                 for id in ids.clone() {
                     let who = agent_of(id, ids);
                     let death = of_agent(id, &["died"], d.wall_ms);
-                    if f.action == Action::Kill && ran_on(d.wall_ms) {
+                    if f.action == Action::Kill && ran_on(d.wall_ms) && !unjoined_at(id, d.wall_ms)
+                    {
                         match death {
                             Some(x) if quiet => {
                                 deaths_ms.push(x.wall_ms);
@@ -936,6 +974,7 @@ impl<'a> Faults<'a> {
                         let must_rejoin = f.action == Action::Kill || died;
                         if must_rejoin
                             && ran_on(at)
+                            && !killed_before_joining(id, at)
                             && of_agent(id, &["rejoined", "joined"], at).is_none()
                         {
                             v.push(C, format!("`{f}`: {who} did not rejoin after its recovery"));
@@ -1371,6 +1410,51 @@ mod tests {
             },
         );
         assert_eq!(found, vec![]);
+    }
+
+    #[test]
+    fn a_restarted_agent_killed_again_before_it_joined_owes_no_rejoin_and_no_death() {
+        // Agent 1 is killed, restarted, and killed again before its new process joined
+        // (a loaded machine started it more slowly than the run reached the next fault):
+        // that process had no session, so it neither rejoins nor dies.
+        let mut r = record();
+        let second = |wall_ms| EventKind::Fault {
+            id: 3,
+            what: "kill agent 1 at t = 1.50 s".into(),
+            agents: vec![1],
+            wall_ms,
+        };
+        r.world_log.truncate(9);
+        r.world_log.push(event(9, 30, 10_560, second(10_550)));
+        r.world_log.push(event(10, 40, 20_000, EventKind::Finished));
+        r.events.truncate(9);
+        r.events.push(line(
+            9,
+            30,
+            10_550,
+            "fault",
+            Some(1),
+            "kill agent 1 at t = 1.50 s",
+        ));
+        r.events.push(line(10, 40, 20_000, "finished", None, ""));
+        let faults =
+            chaos::parse("kill agent 1 at 1 s, restart after 0.5 s; kill agent 1 at 1.5 s")
+                .expect("plan");
+        let found = check(
+            &r,
+            &Expect {
+                faults: &faults,
+                lease_ms: 1000,
+                agents_per_process: 1,
+                without_faults: None,
+            },
+        );
+        assert!(
+            !found
+                .iter()
+                .any(|v| v.invariant == "consequences-on-record" && v.detail.contains("agent 1")),
+            "{found:?}"
+        );
     }
 
     #[test]
