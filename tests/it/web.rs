@@ -275,22 +275,19 @@ fn the_live_view_shows_the_swarm_as_it_runs_and_a_killed_agent_dead() {
             WAIT,
         )
         .await;
-        let row = c
-            .wait()
-            .at_most(Duration::from_secs(10))
-            .for_element(Locator::Css(&format!(
-                "tr.dead[data-id=\"{VICTIM}\"] td.alive"
-            )))
-            .await
-            .expect("the dead agent's row");
-        assert_eq!(row.text().await.expect("text"), "dead");
-        let notices = c
-            .find(Locator::Id("notices"))
-            .await
-            .expect("notices")
-            .text()
-            .await
-            .expect("text");
+        // Read in the page in one step: the table is redrawn with every frame, so an
+        // element found first and read afterwards may already have been replaced.
+        let row = until(
+            &c,
+            &format!(
+                "(e => e && e.textContent)(document.querySelector('tr.dead[data-id=\"{VICTIM}\"] td.alive'))"
+            ),
+            WAIT,
+        )
+        .await;
+        assert_eq!(row, json!("dead"), "the dead agent's row");
+        let notices = js(&c, "document.getElementById('notices').textContent").await;
+        let notices = notices.as_str().expect("notices");
         assert!(
             notices.contains(&format!("died agent {VICTIM}")),
             "{notices}"
