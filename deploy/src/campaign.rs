@@ -33,7 +33,7 @@ struct Failure {
 }
 
 pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
-    std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
+    cfg.out_claim.prepare()?;
     write_scenario(&cfg.out, &cfg.scenario)?;
     let exe = std::env::current_exe().context("locating the nodswarm executable")?;
     let bounds = config::plan_bounds(&cfg.scenario, cfg.agents_per_process, cfg.lease_ms);
@@ -280,6 +280,13 @@ mod tests {
             agent_state: true,
             timeout: Duration::from_secs(60),
             out: PathBuf::from("c"),
+            out_claim: crate::folder::claim(
+                Path::new("c"),
+                "--out",
+                false,
+                crate::folder::Resumes::Never,
+            )
+            .expect("no such folder"),
         };
         let line = command_line(&run_args(&cfg, Path::new("c/seed-7"), Some(7)));
         assert_eq!(

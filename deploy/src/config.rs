@@ -30,6 +30,7 @@ use crate::cli::{
     WorldArgs,
 };
 use crate::error::UsageError;
+use crate::folder::{self, Claim, Resumes};
 use crate::sweep::spec::{self as sweep_spec, Plan, Shard};
 use crate::zenoh_cfg::{self, Role};
 
@@ -268,8 +269,9 @@ pub(crate) struct RunConfig {
     /// The scenario as run, flags applied.
     pub scenario: Scenario,
     pub clock: ClockConfig,
-    /// The run's folder; nothing is in it yet.
+    /// The run's folder; no results are in it yet, or `out_claim` removes them.
     pub out: PathBuf,
+    pub out_claim: Claim,
     pub run_name: RunName,
     pub lease_ms: u64,
     /// Agents hosted by each agent process, at least 1.
@@ -339,18 +341,13 @@ impl RunConfig {
             )
             .into());
         }
-        if nodswarm_world_bus::persist::has_checkpoint(&out.join("world-state")) {
-            return Err(UsageError(format!(
-                "--out {}: holds a previous run's world state; choose another folder",
-                out.display()
-            ))
-            .into());
-        }
+        let out_claim = folder::claim(&out, "--out", args.replace, Resumes::Never)?;
         let run_name = run_name(args.run, &scenario, stamp)?;
         Ok(Self {
             scenario,
             clock,
             out,
+            out_claim,
             run_name,
             lease_ms: args.lease_ms,
             agents_per_process: args.agents_per_process,
@@ -410,7 +407,8 @@ impl RunConfig {
 pub(crate) enum WorldStart {
     Fresh {
         scenario: Box<Scenario>,
-        state_dir: Option<PathBuf>,
+        /// The state folder, holding no world's state yet (or to be cleared first).
+        state_dir: Option<Claim>,
     },
     Resume(PathBuf),
 }
@@ -439,10 +437,23 @@ impl WorldConfig {
         let start = match (args.resume, persisted) {
             (Some(dir), _) => WorldStart::Resume(dir),
             (None, Some(dir)) => WorldStart::Resume(dir.clone()),
-            (None, None) => WorldStart::Fresh {
-                scenario: Box::new(scenario_of(&args.scenario)?),
-                state_dir: args.state_dir,
-            },
+            (None, None) => {
+                // A state folder with an event log but no checkpoint to go with it is an
+                // earlier run's, not nothing: starting afresh would overwrite its log.
+                let resumes = if args.resume_if_any {
+                    Resumes::Other("but no checkpoint to resume from".into())
+                } else {
+                    Resumes::Never
+                };
+                let state_dir = match &args.state_dir {
+                    Some(dir) => Some(folder::claim(dir, "--state-dir", args.replace, resumes)?),
+                    None => None,
+                };
+                WorldStart::Fresh {
+                    scenario: Box::new(scenario_of(&args.scenario)?),
+                    state_dir,
+                }
+            }
         };
         Ok(Self {
             start,
@@ -631,7 +642,8 @@ fn check_trajectory_every(every: u64, scenario: &Scenario) -> Result<()> {
 #[derive(Debug)]
 pub(crate) struct SimConfig {
     pub scenario: Scenario,
-    pub out: PathBuf,
+    /// The output folder, its old results (with `--replace`) to be removed first.
+    pub out: Claim,
     pub trajectory_every: u64,
 }
 
@@ -639,8 +651,9 @@ impl SimConfig {
     pub fn from_args(args: SimArgs) -> Result<Self> {
         let scenario = scenario_of(&args.scenario)?;
         check_trajectory_every(args.trajectory_every, &scenario)?;
+        let out = out_dir(args.out, &scenario, "-sim");
         Ok(Self {
-            out: out_dir(args.out, &scenario, "-sim"),
+            out: folder::claim(&out, "--out", args.replace, Resumes::Never)?,
             scenario,
             trajectory_every: args.trajectory_every,
         })
@@ -653,7 +666,8 @@ pub(crate) enum SweepConfig {
     /// Run this part of the plan into `out`, then report if asked.
     Run {
         plan: Plan,
-        out: PathBuf,
+        /// The results folder: new, this part of this sweep to resume, or cleared first.
+        out: Claim,
         shard: Shard,
         jobs: usize,
         report: bool,
@@ -663,7 +677,8 @@ pub(crate) enum SweepConfig {
     /// Join the parts' folders into `out`, then report if asked.
     Merge {
         parts: Vec<PathBuf>,
-        out: PathBuf,
+        /// The joined folder: new, this sweep's merge already, or cleared first.
+        out: Claim,
         report: bool,
     },
     /// Report on the results already in `out`.
@@ -707,23 +722,55 @@ impl SweepConfig {
             let out = args.out.ok_or_else(|| {
                 UsageError("--merge: needs --out DIR for the joined table".into())
             })?;
+            let mut fingerprint = None;
             for part in &args.merge {
-                if !part.join("sweep.json").is_file() {
+                let Ok(m) = crate::sweep::table::manifest(part) else {
                     return Err(UsageError(format!(
                         "--merge: {} is not a sweep's results folder (no sweep.json)",
                         part.display()
                     ))
                     .into());
+                };
+                // The folder written into must not be one read from: --replace would
+                // empty it before it is read, and a merge over it loses the part.
+                if same_folder(part, &out) {
+                    return Err(UsageError(format!(
+                        "--out {}: is one of the parts given to --merge; choose another folder",
+                        out.display()
+                    ))
+                    .into());
                 }
+                fingerprint.get_or_insert(m.fingerprint);
             }
+            // The same sweep merged again is the same results, written again.
+            let resumes = match crate::sweep::table::manifest(&out) {
+                Ok(m)
+                    if Some(&m.fingerprint) == fingerprint.as_ref() && m.shard == Shard::WHOLE =>
+                {
+                    Resumes::Same
+                }
+                Ok(m) => Resumes::Other(format!(
+                    "of sweep {} (part {}/{})",
+                    m.fingerprint, m.shard.index, m.shard.count
+                )),
+                Err(_) => Resumes::Never,
+            };
             return Ok(Self::Merge {
                 parts: args.merge,
-                out,
+                out: folder::claim(&out, "--out", args.replace, resumes)?,
                 report: args.report,
             });
         }
         let Some(spec) = args.spec else {
             // clap asks for SPEC unless --merge, --report or --measure: this is --report.
+            if args.replace {
+                return Err(UsageError(
+                    "--replace: --report alone reports on the results in --out and replaces \
+                     nothing; give SPEC or --merge to replace them"
+                        .into(),
+                )
+                .into());
+            }
             let out = args.out.ok_or_else(|| {
                 UsageError("--report: needs --out DIR, a sweep's results folder".into())
             })?;
@@ -751,6 +798,22 @@ impl SweepConfig {
                 .map_or("sweep".into(), |s| s.to_string_lossy().into_owned());
             PathBuf::from("out").join(format!("sweep-{stem}"))
         });
+        // The same part of the same sweep resumes; anything else is another run's. A plan
+        // only printed writes nothing.
+        let resumes = match crate::sweep::table::manifest(&out) {
+            _ if args.plan => Resumes::Same,
+            Ok(m) if m.fingerprint == plan.fingerprint && m.shard == shard => Resumes::Same,
+            Ok(m) if m.fingerprint == plan.fingerprint => Resumes::Other(format!(
+                "part {}/{} of this sweep, not {}/{}",
+                m.shard.index, m.shard.count, shard.index, shard.count
+            )),
+            Ok(m) => Resumes::Other(format!(
+                "of another sweep (fingerprint {}, this one {})",
+                m.fingerprint, plan.fingerprint
+            )),
+            Err(_) => Resumes::Never,
+        };
+        let out = folder::claim(&out, "--out", args.replace, resumes)?;
         Ok(Self::Run {
             plan,
             out,
@@ -759,6 +822,14 @@ impl SweepConfig {
             report: args.report,
             plan_only: args.plan,
         })
+    }
+}
+
+/// Whether `a` and `b` name one folder (both exist and resolve to the same path).
+fn same_folder(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
     }
 }
 
@@ -776,8 +847,9 @@ pub(crate) struct ChaosConfig {
     pub agents_per_process: u32,
     pub agent_state: bool,
     pub timeout: Duration,
-    /// The campaign's folder; nothing is in it yet.
+    /// The campaign's folder; no results are in it yet, or `out_claim` removes them.
     pub out: PathBuf,
+    pub out_claim: Claim,
 }
 
 impl ChaosConfig {
@@ -824,7 +896,9 @@ impl ChaosConfig {
         let out = args.out.unwrap_or_else(|| {
             PathBuf::from(format!("out/chaos-{}", nodswarm_protocol::wall::now_s()))
         });
+        let out_claim = folder::claim(&out, "--out", args.replace, Resumes::Never)?;
         Ok(Self {
+            out_claim,
             scenario,
             first: args.first,
             seeds: args.seeds,

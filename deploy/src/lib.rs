@@ -4,9 +4,10 @@
 //!
 //! Imports run one way, never back: `main` -> `dispatch` -> the commands (`launch`,
 //! `roles`, `sim`, `campaign`, `analyze`, `bench`, `experiment`, `sweep`, `secure`) ->
-//! `config` -> `cli`, `chaos`, `sweep::spec`, `zenoh_cfg`, `secure::layout`, the cores and
-//! the protocol. Besides `config`, commands use the leaves `outputs`, `report`, `plots`,
-//! `declustering`, `invariants` and `error`; `launch` takes the signal token from `roles`,
+//! `config` -> `cli`, `chaos`, `sweep::spec`, `sweep::table` (a results folder's manifest),
+//! `zenoh_cfg`, `secure::layout`, `folder`, the cores and the protocol. Besides `config`,
+//! commands use the leaves `folder` (the rule for results folders), `outputs`, `report`,
+//! `plots`, `declustering`, `invariants` and `error`; `launch` takes the signal token from `roles`,
 //! `experiment` and `sweep` the loop of `sim`, and `bench` runs swarms through `launch`
 //! and the loop of `sim`. `cli` imports nothing of the crate.
 
@@ -19,6 +20,7 @@ mod config;
 mod declustering;
 mod error;
 mod experiment;
+mod folder;
 mod invariants;
 mod launch;
 mod outputs;
@@ -34,7 +36,7 @@ mod zenoh_cfg;
 use anyhow::Result;
 
 pub use error::UsageError;
-pub use roles::end_with_launcher;
+pub use roles::{end_with_launcher, last_words};
 
 use cli::Command;
 use config::{

@@ -20,10 +20,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // A role started by `nodswarm run` ends with its launcher: decided before any thread
     // exists, and before the role does anything.
-    if matches!(
+    let role = matches!(
         cli.command,
         Command::World(_) | Command::Agent(_) | Command::Monitor(_)
-    ) {
+    );
+    if role {
         if let Err(e) = nodswarm::end_with_launcher() {
             say(&format!("nodswarm: {e:#}"));
             return ExitCode::FAILURE;
@@ -43,8 +44,11 @@ fn main() -> ExitCode {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+    // A log line that cannot be written (stderr on a full disk) is lost, not reported on
+    // stderr again, which would panic and end the process.
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .log_internal_errors(false)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
@@ -71,7 +75,11 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            say(&format!("nodswarm: {e:#}"));
+            let line = format!("nodswarm: {e:#}");
+            say(&line);
+            if role {
+                nodswarm::last_words(&line);
+            }
             if e.downcast_ref::<UsageError>().is_some() {
                 ExitCode::from(2)
             } else {

@@ -1,6 +1,6 @@
 //! What `run` and `sim` both leave behind besides the monitor's files: the scenario as
-//! run (`scenario.toml`) and the summary table on stdout. It reads no flags and starts
-//! nothing.
+//! run (`scenario.toml`) and the summary table on stdout; and how the commands write a
+//! whole file (`write_atomic`). It reads no flags and starts nothing.
 
 use std::path::Path;
 
@@ -10,12 +10,23 @@ use nodswarm_world_core::Scenario;
 
 /// Writes `scenario.toml` into `out`, which must exist.
 pub(crate) fn write_scenario(out: &Path, scenario: &Scenario) -> Result<()> {
-    let path = out.join("scenario.toml");
-    std::fs::write(
-        &path,
-        toml::to_string(scenario).context("serializing the scenario")?,
-    )
-    .with_context(|| format!("writing {}", path.display()))
+    let text = toml::to_string(scenario).context("serializing the scenario")?;
+    write_atomic(&out.join("scenario.toml"), text.as_bytes())
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it (`path` with `.tmp`
+/// added), renamed into place, so that a reader never sees half a file; a temporary file
+/// that cannot be written whole (a full disk) is removed, and `path` keeps what it held.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .inspect_err(|_| {
+            let _ = std::fs::remove_file(&tmp);
+        })
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Prints the allocation summary of a finished (or stopped) run.

@@ -57,6 +57,18 @@ pub fn end_with_launcher() -> Result<()> {
     Ok(())
 }
 
+/// For a role started by `nodswarm run`: hands the launcher `line`, the error this
+/// process ends with, on stdout, which for such a role is a socket the launcher reads and
+/// nothing else writes to. The launcher then knows why the role failed even when the
+/// role's log could not hold the line (a full disk). Roles started otherwise print
+/// nothing more.
+pub fn last_words(line: &str) {
+    use std::io::Write as _;
+    if std::env::var_os(LAUNCHER_PID_ENV).is_some() {
+        let _ = writeln!(std::io::stdout(), "{line}");
+    }
+}
+
 /// The name of the signal that cancelled `shutdown_on_signals`'s token, once one did.
 static STOPPED_BY: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
 
@@ -244,13 +256,16 @@ fn open_world(cfg: &WorldConfig) -> Result<(World, Store, bool)> {
             scenario,
             state_dir,
         } => {
-            let store = match state_dir {
-                Some(dir) => Store::create(dir, cfg.durable)
-                    .map_err(|e| UsageError(format!("--state-dir: {e}")))?,
-                None => Store::in_memory(),
-            };
             let mut world = World::new(scenario);
             world.set_run_id(nodswarm_protocol::wall::session_token());
+            let store = match state_dir {
+                Some(claim) => {
+                    claim.prepare()?;
+                    Store::create(claim.dir(), cfg.durable, world.run_id())
+                        .map_err(|e| UsageError(format!("--state-dir: {e}")))?
+                }
+                None => Store::in_memory(),
+            };
             Ok((world, store, false))
         }
     }

@@ -171,18 +171,19 @@ pub(crate) fn run(cfg: SimConfig) -> Result<()> {
         out,
         trajectory_every,
     } = cfg;
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    write_scenario(&out, &scenario)?;
-    let mut streams = Streams::create(&out)?;
+    out.prepare()?;
+    let out = out.dir();
+    write_scenario(out, &scenario)?;
+    let mut streams = Streams::create(out)?;
     let (agg, wall) = simulate_into(&scenario, 1.0, trajectory_every, |rows, _| {
         Ok(streams.append(&rows)?)
     })?;
     streams.commit()?;
     let summary = agg.summary(wall).context("no state")?;
-    nodswarm_monitor_bus::shell::write_outputs(&out, &agg, &summary)?;
+    nodswarm_monitor_bus::shell::write_outputs(out, &agg, &summary)?;
     // The report reads the tables back, as after `run`.
-    crate::report::write(&out, &scenario, &summary).context("writing the report")?;
-    print_summary(&summary, &out);
+    crate::report::write(out, &scenario, &summary).context("writing the report")?;
+    print_summary(&summary, out);
     Ok(())
 }
 

@@ -204,3 +204,143 @@ fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allow
         }
     }
 }
+
+fn run_in(dir: &std::path::Path, name: &str, args: &[&str]) -> Finished {
+    let mut cmd = nodswarm();
+    cmd.args(args);
+    let child = spawn_logged(cmd, dir, name);
+    finish(child, dir, name, Duration::from_secs(300))
+}
+
+/// The one rule for results folders, across `sim`, `run` and `sweep`: a folder holding
+/// another run's results is refused (exit 2, naming the folder, what it holds and
+/// `--replace`) and left as it was; `--replace` removes the old results, pictures
+/// included, and nothing else.
+#[test]
+fn a_folder_holding_another_run_s_results_is_refused_unless_replaced() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let out = d.join("out");
+    let o = out.to_str().expect("utf-8");
+    let sim = |name: &str, extra: &[&str]| {
+        let mut args = vec!["sim", "--duration", "5", "--out", o];
+        args.extend_from_slice(extra);
+        run_in(d, name, &args)
+    };
+    let r = sim("first", &["--seed", "1"]);
+    assert!(r.status.success(), "{}", r.stderr);
+    let before = std::fs::read(out.join("summary.json")).expect("summary.json");
+    let refused = |r: &Finished, what: &str| {
+        assert_eq!(r.status.code(), Some(2), "{what}: {}", r.stderr);
+        assert!(
+            r.stderr
+                .contains(&format!("--out {o}: holds another run's results ("))
+                && r.stderr.contains("summary.json")
+                && r.stderr.contains("--replace"),
+            "{what}: {}",
+            r.stderr
+        );
+        assert_eq!(
+            std::fs::read(out.join("summary.json")).expect("summary.json"),
+            before,
+            "{what} changed the old results"
+        );
+    };
+    refused(&sim("again", &["--seed", "2"]), "sim");
+    let r = run_in(
+        d,
+        "run",
+        &[
+            "run",
+            "--agents",
+            "2",
+            "--duration",
+            "1",
+            "--quiet",
+            "--out",
+            o,
+        ],
+    );
+    refused(&r, "run");
+    assert!(!out.join("logs").exists(), "the refused run started");
+    let spec = d.join("spec.toml");
+    std::fs::write(
+        &spec,
+        "seeds = [1]\n[set]\nduration_s = 2.0\n\"robots.count\" = 2\n",
+    )
+    .expect("write");
+    let r = run_in(
+        d,
+        "sweep",
+        &["sweep", spec.to_str().expect("utf-8"), "--out", o],
+    );
+    refused(&r, "sweep");
+    assert!(!out.join("runs.csv").exists());
+    // An old picture goes with --replace; a file nodswarm does not write stays.
+    std::fs::write(out.join("arena-t999.png"), "old").expect("write");
+    std::fs::write(out.join("notes.txt"), "mine").expect("write");
+    let r = sim("replaced", &["--seed", "2", "--replace"]);
+    assert!(r.status.success(), "{}", r.stderr);
+    assert!(
+        !out.join("arena-t999.png").exists(),
+        "an old picture is left"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).expect("notes"),
+        "mine"
+    );
+    let scenario = std::fs::read_to_string(out.join("scenario.toml")).expect("scenario");
+    assert!(scenario.contains("seed = 2"), "{scenario}");
+}
+
+/// A world state folder with an event log but empty checkpoints is an earlier run's: a
+/// fresh world and `--resume-if-any` refuse it and leave its log as it was; `--replace`
+/// starts afresh in it.
+#[test]
+fn a_world_state_folder_without_a_checkpoint_is_refused_not_overwritten() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let state = d.join("state");
+    std::fs::create_dir_all(&state).expect("mkdir");
+    let old_log = b"an earlier run's events".to_vec();
+    std::fs::write(state.join("events.log"), &old_log).expect("write");
+    std::fs::write(state.join("world-a.snap"), b"").expect("write");
+    let s = state.to_str().expect("utf-8");
+    let port = free_port().to_string();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    for (name, extra) in [("fresh", &[][..]), ("if-any", &["--resume-if-any"][..])] {
+        let mut args = vec!["world", "--listen", &listen, "--state-dir", s];
+        args.extend_from_slice(extra);
+        args.extend(["--duration", "1", "--join-timeout-s", "1", "--run", name]);
+        let r = run_in(d, name, &args);
+        assert_eq!(r.status.code(), Some(2), "{name}: {}", r.stderr);
+        assert!(
+            r.stderr
+                .contains(&format!("--state-dir {s}: holds another run's results"))
+                && r.stderr.contains("events.log")
+                && r.stderr.contains("--replace"),
+            "{name}: {}",
+            r.stderr
+        );
+        assert_eq!(
+            std::fs::read(state.join("events.log")).expect("log"),
+            old_log,
+            "{name}"
+        );
+    }
+    let if_any = std::fs::read_to_string(d.join("if-any.stderr")).expect("stderr");
+    assert!(
+        if_any.contains("but no checkpoint to resume from"),
+        "{if_any}"
+    );
+    let (world, _) = spawn_world(d, "replaced", |endpoint| {
+        let mut c = role(&["world"], "--listen", endpoint, "replaced");
+        c.args(["--state-dir", s, "--replace"])
+            .args(["--duration", "1", "--join-timeout-s", "1"]);
+        c
+    });
+    let r = finish(world, d, "replaced", Duration::from_secs(120));
+    assert!(r.status.success(), "{}", r.stderr);
+    let log = std::fs::read(state.join("events.log")).expect("log");
+    assert!(log.starts_with(b"NSWLOG01"), "not a new log");
+}

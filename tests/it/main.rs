@@ -6,6 +6,7 @@ mod bench;
 mod bus;
 mod chaos;
 mod cli;
+mod disk;
 mod faults;
 mod forged_monitor;
 mod harness;

@@ -716,3 +716,61 @@ fn a_refused_spec_value_is_named_as_the_user_wrote_it_with_exit_status_2() {
         assert!(!out.exists(), "a refused sweep wrote {}", out.display());
     }
 }
+
+/// `--merge ... --out Q` under the one rule for results folders: Q may not be one of the
+/// parts, and a Q holding another sweep is refused and left as it was unless `--replace`,
+/// which removes its old tables and pictures; the same sweep merged again is written
+/// again.
+#[test]
+fn a_merge_refuses_a_part_or_another_sweep_as_its_folder_unless_replaced() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let spec = d.join("tiny.toml");
+    let tiny = "[set]\nduration_s = 2.0\n\"robots.count\" = 2\n[grid]\n\"model.policy\" = [\"nod\", \"threshold\"]\n";
+    std::fs::write(&spec, format!("seeds = [1, 2]\n{tiny}")).expect("write");
+    let (p0, p1) = (d.join("p0"), d.join("p1"));
+    for (i, part) in [&p0, &p1].into_iter().enumerate() {
+        let shard = format!("{i}/2");
+        let r = sweep(&[s(&spec), "--out", s(part), "--shard", &shard], d, "part");
+        assert!(r.status.success(), "{}", r.stderr);
+    }
+    let part_rows = read(&p0.join("runs.csv"));
+    let r = sweep(
+        &["--merge", s(&p0), s(&p1), "--out", s(&p0)],
+        d,
+        "into-part",
+    );
+    assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains("is one of the parts"), "{}", r.stderr);
+    assert_eq!(read(&p0.join("runs.csv")), part_rows);
+    // Q holds another sweep, and an old picture of its report.
+    let q = d.join("q");
+    let other = d.join("other.toml");
+    std::fs::write(&other, format!("seeds = [3]\n{tiny}")).expect("write");
+    let r = sweep(&[s(&other), "--out", s(&q)], d, "other");
+    assert!(r.status.success(), "{}", r.stderr);
+    std::fs::write(q.join("report-old.png"), "old").expect("write");
+    let theirs = read(&q.join("runs.csv"));
+    let r = sweep(&["--merge", s(&p0), s(&p1), "--out", s(&q)], d, "over");
+    assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("holds another run's results")
+            && r.stderr.contains("of sweep")
+            && r.stderr.contains("--replace"),
+        "{}",
+        r.stderr
+    );
+    assert_eq!(read(&q.join("runs.csv")), theirs);
+    let r = sweep(
+        &["--merge", s(&p0), s(&p1), "--out", s(&q), "--replace"],
+        d,
+        "replaced",
+    );
+    assert!(r.status.success(), "{}", r.stderr);
+    assert!(!q.join("report-old.png").exists(), "an old picture is left");
+    assert_eq!(csv_rows(&q.join("runs.csv")).len(), 4);
+    let merged = read(&q.join("runs.csv"));
+    let r = sweep(&["--merge", s(&p0), s(&p1), "--out", s(&q)], d, "again");
+    assert!(r.status.success(), "{}", r.stderr);
+    assert_eq!(read(&q.join("runs.csv")), merged);
+}

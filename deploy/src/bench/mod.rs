@@ -140,7 +140,8 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
         let mut world = World::new(&scenario);
         let dir = base.join(format!("robots-{n}"));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut store = Store::create(&dir, a.durable).map_err(anyhow::Error::msg)?;
+        let mut store =
+            Store::create(&dir, a.durable, world.run_id()).map_err(anyhow::Error::msg)?;
         let mut agents: Vec<AgentCore> = (0..n)
             .map(|id| {
                 let (grant, _) = world

@@ -62,6 +62,8 @@ struct Plan {
     per_process: u32,
     rounds: u64,
     out: PathBuf,
+    /// `out`, its old results (with `--replace`) to be removed first.
+    out_claim: crate::folder::Claim,
 }
 
 impl Plan {
@@ -72,6 +74,8 @@ impl Plan {
                 nodswarm_protocol::wall::now_s()
             ))
         });
+        let out_claim =
+            crate::folder::claim(&out, "--out", a.replace, crate::folder::Resumes::Never)?;
         let plan = if a.quick {
             Self {
                 sizes: vec![1, 4],
@@ -81,6 +85,7 @@ impl Plan {
                 per_process: 2,
                 rounds: 100,
                 out,
+                out_claim,
             }
         } else {
             Self {
@@ -91,6 +96,7 @@ impl Plan {
                 per_process: a.agents_per_process,
                 rounds: a.rounds,
                 out,
+                out_claim,
             }
         };
         let max = nodswarm_world_core::scenario::MAX_ROBOTS;
@@ -197,8 +203,7 @@ struct Bench {
 
 pub(crate) async fn scale(a: &ScaleBenchArgs) -> Result<()> {
     let plan = Plan::from_args(a)?;
-    std::fs::create_dir_all(&plan.out)
-        .with_context(|| format!("creating {}", plan.out.display()))?;
+    plan.out_claim.prepare()?;
     let machine = Machine::here();
     println!(
         "{} cores ({}), zenoh {}, {}",

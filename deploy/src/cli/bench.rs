@@ -52,6 +52,10 @@ pub struct ScaleBenchArgs {
     /// out/bench-scale-<unix time>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Remove the results an earlier run left in the output folder before writing (a
+    /// folder holding results is otherwise refused).
+    #[arg(long)]
+    pub replace: bool,
     /// A small version that runs in seconds: 1 and 4 agents, 4 of them also 2 per process,
     /// 100 ticks, 100 round trips.
     #[arg(long)]

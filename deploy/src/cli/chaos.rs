@@ -44,4 +44,8 @@ pub struct ChaosArgs {
     /// Campaign folder: one run folder per seed. Default: out/chaos-<unix time>.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Remove the results an earlier campaign left in the folder before running (a
+    /// folder holding results is otherwise refused).
+    #[arg(long)]
+    pub replace: bool,
 }

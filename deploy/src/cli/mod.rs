@@ -102,6 +102,10 @@ pub struct RunArgs {
     /// Output folder. Default: out/<scenario>-seed<seed>-<unix time>.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Remove the results an earlier run left in the output folder before writing (a
+    /// folder holding results is otherwise refused).
+    #[arg(long)]
+    pub replace: bool,
     /// Name of the run's key space (default: derived from the scenario, pid and time).
     #[arg(long, value_name = "NAME")]
     pub run: Option<String>,
@@ -184,6 +188,11 @@ pub struct WorldArgs {
     /// line for a service manager that restarts a killed world.
     #[arg(long, requires = "state_dir")]
     pub resume_if_any: bool,
+    /// With --state-dir: remove the state an earlier run left there and start afresh (a
+    /// folder holding a world's state is otherwise refused, unless --resume-if-any
+    /// resumes it).
+    #[arg(long, requires = "state_dir", conflicts_with = "resume_if_any")]
+    pub replace: bool,
     /// fsync every commit: the state also survives a power loss, at a cost per tick.
     #[arg(long)]
     pub durable: bool,
@@ -255,6 +264,10 @@ pub struct SimArgs {
     /// Output folder. Default: out/<scenario>-seed<seed>-sim-<unix time>.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Remove the results an earlier run left in the output folder before writing (a
+    /// folder holding results is otherwise refused).
+    #[arg(long)]
+    pub replace: bool,
     /// Ticks between rows of trajectories.csv.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     pub trajectory_every: u64,

@@ -14,6 +14,11 @@ pub struct SweepArgs {
     /// out/sweep-<name of SPEC>.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Remove the results in --out before running or merging (a folder holding another
+    /// sweep's results, or another part of this one, is otherwise refused; the same part
+    /// of the same sweep is resumed).
+    #[arg(long, conflicts_with_all = ["measure", "plan"])]
+    pub replace: bool,
     /// Run only part I of N disjoint parts (I from 0 to N-1): the runs whose number is I
     /// modulo N. Join the parts' folders with --merge.
     #[arg(long, value_name = "I/N")]

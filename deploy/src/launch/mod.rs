@@ -116,6 +116,7 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
 
 /// The run's folder with its `logs/` and the scenario as run, which the world reads.
 fn prepare_out(cfg: &RunConfig) -> Result<()> {
+    cfg.out_claim.prepare()?;
     let logs = cfg.logs();
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     write_scenario(&cfg.out, &cfg.scenario)

@@ -41,6 +41,64 @@ pub(super) struct Proc {
     pub child: Child,
     pub pid: u32,
     pub log: PathBuf,
+    /// The world's and the monitor's stdout, where a failing role writes the error it
+    /// ends with (`roles::last_words`), read as it comes.
+    last_words: Option<LastWords>,
+}
+
+/// What a child writes on a socket, the last `LAST_WORDS_BYTES` of it, read by a thread
+/// of its own until the child closes it (it exits).
+#[derive(Clone, Default)]
+struct LastWords(std::sync::Arc<Heard>);
+
+#[derive(Default)]
+struct Heard {
+    /// The bytes, and whether the child has closed its end.
+    bytes: std::sync::Mutex<(Vec<u8>, bool)>,
+    closed: std::sync::Condvar,
+}
+
+const LAST_WORDS_BYTES: usize = 4096;
+
+impl LastWords {
+    /// The child's end (for its stdout) and the words as they are read from ours. A
+    /// socket pair, which std opens close-on-exec: no other child inherits an end.
+    fn pair() -> std::io::Result<(std::os::unix::net::UnixStream, Self)> {
+        use std::io::Read as _;
+        let (theirs, mut ours) = std::os::unix::net::UnixStream::pair()?;
+        let words = LastWords::default();
+        let filled = words.clone();
+        std::thread::Builder::new()
+            .name("nodswarm-last-words".into())
+            .spawn(move || {
+                let mut chunk = [0u8; 1024];
+                loop {
+                    let n = ours.read(&mut chunk).unwrap_or(0);
+                    let heard = &filled.0;
+                    let mut held = heard.bytes.lock().unwrap_or_else(|p| p.into_inner());
+                    if n == 0 {
+                        held.1 = true;
+                        heard.closed.notify_all();
+                        return;
+                    }
+                    held.0.extend_from_slice(&chunk[..n]);
+                    let over = held.0.len().saturating_sub(LAST_WORDS_BYTES);
+                    held.0.drain(..over);
+                }
+            })?;
+        Ok((theirs, words))
+    }
+
+    /// What the child wrote, once it closed its end or `within` passed.
+    fn text(&self, within: Duration) -> String {
+        let heard = &self.0;
+        let held = heard.bytes.lock().unwrap_or_else(|p| p.into_inner());
+        let (held, _) = heard
+            .closed
+            .wait_timeout_while(held, within, |(_, closed)| !*closed)
+            .unwrap_or_else(|p| p.into_inner());
+        String::from_utf8_lossy(&held.0).trim().to_owned()
+    }
 }
 
 impl Proc {
@@ -61,6 +119,16 @@ impl Proc {
             .open(&log)
             .with_context(|| format!("opening log file {}", log.display()))?;
         let err = file.try_clone().context("duplicating a log file handle")?;
+        // The world's and the monitor's stdout carries only their last words; an agent
+        // process's goes to its log (thousands of sockets and threads would be too many).
+        let (stdout, last_words) = match kind {
+            Kind::Role => {
+                let (theirs, words) =
+                    LastWords::pair().context("making a socket for the child's stdout")?;
+                (Stdio::from(std::os::fd::OwnedFd::from(theirs)), Some(words))
+            }
+            Kind::Agent { .. } => (Stdio::from(file), None),
+        };
         // An agent with a niceness runs under `nice`, which sets it and execs the
         // agent in its place (same pid): every thread the agent makes inherits it.
         let mut cmd = match kind {
@@ -73,7 +141,7 @@ impl Proc {
         };
         cmd.args(args)
             .stdin(Stdio::null())
-            .stdout(file)
+            .stdout(stdout)
             .stderr(err)
             // Own process group: a terminal's Ctrl-C reaches only the launcher, which then
             // stops the children in order.
@@ -94,6 +162,7 @@ impl Proc {
             child,
             pid,
             log,
+            last_words,
         })
     }
 
@@ -160,9 +229,16 @@ impl Proc {
         false
     }
 
-    /// The last lines of this process's log, to show with a failure.
+    /// The last lines of this process's log, to show with a failure, and the error it
+    /// ended with if the log lacks it (a log on a full disk holds nothing).
     pub fn tail(&self, lines: usize) -> String {
-        tail(&self.log, lines)
+        let log = tail(&self.log, lines);
+        let words = self
+            .last_words
+            .as_ref()
+            .map(|w| w.text(Duration::from_secs(1)))
+            .unwrap_or_default();
+        with_last_words(log, &words)
     }
 }
 
@@ -210,6 +286,16 @@ fn spawn_from_lasting_thread(cmd: Command) -> std::io::Result<Child> {
         .send((cmd, tokio::runtime::Handle::current(), reply))
         .map_err(|_| gone())?;
     child.recv().map_err(|_| gone())?
+}
+
+/// `log` and then `words` unless `log` holds them; "(nothing)" for neither.
+fn with_last_words(log: String, words: &str) -> String {
+    match (log.is_empty(), words.is_empty() || log.contains(words)) {
+        (true, true) => "(nothing)".into(),
+        (true, false) => words.to_owned(),
+        (false, true) => log,
+        (false, false) => format!("{log}\n{words}"),
+    }
 }
 
 fn tail(path: &Path, lines: usize) -> String {
@@ -289,5 +375,13 @@ mod tests {
         assert_eq!(tail(&log, 2), "c\nd");
         assert_eq!(tail(&log, 10), "a\nb\nc\nd");
         assert_eq!(tail(&dir.path().join("missing.log"), 3), "");
+        let words = "nodswarm: cannot write x: No space left on device (os error 28)";
+        assert_eq!(with_last_words(String::new(), words), words);
+        assert_eq!(with_last_words(String::new(), ""), "(nothing)");
+        assert_eq!(
+            with_last_words(format!("a\n{words}"), words),
+            format!("a\n{words}")
+        );
+        assert_eq!(with_last_words("a".into(), words), format!("a\n{words}"));
     }
 }

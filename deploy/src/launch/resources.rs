@@ -252,8 +252,8 @@ impl Measured {
         let path = out.join("resources.json");
         match serde_json::to_vec_pretty(self) {
             Ok(json) => {
-                if let Err(e) = std::fs::write(&path, json) {
-                    warn!("cannot write {}: {e}", path.display());
+                if let Err(e) = crate::outputs::write_atomic(&path, &json) {
+                    warn!("{e:#}");
                 }
             }
             Err(e) => warn!("resources not serializable: {e}"),

@@ -10,7 +10,7 @@
 pub mod metrics;
 mod report;
 pub mod spec;
-mod table;
+pub(crate) mod table;
 
 use std::path::Path;
 use std::sync::mpsc;
@@ -42,14 +42,17 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
                 print_plan(&plan);
                 return Ok(());
             }
-            sweep(&plan, &out, shard, jobs)?;
+            out.prepare()?;
+            sweep(&plan, out.dir(), shard, jobs)?;
             if report {
-                report::write(&out)?;
+                report::write(out.dir())?;
             }
             Ok(())
         }
         SweepConfig::Merge { parts, out, report } => {
-            let (m, n) = table::merge(&parts, &out)?;
+            // The parts are read and checked before the old results go.
+            let (m, n) = table::merge(&parts, out.dir(), || out.prepare())?;
+            let out = out.dir();
             println!(
                 "merged {n} runs of sweep {} from {} parts into {}",
                 m.fingerprint,
@@ -57,7 +60,7 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
                 out.join(table::RUNS).display()
             );
             if report {
-                report::write(&out)?;
+                report::write(out)?;
             }
             Ok(())
         }
@@ -148,10 +151,15 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
         .context("cannot start the sweep's threads")?;
     let (tx, rx) = mpsc::channel::<(usize, Result<Record>)>();
     let mut failures = Vec::new();
+    // Set when a row cannot be written (a full disk): the runs not started are not.
+    let stop = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| -> Result<()> {
         s.spawn(|| {
             pool.install(|| {
                 pending.par_iter().for_each_with(tx, |tx, run| {
+                    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        return;
+                    }
                     // The receiver outlives every sender; a send fails only if it is gone.
                     let _ = tx.send((run.index, run_one(run)));
                 })
@@ -159,7 +167,12 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
         });
         for (index, result) in rx {
             match result {
-                Ok(record) => appender.append(&record)?,
+                Ok(record) => {
+                    if let Err(e) = appender.append(&record) {
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                        return Err(e);
+                    }
+                }
                 Err(e) => {
                     bar.suspend(|| eprintln!("run {index} failed: {e:#}"));
                     failures.push((index, e));

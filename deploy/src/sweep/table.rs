@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
+use crate::outputs::write_atomic;
 use crate::sweep::spec::Shard;
 
 pub const RUNS: &str = "runs.csv";
@@ -95,42 +96,49 @@ fn rows(dir: &Path, columns: &[String]) -> Result<(BTreeMap<usize, Record>, bool
     Ok((out, cut))
 }
 
-/// Writes `rows` (sorted by run number) under the header of `m` to `dir/runs.csv`, through
-/// a temporary file so that a reader never sees half a table.
-fn write_all(dir: &Path, m: &Manifest, rows: &BTreeMap<usize, Record>) -> Result<()> {
-    let path = dir.join(RUNS);
-    let tmp = dir.join(format!("{RUNS}.tmp"));
-    {
-        let mut w = csv::Writer::from_path(&tmp)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        w.write_record(&m.columns)?;
-        for r in rows.values() {
-            w.write_record(r)?;
-        }
-        w.flush()?;
+/// `records` as CSV text, one line each.
+fn csv_text<'a>(records: impl IntoIterator<Item = &'a Record>) -> Result<Vec<u8>> {
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(Vec::new());
+    for r in records {
+        w.write_record(r)?;
     }
-    std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))
+    w.into_inner().context("rendering CSV rows")
+}
+
+/// Writes `rows` (sorted by run number) under the header of `m` to `dir/runs.csv`.
+fn write_all(dir: &Path, m: &Manifest, rows: &BTreeMap<usize, Record>) -> Result<()> {
+    let header: Record = m.columns.clone();
+    let text = csv_text(std::iter::once(&header).chain(rows.values()))?;
+    write_atomic(&dir.join(RUNS), &text)
 }
 
 fn write_manifest(dir: &Path, m: &Manifest) -> Result<()> {
-    let path = dir.join(MANIFEST);
-    std::fs::write(&path, serde_json::to_string_pretty(m)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))
+    let text = serde_json::to_string_pretty(m)? + "\n";
+    write_atomic(&dir.join(MANIFEST), text.as_bytes())
 }
 
-/// Appends finished runs to a results folder.
+/// Appends finished runs to a results folder, each row whole or not at all.
 #[derive(Debug)]
 pub struct Appender {
     path: PathBuf,
-    writer: csv::Writer<File>,
+    file: File,
+    /// The file's length: it ends on a whole row here.
+    len: u64,
 }
 
 impl Appender {
     pub fn append(&mut self, record: &Record) -> Result<()> {
-        self.writer.write_record(record)?;
-        self.writer
-            .flush()
-            .with_context(|| format!("cannot write {}", self.path.display()))
+        use std::io::Write as _;
+        let text = csv_text([record])?;
+        if let Err(e) = self.file.write_all(&text) {
+            // A part of the row may be on disk (a full disk): cut it off again.
+            let _ = self.file.set_len(self.len);
+            return Err(e).with_context(|| format!("cannot write {}", self.path.display()));
+        }
+        self.len += text.len() as u64;
+        Ok(())
     }
 }
 
@@ -190,10 +198,11 @@ pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
         .append(true)
         .open(&path)
         .with_context(|| format!("cannot open {}", path.display()))?;
-    let writer = csv::WriterBuilder::new()
-        .has_headers(false)
-        .from_writer(file);
-    Ok((Appender { path, writer }, done))
+    let len = file
+        .metadata()
+        .with_context(|| format!("cannot read {}", path.display()))?
+        .len();
+    Ok((Appender { path, file, len }, done))
 }
 
 /// Sorts a finished part's table by run number.
@@ -210,8 +219,13 @@ pub fn read(dir: &Path) -> Result<(Manifest, BTreeMap<usize, Record>)> {
 }
 
 /// Joins the parts' folders into `out`: they must be parts of one sweep, and every run of
-/// it must be in exactly one of them.
-pub fn merge(parts: &[PathBuf], out: &Path) -> Result<(Manifest, usize)> {
+/// it must be in exactly one of them. `prepare` makes `out` ready once they are read and
+/// checked, before anything is written.
+pub fn merge(
+    parts: &[PathBuf],
+    out: &Path,
+    prepare: impl FnOnce() -> Result<()>,
+) -> Result<(Manifest, usize)> {
     let mut first: Option<(PathBuf, Manifest)> = None;
     let mut all: BTreeMap<usize, (PathBuf, Record)> = BTreeMap::new();
     for part in parts {
@@ -259,6 +273,7 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<(Manifest, usize)> {
         shard: Shard::WHOLE,
         ..m0
     };
+    prepare()?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let rows: BTreeMap<usize, Record> = all.into_iter().map(|(k, (_, r))| (k, r)).collect();
     write_manifest(out, &merged)?;
@@ -371,18 +386,18 @@ mod tests {
         };
         let (p0, p1) = (part(0, &[0, 2, 4]), part(1, &[5, 3, 1]));
         let out = root.path().join("all");
-        let (m, n) = merge(&[p0.clone(), p1.clone()], &out).expect("merges");
+        let (m, n) = merge(&[p0.clone(), p1.clone()], &out, || Ok(())).expect("merges");
         assert_eq!((n, m.shard), (6, Shard::WHOLE));
         let (_, rows) = read(&out).expect("reads");
         assert_eq!(rows.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3, 4, 5]);
-        let err = merge(std::slice::from_ref(&p0), &out)
+        let err = merge(std::slice::from_ref(&p0), &out, || Ok(()))
             .expect_err("a gap")
             .to_string();
         assert!(
             err.contains("3 of 6 runs are in no part (runs 1, 3, 5)"),
             "{err}"
         );
-        let err = merge(&[p0.clone(), p0.clone(), p1], &out)
+        let err = merge(&[p0.clone(), p0.clone(), p1], &out, || Ok(()))
             .expect_err("a double")
             .to_string();
         assert!(err.contains("run 0 is in both"), "{err}");

@@ -3,9 +3,12 @@
 //! are streamed (`Streams`): created with their header when the run starts, then the rows
 //! the aggregator hands out (`Aggregator::drain_rows`) are appended and flushed at every
 //! snapshot and at the end, and `Committed` says how long each file was then, so that a
-//! resumed monitor cuts away what was appended after the snapshot it resumes from.
+//! resumed monitor cuts away what was appended after the snapshot it resumes from. A
+//! write that fails (a full disk) cuts the file back to its last flush, which ends on a
+//! whole row, and the stream takes no more rows: each table is a whole prefix of the run.
 //! `write` writes the rest at the end, each to a temporary file renamed into place so that
-//! a reader never sees half a file: `summary.json`, `agents.csv`, `events.csv` and
+//! a reader never sees half a file (a temporary file that cannot be written whole is
+//! removed, and the file is then not written at all): `summary.json`, `agents.csv`, `events.csv` and
 //! `trash.csv` (bounded by the scenario, not by the run's length: one row per robot, per
 //! event, per piece of trash). The columns are those of `nodswarm_monitor_core::tables`;
 //! nothing here formats a row. The monitor's snapshots (`monitor-a.snap`,
@@ -47,13 +50,17 @@ pub enum OutputError {
 }
 
 fn write_file(path: &Path, contents: &[u8]) -> Result<(), OutputError> {
-    // Write then rename, so a reader never sees half a file.
+    // Write then rename, so a reader never sees half a file; a temporary file that could
+    // not be written whole goes (the file is then not written at all).
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, contents)
         .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|source| OutputError::Write {
-            path: path.to_owned(),
-            source,
+        .map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            OutputError::Write {
+                path: path.to_owned(),
+                source,
+            }
         })
 }
 
@@ -90,6 +97,10 @@ struct Stream {
     path: PathBuf,
     file: BufWriter<File>,
     len: u64,
+    /// The length at the last flush: whole rows (every batch ends with its row's end).
+    flushed: u64,
+    /// Why a write failed, after which the file stays cut back to `flushed`.
+    failed: Option<std::io::ErrorKind>,
     /// Reused for the text of each batch of rows.
     text: String,
 }
@@ -107,6 +118,8 @@ impl Stream {
             file: BufWriter::new(file),
             path,
             len: 0,
+            flushed: 0,
+            failed: None,
             text: tables::header::<R>(),
         };
         stream.write_text()?;
@@ -140,6 +153,8 @@ impl Stream {
             path,
             file,
             len: committed,
+            flushed: committed,
+            failed: None,
             text: String::new(),
         })
     }
@@ -154,22 +169,62 @@ impl Stream {
     }
 
     fn write_text(&mut self) -> Result<(), OutputError> {
-        self.file
-            .write_all(self.text.as_bytes())
-            .map_err(|source| OutputError::Write {
-                path: self.path.clone(),
-                source,
-            })?;
+        self.check()?;
+        if let Err(source) = self.file.write_all(self.text.as_bytes()) {
+            return Err(self.cut_back(source));
+        }
         self.len += self.text.len() as u64;
         Ok(())
     }
 
     fn flush(&mut self) -> Result<u64, OutputError> {
-        self.file.flush().map_err(|source| OutputError::Write {
+        self.check()?;
+        if let Err(source) = self.file.flush() {
+            return Err(self.cut_back(source));
+        }
+        self.flushed = self.len;
+        Ok(self.len)
+    }
+
+    /// The error of an earlier failed write, again: the rows it lost would leave a hole.
+    fn check(&self) -> Result<(), OutputError> {
+        match self.failed {
+            None => Ok(()),
+            Some(kind) => Err(OutputError::Write {
+                path: self.path.clone(),
+                source: std::io::Error::new(
+                    kind,
+                    "an earlier write failed; the file ends at its last whole row",
+                ),
+            }),
+        }
+    }
+
+    /// After a failed write: the rows not yet flushed are dropped (the buffer is thrown
+    /// away, never written) and the file is cut back to `flushed`, its last whole row.
+    fn cut_back(&mut self, source: std::io::Error) -> OutputError {
+        self.failed = Some(source.kind());
+        if let Ok(clone) = self.file.get_ref().try_clone() {
+            let old = std::mem::replace(&mut self.file, BufWriter::new(clone));
+            // `into_parts` hands the buffer back instead of writing it.
+            let (file, _unwritten) = old.into_parts();
+            let cut = file.set_len(self.flushed).and_then(|()| {
+                std::io::Seek::seek(self.file.get_mut(), std::io::SeekFrom::Start(self.flushed))
+                    .map(|_| ())
+            });
+            if let Err(e) = cut {
+                tracing::warn!(
+                    "{}: could not be cut back to its last whole row ({} bytes): {e}",
+                    self.path.display(),
+                    self.flushed
+                );
+            }
+        }
+        self.len = self.flushed;
+        OutputError::Write {
             path: self.path.clone(),
             source,
-        })?;
-        Ok(self.len)
+        }
     }
 }
 

@@ -219,6 +219,9 @@ struct Monitor {
     /// The first state past tick 0 and when it came: the wall-clock figures start there.
     first: Option<(Instant, u64)>,
     last_state_at: Instant,
+    /// A streamed file could not be written (a full disk): the run's record is cut short,
+    /// and the monitor ends with this error instead of writing a summary of rows it lacks.
+    failed: Option<OutputError>,
 }
 
 impl Monitor {
@@ -284,6 +287,7 @@ impl Monitor {
             ticks_per_s: 0.0,
             first: None,
             last_state_at: Instant::now(),
+            failed: None,
         };
         if let Some(state) = state {
             let verdict = monitor.agg.on_state(state);
@@ -414,7 +418,13 @@ impl Monitor {
                     warn!("monitor snapshot not saved: {e}");
                 }
             }
-            Err(e) => warn!("rows not appended, monitor snapshot not saved: {e}"),
+            Err(e) => {
+                // The table now ends at its last whole row; rows after a hole would be
+                // worse than none.
+                warn!("rows not appended, monitor snapshot not saved: {e}");
+                self.failed = Some(e);
+                return Flow::End;
+            }
         }
         self.next_snapshot = Instant::now() + SNAPSHOT_EVERY.max(t0.elapsed() * 10);
         Flow::Continue
@@ -440,6 +450,9 @@ impl Monitor {
     /// The last events from the log, the final statistics and the run's files; the
     /// snapshots are removed once the run is complete.
     async fn end(mut self, lost: u64) -> Result<Summary, MonitorError> {
+        if let Some(e) = self.failed.take() {
+            return Err(e.into());
+        }
         // The finish event follows the final state; the log has every event (the world
         // lingers after the end, so it still answers).
         if !self.fill_from_log().await {

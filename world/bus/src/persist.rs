@@ -8,6 +8,10 @@
 //! after every other change that emits events, and publishes events only once they are
 //! committed: whatever a listener has seen, a resumed world has too.
 //!
+//! The log begins with a header naming the run (`World::run_id`), and a checkpoint is
+//! resumed only beside the log of its own run that holds every event it covers: another
+//! run's checkpoint, or a log cut below it, is an error, never a log rewritten to fit.
+//!
 //! Order within a commit: the new events are appended to the log first, then the
 //! checkpoint (which records how many events it covers) replaces the old one. A kill
 //! between the two leaves log entries beyond the checkpoint; resuming drops them, and the
@@ -32,6 +36,9 @@ use nodswarm_world_core::World;
 
 const CHECKPOINT_STEM: &str = "world";
 const LOG: &str = "events.log";
+/// The log's first bytes, followed by the run id (u64, little-endian).
+const LOG_MAGIC: &[u8; 8] = b"NSWLOG01";
+const LOG_HEADER_BYTES: usize = 16;
 const CHECKPOINT_KIND: SnapshotKind = SnapshotKind::WorldCheckpoint;
 /// An event frame larger than this is corruption, not an event.
 const MAX_EVENT_BYTES: u32 = 16 << 20;
@@ -48,6 +55,17 @@ pub enum PersistError {
     Snapshot(#[from] SnapshotError),
     #[error("{0} already holds a world's state: resume it (--resume) or choose another folder")]
     NotEmpty(PathBuf),
+    #[error("{0} is not a world's event log: it does not begin with the log's header")]
+    NotALog(PathBuf),
+    #[error(
+        "{dir}: its checkpoint is of run {checkpoint:016x} but its {LOG} of run {log:016x}: \
+         they are not one run's state"
+    )]
+    OtherRun {
+        dir: PathBuf,
+        checkpoint: u64,
+        log: u64,
+    },
     #[error("{0} holds no intact world checkpoint (world-a.snap or world-b.snap) to resume from")]
     NothingToResume(PathBuf),
     #[error(
@@ -79,6 +97,20 @@ pub fn has_checkpoint(dir: &Path) -> bool {
     Slots::exist(dir, CHECKPOINT_STEM)
 }
 
+/// Whether `dir` holds any of a world's state: a checkpoint (intact or not) or an event
+/// log with anything in it.
+pub fn holds_state(dir: &Path) -> bool {
+    has_checkpoint(dir) || std::fs::metadata(dir.join(LOG)).is_ok_and(|m| m.len() > 0)
+}
+
+/// The log's header for the run `run_id`.
+fn log_header(run_id: u64) -> [u8; LOG_HEADER_BYTES] {
+    let mut h = [0; LOG_HEADER_BYTES];
+    h[..8].copy_from_slice(LOG_MAGIC);
+    h[8..].copy_from_slice(&run_id.to_le_bytes());
+    h
+}
+
 /// The event log, in memory (for listeners that ask for what they missed) and, with a
 /// state folder, on disk with the checkpoint.
 #[derive(Debug, Default)]
@@ -93,15 +125,20 @@ impl Store {
         Self::default()
     }
 
-    /// A fresh state folder for a new run (created if missing; refused if it holds a
-    /// checkpoint already, which a new run would silently destroy).
-    pub fn create(dir: &Path, durable: bool) -> Result<Self, PersistError> {
+    /// A fresh state folder for the new run `run_id` (created if missing; refused if it
+    /// holds a checkpoint or an event log already, which a new run would destroy).
+    pub fn create(dir: &Path, durable: bool, run_id: u64) -> Result<Self, PersistError> {
         std::fs::create_dir_all(dir).map_err(io("create", dir))?;
-        if has_checkpoint(dir) {
+        if holds_state(dir) {
             return Err(PersistError::NotEmpty(dir.to_owned()));
         }
         let log_path = dir.join(LOG);
-        let log = File::create(&log_path).map_err(io("create", &log_path))?;
+        let mut log = File::create(&log_path).map_err(io("create", &log_path))?;
+        log.write_all(&log_header(run_id))
+            .map_err(io("write", &log_path))?;
+        if durable {
+            log.sync_data().map_err(io("fsync", &log_path))?;
+        }
         Ok(Self {
             events: Vec::new(),
             disk: Some(Disk {
@@ -135,7 +172,21 @@ impl Store {
             .map_err(io("open", &log_path))?;
         let mut bytes = Vec::new();
         log.read_to_end(&mut bytes).map_err(io("read", &log_path))?;
-        let (all, _) = read_frames(&bytes, u64::MAX);
+        if bytes.len() < LOG_HEADER_BYTES || &bytes[..8] != LOG_MAGIC {
+            return Err(PersistError::NotALog(log_path));
+        }
+        let log_run = u64::from_le_bytes(bytes[8..LOG_HEADER_BYTES].try_into().expect("8 bytes"));
+        let bytes = &bytes[LOG_HEADER_BYTES..];
+        // Every checkpoint here must be of the log's run; a newer one of another run could
+        // otherwise be passed over for an older one, and one alone would rewrite the log.
+        if let Some((_, cp)) = intact.iter().find(|(_, cp)| cp.world.run_id() != log_run) {
+            return Err(PersistError::OtherRun {
+                dir: dir.to_owned(),
+                checkpoint: cp.world.run_id(),
+                log: log_run,
+            });
+        }
+        let (all, _) = read_frames(bytes, u64::MAX);
         // The newest checkpoint whose events the log holds intact (after a power loss the
         // newest checkpoint can be on disk while the log's tail is not).
         let have = all.len() as u64;
@@ -151,9 +202,9 @@ impl Store {
             });
         };
         let want = cp.world.events_logged();
-        let (events, used) = read_frames(&bytes, want);
+        let (events, used) = read_frames(bytes, want);
         // Entries past the checkpoint were never published: drop them.
-        log.set_len(used as u64)
+        log.set_len((LOG_HEADER_BYTES + used) as u64)
             .map_err(io("truncate", &log_path))?;
         log.seek(SeekFrom::End(0)).map_err(io("seek", &log_path))?;
         Ok((
@@ -281,7 +332,8 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let scenario = Scenario::default_scenario();
         let mut world = World::new(&scenario);
-        let mut store = Store::create(dir.path(), false).expect("created");
+        world.set_run_id(41);
+        let mut store = Store::create(dir.path(), false, 41).expect("created");
         for id in 0..world.robot_count() {
             let who = Claimant {
                 pid: 100 + id,
@@ -339,7 +391,7 @@ mod tests {
         }
         assert_eq!(resumed, original);
         assert!(
-            Store::create(dir.path(), false).is_err(),
+            Store::create(dir.path(), false, 42).is_err(),
             "a new run refuses a used folder"
         );
     }
@@ -347,8 +399,13 @@ mod tests {
     /// A folder with two commits: commit 0 (no events, to world-a.snap) and commit 1 (the
     /// initial trash events, to world-b.snap). Returns the world as of commit 0.
     fn two_commits(dir: &Path) -> World {
+        two_commits_of(dir, 9)
+    }
+
+    fn two_commits_of(dir: &Path, run_id: u64) -> World {
         let mut world = World::new(&Scenario::default_scenario());
-        let mut store = Store::create(dir, false).expect("created");
+        world.set_run_id(run_id);
+        let mut store = Store::create(dir, false, run_id).expect("created");
         store.commit(&world, &[]).expect("commit 0");
         let first = world.clone();
         let events = world.initial_trash_events();
@@ -379,8 +436,8 @@ mod tests {
             .write(true)
             .open(dir.path().join(LOG))
             .expect("log")
-            .set_len(0)
-            .expect("lose the log");
+            .set_len(LOG_HEADER_BYTES as u64)
+            .expect("lose the log's events");
         let (resumed, store) = Store::resume(dir.path(), false).expect("falls back");
         assert_eq!(resumed, first);
         assert_eq!(store.len(), 0);
@@ -394,5 +451,56 @@ mod tests {
             err.to_string().contains("no intact world checkpoint"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn another_run_s_checkpoint_beside_this_run_s_log_is_refused_and_the_log_kept() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let other = tempfile::tempdir().expect("temp dir");
+        two_commits_of(dir.path(), 1);
+        two_commits_of(other.path(), 2);
+        // Run 2's checkpoints copied beside run 1's log.
+        for p in Slots::paths(other.path(), CHECKPOINT_STEM) {
+            let to = dir.path().join(p.file_name().expect("a name"));
+            std::fs::copy(&p, to).expect("copy");
+        }
+        let log = std::fs::read(dir.path().join(LOG)).expect("log");
+        let err = Store::resume(dir.path(), false).expect_err("another run's checkpoint");
+        assert!(
+            matches!(
+                err,
+                PersistError::OtherRun {
+                    checkpoint: 2,
+                    log: 1,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains("not one run's state"), "{err}");
+        assert_eq!(
+            std::fs::read(dir.path().join(LOG)).expect("log"),
+            log,
+            "the log was rewritten"
+        );
+        // A log that is not one (from before the header, or another file) is refused too.
+        std::fs::write(dir.path().join(LOG), b"").expect("write");
+        let err = Store::resume(dir.path(), false).expect_err("no header");
+        assert!(matches!(err, PersistError::NotALog(_)), "{err}");
+    }
+
+    #[test]
+    fn a_new_run_refuses_a_folder_holding_only_a_log() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        two_commits(dir.path());
+        for p in Slots::paths(dir.path(), CHECKPOINT_STEM) {
+            std::fs::write(p, b"").expect("empty the checkpoint");
+        }
+        assert!(!has_checkpoint(dir.path()));
+        assert!(holds_state(dir.path()));
+        let log = std::fs::read(dir.path().join(LOG)).expect("log");
+        let err = Store::create(dir.path(), false, 3).expect_err("the log would be lost");
+        assert!(matches!(err, PersistError::NotEmpty(_)), "{err}");
+        assert_eq!(std::fs::read(dir.path().join(LOG)).expect("log"), log);
     }
 }

@@ -258,6 +258,12 @@ impl World {
     pub fn set_run_id(&mut self, run_id: u64) {
         self.run_id = run_id;
     }
+
+    /// The run's id (`set_run_id`).
+    pub fn run_id(&self) -> u64 {
+        self.run_id
+    }
+
     /// The tick about to run (equal to the number of ticks completed).
     pub fn tick(&self) -> u64 {
         self.tick
