@@ -51,7 +51,18 @@ fn is_result(name: &str, is_dir: bool) -> bool {
             .is_some_and(|e| RESULT_EXTENSIONS.contains(&e))
 }
 
-/// The results in `dir`, by name in order (none if it does not exist).
+/// The entries that say best what a folder holds, named first in a refusal.
+const TELLING: &[&str] = &[
+    "summary.json",
+    "sweep.json",
+    "runs.csv",
+    "events.log",
+    "world-state",
+    "bench.json",
+];
+
+/// The results in `dir`, the telling ones first, then by name (none if it does not
+/// exist).
 pub(crate) fn results_in(dir: &Path) -> Vec<String> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Vec::new();
@@ -64,7 +75,10 @@ pub(crate) fn results_in(dir: &Path) -> Vec<String> {
             is_result(&name, is_dir).then_some(name)
         })
         .collect();
-    found.sort();
+    found.sort_by_key(|name| {
+        let rank = TELLING.iter().position(|t| t == name);
+        (rank.unwrap_or(TELLING.len()), name.clone())
+    });
     found
 }
 
@@ -179,8 +193,8 @@ mod tests {
         assert_eq!(
             e.to_string(),
             format!(
-                "--out {}: holds another run's results (allocation.png, allocation.svg, \
-                 summary.json, trash.csv, world-state); choose another folder, or add \
+                "--out {}: holds another run's results (summary.json, world-state, \
+                 allocation.png, allocation.svg, trash.csv); choose another folder, or add \
                  --replace to remove them first",
                 dir.display()
             )
