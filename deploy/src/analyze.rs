@@ -44,8 +44,8 @@ struct SceneArena {
 
 fn safety_filter(a: &SafetyFilterArgs) -> Result<()> {
     use nalgebra::Vector2;
-    let text = std::fs::read_to_string(&a.scene)
-        .map_err(|e| UsageError(format!("--scene {}: {e}", a.scene.display())))?;
+    let text = crate::config::read_bounded(&a.scene)
+        .map_err(|why| UsageError(format!("--scene {}: {why}", a.scene.display())))?;
     let scene: Scene = serde_json::from_str(&text)
         .map_err(|e| UsageError(format!("--scene {}: {e}", a.scene.display())))?;
     let bad = |field: String, why: &str| -> anyhow::Error {

@@ -18,6 +18,7 @@ use nix::unistd::Pid;
 use nodswarm_monitor_core::Summary;
 
 use crate::chaos::{self, Fault};
+use crate::cli::flag;
 use crate::config::{self, ChaosConfig};
 use crate::invariants::{self, Expect, Violation};
 use crate::outputs::write_scenario;
@@ -143,27 +144,20 @@ pub(crate) async fn run(cfg: ChaosConfig) -> Result<()> {
 fn run_args(cfg: &ChaosConfig, dir: &Path, seed: Option<u64>) -> Vec<String> {
     let mut a = vec![
         "run".to_owned(),
-        "--scenario".into(),
-        cfg.out.join("scenario.toml").display().to_string(),
-        "--lease-ms".into(),
-        cfg.lease_ms.to_string(),
-        "--resume-grace-s".into(),
-        cfg.resume_grace_s.to_string(),
+        flag("--scenario", cfg.out.join("scenario.toml").display()),
+        flag("--lease-ms", cfg.lease_ms),
+        flag("--resume-grace-s", cfg.resume_grace_s),
         "--quiet".into(),
-        "--out".into(),
-        dir.display().to_string(),
+        flag("--out", dir.display()),
     ];
     if cfg.agent_state {
         a.push("--agent-state".into());
     }
     if cfg.agents_per_process > 1 {
-        a.extend([
-            "--agents-per-process".into(),
-            cfg.agents_per_process.to_string(),
-        ]);
+        a.push(flag("--agents-per-process", cfg.agents_per_process));
     }
     if let Some(seed) = seed {
-        a.extend(["--chaos".into(), format!("random:{seed}")]);
+        a.push(flag("--chaos", format_args!("random:{seed}")));
     }
     a
 }

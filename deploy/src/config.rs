@@ -33,27 +33,45 @@ use crate::error::UsageError;
 use crate::sweep::spec::{self as sweep_spec, Plan, Shard};
 use crate::zenoh_cfg::{self, Role};
 
-/// The most a scenario file or a chaos plan file may hold: the largest shipped scenario
-/// is under 10 KiB, and a file past this is not one (`/dev/zero`, a log named by mistake),
-/// which must be refused before it is read into memory.
+/// The most a scenario file, a chaos plan, a sweep spec or a Zenoh configuration may
+/// hold (a run's own files have their own bound, `outputs::MAX_TABLE_BYTES`): the largest
+/// shipped scenario is under 10 KiB, and a file past this is not one (`/dev/zero`, a log
+/// named by mistake), which must be refused before it is read into memory.
 pub(crate) const MAX_INPUT_BYTES: u64 = 1 << 20;
 
-/// The text of the file at `path`, read only up to `MAX_INPUT_BYTES` (a device or a pipe
-/// has no length to check first): the reason in words when it cannot be read, is longer,
-/// or is not UTF-8.
+/// The text of the file at `path`, read only up to `MAX_INPUT_BYTES`: the reason in words
+/// when it cannot be read, is not a regular file, is longer, or is not UTF-8.
 pub(crate) fn read_bounded(path: &Path) -> std::result::Result<String, String> {
+    read_at_most(path, MAX_INPUT_BYTES)
+}
+
+/// The text of the regular file at `path`, at most `max` bytes. A FIFO or a device is
+/// refused before it is opened (opening a FIFO waits for a writer; a device may never
+/// end), and the read stops at `max` whatever the file's length says (it may grow).
+pub(crate) fn read_at_most(path: &Path, max: u64) -> std::result::Result<String, String> {
     use std::io::Read as _;
-    let file =
-        std::fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut bytes = Vec::new();
-    file.take(MAX_INPUT_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    if bytes.len() as u64 > MAX_INPUT_BYTES {
+    let cannot = |e: std::io::Error| format!("cannot read {}: {e}", path.display());
+    let meta = std::fs::metadata(path).map_err(cannot)?;
+    let longer = || {
+        format!(
+            "{} is longer than {max} bytes, the most such a file may hold",
+            path.display()
+        )
+    };
+    if !meta.is_file() {
         return Err(format!(
-            "{} is longer than {MAX_INPUT_BYTES} bytes, the most such a file may hold",
+            "{} is not a regular file (a FIFO, a device or a folder)",
             path.display()
         ));
+    }
+    if meta.len() > max {
+        return Err(longer());
+    }
+    let file = std::fs::File::open(path).map_err(cannot)?;
+    let mut bytes = Vec::new();
+    file.take(max + 1).read_to_end(&mut bytes).map_err(cannot)?;
+    if bytes.len() as u64 > max {
+        return Err(longer());
     }
     String::from_utf8(bytes).map_err(|_| format!("{} is not UTF-8 text", path.display()))
 }
@@ -739,11 +757,8 @@ impl SweepConfig {
                 .map_err(|e| UsageError(format!("--shard: value {text:?} {e}")))?,
             None => Shard::WHOLE,
         };
-        let jobs = match args.jobs {
-            Some(0) => return Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
-            Some(j) => j,
-            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let jobs = check_jobs(args.jobs, cores)?;
         let plan = sweep_spec::load(&spec)?;
         let out = args.out.unwrap_or_else(|| {
             let stem = spec
@@ -759,6 +774,25 @@ impl SweepConfig {
             report: args.report,
             plan_only: args.plan,
         })
+    }
+}
+
+/// Runs at once per core at most (`sweep --jobs`): each run is one busy thread, so more
+/// than one per core only shares the cores, and each holds a world in memory.
+pub(crate) const MAX_JOBS_PER_CORE: usize = 4;
+
+/// `--jobs`, or one run per core; at least 1, at most `MAX_JOBS_PER_CORE` per core.
+fn check_jobs(jobs: Option<usize>, cores: usize) -> Result<usize> {
+    let most = MAX_JOBS_PER_CORE * cores;
+    match jobs {
+        None => Ok(cores),
+        Some(0) => Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
+        Some(j) if j > most => Err(UsageError(format!(
+            "--jobs: value {j} must be at most {most}, {MAX_JOBS_PER_CORE} runs at once per \
+             core of the {cores} this machine has"
+        ))
+        .into()),
+        Some(j) => Ok(j),
     }
 }
 
@@ -955,15 +989,67 @@ mod tests {
         let cfg =
             run_config(&["--duration", "30", "--chaos", "kill agent 1 at 5s"]).expect("valid");
         assert_eq!(cfg.faults.len(), 1);
-        // A device that never ends is read up to the bound, then refused.
+        // A device that never ends is refused unread.
         let e = run_config(&["--scenario", "/dev/zero"]).expect_err("an endless file");
         let m = usage_message(e);
-        assert!(m.contains("/dev/zero is longer than 1048576 bytes"), "{m}");
+        assert!(m.contains("/dev/zero is not a regular file"), "{m}");
         let dir = tempfile::tempdir().expect("tempdir");
         let big = dir.path().join("big.toml");
         std::fs::write(&big, vec![b'#'; (MAX_INPUT_BYTES + 1) as usize]).expect("write");
         let e = run_config(&["--chaos", big.to_str().expect("utf-8")]).expect_err("a big plan");
         assert!(usage_message(e).contains("longer than"));
+    }
+
+    #[test]
+    fn sweep_jobs_are_capped_at_a_stated_multiple_of_the_cores() {
+        assert_eq!(check_jobs(None, 2).expect("default"), 2);
+        assert_eq!(check_jobs(Some(8), 2).expect("4 per core"), 8);
+        let e = check_jobs(Some(100_000), 2).expect_err("100000 threads");
+        assert_eq!(
+            usage_message(e),
+            "--jobs: value 100000 must be at most 8, 4 runs at once per core of the 2 this \
+             machine has"
+        );
+        let e = check_jobs(Some(0), 2).expect_err("no thread");
+        assert_eq!(usage_message(e), "--jobs: value 0 must be at least 1");
+    }
+
+    #[test]
+    fn every_file_a_command_reads_is_a_regular_file_read_up_to_its_bound() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let fifo = dir.path().join("fifo.toml");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .expect("mkfifo runs");
+        assert!(made.success());
+        // Sparse: as long as it says, without the disk.
+        let huge = dir.path().join("huge.toml");
+        std::fs::File::create(&huge)
+            .and_then(|f| f.set_len(MAX_INPUT_BYTES + 1))
+            .expect("a sparse file");
+        let fifo_s = fifo.to_str().expect("utf-8");
+        let huge_s = huge.to_str().expect("utf-8");
+        for (path, why) in [
+            ("/dev/zero", "/dev/zero is not a regular file"),
+            (fifo_s, &format!("{fifo_s} is not a regular file") as &str),
+            (
+                huge_s,
+                &format!("{huge_s} is longer than 1048576 bytes") as &str,
+            ),
+        ] {
+            for flags in [["--scenario", path], ["--chaos", path]] {
+                let m = usage_message(run_config(&flags).expect_err(path));
+                assert!(m.contains(why), "{flags:?}: {m}");
+            }
+        }
+        // Exactly at the bound is still read.
+        let full = dir.path().join("full.txt");
+        std::fs::write(&full, vec![b'#'; MAX_INPUT_BYTES as usize]).expect("write");
+        assert_eq!(
+            read_bounded(&full).expect("at the bound").len() as u64,
+            MAX_INPUT_BYTES
+        );
     }
 
     #[test]

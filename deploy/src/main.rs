@@ -1,13 +1,13 @@
 //! `nodswarm`: parse flags, set up logging and the async runtime, hand the command to
-//! `nodswarm::dispatch`, report an error on one line (exit code 2 for bad input). No
-//! command logic lives here.
+//! `nodswarm::dispatch`, report an error on one line (exit code 2 for bad input, 3 for an
+//! agent process whose model diverged). No command logic lives here.
 
 use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::Parser;
 use nodswarm::cli::{Cli, Command};
-use nodswarm::UsageError;
+use nodswarm::{Diverged, UsageError, DIVERGED_EXIT};
 
 /// Tokio worker threads of an agent process of one agent: one, since a second only adds
 /// wake-ups (measured: 3.3 against 4.3 context switches per agent-step at 100 agents,
@@ -74,6 +74,8 @@ fn main() -> ExitCode {
             say(&format!("nodswarm: {e:#}"));
             if e.downcast_ref::<UsageError>().is_some() {
                 ExitCode::from(2)
+            } else if e.downcast_ref::<Diverged>().is_some() {
+                ExitCode::from(DIVERGED_EXIT)
             } else {
                 ExitCode::FAILURE
             }

@@ -9,6 +9,27 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+/// The most points one line of a plot is drawn with: a plot 960 pixels wide shows no
+/// more, and a run of 10^8 ticks would otherwise write each one into the SVG.
+pub(crate) const MAX_LINE_POINTS: usize = 2_000;
+
+/// Every k-th of `points` and the last one, k the smallest step that keeps at most `max`
+/// (all of them when they are fewer): a line drawn through these has the shape of the
+/// whole at the plot's resolution.
+pub(crate) fn thinned<T: Copy>(points: &[T], max: usize) -> Vec<T> {
+    let max = max.max(2);
+    if points.len() <= max {
+        return points.to_vec();
+    }
+    // At most max - 1 picked by the step, and the last.
+    let step = (points.len() - 1).div_ceil(max - 1);
+    let mut out: Vec<T> = points.iter().step_by(step).copied().collect();
+    if (points.len() - 1) % step != 0 {
+        out.push(points[points.len() - 1]);
+    }
+    out
+}
+
 pub(crate) fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting failed: {e:?}")
 }
@@ -221,4 +242,24 @@ where
     }
     legend(&mut chart)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod thinning_tests {
+    use super::*;
+
+    #[test]
+    fn a_thinned_line_has_at_most_its_bound_keeps_both_ends_and_short_lines_whole() {
+        let short: Vec<u32> = (0..10).collect();
+        assert_eq!(thinned(&short, 10), short);
+        for n in [11usize, 1_000, 2_001, 10_000, 1_000_003] {
+            let all: Vec<usize> = (0..n).collect();
+            for max in [2usize, 3, 100, MAX_LINE_POINTS] {
+                let t = thinned(&all, max);
+                assert!(t.len() <= max, "{n} by {max}: {}", t.len());
+                assert_eq!((t[0], t[t.len() - 1]), (0, n - 1), "{n} by {max}");
+                assert!(t.windows(2).all(|w| w[0] < w[1]));
+            }
+        }
+    }
 }

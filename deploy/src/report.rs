@@ -18,7 +18,14 @@ use plotters::prelude::*;
 use crate::declustering::{
     run_stats, RunStats, MAX_NEIGHBOURS, NEIGHBOUR_RADIUS_M, SLOWED_WINDOW_S,
 };
-use crate::plots::{legend, plot_err, save_both};
+use crate::plots::{legend, plot_err, save_both, thinned, MAX_LINE_POINTS};
+
+/// The most pieces an arena snapshot draws (evenly, one in k, the caption says k): more
+/// dots than that fill the patches' pixels and only make the SVG huge.
+const MAX_ARENA_PIECES: usize = 20_000;
+/// The most trajectory points an arena snapshot draws, shared by the robots (at least
+/// two per robot: where it started and where it is).
+const MAX_ARENA_PATH_POINTS: usize = 100_000;
 
 /// Each robot's trajectory rows, by robot id.
 type ByRobot<'a> = BTreeMap<usize, Vec<&'a TrajectoryRow>>;
@@ -230,8 +237,18 @@ where
     DB::ErrorType: 'static,
 {
     let (w, h) = (s.arena.half_width_m, s.arena.half_height_m);
+    let lying: Vec<&Piece> = pieces
+        .iter()
+        .filter(|p| p.placed_t_s <= t + 1e-9 && p.picked.is_none_or(|(pt, _)| pt > t + 1e-9))
+        .collect();
+    let every = lying.len().div_ceil(MAX_ARENA_PIECES).max(1);
+    let caption = if every > 1 {
+        format!("t = {t:.1} s (one piece in {every} drawn)")
+    } else {
+        format!("t = {t:.1} s")
+    };
     let mut chart = ChartBuilder::on(root)
-        .caption(format!("t = {t:.1} s"), ("sans-serif", 22))
+        .caption(caption, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(35)
         .y_label_area_size(45)
@@ -256,14 +273,13 @@ where
     }
     chart
         .draw_series(
-            pieces
+            lying
                 .iter()
-                .filter(|p| {
-                    p.placed_t_s <= t + 1e-9 && p.picked.is_none_or(|(pt, _)| pt > t + 1e-9)
-                })
+                .step_by(every)
                 .map(|p| Circle::new((p.x, p.y), 2, BLACK.filled())),
         )
         .map_err(plot_err)?;
+    let per_robot = MAX_ARENA_PATH_POINTS / traj.len().max(1);
     for (&id, points) in traj {
         let c = color(id);
         let path: Vec<(f64, f64)> = points
@@ -271,6 +287,7 @@ where
             .filter(|p| p.t_s <= t + 1e-9)
             .map(|p| (p.x, p.y))
             .collect();
+        let path = thinned(&path, per_robot);
         chart
             .draw_series(LineSeries::new(
                 path.iter().copied(),
@@ -337,9 +354,13 @@ where
         for &r in robots {
             let Some(points) = traj.get(&r) else { continue };
             let c = color(r);
+            let line: Vec<(f64, f64)> = points
+                .iter()
+                .filter_map(|p| get(p).map(|v| (p.t_s, v)))
+                .collect();
             chart
                 .draw_series(LineSeries::new(
-                    points.iter().filter_map(|p| get(p).map(|v| (p.t_s, v))),
+                    thinned(&line, MAX_LINE_POINTS),
                     c.stroke_width(2),
                 ))
                 .map_err(plot_err)?
@@ -389,11 +410,13 @@ where
         (|a| a.between, "between", RGBColor(120, 120, 120)),
     ];
     for (count, label, c) in lines {
+        let line: Vec<(f64, f64)> = series
+            .iter()
+            .map(|r| (r.t_s, f64::from(count(&r.allocation))))
+            .collect();
         chart
             .draw_series(LineSeries::new(
-                series
-                    .iter()
-                    .map(|r| (r.t_s, f64::from(count(&r.allocation)))),
+                thinned(&line, MAX_LINE_POINTS),
                 c.stroke_width(2),
             ))
             .map_err(plot_err)?
@@ -402,4 +425,42 @@ where
     }
     legend(&mut chart)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 100 000 pieces lying in the patches: each arena snapshot draws at most
+    /// `MAX_ARENA_PIECES` of them, evenly, and says so.
+    #[test]
+    fn an_arena_snapshot_draws_a_bounded_share_of_many_pieces_and_says_which() {
+        let mut s = Scenario::default_scenario();
+        s.duration_s = 1.0;
+        s.trash.initial = [60_000, 40_000];
+        s.trash.events.clear();
+        s.validate().expect("valid");
+        let (agg, wall, rows) = crate::sim::simulate(&s, 1.0, 5).expect("runs");
+        let summary = agg.summary(wall).expect("a summary");
+        let tables = Tables {
+            timeseries: rows.timeseries,
+            trajectories: rows.trajectories,
+            trash: agg.pieces().to_vec(),
+        };
+        assert_eq!(tables.trash.len(), 100_000);
+        let dir = tempfile::tempdir().expect("tempdir");
+        write_from_tables(dir.path(), &s, &summary, &tables).expect("writes");
+        let svg = std::fs::read_to_string(dir.path().join("arena-t0.svg")).expect("svg");
+        let circles = svg.matches("<circle").count();
+        // The drawn pieces, and one dot per robot.
+        let robots = s.robots.count as usize;
+        assert!(circles <= MAX_ARENA_PIECES + robots, "{circles} circles");
+        // Fewer than 100 000 lie at t = 0 (the first tick's pickups are gone), more
+        // than 80 000: one in 5 is drawn.
+        assert!(
+            circles >= MAX_ARENA_PIECES * 4 / 5,
+            "{circles} circles: too few drawn"
+        );
+        assert!(svg.contains("one piece in 5 drawn"), "no word of the share");
+    }
 }

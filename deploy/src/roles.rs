@@ -306,7 +306,8 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
 
 /// Runs the agents of `cfg.ids` in this process, each its own task on one session
 /// (`nodswarm_agent_bus::host`), until every one has ended. It fails if any agent failed,
-/// naming each; a refusal by the world is bad input (exit 2) when it is every failure.
+/// naming each; a refusal by the world is bad input (exit 2) when it is every failure, and
+/// an opinion that diverged is `Diverged` (exit 3), naming those agents only.
 pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
     let AgentConfig {
         ids,
@@ -338,10 +339,12 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
         return Ok(());
     };
     let mut failures = Vec::new();
+    let mut diverged = Vec::new();
     let mut all_refused = true;
     for (id, outcome) in outcomes {
         match outcome {
             Outcome::Ended(exit) => info!(agent = id, ?exit, "agent done"),
+            Outcome::Failed(e @ AgentError::Diverged { .. }) => diverged.push(e.to_string()),
             Outcome::Failed(e) => {
                 all_refused &= matches!(e, AgentError::Refused { .. });
                 failures.push(e.to_string());
@@ -351,6 +354,10 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
                 failures.push(format!("agent {id}: its task ended abnormally: {why}"));
             }
         }
+    }
+    if !diverged.is_empty() {
+        // The scenario's failure, whatever else failed with it: the launcher reads it.
+        return Err(crate::error::Diverged(diverged.join("; ")).into());
     }
     if failures.is_empty() {
         return Ok(());

@@ -364,4 +364,94 @@ mod tests {
             "slow twin switched at {slow} s, fast twin at {fast} s"
         );
     }
+
+    /// The RK4 sub-steps of z at the largest d the scenario allows for sub-step h, against
+    /// every extreme of the other values (each at an end of its range: u, K_z and sigma,
+    /// the bias, the robot's x in units of l for arenas up to 1 km and patches down to
+    /// 1 mm, the starting z), stay finite and bounded; 10 % past that d, with u and K_z
+    /// small, they overflow.
+    #[test]
+    fn the_largest_d_the_scenario_allows_is_survived_against_the_worst_case_of_the_others() {
+        use nodswarm_agent_core::model::Coupled;
+        use nodswarm_world_core::scenario::{MAX_D_STEP, MIN_SIGMA};
+        // (dt_s, substeps): the shipped tick, the longest with one sub-step, a short one.
+        for (dt_s, substeps) in [(0.05, 4u32), (1.0, 1), (0.001, 1), (0.05, 1000)] {
+            let h_s = dt_s / f64::from(substeps);
+            // The largest d accepted here: the step bound, or the coefficients' 10^4.
+            let d = (MAX_D_STEP / h_s).min(1e4);
+            for u in [1e-6, 1e4] {
+                for kz in [1e-6, 1e4] {
+                    for sigma in [MIN_SIGMA, 1e4] {
+                        for b in [-2.0, 0.0, 2.0] {
+                            for x in [-1e6, 0.0, 0.3, 1e6] {
+                                for z0 in [0.0, 1e-3, -100.0, 1e6] {
+                                    let m = Coupled {
+                                        d,
+                                        u,
+                                        b,
+                                        kz,
+                                        kx: 1e4,
+                                        k: 1e4,
+                                        sigma,
+                                        rho_over_l: 1.0,
+                                    };
+                                    let mut z = z0;
+                                    for _ in 0..200 {
+                                        z = m.integrate_z(z, x, dt_s, substeps);
+                                    }
+                                    // Far from overflow (10^308): what a sub-step can
+                                    // add is bounded by h K_z |x| and the like.
+                                    assert!(
+                                        z.is_finite() && z.abs() <= 1e30,
+                                        "{m:?} x {x} z0 {z0} at h {h_s}: z = {z}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if d < 1e4 {
+                // With u and the coupling small, nothing holds z near an equilibrium of
+                // a smaller slope: the far field alone, -d z.
+                let m = Coupled {
+                    d: 1.1 * d,
+                    u: 1e-6,
+                    b: 0.0,
+                    kz: 1e-6,
+                    kx: 0.11,
+                    k: 10.0,
+                    sigma: 0.1,
+                    rho_over_l: 0.5,
+                };
+                let mut z = 1.0;
+                for _ in 0..10_000 {
+                    z = m.integrate_z(z, 0.5, dt_s, substeps);
+                }
+                assert!(!z.is_finite(), "d {} at h {h_s} survived: z = {z}", m.d);
+            }
+        }
+    }
+
+    /// The same end to end: the default scenario at the largest d its tick allows, with
+    /// the other gains at their upper ends and the narrowest switch, runs to its end.
+    #[test]
+    fn a_scenario_at_the_edge_of_every_model_range_runs_to_its_end() {
+        use nodswarm_world_core::scenario::{MAX_D_STEP, MIN_SIGMA};
+        let mut s = Scenario::default_scenario();
+        s.duration_s = 30.0;
+        s.model.d = MAX_D_STEP * f64::from(s.model.substeps) / s.dt_s;
+        for (u, kz, sigma) in [(1e4, 1e4, MIN_SIGMA), (1e-6, 1e4, 1e4), (1e4, 1e-6, 0.1)] {
+            s.model.u = u;
+            s.model.kz = kz;
+            s.model.sigma = sigma;
+            s.model.kx = 1e4;
+            s.validate().expect("at the edge, still valid");
+            let (agg, wall, _) = simulate(&s, 1.0, 5).expect("runs to its end");
+            let summary = agg.summary(wall).expect("a summary");
+            assert!(summary.finished && summary.ticks == s.ticks());
+        }
+        s.model.d *= 1.01;
+        assert!(s.validate().is_err(), "d past the edge accepted");
+    }
 }

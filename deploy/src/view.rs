@@ -6,6 +6,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
+use nodswarm_monitor_bus::outputs::MAX_TABLE_BYTES;
 use nodswarm_monitor_core::tables::{self, EventRow};
 use nodswarm_monitor_core::view::Replay;
 use nodswarm_monitor_core::Summary;
@@ -69,14 +70,16 @@ pub(crate) async fn replay(cfg: ViewConfig) -> Result<()> {
 fn load(dir: &std::path::Path) -> Result<Replay> {
     let bad =
         |what: String| -> anyhow::Error { UsageError(format!("{}: {what}", dir.display())).into() };
-    let text = |name: &str| -> Result<String> {
-        std::fs::read_to_string(dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))
+    // Each file read only up to its bound, a FIFO or a device not at all.
+    let text = |name: &str, max: u64| -> Result<String> {
+        crate::config::read_at_most(&dir.join(name), max).map_err(|why| UsageError(why).into())
     };
-    let summary: Summary = serde_json::from_str(&text("summary.json")?)
+    let summary: Summary = serde_json::from_str(&text("summary.json", MAX_TABLE_BYTES)?)
         .map_err(|e| bad(format!("summary.json: {e}")))?;
-    let tables = nodswarm_monitor_bus::outputs::read_tables(dir).map_err(|e| bad(e.to_string()))?;
+    let tables = nodswarm_monitor_bus::outputs::read_tables(dir)
+        .map_err(|e| bad(format!("{:#}", anyhow::Error::new(e))))?;
     let events: Vec<EventRow> =
-        tables::parse(&text("events.csv")?).map_err(|e| bad(e.to_string()))?;
+        tables::parse(&text("events.csv", MAX_TABLE_BYTES)?).map_err(|e| bad(e.to_string()))?;
     Replay::new(
         summary.arena,
         summary.ticks,

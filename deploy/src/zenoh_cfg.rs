@@ -33,8 +33,13 @@ pub(crate) fn keys(args: &ZenohArgs) -> Result<Keys> {
 /// The session configuration of `role`: the `--config` file as the base, the flags on it.
 pub(crate) fn config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config> {
     let mut c = match &args.config {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| UsageError(format!("--config {}: {e}", path.display())))?,
+        Some(path) => {
+            // Zenoh reads the file whole: refuse a FIFO, a device or a huge file first.
+            crate::config::read_bounded(path)
+                .map_err(|why| UsageError(format!("--config {}: {why}", path.display())))?;
+            zenoh::Config::from_file(path)
+                .map_err(|e| UsageError(format!("--config {}: {e}", path.display())))?
+        }
         None => zenoh::Config::default(),
     };
     let mut set = |key: &str, value: String| -> Result<()> {

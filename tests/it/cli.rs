@@ -204,3 +204,95 @@ fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allow
         }
     }
 }
+
+/// The three kinds of file no command may read whole: a device that never ends, a FIFO
+/// (whose opening waits for a writer) and a regular file past the bound (sparse: long
+/// without the disk). Made in `dir`, named `name`; `huge_bytes` is the bound plus one.
+fn unreadable_files(dir: &std::path::Path, name: &str, huge_bytes: u64) -> Vec<std::path::PathBuf> {
+    std::fs::create_dir_all(dir).expect("mkdir");
+    let device = dir.join(format!("device-{name}"));
+    std::os::unix::fs::symlink("/dev/zero", &device).expect("symlink");
+    let fifo = dir.join(format!("fifo-{name}"));
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo runs");
+    assert!(made.success());
+    let huge = dir.join(format!("huge-{name}"));
+    std::fs::File::create(&huge)
+        .and_then(|f| f.set_len(huge_bytes))
+        .expect("a sparse file");
+    vec![device, fifo, huge]
+}
+
+#[test]
+fn every_command_refuses_a_device_a_fifo_and_a_huge_file_unread() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port().to_string();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    // Inputs of at most 1 MiB: scenarios, chaos plans, sweep specs, Zenoh configurations.
+    for file in unreadable_files(&dir.path().join("small"), "x.toml", (1 << 20) + 1) {
+        let f = file.to_str().expect("utf-8");
+        let spec = dir.path().join(format!(
+            "spec-{}.toml",
+            file.file_name().expect("name").to_string_lossy()
+        ));
+        std::fs::write(&spec, format!("seeds = 1\nscenario = \"{f}\"\n")).expect("write");
+        let spec = spec.to_str().expect("utf-8");
+        for args in [
+            vec!["sim", "--scenario", f],
+            vec!["run", "--scenario", f],
+            vec!["world", "--scenario", f, "--listen", &listen],
+            vec!["run", "--chaos", f],
+            vec!["sweep", f, "--plan"],
+            vec!["sweep", spec, "--plan"],
+            vec!["agent", "--id", "0", "--config", f],
+            vec!["experiment", "fig5", "--scenario", f],
+        ] {
+            let r = run_bad(&args);
+            assert_eq!(r.status.code(), Some(2), "{args:?}: {}", r.stderr);
+            assert!(r.stderr.contains(f), "{args:?}: {}", r.stderr);
+            assert!(
+                r.stderr.contains("is not a regular file") || r.stderr.contains("is longer than"),
+                "{args:?}: {}",
+                r.stderr
+            );
+        }
+    }
+    // A run's own files, read back by `view` and `sweep --measure`: at most 1 GiB each.
+    let run = dir.path().join("run");
+    let mut sim = nodswarm();
+    sim.args(["sim", "--duration", "5", "--out"]).arg(&run);
+    let done = finish(
+        spawn_logged(sim, dir.path(), "sim"),
+        dir.path(),
+        "sim",
+        Duration::from_secs(120),
+    );
+    assert!(done.status.success(), "{}", done.stderr);
+    let table = run.join("trajectories.csv");
+    let kept = dir.path().join("trajectories.csv");
+    std::fs::rename(&table, &kept).expect("move the table aside");
+    for bad in unreadable_files(&dir.path().join("tables"), "t.csv", (1 << 30) + 1) {
+        let _ = std::fs::remove_file(&table);
+        std::fs::rename(&bad, &table).expect("put the bad table in place");
+        let run_s = run.to_str().expect("utf-8");
+        for args in [
+            vec!["view", run_s, "--http", "127.0.0.1:0"],
+            vec!["sweep", "--measure", run_s],
+        ] {
+            let r = run_bad(&args);
+            assert_eq!(r.status.code(), Some(2), "{args:?}: {}", r.stderr);
+            assert!(
+                r.stderr.contains("trajectories.csv"),
+                "{args:?}: {}",
+                r.stderr
+            );
+            assert!(
+                r.stderr.contains("not a regular file") || r.stderr.contains("longer than"),
+                "{args:?}: {}",
+                r.stderr
+            );
+        }
+    }
+}

@@ -351,3 +351,130 @@ async fn a_death_during_a_garbage_flood_is_noticed_at_once() {
         "{missed} ticks waited for the dead agent's command"
     );
 }
+
+/// A world (this test, as the router) that grants agent 0 a model whose opinion the RK4
+/// sub-steps cannot hold (d = 500 at the default tick: a scenario would be refused for it),
+/// then sends it one observation per command, as a lockstep world does. The agent process
+/// does not wait on for observations that cannot help: it ends with status 3 and the
+/// message `sim` gives for the same agent core and observations.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_whose_opinion_diverges_ends_with_the_message_sim_gives() {
+    use nodswarm_agent_core::decision::AgentCore;
+    use nodswarm_protocol::JoinGrant;
+    use zenoh::Wait as _;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = format!("diverges-{}", std::process::id());
+    let keys = Keys::new(&RunName::new(&run).expect("run name"));
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"router\"".to_owned()),
+        ("listen/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+    ] {
+        config.insert_json5(k, &v).expect("config");
+    }
+    let world = tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("open in time")
+        .expect("session");
+    let mut scenario = nodswarm_world_core::Scenario::default_scenario();
+    scenario.model.d = 500.0;
+    let grant = JoinGrant {
+        agent: 0,
+        session: 0x5e55,
+        run_id: 1,
+        seed: scenario.seed,
+        dt_s: scenario.dt_s,
+        tick: 0,
+        position: Vector2::new(0.75, 0.0),
+        patches: scenario.patches,
+        model: scenario.model_for(0),
+        telemetry_every: scenario.telemetry_every,
+    };
+    let observation = |tick: u64, holder: u64| Observation {
+        agent: 0,
+        holder,
+        tick,
+        t_s: tick as f64 * grant.dt_s,
+        dt_s: grant.dt_s,
+        position: grant.position,
+        picked: 0,
+        picked_total: 0,
+        patch: Some(nodswarm_protocol::PatchId::One),
+        u_signal: None,
+        finished: false,
+    };
+    // What `sim` says of this agent: its core stepped on the same observations.
+    let mut core = AgentCore::new(&grant).expect("a plausible grant");
+    let expected = (0..10_000u64)
+        .find_map(|tick| {
+            core.step(&observation(tick, 0))
+                .err()
+                .map(|e| format!("agent 0 at tick {tick}: {e}"))
+        })
+        .expect("the opinion diverges");
+
+    let holder = Arc::new(Mutex::new(None::<u64>));
+    let asked = holder.clone();
+    let reply = codec::encode(&JoinReply::Accepted(grant.clone())).expect("encodes");
+    let _join = world
+        .declare_queryable(keys.join(0))
+        .callback(move |query| {
+            let request = query
+                .payload()
+                .and_then(|p| codec::decode::<JoinRequest>(&p.to_bytes()).ok());
+            if let Some(r) = request {
+                *asked.lock().expect("lock") = Some(r.instance);
+                let _ = query.reply(query.key_expr().clone(), reply.clone()).wait();
+            }
+        })
+        .await
+        .expect("queryable");
+    let (tx, mut commands) = tokio::sync::mpsc::unbounded_channel();
+    let _commands = world
+        .declare_subscriber(keys.command(0))
+        .callback(move |sample| {
+            if let Ok(c) = codec::decode::<Command>(&sample.payload().to_bytes()) {
+                let _ = tx.send(c.tick);
+            }
+        })
+        .await
+        .expect("subscriber");
+
+    let mut agent = role(&["agent", "--id", "0"], "--connect", &endpoint, &run);
+    agent.arg("--lease-ms=30000").env_remove("RUST_LOG");
+    let mut child = spawn_logged(agent, dir.path(), "agent");
+    // One observation per command; the current one again every 200 ms until answered.
+    let mut tick = 0u64;
+    let ended = tokio::time::timeout(Duration::from_secs(120), async {
+        loop {
+            if let Some(status) = child.try_wait().expect("poll the agent") {
+                return status;
+            }
+            let instance = *holder.lock().expect("lock");
+            if let Some(instance) = instance {
+                let obs = codec::encode(&observation(tick, instance)).expect("encodes");
+                world.put(keys.observation(0), obs).await.expect("put");
+            }
+            match tokio::time::timeout(Duration::from_millis(200), commands.recv()).await {
+                Ok(Some(t)) if t == tick => tick += 1,
+                _ => {}
+            }
+        }
+    })
+    .await;
+    let Ok(status) = ended else {
+        let _ = child.kill();
+        panic!("the agent went on past its diverged opinion (tick {tick})");
+    };
+    let stderr = std::fs::read_to_string(dir.path().join("agent.stderr")).expect("stderr");
+    assert_eq!(status.code(), Some(3), "{stderr}");
+    let said = format!("nodswarm: {expected}");
+    assert!(
+        stderr.lines().any(|l| l == said),
+        "wants {said:?} in {stderr}"
+    );
+    let _ = world.close().await;
+}

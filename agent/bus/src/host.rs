@@ -2,8 +2,9 @@
 //! caller's runtime, all on one Zenoh session. The session is all they share: each agent
 //! draws its own instance and claim, declares its own liveliness token, subscriber and
 //! publishers, asks for its own join and keeps its own core and state file, exactly as
-//! it would alone in a process. One agent's failure ends no other; the host ends when
-//! every agent has ended and reports each one's outcome. It holds no agent state itself.
+//! it would alone in a process. One agent's failure ends no other, except an opinion that
+//! diverged (the scenario's failure, not the agent's); the host ends when every agent has
+//! ended and reports each one's outcome. It holds no agent state itself.
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -34,8 +35,11 @@ pub async fn run_all(
 ) -> Vec<(u32, Outcome)> {
     let mut tasks = JoinSet::new();
     let mut of_task = HashMap::with_capacity(ids.len());
+    // Ends the others when one agent's opinion diverged: the scenario drives every
+    // agent's model out of its domain, and the run has failed (`sim` stops there too).
+    let stop = shutdown.child_token();
     for id in ids.clone() {
-        let (session, opts, shutdown) = (session.clone(), options(id), shutdown.clone());
+        let (session, opts, shutdown) = (session.clone(), options(id), stop.clone());
         let handle = tasks.spawn(async move { shell::run(session, opts, shutdown).await });
         of_task.insert(handle.id(), id);
     }
@@ -43,7 +47,12 @@ pub async fn run_all(
     while let Some(joined) = tasks.join_next_with_id().await {
         let (task, outcome) = match joined {
             Ok((task, Ok(exit))) => (task, Outcome::Ended(exit)),
-            Ok((task, Err(e))) => (task, Outcome::Failed(e)),
+            Ok((task, Err(e))) => {
+                if matches!(e, AgentError::Diverged { .. }) {
+                    stop.cancel();
+                }
+                (task, Outcome::Failed(e))
+            }
             Err(e) => (e.id(), Outcome::Aborted(e.to_string())),
         };
         if let Some(&id) = of_task.get(&task) {

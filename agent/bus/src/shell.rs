@@ -182,6 +182,14 @@ pub enum AgentError {
     Refused { id: u32, reason: String },
     #[error("agent {id}: encoding failed: {source}")]
     Encode { id: u32, source: codec::CodecError },
+    /// The opinion went out of the model's domain (not finite) at `tick`: worded as
+    /// `sim` words the same failure.
+    #[error("agent {id} at tick {tick}: {source}")]
+    Diverged {
+        id: u32,
+        tick: u64,
+        source: nodswarm_agent_core::decision::Implausible,
+    },
     /// Cannot happen with a grant `join` accepted: it checks every grant first.
     #[error("agent {id}: the grant cannot drive the model: {source}")]
     Implausible {
@@ -467,6 +475,16 @@ impl Agent {
         }
         let decision = match self.core.step(obs) {
             Ok(decision) => decision,
+            // The observation passed the same check on its way in: what the core refused
+            // is its own opinion, driven out of the model's domain by the scenario's
+            // values. No later tick can repair it; the agent ends as `sim` does.
+            Err(source) if source.field == "z" => {
+                return Err(AgentError::Diverged {
+                    id,
+                    tick: obs.tick,
+                    source,
+                })
+            }
             Err(e) => {
                 self.drop_input(DropKind::ImplausibleObservation, &e);
                 return Ok(None);

@@ -13,6 +13,12 @@ pub mod experiment;
 pub mod secure;
 pub mod sweep;
 
+/// `--name=value`, as the launcher writes a flag with its value on a child's command line:
+/// joined, so that no value (a path or a name starting with `-`) is read as a flag.
+pub fn flag(name: &str, value: impl std::fmt::Display) -> String {
+    format!("{name}={value}")
+}
+
 #[derive(Parser, Debug)]
 #[command(
     name = "nodswarm",

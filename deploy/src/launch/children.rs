@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use nodswarm_protocol::keys::RunName;
 
 use super::proc::{Kind, Proc};
+use crate::cli::flag;
 use crate::config::{ClockConfig, RunConfig};
 
 /// How a child reaches the bus: `--listen` (the world) or `--connect` the endpoint, the
@@ -25,14 +26,9 @@ pub(super) struct Bus<'a> {
 impl Bus<'_> {
     fn push_to(&self, a: &mut Vec<String>) {
         let side = if self.listen { "--listen" } else { "--connect" };
-        a.extend([
-            side.into(),
-            self.endpoint.to_owned(),
-            "--run".into(),
-            self.run.to_string(),
-        ]);
+        a.extend([flag(side, self.endpoint), flag("--run", self.run)]);
         if let Some(file) = &self.config {
-            a.extend(["--config".into(), file.display().to_string()]);
+            a.push(flag("--config", file.display()));
         }
     }
 }
@@ -61,25 +57,22 @@ impl WorldLine<'_> {
     pub fn args(&self) -> Vec<String> {
         let mut a = vec!["world".to_owned()];
         match self.start {
-            WorldStart::Resume(dir) => a.extend(["--resume".into(), dir.display().to_string()]),
+            WorldStart::Resume(dir) => a.push(flag("--resume", dir.display())),
             WorldStart::Fresh {
                 scenario,
                 state_dir,
             } => {
-                a.extend(["--scenario".into(), scenario.display().to_string()]);
+                a.push(flag("--scenario", scenario.display()));
                 if let Some(dir) = state_dir {
-                    a.extend(["--state-dir".into(), dir.display().to_string()]);
+                    a.push(flag("--state-dir", dir.display()));
                 }
             }
         }
         a.extend([
             "--wait-monitor".into(),
-            "--deadline-ms".into(),
-            self.clock.deadline_ms.to_string(),
-            "--join-timeout-s".into(),
-            self.clock.join_timeout_s.to_string(),
-            "--resume-grace-s".into(),
-            self.resume_grace_s.to_string(),
+            flag("--deadline-ms", self.clock.deadline_ms),
+            flag("--join-timeout-s", self.clock.join_timeout_s),
+            flag("--resume-grace-s", self.resume_grace_s),
         ]);
         if self.clock.realtime {
             a.push("--realtime".into());
@@ -106,20 +99,16 @@ impl MonitorLine<'_> {
     pub fn args(&self) -> Vec<String> {
         let mut a = vec![
             "monitor".to_owned(),
-            "--out".into(),
-            self.out.display().to_string(),
-            "--trajectory-every".into(),
-            self.trajectory_every.to_string(),
+            flag("--out", self.out.display()),
+            flag("--trajectory-every", self.trajectory_every),
         ];
         if self.resume {
             a.push("--resume".into());
         }
         if let Some(h) = self.http {
             a.extend([
-                "--http".into(),
-                h.addr.to_string(),
-                "--http-linger-s".into(),
-                h.linger.as_secs_f64().to_string(),
+                flag("--http", h.addr),
+                flag("--http-linger-s", h.linger.as_secs_f64()),
             ]);
         }
         self.bus.push_to(&mut a);
@@ -142,18 +131,16 @@ pub(super) struct AgentLine<'a> {
 impl AgentLine<'_> {
     pub fn args(&self) -> Vec<String> {
         let ids = if self.ids.len() == 1 {
-            ["--id".into(), self.ids.start.to_string()]
+            flag("--id", self.ids.start)
         } else {
-            [
-                "--ids".into(),
-                format!("{}..{}", self.ids.start, self.ids.end),
-            ]
+            flag(
+                "--ids",
+                format_args!("{}..{}", self.ids.start, self.ids.end),
+            )
         };
-        let mut a = vec!["agent".to_owned()];
-        a.extend(ids);
-        a.extend(["--lease-ms".into(), self.lease_ms.to_string()]);
+        let mut a = vec!["agent".to_owned(), ids, flag("--lease-ms", self.lease_ms)];
         if let Some(dir) = self.state_dir {
-            a.extend(["--state-dir".into(), dir.display().to_string()]);
+            a.push(flag("--state-dir", dir.display()));
         }
         if self.null {
             a.push("--null".into());
@@ -415,6 +402,41 @@ mod tests {
     }
 
     #[test]
+    fn a_value_that_starts_with_a_dash_is_never_read_as_a_flag_of_a_child() {
+        // A run named `-x` (as a scenario named "-x" once made it) and a folder `-out`.
+        let cfg = config(&["--out=-out/run", "--run=-x-1-2", "--agents", "2"]);
+        let mut children = Children::new(&cfg).expect("children");
+        children.set_port(7501);
+        let world = children.world_line(false).expect("line").args();
+        assert!(
+            world.iter().skip(1).all(|a| a.starts_with("--")),
+            "a value apart from its flag: {world:?}"
+        );
+        let Command::World(w) = parse(world) else {
+            panic!("not a world line");
+        };
+        assert_eq!(w.zenoh.run, "-x-1-2");
+        assert_eq!(
+            w.scenario.scenario,
+            Some(PathBuf::from("-out/run/scenario.toml"))
+        );
+        let Command::Monitor(m) = parse(children.monitor_line(false).args()) else {
+            panic!("not a monitor line");
+        };
+        assert_eq!(
+            (m.out, m.zenoh.run),
+            (PathBuf::from("-out/run"), "-x-1-2".into())
+        );
+        let Command::Agent(a) = parse(children.agent_line(0..2).args()) else {
+            panic!("not an agent line");
+        };
+        assert_eq!(
+            (a.ids.as_deref(), a.zenoh.run.as_str()),
+            (Some("0..2"), "-x-1-2")
+        );
+    }
+
+    #[test]
     fn a_process_of_several_agents_gets_their_range_and_its_own_log() {
         let cfg = config(&["--out", "o", "--agents", "6", "--agents-per-process", "4"]);
         let children = Children::new(&cfg).expect("children");
@@ -472,7 +494,10 @@ mod tests {
             bus: bus(Some(crate::secure::layout::agent_config(&secure, 4))),
         };
         let args = line.args();
-        assert_eq!(args.iter().filter(|a| *a == "--config").count(), 1);
+        assert_eq!(
+            args.iter().filter(|a| a.starts_with("--config=")).count(),
+            1
+        );
         let Command::Agent(a) = parse(args) else {
             panic!("not an agent line");
         };

@@ -21,6 +21,7 @@ use super::faults::Chaos;
 use super::proc::{Proc, Procs};
 use super::resources::{Meter, TickClock};
 use crate::config::RunConfig;
+use crate::error::DIVERGED_EXIT;
 use crate::zenoh_cfg;
 
 /// The launcher's own client session (the operator's, with `--secure`), subscribed to
@@ -125,6 +126,11 @@ pub(super) async fn supervise(
             // Ctrl-C (SIGINT), SIGTERM or SIGHUP: stop every child, then report.
             _ = interrupted.cancelled() => break Err(super::stopped_by_signal()),
             status = procs.world.child.wait(), if !watch.chaos.world_down => {
+                // Agents whose model diverged ended before the world could: the run failed.
+                watch.agents_ended(procs);
+                if let Some(e) = watch.divergence(true) {
+                    break Err(e);
+                }
                 break world_ended(status, &procs.world);
             }
             status = procs.monitor.child.wait(), if !watch.monitor_done && !watch.chaos.monitor_down => {
@@ -200,6 +206,11 @@ struct Watch<'a> {
     /// Per agent process: whether it has ended on its own.
     dead_agents: Vec<bool>,
     monitor_done: bool,
+    /// The newest world state's tick: the ticks the world has stepped.
+    last_tick: u64,
+    /// Each agent whose opinion diverged, from its process's last words: (tick, id, what
+    /// it said, as `sim` says it).
+    diverged: Vec<(u64, u32, String)>,
 }
 
 impl<'a> Watch<'a> {
@@ -225,6 +236,8 @@ impl<'a> Watch<'a> {
             last_bar: Instant::now(),
             dead_agents: vec![false; agents],
             monitor_done: false,
+            last_tick: 0,
+            diverged: Vec::new(),
         }
     }
 
@@ -255,6 +268,7 @@ impl<'a> Watch<'a> {
         let bytes = sample.payload().to_bytes();
         if let Ok(tick) = codec::state_tick(&bytes) {
             self.meter.on_tick(tick, procs);
+            self.last_tick = self.last_tick.max(tick);
         }
         // Decoding a big state every tick costs CPU that the world needs on a small
         // machine: only the first, and when a fault or recovery is pending or the bar is
@@ -324,6 +338,16 @@ impl<'a> Watch<'a> {
     ) -> Result<()> {
         self.chaos.recover_due(children, procs).await?;
         self.chaos.deliver(session, keys).await;
+        self.agents_ended(procs);
+        match self.divergence(false) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Notes the agent processes that ended on their own since the last look, and what
+    /// those whose model diverged said.
+    fn agents_ended(&mut self, procs: &mut Procs) {
         for (i, (a, ids)) in procs.agents.iter_mut().zip(&procs.hosts).enumerate() {
             // The launcher took down every agent of a process it hit, or none of them.
             if self.chaos.agents_down.contains(&ids.start) {
@@ -332,7 +356,23 @@ impl<'a> Watch<'a> {
             match a.child.try_wait() {
                 Ok(Some(status)) if !self.dead_agents[i] => {
                     self.dead_agents[i] = true;
-                    if !status.success() {
+                    if status.code() == Some(i32::from(DIVERGED_EXIT)) {
+                        let said = divergences(&a.tail(5));
+                        warn!(agents = ?ids, log = %a.log.display(), "agent process ended: its model diverged");
+                        if said.is_empty() {
+                            self.diverged.push((
+                                u64::MAX,
+                                ids.start,
+                                format!(
+                                    "the agent process of robots {ids:?} ended: its model \
+                                     diverged; last lines of {}:\n{}",
+                                    a.log.display(),
+                                    a.tail(15)
+                                ),
+                            ));
+                        }
+                        self.diverged.extend(said);
+                    } else if !status.success() {
                         warn!(agents = ?ids, %status, log = %a.log.display(), "agent process ended");
                     }
                 }
@@ -340,6 +380,86 @@ impl<'a> Watch<'a> {
                 _ => {}
             }
         }
-        Ok(())
+    }
+
+    /// The run's failure once an agent's opinion diverged, worded as `sim` words it: the
+    /// first by tick, then by id, as `sim` meets them. In lockstep the world steps tick T
+    /// only once every agent of that tick has answered or gone, so once it has stepped
+    /// past the first tick an agent diverged at (or has ended), every agent that diverged
+    /// then has ended and been noted.
+    fn divergence(&self, world_ended: bool) -> Option<anyhow::Error> {
+        first_divergence(&self.diverged, self.last_tick, world_ended).map(|m| anyhow!("{m}"))
+    }
+}
+
+/// Of the agents that diverged, (tick, id, words), the words of the first by tick and id,
+/// once the world has stepped past its tick (`stepped` ticks done) or has ended; None
+/// while an agent that diverged at that tick may not have ended yet.
+fn first_divergence(
+    diverged: &[(u64, u32, String)],
+    stepped: u64,
+    world_ended: bool,
+) -> Option<&str> {
+    let first = diverged.iter().min()?;
+    (world_ended || stepped > first.0).then_some(first.2.as_str())
+}
+
+/// What an agent process that exited with `DIVERGED_EXIT` said on its last line
+/// (`nodswarm: agent N at tick T: implausible z = NaN`, several joined by `; `): each
+/// agent as (tick, id, its words).
+fn divergences(tail: &str) -> Vec<(u64, u32, String)> {
+    let Some(line) = tail
+        .lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("nodswarm: "))
+    else {
+        return Vec::new();
+    };
+    line.split("; ")
+        .filter_map(|part| {
+            let (id, rest) = part.strip_prefix("agent ")?.split_once(" at tick ")?;
+            let (tick, _) = rest.split_once(": ")?;
+            Some((tick.parse().ok()?, id.parse().ok()?, part.to_owned()))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_diverged_agent_s_last_words_are_read_back_as_sim_words_them() {
+        let tail = "2026-01-01 WARN something earlier\n\
+                    nodswarm: agent 3 at tick 48: implausible z = NaN; agent 1 at tick 48: \
+                    implausible z = inf\n";
+        assert_eq!(
+            divergences(tail),
+            [
+                (48, 3, "agent 3 at tick 48: implausible z = NaN".to_owned()),
+                (48, 1, "agent 1 at tick 48: implausible z = inf".to_owned()),
+            ]
+        );
+        assert!(divergences("nodswarm: zenoh failed\n").is_empty());
+        assert!(divergences("").is_empty());
+    }
+
+    #[test]
+    fn the_run_fails_with_the_first_divergence_once_the_world_has_stepped_past_it() {
+        let mut seen = vec![(49, 0, "agent 0 at tick 49: x".to_owned())];
+        seen.extend(divergences(
+            "nodswarm: agent 3 at tick 48: implausible z = NaN; agent 1 at tick 48: y\n",
+        ));
+        // 48 ticks stepped: tick 48 is under way, and another agent may still end at it.
+        assert_eq!(first_divergence(&seen, 48, false), None);
+        assert_eq!(
+            first_divergence(&seen, 49, false),
+            Some("agent 1 at tick 48: y")
+        );
+        assert_eq!(
+            first_divergence(&seen, 0, true),
+            Some("agent 1 at tick 48: y")
+        );
+        assert_eq!(first_divergence(&[], 100, true), None);
     }
 }

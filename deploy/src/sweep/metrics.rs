@@ -206,6 +206,39 @@ pub fn measure(
     }
 }
 
+/// A run folder's trajectory rows in the order `measure` reads them (by tick, then by
+/// robot), checked to be the run's: at least one row, none twice (the same tick and
+/// robot), and as many pieces in `trash.csv` as the summary says the run placed. Rows
+/// in another order are put in order; a duplicate or a missing table is refused, since
+/// it would change the figures without a word. The reason, naming the file, if not.
+pub fn run_tables(
+    summary: &Summary,
+    mut trajectories: Vec<TrajectoryRow>,
+    trash: &[Piece],
+) -> Result<Vec<TrajectoryRow>, String> {
+    if trajectories.is_empty() {
+        return Err("trajectories.csv has no row: the run recorded no robot".into());
+    }
+    trajectories.sort_by_key(|r| (r.tick, r.agent));
+    if let Some(w) = trajectories
+        .windows(2)
+        .find(|w| (w[0].tick, w[0].agent) == (w[1].tick, w[1].agent))
+    {
+        return Err(format!(
+            "trajectories.csv holds robot {} at tick {} more than once",
+            w[0].agent, w[0].tick
+        ));
+    }
+    let placed = summary.trash_initial_total + summary.trash_added_total;
+    if trash.len() as u64 != placed {
+        return Err(format!(
+            "trash.csv lists {} pieces, and summary.json says the run placed {placed}",
+            trash.len()
+        ));
+    }
+    Ok(trajectories)
+}
+
 /// The recorded ticks with their allocation errors.
 fn frames(trajectories: &[TrajectoryRow], trash: &[Piece]) -> Vec<Frame> {
     let mut frames = Vec::new();
@@ -397,6 +430,52 @@ mod tests {
         assert_eq!(m.opinion_switches_per_robot_min, 1.0 / 4.0 / (4.0 / 60.0));
         // Robot 3 jumped from patch 2 to patch 1, never recorded between them: no waste.
         assert_eq!(m.wasted_travel_m, 0.0);
+    }
+
+    #[test]
+    fn a_run_s_tables_are_read_in_order_and_a_duplicate_or_a_missing_table_is_refused() {
+        let mut rows = Vec::new();
+        for tick in 0..4 {
+            for agent in 0..3 {
+                let z = if (tick + u64::from(agent)) % 3 == 0 {
+                    1.0
+                } else {
+                    -1.0
+                };
+                rows.push(row(tick, agent, 0.75 * z, z));
+            }
+        }
+        let trash = [
+            piece(PatchId::One, 0.0, None),
+            piece(PatchId::Two, 0.0, Some(2.0)),
+        ];
+        let mut s = summary(3, 4.0);
+        s.trash_initial_total = 2;
+        let ordered = run_tables(&s, rows.clone(), &trash).expect("the run's tables");
+        assert_eq!(ordered, rows);
+        let figures = measure(&s, &ordered, &trash, Moments::default());
+        // Shuffled rows give the same figures.
+        let mut shuffled = rows.clone();
+        shuffled.reverse();
+        shuffled.swap(1, 7);
+        let again = run_tables(&s, shuffled, &trash).expect("the run's tables");
+        assert_eq!(measure(&s, &again, &trash, Moments::default()), figures);
+        // A row twice is refused, whatever it would do to the figures.
+        let mut doubled = rows.clone();
+        doubled.push(rows[4].clone());
+        assert_eq!(
+            run_tables(&s, doubled, &trash),
+            Err("trajectories.csv holds robot 1 at tick 1 more than once".into())
+        );
+        // Header-only tables.
+        assert_eq!(
+            run_tables(&s, Vec::new(), &trash),
+            Err("trajectories.csv has no row: the run recorded no robot".into())
+        );
+        assert_eq!(
+            run_tables(&s, rows, &[]),
+            Err("trash.csv lists 0 pieces, and summary.json says the run placed 2".into())
+        );
     }
 
     #[test]

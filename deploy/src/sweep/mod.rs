@@ -17,6 +17,7 @@ use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use nodswarm_monitor_bus::outputs::MAX_TABLE_BYTES;
 use nodswarm_monitor_core::tables::{EventRow, Row as _};
 use nodswarm_monitor_core::Summary;
 use nodswarm_protocol::Policy;
@@ -24,6 +25,7 @@ use nodswarm_world_core::Scenario;
 use rayon::prelude::*;
 
 use crate::config::SweepConfig;
+use crate::error::UsageError;
 use crate::sweep::metrics::{Moments, RunMetrics};
 use crate::sweep::spec::{Plan, Planned, Shard};
 use crate::sweep::table::{Manifest, Record};
@@ -109,6 +111,7 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
         shard,
         grid_keys: plan.grid_keys.clone(),
         columns: columns(&plan.grid_keys),
+        identity: plan.identity.clone(),
     };
     let (mut appender, done) = table::open(out, &manifest)?;
     let mine: Vec<&Planned> = plan.runs.iter().filter(|r| shard.holds(r.index)).collect();
@@ -280,26 +283,33 @@ pub(crate) fn kill_time(events: &[EventRow]) -> Option<f64> {
 
 /// `--measure`: the figures of a finished run's folder, as a header and one row;
 /// re-allocation after a kill from `kill_at_s`, or else from the kill its events record.
+/// A run that did not finish, or tables that do not hold the whole run once
+/// (`metrics::run_tables`), are refused: their figures would be of something else.
 fn measure_folder(dir: &Path, kill_at_s: Option<f64>) -> Result<()> {
-    let summary: Summary = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("summary.json"))
-            .with_context(|| format!("cannot read {}", dir.join("summary.json").display()))?,
-    )
-    .with_context(|| {
-        format!(
-            "{}: not a run's summary",
-            dir.join("summary.json").display()
-        )
-    })?;
+    let summary_path = dir.join("summary.json");
+    let text = crate::config::read_at_most(&summary_path, MAX_TABLE_BYTES).map_err(UsageError)?;
+    let summary: Summary = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a run's summary", summary_path.display()))?;
+    if !summary.finished {
+        return Err(UsageError(format!(
+            "--measure: {} is of a run that did not finish (finished = false, {} s of {} \
+             ticks): its figures would be those of part of a run",
+            summary_path.display(),
+            summary.sim_time_s,
+            summary.ticks
+        ))
+        .into());
+    }
     let scenario = crate::config::read_scenario(&dir.join("scenario.toml"))?;
     let tables = nodswarm_monitor_bus::outputs::read_tables(dir)
-        .with_context(|| format!("reading the tables of {}", dir.display()))?;
+        .map_err(|e| UsageError(format!("--measure: {:#}", anyhow::Error::new(e))))?;
+    let trajectories = metrics::run_tables(&summary, tables.trajectories, &tables.trash)
+        .map_err(|why| UsageError(format!("--measure: {}: {why}", dir.display())))?;
     let kill_s = match kill_at_s {
         Some(t) => Some(t),
         None => {
             let path = dir.join(EventRow::FILE);
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
+            let text = crate::config::read_at_most(&path, MAX_TABLE_BYTES).map_err(UsageError)?;
             let events: Vec<EventRow> = nodswarm_monitor_core::tables::parse(&text)
                 .with_context(|| format!("reading {}", path.display()))?;
             kill_time(&events)
@@ -307,7 +317,7 @@ fn measure_folder(dir: &Path, kill_at_s: Option<f64>) -> Result<()> {
     };
     let m = metrics::measure(
         &summary,
-        &tables.trajectories,
+        &trajectories,
         &tables.trash,
         moments(&scenario, kill_s),
     );

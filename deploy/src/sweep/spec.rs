@@ -105,6 +105,43 @@ pub struct Plan {
     /// A checksum of every run's scenario and faults: two plans with the same are the
     /// same sweep (shards of one sweep must agree on it to be merged).
     pub fingerprint: String,
+    /// What names each run in its row, by run number.
+    pub identity: Identity,
+}
+
+/// What names each run of a sweep in its row of `runs.csv` (run number, case, grid
+/// values, seed), kept in the results folder so that a resume or a merge can tell a row
+/// of this sweep from one edited or brought from elsewhere: runs are numbered case by
+/// case, point by point (the last key fastest), seed by seed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
+pub struct Identity {
+    pub cases: Vec<String>,
+    /// Each grid key's values, as the table writes them.
+    pub grid: Vec<Vec<String>>,
+    pub seeds: Vec<u64>,
+}
+
+impl Identity {
+    /// The first cells of run `run`'s row (run, case, one per grid key, seed), or None
+    /// if the sweep has no such run.
+    pub fn cells(&self, run: usize) -> Option<Vec<String>> {
+        let seeds = self.seeds.len();
+        let per_case = self.grid.iter().map(Vec::len).product::<usize>() * seeds;
+        if per_case == 0 {
+            return None;
+        }
+        let case = self.cases.get(run / per_case)?;
+        let mut point = (run % per_case) / seeds;
+        let mut values = vec![String::new(); self.grid.len()];
+        for (cell, key) in values.iter_mut().zip(&self.grid).rev() {
+            *cell = key[point % key.len()].clone();
+            point /= key.len();
+        }
+        let mut cells = vec![run.to_string(), case.clone()];
+        cells.extend(values);
+        cells.push(self.seeds[run % seeds].to_string());
+        Some(cells)
+    }
 }
 
 /// Part `index` of `count` disjoint parts of a sweep: the runs whose number is `index`
@@ -155,8 +192,8 @@ const SWEEP_KEYS: [&str; 4] = [
 
 /// Reads and plans the spec at `path`.
 pub fn load(path: &Path) -> Result<Plan> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| UsageError(format!("sweep spec {}: cannot read: {e}", path.display())))?;
+    let text = crate::config::read_bounded(path)
+        .map_err(|why| UsageError(format!("sweep spec {}: {why}", path.display())))?;
     let base_dir = path.parent().unwrap_or(Path::new("."));
     plan(&text, base_dir).map_err(|e| {
         let message = format!("sweep spec {}: {e:#}", path.display());
@@ -172,8 +209,8 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
     let base_text = match &spec.scenario {
         Some(p) => {
             let path = base_dir.join(p);
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("scenario: cannot read {}", path.display()))?;
+            let text = crate::config::read_bounded(&path)
+                .map_err(|why| anyhow::anyhow!("scenario: {why}"))?;
             Scenario::from_toml(&text).with_context(|| format!("scenario {}", path.display()))?;
             text
         }
@@ -203,7 +240,37 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
                  the list of values its runs take, as [{other}]"
             ),
         };
+        if let Some((i, v)) = values
+            .iter()
+            .enumerate()
+            .find(|(i, v)| values[..*i].contains(v))
+        {
+            anyhow::bail!(
+                "grid key \"{key}\": value {v} is listed twice (entry {i}); its runs would be \
+                 the same runs counted twice"
+            );
+        }
         grid.push((key.clone(), values));
+    }
+    if spec.cases.len() > MAX_CASES {
+        anyhow::bail!("case: at most {MAX_CASES} cases (got {})", spec.cases.len());
+    }
+    // Counted before any run is built: the plan holds every run's scenario.
+    let points_n = grid
+        .iter()
+        .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len()));
+    let runs_n = points_n
+        .and_then(|p| p.checked_mul(spec.cases.len().max(1)))
+        .and_then(|n| n.checked_mul(seeds.len()))
+        .filter(|n| *n <= MAX_RUNS);
+    if runs_n.is_none() {
+        let product: f64 = grid.iter().map(|(_, v)| v.len() as f64).product::<f64>()
+            * spec.cases.len().max(1) as f64
+            * seeds.len() as f64;
+        anyhow::bail!(
+            "the spec asks for {product} runs (cases x grid points x seeds); at most \
+             {MAX_RUNS} runs in one sweep"
+        );
     }
     let named_cases = spec.cases.len();
     let cases = if spec.cases.is_empty() {
@@ -229,6 +296,7 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
         || grid.iter().any(|(k, _)| k == "model.random_rate_per_s");
 
     let mut runs = Vec::new();
+    let mut plan_bytes = 0usize;
     let mut hasher = crc32fast::Hasher::new();
     for case in &cases {
         for point in points(&grid) {
@@ -285,6 +353,16 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
                 let kill = kill_share.map(|share| kill_of(&scenario, share, kill_at_s));
                 let index = runs.len();
                 let canonical = toml::to_string(&scenario).context("scenario to TOML")?;
+                plan_bytes += canonical.len();
+                if plan_bytes > MAX_PLAN_BYTES {
+                    anyhow::bail!(
+                        "the spec's {} runs hold more than {MAX_PLAN_BYTES} bytes of scenario \
+                         in all (this one {} bytes as TOML): fewer runs, or smaller lists in \
+                         the scenario",
+                        runs_n.unwrap_or_default(),
+                        canonical.len()
+                    );
+                }
                 hasher.update(canonical.as_bytes());
                 hasher.update(format!("{kill:?}").as_bytes());
                 runs.push(Planned {
@@ -302,7 +380,16 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
         }
     }
     hasher.update(format!("{}", spec.match_random_rate).as_bytes());
+    let identity = Identity {
+        cases: cases.iter().map(|c| c.name.clone()).collect(),
+        grid: grid
+            .iter()
+            .map(|(_, values)| values.iter().map(cell).collect())
+            .collect(),
+        seeds,
+    };
     Ok(Plan {
+        identity,
         grid_keys: grid.into_iter().map(|(k, _)| k).collect(),
         fingerprint: format!("{:08x}-{}", hasher.finalize(), runs.len()),
         runs,
@@ -354,19 +441,47 @@ pub fn cell(v: &toml::Value) -> String {
     }
 }
 
-/// The seeds of `seeds = N` (1 to N) or `seeds = [a, b]`.
+/// The most seeds a sweep may name (`seeds = N` or a list).
+pub const MAX_SEEDS: usize = 100_000;
+/// The most runs a sweep may plan: cases times grid points times seeds.
+pub const MAX_RUNS: usize = 100_000;
+/// The most `[[case]]`s.
+pub const MAX_CASES: usize = 1_000;
+/// The most scenario a plan may hold, every run's counted as its TOML text: the plan
+/// keeps each run's scenario in memory until the run is done.
+pub const MAX_PLAN_BYTES: usize = 256 << 20;
+
+/// The seeds of `seeds = N` (1 to N) or `seeds = [a, b]`: at most `MAX_SEEDS`, none twice
+/// (the same seed twice is the same run, which the report would count as two samples).
 fn seeds_of(value: &toml::Value) -> Result<Vec<u64>> {
-    let allowed = "a count of at least 1 (seeds 1 to N) or a non-empty list of whole \
-                   numbers >= 0";
+    let allowed = format!(
+        "a count from 1 to {MAX_SEEDS} (seeds 1 to N) or a non-empty list of at most \
+         {MAX_SEEDS} different whole numbers >= 0"
+    );
     let seed = |v: &toml::Value| v.as_integer().and_then(|i| u64::try_from(i).ok());
     match value {
-        toml::Value::Integer(n) if *n >= 1 => Ok((1..=*n as u64).collect()),
-        toml::Value::Array(list) if !list.is_empty() => list
-            .iter()
-            .map(|v| {
-                seed(v).with_context(|| format!("seeds: {v} in the list is not a seed ({allowed})"))
-            })
-            .collect(),
+        toml::Value::Integer(n) if (1..=MAX_SEEDS as i64).contains(n) => {
+            Ok((1..=*n as u64).collect())
+        }
+        toml::Value::Array(list) if !list.is_empty() && list.len() <= MAX_SEEDS => {
+            let mut seen = std::collections::BTreeSet::new();
+            list.iter()
+                .map(|v| {
+                    let s = seed(v).with_context(|| {
+                        format!("seeds: {v} in the list is not a seed ({allowed})")
+                    })?;
+                    if !seen.insert(s) {
+                        anyhow::bail!(
+                            "seeds: {s} is in the list twice; the same seed is the same run"
+                        );
+                    }
+                    Ok(s)
+                })
+                .collect()
+        }
+        toml::Value::Array(list) if list.len() > MAX_SEEDS => {
+            anyhow::bail!("seeds: a list of {} seeds is not {allowed}", list.len())
+        }
         other => anyhow::bail!("seeds: value {other} is not {allowed}"),
     }
 }
@@ -665,6 +780,84 @@ mod tests {
     }
 
     #[test]
+    fn seeds_runs_and_cases_are_bounded_before_any_run_is_built() {
+        let e = format!(
+            "{:#}",
+            planned("seeds = 1000000000\n").expect_err("a billion seeds")
+        );
+        assert!(
+            e.starts_with("seeds: value 1000000000 is not a count from 1 to 100000"),
+            "{e}"
+        );
+        // Within the seeds' bound, but not the runs'.
+        let spec = "seeds = 100000\n[grid]\n\"model.u\" = [1.1, 1.2]\n";
+        let e = format!("{:#}", planned(spec).expect_err("200000 runs"));
+        assert_eq!(
+            e,
+            "the spec asks for 200000 runs (cases x grid points x seeds); at most 100000 \
+             runs in one sweep"
+        );
+        let cases: String = (0..=MAX_CASES)
+            .map(|i| format!("[[case]]\nname = \"c{i}\"\n"))
+            .collect();
+        let e = format!(
+            "{:#}",
+            planned(&format!("seeds = 1\n{cases}")).expect_err("cases")
+        );
+        assert_eq!(e, "case: at most 1000 cases (got 1001)");
+        let many: Vec<String> = (0..=MAX_SEEDS).map(|i| i.to_string()).collect();
+        let e = format!(
+            "{:#}",
+            planned(&format!("seeds = [{}]\n", many.join(","))).expect_err("a long list")
+        );
+        assert!(
+            e.starts_with("seeds: a list of 100001 seeds is not "),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_seed_or_a_grid_value_listed_twice_is_refused() {
+        let e = format!(
+            "{:#}",
+            planned("seeds = [1, 1]\n").expect_err("two identical runs")
+        );
+        assert_eq!(
+            e,
+            "seeds: 1 is in the list twice; the same seed is the same run"
+        );
+        let e = format!(
+            "{:#}",
+            planned("seeds = 1\n[grid]\n\"model.u\" = [1.1, 1.2, 1.1]\n").expect_err("twice")
+        );
+        assert_eq!(
+            e,
+            "grid key \"model.u\": value 1.1 is listed twice (entry 2); its runs would be the \
+             same runs counted twice"
+        );
+    }
+
+    #[test]
+    fn a_spec_or_its_scenario_that_never_ends_is_refused_unread() {
+        let e = load(Path::new("/dev/zero")).expect_err("an endless spec");
+        assert!(e.downcast_ref::<UsageError>().is_some());
+        assert_eq!(
+            e.to_string(),
+            "sweep spec /dev/zero: /dev/zero is not a regular file (a FIFO, a device or a \
+             folder)"
+        );
+        let e = format!(
+            "{:#}",
+            plan("seeds = 1\nscenario = \"/dev/zero\"\n", Path::new("."))
+                .expect_err("an endless scenario")
+        );
+        assert!(
+            e.contains("scenario: /dev/zero is not a regular file"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn runs_are_cases_times_grid_points_times_seeds_in_a_fixed_order() {
         let p = planned(
             r#"
@@ -696,6 +889,14 @@ mod tests {
         assert_eq!(r.scenario.robots.count, 2);
         assert_eq!(r.scenario.duration_s, 10.0);
         assert_eq!(p.runs[12].case, "b");
+        // What names a run in its row follows the same numbering.
+        for r in &p.runs {
+            let mut cells = vec![r.index.to_string(), r.case.clone()];
+            cells.extend(r.point.iter().cloned());
+            cells.push(r.seed.to_string());
+            assert_eq!(p.identity.cells(r.index), Some(cells));
+        }
+        assert_eq!(p.identity.cells(p.runs.len()), None);
         assert_eq!(p.runs[12].scenario.model.u, 1.1);
         assert_eq!(p.runs[0].scenario.model.u, 1.3);
         // The same sweep written otherwise (sections in another order, sub-tables for
@@ -777,7 +978,7 @@ mod tests {
             ),
             (
                 "seeds = 0",
-                "seeds: value 0 is not a count of at least 1 (seeds 1 to N) or a non-empty list",
+                "seeds: value 0 is not a count from 1 to 100000 (seeds 1 to N) or a non-empty list",
             ),
             ("seeds = \"ten\"", "seeds: value \"ten\" is not a count"),
             ("seeds = [1, -2]", "seeds: -2 in the list is not a seed"),

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use crate::sweep::spec::Shard;
+use crate::sweep::spec::{Identity, Shard};
 
 pub const RUNS: &str = "runs.csv";
 pub const MANIFEST: &str = "sweep.json";
@@ -25,6 +25,8 @@ pub struct Manifest {
     pub shard: Shard,
     pub grid_keys: Vec<String>,
     pub columns: Vec<String>,
+    /// What names each run in its row: a row that names another run is not this sweep's.
+    pub identity: Identity,
 }
 
 /// One finished run's row, its cells in the manifest's column order; cell 0 is the run
@@ -38,23 +40,27 @@ fn run_of(record: &Record, path: &Path) -> Result<usize> {
         .with_context(|| format!("{}: a row without a run number", path.display()))
 }
 
+/// The most `sweep.json` or `runs.csv` may hold: 100 000 runs of a few hundred bytes.
+const MAX_TABLE_BYTES: u64 = 256 << 20;
+
 /// Reads `dir`'s manifest.
 pub fn manifest(dir: &Path) -> Result<Manifest> {
     let path = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::config::read_at_most(&path, MAX_TABLE_BYTES).map_err(anyhow::Error::msg)?;
     serde_json::from_str(&text).with_context(|| format!("{}: not a sweep manifest", path.display()))
 }
 
 /// The complete rows of `dir/runs.csv` by run number, and whether the file must be
 /// written again: it ended in a row cut short (no line end), which is left out, or it
 /// has no whole header line yet (emptied, or cut while the header was written), which a
-/// resume would otherwise take its first row for. A header other than `columns` is
-/// another table's and refused.
-fn rows(dir: &Path, columns: &[String]) -> Result<(BTreeMap<usize, Record>, bool)> {
+/// resume would otherwise take its first row for. A header other than the manifest's
+/// columns is another table's, and a row that does not name the run of its number as
+/// the manifest does (its case, grid values and seed) was edited or brought from
+/// another sweep: both are refused.
+fn rows(dir: &Path, m: &Manifest) -> Result<(BTreeMap<usize, Record>, bool)> {
+    let columns = &m.columns;
     let path = dir.join(RUNS);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::config::read_at_most(&path, MAX_TABLE_BYTES).map_err(anyhow::Error::msg)?;
     let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
     if complete.is_empty() {
         return Ok((BTreeMap::new(), true));
@@ -88,6 +94,18 @@ fn rows(dir: &Path, columns: &[String]) -> Result<(BTreeMap<usize, Record>, bool
         }
         let record: Record = record.iter().map(str::to_string).collect();
         let run = run_of(&record, &path)?;
+        let named = m.identity.cells(run);
+        let found = &record[..named.as_ref().map_or(1, Vec::len).min(record.len())];
+        if named.as_deref() != Some(found) {
+            bail!(
+                "{}: row {} names run {run} as {}, which is not run {run} of this sweep ({}): \
+                 the row was edited or comes from another sweep",
+                path.display(),
+                i + 1,
+                found.join(","),
+                named.map_or("there is none".into(), |c| c.join(",")),
+            );
+        }
         if out.insert(run, record).is_some() {
             bail!("{}: run {run} is there twice", path.display());
         }
@@ -161,7 +179,7 @@ pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
             );
         }
         if dir.join(RUNS).is_file() {
-            let (rows, rewrite) = rows(dir, &m.columns)?;
+            let (rows, rewrite) = rows(dir, m)?;
             if rewrite {
                 tracing::warn!(
                     "{}: {RUNS} ended in a line cut short (a row, or the header); it is \
@@ -198,14 +216,14 @@ pub fn open(dir: &Path, m: &Manifest) -> Result<(Appender, BTreeSet<usize>)> {
 
 /// Sorts a finished part's table by run number.
 pub fn sort(dir: &Path, m: &Manifest) -> Result<()> {
-    let (rows, _) = rows(dir, &m.columns)?;
+    let (rows, _) = rows(dir, m)?;
     write_all(dir, m, &rows)
 }
 
 /// The rows of a results folder, by run number, with its manifest.
 pub fn read(dir: &Path) -> Result<(Manifest, BTreeMap<usize, Record>)> {
     let m = manifest(dir)?;
-    let (rows, _) = rows(dir, &m.columns)?;
+    let (rows, _) = rows(dir, &m)?;
     Ok((m, rows))
 }
 
@@ -219,7 +237,10 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<(Manifest, usize)> {
         match &first {
             None => first = Some((part.clone(), m)),
             Some((p0, m0)) => {
-                if m.fingerprint != m0.fingerprint || m.columns != m0.columns {
+                if m.fingerprint != m0.fingerprint
+                    || m.columns != m0.columns
+                    || m.identity != m0.identity
+                {
                     bail!(
                         "{} and {} are parts of different sweeps (fingerprints {} and {})",
                         p0.display(),
@@ -284,8 +305,13 @@ mod tests {
             fingerprint: "abc-6".into(),
             runs_total: 6,
             shard,
-            grid_keys: vec!["model.policy".into()],
-            columns: vec!["run".into(), "case".into(), "x".into()],
+            grid_keys: vec![],
+            columns: vec!["run".into(), "case".into(), "seed".into(), "x".into()],
+            identity: Identity {
+                cases: vec!["base, with a comma".into()],
+                grid: vec![],
+                seeds: (1..=6).collect(),
+            },
         }
     }
 
@@ -293,6 +319,7 @@ mod tests {
         vec![
             run.to_string(),
             "base, with a comma".into(),
+            (run + 1).to_string(),
             format!("{}", run * 10),
         ]
     }
@@ -306,7 +333,7 @@ mod tests {
         a.append(&record(2)).expect("appends");
         a.append(&record(0)).expect("appends");
         drop(a);
-        append_raw(&dir.path().join(RUNS), "5,base,5");
+        append_raw(&dir.path().join(RUNS), "5,\"base, with a comma\",6,5");
         let (mut a, done) = open(dir.path(), &m).expect("resumes");
         assert_eq!(done.into_iter().collect::<Vec<_>>(), [0, 2]);
         a.append(&record(5)).expect("appends");
@@ -355,6 +382,50 @@ mod tests {
         std::fs::write(&runs, "run,policy,y\n0,nod,1\n").expect("write");
         let err = format!("{:#}", open(dir.path(), &m).expect_err("a foreign header"));
         assert!(err.contains("header is not this sweep's columns"), "{err}");
+    }
+
+    #[test]
+    fn a_row_that_names_another_run_is_refused_on_resume_and_on_merge() {
+        let root = tempfile::tempdir().expect("tempdir");
+        let m = manifest_of(Shard::WHOLE);
+        let dir = root.path().join("whole");
+        let (a, _) = open(&dir, &m).expect("opens");
+        drop(a);
+        // A row of another sweep with this header, numbered 0: not run 0 of this one.
+        append_raw(&dir.join(RUNS), "0,other,1,0\n");
+        let err = format!("{:#}", open(&dir, &m).expect_err("a foreign row resumed"));
+        assert!(
+            err.contains(
+                "row 1 names run 0 as 0,other,1, which is not run 0 of this sweep \
+                 (0,base, with a comma,1)"
+            ),
+            "{err}"
+        );
+        // A part whose row had its seed changed is not merged.
+        let part = |i: usize, runs: &[usize]| {
+            let dir = root.path().join(format!("part{i}"));
+            let m = manifest_of(Shard { index: i, count: 2 });
+            let (mut a, _) = open(&dir, &m).expect("opens");
+            for r in runs {
+                a.append(&record(*r)).expect("appends");
+            }
+            dir
+        };
+        let (p0, p1) = (part(0, &[0, 2, 4]), part(1, &[1, 3, 5]));
+        let text = std::fs::read_to_string(p1.join(RUNS)).expect("reads");
+        let edited = text.replace(
+            "\n3,\"base, with a comma\",4,",
+            "\n3,\"base, with a comma\",9,",
+        );
+        assert_ne!(edited, text);
+        std::fs::write(p1.join(RUNS), edited).expect("write");
+        let err = format!(
+            "{:#}",
+            merge(&[p0, p1], &root.path().join("all")).expect_err("an edited seed merged")
+        );
+        assert!(err.contains("row 2 names run 3 as"), "{err}");
+        assert!(err.contains("which is not run 3 of this sweep"), "{err}");
+        assert!(!root.path().join("all").join(RUNS).exists());
     }
 
     #[test]

@@ -212,13 +212,42 @@ impl Streams {
     }
 }
 
+/// The most a table read back may hold: 10 000 robots recorded every 0.25 s for 40
+/// minutes of simulated time. A bigger file, a FIFO or a device is refused unread.
+pub const MAX_TABLE_BYTES: u64 = 1 << 30;
+
 fn read_table<R: ReadRow>(dir: &Path) -> Result<Vec<R>, OutputError> {
     let path = dir.join(R::FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| OutputError::Read {
+    let text = read_regular(&path, MAX_TABLE_BYTES).map_err(|source| OutputError::Read {
         path: path.clone(),
         source,
     })?;
     tables::parse(&text).map_err(|source| OutputError::Table { path, source })
+}
+
+/// The text of the regular file at `path`, at most `max` bytes: a FIFO (whose opening
+/// waits for a writer) or a device (which may never end) is refused before it is opened.
+fn read_regular(path: &Path, max: u64) -> std::io::Result<String> {
+    use std::io::{Error, ErrorKind, Read as _};
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "not a regular file (a FIFO, a device or a folder)",
+        ));
+    }
+    let longer = || Error::new(ErrorKind::InvalidData, format!("longer than {max} bytes"));
+    if meta.len() > max {
+        return Err(longer());
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(max + 1)
+        .read_to_string(&mut text)?;
+    if text.len() as u64 > max {
+        return Err(longer());
+    }
+    Ok(text)
 }
 
 /// The tables the report draws, read back from the files left in `dir`.

@@ -123,13 +123,26 @@ pub struct Arena {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Trash {
-    /// Pieces in patch 1 and patch 2 at t = 0.
+    /// Pieces in patch 1 and patch 2 at t = 0: exactly two counts.
+    #[serde(deserialize_with = "two_counts")]
     pub initial: [u32; 2],
     pub pickup_radius_m: f64,
     #[serde(default)]
     pub placement: TrashPlacement,
     #[serde(default)]
     pub events: Vec<TrashEvent>,
+}
+
+/// `trash.initial` as written: one count per patch, two in all. (A fixed-size array
+/// would take the first two of a longer list and drop the rest without a word.)
+fn two_counts<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[u32; 2], D::Error> {
+    let counts = Vec::<u32>::deserialize(d)?;
+    <[u32; 2]>::try_from(counts.as_slice()).map_err(|_| {
+        serde::de::Error::custom(format!(
+            "trash.initial: expected 2 counts, one per patch (got {})",
+            counts.len()
+        ))
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -213,6 +226,13 @@ impl Scenario {
         Self::from_toml(DEFAULT_SCENARIO_TOML).expect("the shipped default scenario is valid")
     }
 
+    /// Every piece the run places: both patches' initial ones and every event's.
+    pub fn pieces_total(&self) -> u64 {
+        let t = &self.trash;
+        t.initial.iter().map(|n| u64::from(*n)).sum::<u64>()
+            + t.events.iter().map(|e| u64::from(e.count)).sum::<u64>()
+    }
+
     pub fn ticks(&self) -> u64 {
         (self.duration_s / self.dt_s).round() as u64
     }
@@ -292,9 +312,7 @@ impl Scenario {
 
     /// Checks every value against its range. The first problem found is returned.
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        if self.name.is_empty() || self.name.len() > 64 {
-            return Err(invalid("name", "must be 1 to 64 characters"));
-        }
+        check_name(&self.name)?;
         check("dt_s", self.dt_s, Bound::TIME_S)?;
         if self.dt_s > 1.0 {
             return Err(invalid(
@@ -305,6 +323,15 @@ impl Scenario {
         check("duration_s", self.duration_s, Bound::TIME_S)?;
         if self.duration_s / self.dt_s > 1e8 {
             return Err(invalid("duration_s", "more than 10^8 ticks at this dt_s"));
+        }
+        if self.duration_s < self.dt_s {
+            return Err(invalid(
+                "duration_s",
+                format!(
+                    "must be at least one tick, dt_s = {} s (got {})",
+                    self.dt_s, self.duration_s
+                ),
+            ));
         }
         if self.telemetry_every == 0 {
             return Err(invalid("telemetry_every", "must be at least 1"));
@@ -350,10 +377,11 @@ impl Scenario {
             if *n > MAX_PIECES {
                 return Err(invalid(
                     format!("trash.initial[{i}]"),
-                    "at most 1000000 pieces per patch",
+                    format!("at most {MAX_PIECES} pieces per patch (got {n})"),
                 ));
             }
         }
+        at_most("trash.events", t.events.len(), MAX_TRASH_EVENTS, "events")?;
         for (i, e) in t.events.iter().enumerate() {
             check(&format!("trash.events[{i}].t_s"), e.t_s, Bound::NonNegative)?;
             if PatchId::from_number(e.patch).is_none() {
@@ -365,9 +393,19 @@ impl Scenario {
             if e.count == 0 || e.count > MAX_PIECES {
                 return Err(invalid(
                     format!("trash.events[{i}].count"),
-                    "must be 1 to 1000000",
+                    format!("must be 1 to {MAX_PIECES} (got {})", e.count),
                 ));
             }
+        }
+        let total = self.pieces_total();
+        if total > MAX_PIECES_TOTAL {
+            return Err(invalid(
+                "trash",
+                format!(
+                    "at most {MAX_PIECES_TOTAL} pieces in all, initial and every event's \
+                     (got {total})"
+                ),
+            ));
         }
         Ok(())
     }
@@ -399,6 +437,36 @@ impl Scenario {
         if m.substeps == 0 || m.substeps > 1000 {
             return Err(invalid("model.substeps", "must be 1 to 1000"));
         }
+        // An agent integrates z by RK4 sub-steps of h = dt_s / substeps. Far from 0, where
+        // eta vanishes and tanh is flat, dz/dt = -d z plus terms bounded by the other
+        // parameters, so each sub-step multiplies z by R(-h d), R(w) = 1 + w + w^2/2 +
+        // w^3/6 + w^4/24, plus a bounded amount: z stays bounded exactly when |R(-h d)|
+        // <= 1, that is h d <= 2.785 (RK4's stability interval on the real axis); beyond,
+        // z grows geometrically to infinity within a few hundred ticks. The other terms
+        // cannot do that (test `the_largest_d_the_scenario_allows_is_survived_...`).
+        let h_s = self.dt_s / f64::from(m.substeps);
+        if m.d * h_s > MAX_D_STEP {
+            let need = (m.d * self.dt_s / MAX_D_STEP).ceil();
+            return Err(invalid(
+                "model.d",
+                format!(
+                    "d * dt_s / substeps must be at most {MAX_D_STEP}, where the agents' RK4 \
+                     sub-steps of the opinion stay stable (got {} * {} / {} = {}; raise \
+                     model.substeps to at least {need} or lower dt_s)",
+                    m.d,
+                    self.dt_s,
+                    m.substeps,
+                    m.d * h_s
+                ),
+            ));
+        }
+        if m.sigma < MIN_SIGMA {
+            // 2 sigma^2 must stay a normal number: eta(0) = exp(-0 / 0) would be NaN.
+            return Err(invalid(
+                "model.sigma",
+                format!("must be at least {MIN_SIGMA} (got {})", m.sigma),
+            ));
+        }
         check("model.response_theta", m.response_theta, Bound::COEFFICIENT)?;
         check(
             "model.response_rate_per_s",
@@ -422,6 +490,14 @@ impl Scenario {
             ));
         }
         check("robots.speed_max_mps", r.speed_max_mps, Bound::SPEED_MPS)?;
+        // Each robot at most once, so the list is at most as long as the swarm.
+        at_most(
+            "robots.overrides",
+            r.overrides.len(),
+            r.count as usize,
+            "overrides, one per robot",
+        )?;
+        let mut seen = std::collections::BTreeSet::new();
         for (i, o) in r.overrides.iter().enumerate() {
             let f = |name: &str| format!("robots.overrides[{i}].{name}");
             if o.id >= r.count {
@@ -430,7 +506,7 @@ impl Scenario {
                     format!("no robot {} among {} robots", o.id, r.count),
                 ));
             }
-            if r.overrides[..i].iter().any(|p| p.id == o.id) {
+            if !seen.insert(o.id) {
                 return Err(invalid(f("id"), format!("robot {} listed twice", o.id)));
             }
             if let Some(x) = o.x_m {
@@ -501,6 +577,15 @@ impl Scenario {
 
     fn validate_report_and_signals(&self) -> Result<(), ScenarioError> {
         let count = self.robots.count;
+        let r = &self.report;
+        at_most(
+            "report.snapshot_times_s",
+            r.snapshot_times_s.len(),
+            MAX_REPORT_LIST,
+            "times",
+        )?;
+        at_most("report.robots", r.robots.len(), MAX_REPORT_LIST, "robots")?;
+        at_most("signals", self.signals.len(), MAX_SIGNALS, "signals")?;
         for (i, t) in self.report.snapshot_times_s.iter().enumerate() {
             // Times after the end (a shortened run) are skipped by the report.
             check(
@@ -514,6 +599,12 @@ impl Scenario {
                 return Err(invalid(
                     format!("report.robots[{i}]"),
                     format!("no robot {id} among {count} robots"),
+                ));
+            }
+            if r.robots[..i].contains(id) {
+                return Err(invalid(
+                    format!("report.robots[{i}]"),
+                    format!("robot {id} listed twice"),
                 ));
             }
         }
@@ -531,8 +622,49 @@ impl Scenario {
     }
 }
 
+/// The largest d * dt_s / substeps: just inside 2.785, where RK4's amplification of
+/// dz/dt = -d z over one sub-step, R(-h d), reaches 1.
+pub const MAX_D_STEP: f64 = 2.78;
+/// The narrowest switch eta: below, 2 sigma^2 is no longer a normal number.
+pub const MIN_SIGMA: f64 = 1e-6;
+
 /// The most pieces a patch may start with, or an event may add.
-const MAX_PIECES: u32 = 1_000_000;
+pub const MAX_PIECES: u32 = 1_000_000;
+/// The most pieces a run may place in all, initial and added: every piece is an event of
+/// the log, a row of `trash.csv` and a dot on the report's arena.
+pub const MAX_PIECES_TOTAL: u64 = 1_000_000;
+/// The most `[[trash.events]]`.
+pub const MAX_TRASH_EVENTS: usize = 1_000;
+/// The most `[[signals]]`.
+pub const MAX_SIGNALS: usize = 10_000;
+/// The most entries of `report.snapshot_times_s` (one arena plot each) and of
+/// `report.robots` (one line in each opinion panel).
+pub const MAX_REPORT_LIST: usize = 20;
+
+/// A list `field` of `len` entries, at most `max` of `what`.
+fn at_most(field: &str, len: usize, max: usize, what: &str) -> Result<(), ScenarioError> {
+    if len > max {
+        return Err(invalid(field, format!("at most {max} {what} (got {len})")));
+    }
+    Ok(())
+}
+
+/// A name safe as a file name and on a command line: 1 to 64 ASCII letters, digits, `-`,
+/// `_` and `.`, starting with a letter or a digit (never a flag, never `..`, no `/`).
+fn check_name(name: &str) -> Result<(), ScenarioError> {
+    let safe = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    let first_ok = name.starts_with(|c: char| c.is_ascii_alphanumeric());
+    if name.is_empty() || name.len() > 64 || !first_ok || !name.chars().all(safe) {
+        return Err(invalid(
+            "name",
+            format!(
+                "must be 1 to 64 ASCII letters, digits, '-', '_' or '.', starting with a \
+                 letter or a digit (got {name:?})"
+            ),
+        ));
+    }
+    Ok(())
+}
 
 /// The range a number of the scenario must lie in. Every positive quantity has an upper
 /// end too: beyond it a value is a typo, and it would only overflow or stall the
@@ -857,6 +989,145 @@ mod tests {
         };
         let text = toml::to_string(&s).expect("serializes");
         assert_eq!(Scenario::from_toml(&text), Ok(s));
+    }
+
+    #[test]
+    fn a_name_is_safe_as_a_file_name_and_never_a_flag() {
+        for bad in ["-x", "../../x", "a/b", "..", ".hidden", "a b", "", "née"] {
+            let m = message_of(with_value("name", bad));
+            assert!(
+                m.starts_with("name: must be 1 to 64 ASCII letters"),
+                "{bad:?}: {m}"
+            );
+        }
+        let m = message_of(with_value("name", "x".repeat(65)));
+        assert!(m.starts_with("name: "), "{m}");
+        for good in ["default", "fig-5_a.v2", "0", "N1000"] {
+            assert_eq!(with_value("name", good).expect(good).name, good);
+        }
+    }
+
+    #[test]
+    fn trash_initial_takes_exactly_two_counts() {
+        for counts in [vec![5, 5, 5], vec![5]] {
+            let n = counts.len();
+            let e = with(|t| {
+                section(t, "trash").insert("initial".into(), counts.into());
+            })
+            .expect_err("a count dropped or made up");
+            assert!(
+                e.to_string().contains(&format!(
+                    "trash.initial: expected 2 counts, one per patch (got {n})"
+                )),
+                "{e}"
+            );
+        }
+        let s = with(|t| {
+            section(t, "trash").insert("initial".into(), vec![7, 3].into());
+        })
+        .expect("two counts");
+        assert_eq!(s.trash.initial, [7, 3]);
+    }
+
+    #[test]
+    fn a_run_shorter_than_one_tick_is_refused() {
+        assert_eq!(
+            message_of(with_value("duration_s", 0.01)),
+            "duration_s: must be at least one tick, dt_s = 0.05 s (got 0.01)"
+        );
+        assert_eq!(with_value("duration_s", 0.05).expect("one tick").ticks(), 1);
+    }
+
+    #[test]
+    fn every_list_and_count_has_a_bound_checked_before_the_run() {
+        let mut s = Scenario::default_scenario();
+        let event = s.trash.events[0];
+        s.trash.events = vec![event; MAX_TRASH_EVENTS + 1];
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "trash.events: at most 1000 events (got 1001)"
+        );
+        // Each count within its own bound, their sum not.
+        let mut s = Scenario::default_scenario();
+        s.trash.events = vec![
+            TrashEvent {
+                count: MAX_PIECES,
+                ..event
+            };
+            5
+        ];
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "trash: at most 1000000 pieces in all, initial and every event's (got 5000060)"
+        );
+        s.trash.events.truncate(1);
+        s.trash.events[0].count = MAX_PIECES - 60;
+        assert_eq!(s.validate(), Ok(()));
+        assert_eq!(s.pieces_total(), MAX_PIECES_TOTAL);
+        let mut s = Scenario::default_scenario();
+        s.report.robots = vec![0; 12_000_000];
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "report.robots: at most 20 robots (got 12000000)"
+        );
+        s.report.robots = vec![1, 2, 1];
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "report.robots[2]: robot 1 listed twice"
+        );
+        let mut s = Scenario::default_scenario();
+        s.report.snapshot_times_s = vec![1.0; MAX_REPORT_LIST + 1];
+        assert!(s
+            .validate()
+            .expect_err("accepted")
+            .to_string()
+            .starts_with("report.snapshot_times_s: at most 20 times"));
+        let mut s = Scenario::default_scenario();
+        let signal = Signal {
+            t_s: 1.0,
+            robot: 0,
+            u: 1.0,
+        };
+        s.signals = vec![signal; MAX_SIGNALS + 1];
+        assert!(s
+            .validate()
+            .expect_err("accepted")
+            .to_string()
+            .starts_with("signals: at most 10000 signals"));
+        let mut s = Scenario::default_scenario();
+        s.robots.overrides = (0..13)
+            .map(|id| RobotOverride {
+                id: id % 12,
+                ..RobotOverride::default()
+            })
+            .collect();
+        assert_eq!(
+            s.validate().expect_err("accepted").to_string(),
+            "robots.overrides: at most 12 overrides, one per robot (got 13)"
+        );
+    }
+
+    #[test]
+    fn d_is_refused_where_the_opinion_s_rk4_sub_steps_are_unstable() {
+        // The issue's case: d = 500 at dt_s = 0.05 and 4 sub-steps, h d = 6.25.
+        let m = message_of(with_value("model.d", 500.0));
+        assert_eq!(
+            m,
+            "model.d: d * dt_s / substeps must be at most 2.78, where the agents' RK4 \
+             sub-steps of the opinion stay stable (got 500 * 0.05 / 4 = 6.25; raise \
+             model.substeps to at least 9 or lower dt_s)"
+        );
+        // The sub-steps it names are enough.
+        let s = with(|t| {
+            section(t, "model").insert("d".into(), 500.0.into());
+            section(t, "model").insert("substeps".into(), 9.into());
+        })
+        .expect("stable with 9 sub-steps");
+        assert!(s.model.d * s.dt_s / f64::from(s.model.substeps) <= MAX_D_STEP);
+        assert_eq!(
+            message_of(with_value("model.sigma", 1e-7)),
+            "model.sigma: must be at least 0.000001 (got 0.0000001)"
+        );
     }
 
     #[test]
