@@ -436,7 +436,8 @@ mod tests {
         std::fs::write(p1.join(RUNS), edited).expect("write");
         let err = format!(
             "{:#}",
-            merge(&[p0, p1], &root.path().join("all")).expect_err("an edited seed merged")
+            merge(&[p0, p1], &root.path().join("all"), || Ok(()))
+                .expect_err("an edited seed merged")
         );
         assert!(err.contains("row 2 names run 3 as"), "{err}");
         assert!(err.contains("which is not run 3 of this sweep"), "{err}");
