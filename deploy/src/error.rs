@@ -1,5 +1,7 @@
-//! The one error type that is not a failure of the run but of its input: a bad flag or
-//! scenario value. It owns nothing else; `main.rs` maps it to exit code 2.
+//! The two error types that are not a failure of the run: a bad flag or scenario value
+//! (`UsageError`, exit code 2), and a stop asked by a signal (`Interrupted`, exit code
+//! 128 plus the signal's number, as a shell reports a process the signal ended). They
+//! own nothing else; `main.rs` maps them to their exit codes.
 
 use std::fmt;
 
@@ -14,3 +16,27 @@ impl fmt::Display for UsageError {
 }
 
 impl std::error::Error for UsageError {}
+
+/// A run or a world stopped by SIGINT, SIGTERM or SIGHUP before its end, having recorded
+/// where it stood: reported on one line, exit code 128 + `signal` (130 for SIGINT, 143
+/// for SIGTERM, 129 for SIGHUP).
+#[derive(Debug)]
+pub struct Interrupted {
+    pub signal: nix::sys::signal::Signal,
+    pub message: String,
+}
+
+impl Interrupted {
+    /// The exit code: 128 + the signal's number.
+    pub fn exit_code(&self) -> u8 {
+        u8::try_from(128 + self.signal as i32).unwrap_or(u8::MAX)
+    }
+}
+
+impl fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Interrupted {}

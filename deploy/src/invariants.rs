@@ -207,11 +207,19 @@ impl Violations {
 fn finished(r: &Record, v: &mut Violations) {
     let logged = r.events.iter().any(|e| e.event == "finished");
     if !(r.summary.finished && r.world.finished && logged) {
+        // A run stopped by a signal did not end well either, and says where it stood.
+        let stopped = r
+            .events
+            .iter()
+            .find(|e| e.event == "interrupted")
+            .map_or(String::new(), |e| {
+                format!(" (a signal stopped the world at tick {})", e.tick)
+            });
         v.push(
             "finished",
             format!(
                 "summary.json finished {}, the world's checkpoint finished {}, a finished \
-                 event in events.csv {logged}",
+                 event in events.csv {logged}{stopped}",
                 r.summary.finished, r.world.finished
             ),
         );
@@ -1316,6 +1324,7 @@ mod tests {
         };
         let summary = Summary {
             finished: true,
+            interrupted_at_tick: None,
             sim_time_s: 2.0,
             ticks: 40,
             agents: 2,

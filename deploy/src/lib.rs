@@ -33,7 +33,7 @@ mod zenoh_cfg;
 
 use anyhow::Result;
 
-pub use error::UsageError;
+pub use error::{Interrupted, UsageError};
 pub use roles::end_with_launcher;
 
 use cli::Command;

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use nodswarm::cli::{Cli, Command};
-use nodswarm::UsageError;
+use nodswarm::{Interrupted, UsageError};
 
 /// Tokio worker threads of an agent process of one agent: one, since a second only adds
 /// wake-ups (measured: 3.3 against 4.3 context switches per agent-step at 100 agents,
@@ -72,7 +72,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             say(&format!("nodswarm: {e:#}"));
-            if e.downcast_ref::<UsageError>().is_some() {
+            if let Some(stop) = e.downcast_ref::<Interrupted>() {
+                ExitCode::from(stop.exit_code())
+            } else if e.downcast_ref::<UsageError>().is_some() {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

@@ -26,7 +26,11 @@ pub(crate) fn print_summary(s: &Summary, out: &Path) {
         s.sim_time_s,
         s.wall.elapsed_s,
         s.wall.ticks_per_s,
-        if s.finished { "" } else { " - NOT FINISHED" }
+        match (s.finished, s.interrupted_at_tick) {
+            (true, _) => String::new(),
+            (false, Some(tick)) => format!(" - NOT FINISHED: interrupted at tick {tick}"),
+            (false, None) => " - NOT FINISHED".to_owned(),
+        }
     );
     println!(
         "agents {} (alive at end {}), patch switches {}, deaths {}, missed commands {}\n",

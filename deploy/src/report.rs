@@ -147,11 +147,7 @@ fn markdown(
         summary.sim_time_s,
         summary.ticks,
         scenario.dt_s,
-        if summary.finished {
-            "finished"
-        } else {
-            "NOT finished"
-        }
+        run_end(summary)
     );
     write_patches(&mut md, summary);
     let _ = writeln!(
@@ -185,6 +181,15 @@ fn markdown(
         "Files: `summary.json`, `timeseries.csv`, `trajectories.csv`, `agents.csv`, `trash.csv`, `events.csv`; every plot also as SVG."
     );
     md
+}
+
+/// How the run ended, in words: finished, interrupted at its tick, or not finished.
+pub(crate) fn run_end(summary: &Summary) -> String {
+    match (summary.finished, summary.interrupted_at_tick) {
+        (true, _) => "finished".to_owned(),
+        (false, Some(tick)) => format!("NOT finished: interrupted at tick {tick}"),
+        (false, None) => "NOT finished".to_owned(),
+    }
 }
 
 fn write_patches(md: &mut String, summary: &Summary) {

@@ -57,12 +57,23 @@ pub fn end_with_launcher() -> Result<()> {
     Ok(())
 }
 
-/// The name of the signal that cancelled `shutdown_on_signals`'s token, once one did.
-static STOPPED_BY: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
+/// The signal that cancelled `shutdown_on_signals`'s token, once one did.
+static STOPPED_BY: std::sync::OnceLock<Signal> = std::sync::OnceLock::new();
 
 /// The signal that stopped this process, if one did.
-pub(crate) fn stop_signal() -> Option<&'static str> {
+pub(crate) fn stop_signal() -> Option<Signal> {
     STOPPED_BY.get().copied()
+}
+
+/// The error of a process stopped by a signal before its end (`what` says what it
+/// recorded); exit code 128 + the signal's number (SIGTERM's if none is known).
+pub(crate) fn interrupted(what: impl std::fmt::Display) -> anyhow::Error {
+    let signal = stop_signal().unwrap_or(Signal::SIGTERM);
+    crate::error::Interrupted {
+        signal,
+        message: format!("interrupted by {}: {what}", signal.as_str()),
+    }
+    .into()
 }
 
 /// Whether `signal` was ignored when this process started (`nohup` ignores SIGHUP): the
@@ -121,7 +132,7 @@ pub(crate) fn shutdown_on_signals() -> Result<CancellationToken> {
                 std::process::exit(128 + received as i32);
             }
             first = false;
-            let _ = STOPPED_BY.set(received.as_str());
+            let _ = STOPPED_BY.set(received);
             info!("{received}: stopping");
             t.cancel();
         }
@@ -299,7 +310,15 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     else {
         return Ok(());
     };
-    let state = state.context("world")?;
+    let state = match state {
+        Err(nodswarm_world_bus::shell::WorldError::Interrupted) => {
+            return Err(interrupted(
+                "the world stopped at the tick it stood at, and logged it (interrupted before \
+                 the run finished)",
+            ));
+        }
+        other => other.context("world")?,
+    };
     info!(ticks = state.tick, "world done");
     Ok(())
 }

@@ -489,6 +489,9 @@ pub enum EventKind {
     Resumed {
         ticks: u64,
     },
+    /// The world was stopped by a signal (SIGINT, SIGTERM, SIGHUP) before its last tick:
+    /// it stands at the event's tick, steps no further and logs nothing after this.
+    Interrupted,
 }
 
 /// A fault report from an injector to the world, which logs it as an event and answers

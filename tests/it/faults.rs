@@ -278,3 +278,139 @@ fn interrupting_the_launcher_stops_every_child_and_keeps_the_partial_files() {
     assert!(u(&s, "ticks") > 0);
     assert_trash_conserved(&s);
 }
+
+/// The agents' lease in the world-hang runs: long enough that on a loaded machine no
+/// agent starved of CPU is declared dead (the launcher's default), and the world's hang
+/// twice as long, so that the router finds every agent's link expired as it wakes.
+const HANG_LEASE_MS: u64 = 3_000;
+const WORLD_HANG_S: u64 = 2 * HANG_LEASE_MS / 1000;
+const _: () = assert!(
+    WORLD_HANG_S * 1000 > HANG_LEASE_MS,
+    "the hang must outlast the lease"
+);
+
+/// A row of a CSV file, by column name.
+type Row = std::collections::BTreeMap<String, String>;
+
+/// `nodswarm run --agents 3 --duration 6 --chaos PLAN` with the hang lease and a patient
+/// deadline; it must end well. Returns the rows of `events.csv` and the fault rows of the
+/// world's stop and cont.
+fn run_world_hang(out: &Path, plan: &str) -> (Vec<Row>, Row, Row) {
+    let lease = HANG_LEASE_MS.to_string();
+    let args = [
+        "--agents",
+        "3",
+        "--duration",
+        "6",
+        "--lease-ms",
+        &lease,
+        "--deadline-ms",
+        "10000",
+        "--chaos",
+        plan,
+    ];
+    let r = run_swarm(&args, out, Duration::from_secs(300));
+    assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    let rows = csv_rows(&out.join("events.csv"));
+    let fault = |what: &str| {
+        rows.iter()
+            .find(|r| r["event"] == "fault" && r["detail"].starts_with(what))
+            .unwrap_or_else(|| panic!("no fault row for {what}: {rows:#?}"))
+            .clone()
+    };
+    let (stop, cont) = (fault("stop world"), fault("cont world"));
+    let wall = |r: &Row| -> u64 { r["wall_ms"].parse().expect("wall_ms") };
+    assert!(
+        wall(&cont) - wall(&stop) > HANG_LEASE_MS,
+        "the world's hang did not outlast the lease: {stop:?} {cont:?}"
+    );
+    (rows, stop, cont)
+}
+
+/// Agent `id` reported an opinion (telemetry joined to its trajectory) at a tick after
+/// `tick`, and its robot moved after it.
+fn decided_after(out: &Path, id: u32, tick: u64) -> bool {
+    let rows: Vec<_> = csv_rows(&out.join("trajectories.csv"))
+        .into_iter()
+        .filter(|r| r["agent"] == id.to_string())
+        .filter(|r| r["tick"].parse::<u64>().expect("a tick") > tick)
+        .collect();
+    let opinions = rows.iter().filter(|r| !r["z"].is_empty()).count();
+    let at = |r: &Row| (r["x"].clone(), r["y"].clone());
+    let moved = rows.first().map(at) != rows.last().map(at);
+    opinions > 1 && moved
+}
+
+/// The command: the world hung for twice the agents' lease. The router, waking,
+/// expires every agent's link before reading the keep-alives that waited in it, and the
+/// world used to mark all three dead right after the cont and finish the run without
+/// them. Now the world knows it stood still itself: the tokens come back with the agents'
+/// reconnect, no one dies, and every agent decides and moves after the cont.
+#[test]
+fn a_world_hung_longer_than_the_lease_loses_no_agent() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let plan = format!("stop world at 1s, cont after {WORLD_HANG_S}s");
+    let (rows, _, cont) = run_world_hang(out, &plan);
+    let died: Vec<_> = rows.iter().filter(|r| r["event"] == "died").collect();
+    assert!(
+        died.is_empty(),
+        "agents declared dead for the world's hang: {died:#?}"
+    );
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "agents_alive"), 3, "{s}");
+    assert_trash_conserved(&s);
+    let cont_tick: u64 = cont["tick"].parse().expect("a tick");
+    for id in 0..3 {
+        assert!(
+            decided_after(out, id, cont_tick),
+            "agent {id} neither decided nor moved after the cont (tick {cont_tick})"
+        );
+    }
+    // The allocation goes on: every sample after the cont counts three live agents, each
+    // with an opinion.
+    let after: Vec<_> = csv_rows(&out.join("timeseries.csv"))
+        .into_iter()
+        .filter(|r| r["tick"].parse::<u64>().expect("a tick") > cont_tick)
+        .collect();
+    assert!(!after.is_empty(), "no sample after the cont");
+    for r in &after {
+        let n = |k: &str| r[k].parse::<u32>().expect("a count");
+        assert_eq!(n("alive"), 3, "{r:?}");
+        assert_eq!(n("z_positive") + n("z_negative"), 3, "{r:?}");
+    }
+}
+
+/// An agent killed while the world hangs is still found dead, and it only: its token does
+/// not come back after the world's stall, while the two others' do. Its death is logged
+/// after the fault that caused it.
+#[test]
+fn an_agent_killed_during_a_world_hang_is_the_only_one_found_dead() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let plan = format!("stop world at 1s, cont after {WORLD_HANG_S}s; kill agent 1 at 1s");
+    let (rows, _, cont) = run_world_hang(out, &plan);
+    let died: Vec<_> = rows.iter().filter(|r| r["event"] == "died").collect();
+    assert_eq!(died.len(), 1, "deaths: {died:#?}");
+    assert_eq!(died[0]["agent"], "1", "{died:#?}");
+    let seq = |r: &Row| -> u64 { r["seq"].parse().expect("a seq") };
+    let kill = rows
+        .iter()
+        .find(|r| r["event"] == "fault" && r["detail"].starts_with("kill agent 1"))
+        .expect("the kill is on record");
+    assert!(
+        seq(died[0]) > seq(kill),
+        "the death is logged before its fault: {rows:#?}"
+    );
+    let s = summary(out);
+    assert_eq!(s["finished"], true);
+    assert_eq!(u(&s, "agents_alive"), 2, "{s}");
+    let cont_tick: u64 = cont["tick"].parse().expect("a tick");
+    for id in [0, 2] {
+        assert!(
+            decided_after(out, id, cont_tick),
+            "agent {id} neither decided nor moved after the cont (tick {cont_tick})"
+        );
+    }
+}

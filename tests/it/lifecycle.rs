@@ -73,8 +73,14 @@ const AGENTS: usize = 3;
 /// launcher leads its own process group, as a shell's job does. Returns once the world,
 /// the monitor and every agent process are running and the world ticks.
 fn start_long_run(out: &Path, name: &str) -> Child {
+    start_run(out, name, &["--realtime", "--duration", "600"])
+}
+
+/// `start_long_run` with the clock and duration flags `clock`.
+fn start_run(out: &Path, name: &str, clock: &[&str]) -> Child {
     let mut cmd = nodswarm();
-    cmd.args(["run", "--realtime", "--duration", "600", "--quiet"])
+    cmd.args(["run", "--quiet"])
+        .args(clock)
         .args(["--agents", &AGENTS.to_string(), "--run", name])
         .args(PATIENT)
         .arg("--out")
@@ -353,5 +359,209 @@ fn a_clean_run_prints_no_error() {
                 .collect();
             assert!(errors.is_empty(), "run {n} printed {errors:#?}");
         }
+    }
+}
+
+/// The signal numbers of the stop signals the tests send, for the exit codes 128 + n.
+fn signal_number(name: &str) -> i32 {
+    match name {
+        "INT" => 2,
+        "TERM" => 15,
+        "HUP" => 1,
+        other => panic!("no number for SIG{other}"),
+    }
+}
+
+/// What a run (or a world and its monitor) stopped by a signal must have left in `out`: an
+/// `events.csv` that ends with exactly one `interrupted` event, at the tick the world
+/// stood at, and no death (no agent died of anything but the stop, and the stop is not a
+/// death); a summary saying interrupted at that tick, not finished, with every agent
+/// alive; a time series whose rows, at most one sample interval (the monitor's default,
+/// 1 s) apart, run to that tick. Returns the tick.
+fn assert_stopped_where_it_stood(out: &Path, agents: u64, what: &str) -> u64 {
+    let events = csv_rows(&out.join("events.csv"));
+    let last = events.last().expect("events.csv has rows");
+    assert_eq!(
+        last["event"], "interrupted",
+        "{what}: the last event: {last:?}"
+    );
+    let tick: u64 = last["tick"].parse().expect("a tick");
+    let interrupted = events
+        .iter()
+        .filter(|e| e["event"] == "interrupted")
+        .count();
+    assert_eq!(interrupted, 1, "{what}: interrupted events: {events:#?}");
+    let died: Vec<_> = events.iter().filter(|e| e["event"] == "died").collect();
+    assert!(
+        died.is_empty(),
+        "{what}: deaths recorded for the stop: {died:#?}"
+    );
+    assert!(
+        !events.iter().any(|e| e["event"] == "finished"),
+        "{what}: a finished event"
+    );
+    let s = summary(out);
+    assert_eq!(s["finished"], false, "{what}");
+    assert_eq!(s["interrupted_at_tick"], tick, "{what}: {s}");
+    assert_eq!(
+        u(&s, "ticks"),
+        tick,
+        "{what}: the summary's state is not the stop's"
+    );
+    assert_eq!(u(&s, "agents_alive"), agents, "{what}");
+    assert_trash_conserved(&s);
+    let series = csv_rows(&out.join("timeseries.csv"));
+    let ticks: Vec<u64> = series
+        .iter()
+        .map(|r| r["tick"].parse().expect("a tick"))
+        .collect();
+    let times: Vec<f64> = series
+        .iter()
+        .map(|r| r["t_s"].parse().expect("a time"))
+        .collect();
+    assert_eq!(
+        ticks.last(),
+        Some(&tick),
+        "{what}: the series stops short of the stop"
+    );
+    assert!(
+        times
+            .windows(2)
+            .all(|w| w[1] > w[0] && w[1] - w[0] <= 1.0 + 1e-6),
+        "{what}: the series has a hole: {times:?}"
+    );
+    tick
+}
+
+/// SIGINT and SIGTERM to a running `run` stop the world first, at its tick: the run
+/// records one `interrupted` event there and no death, the summary and the report say
+/// "interrupted at tick N", the tables run to that tick, no child is left, and the
+/// launcher exits with 128 + the signal's number. In lockstep (the world could otherwise
+/// race to its end once its agents are stopped) and in real time. Bounds: the world's
+/// start as `start_run`; the stop as `a_hangup_stops_a_run_like_ctrl_c_and_says_so`.
+#[test]
+fn an_interrupted_run_stops_at_its_tick_records_it_and_says_so() {
+    let clocks: [(&str, &[&str]); 2] = [
+        ("lockstep", &["--duration", "100000"]),
+        ("realtime", &["--realtime", "--duration", "600"]),
+    ];
+    for (clock, flags) in clocks {
+        for sig in ["INT", "TERM"] {
+            let what = format!("{clock}, SIG{sig}");
+            let dir = tempfile::tempdir().expect("tempdir");
+            let out = dir.path();
+            let name = format!("lifecycle-stop-{clock}-{sig}-{}", std::process::id());
+            let mut launcher = start_run(out, &name, flags);
+            // A few ticks into the run.
+            let ticking = within(Duration::from_secs(60), || {
+                csv_rows_if_any(&out.join("timeseries.csv")) > 1
+            });
+            assert!(
+                ticking,
+                "{what}: no second row of the time series within 60 s"
+            );
+            signal(launcher.id(), sig);
+            let status = wait_bounded(&mut launcher, Duration::from_secs(60), &what);
+            let left = processes_of_run(&name, None);
+            for (pid, _) in &left {
+                signal(*pid, "KILL");
+            }
+            assert!(left.is_empty(), "{what}: children left: {left:#?}");
+            let stderr = std::fs::read_to_string(out.join("launcher.stderr")).unwrap_or_default();
+            let stdout = std::fs::read_to_string(out.join("launcher.stdout")).unwrap_or_default();
+            assert_eq!(
+                status.code(),
+                Some(128 + signal_number(sig)),
+                "{what}: exit status {status}: {stderr}"
+            );
+            let tick = assert_stopped_where_it_stood(out, AGENTS as u64, &what);
+            let said = format!(
+                "interrupted by SIG{sig}: stopped every process; the run stands at tick {tick}"
+            );
+            assert!(
+                stderr.contains(&said),
+                "{what}: not said `{said}`: {stderr}"
+            );
+            assert!(
+                stdout.contains(&format!("NOT FINISHED: interrupted at tick {tick}")),
+                "{what}: the printed summary: {stdout}"
+            );
+            let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+            assert!(
+                report.contains(&format!("interrupted at tick {tick}")),
+                "{what}: report.md: {report}"
+            );
+        }
+    }
+}
+
+/// How many rows `path` (a CSV file with a header) has, 0 if it does not exist yet.
+fn csv_rows_if_any(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// A world started by hand (with a monitor and an agent, as on several machines) and
+/// stopped by SIGINT or SIGTERM records the same as `run`: one `interrupted` event at its
+/// tick, no death, the monitor's summary saying so; the world exits with 128 + the
+/// signal's number, and the monitor and the agent end by themselves, well (the agent is
+/// told the run is over when it next asks). Bounds: 120 s to start on a loaded machine;
+/// the world's stop waits at most 10 s for the monitor, doubled, plus 20 s; the agent asks
+/// after 1 s without an observation.
+#[test]
+fn a_world_started_by_hand_and_stopped_by_a_signal_records_where_it_stood() {
+    for sig in ["INT", "TERM"] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let out = dir.path();
+        let run = format!("byhand-stop-{sig}-{}", std::process::id());
+        let by_hand = start_by_hand(
+            out,
+            &run,
+            &[
+                "--agents",
+                "1",
+                "--duration",
+                "100000",
+                "--deadline-ms",
+                "10000",
+            ],
+            true,
+            1,
+            &["--lease-ms", "10000"],
+        );
+        let ByHand {
+            mut world,
+            monitor,
+            agents,
+            ..
+        } = by_hand;
+        let mut monitor = monitor.expect("a monitor");
+        let ticking = within(Duration::from_secs(120), || {
+            csv_rows_if_any(&out.join("timeseries.csv")) > 1
+        });
+        if !ticking {
+            for c in [&mut world, &mut monitor] {
+                let _ = c.kill();
+            }
+            panic!(
+                "SIG{sig}: the run did not tick within 120 s:\n{}",
+                std::fs::read_to_string(out.join("world.stderr")).unwrap_or_default()
+            );
+        }
+        signal(world.id(), sig);
+        let status = wait_bounded(&mut world, Duration::from_secs(40), "the stopped world");
+        let log = std::fs::read_to_string(out.join("world.stderr")).unwrap_or_default();
+        assert_eq!(
+            status.code(),
+            Some(128 + signal_number(sig)),
+            "SIG{sig}: the world's exit status {status}: {log}"
+        );
+        assert!(log.contains("interrupted before the run finished"), "{log}");
+        let monitor_status = wait_bounded(&mut monitor, Duration::from_secs(40), "the monitor");
+        assert!(monitor_status.success(), "SIG{sig}: the monitor failed");
+        for (id, mut agent) in agents.into_iter().enumerate() {
+            let status = wait_bounded(&mut agent, Duration::from_secs(40), "the agent");
+            assert!(status.success(), "SIG{sig}: agent {id} ended with {status}");
+        }
+        assert_stopped_where_it_stood(out, 1, &format!("by hand, SIG{sig}"));
     }
 }

@@ -40,7 +40,9 @@ pub(crate) async fn run(cfg: RunConfig) -> Result<()> {
 }
 
 /// Runs the swarm of `cfg` to its end, without the report: the monitor's summary and
-/// what the launcher measured (also written to `resources.json`).
+/// what the launcher measured (also written to `resources.json`). A run stopped by a
+/// signal once it ran ends the same way, with the summary of where it stood
+/// (`interrupted_at_tick`, not finished).
 pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
     prepare_out(cfg)?;
     if !cfg.faults.is_empty() {
@@ -109,7 +111,11 @@ pub(crate) async fn swarm(cfg: &RunConfig) -> Result<(Summary, Measured)> {
     drop(pacer);
     let measured = meter.finish(cfg.scenario.robots.count, procs.agents.len());
     measured.write(&cfg.out);
-    procs.stop_all().await;
+    if matches!(outcome, Ok(supervise::Ended::Interrupted)) {
+        procs.stop_interrupted().await;
+    } else {
+        procs.stop_all().await;
+    }
     outcome?;
     Ok((read_summary(cfg)?, measured))
 }
@@ -170,12 +176,10 @@ async fn world_ready(
     observer.pacer(cfg.launch_window).await
 }
 
-/// What a run stopped by SIGINT, SIGTERM or SIGHUP reports, naming the signal.
+/// What a run stopped by SIGINT, SIGTERM or SIGHUP while it starts reports, naming the
+/// signal (exit code 128 + its number).
 fn stopped_by_signal() -> anyhow::Error {
-    anyhow::anyhow!(
-        "interrupted by {}: stopped every process",
-        crate::roles::stop_signal().unwrap_or("a signal")
-    )
+    crate::roles::interrupted("stopped every process")
 }
 
 /// Starts the monitor, then the agent processes in id order; if one cannot be started, or
@@ -220,10 +224,21 @@ fn read_summary(cfg: &RunConfig) -> Result<Summary> {
     serde_json::from_str(&text).context("parsing summary.json")
 }
 
-/// The report and the summary; a run that did not finish is an error.
+/// The report and the summary; a run that did not finish is an error, and one stopped by
+/// a signal says so, with its exit code (`error::Interrupted`).
 fn report(cfg: &RunConfig, summary: &Summary) -> Result<()> {
     crate::report::write(&cfg.out, &cfg.scenario, summary).context("writing the report")?;
     print_summary(summary, &cfg.out);
+    if crate::roles::stop_signal().is_some() && !summary.finished {
+        let stood = summary.interrupted_at_tick.map_or_else(
+            || "the world did not record where it stood".to_owned(),
+            |tick| format!("the run stands at tick {tick}"),
+        );
+        return Err(crate::roles::interrupted(format!(
+            "stopped every process; {stood} (see {})",
+            cfg.out.display()
+        )));
+    }
     if !summary.finished {
         bail!("the run did not finish; see {}", cfg.logs().display());
     }

@@ -247,11 +247,31 @@ impl Procs {
     }
 }
 
-pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
-    // A stopped (SIGSTOP) process cannot act on SIGTERM: continue everyone first.
-    for p in agents.iter().chain([&*world, &*monitor]) {
-        let _ = p.signal(Signal::SIGCONT);
+impl Procs {
+    /// Stops a run interrupted by a signal so that it records where it stood: the world
+    /// first (on SIGTERM it stands at its tick, logs `interrupted` and serves its state and
+    /// log until the monitor has them, at most 10 s), then the monitor, which ends by
+    /// itself once it has them and writes its files (SIGTERM after 10 s if it does not),
+    /// then the agents, which the world no longer judges: none of them is recorded dead
+    /// for the stop.
+    pub async fn stop_interrupted(&mut self) {
+        for p in self.agents.iter().chain([&self.world, &self.monitor]) {
+            let _ = p.signal(Signal::SIGCONT);
+        }
+        self.world.stop(Duration::from_secs(15)).await;
+        if tokio::time::timeout(Duration::from_secs(10), self.monitor.child.wait())
+            .await
+            .is_err()
+        {
+            warn!("the monitor did not end after the world's stop; stopping it");
+            self.monitor.stop(Duration::from_secs(10)).await;
+        }
+        stop_agents(&mut self.agents).await;
     }
+}
+
+/// SIGTERM to every agent process, SIGKILL to those still there 5 s later.
+async fn stop_agents(agents: &mut [Proc]) {
     for a in agents.iter() {
         a.terminate();
     }
@@ -262,6 +282,14 @@ pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut 
             let _ = a.child.kill().await;
         }
     }
+}
+
+pub(super) async fn stop_all(world: &mut Proc, monitor: &mut Proc, agents: &mut [Proc]) {
+    // A stopped (SIGSTOP) process cannot act on SIGTERM: continue everyone first.
+    for p in agents.iter().chain([&*world, &*monitor]) {
+        let _ = p.signal(Signal::SIGCONT);
+    }
+    stop_agents(agents).await;
     world.stop(Duration::from_secs(5)).await;
     monitor.stop(Duration::from_secs(10)).await;
 }

@@ -103,7 +103,18 @@ impl Observer {
     }
 }
 
-/// Watches the run until the world has ended and the monitor has written its files.
+/// How a watched run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Ended {
+    /// The world ended and the monitor wrote its files.
+    Complete,
+    /// SIGINT, SIGTERM or SIGHUP: the children are still running, to be stopped in the
+    /// order that records where the run stood (`Procs::stop_interrupted`).
+    Interrupted,
+}
+
+/// Watches the run until the world has ended and the monitor has written its files, or
+/// a stop signal.
 pub(super) async fn supervise(
     cfg: &RunConfig,
     children: &Children<'_>,
@@ -111,7 +122,7 @@ pub(super) async fn supervise(
     observer: Observer,
     meter: &mut Meter,
     interrupted: &CancellationToken,
-) -> Result<()> {
+) -> Result<Ended> {
     let Observer {
         session,
         keys,
@@ -123,9 +134,9 @@ pub(super) async fn supervise(
     let result = loop {
         tokio::select! {
             // Ctrl-C (SIGINT), SIGTERM or SIGHUP: stop every child, then report.
-            _ = interrupted.cancelled() => break Err(super::stopped_by_signal()),
+            _ = interrupted.cancelled() => break Ok(Ended::Interrupted),
             status = procs.world.child.wait(), if !watch.chaos.world_down => {
-                break world_ended(status, &procs.world);
+                break world_ended(status, &procs.world).map(|()| Ended::Complete);
             }
             status = procs.monitor.child.wait(), if !watch.monitor_done && !watch.chaos.monitor_down => {
                 if let Err(e) = watch.on_monitor_exit(status, &procs.monitor) {
@@ -153,11 +164,12 @@ pub(super) async fn supervise(
     watch.bar.finish_and_clear();
     drop(states);
     let _ = session.close().await;
-    result?;
-    if watch.monitor_done {
-        return Ok(());
+    let ended = result?;
+    if ended == Ended::Interrupted || watch.monitor_done {
+        return Ok(ended);
     }
-    monitor_finished(&mut procs.monitor).await
+    monitor_finished(&mut procs.monitor).await?;
+    Ok(Ended::Complete)
 }
 
 /// The world's exit ends the watch: the run is over, or failed.

@@ -18,7 +18,8 @@ use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::slots::Slots;
 use nodswarm_protocol::snapshot::SnapshotKind;
 use nodswarm_protocol::{
-    codec, DropCounter, DropKind, EventLogChunk, Telemetry, WireMessage, WorldEvent, WorldState,
+    codec, DropCounter, DropKind, EventKind, EventLogChunk, Telemetry, WireMessage, WorldEvent,
+    WorldState,
 };
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -135,7 +136,7 @@ pub async fn run(
     let mut frames = tokio::time::interval(FRAME_EVERY);
     frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
-        if monitor.agg.is_finished() {
+        if monitor.agg.is_finished() || monitor.agg.is_interrupted() {
             // Started (or restarted) after the end: nothing more will come.
             break;
         }
@@ -298,10 +299,7 @@ impl Monitor {
     async fn apply(&mut self, input: Input) -> Flow {
         match input {
             Input::State(s) => self.on_state(*s).await,
-            Input::Event(e) => {
-                self.on_event(e).await;
-                Flow::Continue
-            }
+            Input::Event(e) => self.on_event(e).await,
             Input::Telemetry(t) => {
                 let verdict = self.agg.on_telemetry(t);
                 self.note(verdict);
@@ -346,20 +344,31 @@ impl Monitor {
         if verdict == Verdict::Held {
             self.log_behind = !self.fill_from_log().await;
         }
-        if self.agg.is_finished() {
-            Flow::End
-        } else {
-            Flow::Continue
-        }
+        self.flow()
     }
 
-    async fn on_event(&mut self, e: WorldEvent) {
+    /// An event; the world's `Interrupted` has the log confirm it at once, since it is the
+    /// last the world logs: once confirmed (and the state at its tick taken) the loop ends,
+    /// as at the run's end.
+    async fn on_event(&mut self, e: WorldEvent) -> Flow {
+        let interrupted = matches!(e.kind, EventKind::Interrupted);
         let verdict = self.agg.on_event(e);
         self.note(verdict);
         // A new hole asks the log at once; while the log does not answer, the
         // once-a-second retry is enough.
-        if self.agg.missing_events() && !self.log_behind {
+        if (interrupted || self.agg.missing_events()) && !self.log_behind {
             self.log_behind = !self.fill_from_log().await;
+        }
+        self.flow()
+    }
+
+    /// Whether the run is over for the monitor: finished, or interrupted (the world stops
+    /// at that tick, and the monitor has all of it).
+    fn flow(&self) -> Flow {
+        if self.agg.is_finished() || self.agg.is_interrupted() {
+            Flow::End
+        } else {
+            Flow::Continue
         }
     }
 
@@ -387,11 +396,7 @@ impl Monitor {
             }
         }
         self.log_behind = !self.fill_from_log().await;
-        if self.agg.is_finished() {
-            Flow::End
-        } else {
-            Flow::Continue
-        }
+        self.flow()
     }
 
     /// Hands the live view its frame and metrics.
@@ -469,7 +474,12 @@ impl Monitor {
                 let _ = std::fs::remove_file(path);
             }
         }
-        info!(out = %self.opts.out_dir.display(), finished = summary.finished, "wrote the run's files");
+        info!(
+            out = %self.opts.out_dir.display(),
+            finished = summary.finished,
+            interrupted_at_tick = ?summary.interrupted_at_tick,
+            "wrote the run's files"
+        );
         Ok(summary)
     }
 

@@ -99,6 +99,10 @@ pub struct WallClock {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub finished: bool,
+    /// The tick at which the world was stopped by a signal (`interrupted` in `events.csv`),
+    /// if it was: the run ends there, not finished. Absent for a run that was not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interrupted_at_tick: Option<u64>,
     pub sim_time_s: f64,
     pub ticks: u64,
     pub agents: u32,
@@ -209,6 +213,14 @@ impl Aggregator {
     /// Whether the run's end is taken: a final state the log confirmed.
     pub fn is_finished(&self) -> bool {
         self.state.as_ref().is_some_and(|s| s.finished)
+    }
+
+    /// Whether the run ended interrupted and the aggregate has all of it: the log
+    /// confirmed the world's `Interrupted` event, and the state taken is at its tick.
+    pub fn is_interrupted(&self) -> bool {
+        self.tally
+            .interrupted_at()
+            .is_some_and(|tick| self.state.as_ref().is_some_and(|s| s.tick == tick))
     }
 
     /// A state that passes the checks (`vetting`) replaces the older one; an older one
@@ -480,6 +492,7 @@ impl Aggregator {
             .collect();
         Some(Summary {
             finished: s.finished,
+            interrupted_at_tick: self.tally.interrupted_at(),
             sim_time_s: s.t_s,
             ticks: s.tick,
             agents: s.robots.len() as u32,
@@ -542,6 +555,14 @@ impl Aggregator {
     /// Every row not handed out yet, settled or not: at the end of the run, or when this
     /// monitor stops. Telemetry that comes later is not joined any more.
     pub fn drain_all_rows(&mut self) -> StreamedRows {
+        // An interrupted run's series ends at the tick it stands at, as a finished run's
+        // ends at its last tick.
+        if self.is_interrupted() {
+            let allocation = self.allocation();
+            if let Some(s) = &self.state {
+                self.series.record(s, allocation);
+            }
+        }
         let dt_s = self.dt_s();
         StreamedRows {
             timeseries: self.series.drain(),
@@ -836,6 +857,50 @@ mod tests {
 
     fn no_drops(a: &Aggregator) -> bool {
         MONITOR_DROPS.iter().all(|&k| a.drops(k) == 0)
+    }
+
+    /// The world stopped by a signal at tick 3 (t = 1.5 s, between two samples of the
+    /// 1 s grid): once the log confirms its `Interrupted` event the aggregate has the run,
+    /// which ends there, not finished, with a last sample at tick 3. A world resumed from
+    /// that state folder goes on, and the run is no longer taken as interrupted.
+    #[test]
+    fn an_interrupted_run_ends_at_the_tick_of_its_confirmed_interruption() {
+        let mut a = Aggregator::new(1.0, 1);
+        for tick in 0..=3 {
+            assert_eq!(publish_until(&mut a, tick), Verdict::Taken, "tick {tick}");
+        }
+        let mut log: Vec<WorldEvent> = published_before(3);
+        let stop = at(log.len() as u64, 3, EventKind::Interrupted);
+        log.push(stop.clone());
+        let answer = |a: &Aggregator, log: &[WorldEvent]| EventLogChunk {
+            events: log[a.log_wanted_from() as usize..].to_vec(),
+            log_len: log.len() as u64,
+        };
+        assert_eq!(a.on_event(stop), Verdict::Taken);
+        assert!(
+            !a.is_interrupted(),
+            "a published interruption is not the log's"
+        );
+        let fill = a.on_log_chunk(answer(&a, &log));
+        assert!(fill.complete && fill.dropped.is_empty(), "{fill:?}");
+        assert!(a.is_interrupted() && !a.is_finished());
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert_eq!(
+            (s.finished, s.interrupted_at_tick, s.ticks),
+            (false, Some(3), 3)
+        );
+        let rows = a.drain_all_rows();
+        let ticks: Vec<u64> = rows.timeseries.iter().map(|r| r.tick).collect();
+        assert_eq!(ticks, [0, 2, 3], "the series ends at the stop");
+        assert!(no_drops(&a));
+        let resumed = at(log.len() as u64, 3, EventKind::Resumed { ticks: 3 });
+        log.push(resumed.clone());
+        assert_eq!(a.on_event(resumed), Verdict::Taken);
+        let fill = a.on_log_chunk(answer(&a, &log));
+        assert!(fill.complete && fill.dropped.is_empty(), "{fill:?}");
+        assert!(!a.is_interrupted());
+        let s = a.summary(WallClock::default()).expect("has state");
+        assert_eq!(s.interrupted_at_tick, None);
     }
 
     #[test]

@@ -465,6 +465,11 @@ impl EventRow {
                 None,
                 format!("world restarted after {ticks} ticks"),
             ),
+            EventKind::Interrupted => (
+                "interrupted",
+                None,
+                format!("stopped by a signal at tick {}", e.tick),
+            ),
         };
         // A fault's time is when it was done, not when the world heard of it.
         let wall_ms = match &e.kind {
@@ -499,7 +504,7 @@ impl Row for EventRow {
 }
 
 /// Every `event` name `EventRow::new` writes.
-pub const EVENT_NAMES: [&str; 11] = [
+pub const EVENT_NAMES: [&str; 12] = [
     "joined",
     "rejoined",
     "died",
@@ -511,6 +516,7 @@ pub const EVENT_NAMES: [&str; 11] = [
     "finished",
     "fault",
     "resumed",
+    "interrupted",
 ];
 
 impl ReadRow for EventRow {

@@ -86,6 +86,10 @@ pub struct LogTally {
     started: bool,
     /// The tick of the confirmed `Finished` event.
     finished_tick: Option<u64>,
+    /// The tick of the confirmed `Interrupted` event, unless a `Resumed` one followed it
+    /// (a world resumed from the interrupted one's state folder goes on).
+    #[serde(default)]
+    interrupted_tick: Option<u64>,
     /// One more than the highest robot id a confirmed event names.
     robots_min: u32,
 }
@@ -105,6 +109,8 @@ impl LogTally {
         match &e.kind {
             EventKind::Started { .. } => self.started = true,
             EventKind::Finished => self.finished_tick = Some(e.tick),
+            EventKind::Interrupted => self.interrupted_tick = Some(e.tick),
+            EventKind::Resumed { .. } => self.interrupted_tick = None,
             _ => {}
         }
         if let Some(id) = agent_of(&e.kind) {
@@ -115,6 +121,12 @@ impl LogTally {
     /// Whether the log's end is confirmed.
     pub fn is_finished(&self) -> bool {
         self.finished_tick.is_some()
+    }
+
+    /// The tick at which the confirmed log says the world was stopped by a signal, if it
+    /// was (and was not resumed since).
+    pub fn interrupted_at(&self) -> Option<u64> {
+        self.interrupted_tick
     }
 
     /// Whether the log's end is confirmed at `tick`.

@@ -24,7 +24,15 @@ pub const NOTICES: usize = 20;
 
 /// The events a view lists as they happen (pickups and trash placements are drawn, not
 /// listed).
-pub const NOTICE_EVENTS: [&str; 6] = ["died", "rejoined", "fault", "resumed", "signal", "finished"];
+pub const NOTICE_EVENTS: [&str; 7] = [
+    "died",
+    "rejoined",
+    "fault",
+    "resumed",
+    "signal",
+    "finished",
+    "interrupted",
+];
 
 /// Whether a view lists an event of this kind (the kinds of `NOTICE_EVENTS`).
 pub fn is_notice(kind: &EventKind) -> bool {
@@ -36,6 +44,7 @@ pub fn is_notice(kind: &EventKind) -> bool {
             | EventKind::Resumed { .. }
             | EventKind::Signal { .. }
             | EventKind::Finished
+            | EventKind::Interrupted
     )
 }
 

@@ -460,10 +460,22 @@ impl World {
     /// What robot `id` senses at the start of this tick, if its agent is live and the link
     /// does not lose it this tick.
     pub fn observation(&self, id: u32) -> Option<Observation> {
-        let r = self.robot(id)?;
-        if r.link.observation_lost {
+        if self.robot(id)?.link.observation_lost {
             return None;
         }
+        self.observation_saying(id, self.is_finished())
+    }
+
+    /// Robot `id`'s observation saying that the run is over (`finished`), before its last
+    /// tick: what a world stopped by a signal sends its agents so that they leave. Not
+    /// subject to the lossy links: it is no tick's message.
+    pub fn over_observation(&self, id: u32) -> Option<Observation> {
+        self.observation_saying(id, true)
+    }
+
+    /// Robot `id`'s observation, `finished` as given.
+    fn observation_saying(&self, id: u32, finished: bool) -> Option<Observation> {
+        let r = self.robot(id)?;
         Some(Observation {
             agent: id,
             holder: r.instance.filter(|_| r.session.is_some())?,
@@ -475,7 +487,7 @@ impl World {
             picked_total: r.picked_since_join,
             patch: r.patch,
             u_signal: r.u_signal,
-            finished: self.is_finished(),
+            finished,
         })
     }
 

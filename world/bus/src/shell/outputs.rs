@@ -127,8 +127,32 @@ impl Outputs {
         Ok(())
     }
 
+    /// Tells the agents of `ids` that the run is over (`World::over_observation`): a world
+    /// stopped by a signal before its end.
+    pub(super) async fn tell_over(
+        &self,
+        world: &World,
+        ids: impl IntoIterator<Item = u32>,
+    ) -> Result<(), WorldError> {
+        for id in ids {
+            self.put_observation(id, world.over_observation(id), true)
+                .await?;
+        }
+        Ok(())
+    }
+
     async fn observe(&self, world: &World, id: u32, express: bool) -> Result<(), WorldError> {
-        if let Some(obs) = world.observation(id) {
+        self.put_observation(id, world.observation(id), express)
+            .await
+    }
+
+    async fn put_observation(
+        &self,
+        id: u32,
+        obs: Option<nodswarm_protocol::Observation>,
+        express: bool,
+    ) -> Result<(), WorldError> {
+        if let Some(obs) = obs {
             let bytes = codec::encode(&obs)?;
             self.session
                 .put(&self.observations[id as usize], bytes)

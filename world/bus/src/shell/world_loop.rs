@@ -5,8 +5,9 @@
 //! publishes only through `Outputs`.
 
 mod clock;
+mod stall;
 
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::time::Duration;
 
 use nalgebra::Vector2;
@@ -39,6 +40,10 @@ const JOIN_BATCH: usize = 1024;
 /// How long the world waits for the answer when it re-reads the agents' liveliness.
 const PRESENCE_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// How long a world stopped by a signal waits at most for the monitor to take its last
+/// state and event log and leave.
+const INTERRUPT_LINGER: Duration = Duration::from_secs(10);
+
 /// The world, what it writes to, what it reads from, and what the loop knows beyond the
 /// world: liveliness, drops, the latest commands.
 pub(super) struct WorldLoop {
@@ -66,6 +71,11 @@ pub(super) struct WorldLoop {
     pub(super) slot: Option<TickSlot>,
     /// When the next realtime tick ends.
     pub(super) next_tick_at: Instant,
+    /// The world's own stalls (SIGSTOP, starvation), measured by its clock.
+    stalls: stall::StallWatch,
+    /// Agents whose token went just after a stall of the world's own, and until when
+    /// their token may come back before they count as dead (`stall`).
+    suspects: BTreeMap<u32, Instant>,
 }
 
 /// The commands of the lockstep tick being collected, and the agents still owing one.
@@ -108,11 +118,23 @@ impl WorldLoop {
             latest: vec![None; n],
             slot: None,
             next_tick_at: Instant::now(),
+            stalls: stall::StallWatch::start(),
+            suspects: BTreeMap::new(),
         }
     }
 
-    /// Starts or resumes, runs every tick, then ends the run: see `shell::run`.
+    /// Starts or resumes, runs every tick, then ends the run: see `shell::run`. Stopped
+    /// by a signal first, it stands at its tick and says so (`interrupted`).
     pub(super) async fn run(mut self, resumed: bool) -> Result<WorldState, WorldError> {
+        match self.run_ticks(resumed).await {
+            Ok(()) => self.finish().await,
+            Err(WorldError::Interrupted) => self.interrupted().await,
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The start or the resume, and every tick.
+    async fn run_ticks(&mut self, resumed: bool) -> Result<(), WorldError> {
         if resumed {
             self.resume().await?;
         } else {
@@ -129,7 +151,7 @@ impl WorldLoop {
             self.wait_for_monitor().await?;
             self.tick().await?;
         }
-        self.finish().await
+        Ok(())
     }
 
     /// Handles the next input, or gives up at `until` or on shutdown.
@@ -237,6 +259,76 @@ impl WorldLoop {
         self.out.state(&self.world.snapshot()).await?;
         info!(tick = self.world.tick(), "resumed");
         Ok(())
+    }
+
+    /// Stopped by a signal before the last tick: the world stands at the last tick it
+    /// completed (a tick in progress is dropped, as a kill would drop it), logs one
+    /// `Interrupted` event at it and publishes its state, and from then on changes
+    /// nothing: no tick, no death (agents stopped after it are not dead of anything the
+    /// run did), no join (answered "the run is over"), no fault report. It tells every
+    /// live agent that the run is over, as at the end, until it has left (at most the
+    /// linger time), and serves its state and event log until the monitor has taken them
+    /// and left (at most `INTERRUPT_LINGER`); then it ends with `WorldError::Interrupted`.
+    async fn interrupted(mut self) -> Result<WorldState, WorldError> {
+        if self.world.is_finished() {
+            return self.finish().await;
+        }
+        self.slot = None;
+        let tick = self.world.tick();
+        let event = self.world.event(EventKind::Interrupted);
+        self.out.commit(&self.world, vec![event]).await?;
+        self.out.state(&self.world.snapshot()).await?;
+        warn!(tick, "interrupted: the world stands at this tick");
+        let linger_until = Instant::now() + self.opts.linger;
+        let monitor_until = Instant::now() + INTERRUPT_LINGER;
+        let mut staying: BTreeSet<u32> = self.world.live_agents().collect();
+        let mut resend = tokio::time::interval(Duration::from_millis(100));
+        loop {
+            let now = Instant::now();
+            let agents_done = staying.is_empty() || now >= linger_until;
+            let monitor_done = !self.monitor_alive || now >= monitor_until;
+            if agents_done && monitor_done {
+                break;
+            }
+            let until = match (agents_done, monitor_done) {
+                (true, _) => monitor_until,
+                (false, true) => linger_until,
+                (false, false) => linger_until.min(monitor_until),
+            };
+            tokio::select! {
+                _ = tokio::time::sleep_until(until) => {}
+                _ = resend.tick(), if !agents_done => {
+                    self.out.tell_over(&self.world, staying.iter().copied()).await?;
+                }
+                input = self.rx.recv() => match input {
+                    None => break,
+                    Some(Input::AgentToken { id, instance, alive }) => {
+                        self.note_token(id, instance, alive);
+                        if !self.holder_live(id) {
+                            staying.remove(&id);
+                        }
+                    }
+                    Some(Input::MonitorToken { alive }) => self.on_monitor_token(alive),
+                    Some(Input::StateQuery(query)) => self.on_state_query(query).await,
+                    Some(Input::LogQuery(query)) => self.on_log_query(query).await?,
+                    Some(Input::Join(query)) => {
+                        let bytes = codec::encode(&JoinReply::Over)?;
+                        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                            warn!("could not answer a join: {e}");
+                        }
+                    }
+                    // Unanswered: the launcher gives up on it, and the log stays closed.
+                    Some(Input::Fault(_) | Input::Command(_) | Input::BadCommand(_)) => {}
+                },
+            }
+        }
+        if self.monitor_alive {
+            warn!("the monitor did not leave within {INTERRUPT_LINGER:?} of the stop");
+        }
+        // A last moment for the final messages to flush before the session closes.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        info!(tick, "interrupted: stopped");
+        Err(WorldError::Interrupted)
     }
 
     /// After the last tick: the final state, a finish event, then the final observation,
@@ -409,8 +501,12 @@ impl WorldLoop {
         alive: bool,
     ) -> Result<(), WorldError> {
         self.note_token(id, instance, alive);
-        if !alive && self.world.holder(id) == Some(instance) {
-            self.on_agent_gone(id).await?;
+        if self.world.holder(id) == Some(instance) {
+            if alive {
+                self.on_holder_back(id);
+            } else {
+                self.on_holder_gone(id).await?;
+            }
         }
         Ok(())
     }
@@ -462,14 +558,23 @@ impl WorldLoop {
             }
         };
         self.tokens = tokens;
+        let back: Vec<u32> = self
+            .suspects
+            .keys()
+            .copied()
+            .filter(|id| self.holder_live(*id))
+            .collect();
+        for id in back {
+            self.on_holder_back(id);
+        }
         let gone: Vec<u32> = self
             .world
             .live_agents()
             .filter(|id| !self.holder_live(*id))
             .collect();
         for id in gone {
-            warn!(agent = id, "its token is gone (the news was lost): dead");
-            self.on_agent_gone(id).await?;
+            warn!(agent = id, "its token is gone (the news was lost)");
+            self.on_holder_gone(id).await?;
         }
         Ok(())
     }

@@ -22,6 +22,7 @@ impl WorldLoop {
     /// the step, and its commit (and the state, every `state_every` ticks and at the end).
     pub(super) async fn tick(&mut self) -> Result<(), WorldError> {
         self.handle_waiting().await?;
+        self.judge_suspects().await?;
         let begin = self.world.begin_tick();
         if !begin.is_empty() {
             self.out.commit(&self.world, begin).await?;
@@ -119,6 +120,7 @@ impl WorldLoop {
         let deadline_at = Instant::now() + deadline;
         let mut resend_at = Instant::now() + resend;
         while self.slot.as_ref().is_some_and(|s| !s.pending.is_empty()) {
+            let judge_at = self.next_judgement();
             tokio::select! {
                 biased;
                 _ = self.shutdown.cancelled() => return Err(WorldError::Interrupted),
@@ -126,8 +128,14 @@ impl WorldLoop {
                     let Some(input) = input else { break };
                     self.on_input(input).await?;
                 }
+                // A suspect of the world's own stall whose token did not come back is dead,
+                // and the tick waits for it no more.
+                _ = tokio::time::sleep_until(judge_at.unwrap_or(deadline_at)), if judge_at.is_some() => {
+                    self.judge_suspects().await?;
+                }
                 _ = tokio::time::sleep_until(resend_at.min(deadline_at)) => {
                     if Instant::now() >= deadline_at {
+                        self.judge_suspects().await?;
                         // Before counting a command as missed: is its agent still there?
                         // Its death may have been lost in a flood, and then the inbox counted
                         // the loss. Only then is every token read again: at 10 000 agents a
