@@ -35,7 +35,7 @@ mod zenoh_cfg;
 
 use anyhow::Result;
 
-pub use error::{Diverged, UsageError, DIVERGED_EXIT};
+pub use error::{Diverged, Interrupted, UsageError, DIVERGED_EXIT};
 pub use roles::{end_with_launcher, last_words};
 
 use cli::Command;

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use nodswarm::cli::{Cli, Command};
-use nodswarm::{Diverged, UsageError, DIVERGED_EXIT};
+use nodswarm::{Diverged, Interrupted, UsageError, DIVERGED_EXIT};
 
 /// Tokio worker threads of an agent process of one agent: one, since a second only adds
 /// wake-ups (measured: 3.3 against 4.3 context switches per agent-step at 100 agents,
@@ -80,7 +80,9 @@ fn main() -> ExitCode {
             if role {
                 nodswarm::last_words(&line);
             }
-            if e.downcast_ref::<UsageError>().is_some() {
+            if let Some(stop) = e.downcast_ref::<Interrupted>() {
+                ExitCode::from(stop.exit_code())
+            } else if e.downcast_ref::<UsageError>().is_some() {
                 ExitCode::from(2)
             } else if e.downcast_ref::<Diverged>().is_some() {
                 ExitCode::from(DIVERGED_EXIT)
