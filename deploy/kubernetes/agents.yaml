@@ -39,6 +39,6 @@ spec:
       volumes:
         # Every agent's credentials are in one Secret, mounted into every agent pod; a
         # pod can read the others' passwords. For agents that must not, make one Secret
-        # per robot and one Job per robot instead (see secrets.md).
+        # per robot and one Job per robot instead (see README.md).
         - name: secure-agents
           secret: { secretName: nodswarm-secure-agents, defaultMode: 0400 }

@@ -52,9 +52,13 @@ spec:
           ports:
             - { name: zenoh, containerPort: 7447, protocol: TCP }
           # Listening is all the world needs to take connections; the run itself decides
-          # when it is over (exit 0, and the pod is not restarted as a failure).
+          # when it is over (exit 0, and the pod is not restarted as a failure). The probe
+          # looks for the listening socket (port 7447 = 1D17 hex, state 0A) instead of
+          # connecting: a connection that never speaks TLS is a failed handshake, a
+          # warning in the world's log every period.
           readinessProbe:
-            tcpSocket: { port: zenoh }
+            exec:
+              command: [sh, -c, "grep -q ':1D17 00000000:0000 0A' /proc/net/tcp"]
             periodSeconds: 2
           resources:
             requests: { cpu: "1", memory: 256Mi }
@@ -63,7 +67,7 @@ spec:
             - { name: secure-world, mountPath: /etc/nodswarm/secure, readOnly: true }
       volumes:
         # From `nodswarm secure init --host nodswarm-world.nodswarm.svc --agents N`:
-        # the world's files only (see secrets.md).
+        # the world's files only (see README.md).
         - name: secure-world
           secret: { secretName: nodswarm-secure-world, defaultMode: 0400 }
   volumeClaimTemplates:

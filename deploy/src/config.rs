@@ -58,11 +58,23 @@ pub(crate) fn read_bounded(path: &Path) -> std::result::Result<String, String> {
     String::from_utf8(bytes).map_err(|_| format!("{} is not UTF-8 text", path.display()))
 }
 
-/// The scenario in the file at `path`, validated.
+/// The scenario in the file at `path`, validated. A refusal that has a line names the
+/// file too: the line is of that file.
 pub(crate) fn read_scenario(path: &Path) -> Result<Scenario> {
     let text = read_bounded(path)
         .map_err(|why| UsageError(format!("scenario: cannot use scenario file: {why}")))?;
-    Ok(Scenario::from_toml(&text).map_err(|e| UsageError(format!("scenario: {e}")))?)
+    Ok(Scenario::from_toml(&text).map_err(|e| {
+        let file = path.display();
+        UsageError(match e {
+            ScenarioError::Refused {
+                field,
+                reason,
+                line: Some(line),
+            } => format!("scenario: {field}: {reason} ({file}, line {line})"),
+            ScenarioError::Parse(why) => format!("scenario: {file} is not valid TOML: {why}"),
+            e => format!("scenario: {e}"),
+        })
+    })?)
 }
 
 /// The scenario with the flags applied, validated as a whole; a bad value that came from
@@ -82,7 +94,7 @@ fn scenario_of(args: &ScenarioArgs) -> Result<Scenario> {
         }
     }
     if let Some(d) = args.duration {
-        s.duration_s = d;
+        s = s.with_duration(d);
     }
     if let Some(seed) = args.seed {
         s.seed = seed;
@@ -365,16 +377,9 @@ impl RunConfig {
             checkpoint: !args.no_checkpoint,
             resume_grace_s: args.resume_grace_s,
             secure,
-            http: match HttpConfig::from_args(&args.http)? {
-                Some(h) if h.addr.port() == 0 => {
-                    return Err(UsageError(
-                        "--http: name a port (a restarted monitor comes back on the same one)"
-                            .into(),
-                    )
-                    .into())
-                }
-                h => h,
-            },
+            http: HttpConfig::from_args(&args.http)?
+                .map(HttpConfig::with_free_port)
+                .transpose()?,
         })
     }
 
@@ -544,6 +549,24 @@ impl HttpConfig {
             addr,
             linger: Duration::from_secs_f64(s),
         }))
+    }
+}
+
+impl HttpConfig {
+    /// Port 0 made a free port of the host, found by binding it once: a monitor restarted
+    /// by `run --chaos` must come back on the port the first one had, so `run` picks it
+    /// before the first one starts.
+    fn with_free_port(self) -> Result<Self> {
+        if self.addr.port() != 0 {
+            return Ok(self);
+        }
+        let bound = std::net::TcpListener::bind(self.addr)
+            .and_then(|l| l.local_addr())
+            .map_err(|e| UsageError(format!("--http {}: cannot serve there: {e}", self.addr)))?;
+        Ok(Self {
+            addr: bound,
+            ..self
+        })
     }
 }
 
@@ -810,14 +833,15 @@ impl ChaosConfig {
         if args.agents_per_process == 0 {
             return Err(UsageError("--agents-per-process 0: must be 1 or more".into()).into());
         }
-        let mut scenario = scenario_of(&ScenarioArgs {
+        let scenario = scenario_of(&ScenarioArgs {
             scenario: args.scenario,
             agents: Some(args.agents),
             keep_density: false,
             duration: None,
             seed: args.seed,
         })?;
-        scenario.duration_s = args.ticks as f64 * scenario.dt_s;
+        let duration_s = args.ticks as f64 * scenario.dt_s;
+        let scenario = scenario.with_duration(duration_s);
         scenario
             .validate()
             .map_err(|e| UsageError(format!("scenario: {e} (from --ticks)")))?;

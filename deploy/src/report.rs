@@ -68,10 +68,10 @@ fn by_robot(rows: &[TrajectoryRow]) -> ByRobot<'_> {
 }
 
 /// The arena snapshots' times: the scenario's, or start, middle and end. Times after the
-/// end (a shortened run) are skipped.
+/// end (a run stopped early) are skipped, and each time is drawn once.
 fn snapshot_times(scenario: &Scenario, summary: &Summary) -> Vec<f64> {
     let end = summary.sim_time_s;
-    if scenario.report.snapshot_times_s.is_empty() {
+    let mut times: Vec<f64> = if scenario.report.snapshot_times_s.is_empty() {
         vec![0.0, end / 2.0, end]
     } else {
         scenario
@@ -81,7 +81,18 @@ fn snapshot_times(scenario: &Scenario, summary: &Summary) -> Vec<f64> {
             .copied()
             .filter(|t| *t <= end + 1e-9)
             .collect()
-    }
+    };
+    let mut seen = std::collections::BTreeSet::new();
+    times.retain(|t| seen.insert(time_label(*t)));
+    times
+}
+
+/// A snapshot's time as its file name and title show it: to the millisecond, without
+/// trailing zeros (`3`, `2.2`, `0.125`), so that two times a report draws apart never
+/// share a file.
+fn time_label(t_s: f64) -> String {
+    let ms = format!("{t_s:.3}");
+    ms.trim_end_matches('0').trim_end_matches('.').to_owned()
 }
 
 /// The robots whose z, x and b are plotted: the scenario's, or the first three.
@@ -104,7 +115,7 @@ fn draw_plots(
     let robots = followed_robots(scenario, traj.len());
     let mut images = Vec::new();
     for t in snapshot_times(scenario, summary) {
-        let stem = format!("arena-t{t:.0}");
+        let stem = format!("arena-t{}", time_label(t));
         save_both!(out, &stem, (960, 620), |root| draw_arena(
             &root,
             scenario,
@@ -112,7 +123,7 @@ fn draw_plots(
             &tables.trash,
             t
         ))?;
-        images.push((format!("Arena at t = {t:.1} s"), stem));
+        images.push((format!("Arena at t = {} s", time_label(t)), stem));
     }
     save_both!(out, "opinions", (960, 820), |root| draw_opinions(
         &root, traj, &robots

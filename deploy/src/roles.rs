@@ -167,7 +167,7 @@ async fn open_session(
             opened = &mut opened => {
                 let session = opened
                     .context("the thread opening the Zenoh session ended")?
-                    .map_err(|e| anyhow::anyhow!("{e}"))
+                    .map_err(|e| anyhow::anyhow!("{}", crate::zenoh_cfg::zenoh_message(&e)))
                     .context("opening the Zenoh session")?;
                 return Ok(Some(session));
             }

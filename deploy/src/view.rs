@@ -20,6 +20,8 @@ use crate::error::UsageError;
 /// A web server running in the background.
 #[derive(Debug)]
 pub(crate) struct Web {
+    /// The address served on (the port chosen when port 0 was asked for).
+    pub addr: SocketAddr,
     stop: CancellationToken,
     task: JoinHandle<std::io::Result<()>>,
 }
@@ -42,10 +44,22 @@ pub(crate) async fn start(addr: SocketAddr, source: Source) -> Result<Web> {
         .await
         .map_err(|e| UsageError(e.to_string()))?;
     let bound = listener.local_addr().context("the web server's address")?;
-    info!(url = %format!("http://{bound}/"), "serving the web view and /metrics");
+    // A replay has no metrics (`/metrics` answers 404 there): only a live view says it.
+    match &source {
+        Source::Live(_) => info!(
+            url = %format!("http://{bound}/"),
+            metrics = %format!("http://{bound}/metrics"),
+            "serving the live view and its metrics"
+        ),
+        Source::Replay(_) => info!(url = %format!("http://{bound}/"), "serving the replay"),
+    }
     let stop = CancellationToken::new();
     let task = tokio::spawn(nodswarm_monitor_web::serve(listener, source, stop.clone()));
-    Ok(Web { stop, task })
+    Ok(Web {
+        addr: bound,
+        stop,
+        task,
+    })
 }
 
 /// `nodswarm view`: serves the replay of `cfg.out_dir` until Ctrl-C.
@@ -56,7 +70,7 @@ pub(crate) async fn replay(cfg: ViewConfig) -> Result<()> {
     println!(
         "replaying {} ({frames} frames) on http://{}/ (Ctrl-C to stop)",
         cfg.out_dir.display(),
-        cfg.addr
+        web.addr
     );
     tokio::signal::ctrl_c()
         .await
@@ -74,7 +88,9 @@ fn load(dir: &std::path::Path) -> Result<Replay> {
     };
     let summary: Summary = serde_json::from_str(&text("summary.json")?)
         .map_err(|e| bad(format!("summary.json: {e}")))?;
-    let tables = nodswarm_monitor_bus::outputs::read_tables(dir).map_err(|e| bad(e.to_string()))?;
+    // Its errors name the file, the line and what is wrong.
+    let tables = nodswarm_monitor_bus::outputs::read_tables(dir)
+        .map_err(|e| -> anyhow::Error { UsageError(e.to_string()).into() })?;
     let events: Vec<EventRow> =
         tables::parse(&text("events.csv")?).map_err(|e| bad(e.to_string()))?;
     Replay::new(

@@ -33,13 +33,18 @@ pub(crate) fn keys(args: &ZenohArgs) -> Result<Keys> {
 /// The session configuration of `role`: the `--config` file as the base, the flags on it.
 pub(crate) fn config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config> {
     let mut c = match &args.config {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| UsageError(format!("--config {}: {e}", path.display())))?,
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+            UsageError(format!(
+                "--config {}: {}",
+                path.display(),
+                zenoh_message(&e)
+            ))
+        })?,
         None => zenoh::Config::default(),
     };
     let mut set = |key: &str, value: String| -> Result<()> {
         c.insert_json5(key, &value)
-            .map_err(|e| anyhow::anyhow!("{e}"))
+            .map_err(|e| anyhow::anyhow!("{}", zenoh_message(&e)))
             .with_context(|| format!("setting Zenoh option {key} = {value}"))
     };
     // The role's own side (the world listens, clients connect) defaults to the loopback
@@ -118,7 +123,33 @@ pub(crate) fn observer(
     Ok((keys(&args)?, config(&args, Role::Client)?))
 }
 
-/// A JSON list of endpoints.
+/// A Zenoh error as a user reads it. Zenoh's errors end each cause with the place in
+/// Zenoh's source that raised it (`... at /home/u/.cargo/registry/src/.../lib.rs:123.`)
+/// and join causes with ` - Caused by `: the places are dropped, and the causes joined
+/// by `: ` as an error chain is.
+pub(crate) fn zenoh_message(e: &dyn std::fmt::Display) -> String {
+    let text = e.to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(i) = rest.find(" at ") {
+        let after = &rest[i + 4..];
+        let end = after.find(char::is_whitespace).unwrap_or(after.len());
+        let place = after[..end].trim_end_matches('.');
+        let is_source = place.rsplit_once(':').is_some_and(|(file, line)| {
+            file.ends_with(".rs") && !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
+        });
+        if is_source {
+            out.push_str(&rest[..i]);
+            rest = &after[end..];
+        } else {
+            out.push_str(&rest[..i + 4]);
+            rest = after;
+        }
+    }
+    out.push_str(rest);
+    out.replace(" - Caused by ", ": ").trim().to_owned()
+}
+
 /// Whether Zenoh was built to close a TCP or TLS link at once (`SO_LINGER` 0) rather
 /// than after up to 10 s. Zenoh 1.10 closes a link on one of the two threads that receive
 /// for every session; when the peer vanished without a word (a cut link, a host powered
@@ -131,6 +162,7 @@ pub(crate) fn closes_dead_links_at_once() -> bool {
     option_env!("TCP_LINGER_TIMEOUT") == Some("0") && option_env!("TLS_LINGER_TIMEOUT") == Some("0")
 }
 
+/// A JSON list of endpoints.
 fn endpoint_list(endpoints: &[String]) -> String {
     serde_json::Value::from(endpoints.to_vec()).to_string()
 }

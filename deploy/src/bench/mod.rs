@@ -77,7 +77,8 @@ fn memory_bench(a: &MemoryBenchArgs) -> Result<()> {
     for &ticks in &lengths {
         let mut scenario = Scenario::default_scenario();
         scenario.robots.count = robots;
-        scenario.duration_s = ticks as f64 * scenario.dt_s;
+        let duration_s = ticks as f64 * scenario.dt_s;
+        let scenario = scenario.with_duration(duration_s);
         scenario
             .validate()
             .map_err(|e| UsageError(format!("--ticks {ticks}: {e}")))?;

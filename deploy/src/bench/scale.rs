@@ -276,7 +276,10 @@ fn run_config(plan: &Plan, n: u32, variant: Variant) -> Result<RunConfig> {
         unreachable!("a run line parses as a run");
     };
     let mut cfg = RunConfig::from_args(args)?;
-    cfg.scenario.duration_s = ticks as f64 * cfg.scenario.dt_s;
+    cfg.scenario = cfg
+        .scenario
+        .clone()
+        .with_duration(ticks as f64 * cfg.scenario.dt_s);
     cfg.scenario
         .validate()
         .map_err(|e| UsageError(format!("--ticks {ticks}: {e}")))?;

@@ -143,12 +143,14 @@ impl Proc {
         }
     }
 
-    /// Waits until something accepts connections on loopback `port` (the world's router),
-    /// or this process ends, at most `within`.
+    /// Waits until a socket listens on loopback `port` (the world's router), or this
+    /// process ends, at most `within`. It looks at the kernel's socket table instead of
+    /// connecting: a connection that never speaks would be a failed handshake in the
+    /// world's log (with `--secure`, a TLS one, logged as a warning).
     pub async fn listening(&mut self, port: u16, within: Duration) -> bool {
         let up_by = Instant::now() + within;
         while Instant::now() < up_by {
-            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            if listens_on_loopback(port) {
                 return true;
             }
             if let Ok(Some(status)) = self.child.try_wait() {
@@ -164,6 +166,30 @@ impl Proc {
     pub fn tail(&self, lines: usize) -> String {
         tail(&self.log, lines)
     }
+}
+
+/// Whether a TCP socket of this host listens on `port` at 127.0.0.1 or the IPv4
+/// wildcard (Linux's `/proc/net/tcp`: `sl local_address rem_address st ...`, addresses
+/// as hex `ADDR:PORT` with the address in the host's byte order, state `0A` listening).
+fn listens_on_loopback(port: u16) -> bool {
+    let Ok(table) = std::fs::read_to_string("/proc/net/tcp") else {
+        return false;
+    };
+    let loopback = format!("{:08X}", u32::from_ne_bytes([127, 0, 0, 1]));
+    table.lines().skip(1).any(|line| {
+        let mut fields = line.split_whitespace().skip(1);
+        let (Some(local), Some(_remote), Some(state)) =
+            (fields.next(), fields.next(), fields.next())
+        else {
+            return false;
+        };
+        let Some((addr, p)) = local.split_once(':') else {
+            return false;
+        };
+        state == "0A"
+            && u16::from_str_radix(p, 16) == Ok(port)
+            && (addr == loopback || addr == "00000000")
+    })
 }
 
 /// A request to the forking thread: the command, the runtime whose process driver reaps

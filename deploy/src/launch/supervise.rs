@@ -45,7 +45,7 @@ impl Observer {
         )?;
         let session = zenoh::open(config)
             .await
-            .map_err(|e| anyhow!("{e}"))
+            .map_err(|e| anyhow!("{}", crate::zenoh_cfg::zenoh_message(&e)))
             .context("opening the launcher's Zenoh session")?;
         let (tx, latest) = watch::channel(None);
         let states = session

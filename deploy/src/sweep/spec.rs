@@ -472,6 +472,13 @@ fn realize(
     }
     let mut scenario = Scenario::deserialize(toml::Value::Table(table))
         .map_err(|e| not_a_scenario(&e, settings))?;
+    // A spec that sets the run's length shortens the base scenario, as `--duration`
+    // does: what the base has after the new end is dropped; what the spec itself puts
+    // there is checked.
+    let timed = ["trash.events", "signals", "report.snapshot_times_s"];
+    if settings.contains_key("duration_s") && !timed.iter().any(|k| writer(settings, k).is_some()) {
+        scenario.drop_after_end();
+    }
     scenario
         .validate()
         .map_err(|e| out_of_range(&e, settings))?;

@@ -27,16 +27,18 @@ pub enum OutputError {
         path: PathBuf,
         source: std::io::Error,
     },
-    /// Worded as the report's reading always was; the I/O error follows in the chain.
-    #[error("reading {}", path.display())]
+    /// The reason is in the message, not in a source of the chain: a message printed
+    /// with its chain would say it twice.
+    #[error("cannot read {path}: {reason}")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
-    #[error("{path}: {source}")]
+    /// A file that is not the table it is named for, with the line and what is wrong.
+    #[error("{path} line {}: {}", table.line, table.reason)]
     Table {
         path: PathBuf,
-        source: tables::TableError,
+        table: tables::TableError,
     },
     #[error("{path} holds {len} bytes, fewer than the {committed} the monitor snapshot committed")]
     Shorter {
@@ -214,11 +216,22 @@ impl Streams {
 
 fn read_table<R: ReadRow>(dir: &Path) -> Result<Vec<R>, OutputError> {
     let path = dir.join(R::FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| OutputError::Read {
+    let bytes = std::fs::read(&path).map_err(|reason| OutputError::Read {
         path: path.clone(),
-        source,
+        reason,
     })?;
-    tables::parse(&text).map_err(|source| OutputError::Table { path, source })
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        OutputError::Table {
+            path: path.clone(),
+            table: tables::TableError {
+                file: R::FILE,
+                line: valid.iter().filter(|b| **b == b'\n').count() + 1,
+                reason: "not UTF-8 text".into(),
+            },
+        }
+    })?;
+    tables::parse(&text).map_err(|table| OutputError::Table { path, table })
 }
 
 /// The tables the report draws, read back from the files left in `dir`.

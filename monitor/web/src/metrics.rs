@@ -75,13 +75,16 @@ impl Values {
             observations_lost: summary.observations_lost_total,
             commands_lost: summary.commands_lost_total,
             monitor_gaps: summary.monitor_gaps.len() as u64,
-            monitor_gap_s: summary
-                .monitor_gaps
-                .iter()
-                .map(|g| g.to_t_s - g.from_t_s)
-                .sum(),
+            monitor_gap_s: gap_seconds(&summary.monitor_gaps),
         })
     }
+}
+
+/// The simulated time `gaps` cover. Folded from +0: Rust's sum of no f64 is -0 (the
+/// identity of IEEE 754 addition), which the text format would show as `-0.0`.
+fn gap_seconds(gaps: &[nodswarm_monitor_core::gaps::Gap]) -> f64 {
+    gaps.iter()
+        .fold(0.0, |total, g| total + (g.to_t_s - g.from_t_s))
 }
 
 /// The registry and the values its collector reads.
@@ -326,6 +329,8 @@ impl prometheus_client::collector::Collector for Swarm {
                 encoder.encode_descriptor(fam.name, fam.help, fam.unit.as_ref(), kind)?;
             for (labels, v) in &fam.samples {
                 let sample = metric.encode_family(labels)?;
+                // No count or level of the swarm is negative: -0 is written as 0.
+                let v = &(*v + 0.0);
                 if fam.counter {
                     ConstCounter::new(*v).encode(sample)?;
                 } else {
@@ -406,5 +411,29 @@ mod tests {
         assert!((s["nodswarm_tick_duration_seconds_sum"] - 0.006).abs() < 1e-12);
         assert!(text.contains("# TYPE nodswarm_deaths counter"), "{text}");
         assert!(text.contains("# TYPE nodswarm_agents gauge"), "{text}");
+    }
+
+    #[test]
+    fn a_run_without_monitor_gaps_shows_zero_gap_seconds_not_minus_zero() {
+        // What `Values::of` sums for a summary with no gaps.
+        let none: [nodswarm_monitor_core::gaps::Gap; 0] = [];
+        let m = Metrics::new();
+        m.update(Values {
+            monitor_gaps: 0,
+            monitor_gap_s: gap_seconds(&none),
+            ..values()
+        });
+        let text = m.render();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("nodswarm_monitor_gap_seconds_total "))
+            .expect("the gap counter");
+        assert_eq!(line, "nodswarm_monitor_gap_seconds_total 0.0", "{text}");
+        assert!(
+            !text
+                .lines()
+                .any(|l| !l.starts_with('#') && l.contains(" -")),
+            "a negative sample: {text}"
+        );
     }
 }

@@ -16,7 +16,16 @@ pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../scenarios/default.toml"
 pub enum ScenarioError {
     #[error("{field}: {reason}")]
     Invalid { field: String, reason: String },
-    #[error("scenario is not valid TOML: {0}")]
+    /// A value the file's TOML holds but the scenario cannot take (an unknown field or
+    /// choice, a missing field, a value of the wrong type or sign), with the line of the
+    /// text it is on when the text has one.
+    #[error("{field}: {reason}{}", line.map(|l| format!(" (line {l})")).unwrap_or_default())]
+    Refused {
+        field: String,
+        reason: String,
+        line: Option<usize>,
+    },
+    #[error("not valid TOML: {0}")]
     Parse(String),
 }
 
@@ -203,10 +212,37 @@ pub const MAX_ROBOTS: u32 = 10_000;
 
 impl Scenario {
     pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
-        let scenario: Scenario =
+        // The syntax first: text that is not TOML is refused with its line and column.
+        let table: toml::Table =
             toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        // Then the fields. Only a deserialization from the table says which field a
+        // refusal is about, and only one from the text says on which line.
+        let scenario = Scenario::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let line = toml::from_str::<Scenario>(text)
+                .err()
+                .and_then(|e| e.span())
+                .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            refused(&e, line)
+        })?;
         scenario.validate()?;
         Ok(scenario)
+    }
+
+    /// This scenario shortened (or lengthened) to `duration_s` from outside the file
+    /// (`--duration`, `--ticks`): the trash events, signals and snapshot times after the
+    /// new end are dropped, since the shorter run never reaches them. Not validated.
+    pub fn with_duration(mut self, duration_s: f64) -> Self {
+        self.duration_s = duration_s;
+        self.drop_after_end();
+        self
+    }
+
+    /// Drops the trash events, signals and snapshot times that lie after the end.
+    pub fn drop_after_end(&mut self) {
+        let end = self.duration_s;
+        self.trash.events.retain(|e| e.t_s <= end);
+        self.signals.retain(|s| s.t_s <= end);
+        self.report.snapshot_times_s.retain(|t| *t <= end);
     }
 
     pub fn default_scenario() -> Self {
@@ -295,13 +331,7 @@ impl Scenario {
         if self.name.is_empty() || self.name.len() > 64 {
             return Err(invalid("name", "must be 1 to 64 characters"));
         }
-        check("dt_s", self.dt_s, Bound::TIME_S)?;
-        if self.dt_s > 1.0 {
-            return Err(invalid(
-                "dt_s",
-                format!("must be at most 1 s (got {})", self.dt_s),
-            ));
-        }
+        check("dt_s", self.dt_s, Bound::DT_S)?;
         check("duration_s", self.duration_s, Bound::TIME_S)?;
         if self.duration_s / self.dt_s > 1e8 {
             return Err(invalid("duration_s", "more than 10^8 ticks at this dt_s"));
@@ -333,7 +363,8 @@ impl Scenario {
                 "patches.outer_x_m",
                 format!(
                     "must be greater than patches.inner_x_m = {} (got {})",
-                    g.inner_x_m, g.outer_x_m
+                    shown(g.inner_x_m),
+                    shown(g.outer_x_m)
                 ),
             ));
         }
@@ -356,6 +387,7 @@ impl Scenario {
         }
         for (i, e) in t.events.iter().enumerate() {
             check(&format!("trash.events[{i}].t_s"), e.t_s, Bound::NonNegative)?;
+            self.check_within_run(&format!("trash.events[{i}].t_s"), e.t_s)?;
             if PatchId::from_number(e.patch).is_none() {
                 return Err(invalid(
                     format!("trash.events[{i}].patch"),
@@ -388,7 +420,8 @@ impl Scenario {
                 "model.eps",
                 format!(
                     "must be much smaller than model.q0 = {} (got {})",
-                    m.q0, m.eps
+                    shown(m.q0),
+                    shown(m.eps)
                 ),
             ));
         }
@@ -435,12 +468,18 @@ impl Scenario {
             }
             if let Some(x) = o.x_m {
                 if !(x.is_finite() && x.abs() <= self.arena.half_width_m) {
-                    return Err(invalid(f("x_m"), format!("{x} is outside the arena")));
+                    return Err(invalid(
+                        f("x_m"),
+                        format!("{} is outside the arena", shown(x)),
+                    ));
                 }
             }
             if let Some(y) = o.y_m {
                 if !(y.is_finite() && y.abs() <= self.arena.half_height_m) {
-                    return Err(invalid(f("y_m"), format!("{y} is outside the arena")));
+                    return Err(invalid(
+                        f("y_m"),
+                        format!("{} is outside the arena", shown(y)),
+                    ));
                 }
             }
             for (name, v) in [("kx", o.kx), ("ky", o.ky), ("u", o.u)] {
@@ -481,7 +520,7 @@ impl Scenario {
                 if !(0.0..=1.0).contains(&p) {
                     return Err(invalid(
                         format!("links.{direction}.{name}"),
-                        format!("must be a probability in [0, 1] (got {p})"),
+                        format!("must be a probability in [0, 1] (got {})", shown(p)),
                     ));
                 }
             }
@@ -502,12 +541,9 @@ impl Scenario {
     fn validate_report_and_signals(&self) -> Result<(), ScenarioError> {
         let count = self.robots.count;
         for (i, t) in self.report.snapshot_times_s.iter().enumerate() {
-            // Times after the end (a shortened run) are skipped by the report.
-            check(
-                &format!("report.snapshot_times_s[{i}]"),
-                *t,
-                Bound::NonNegative,
-            )?;
+            let field = format!("report.snapshot_times_s[{i}]");
+            check(&field, *t, Bound::NonNegative)?;
+            self.check_within_run(&field, *t)?;
         }
         for (i, id) in self.report.robots.iter().enumerate() {
             if *id >= count {
@@ -519,6 +555,7 @@ impl Scenario {
         }
         for (i, s) in self.signals.iter().enumerate() {
             check(&format!("signals[{i}].t_s"), s.t_s, Bound::NonNegative)?;
+            self.check_within_run(&format!("signals[{i}].t_s"), s.t_s)?;
             check(&format!("signals[{i}].u"), s.u, Bound::COEFFICIENT)?;
             if s.robot >= count {
                 return Err(invalid(
@@ -528,6 +565,94 @@ impl Scenario {
             }
         }
         Ok(())
+    }
+}
+
+impl Scenario {
+    /// A time at which something happens in the run: not after its end, where it would
+    /// never happen.
+    fn check_within_run(&self, field: &str, t_s: f64) -> Result<(), ScenarioError> {
+        if t_s > self.duration_s {
+            return Err(invalid(
+                field,
+                format!(
+                    "must be within the run, at most duration_s = {} s (got {})",
+                    shown(self.duration_s),
+                    shown(t_s)
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Serde's refusal of a field as `field: reason`. A deserialization from a TOML value
+/// ends its text with the path of the value it was at (`in \`model.policy\``).
+fn refused(e: &toml::de::Error, line: Option<usize>) -> ScenarioError {
+    let message = e.message().trim();
+    let shown = e.to_string();
+    let path = shown
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("in `")?.strip_suffix('`'))
+        .unwrap_or("");
+    let within = |name: &str| {
+        if path.is_empty() {
+            name.to_owned()
+        } else {
+            format!("{path}.{name}")
+        }
+    };
+    let quoted = |prefix: &str| -> Option<(String, String)> {
+        let rest = message.strip_prefix(prefix)?;
+        let (name, rest) = rest.split_once('`')?;
+        Some((name.to_owned(), rest.trim_start_matches(", ").to_owned()))
+    };
+    let section = if path.is_empty() {
+        "the scenario".to_owned()
+    } else {
+        format!("[{path}]")
+    };
+    let (field, reason) = if let Some((name, expected)) = quoted("unknown field `") {
+        (
+            within(&name),
+            format!("{name} is not a field of {section} ({expected})"),
+        )
+    } else if let Some((name, _)) = quoted("missing field `") {
+        (within(&name), format!("missing; {section} needs it"))
+    } else {
+        let field = if path.is_empty() { "scenario" } else { path };
+        (field.to_owned(), plain_types(message))
+    };
+    ScenarioError::Refused {
+        field,
+        reason,
+        line,
+    }
+}
+
+/// Serde's names of Rust's integer types in words.
+fn plain_types(message: &str) -> String {
+    let mut m = message.to_owned();
+    for (ty, words) in [
+        ("u8", "a whole number from 0 to 255"),
+        ("u32", "a whole number from 0 to 4294967295"),
+        ("u64", "a whole number from 0 to 18446744073709551615"),
+        ("f64", "a number"),
+        ("a boolean", "true or false"),
+    ] {
+        m = m.replace(&format!("expected {ty}"), &format!("expected {words}"));
+    }
+    m
+}
+
+/// A number as a message shows it: in full when that is short, else in scientific
+/// notation (1e308 is not written with 309 digits).
+pub fn shown(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && v != 0.0 && !(1e-6..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 
@@ -561,8 +686,10 @@ impl Bound {
     /// The efficiency offsets q0 and eps.
     const EFFICIENCY: Self = Self::Positive { max: 1e12 };
     const STALL_S: Self = Self::Positive { max: 1e6 };
-    /// Step and duration; the tick count bounds them further.
+    /// The duration; the tick count bounds it further.
     const TIME_S: Self = Self::Positive { max: 1e9 };
+    /// The step: a control rate of at least 1 Hz.
+    const DT_S: Self = Self::Positive { max: 1.0 };
     const GAIN: Self = Self::Positive { max: 1e9 };
     /// A robot's own speed limit may be 0 (it stands still).
     const OVERRIDE_SPEED_MPS: Self = Self::NonNegativeAtMost { max: 100.0 };
@@ -576,17 +703,22 @@ fn check(field: &str, value: f64, bound: Bound) -> Result<(), ScenarioError> {
     match bound {
         Bound::Positive { max } if !(v.is_finite() && v > 0.0 && v <= max) => Err(invalid(
             field,
-            format!("must be a finite number in (0, {max}] (got {v})"),
+            format!(
+                "must be a finite number in (0, {}] (got {})",
+                shown(max),
+                shown(v)
+            ),
         )),
         Bound::NonNegative | Bound::NonNegativeAtMost { .. } if !(v.is_finite() && v >= 0.0) => {
             Err(invalid(
                 field,
-                format!("must be a finite number >= 0 (got {v})"),
+                format!("must be a finite number >= 0 (got {})", shown(v)),
             ))
         }
-        Bound::NonNegativeAtMost { max } if v > max => {
-            Err(invalid(field, format!("must be at most {max} (got {v})")))
-        }
+        Bound::NonNegativeAtMost { max } if v > max => Err(invalid(
+            field,
+            format!("must be at most {} (got {})", shown(max), shown(v)),
+        )),
         _ => Ok(()),
     }
 }
@@ -724,7 +856,16 @@ mod tests {
         );
         assert_eq!(
             message_of(with_value("dt_s", 2.0)),
-            "dt_s: must be at most 1 s (got 2)"
+            "dt_s: must be a finite number in (0, 1] (got 2)"
+        );
+        assert_eq!(
+            message_of(with_value("duration_s", 1e308)),
+            "duration_s: must be a finite number in (0, 1000000000] (got 1e308)"
+        );
+        assert_eq!(
+            message_of(with_value("model.k", 1e-9)),
+            "model.k: must be a finite number in (0, 10000] (got 1e-9)",
+            "a tiny value is not a string of zeros either"
         );
         assert_eq!(
             message_of(with_value("robots.count", 0)),
@@ -749,18 +890,97 @@ mod tests {
         assert_eq!(s.validate(), Ok(()), "a robot may be told to stand still");
     }
 
+    /// The field and the line of a refusal serde made.
+    fn refused_at(r: Result<Scenario, ScenarioError>) -> (String, String, Option<usize>) {
+        match r {
+            Err(ScenarioError::Refused {
+                field,
+                reason,
+                line,
+            }) => (field, reason, line),
+            other => panic!("expected a refused field, got {other:?}"),
+        }
+    }
+
     #[test]
-    fn unknown_fields_and_wrong_types_are_parse_errors_naming_them() {
-        let err = with(|t| {
+    fn unknown_fields_choices_and_wrong_types_are_refused_naming_the_field() {
+        let (field, reason, _) = refused_at(with(|t| {
             section(t, "model").insert("sigmaa".into(), 0.1.into());
-        })
-        .expect_err("typo accepted");
-        assert!(err.to_string().contains("sigmaa"), "{err}");
-        let err = with(|t| {
-            section(t, "model").insert("d".into(), "one".into());
-        })
-        .expect_err("string accepted");
-        assert!(err.to_string().contains("d"), "{err}");
+        }));
+        assert_eq!(field, "model.sigmaa");
+        assert!(reason.contains("expected one of `d`"), "{reason}");
+        let (field, reason, _) = refused_at(with_value("model.d", "one"));
+        assert_eq!(field, "model.d");
+        assert!(reason.contains("expected a number"), "{reason}");
+        let (field, reason, _) = refused_at(with_value("robots.count", -3));
+        assert_eq!(field, "robots.count");
+        assert!(reason.contains("-3"), "{reason}");
+        let (field, reason, _) = refused_at(with_value("model.policy", "greedy"));
+        assert_eq!(field, "model.policy");
+        assert!(reason.contains("`nod`"), "{reason}");
+        let (field, _, _) = refused_at(with(|t| {
+            section(t, "robots").remove("count");
+        }));
+        assert_eq!(field, "robots.count");
+        // From a file's text, the line the value is on.
+        let text = DEFAULT_SCENARIO_TOML.replacen("count = 12", "count = -3", 1);
+        let line = text
+            .lines()
+            .position(|l| l.contains("count = -3"))
+            .expect("there")
+            + 1;
+        let err = Scenario::from_toml(&text).expect_err("a negative count");
+        assert_eq!(refused_at(Err(err.clone())).2, Some(line));
+        assert!(
+            err.to_string().starts_with("robots.count: ")
+                && err.to_string().ends_with(&format!("(line {line})")),
+            "{err}"
+        );
+        // Text that is not TOML is a parse error, with its line.
+        let err = Scenario::from_toml("name = \"x\"\n[model\n").expect_err("not TOML");
+        assert!(
+            matches!(err, ScenarioError::Parse(_)) && err.to_string().contains("line 2"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn times_after_the_end_are_refused_unless_the_run_is_shortened_from_outside() {
+        let s = Scenario::default_scenario();
+        assert_eq!(s.trash.events[0].t_s, 60.0);
+        let mut late = s.clone();
+        late.duration_s = 50.0;
+        assert_eq!(
+            late.validate()
+                .expect_err("an event after the end")
+                .to_string(),
+            "trash.events[0].t_s: must be within the run, at most duration_s = 50 s (got 60)"
+        );
+        let mut late = s.clone();
+        late.report.snapshot_times_s = vec![0.0, 120.0, 130.0];
+        assert_eq!(
+            field_of(late.validate().map(|()| late.clone())),
+            "report.snapshot_times_s[2]"
+        );
+        let mut late = s.clone();
+        late.signals.push(Signal {
+            t_s: 121.0,
+            robot: 0,
+            u: 1.0,
+        });
+        assert_eq!(
+            field_of(late.validate().map(|()| late.clone())),
+            "signals[0].t_s"
+        );
+        // `--duration 50`: the shorter run leaves the event out, and is valid.
+        let short = s.clone().with_duration(50.0);
+        assert!(short.trash.events.is_empty());
+        assert_eq!(short.validate(), Ok(()));
+        assert_eq!(
+            s.clone().with_duration(60.0).trash.events.len(),
+            1,
+            "at the end is within"
+        );
     }
 
     #[test]
