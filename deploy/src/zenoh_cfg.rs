@@ -128,26 +128,70 @@ pub(crate) fn observer(
 /// and join causes with ` - Caused by `: the places are dropped, and the causes joined
 /// by `: ` as an error chain is.
 pub(crate) fn zenoh_message(e: &dyn std::fmt::Display) -> String {
-    let text = e.to_string();
+    let mut text = e.to_string();
+    // A refused option comes as the JSON5 parser's debug form: `Json5Err(Message { msg:
+    // "...", location: ... })`; its message is what it says.
+    if let Some((_, rest)) = text.split_once("msg: \"") {
+        if let Some((msg, _)) = rest.split_once("\", location") {
+            text = msg.to_owned();
+        }
+    }
     let mut out = String::with_capacity(text.len());
     let mut rest = text.as_str();
     while let Some(i) = rest.find(" at ") {
         let after = &rest[i + 4..];
-        let end = after.find(char::is_whitespace).unwrap_or(after.len());
-        let place = after[..end].trim_end_matches('.');
-        let is_source = place.rsplit_once(':').is_some_and(|(file, line)| {
-            file.ends_with(".rs") && !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
-        });
-        if is_source {
-            out.push_str(&rest[..i]);
-            rest = &after[end..];
-        } else {
-            out.push_str(&rest[..i + 4]);
-            rest = after;
+        // ` at PATH.rs:LINE` and an optional `.`: a place in a source file.
+        let place = after
+            .find(".rs:")
+            .filter(|&j| !after[..j].contains(char::is_whitespace))
+            .map(|j| {
+                let digits = after[j + 4..]
+                    .bytes()
+                    .take_while(u8::is_ascii_digit)
+                    .count();
+                (j + 4 + digits, digits)
+            })
+            .filter(|&(_, digits)| digits > 0)
+            .map(|(end, _)| end + usize::from(after[end..].starts_with('.')));
+        match place {
+            Some(end) => {
+                out.push_str(&rest[..i]);
+                rest = &after[end..];
+            }
+            None => {
+                out.push_str(&rest[..i + 4]);
+                rest = after;
+            }
         }
     }
     out.push_str(rest);
     out.replace(" - Caused by ", ": ").trim().to_owned()
+}
+
+#[cfg(test)]
+mod message_tests {
+    #[test]
+    fn a_zenoh_message_keeps_its_words_and_drops_the_places_in_zenohs_source() {
+        let raw = "Json5Err(Message { msg: \"Endpoints must be of the form <protocol>/<address>: \
+                   garbage at /root/.cargo/registry/src/i-1/zenoh-protocol-1.10.2/src/core/\
+                   endpoint.rs:615.\", location: Some(Location { line: 1, column: 1 }) })";
+        assert_eq!(
+            super::zenoh_message(&raw),
+            "Endpoints must be of the form <protocol>/<address>: garbage"
+        );
+        let chained = "Can not create a new TCP listener bound to tcp/10.0.0.5:7447 at \
+                       /home/u/.cargo/registry/src/a/zenoh-link-tcp-1.10.2/src/unicast.rs:340. \
+                       - Caused by Cannot assign requested address at src/lib.rs:12.";
+        assert_eq!(
+            super::zenoh_message(&chained),
+            "Can not create a new TCP listener bound to tcp/10.0.0.5:7447: Cannot assign \
+             requested address"
+        );
+        assert_eq!(
+            super::zenoh_message(&"kill world at 8 s"),
+            "kill world at 8 s"
+        );
+    }
 }
 
 /// Whether Zenoh was built to close a TCP or TLS link at once (`SO_LINGER` 0) rather

@@ -422,7 +422,9 @@ fn every_relative_link_of_the_docs_and_the_deploy_files_leads_to_a_file_that_exi
         .map(|p| root().join(p))
         .collect();
     files_under(&root().join("docs"), &mut files);
+    // The deploy files, not the binary's source (which names the files a run writes).
     files_under(&root().join("deploy"), &mut files);
+    files.retain(|f| !f.starts_with(root().join("deploy/src")));
     let mut broken = Vec::new();
     for file in files {
         let Ok(text) = std::fs::read_to_string(&file) else {

@@ -48,26 +48,31 @@ fn line_of(path: &Path, needle: &str) -> usize {
 fn a_scenario_value_serde_refuses_is_named_by_its_field_file_and_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    for (from, to, field) in [
-        // An unknown choice, an unknown field, a negative count, a missing field.
+    for (from, to, field, at) in [
+        // An unknown choice, an unknown field, a negative count, a missing field (at the
+        // section that misses it).
         (
             "[model]\n",
             "[model]\npolicy = \"greedy\"\n",
             "model.policy",
+            "greedy",
         ),
-        ("[model]\n", "[model]\nsigmaa = 0.1\n", "model.sigmaa"),
-        ("count = 12", "count = -3", "robots.count"),
+        (
+            "[model]\n",
+            "[model]\nsigmaa = 0.1\n",
+            "model.sigmaa",
+            "sigmaa",
+        ),
+        ("count = 12", "count = -3", "robots.count", "-3"),
         (
             "[robots]\n",
             "[links.observations]\nloss = 0.1\n\n[robots]\n",
             "links.observations.model",
+            "[links.observations]",
         ),
     ] {
         let path = edited(d, "bad.toml", from, to);
-        let line = line_of(
-            &path,
-            to.lines().find(|l| l.contains('=')).expect("a value"),
-        );
+        let line = line_of(&path, at);
         let r = run_in(d, &["sim", "--scenario", "bad.toml", "--out", "out"], "bad");
         assert_eq!(r.status.code(), Some(2), "{}", r.stderr);
         let message = r.stderr.trim();
