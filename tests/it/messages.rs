@@ -317,7 +317,13 @@ fn the_replay_serves_every_address_it_names_on_the_port_it_picked() {
         let err = std::fs::read_to_string(d.join("view.stderr")).unwrap_or_default();
         out.contains("replaying").then(|| format!("{out}{err}"))
     });
-    let named = said.as_deref().map(urls).unwrap_or_default();
+    let mut named = said.as_deref().map(urls).unwrap_or_default();
+    // Anything it says it serves, as a path, it serves too.
+    if let (Some(said), Some(&(port, _))) = (&said, named.first()) {
+        if said.contains("/metrics") {
+            named.push((port, "/metrics".into()));
+        }
+    }
     // Every address it names answers.
     let answers: Vec<(String, Option<u16>)> = named
         .iter()

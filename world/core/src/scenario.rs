@@ -863,8 +863,8 @@ mod tests {
             "duration_s: must be a finite number in (0, 1000000000] (got 1e308)"
         );
         assert_eq!(
-            message_of(with_value("model.k", 1e-9)),
-            "model.k: must be a finite number in (0, 10000] (got 1e-9)",
+            message_of(with_value("model.k", -1e-9)),
+            "model.k: must be a finite number in (0, 10000] (got -1e-9)",
             "a tiny value is not a string of zeros either"
         );
         assert_eq!(
