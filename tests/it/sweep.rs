@@ -312,10 +312,17 @@ fn the_distributed_swarm_gives_the_figures_of_the_reference_run() {
     for row in &rows {
         let policy = &row["policy"];
         let scenario = d.join(format!("{policy}.toml"));
-        let text = default
+        let mut text = default
             .replace("duration_s = 120.0", "duration_s = 20.0")
             .replace("count = 12 ", "count = 6 ")
             .replace("[model]\n", &format!("[model]\npolicy = \"{policy}\"\n"));
+        // The default's trash event at 60 s is after this run's end, which a scenario
+        // file may not have; the sweep's `duration_s` leaves it out the same way.
+        let event = text
+            .find("[[trash.events]]")
+            .expect("the default's trash event");
+        let end = event + text[event..].find("\n\n").expect("a blank line after it");
+        text.replace_range(event..end, "");
         assert!(
             text.contains("count = 6 ") && text.contains("policy ="),
             "the default scenario changed shape"
