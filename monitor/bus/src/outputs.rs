@@ -30,16 +30,18 @@ pub enum OutputError {
         path: PathBuf,
         source: std::io::Error,
     },
-    /// Worded as the report's reading always was; the I/O error follows in the chain.
-    #[error("reading {}", path.display())]
+    /// The reason is in the message, not in a source of the chain: a message printed
+    /// with its chain would say it twice.
+    #[error("cannot read {path}: {reason}")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
-    #[error("{path}: {source}")]
+    /// A file that is not the table it is named for, with the line and what is wrong.
+    #[error("{path} line {}: {}", table.line, table.reason)]
     Table {
         path: PathBuf,
-        source: tables::TableError,
+        table: tables::TableError,
     },
     #[error("{path} holds {len} bytes, fewer than the {committed} the monitor snapshot committed")]
     Shorter {
@@ -273,16 +275,27 @@ pub const MAX_TABLE_BYTES: u64 = 1 << 30;
 
 fn read_table<R: ReadRow>(dir: &Path) -> Result<Vec<R>, OutputError> {
     let path = dir.join(R::FILE);
-    let text = read_regular(&path, MAX_TABLE_BYTES).map_err(|source| OutputError::Read {
+    let bytes = read_regular(&path, MAX_TABLE_BYTES).map_err(|reason| OutputError::Read {
         path: path.clone(),
-        source,
+        reason,
     })?;
-    tables::parse(&text).map_err(|source| OutputError::Table { path, source })
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        OutputError::Table {
+            path: path.clone(),
+            table: tables::TableError {
+                file: R::FILE,
+                line: valid.iter().filter(|b| **b == b'\n').count() + 1,
+                reason: "not UTF-8 text".into(),
+            },
+        }
+    })?;
+    tables::parse(&text).map_err(|table| OutputError::Table { path, table })
 }
 
-/// The text of the regular file at `path`, at most `max` bytes: a FIFO (whose opening
-/// waits for a writer) or a device (which may never end) is refused before it is opened.
-fn read_regular(path: &Path, max: u64) -> std::io::Result<String> {
+/// The bytes of the regular file at `path`, at most `max`: a FIFO (whose opening waits
+/// for a writer) or a device (which may never end) is refused before it is opened.
+fn read_regular(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
     use std::io::{Error, ErrorKind, Read as _};
     let meta = std::fs::metadata(path)?;
     if !meta.is_file() {
@@ -295,14 +308,14 @@ fn read_regular(path: &Path, max: u64) -> std::io::Result<String> {
     if meta.len() > max {
         return Err(longer());
     }
-    let mut text = String::new();
+    let mut bytes = Vec::new();
     std::fs::File::open(path)?
         .take(max + 1)
-        .read_to_string(&mut text)?;
-    if text.len() as u64 > max {
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
         return Err(longer());
     }
-    Ok(text)
+    Ok(bytes)
 }
 
 /// The tables the report draws, read back from the files left in `dir`.
