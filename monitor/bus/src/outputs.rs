@@ -25,10 +25,11 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("cannot write {path}: {source}")]
+    /// As `Read`: the reason in the message only.
+    #[error("cannot write {path}: {reason}")]
     Write {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// The reason is in the message, not in a source of the chain: a message printed
     /// with its chain would say it twice.
@@ -61,7 +62,7 @@ fn write_file(path: &Path, contents: &[u8]) -> Result<(), OutputError> {
             let _ = std::fs::remove_file(&tmp);
             OutputError::Write {
                 path: path.to_owned(),
-                source,
+                reason: source,
             }
         })
 }
@@ -75,7 +76,7 @@ fn write_table<R: Row>(dir: &Path, rows: &[R]) -> Result<(), OutputError> {
 pub fn write(dir: &Path, agg: &Aggregator, summary: &Summary) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|source| OutputError::Write {
         path: dir.to_owned(),
-        source,
+        reason: source,
     })?;
     let json = serde_json::to_vec_pretty(summary).expect("a summary always serializes");
     write_file(&dir.join("summary.json"), &json)?;
@@ -113,7 +114,7 @@ impl Stream {
         let path = dir.join(R::FILE);
         let write_err = |source| OutputError::Write {
             path: path.clone(),
-            source,
+            reason: source,
         };
         let file = File::create(&path).map_err(write_err)?;
         let mut stream = Stream {
@@ -134,7 +135,7 @@ impl Stream {
         let path = dir.join(R::FILE);
         let write_err = |source| OutputError::Write {
             path: path.clone(),
-            source,
+            reason: source,
         };
         let file = std::fs::OpenOptions::new()
             .write(true)
@@ -194,7 +195,7 @@ impl Stream {
             None => Ok(()),
             Some(kind) => Err(OutputError::Write {
                 path: self.path.clone(),
-                source: std::io::Error::new(
+                reason: std::io::Error::new(
                     kind,
                     "an earlier write failed; the file ends at its last whole row",
                 ),
@@ -225,7 +226,7 @@ impl Stream {
         self.len = self.flushed;
         OutputError::Write {
             path: self.path.clone(),
-            source,
+            reason: source,
         }
     }
 }

@@ -129,7 +129,7 @@ pub async fn run(
         })?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|source| OutputError::Write {
         path: opts.out_dir.clone(),
-        source,
+        reason: source,
     })?;
     let mut monitor = Monitor::start(session, opts, stats_pub).await?;
     let mut publish = tokio::time::interval(monitor.opts.publish_every);
