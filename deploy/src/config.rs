@@ -425,6 +425,7 @@ pub(crate) struct WorldConfig {
     pub wait_monitor: bool,
     pub durable: bool,
     pub resume_grace_s: f64,
+    pub await_fault_report: Option<u64>,
     pub inbox: Option<usize>,
 }
 
@@ -452,6 +453,7 @@ impl WorldConfig {
             wait_monitor: args.wait_monitor,
             durable: args.durable,
             resume_grace_s: args.resume_grace_s,
+            await_fault_report: args.await_fault_report,
             inbox: args.inbox.map(|n| n as usize),
         })
     }

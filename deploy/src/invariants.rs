@@ -31,7 +31,10 @@
 //!   die within half a lease of each other;
 //! - `same-as-without-faults`: a plan that only kills and restarts the world ends with
 //!   the summary of the run without faults (apart from pids, wall-clock figures and the
-//!   monitor's own kinds of `dropped`).
+//!   monitor's own kinds of `dropped`);
+//! - `rows-complete`: every tick of the grid of `timeseries.csv` and `trajectories.csv`
+//!   (`summary.json`'s `row_grid`) has its rows (a sample; a row per robot), none twice,
+//!   unless it lies in a `lost` monitor gap.
 //!
 //! Wall times in `events.csv` come from one machine's clock (the launcher's for faults,
 //! the world's for the rest), so they can be compared; `TOLERANCE_MS` absorbs the order
@@ -43,6 +46,7 @@ use std::ops::Range;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use nodswarm_monitor_core::gaps::GapKind;
 use nodswarm_monitor_core::ledger::Piece;
 use nodswarm_monitor_core::tables::{self, EventRow, Fields, ReadRow, Row};
 use nodswarm_monitor_core::Summary;
@@ -135,6 +139,10 @@ pub struct Record {
     pub world: WorldState,
     /// The world's event log.
     pub world_log: Vec<WorldEvent>,
+    /// The ticks of `timeseries.csv`'s rows, in file order.
+    pub sample_ticks: Vec<u64>,
+    /// How many rows `trajectories.csv` has per tick.
+    pub trajectory_rows: BTreeMap<u64, u32>,
 }
 
 /// Reads the run in `dir`. (Opening the world's state folder truncates log entries past
@@ -149,7 +157,13 @@ pub fn read(dir: &Path) -> Result<Record> {
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let events = tables::parse::<EventLine>(&text).with_context(|| path.display().to_string())?;
-    let trash = nodswarm_monitor_bus::outputs::read_tables(dir)?.trash;
+    let tables = nodswarm_monitor_bus::outputs::read_tables(dir)?;
+    let mut trajectory_rows = BTreeMap::new();
+    for row in &tables.trajectories {
+        *trajectory_rows.entry(row.tick).or_insert(0) += 1;
+    }
+    let sample_ticks = tables.timeseries.iter().map(|s| s.tick).collect();
+    let trash = tables.trash;
     let state = dir.join("world-state");
     let (world, store) = nodswarm_world_bus::persist::Store::resume(&state, false)
         .with_context(|| format!("reading the world's checkpoint in {}", state.display()))?;
@@ -159,6 +173,8 @@ pub fn read(dir: &Path) -> Result<Record> {
         trash,
         world: world.snapshot(),
         world_log: store.since(0, usize::MAX).to_vec(),
+        sample_ticks,
+        trajectory_rows,
     })
 }
 
@@ -189,6 +205,7 @@ pub fn check(record: &Record, expect: &Expect<'_>) -> Vec<Violation> {
     let faults = Faults::of(record, expect, &mut v);
     faults.consequences(record, expect, &mut v);
     same_as_without_faults(record, expect, &mut v);
+    rows_complete(record, &mut v);
     v.0
 }
 
@@ -777,7 +794,13 @@ impl<'a> Faults<'a> {
         // A monitor killed again before its first snapshot resumes from the same old one:
         // its two restarts leave one gap. Each kill lies in a gap.
         let monitor_restarts = count("restart monitor (resume)");
-        let gaps = &r.summary.monitor_gaps;
+        // `lost` gaps are the rows' invariant's (`rows-complete`).
+        let gaps: Vec<_> = r
+            .summary
+            .monitor_gaps
+            .iter()
+            .filter(|g| g.kind == GapKind::Down)
+            .collect();
         if gaps.len() > monitor_restarts || (monitor_restarts > 0 && gaps.is_empty()) {
             v.push(
                 C,
@@ -1069,6 +1092,81 @@ impl<'a> Faults<'a> {
     }
 }
 
+/// Every tick of the rows' grid has its rows, or lies in a `lost` gap; no tick has them
+/// twice. The grid is walked as the monitor walks it when it sees every tick.
+fn rows_complete(r: &Record, v: &mut Violations) {
+    const R: &str = "rows-complete";
+    let Some(grid) = r.summary.row_grid else {
+        return;
+    };
+    let (total, dt_s) = (r.world.ticks_total, r.world.dt_s);
+    let t_of = |tick: u64| tick as f64 * dt_s;
+    let lost = |tick: u64| {
+        let t = t_of(tick);
+        r.summary
+            .monitor_gaps
+            .iter()
+            .any(|g| g.kind == GapKind::Lost && g.from_t_s <= t + 1e-9 && t + 1e-9 < g.to_t_s)
+    };
+    let mut missing = Vec::new();
+    let mut next_t_s = 0.0;
+    let mut samples = r.sample_ticks.iter().peekable();
+    for tick in 0..=total {
+        let t = t_of(tick);
+        if !(t + 1e-9 >= next_t_s || tick == total) {
+            continue;
+        }
+        while next_t_s <= t + 1e-9 {
+            next_t_s += grid.sample_every_s;
+        }
+        while samples.next_if(|&&s| s < tick).is_some() {}
+        if samples.next_if(|&&s| s == tick).is_none() && !lost(tick) {
+            missing.push(format!("timeseries.csv tick {tick} (t = {t} s)"));
+        }
+    }
+    if let Some(w) = r.sample_ticks.windows(2).find(|w| w[1] <= w[0]) {
+        v.push(
+            R,
+            format!("timeseries.csv has tick {} after tick {}", w[1], w[0]),
+        );
+    }
+    let every = grid.trajectory_every_ticks.max(1);
+    for tick in (0..total).step_by(every as usize).chain([total]) {
+        let rows = r.trajectory_rows.get(&tick).copied().unwrap_or(0);
+        if rows > r.summary.agents {
+            v.push(
+                R,
+                format!(
+                    "trajectories.csv has {rows} rows of tick {tick} for {} robots",
+                    r.summary.agents
+                ),
+            );
+        } else if rows < r.summary.agents && !lost(tick) {
+            missing.push(format!(
+                "trajectories.csv tick {tick} (t = {} s): {rows} of {} rows",
+                t_of(tick),
+                r.summary.agents
+            ));
+        }
+    }
+    if !missing.is_empty() {
+        let shown: Vec<&str> = missing.iter().take(5).map(String::as_str).collect();
+        v.push(
+            R,
+            format!(
+                "{} grid ticks without their rows and in no lost monitor gap: {}{}",
+                missing.len(),
+                shown.join("; "),
+                if missing.len() > shown.len() {
+                    "; ..."
+                } else {
+                    ""
+                }
+            ),
+        );
+    }
+}
+
 fn same_as_without_faults(r: &Record, e: &Expect<'_>, v: &mut Violations) {
     let Some(reference) = e.without_faults else {
         return;
@@ -1113,7 +1211,7 @@ fn same_as_without_faults(r: &Record, e: &Expect<'_>, v: &mut Violations) {
 #[cfg(test)]
 mod tests {
     use nalgebra::Vector2;
-    use nodswarm_monitor_core::aggregate::{DeathSummary, PatchSummary, WallClock};
+    use nodswarm_monitor_core::aggregate::{DeathSummary, Gap, PatchSummary, RowGrid, WallClock};
     use nodswarm_protocol::{
         Death, EventKind, PatchTrash, RobotSnapshot, SafetyStats, WorldCounters,
     };
@@ -1359,6 +1457,11 @@ mod tests {
                 .chain([("inconsistent_state".to_owned(), 2)])
                 .collect(),
             monitor_gaps: Vec::new(),
+            monitor_recovered: Vec::new(),
+            row_grid: Some(RowGrid {
+                sample_every_s: 1.0,
+                trajectory_every_ticks: 10,
+            }),
             arena: world.arena,
             wall: WallClock::default(),
         };
@@ -1379,7 +1482,45 @@ mod tests {
             ],
             world,
             world_log,
+            // dt = 0.05 s: a sample a second, trajectories every 10 ticks, 2 robots.
+            sample_ticks: vec![0, 20, 40],
+            trajectory_rows: [0, 10, 20, 30, 40].into_iter().map(|t| (t, 2)).collect(),
         }
+    }
+
+    #[test]
+    fn a_grid_tick_without_its_rows_breaks_rows_complete_unless_a_lost_gap_holds_it() {
+        let mut r = record();
+        r.sample_ticks = vec![0, 40];
+        r.trajectory_rows.insert(30, 1);
+        let rows = |r: &Record| {
+            let mut v = Violations::default();
+            rows_complete(r, &mut v);
+            v.0
+        };
+        let found = rows(&r);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(
+            found[0].detail.contains("timeseries.csv tick 20")
+                && found[0].detail.contains("trajectories.csv tick 30")
+                && found[0].detail.starts_with("2 grid ticks"),
+            "{found:?}"
+        );
+        // A `down` gap does not excuse missing rows (the ring should have given them back),
+        // a `lost` one does.
+        r.summary.monitor_gaps = vec![Gap {
+            from_t_s: 0.95,
+            to_t_s: 1.6,
+            kind: GapKind::Down,
+        }];
+        assert_eq!(rows(&r).len(), 1);
+        r.summary.monitor_gaps[0].kind = GapKind::Lost;
+        assert!(rows(&r).is_empty(), "{:?}", rows(&r));
+        // Rows twice are broken too.
+        r.trajectory_rows.insert(10, 4);
+        r.sample_ticks = vec![0, 20, 20, 40];
+        let found = rows(&r);
+        assert_eq!(found.len(), 2, "{found:?}");
     }
 
     fn violations(r: &Record, plan: &str) -> Vec<&'static str> {

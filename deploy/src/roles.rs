@@ -266,6 +266,7 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
         state_every: 1,
         linger: Duration::from_secs(5),
         resume_grace: Duration::from_secs_f64(cfg.resume_grace_s),
+        await_fault_report: cfg.await_fault_report,
         inbox: cfg.inbox,
     };
     // A world that also connects (to a router on another host) runs while that router is

@@ -7,11 +7,11 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 use crate::messages::{
-    Command, EventLogChunk, FaultAck, FaultReport, JoinReply, JoinRequest, Observation, Telemetry,
-    WorldEvent, WorldState,
+    Command, EventLogChunk, FaultAck, FaultReport, JoinReply, JoinRequest, Observation, StateChunk,
+    Telemetry, WorldEvent, WorldState,
 };
 
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 const MAGIC: [u8; 2] = *b"NS";
 const HEADER_LEN: usize = 5;
 /// No message may claim more than this many bytes of allocation while decoding: a hostile
@@ -79,6 +79,7 @@ wire! {
     FaultReport => 8, MIB;
     FaultAck => 9, KIB;
     EventLogChunk => 10, DECODE_LIMIT_BYTES;
+    StateChunk => 11, DECODE_LIMIT_BYTES;
 }
 
 fn config() -> impl bincode::config::Config {
@@ -331,6 +332,7 @@ mod tests {
             decode::<FaultReport>(bytes).is_ok(),
             decode::<FaultAck>(bytes).is_ok(),
             decode::<EventLogChunk>(bytes).is_ok(),
+            decode::<StateChunk>(bytes).is_ok(),
         ]
         .iter()
         .filter(|ok| **ok)

@@ -49,6 +49,10 @@ pub enum DropKind {
     /// Telemetry for a robot the run does not have, or with a NaN or infinite value
     /// (monitor).
     ImplausibleTelemetry,
+    /// A world state older than the newest taken, of a tick the monitor had already taken
+    /// from the world's ring of recent states: the bus's own copy, arriving late after the
+    /// monitor's stall. Not hostile input (monitor).
+    LateStateAfterStall,
 }
 
 impl DropKind {
@@ -86,6 +90,7 @@ impl DropKind {
             DropKind::InconsistentState => "inconsistent_state",
             DropKind::ForgedEvent => "forged_event",
             DropKind::ImplausibleTelemetry => "implausible_telemetry",
+            DropKind::LateStateAfterStall => "late_state_after_stall",
         }
     }
 
@@ -111,6 +116,7 @@ impl DropKind {
             DropKind::InconsistentState => "inconsistent-state",
             DropKind::ForgedEvent => "forged-event",
             DropKind::ImplausibleTelemetry => "implausible-telemetry",
+            DropKind::LateStateAfterStall => "late-state-after-stall",
         }
     }
 }

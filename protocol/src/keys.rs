@@ -109,6 +109,11 @@ impl Keys {
     pub fn world_state(&self) -> String {
         format!("{}/world/state", self.root)
     }
+    /// Queryable: the world's recent states, ticks `?from=<tick>&to=<tick>` (exclusive),
+    /// in chunks (bincode `StateChunk`): what a stalled or restarted monitor missed.
+    pub fn world_state_ring(&self) -> String {
+        format!("{}/world/states", self.root)
+    }
     /// The world's events: joins, deaths, pickups, trash added, start, finish (bincode).
     pub fn world_events(&self) -> String {
         format!("{}/world/events", self.root)

@@ -516,3 +516,17 @@ pub struct EventLogChunk {
     /// wanted seq reaches it.
     pub log_len: u64,
 }
+
+/// Consecutive states from the world's ring of recent states, answering a query for the
+/// ticks `from..to` (`Keys::world_state_ring`): what a stalled or restarted monitor missed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateChunk {
+    /// States in tick order, each tick once, starting at the first asked tick the ring
+    /// still holds.
+    pub states: Vec<WorldState>,
+    /// The oldest tick the ring held when the chunk was cut (`None`: empty ring): an asked
+    /// tick below it is gone for good.
+    pub oldest_kept: Option<u64>,
+    /// The newest tick the ring held when the chunk was cut.
+    pub newest_kept: Option<u64>,
+}

@@ -64,6 +64,7 @@ fn a_lockstep_run_with_two_world_kills_ends_exactly_as_the_run_without_them() {
     let rows = events(chaos.path());
     let resumed: Vec<_> = rows.iter().filter(|r| r["event"] == "resumed").collect();
     assert_eq!(resumed.len(), 2, "two restarts: {resumed:?}");
+    assert_resumes_follow_their_kills(&rows);
     let kills = fault_times(&rows, "kill world");
     assert_eq!(kills.len(), 2, "kills: {kills:?}");
     for (t, at) in kills.iter().zip([8.0, 25.0]) {
@@ -298,4 +299,165 @@ fn a_hung_world_and_a_hung_monitor_continue_and_the_run_ends_complete() {
     let w = world.snapshot();
     let collected: u64 = w.patches.iter().map(|p| p.collected).sum();
     assert_eq!(u(&s, "trash_collected_total"), collected);
+}
+
+/// The columns of `file` in `dir` that come from the world's states alone (not from the
+/// agents' telemetry), one line per row in file order.
+fn world_columns(dir: &Path, file: &str) -> Vec<String> {
+    let telemetry = ["z_positive", "z_negative", "z", "b", "u", "q", "s"];
+    csv_rows(&dir.join(file))
+        .into_iter()
+        .map(|row| {
+            row.into_iter()
+                .filter(|(k, _)| !telemetry.contains(&k.as_str()))
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+/// `nodswarm sim` with `args` into a new folder.
+fn sim(args: &[&str]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cmd = nodswarm();
+    cmd.arg("sim").args(args).arg("--out").arg(dir.path());
+    let r = finish(
+        spawn_logged(cmd, dir.path(), "sim"),
+        dir.path(),
+        "sim",
+        LIMIT,
+    );
+    assert!(r.status.success(), "sim failed: {}", r.stderr);
+    dir
+}
+
+/// Every row of `timeseries.csv` and `trajectories.csv` of the run in `out` is the one
+/// of the reference `sim` in `reference` (the columns the world's states give: lockstep
+/// runs are the same bits), none missing, none repeated, and no monitor gap says rows
+/// were lost.
+fn assert_no_row_lost(out: &Path, reference: &Path) {
+    for file in ["timeseries.csv", "trajectories.csv"] {
+        let (got, want) = (world_columns(out, file), world_columns(reference, file));
+        let first_difference = got.iter().zip(&want).position(|(g, w)| g != w);
+        assert!(
+            got.len() == want.len() && first_difference.is_none(),
+            "{file}: {} rows against {} without the fault; first difference at row {:?}:\n  \
+             got  {:?}\n  want {:?}",
+            got.len(),
+            want.len(),
+            first_difference,
+            first_difference.map(|i| &got[i]),
+            first_difference.map(|i| &want[i]),
+        );
+    }
+    let s = summary(out);
+    let gaps = s["monitor_gaps"].as_array().expect("monitor_gaps");
+    assert!(
+        gaps.iter().all(|g| g["kind"] != "lost"),
+        "rows recorded as lost: {gaps:?}"
+    );
+    // The bus's own copies of the states the ring gave back are not hostile input.
+    assert_eq!(u(&s["dropped"], "stale_state"), 0, "{}", s["dropped"]);
+}
+
+/// The seq of every `resumed` event comes after that of the `kill world` fault before it
+/// and of the `restart world` report of that restart: cause before consequence.
+fn assert_resumes_follow_their_kills(rows: &[Row]) {
+    let seq = |r: &Row| -> u64 { r["seq"].parse().expect("seq") };
+    let resumed: Vec<u64> = rows
+        .iter()
+        .filter(|r| r["event"] == "resumed")
+        .map(seq)
+        .collect();
+    let kills: Vec<u64> = rows
+        .iter()
+        .filter(|r| r["event"] == "fault" && r["detail"].starts_with("kill world"))
+        .map(seq)
+        .collect();
+    let restarts: Vec<u64> = rows
+        .iter()
+        .filter(|r| r["event"] == "fault" && r["detail"].starts_with("restart world"))
+        .map(seq)
+        .collect();
+    assert_eq!(resumed.len(), kills.len(), "a resume per kill: {rows:?}");
+    for ((r, k), s) in resumed.iter().zip(&kills).zip(&restarts) {
+        assert!(
+            k < s && s < r,
+            "kill (seq {k}), restart (seq {s}) and resumed (seq {r}) out of order"
+        );
+    }
+}
+
+const STALL_RUN: [&str; 6] = ["--agents", "6", "--duration", "40", "--seed", "3"];
+
+#[test]
+fn a_stalled_monitor_loses_no_row_of_the_ticks_the_world_ran_meanwhile() {
+    let out = tempfile::tempdir().expect("tempdir");
+    let mut args = STALL_RUN.to_vec();
+    args.extend(PATIENT);
+    args.extend(["--chaos", "stop monitor at 10s, cont after 2s"]);
+    let r = run_swarm(&args, out.path(), LIMIT);
+    assert!(r.status.success(), "run failed: {}", r.stderr);
+    assert_eq!(summary(out.path())["finished"], true);
+    let reference = sim(&STALL_RUN);
+    assert_no_row_lost(out.path(), reference.path());
+}
+
+#[test]
+fn a_stalled_monitor_loses_no_row_when_the_world_is_killed_during_the_stall() {
+    let out = tempfile::tempdir().expect("tempdir");
+    let mut args = STALL_RUN.to_vec();
+    args.extend(PATIENT);
+    args.extend([
+        "--chaos",
+        "stop monitor at 10s, cont after 2s; kill world at 11s, restart after 1s",
+    ]);
+    let r = run_swarm(&args, out.path(), LIMIT);
+    assert!(r.status.success(), "run failed: {}", r.stderr);
+    assert_eq!(summary(out.path())["finished"], true);
+    assert_resumes_follow_their_kills(&events(out.path()));
+    let reference = sim(&STALL_RUN);
+    assert_no_row_lost(out.path(), reference.path());
+}
+
+#[test]
+fn after_a_monitor_restart_the_wall_time_is_the_worlds_from_start_to_finish() {
+    let out = tempfile::tempdir().expect("tempdir");
+    let mut args = STALL_RUN.to_vec();
+    args.extend(PATIENT);
+    args.extend(["--chaos", "kill monitor at 30s, restart after 1s"]);
+    let r = run_swarm(&args, out.path(), LIMIT);
+    assert!(r.status.success(), "run failed: {}", r.stderr);
+    let s = summary(out.path());
+    let rows = events(out.path());
+    let wall_of = |event: &str| {
+        wall_ms(
+            rows.iter()
+                .find(|r| r["event"] == event)
+                .unwrap_or_else(|| panic!("no {event} event")),
+        )
+    };
+    let world_s = (wall_of("finished") - wall_of("started")) as f64 / 1000.0;
+    let elapsed_s = s["wall"]["elapsed_s"].as_f64().expect("elapsed_s");
+    assert!(
+        (elapsed_s - world_s).abs() < 1e-9,
+        "summary says {elapsed_s} s, the world's events {world_s} s"
+    );
+    // The restarted monitor saw a quarter of the run: its own clock would say less.
+    let ticks = u(&s, "ticks") as f64;
+    let tps = s["wall"]["ticks_per_s"].as_f64().expect("ticks_per_s");
+    assert!(
+        (tps * world_s - ticks).abs() < 1e-6 * ticks,
+        "{tps} ticks/s over {world_s} s is not {ticks} ticks"
+    );
+    // The rows of the time the monitor was down came from the world's ring.
+    let reference = sim(&STALL_RUN);
+    for file in ["timeseries.csv", "trajectories.csv"] {
+        assert_eq!(
+            world_columns(out.path(), file),
+            world_columns(reference.path(), file),
+            "{file} differs from the run without the fault"
+        );
+    }
 }

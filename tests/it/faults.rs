@@ -278,3 +278,99 @@ fn interrupting_the_launcher_stops_every_child_and_keeps_the_partial_files() {
     assert!(u(&s, "ticks") > 0);
     assert_trash_conserved(&s);
 }
+
+/// The bytes of `path` up to its last line end, without the rows of a last tick that has
+/// fewer than `per_tick` of them: the rows a killed writer had completed.
+fn complete_rows(path: &Path, per_tick: usize) -> Vec<u8> {
+    let mut bytes = std::fs::read(path).expect("file exists");
+    let end = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    bytes.truncate(end);
+    let text = String::from_utf8(bytes).expect("UTF-8");
+    let lines: Vec<&str> = text.lines().collect();
+    let tick = |l: &str| l.split(',').nth(1).map(str::to_owned);
+    let last = lines.last().and_then(|l| tick(l));
+    let in_last = lines.iter().rev().take_while(|l| tick(l) == last).count();
+    let keep = if in_last < per_tick {
+        lines.len() - in_last
+    } else {
+        lines.len()
+    };
+    lines[..keep]
+        .iter()
+        .flat_map(|l| [l.as_bytes(), b"\n"].concat())
+        .collect()
+}
+
+#[test]
+fn a_monitor_resumed_without_a_usable_snapshot_keeps_every_row_on_disk() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path();
+    let run = format!("noresume-{}", std::process::id());
+    let world_args = ["--agents", "3", "--duration", "120", "--wait-monitor"];
+    let mut roles = start_by_hand(out, &run, &world_args, true, 3, &[]);
+    // Mid-run: some rows streamed.
+    let rows_streamed = poll(Duration::from_secs(120), || {
+        let text = std::fs::read_to_string(out.join("trajectories.csv")).ok()?;
+        (text.lines().count() > 300).then_some(())
+    });
+    assert!(rows_streamed.is_some(), "the monitor streamed no rows");
+    let mut monitor = roles.monitor.take().expect("a monitor");
+    monitor.kill().expect("SIGKILL the monitor");
+    let _ = monitor.wait();
+    // Both snapshots garbage (a torn disk, or a kill before the first one was written).
+    for slot in ["monitor-a.snap", "monitor-b.snap"] {
+        std::fs::write(out.join(slot), b"not a snapshot").expect("garbage written");
+    }
+    let before: Vec<(&str, Vec<u8>)> = [("timeseries.csv", 1), ("trajectories.csv", 3)]
+        .into_iter()
+        .map(|(f, per_tick)| (f, complete_rows(&out.join(f), per_tick)))
+        .collect();
+    let resumed = role(
+        &["monitor", "--out", out.to_str().expect("UTF-8"), "--resume"],
+        "--connect",
+        &roles.endpoint,
+        &run,
+    );
+    let resumed = spawn_logged(resumed, out, "monitor");
+    all_end_well(roles.world, Some(resumed), roles.agents, out);
+    for (file, rows) in &before {
+        let after = std::fs::read(out.join(file)).expect("file exists");
+        assert!(
+            after.len() > rows.len() && after.starts_with(rows),
+            "{file}: the {} bytes written before the restart are not kept as they were",
+            rows.len()
+        );
+    }
+    // Nothing repeated and nothing missing: the world waited for the monitor, and the
+    // resumed one took the ticks after the rows on disk from the world's ring.
+    let sim_dir = tempfile::tempdir().expect("tempdir");
+    let mut cmd = nodswarm();
+    cmd.args(["sim", "--agents", "3", "--duration", "120"])
+        .arg("--out")
+        .arg(sim_dir.path());
+    let sim = finish(
+        spawn_logged(cmd, sim_dir.path(), "sim"),
+        sim_dir.path(),
+        "sim",
+        Duration::from_secs(120),
+    );
+    assert!(sim.status.success(), "sim failed: {}", sim.stderr);
+    let ticks = |d: &Path, f: &str| -> Vec<(String, String)> {
+        csv_rows(&d.join(f))
+            .into_iter()
+            .map(|r| {
+                (
+                    r["tick"].clone(),
+                    r.get("agent").cloned().unwrap_or_default(),
+                )
+            })
+            .collect()
+    };
+    for file in ["timeseries.csv", "trajectories.csv"] {
+        assert_eq!(
+            ticks(out, file),
+            ticks(sim_dir.path(), file),
+            "{file}: the rows' ticks differ from the run without the kill"
+        );
+    }
+}

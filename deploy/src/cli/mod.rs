@@ -190,6 +190,11 @@ pub struct WorldArgs {
     /// A resumed world waits this long for the agents live at its checkpoint to reconnect.
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub resume_grace_s: f64,
+    /// With --resume: log `resumed` only once the fault report with this id (the
+    /// launcher's report of this restart, which it sends after the report of the kill)
+    /// is logged, or after --resume-grace-s: cause before consequence in the event log.
+    #[arg(long, value_name = "ID", requires = "resume")]
+    pub await_fault_report: Option<u64>,
     /// Inputs each lane of the world's inbox holds (presence, queries, data; default 4 per
     /// robot + 1024): what a flood pushes beyond it is shed and counted.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1 << 24))]

@@ -53,6 +53,8 @@ pub(super) struct WorldLine<'a> {
     pub start: WorldStart<'a>,
     pub clock: ClockConfig,
     pub resume_grace_s: f64,
+    /// A resumed world's `--await-fault-report`: the id of the report of its restart.
+    pub await_fault_report: Option<u64>,
     pub durable: bool,
     pub bus: Bus<'a>,
 }
@@ -81,6 +83,9 @@ impl WorldLine<'_> {
             "--resume-grace-s".into(),
             self.resume_grace_s.to_string(),
         ]);
+        if let Some(id) = self.await_fault_report {
+            a.extend(["--await-fault-report".into(), id.to_string()]);
+        }
         if self.clock.realtime {
             a.push("--realtime".into());
         }
@@ -219,7 +224,9 @@ impl<'a> Children<'a> {
         }
     }
 
-    pub fn world_line(&self, resume: bool) -> Result<WorldLine<'_>> {
+    /// The world's line; a resumed one waits for the fault report `after_report` (the
+    /// report of its restart) before it logs `resumed`.
+    pub fn world_line(&self, resume: bool, after_report: Option<u64>) -> Result<WorldLine<'_>> {
         let start = match (self.world_state(), resume) {
             (Some(dir), true) => WorldStart::Resume(dir),
             (None, true) => bail!("cannot resume a world run with --no-checkpoint"),
@@ -232,6 +239,7 @@ impl<'a> Children<'a> {
             start,
             clock: self.cfg.clock,
             resume_grace_s: self.cfg.resume_grace_s,
+            await_fault_report: after_report.filter(|_| resume),
             durable: self.cfg.durable,
             bus: self.bus(true, crate::secure::layout::world_config),
         })
@@ -264,9 +272,10 @@ impl<'a> Children<'a> {
         self.cfg.logs().join(format!("{name}.log"))
     }
 
-    /// Starts the world, resuming its state folder when `resume`.
-    pub fn world(&self, resume: bool) -> Result<Proc> {
-        let args = self.world_line(resume)?.args();
+    /// Starts the world, resuming its state folder when `resume` (waiting for the fault
+    /// report `after_report` before it logs `resumed`).
+    pub fn world(&self, resume: bool, after_report: Option<u64>) -> Result<Proc> {
+        let args = self.world_line(resume, after_report)?.args();
         Proc::spawn(
             &self.exe,
             "world".into(),
@@ -282,9 +291,10 @@ impl<'a> Children<'a> {
     pub async fn world_listening(
         &self,
         resume: bool,
+        after_report: Option<u64>,
         within: std::time::Duration,
     ) -> Result<std::result::Result<Proc, Proc>> {
-        let mut proc = self.world(resume)?;
+        let mut proc = self.world(resume, after_report)?;
         if proc.listening(self.port, within).await {
             return Ok(Ok(proc));
         }
@@ -376,7 +386,8 @@ mod tests {
         ]);
         let mut children = Children::new(&cfg).expect("children");
         children.set_port(7500);
-        let Command::World(w) = parse(children.world_line(false).expect("line").args()) else {
+        let Command::World(w) = parse(children.world_line(false, None).expect("line").args())
+        else {
             panic!("not a world line");
         };
         assert_eq!(
@@ -392,10 +403,12 @@ mod tests {
         assert!(w.wait_monitor && w.durable && !w.clock.realtime);
         assert_eq!((w.clock.deadline_ms, w.clock.join_timeout_s), (900, 7.5));
         assert_eq!(w.resume_grace_s, 4.0);
-        let Command::World(w) = parse(children.world_line(true).expect("line").args()) else {
+        let Command::World(w) = parse(children.world_line(true, Some(17)).expect("line").args())
+        else {
             panic!("not a world line");
         };
         assert_eq!(w.resume, Some(PathBuf::from("some/run/world-state")));
+        assert_eq!(w.await_fault_report, Some(17));
         assert_eq!(w.scenario.scenario, None);
         let Command::Monitor(m) = parse(children.monitor_line(true).args()) else {
             panic!("not a monitor line");
@@ -442,7 +455,7 @@ mod tests {
     fn without_a_checkpoint_the_world_starts_fresh_only() {
         let cfg = config(&["--out", "x", "--no-checkpoint", "--realtime"]);
         let children = Children::new(&cfg).expect("children");
-        let line = children.world_line(false).expect("line");
+        let line = children.world_line(false, None).expect("line");
         assert_eq!(
             line.start,
             WorldStart::Fresh {
@@ -451,7 +464,7 @@ mod tests {
             }
         );
         assert!(line.args().contains(&"--realtime".to_owned()));
-        assert!(children.world_line(true).is_err());
+        assert!(children.world_line(true, None).is_err());
     }
 
     #[test]

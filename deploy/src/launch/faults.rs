@@ -90,7 +90,8 @@ impl Chaos {
         });
     }
 
-    fn report(&mut self, what: String, agents: Vec<u32>) {
+    /// Queues a report for the world; returns its id.
+    fn report(&mut self, what: String, agents: Vec<u32>) -> u64 {
         info!(fault = what, ?agents, "chaos");
         self.next_report_id += 1;
         self.reports.push_back(FaultReport {
@@ -99,6 +100,7 @@ impl Chaos {
             agents,
             wall_ms: nodswarm_protocol::wall::now_ms(),
         });
+        self.next_report_id
     }
 
     /// The agents that share agent `id`'s process (`id` itself among them).
@@ -226,9 +228,11 @@ impl Chaos {
                 Recovery::Cont(who) => self.cont(who, procs),
                 Recovery::Restart(Process::World) => {
                     let _ = procs.world.child.wait().await;
-                    procs.world = restart_world(children).await?;
+                    // Reported first, and the resumed world logs `resumed` only once it
+                    // has logged this report (and so the kill's, sent before it).
+                    let report = self.report("restart world (resume)".into(), Vec::new());
+                    procs.world = restart_world(children, report).await?;
                     self.world_down = false;
-                    self.report("restart world (resume)".into(), Vec::new());
                 }
                 Recovery::Restart(Process::Monitor) => {
                     let _ = procs.monitor.child.wait().await;
@@ -317,12 +321,12 @@ impl Chaos {
 
 /// Starts the killed world again on its state folder; the port may be briefly unavailable
 /// after the kill, so it retries.
-async fn restart_world(children: &Children<'_>) -> Result<Proc> {
+async fn restart_world(children: &Children<'_>, after_report: u64) -> Result<Proc> {
     let mut attempt = 0;
     loop {
         attempt += 1;
         let proc = match children
-            .world_listening(true, Duration::from_secs(10))
+            .world_listening(true, Some(after_report), Duration::from_secs(10))
             .await?
         {
             Ok(proc) => return Ok(proc),

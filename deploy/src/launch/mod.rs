@@ -137,7 +137,7 @@ async fn start_world(children: &mut Children<'_>) -> Result<Proc> {
             let _ = std::fs::remove_dir_all(dir);
         }
         let proc = match children
-            .world_listening(false, Duration::from_secs(60))
+            .world_listening(false, None, Duration::from_secs(60))
             .await?
         {
             Ok(proc) => return Ok(proc),

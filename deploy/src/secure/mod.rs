@@ -160,7 +160,7 @@ fn agent_rules(k: &Keys, n: u32) -> Vec<Value> {
 /// The monitor: state, events and telemetry in, the state and the event log on request,
 /// its statistics out.
 fn monitor_rules(k: &Keys) -> Vec<Value> {
-    let asks = vec![k.world_state(), k.world_event_log()];
+    let asks = vec![k.world_state(), k.world_state_ring(), k.world_event_log()];
     [
         subscribe(
             "monitor-read",

@@ -144,6 +144,124 @@ impl Stream {
         })
     }
 
+    /// The file a previous monitor streamed, kept as it is up to its last complete line (a
+    /// line torn by a kill is no row), with that line read back; created afresh if it is
+    /// missing. For a monitor that resumes without a usable snapshot: the rows on disk
+    /// are kept, and it appends after them.
+    fn adopt<R: ReadRow>(dir: &Path) -> Result<(Self, Option<R>), OutputError> {
+        use std::io::{Read as _, Seek as _, SeekFrom};
+        let path = dir.join(R::FILE);
+        let write_err = |source| OutputError::Write {
+            path: path.clone(),
+            source,
+        };
+        let header = tables::header::<R>();
+        let mut file = match std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&path)
+        {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok((Self::create::<R>(dir)?, None))
+            }
+            Err(source) => return Err(write_err(source)),
+        };
+        let len = file.metadata().map_err(write_err)?.len();
+        if len < header.len() as u64 {
+            // Killed while writing the header: nothing to keep.
+            drop(file);
+            return Ok((Self::create::<R>(dir)?, None));
+        }
+        // The last complete line lies in the tail: a row is far shorter than this.
+        const TAIL: u64 = 1 << 16;
+        let start = len.saturating_sub(TAIL);
+        file.seek(SeekFrom::Start(start)).map_err(write_err)?;
+        let mut tail = Vec::new();
+        file.read_to_end(&mut tail).map_err(write_err)?;
+        let kept = match tail.iter().rposition(|&b| b == b'\n') {
+            Some(i) => start + i as u64 + 1,
+            None => {
+                return Err(OutputError::Table {
+                    path,
+                    source: tables::TableError {
+                        file: R::FILE,
+                        line: 0,
+                        reason: "no line end in its last 64 KiB".to_owned(),
+                    },
+                })
+            }
+        };
+        let lines = &tail[..(kept - start) as usize];
+        let last_line = lines[..lines.len() - 1]
+            .rsplit(|&b| b == b'\n')
+            .next()
+            .unwrap_or_default();
+        let last_line = String::from_utf8_lossy(last_line);
+        let last = if kept <= header.len() as u64 || header.trim_end() == last_line {
+            None
+        } else {
+            let text = format!("{header}{last_line}\n");
+            let rows = tables::parse::<R>(&text).map_err(|source| OutputError::Table {
+                path: path.clone(),
+                source,
+            })?;
+            rows.into_iter().next()
+        };
+        file.set_len(kept).map_err(write_err)?;
+        let mut file = BufWriter::new(file);
+        file.seek(SeekFrom::Start(kept)).map_err(write_err)?;
+        Ok((
+            Stream {
+                path,
+                file,
+                len: kept,
+                text: String::new(),
+            },
+            last,
+        ))
+    }
+
+    /// `trajectories.csv` holds a row per robot at each of its ticks, as many as at its
+    /// first tick: a last tick with fewer (a batch torn by a kill) is cut away, to be
+    /// written again whole. Returns the last row kept.
+    fn cut_torn_tick(&mut self) -> Result<Option<TrajectoryRow>, OutputError> {
+        use std::io::{Seek as _, SeekFrom};
+        let read_err = |source| OutputError::Read {
+            path: self.path.clone(),
+            source,
+        };
+        let text = std::fs::read_to_string(&self.path).map_err(read_err)?;
+        let rows = tables::parse::<TrajectoryRow>(&text).map_err(|source| OutputError::Table {
+            path: self.path.clone(),
+            source,
+        })?;
+        let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
+            return Ok(None);
+        };
+        let per_tick = rows.iter().take_while(|r| r.tick == first.tick).count();
+        let in_last = rows
+            .iter()
+            .rev()
+            .take_while(|r| r.tick == last.tick)
+            .count();
+        if in_last >= per_tick || first.tick == last.tick {
+            return Ok(Some(last.clone()));
+        }
+        // The torn rows are the last `in_last` lines.
+        let mut cut = text.len();
+        for _ in 0..in_last {
+            cut = text[..cut - 1].rfind('\n').map_or(0, |i| i + 1);
+        }
+        self.file.flush().map_err(read_err)?;
+        self.file.get_ref().set_len(cut as u64).map_err(read_err)?;
+        self.file
+            .seek(SeekFrom::Start(cut as u64))
+            .map_err(read_err)?;
+        self.len = cut as u64;
+        Ok(rows.get(rows.len() - in_last - 1).cloned())
+    }
+
     fn append<'a, R: Row + 'a>(
         &mut self,
         rows: impl IntoIterator<Item = &'a R>,
@@ -173,6 +291,14 @@ impl Stream {
     }
 }
 
+/// Where the streamed files of a previous monitor end: the tick and time of the last row
+/// of `timeseries.csv` and of `trajectories.csv`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct OnDisk {
+    pub last_sample: Option<(u64, f64)>,
+    pub last_trajectory: Option<(u64, f64)>,
+}
+
 /// `timeseries.csv` and `trajectories.csv`, appended to as the aggregator hands out rows.
 #[derive(Debug)]
 pub struct Streams {
@@ -195,6 +321,26 @@ impl Streams {
             timeseries: Stream::resume::<Sample>(dir, committed.timeseries)?,
             trajectories: Stream::resume::<TrajectoryRow>(dir, committed.trajectories)?,
         })
+    }
+
+    /// Both files of a previous monitor in `dir` whose snapshot is missing or unusable:
+    /// every complete row is kept, and the last row of each says where the new rows start.
+    pub fn adopt(dir: &Path) -> Result<(Self, OnDisk), OutputError> {
+        let (timeseries, last_sample) = Stream::adopt::<Sample>(dir)?;
+        let (mut trajectories, mut last_row) = Stream::adopt::<TrajectoryRow>(dir)?;
+        if last_row.is_some() {
+            last_row = trajectories.cut_torn_tick()?;
+        }
+        Ok((
+            Streams {
+                timeseries,
+                trajectories,
+            },
+            OnDisk {
+                last_sample: last_sample.map(|s| (s.tick, s.t_s)),
+                last_trajectory: last_row.map(|r| (r.tick, r.t_s)),
+            },
+        ))
     }
 
     /// Appends the rows (buffered: `commit` flushes).

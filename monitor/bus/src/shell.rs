@@ -18,7 +18,8 @@ use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::slots::Slots;
 use nodswarm_protocol::snapshot::SnapshotKind;
 use nodswarm_protocol::{
-    codec, DropCounter, DropKind, EventLogChunk, Telemetry, WireMessage, WorldEvent, WorldState,
+    codec, DropCounter, DropKind, EventLogChunk, StateChunk, Telemetry, WireMessage, WorldEvent,
+    WorldState,
 };
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -31,7 +32,7 @@ use nodswarm_monitor_core::aggregate::{Aggregator, Summary, Verdict, WallClock};
 use nodswarm_monitor_web::{Feed, FRAME_EVERY};
 
 pub use crate::outputs::write as write_outputs;
-use crate::outputs::{Committed, OutputError, Streams};
+use crate::outputs::{Committed, OnDisk, OutputError, Streams};
 
 #[derive(Debug, Clone)]
 pub struct MonitorOptions {
@@ -153,7 +154,7 @@ pub async fn run(
             break;
         }
     }
-    monitor.drain(&mut rx);
+    monitor.drain(&mut rx).await;
     monitor
         .end(lost.load(std::sync::atomic::Ordering::Relaxed))
         .await
@@ -250,15 +251,31 @@ impl Monitor {
                         "resumed from the monitor snapshot"
                     );
                 }
-                // Killed before its first snapshot: everything before now is a gap.
-                None => warn!("no monitor snapshot: starting afresh"),
+                // Killed before its first snapshot, or every snapshot damaged: the rows
+                // on disk stay, and the aggregate continues after them.
+                None => warn!(
+                    "no usable monitor snapshot: keeping the rows on disk and continuing after them"
+                ),
             }
-            agg.mark_resumed();
         }
         // What the previous monitor appended after its snapshot is cut away: the resumed
-        // aggregate hands those rows out again, or they fall in the gap.
+        // aggregate hands those rows out again (from the world's ring), or they fall in a
+        // gap. Without a snapshot every complete row on disk is kept.
         let streams = match committed {
-            Some(c) => Streams::resume(&opts.out_dir, c)?,
+            Some(c) => {
+                agg.mark_resumed();
+                Streams::resume(&opts.out_dir, c)?
+            }
+            None if opts.resume => {
+                let (streams, on_disk) = Streams::adopt(&opts.out_dir)?;
+                agg.adopt_rows(on_disk.last_sample, on_disk.last_trajectory);
+                if on_disk == OnDisk::default() {
+                    agg.mark_resumed();
+                } else {
+                    info!(?on_disk, "continuing after the rows on disk");
+                }
+                streams
+            }
             None => Streams::create(&opts.out_dir)?,
         };
         let snapshots = Slots::open(
@@ -286,6 +303,7 @@ impl Monitor {
             last_state_at: Instant::now(),
         };
         if let Some(state) = state {
+            monitor.before_taking(&state).await;
             let verdict = monitor.agg.on_state(state);
             monitor.note(verdict);
         }
@@ -331,6 +349,7 @@ impl Monitor {
     /// once. The confirmed end ends the loop.
     async fn on_state(&mut self, s: WorldState) -> Flow {
         let tick = s.tick;
+        self.before_taking(&s).await;
         let verdict = self.agg.on_state(s);
         self.note(verdict);
         if matches!(verdict, Verdict::Dropped(_)) {
@@ -420,21 +439,126 @@ impl Monitor {
         Flow::Continue
     }
 
-    /// Telemetry of the last tick may still be in flight behind the final state: takes
-    /// what is already queued, without waiting.
-    fn drain(&mut self, rx: &mut InboxReceiver<Input>) {
-        while let Ok(input) = rx.try_recv() {
-            let verdict = match input {
-                Input::Telemetry(t) => self.agg.on_telemetry(t),
-                Input::Event(e) => self.agg.on_event(e),
-                Input::State(s) => self.agg.on_state(*s),
-                Input::Bad(kind) => {
-                    self.agg.count_drop(kind);
-                    Verdict::Dropped(kind)
-                }
-            };
-            self.note(verdict);
+    /// Before a state past the tick needed next is taken: the ticks in between from the
+    /// world's ring. For a state claiming the end, only once the log confirms that end (a
+    /// forged one asks the log, as it would anyway, and never the ring).
+    async fn before_taking(&mut self, s: &WorldState) {
+        if !self.agg.wants_ring_before(s) {
+            return;
         }
+        if s.finished && !self.agg.end_confirmed_at(s.tick) {
+            self.log_behind = !self.fill_from_log().await;
+            if !self.agg.end_confirmed_at(s.tick) {
+                return;
+            }
+        }
+        self.catch_up(s).await;
+    }
+
+    /// Takes from the world's ring of recent states the ticks this monitor missed before
+    /// `s` (it stalled, or restarted), in tick order, as far as the ring still has them;
+    /// what it has no more the aggregate records as a `lost` gap when it takes the next
+    /// state. Normal runs never come here: their states arrive one tick after another.
+    async fn catch_up(&mut self, s: &WorldState) {
+        if !self.agg.wants_ring_before(s) {
+            return;
+        }
+        let from_tick = self.agg.next_tick();
+        // Each round takes at least one state or stops.
+        loop {
+            let from = self.agg.next_tick();
+            if from >= s.tick {
+                break;
+            }
+            let Some(chunk) = self.query_ring(from, s.tick).await else {
+                warn!(
+                    from,
+                    to = s.tick,
+                    "the world's ring of states did not answer"
+                );
+                break;
+            };
+            for state in chunk.states {
+                if state.tick >= from && state.tick < s.tick {
+                    let verdict = self.agg.on_recovered_state(state);
+                    self.note(verdict);
+                }
+            }
+            if self.agg.next_tick() == from {
+                break;
+            }
+        }
+        let to_tick = self.agg.next_tick();
+        if to_tick > from_tick {
+            info!(
+                from = from_tick,
+                to = to_tick - 1,
+                "took missed states from the world's ring"
+            );
+        }
+    }
+
+    /// One chunk of the world's ring of states, ticks `from..to`; `None` if it did not
+    /// answer within 2 s. An undecodable answer is counted as a malformed state.
+    async fn query_ring(&mut self, from: u64, to: u64) -> Option<StateChunk> {
+        let selector = format!("{}?from={from};to={to}", self.opts.keys.world_state_ring());
+        let replies = self
+            .session
+            .get(selector)
+            .timeout(Duration::from_secs(2))
+            .await
+            .ok()?;
+        let reply = replies.recv_async().await.ok()?;
+        let sample = reply.result().ok()?;
+        match codec::decode::<StateChunk>(&sample.payload().to_bytes()) {
+            Ok(chunk) => Some(chunk),
+            Err(_) => {
+                self.agg.count_drop(DropKind::MalformedState);
+                self.note(Verdict::Dropped(DropKind::MalformedState));
+                None
+            }
+        }
+    }
+
+    /// Telemetry of the last ticks may still be in flight behind the final state (after a
+    /// stall, the agents' telemetry of every tick the ring gave back): takes what comes
+    /// until the inbox has been quiet for `QUIET`, at most `QUIET_MAX` in all.
+    async fn drain(&mut self, rx: &mut InboxReceiver<Input>) {
+        const QUIET: Duration = Duration::from_millis(200);
+        const QUIET_MAX: Duration = Duration::from_secs(2);
+        if !self.agg.is_finished() {
+            // Stopped before the end: what is queued, without waiting.
+            while let Ok(input) = rx.try_recv() {
+                self.take_late(input);
+            }
+            return;
+        }
+        let until = Instant::now() + QUIET_MAX;
+        loop {
+            let now = Instant::now();
+            if now >= until {
+                break;
+            }
+            let wait = QUIET.min(until - now);
+            let Ok(Some(input)) = tokio::time::timeout(wait, rx.recv()).await else {
+                break;
+            };
+            self.take_late(input);
+        }
+    }
+
+    /// One input after the end: taken without waiting for anything else.
+    fn take_late(&mut self, input: Input) {
+        let verdict = match input {
+            Input::Telemetry(t) => self.agg.on_telemetry(t),
+            Input::Event(e) => self.agg.on_event(e),
+            Input::State(s) => self.agg.on_state(*s),
+            Input::Bad(kind) => {
+                self.agg.count_drop(kind);
+                Verdict::Dropped(kind)
+            }
+        };
+        self.note(verdict);
     }
 
     /// The last events from the log, the final statistics and the run's files; the
@@ -485,8 +609,13 @@ impl Monitor {
         self.streams.commit()
     }
 
-    /// Ticks per wall second from the first state past tick 0 to now.
+    /// The run's wall time from the world's `started` and `finished` events; before the
+    /// end (a monitor stopped early), ticks per wall second from the first state past
+    /// tick 0 this monitor saw to now.
     fn wall_clock(&self) -> WallClock {
+        if let Some(wall) = self.agg.world_wall_clock() {
+            return wall;
+        }
         match (self.first, self.agg.state()) {
             (Some((t0, k0)), Some(s)) => {
                 let elapsed_s = t0.elapsed().as_secs_f64();

@@ -15,11 +15,11 @@
 use std::collections::BTreeMap;
 
 use nodswarm_protocol::{
-    ArenaGeometry, DropKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState,
+    ArenaGeometry, DropKind, EventKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState,
 };
 use serde::{Deserialize, Serialize};
 
-pub use crate::gaps::Gap;
+pub use crate::gaps::{Gap, GapKind, Recovered};
 pub use crate::ledger::Piece;
 pub use crate::series::{Allocation, Sample};
 
@@ -35,7 +35,7 @@ use crate::view::{self, Frame, Notice, PatchView, RobotView};
 
 /// The kinds of input the monitor drops, in the order of `summary.json`'s `dropped`
 /// (after the world's).
-pub const MONITOR_DROPS: [DropKind; 7] = [
+pub const MONITOR_DROPS: [DropKind; 8] = [
     DropKind::MalformedState,
     DropKind::MalformedEvent,
     DropKind::MalformedTelemetry,
@@ -43,6 +43,7 @@ pub const MONITOR_DROPS: [DropKind; 7] = [
     DropKind::InconsistentState,
     DropKind::ForgedEvent,
     DropKind::ImplausibleTelemetry,
+    DropKind::LateStateAfterStall,
 ];
 
 /// States that claim the end, held until the log confirms it: a forger sending many
@@ -128,13 +129,33 @@ pub struct Summary {
     pub infeasible_solves: u64,
     /// Inputs the world and the monitor dropped, by kind (`DropKind::summary_key`).
     pub dropped: BTreeMap<String, u64>,
-    /// Simulated-time spans the monitor missed because it was down (restarted with
-    /// `--resume`): the time series has no rows and the trajectories no telemetry there;
-    /// every total above comes from the world's cumulative counters and is complete.
+    /// Simulated-time spans the monitor did not see as they happened: `down` while it was
+    /// down (restarted with `--resume`; the trajectories have no telemetry there, the rows
+    /// came from the world's ring of recent states), `lost` where no state reached it, live
+    /// or from the ring (those ticks have no rows). Every total above comes from the
+    /// world's cumulative counters and is complete.
     pub monitor_gaps: Vec<Gap>,
+    /// Spans of ticks whose states the monitor took from the world's ring after missing
+    /// them (its own stall, or its restart): their rows are complete, their opinions only
+    /// where the agents' telemetry still reached the monitor.
+    #[serde(default)]
+    pub monitor_recovered: Vec<Recovered>,
+    /// The grid of the streamed tables: which ticks have rows in `timeseries.csv` and
+    /// `trajectories.csv` (absent in summaries written before it was recorded).
+    #[serde(default)]
+    pub row_grid: Option<RowGrid>,
     /// The arena and its patches, for a reader that draws the run (`nodswarm view`).
     pub arena: ArenaGeometry,
     pub wall: WallClock,
+}
+
+/// Which ticks have rows: a sample of `timeseries.csv` at the first tick at or past every
+/// multiple of `sample_every_s` (and the last tick), a row per robot in
+/// `trajectories.csv` at every multiple of `trajectory_every_ticks` (and the last tick).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RowGrid {
+    pub sample_every_s: f64,
+    pub trajectory_every_ticks: u64,
 }
 
 /// The live statistics published as JSON on the bus.
@@ -182,6 +203,10 @@ pub struct Aggregator {
     /// Inputs dropped, by `DropKind::summary_key`.
     #[serde(default)]
     dropped: BTreeMap<String, u64>,
+    /// Ticks below this have their rows on disk already, written by an earlier monitor
+    /// whose snapshot was lost (`adopt_rows`).
+    #[serde(default)]
+    rows_from_tick: u64,
 }
 
 /// The verdict on one event from the drops it caused.
@@ -231,7 +256,77 @@ impl Aggregator {
                 self.take_state(state);
                 Verdict::Taken
             }
+            // The bus's copy of a state taken from the ring after this monitor's stall.
+            Err(DropKind::StaleState) if self.gaps.was_recovered(state.tick) => {
+                self.trajectories.note_live(state.tick);
+                self.drop_input(DropKind::LateStateAfterStall)
+            }
             Err(kind) => self.drop_input(kind),
+        }
+    }
+
+    /// A state the world's ring of recent states answered with, for a tick this monitor
+    /// missed: checked and taken as a live one (a final state never comes so), but it
+    /// leaves an open `down` gap open (the agents' telemetry of its tick was not seen).
+    pub fn on_recovered_state(&mut self, state: WorldState) -> Verdict {
+        if state.finished || self.state.as_ref().is_some_and(|n| state.tick <= n.tick) {
+            return Verdict::Taken;
+        }
+        let bounds = self.tally.bounds(state.tick);
+        match vetting::check_state(&state, self.facts.as_ref(), self.state.as_ref(), &bounds) {
+            Ok(()) => {
+                self.gaps.recovered(state.tick);
+                self.take(state, false);
+                Verdict::Taken
+            }
+            Err(kind) => self.drop_input(kind),
+        }
+    }
+
+    /// Whether the world's ring should be asked for the ticks before `s`'s: `s` is past
+    /// the tick needed next, and of the run followed (as far as the first state taken
+    /// fixed it).
+    pub fn wants_ring_before(&self, s: &WorldState) -> bool {
+        s.tick > self.next_tick()
+            && s.tick <= s.ticks_total
+            && self.facts.as_ref().is_none_or(|f| f.fit(s))
+    }
+
+    /// Whether the confirmed log holds the `Finished` event at `tick`.
+    pub fn end_confirmed_at(&self, tick: u64) -> bool {
+        self.tally.finished_at(tick)
+    }
+
+    /// The tick the monitor needs next: the one after its newest state (before any, the
+    /// first whose rows are not on disk).
+    pub fn next_tick(&self) -> u64 {
+        self.state
+            .as_ref()
+            .map_or(self.rows_from_tick, |s| s.tick + 1)
+    }
+
+    /// A fresh aggregate of a monitor that resumes without a usable snapshot, over the
+    /// files an earlier monitor streamed: their rows stay, the new ones start after the
+    /// last sample (`last_sample`, tick and time) and the last trajectory tick, and what
+    /// happens from the older of the two until the next live state is a `down` gap.
+    pub fn adopt_rows(
+        &mut self,
+        last_sample: Option<(u64, f64)>,
+        last_trajectory: Option<(u64, f64)>,
+    ) {
+        if let Some((tick, t_s)) = last_sample {
+            self.series.resume_after(tick, t_s);
+        }
+        if let Some((tick, _)) = last_trajectory {
+            self.trajectories.resume_after(tick);
+        }
+        let older = match (last_sample, last_trajectory) {
+            (Some(a), Some(b)) => Some(if a.0 <= b.0 { a } else { b }),
+            (a, b) => a.or(b),
+        };
+        if let Some((tick, t_s)) = older {
+            self.rows_from_tick = tick + 1;
+            self.gaps.open(t_s);
         }
     }
 
@@ -279,14 +374,31 @@ impl Aggregator {
         }
     }
 
-    /// Takes a checked state; the first one fixes the run followed.
+    /// Takes a checked live state: it closes an open `down` gap.
     fn take_state(&mut self, state: WorldState) {
+        self.gaps.close(state.t_s);
+        self.take(state, true);
+    }
+
+    /// Takes a checked state; the first one fixes the run followed. A state past ticks
+    /// whose rows no state brought records them as a `lost` gap.
+    fn take(&mut self, state: WorldState, live: bool) {
         if self.facts.is_none() {
             self.facts = Some(RunFacts::of(&state));
         }
-        self.gaps.close(state.t_s);
+        let first_missing = self.next_tick();
+        if state.tick > first_missing {
+            let last_missing_t_s = (state.tick - 1) as f64 * state.dt_s;
+            let rows_missing = self.series.is_due_by(last_missing_t_s)
+                || self
+                    .trajectories
+                    .is_due_within(first_missing, state.tick - 1);
+            if rows_missing {
+                self.gaps.lost(first_missing as f64 * state.dt_s, state.t_s);
+            }
+        }
         let due = self.series.is_due(&state);
-        self.trajectories.on_state(&state);
+        self.trajectories.on_state(&state, live);
         self.state = Some(state);
         if due {
             let allocation = self.allocation();
@@ -346,6 +458,35 @@ impl Aggregator {
     /// caller should fetch the log and hand it over.
     pub fn missing_events(&self) -> bool {
         self.feed.has_hole()
+    }
+
+    /// The run's wall-clock figures from the world's own log: from its `started` event to
+    /// its `finished` event (both stamped by the world, so a restarted monitor, which saw
+    /// only the end, gets the whole run's time), once both are confirmed.
+    pub fn world_wall_clock(&self) -> Option<WallClock> {
+        let confirmed = usize::try_from(self.feed.verified()).unwrap_or(usize::MAX);
+        let events = self
+            .feed
+            .events()
+            .get(..confirmed)
+            .unwrap_or(self.feed.events());
+        let started = events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::Started { .. }))?;
+        let finished = events
+            .iter()
+            .rev()
+            .find(|e| matches!(e.kind, EventKind::Finished))?;
+        let elapsed_s = finished.wall_ms.checked_sub(started.wall_ms)? as f64 / 1000.0;
+        let ticks = finished.tick.saturating_sub(started.tick) as f64;
+        Some(WallClock {
+            elapsed_s,
+            ticks_per_s: if elapsed_s > 0.0 {
+                ticks / elapsed_s
+            } else {
+                0.0
+            },
+        })
     }
 
     /// A restarted monitor: what happens until the next state is a gap.
@@ -522,6 +663,11 @@ impl Aggregator {
             infeasible_solves: s.safety.infeasible_solves,
             dropped,
             monitor_gaps: self.gaps.gaps().to_vec(),
+            monitor_recovered: self.gaps.recovered_spans().to_vec(),
+            row_grid: Some(RowGrid {
+                sample_every_s: self.series.every_s(),
+                trajectory_every_ticks: self.trajectories.every_ticks(),
+            }),
             arena: s.arena,
             wall,
         })

@@ -55,9 +55,27 @@ impl TimeSeries {
         state.t_s + 1e-9 >= self.next_sample_t_s || state.finished
     }
 
+    /// Continues after the sample of `tick` at `t_s`, handed out by an earlier monitor
+    /// whose state is lost: no sample at or before it is taken again.
+    pub fn resume_after(&mut self, tick: u64, t_s: f64) {
+        self.last_tick = Some(tick);
+        while self.next_sample_t_s <= t_s + 1e-9 {
+            self.next_sample_t_s += self.sample_every_s;
+        }
+    }
+
+    pub fn every_s(&self) -> f64 {
+        self.sample_every_s
+    }
+
+    /// Whether a grid point lies at or before `t_s` that no sample covers yet.
+    pub fn is_due_by(&self, t_s: f64) -> bool {
+        t_s + 1e-9 >= self.next_sample_t_s
+    }
+
     /// Records the sample of the newest state (once per tick) and moves the grid past it.
     pub fn record(&mut self, state: &WorldState, allocation: Allocation) {
-        if self.last_tick != Some(state.tick) {
+        if self.last_tick.is_none_or(|last| state.tick > last) {
             self.last_tick = Some(state.tick);
             self.samples.push(Sample {
                 t_s: state.t_s,

@@ -43,6 +43,11 @@ pub struct Trajectories {
     /// The newest state's tick.
     #[serde(default)]
     newest: u64,
+    /// The newest tick whose state came on the bus (not from the world's ring): the
+    /// agents' telemetry travels beside the bus's states, so after a stall the ticks the
+    /// ring gave back settle only as the bus's own late copies of their states come in.
+    #[serde(default)]
+    live_newest: u64,
 }
 
 impl Trajectories {
@@ -55,9 +60,12 @@ impl Trajectories {
     }
 
     /// Records the poses of a state on the tick grid, or of the final state, unless its
-    /// tick was handed out already.
-    pub fn on_state(&mut self, state: &WorldState) {
+    /// tick was handed out already; `live`: it came on the bus.
+    pub fn on_state(&mut self, state: &WorldState, live: bool) {
         self.newest = self.newest.max(state.tick);
+        if live {
+            self.note_live(state.tick);
+        }
         if state.tick < self.drained_below {
             return;
         }
@@ -79,6 +87,24 @@ impl Trajectories {
         }
     }
 
+    pub fn every_ticks(&self) -> u64 {
+        self.every_ticks
+    }
+
+    /// Continues after the rows of `tick`, handed out by an earlier monitor whose state
+    /// is lost: no row of a tick up to it is handed out again.
+    pub fn resume_after(&mut self, tick: u64) {
+        self.drained_below = self.drained_below.max(tick + 1);
+        self.newest = self.newest.max(tick);
+    }
+
+    /// Whether a tick of `from..=to` not handed out yet lies on the tick grid.
+    pub fn is_due_within(&self, from: u64, to: u64) -> bool {
+        let from = from.max(self.drained_below);
+        from <= to
+            && (from % self.every_ticks == 0 || from / self.every_ticks < to / self.every_ticks)
+    }
+
     /// Records a telemetry on the tick grid, if its tick is neither handed out nor
     /// further ahead of the newest state than `SETTLE_TICKS`.
     pub fn on_telemetry(&mut self, t: &Telemetry) {
@@ -90,10 +116,19 @@ impl Trajectories {
         }
     }
 
+    /// A state of `tick` came on the bus (taken, or a late copy of one taken from the
+    /// ring): the telemetry of the ticks before it has come too.
+    pub fn note_live(&mut self, tick: u64) {
+        self.live_newest = self.live_newest.max(tick);
+    }
+
     /// Hands out the rows of the settled ticks (by tick, then agent; times are
     /// `tick * dt_s`) and forgets them.
     pub fn drain(&mut self, dt_s: f64) -> Vec<TrajectoryRow> {
-        let below = self.newest.saturating_sub(SETTLE_TICKS);
+        let below = self
+            .newest
+            .min(self.live_newest)
+            .saturating_sub(SETTLE_TICKS);
         self.drain_below(below, dt_s)
     }
 

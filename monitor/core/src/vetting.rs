@@ -42,7 +42,7 @@ impl RunFacts {
     }
 
     /// Whether `s` is of this run.
-    fn fit(&self, s: &WorldState) -> bool {
+    pub fn fit(&self, s: &WorldState) -> bool {
         s.run_id == self.run_id
             && robot_count(s) == self.robots
             && s.ticks_total == self.ticks_total

@@ -18,6 +18,7 @@ fuzz_target!(|bytes: &[u8]| {
     let _ = decode::<FaultReport>(bytes);
     let _ = decode::<FaultAck>(bytes);
     let _ = decode::<EventLogChunk>(bytes);
+    let _ = decode::<StateChunk>(bytes);
     let _ = snapshot::from_bytes::<WorldState>(snapshot::SnapshotKind::WorldCheckpoint, bytes);
     // Whatever decodes must encode again.
     if let Ok(cmd) = decode::<Command>(bytes) {

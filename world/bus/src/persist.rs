@@ -225,6 +225,11 @@ impl Store {
         self.events.len() as u64
     }
 
+    /// The state folder, unless the store is in memory only.
+    pub fn dir(&self) -> Option<&Path> {
+        self.disk.as_ref().map(|d| d.dir.as_path())
+    }
+
     pub fn is_empty(&self) -> bool {
         self.events.is_empty()
     }

@@ -6,6 +6,7 @@
 //! - `inputs`: every declaration the world listens on, each feeding one bounded `Inbox`
 //!   with an `Input`; callbacks only decode and `try_send`.
 //! - `outputs`: the publishers, and the commit-then-publish of every event.
+//! - `ring`: the recent states kept for a monitor that missed some.
 //! - `world_loop`: the loop state and one method per input; start, resume and the end;
 //!   its `clock` part: the lockstep and realtime ticks.
 //! - `options`: the loop's configuration and its error, imported by the others.
@@ -13,6 +14,7 @@
 mod inputs;
 mod options;
 mod outputs;
+mod ring;
 mod world_loop;
 
 use nodswarm_bus::Inbox;
@@ -42,7 +44,8 @@ pub async fn run(
     let (inbox, rx) = Inbox::new(opts.inbox.unwrap_or(4 * n as usize + 1024));
     // The outputs first: declaring a key per robot takes seconds at thousands of robots,
     // and the inputs end with the world's token, which tells agents to come.
-    let out = Outputs::declare(&session, &opts.keys, n, store).await?;
+    let resumed_at = resumed.then(|| world.tick());
+    let out = Outputs::declare(&session, &opts.keys, n, store, resumed_at).await?;
     // Kept until the run returns, and dropped after the loop and its publishers.
     let _declared = inputs::declare(&session, &opts.keys, &inbox).await?;
     drop(inbox);

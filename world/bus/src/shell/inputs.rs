@@ -1,5 +1,6 @@
 //! What the world listens on: its liveliness token, the command subscriber, the agents' and
-//! the monitor's liveliness, and the join, state, event-log and fault queryables. Each one
+//! the monitor's liveliness, and the join, state, state-ring, event-log and fault
+//! queryables. Each one
 //! is declared through `nodswarm_bus::Inbox` and only turns what arrives into an `Input`;
 //! nothing here looks at the world or decides anything. `agent_tokens` reads the agents'
 //! liveliness tokens from the bus once, for the loop's repair of its view.
@@ -24,6 +25,7 @@ pub(super) enum Input {
     BadCommand(DropKind),
     Join(Query),
     StateQuery(Query),
+    StateRingQuery(Query),
     LogQuery(Query),
     Fault(Query),
     /// An agent process's liveliness token (robot `id`, process `instance`) came or went.
@@ -118,6 +120,14 @@ pub(super) async fn declare(
                 keys.world_state(),
                 "declare the state queryable",
                 Input::StateQuery,
+            )
+            .await?,
+        inbox
+            .serve(
+                session,
+                keys.world_state_ring(),
+                "declare the state-ring queryable",
+                Input::StateRingQuery,
             )
             .await?,
         inbox

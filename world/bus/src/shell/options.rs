@@ -39,6 +39,10 @@ pub struct WorldOptions {
     /// A resumed world waits this long for the agents that were live at its checkpoint to
     /// reconnect; those that do not are dead.
     pub resume_grace: Duration,
+    /// A resumed world logs `resumed` only once the fault report with this id is logged
+    /// (or after `resume_grace`): the launcher's report of the restart, sent after that of
+    /// the kill, so that the cause comes before the consequence in the log.
+    pub await_fault_report: Option<u64>,
     /// Inputs each lane of the inbox holds (default: 4 per robot + 1024).
     pub inbox: Option<usize>,
 }
@@ -56,6 +60,11 @@ pub enum WorldError {
     Interrupted,
     #[error("persisting the world's state failed: {0}")]
     Persist(#[from] PersistError),
+    #[error("cannot open the ring of recent states in {path}: {source}")]
+    Ring {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
 
 impl From<DeclareError> for WorldError {

@@ -20,6 +20,7 @@ use zenoh::query::Query;
 use zenoh::Session;
 
 use super::options::{zenoh_err, WorldError};
+use super::ring::StateRing;
 use crate::persist::Store;
 
 /// Bus handles the world's loop writes to, and the store every event goes through first.
@@ -43,6 +44,8 @@ pub(super) struct Outputs {
     answers: Vec<(Query, Vec<u8>)>,
     /// The last state published, the answer to a state query.
     pub(super) latest_state: Vec<u8>,
+    /// The recent states, for a monitor that missed some (`Keys::world_state_ring`).
+    pub(super) ring: StateRing,
     pub(super) store: Store,
 }
 
@@ -53,7 +56,15 @@ impl Outputs {
         keys: &Keys,
         robots: u32,
         store: Store,
+        resumed_at: Option<u64>,
     ) -> Result<Self, WorldError> {
+        let ring = match store.dir() {
+            Some(dir) => StateRing::open(dir, resumed_at).map_err(|source| WorldError::Ring {
+                path: dir.to_owned(),
+                source,
+            })?,
+            None => StateRing::in_memory(),
+        };
         let mut observations = Vec::with_capacity(robots as usize);
         for id in 0..robots {
             observations.push(
@@ -99,6 +110,7 @@ impl Outputs {
             deferred: Vec::new(),
             answers: Vec::new(),
             latest_state: Vec::new(),
+            ring,
             store,
         })
     }
@@ -206,9 +218,10 @@ impl Outputs {
         }
     }
 
-    /// Publishes `state` and keeps it for state queries.
+    /// Publishes `state` and keeps it for state queries and in the ring.
     pub(super) async fn state(&mut self, state: &WorldState) -> Result<(), WorldError> {
         self.latest_state = codec::encode(state)?;
+        self.ring.push(state, &self.latest_state);
         self.state
             .put(self.latest_state.clone())
             .await

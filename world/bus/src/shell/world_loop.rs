@@ -215,7 +215,11 @@ impl WorldLoop {
         let give_up_at = Instant::now() + self.opts.resume_grace;
         loop {
             let back = expected.iter().all(|id| self.holder_live(*id));
-            if back && (self.monitor_alive || !self.opts.wait_for_monitor) {
+            let reported = self
+                .opts
+                .await_fault_report
+                .is_none_or(|id| self.out.store.fault_seq(id).is_some());
+            if back && reported && (self.monitor_alive || !self.opts.wait_for_monitor) {
                 break;
             }
             match self.wait_until(give_up_at).await? {
@@ -334,6 +338,7 @@ impl WorldLoop {
             Input::MonitorToken { alive } => self.on_monitor_token(alive),
             Input::Join(query) => self.on_join(query).await?,
             Input::StateQuery(query) => self.on_state_query(query).await,
+            Input::StateRingQuery(query) => self.on_state_ring_query(query).await?,
             Input::LogQuery(query) => self.on_log_query(query).await?,
             Input::Fault(query) => self.on_fault(query).await?,
         }
@@ -565,6 +570,26 @@ impl WorldLoop {
         {
             warn!("could not answer a state query: {e}");
         }
+    }
+
+    /// A state-ring query: the kept states of ticks `from..to` (`to` absent: up to the
+    /// newest), as much as one chunk holds.
+    async fn on_state_ring_query(&mut self, query: Query) -> Result<(), WorldError> {
+        let tick = |name| {
+            query
+                .parameters()
+                .get(name)
+                .and_then(|v| v.parse::<u64>().ok())
+        };
+        let chunk = self
+            .out
+            .ring
+            .chunk(tick("from").unwrap_or(0), tick("to").unwrap_or(u64::MAX));
+        let bytes = codec::encode(&chunk)?;
+        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+            warn!("could not answer a state-ring query: {e}");
+        }
+        Ok(())
     }
 
     /// An event-log query: up to `LOG_CHUNK` events from its `from` seq on.
