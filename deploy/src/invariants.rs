@@ -1818,6 +1818,9 @@ mod tests {
         r.world.counters.rejoins = rejoins;
         r.summary.agents = 4;
         r.summary.agents_alive = 4;
+        for rows in r.trajectory_rows.values_mut() {
+            *rows = 4;
+        }
         r.summary.agent_pids = vec![Some(102), Some(102), Some(101), Some(101)];
         r.summary.deaths = deaths
             .iter()
