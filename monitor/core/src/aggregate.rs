@@ -377,7 +377,11 @@ impl Aggregator {
     /// Takes a checked live state: it closes an open `down` gap.
     fn take_state(&mut self, state: WorldState) {
         self.gaps.close(state.t_s);
-        self.take(state, true);
+        // A state right after ticks from the ring came by a query or ahead of the bus's
+        // backlog: the telemetry of the ticks before it may still be queued behind that
+        // backlog, so it does not settle them (the bus's own copies will).
+        let live = state.tick == 0 || !self.gaps.was_recovered(state.tick - 1);
+        self.take(state, live);
     }
 
     /// Takes a checked state; the first one fixes the run followed. A state past ticks
