@@ -285,8 +285,8 @@ mod tests {
         let line = command_line(&run_args(&cfg, Path::new("c/seed-7"), Some(7)));
         assert_eq!(
             line,
-            "nodswarm run --scenario c/scenario.toml --lease-ms 2000 --resume-grace-s 10 \
-             --quiet --out c/seed-7 --agent-state --chaos random:7"
+            "nodswarm run --scenario=c/scenario.toml --lease-ms=2000 --resume-grace-s=10 \
+             --quiet --out=c/seed-7 --agent-state --chaos=random:7"
         );
         assert!(!command_line(&run_args(&cfg, Path::new("c/x"), None)).contains("--chaos"));
         // With several agents per process, the replay and the run without faults host
@@ -297,7 +297,7 @@ mod tests {
         };
         for seed in [Some(7), None] {
             let line = command_line(&run_args(&cfg, Path::new("c/x"), seed));
-            assert!(line.contains(" --agents-per-process 3"), "{line}");
+            assert!(line.contains(" --agents-per-process=3"), "{line}");
         }
     }
 }

@@ -439,8 +439,7 @@ mod tests {
     #[test]
     fn a_scenario_at_the_edge_of_every_model_range_runs_to_its_end() {
         use nodswarm_world_core::scenario::{MAX_D_STEP, MIN_SIGMA};
-        let mut s = Scenario::default_scenario();
-        s.duration_s = 30.0;
+        let mut s = Scenario::default_scenario().with_duration(30.0);
         s.model.d = MAX_D_STEP * f64::from(s.model.substeps) / s.dt_s;
         for (u, kz, sigma) in [(1e4, 1e4, MIN_SIGMA), (1e-6, 1e4, 1e4), (1e4, 1e-6, 0.1)] {
             s.model.u = u;

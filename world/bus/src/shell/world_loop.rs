@@ -314,6 +314,8 @@ impl WorldLoop {
                     }
                     Some(Input::MonitorToken { alive }) => self.on_monitor_token(alive),
                     Some(Input::StateQuery(query)) => self.on_state_query(query).await,
+                    // A monitor that stalled before the stop still takes its missed ticks.
+                    Some(Input::StateRingQuery(query)) => self.on_state_ring_query(query).await?,
                     Some(Input::LogQuery(query)) => self.on_log_query(query).await?,
                     Some(Input::Join(query)) => {
                         let bytes = codec::encode(&JoinReply::Over)?;
