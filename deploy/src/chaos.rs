@@ -303,7 +303,12 @@ fn parse_fault(text: &str) -> Result<Fault, String> {
     })
 }
 
-/// Parses a plan; faults come back sorted by `at` (stable for equal times).
+/// The most faults a plan may hold: each becomes a signal sent and a record kept, and a
+/// thousand already exceeds what a run of the lengths a scenario allows can tell apart.
+pub const MAX_FAULTS: usize = 1000;
+
+/// Parses a plan; faults come back sorted by `at` (stable for equal times). A plan of
+/// more than `MAX_FAULTS` faults is refused at the first one past the bound.
 pub fn parse(plan: &str) -> Result<Vec<Fault>, PlanError> {
     let mut faults = Vec::new();
     let cleaned: Vec<&str> = plan
@@ -317,6 +322,13 @@ pub fn parse(plan: &str) -> Result<Vec<Fault>, PlanError> {
         .filter(|t| !t.is_empty())
         .enumerate()
     {
+        if i == MAX_FAULTS {
+            return Err(PlanError {
+                index: i + 1,
+                fault: text.to_owned(),
+                reason: format!("a plan holds at most {MAX_FAULTS} faults"),
+            });
+        }
         let fault = parse_fault(text).map_err(|reason| PlanError {
             index: i + 1,
             fault: text.to_owned(),
@@ -371,6 +383,17 @@ pub fn count_of(target: Target, n: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_plan_of_more_faults_than_the_bound_is_refused_naming_the_bound() {
+        let fault = "stop agent 1 at 1s, cont after 1s";
+        let most = vec![fault; MAX_FAULTS].join("; ");
+        assert_eq!(parse(&most).expect("at the bound").len(), MAX_FAULTS);
+        let over = format!("{most}; {fault}");
+        let e = parse(&over).expect_err("past the bound");
+        assert_eq!(e.index, MAX_FAULTS + 1);
+        assert!(e.to_string().contains("at most 1000 faults"), "{e}");
+    }
 
     #[test]
     fn the_issue_plan_parses_in_order() {
