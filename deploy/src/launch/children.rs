@@ -420,7 +420,7 @@ mod tests {
         let cfg = config(&["--out=-out/run", "--run=-x-1-2", "--agents", "2"]);
         let mut children = Children::new(&cfg).expect("children");
         children.set_port(7501);
-        let world = children.world_line(false).expect("line").args();
+        let world = children.world_line(false, None).expect("line").args();
         assert!(
             world.iter().skip(1).all(|a| a.starts_with("--")),
             "a value apart from its flag: {world:?}"

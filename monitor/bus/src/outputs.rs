@@ -171,7 +171,7 @@ impl Stream {
         let path = dir.join(R::FILE);
         let write_err = |source| OutputError::Write {
             path: path.clone(),
-            source,
+            reason: source,
         };
         let header = tables::header::<R>();
         let mut file = match std::fs::OpenOptions::new()
@@ -202,7 +202,7 @@ impl Stream {
             None => {
                 return Err(OutputError::Table {
                     path,
-                    source: tables::TableError {
+                    table: tables::TableError {
                         file: R::FILE,
                         line: 0,
                         reason: "no line end in its last 64 KiB".to_owned(),
@@ -222,7 +222,7 @@ impl Stream {
             let text = format!("{header}{last_line}\n");
             let rows = tables::parse::<R>(&text).map_err(|source| OutputError::Table {
                 path: path.clone(),
-                source,
+                table: source,
             })?;
             rows.into_iter().next()
         };
@@ -234,6 +234,8 @@ impl Stream {
                 path,
                 file,
                 len: kept,
+                flushed: kept,
+                failed: None,
                 text: String::new(),
             },
             last,
@@ -247,12 +249,12 @@ impl Stream {
         use std::io::{Seek as _, SeekFrom};
         let read_err = |source| OutputError::Read {
             path: self.path.clone(),
-            source,
+            reason: source,
         };
         let text = std::fs::read_to_string(&self.path).map_err(read_err)?;
         let rows = tables::parse::<TrajectoryRow>(&text).map_err(|source| OutputError::Table {
             path: self.path.clone(),
-            source,
+            table: source,
         })?;
         let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
             return Ok(None);
