@@ -50,7 +50,7 @@ fn run_and_kill(out: &Path, tag: &str, agents: u32, duration_s: u32, victim: u32
         .arg("--out")
         .arg(out);
     let launcher = spawn_logged(cmd, out, "launcher");
-    let id_flag = format!("--id {victim} ");
+    let id_flag = format!("--id={victim} ");
     let victim_pid = find_process(&["agent", &id_flag, &run_name], Duration::from_secs(60))
         .unwrap_or_else(|| panic!("agent {victim} process not found"));
     assert!(

@@ -35,7 +35,9 @@ fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
         let Some(args) = command_line(&entry.path()) else {
             continue;
         };
-        if args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
+        // The launcher joins each value to its flag (`--run=NAME`); by hand it may follow.
+        let run_flag = format!("--run={name}");
+        if args.contains(&run_flag) || args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
             found.push((pid, args.join(" ")));
         }
     }

@@ -17,6 +17,11 @@ fn arg_after(pid: u32, flag: &str) -> String {
         .split(|b| *b == 0)
         .map(|a| String::from_utf8_lossy(a).into_owned())
         .collect();
+    // `--flag=VALUE`, as the launcher writes it, or `--flag VALUE`.
+    let joined = format!("{flag}=");
+    if let Some(v) = args.iter().find_map(|a| a.strip_prefix(&joined)) {
+        return v.to_owned();
+    }
     let i = args.iter().position(|a| a == flag).expect("flag present");
     args[i + 1].clone()
 }

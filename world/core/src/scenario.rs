@@ -144,7 +144,12 @@ pub struct Trash {
 
 /// `trash.initial` as written: one count per patch, two in all. (A fixed-size array
 /// would take the first two of a longer list and drop the rest without a word.)
+/// A binary format (a checkpoint's bincode) writes the array as it is, without a length,
+/// and is read back the same way.
 fn two_counts<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[u32; 2], D::Error> {
+    if !d.is_human_readable() {
+        return <[u32; 2]>::deserialize(d);
+    }
     let counts = Vec::<u32>::deserialize(d)?;
     <[u32; 2]>::try_from(counts.as_slice()).map_err(|_| {
         serde::de::Error::custom(format!(
@@ -1255,7 +1260,11 @@ mod tests {
             message_of(with_value("duration_s", 0.01)),
             "duration_s: must be at least one tick, dt_s = 0.05 s (got 0.01)"
         );
-        assert_eq!(with_value("duration_s", 0.05).expect("one tick").ticks(), 1);
+        // One tick, with what the default holds past it dropped, as a run shortened from
+        // outside drops it.
+        let one = Scenario::default_scenario().with_duration(0.05);
+        one.validate().expect("one tick");
+        assert_eq!(one.ticks(), 1);
     }
 
     #[test]
