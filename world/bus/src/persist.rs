@@ -292,27 +292,47 @@ struct CheckpointRef<'a> {
     world: &'a World,
 }
 
-/// Appends `event` to `buf` as one log frame: length, CRC-32 of the body, body.
+/// Appends `event` to `buf` as one log frame (`push_frame_bytes`).
 fn push_frame(buf: &mut Vec<u8>, event: &WorldEvent) {
     let body = codec::encode(event).expect("events always encode");
+    push_frame_bytes(buf, &body);
+}
+
+/// Appends `body` to `buf` as one frame of an append-only file (the event log, the state
+/// ring's files): length, CRC-32 of the body, body.
+pub(crate) fn push_frame_bytes(buf: &mut Vec<u8>, body: &[u8]) {
     buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
-    buf.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-    buf.extend_from_slice(&body);
+    buf.extend_from_slice(&crc32fast::hash(body).to_le_bytes());
+    buf.extend_from_slice(body);
+}
+
+/// The intact frames from the start of `bytes`, bodies of at most `max_len` bytes: each
+/// body with the offset just past its frame. A torn, oversized or corrupt frame ends them.
+pub(crate) fn intact_frames(bytes: &[u8], max_len: u32) -> impl Iterator<Item = (&[u8], usize)> {
+    let mut at = 0usize;
+    std::iter::from_fn(move || {
+        let head = bytes.get(at..at.checked_add(8)?)?;
+        let len = u32::from_le_bytes(head[..4].try_into().expect("4 bytes"));
+        let crc = u32::from_le_bytes(head[4..].try_into().expect("4 bytes"));
+        if len > max_len {
+            return None;
+        }
+        let body = bytes.get(at + 8..at + 8 + len as usize)?;
+        if crc32fast::hash(body) != crc {
+            return None;
+        }
+        at += 8 + len as usize;
+        Some((body, at))
+    })
 }
 
 /// Up to `max` intact frames from the start of `bytes`, and the bytes they span. A torn
-/// or corrupt frame ends the log.
+/// or corrupt frame, or one out of seq order, ends the log.
 fn read_frames(bytes: &[u8], max: u64) -> (Vec<WorldEvent>, usize) {
     let mut events = Vec::new();
-    let mut at = 0usize;
-    while (events.len() as u64) < max && bytes.len() - at >= 8 {
-        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"));
-        let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
-        if len > MAX_EVENT_BYTES || bytes.len() - at - 8 < len as usize {
-            break;
-        }
-        let body = &bytes[at + 8..at + 8 + len as usize];
-        if crc32fast::hash(body) != crc {
+    let mut end = 0;
+    for (body, next) in intact_frames(bytes, MAX_EVENT_BYTES) {
+        if events.len() as u64 >= max {
             break;
         }
         let Ok(event) = codec::decode::<WorldEvent>(body) else {
@@ -322,9 +342,9 @@ fn read_frames(bytes: &[u8], max: u64) -> (Vec<WorldEvent>, usize) {
             break;
         }
         events.push(event);
-        at += 8 + len as usize;
+        end = next;
     }
-    (events, at)
+    (events, end)
 }
 
 #[cfg(test)]

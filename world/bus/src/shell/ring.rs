@@ -174,9 +174,7 @@ impl RingFiles {
             self.len = 0;
         }
         let mut frame = Vec::with_capacity(8 + encoded.len());
-        frame.extend_from_slice(&(encoded.len() as u32).to_le_bytes());
-        frame.extend_from_slice(&crc32fast::hash(encoded).to_le_bytes());
-        frame.extend_from_slice(encoded);
+        crate::persist::push_frame_bytes(&mut frame, encoded);
         self.file.write_all(&frame)?;
         self.len += frame.len() as u64;
         Ok(())
@@ -187,17 +185,8 @@ impl RingFiles {
 /// tick order, and the bytes they span.
 fn read_frames(bytes: &[u8]) -> (Kept, u64) {
     let mut states: Kept = Vec::new();
-    let mut at = 0usize;
-    while bytes.len() - at >= 8 {
-        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"));
-        let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
-        if len > MAX_FRAME_BYTES || bytes.len() - at - 8 < len as usize {
-            break;
-        }
-        let body = &bytes[at + 8..at + 8 + len as usize];
-        if crc32fast::hash(body) != crc {
-            break;
-        }
+    let mut end = 0;
+    for (body, next) in crate::persist::intact_frames(bytes, MAX_FRAME_BYTES) {
         let Ok(state) = codec::decode::<WorldState>(body) else {
             break;
         };
@@ -205,10 +194,10 @@ fn read_frames(bytes: &[u8]) -> (Kept, u64) {
         while states.last().is_some_and(|(s, _)| s.tick >= state.tick) {
             states.pop();
         }
-        states.push((state, len as usize));
-        at += 8 + len as usize;
+        states.push((state, body.len()));
+        end = next;
     }
-    (states, at as u64)
+    (states, end as u64)
 }
 
 #[cfg(test)]
