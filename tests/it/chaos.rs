@@ -317,21 +317,6 @@ fn world_columns(dir: &Path, file: &str) -> Vec<String> {
         .collect()
 }
 
-/// `nodswarm sim` with `args` into a new folder.
-fn sim(args: &[&str]) -> tempfile::TempDir {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let mut cmd = nodswarm();
-    cmd.arg("sim").args(args).arg("--out").arg(dir.path());
-    let r = finish(
-        spawn_logged(cmd, dir.path(), "sim"),
-        dir.path(),
-        "sim",
-        LIMIT,
-    );
-    assert!(r.status.success(), "sim failed: {}", r.stderr);
-    dir
-}
-
 /// Every row of `timeseries.csv` and `trajectories.csv` of the run in `out` is the one
 /// of the reference `sim` in `reference` (the columns the world's states give: lockstep
 /// runs are the same bits), none missing, none repeated, and no monitor gap says rows

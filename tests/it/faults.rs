@@ -479,18 +479,7 @@ fn a_monitor_resumed_without_a_usable_snapshot_keeps_every_row_on_disk() {
     }
     // Nothing repeated and nothing missing: the world waited for the monitor, and the
     // resumed one took the ticks after the rows on disk from the world's ring.
-    let sim_dir = tempfile::tempdir().expect("tempdir");
-    let mut cmd = nodswarm();
-    cmd.args(["sim", "--agents", "3", "--duration", "120"])
-        .arg("--out")
-        .arg(sim_dir.path());
-    let sim = finish(
-        spawn_logged(cmd, sim_dir.path(), "sim"),
-        sim_dir.path(),
-        "sim",
-        Duration::from_secs(120),
-    );
-    assert!(sim.status.success(), "sim failed: {}", sim.stderr);
+    let sim_dir = sim(&["--agents", "3", "--duration", "120"]);
     let ticks = |d: &Path, f: &str| -> Vec<(String, String)> {
         csv_rows(&d.join(f))
             .into_iter()

@@ -233,6 +233,22 @@ pub fn wait_for_text(path: &Path, needle: &str, limit: Duration) -> bool {
     false
 }
 
+/// `nodswarm sim ARGS` into a new folder, which it returns; the sim must succeed (at most
+/// 300 s, for a loaded machine).
+pub fn sim(args: &[&str]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cmd = nodswarm();
+    cmd.arg("sim").args(args).arg("--out").arg(dir.path());
+    let r = finish(
+        spawn_logged(cmd, dir.path(), "sim"),
+        dir.path(),
+        "sim",
+        Duration::from_secs(300),
+    );
+    assert!(r.status.success(), "sim failed: {}", r.stderr);
+    dir
+}
+
 /// The summary without the fields that legitimately differ between identical runs: the
 /// agents' OS pids and the wall-clock figures.
 pub fn comparable(mut s: Value) -> Value {

@@ -223,26 +223,14 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
 
     // The outcome is the one-process reference's: same summary but for the drop counters,
     // same trajectories.
-    let sim_dir = tempfile::tempdir().expect("tempdir");
-    let mut cmd = nodswarm();
-    cmd.args([
-        "sim",
+    let sim_dir = sim(&[
         "--scenario",
         scenario,
         "--agents",
         "2",
         "--duration",
         DURATION_S,
-    ])
-    .arg("--out")
-    .arg(sim_dir.path());
-    let sim = finish(
-        spawn_logged(cmd, sim_dir.path(), "sim"),
-        sim_dir.path(),
-        "sim",
-        Duration::from_secs(120),
-    );
-    assert!(sim.status.success(), "sim failed: {}", sim.stderr);
+    ]);
     let mut attacked = comparable(s.clone());
     let mut reference = comparable(summary(sim_dir.path()));
     for v in [&mut attacked, &mut reference] {
