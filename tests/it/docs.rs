@@ -289,19 +289,9 @@ fn the_examples_of_docs_experiments_md_run_as_written() {
 #[test]
 fn every_column_of_a_sweeps_figures_is_defined_in_docs_experiments_md() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let run = dir.path().join("run");
-    let mut sim = nodswarm();
-    sim.args(["sim", "--duration", "5", "--agents", "3", "--out"])
-        .arg(&run);
-    let r = finish(
-        spawn_logged(sim, dir.path(), "sim"),
-        dir.path(),
-        "sim",
-        Duration::from_secs(300),
-    );
-    assert!(r.status.success(), "{}", r.stderr);
+    let run = sim(&["--duration", "5", "--agents", "3"]);
     let mut measure = nodswarm();
-    measure.args(["sweep", "--measure"]).arg(&run);
+    measure.args(["sweep", "--measure"]).arg(run.path());
     let r = finish(
         spawn_logged(measure, dir.path(), "measure"),
         dir.path(),
