@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Figures for the README's multi-host section, in one run: tick rate of a lockstep swarm
+# Figures for docs/deploying.md's table, in one run: tick rate of a lockstep swarm
 # (8 agents in 2 processes, 2 000 ticks) on loopback (`nodswarm run`), across network
 # namespaces with agents connected to the world's router (direct) and behind a stock Zenoh
 # router per agent host (routers); and how long after a fault the world declares the

@@ -7,17 +7,9 @@
 
 use std::fmt;
 
-/// A bad flag or scenario value: reported on one line, exit code 2.
-#[derive(Debug)]
-pub struct UsageError(pub String);
-
-impl fmt::Display for UsageError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for UsageError {}
+/// A bad flag or scenario value: reported on one line, exit code 2. The lab's, so that
+/// the offline commands' refusals are the same type.
+pub use nodswarm_lab::UsageError;
 
 /// The exit code of an agent process whose opinion diverged (`Diverged`).
 pub const DIVERGED_EXIT: u8 = 3;

@@ -6,6 +6,7 @@ use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::Parser;
+use nodswarm::cli::bench::BenchCommand;
 use nodswarm::cli::{Cli, Command};
 use nodswarm::{Diverged, Interrupted, UsageError, DIVERGED_EXIT};
 
@@ -24,11 +25,20 @@ fn main() -> ExitCode {
         cli.command,
         Command::World(_) | Command::Agent(_) | Command::Monitor(_)
     );
-    if role {
+    // So does a run started by `nodswarm chaos`, and its own children with it, and the
+    // echo process of `bench scale`, started the same way.
+    let echo = matches!(cli.command, Command::Bench(BenchCommand::Echo(_)));
+    if role || echo || matches!(cli.command, Command::Run(_)) {
         if let Err(e) = nodswarm::end_with_launcher() {
             say(&format!("nodswarm: {e:#}"));
             return ExitCode::FAILURE;
         }
+    }
+    if matches!(
+        cli.command,
+        Command::Sim(_) | Command::Analyze(_) | Command::Experiment(_) | Command::Sweep(_)
+    ) {
+        end_on_closed_stdout();
     }
     let default_filter = match cli.command {
         Command::Run(_)
@@ -98,4 +108,18 @@ fn main() -> ExitCode {
 fn say(line: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// The offline commands print tables and plans that users pipe into `head`, `grep -m` and
+/// the like: a reader that closes the pipe early ends the command as it ends any Unix
+/// filter (SIGPIPE's default), instead of a panic in the next `println!` (Rust ignores
+/// SIGPIPE). Only for commands that open no socket, whose writes to a closed peer must
+/// stay errors.
+#[allow(unsafe_code)]
+fn end_on_closed_stdout() {
+    use nix::sys::signal::{signal, SigHandler, Signal};
+    // SAFETY: called from `main` before any other thread exists, and SIG_DFL installs no
+    // handler code, so no async-signal-safety question arises.
+    // It fails only for an invalid signal number; SIGPIPE is not one.
+    let _ = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) };
 }

@@ -3,7 +3,7 @@
 //! session closed. Also what every role does about its life as a process: the stop
 //! signals (SIGINT, SIGTERM, SIGHUP), heard while the session opens too, a router that does
 //! not answer reported, and the end of a child of `nodswarm run` with its launcher. No
-//! flag is checked here (`config.rs` did that) and no role logic lives here (the shells
+//! flag is checked here (`config/` did that) and no role logic lives here (the shells
 //! own it).
 
 use std::future::Future;
@@ -14,17 +14,18 @@ use nix::sys::signal::Signal;
 use nodswarm_agent_bus::host::Outcome;
 use nodswarm_agent_bus::shell::{AgentError, AgentOptions};
 use nodswarm_monitor_bus::shell::MonitorOptions;
-use nodswarm_world_bus::persist::Store;
 use nodswarm_world_bus::shell::WorldOptions;
 use nodswarm_world_core::World;
+use nodswarm_world_files::Store;
 use tokio_util::sync::CancellationToken;
 use tracing::info;
 
 use crate::config::{AgentConfig, MonitorConfig, WorldConfig, WorldStart};
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 /// The environment variable in which `nodswarm run` hands each child it starts its own
-/// pid (`end_with_launcher`). Roles started by hand or by systemd have none.
+/// pid (`end_with_launcher`), as `nodswarm chaos` does to each run it starts. Roles started
+/// by hand or by systemd have none.
 pub(crate) const LAUNCHER_PID_ENV: &str = "NODSWARM_LAUNCHER_PID";
 
 /// For a role started by `nodswarm run`: asks the kernel to SIGKILL this process when its

@@ -6,17 +6,17 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use nodswarm_monitor_bus::outputs::MAX_TABLE_BYTES;
 use nodswarm_monitor_core::tables::{self, EventRow};
 use nodswarm_monitor_core::view::Replay;
 use nodswarm_monitor_core::Summary;
+use nodswarm_monitor_files::MAX_TABLE_BYTES;
 use nodswarm_monitor_web::Source;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 use tracing::{info, warn};
 
 use crate::config::ViewConfig;
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 /// A web server running in the background.
 #[derive(Debug)]
@@ -86,12 +86,13 @@ fn load(dir: &std::path::Path) -> Result<Replay> {
         |what: String| -> anyhow::Error { UsageError(format!("{}: {what}", dir.display())).into() };
     // Each file read only up to its bound, a FIFO or a device not at all.
     let text = |name: &str, max: u64| -> Result<String> {
-        crate::config::read_at_most(&dir.join(name), max).map_err(|why| UsageError(why).into())
+        nodswarm_lab::input::read_at_most(&dir.join(name), max)
+            .map_err(|why| UsageError(why).into())
     };
     let summary: Summary = serde_json::from_str(&text("summary.json", MAX_TABLE_BYTES)?)
         .map_err(|e| bad(format!("summary.json: {e}")))?;
     // Its errors name the file, the line and what is wrong.
-    let tables = nodswarm_monitor_bus::outputs::read_tables(dir)
+    let tables = nodswarm_monitor_files::read_tables(dir)
         .map_err(|e| -> anyhow::Error { UsageError(e.to_string()).into() })?;
     let events: Vec<EventRow> =
         tables::parse(&text("events.csv", MAX_TABLE_BYTES)?).map_err(|e| bad(e.to_string()))?;

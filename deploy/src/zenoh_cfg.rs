@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use nodswarm_protocol::keys::{Keys, RunName};
 
 use crate::cli::ZenohArgs;
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 /// Where the world listens and everyone else connects when no endpoint is given.
 pub(crate) const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -35,7 +35,7 @@ pub(crate) fn config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config> {
     let mut c = match &args.config {
         Some(path) => {
             // Zenoh reads the file whole: refuse a FIFO, a device or a huge file first.
-            crate::config::read_bounded(path)
+            nodswarm_lab::input::read_bounded(path)
                 .map_err(|why| UsageError(format!("--config {}: {why}", path.display())))?;
             zenoh::Config::from_file(path).map_err(|e| {
                 UsageError(format!(
@@ -222,7 +222,7 @@ mod tests {
 
     fn shipped(name: &str) -> PathBuf {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("deploy/zenoh")
+            .join("zenoh")
             .join(name)
     }
 

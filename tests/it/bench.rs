@@ -122,3 +122,58 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
     }
     assert!(out.join("scale.png").exists() && out.join("scale.svg").exists());
 }
+
+/// Whether process `pid` still runs (a zombie has ended; only its parent's wait is
+/// missing).
+fn running(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next());
+    !matches!(state, None | Some("Z" | "X"))
+}
+
+/// `kill -9` of `bench scale` while it times the bare bus: its echo process ends too, as
+/// a child of `run` does, since it asked the kernel for SIGKILL when the benchmark ends.
+/// It once stayed, waiting for frames from a router that was gone. Bound: 10 s for the
+/// kernel's kill to be scheduled on a loaded machine; the rounds asked for would keep the
+/// echo busy for hours.
+#[test]
+fn killing_the_bench_with_sigkill_ends_its_echo_process() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("bench");
+    let mut cmd = nodswarm();
+    cmd.args(["bench", "scale", "--agents", "1", "--rounds", "100000000"])
+        .arg("--out")
+        .arg(&out);
+    let mut bench = spawn_logged(cmd, dir.path(), "bench");
+    let run = format!("bench-bus-{}", bench.id());
+    let Some(echo) = find_process(&["bench", "echo", &run], Duration::from_secs(120)) else {
+        let _ = bench.kill();
+        let _ = bench.wait();
+        panic!(
+            "no echo process within 120 s:\n{}",
+            std::fs::read_to_string(dir.path().join("bench.stderr")).unwrap_or_default()
+        );
+    };
+    let _ = bench.kill();
+    let _ = bench.wait();
+    let mut left = true;
+    let until = std::time::Instant::now() + Duration::from_secs(10);
+    while std::time::Instant::now() < until {
+        left = running(echo);
+        if !left {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if left {
+        let _ = std::process::Command::new("kill")
+            .args(["-KILL", &echo.to_string()])
+            .status();
+    }
+    assert!(
+        !left,
+        "the echo process of a benchmark killed with SIGKILL still runs 10 s later"
+    );
+}

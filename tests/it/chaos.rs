@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::OnceLock;
 use std::time::Duration;
 
 use crate::harness::*;
@@ -207,7 +208,7 @@ fn the_full_chaos_plan_runs_to_the_end_with_every_fault_and_consequence_on_recor
         "the resumed monitor lost {:.2} s before the kill: not from its last snapshot",
         t_kill - from
     );
-    let (world, _) = nodswarm_world_bus::persist::Store::resume(&out.join("world-state"), false)
+    let (world, _) = nodswarm_world_files::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");
     let w = world.snapshot();
     assert!(w.finished);
@@ -294,7 +295,7 @@ fn a_hung_world_and_a_hung_monitor_continue_and_the_run_ends_complete() {
         );
     }
     assert!(find(&rows, "finished", None, "").is_some());
-    let (world, _) = nodswarm_world_bus::persist::Store::resume(&out.join("world-state"), false)
+    let (world, _) = nodswarm_world_files::Store::resume(&out.join("world-state"), false)
         .expect("the world's final checkpoint");
     let w = world.snapshot();
     let collected: u64 = w.patches.iter().map(|p| p.collected).sum();
@@ -376,17 +377,114 @@ fn assert_resumes_follow_their_kills(rows: &[Row]) {
 
 const STALL_RUN: [&str; 6] = ["--agents", "6", "--duration", "40", "--seed", "3"];
 
+/// The run of a monitor stalled while the world runs on, made once for the tests that
+/// read it (in the build's folder for test files: a static is never dropped). The stall
+/// starts at tick 580, before the agents' opinions change (at tick 590 with this seed),
+/// and lasts long enough for the world to pass the next sample, at tick 600.
+fn stalled_run() -> &'static Path {
+    static RUN: OnceLock<tempfile::TempDir> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let out = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).expect("tempdir");
+        let mut args = STALL_RUN.to_vec();
+        args.extend(PATIENT);
+        args.extend(["--chaos", "stop monitor at 29s, cont after 4s"]);
+        let r = run_swarm(&args, out.path(), LIMIT);
+        assert!(r.status.success(), "run failed: {}", r.stderr);
+        out
+    })
+    .path()
+}
+
 #[test]
 fn a_stalled_monitor_loses_no_row_of_the_ticks_the_world_ran_meanwhile() {
-    let out = tempfile::tempdir().expect("tempdir");
-    let mut args = STALL_RUN.to_vec();
-    args.extend(PATIENT);
-    args.extend(["--chaos", "stop monitor at 10s, cont after 2s"]);
-    let r = run_swarm(&args, out.path(), LIMIT);
-    assert!(r.status.success(), "run failed: {}", r.stderr);
-    assert_eq!(summary(out.path())["finished"], true);
+    let out = stalled_run();
+    assert_eq!(summary(out)["finished"], true);
     let reference = sim(&STALL_RUN);
-    assert_no_row_lost(out.path(), reference.path());
+    assert_no_row_lost(out, reference.path());
+}
+
+/// Each agent's opinions (z) by tick, from `trajectories.csv` (rows without telemetry
+/// left out).
+fn opinions_by_tick(dir: &Path) -> BTreeMap<u64, Vec<(u32, f64)>> {
+    let mut by_tick: BTreeMap<u64, Vec<(u32, f64)>> = BTreeMap::new();
+    for r in csv_rows(&dir.join("trajectories.csv")) {
+        if r["z"].is_empty() {
+            continue;
+        }
+        let tick = r["tick"].parse().expect("tick");
+        let agent = r["agent"].parse().expect("agent");
+        by_tick
+            .entry(tick)
+            .or_default()
+            .push((agent, r["z"].parse().expect("z")));
+    }
+    by_tick
+}
+
+/// The counts of `timeseries.csv`'s sample of `tick` as the monitor defines them: of each
+/// agent's newest opinion before the tick (an agent reports the opinion of tick k - 1
+/// before the world can publish the state of tick k), how many are positive and how
+/// many negative: what `nodswarm sim` gives at every sample.
+fn opinion_counts_before(opinions: &BTreeMap<u64, Vec<(u32, f64)>>, tick: u64) -> (u32, u32) {
+    let mut newest = BTreeMap::new();
+    for (agent, z) in opinions.range(..tick).flat_map(|(_, zs)| zs) {
+        newest.insert(*agent, *z);
+    }
+    let positive = newest.values().filter(|z| **z > 0.0).count() as u32;
+    let negative = newest.values().filter(|z| **z < 0.0).count() as u32;
+    (positive, negative)
+}
+
+#[test]
+fn a_stalled_monitor_counts_the_opinions_of_each_tick_it_took_from_the_ring() {
+    let out = stalled_run();
+    let rows = events(out);
+    let tick_of = |what: &str| -> u64 {
+        let row = find(&rows, "fault", None, what).unwrap_or_else(|| panic!("no {what} row"));
+        row["tick"].parse().expect("tick")
+    };
+    let (stop, cont) = (tick_of("stop monitor"), tick_of("cont monitor"));
+    // The ticks the monitor took from the ring (and the state after them, which made it
+    // ask), if it asked for the latest state before it read the states queued meanwhile;
+    // if it read them first, it took every state live, and so its counts are too.
+    let recovered: Vec<(u64, u64)> = summary(out)["monitor_recovered"]
+        .as_array()
+        .expect("monitor_recovered")
+        .iter()
+        .map(|r| (u(r, "from_tick"), u(r, "to_tick") + 1))
+        .collect();
+    let stalled = |tick: u64| {
+        (stop < tick && tick <= cont)
+            || recovered
+                .iter()
+                .any(|&(from, to)| from <= tick && tick <= to)
+    };
+    let opinions = opinions_by_tick(out);
+    let mut checked = Vec::new();
+    for r in csv_rows(&out.join("timeseries.csv")) {
+        let tick: u64 = r["tick"].parse().expect("tick");
+        if !stalled(tick) {
+            continue;
+        }
+        let got = (
+            r["z_positive"].parse().expect("z_positive"),
+            r["z_negative"].parse().expect("z_negative"),
+        );
+        let want = opinion_counts_before(&opinions, tick);
+        assert_eq!(
+            got, want,
+            "tick {tick}, stalled from tick {stop} to {cont}, taken from the ring {recovered:?}: \
+             (z > 0, z < 0)"
+        );
+        checked.push(want);
+    }
+    // Else this run proves nothing: the stall must span a change of the opinions.
+    let at_stall = opinion_counts_before(&opinions, stop + 1);
+    assert!(
+        checked.iter().any(|c| *c != at_stall),
+        "no sample of the stall from tick {stop} to {cont} counts other opinions than its \
+         start's {at_stall:?}: {checked:?}"
+    );
 }
 
 #[test]
@@ -394,9 +492,12 @@ fn a_stalled_monitor_loses_no_row_when_the_world_is_killed_during_the_stall() {
     let out = tempfile::tempdir().expect("tempdir");
     let mut args = STALL_RUN.to_vec();
     args.extend(PATIENT);
+    // Four seconds: twice the monitor's 2 s of silence before it asks for the latest
+    // state, so that the world runs on past what the link buffers (after a 2 s stall the
+    // old monitor, which dropped the states it missed as stale, could lose nothing).
     args.extend([
         "--chaos",
-        "stop monitor at 10s, cont after 2s; kill world at 11s, restart after 1s",
+        "stop monitor at 10s, cont after 4s; kill world at 11s, restart after 1s",
     ]);
     let r = run_swarm(&args, out.path(), LIMIT);
     assert!(r.status.success(), "run failed: {}", r.stderr);

@@ -436,3 +436,39 @@ fn every_command_refuses_a_device_a_fifo_and_a_huge_file_unread() {
         }
     }
 }
+
+/// `sweep --plan | head -1`: a reader that closes the pipe early ends the plan's printing as
+/// it ends any Unix filter, without a panic. 1 000 cases print about 70 KB, more than a
+/// pipe holds, so the writer is still writing when the reader has gone.
+#[test]
+fn a_plan_piped_into_a_reader_that_stops_early_ends_without_a_panic() {
+    use std::io::{BufRead, BufReader};
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases: String = (0..1000)
+        .map(|i| format!("[[case]]\nname = \"case-number-{i}\"\n"))
+        .collect();
+    let spec = dir.path().join("many.toml");
+    std::fs::write(&spec, format!("seeds = 1\n{cases}")).expect("spec");
+    let mut child = nodswarm()
+        .args(["sweep", spec.to_str().expect("utf-8"), "--plan"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().expect("stdout"))
+        .read_line(&mut first)
+        .expect("the plan's first line");
+    assert!(first.starts_with("sweep "), "{first}");
+    // The reader is dropped here: the pipe is closed with most of the plan unwritten.
+    let mut stderr = child.stderr.take().expect("stderr");
+    let status = wait_bounded(&mut child, Duration::from_secs(60), "sweep --plan");
+    let mut said = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut said).expect("stderr");
+    assert!(!said.contains("panicked"), "{said}");
+    // SIGPIPE is signal 13 on Linux.
+    assert_eq!(status.signal(), Some(13), "{status:?}: {said}");
+}

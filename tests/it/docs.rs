@@ -31,7 +31,7 @@ use clap::Parser as _;
 use crate::harness::*;
 
 fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    repo()
 }
 
 /// A fenced block: where it is, its info string and its text.
@@ -238,9 +238,10 @@ fn check_page(page: &str) {
 }
 
 /// Every page whose examples are checked; `every_page_is_checked` keeps it complete.
-const PAGES: [&str; 10] = [
+const PAGES: [&str; 12] = [
     "README.md",
     "docs/claims.md",
+    "docs/deploying.md",
     "docs/experiments.md",
     "docs/failures.md",
     "docs/model.md",
@@ -249,6 +250,7 @@ const PAGES: [&str; 10] = [
     "docs/safety.md",
     "docs/scenarios.md",
     "docs/security.md",
+    "docs/testing.md",
 ];
 
 #[test]
@@ -333,10 +335,12 @@ fn the_examples_of_docs_running_md_run_as_written() {
 fn the_examples_of_the_other_pages_run_as_written() {
     for page in [
         "docs/claims.md",
+        "docs/deploying.md",
         "docs/model.md",
         "docs/safety.md",
         "docs/scenarios.md",
         "docs/security.md",
+        "docs/testing.md",
     ] {
         check_page(page);
     }

@@ -12,10 +12,15 @@ pub fn nodswarm() -> Command {
     c
 }
 
-pub fn scenario(name: &str) -> PathBuf {
+/// The repository's root: the `nodswarm` package lives in `deploy/`, one level down.
+pub fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/scenarios")
-        .join(name)
+        .parent()
+        .expect("the nodswarm package sits in a folder of the repository")
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    repo().join("tests/scenarios").join(name)
 }
 
 /// What a finished command printed, and how it ended.
@@ -421,4 +426,52 @@ pub fn query_escape(v: &str) -> String {
             _ => format!("%{b:02X}"),
         })
         .collect()
+}
+
+/// The live (not zombie) processes whose command line holds `--run NAME`, but for `not`:
+/// a run's world, monitor and agents (the launcher too, unless it is `not`).
+pub fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
+    let mut found = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return found;
+    };
+    for entry in entries.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if Some(pid) == not {
+            continue;
+        }
+        // A zombie has ended; only its parent's wait is missing (init's, for an orphan).
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        let state = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next());
+        if matches!(state, None | Some("Z" | "X")) {
+            continue;
+        }
+        let Some(args) = command_line(&entry.path()) else {
+            continue;
+        };
+        // The launcher joins each value to its flag (`--run=NAME`); by hand it may follow.
+        let run_flag = format!("--run={name}");
+        if args.contains(&run_flag) || args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
+            found.push((pid, args.join(" ")));
+        }
+    }
+    found
+}
+
+/// Waits until `probe` holds, at most `limit`; whether it did.
+pub fn within(limit: Duration, mut probe: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + limit;
+    loop {
+        if probe() {
+            return true;
+        }
+        if Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }

@@ -10,54 +10,6 @@ use std::time::{Duration, Instant};
 
 use crate::harness::*;
 
-/// The live (not zombie) processes whose command line holds `--run NAME`, but for `not`:
-/// a run's world, monitor and agents (the launcher too, unless it is `not`).
-fn processes_of_run(name: &str, not: Option<u32>) -> Vec<(u32, String)> {
-    let mut found = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return found;
-    };
-    for entry in entries.flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if Some(pid) == not {
-            continue;
-        }
-        // A zombie has ended; only its parent's wait is missing (init's, for an orphan).
-        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
-        let state = stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().next());
-        if matches!(state, None | Some("Z" | "X")) {
-            continue;
-        }
-        let Some(args) = command_line(&entry.path()) else {
-            continue;
-        };
-        // The launcher joins each value to its flag (`--run=NAME`); by hand it may follow.
-        let run_flag = format!("--run={name}");
-        if args.contains(&run_flag) || args.windows(2).any(|w| w[0] == "--run" && w[1] == name) {
-            found.push((pid, args.join(" ")));
-        }
-    }
-    found
-}
-
-/// Waits until `probe` holds, at most `limit`; whether it did.
-fn within(limit: Duration, mut probe: impl FnMut() -> bool) -> bool {
-    let until = Instant::now() + limit;
-    loop {
-        if probe() {
-            return true;
-        }
-        if Instant::now() >= until {
-            return false;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 fn signal(pid: u32, name: &str) {
     let sent = Command::new("kill")
         .args([&format!("-{name}"), &pid.to_string()])

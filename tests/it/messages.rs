@@ -19,10 +19,8 @@ fn run_in(dir: &Path, args: &[&str], name: &str) -> Finished {
 }
 
 fn default_scenario() -> String {
-    std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml"),
-    )
-    .expect("the default scenario")
+    std::fs::read_to_string(repo().join("deploy/scenarios/default.toml"))
+        .expect("the default scenario")
 }
 
 /// The default scenario with `from` replaced by `to` (which must be in it), saved as

@@ -24,7 +24,7 @@ const SLACK_MS: u64 = 3000;
 const AGENTS: u64 = 8;
 
 fn script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/multihost.sh")
+    repo().join("deploy/multihost.sh")
 }
 
 /// The stock router for topology `routers`: `ZENOHD`, else `zenohd` on the PATH (`.ci/run`

@@ -44,7 +44,7 @@ fn start_prometheus(dir: &Path, target: u16) -> (std::process::Child, u16) {
 /// The default scenario with links that lose a fifth of the observations and of the
 /// commands.
 fn lossy_scenario(dir: &Path) -> std::path::PathBuf {
-    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml");
+    let base = repo().join("deploy/scenarios/default.toml");
     let text = std::fs::read_to_string(base).expect("default scenario")
         + r#"
 [links.observations]

@@ -2,6 +2,8 @@
 //! every run's invariants checked (trash conserved, events without holes, every fault and
 //! consequence on record, the monitor's totals equal to the world's checkpoint).
 
+use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 use crate::harness::*;
@@ -209,4 +211,95 @@ fn random_fault_plans_on_processes_of_three_agents_take_each_process_down_whole(
         assert_trash_conserved(&s);
     }
     assert!(processes_hit >= 1, "no seed killed a process");
+}
+
+/// `kill -9` of `nodswarm chaos`, the leader of its process group, while a seed's run is
+/// under way: that run, and the world, monitor and agents it started, end too (the run
+/// asked the kernel for SIGKILL when the campaign ends, as the run's own children do when
+/// the run ends) instead of running on with no one to watch them. Bound: 10 s for the
+/// kernel's kills to be scheduled on a loaded machine; without them the run would go on
+/// for its ten million ticks.
+#[test]
+fn killing_a_campaign_with_sigkill_ends_its_run_and_the_run_s_children() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("campaign");
+    let mut cmd = nodswarm();
+    cmd.args([
+        "chaos",
+        "--seeds",
+        "1",
+        "--agents",
+        "2",
+        "--ticks",
+        "10000000",
+        "--lease-ms",
+        LEASE_MS,
+        "--out",
+    ])
+    .arg(&out);
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let mut campaign = spawn_logged(cmd, dir.path(), "chaos");
+    let seed_dir = out.join("seed-1");
+    // The world starts its ticks once the monitor and both agents are on the bus: seconds,
+    // 120 s on a loaded machine.
+    let started = wait_for_text(
+        &seed_dir.join("logs/world.log"),
+        "run started",
+        Duration::from_secs(120),
+    );
+    let run = find_process(
+        &[" run --scenario=", &format!("--out={}", seed_dir.display())],
+        Duration::from_secs(10),
+    );
+    let state_dir = format!("--state-dir={}", seed_dir.join("world-state").display());
+    let world = find_process(&["world", &state_dir], Duration::from_secs(10));
+    let name = world
+        .and_then(|pid| command_line(Path::new(&format!("/proc/{pid}"))))
+        .and_then(|args| {
+            args.iter()
+                .find_map(|a| a.strip_prefix("--run=").map(str::to_owned))
+        });
+    let (true, Some(run), Some(name)) = (started, run, name) else {
+        let _ = campaign.kill();
+        let _ = campaign.wait();
+        panic!(
+            "the campaign's run did not start within 120 s:\n{}",
+            std::fs::read_to_string(dir.path().join("chaos.stderr")).unwrap_or_default()
+        );
+    };
+    assert_eq!(
+        processes_of_run(&name, None).len(),
+        4,
+        "not a world, a monitor and 2 agents: {:#?}",
+        processes_of_run(&name, None)
+    );
+    let sent = Command::new("kill")
+        .args(["-KILL", &campaign.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success(), "kill -KILL of the campaign failed");
+    let _ = campaign.wait();
+    let run_alive = || {
+        command_line(Path::new(&format!("/proc/{run}")))
+            .is_some_and(|args| args.iter().any(|a| a == "run"))
+    };
+    let gone = within(Duration::from_secs(10), || {
+        !run_alive() && processes_of_run(&name, None).is_empty()
+    });
+    let left = processes_of_run(&name, None);
+    let run_left = run_alive();
+    for pid in left
+        .iter()
+        .map(|(pid, _)| *pid)
+        .chain(run_left.then_some(run))
+    {
+        let _ = Command::new("kill")
+            .args(["-KILL", &pid.to_string()])
+            .status();
+    }
+    assert!(
+        gone,
+        "10 s after the campaign's SIGKILL, its run still runs: {run_left}, and of the \
+         run's children {left:#?}"
+    );
 }

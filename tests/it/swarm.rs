@@ -200,10 +200,8 @@ fn the_distributed_run_equals_the_one_process_reference() {
 
 /// Runs the shipped declustering scenario for 30 s over the bus, with the filter as given.
 fn declustering(safety_on: bool) -> serde_json::Value {
-    let text = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/declustering.toml"),
-    )
-    .expect("shipped scenario");
+    let text = std::fs::read_to_string(repo().join("deploy/scenarios/declustering.toml"))
+        .expect("shipped scenario");
     let text = if safety_on {
         text
     } else {

@@ -305,10 +305,8 @@ fn the_distributed_swarm_gives_the_figures_of_the_reference_run() {
     let r = sweep(&[s(&spec), "--out", s(&out), "--jobs", "2"], d, "sweep");
     assert!(r.status.success(), "{}", r.stderr);
     let rows = csv_rows(&out.join("runs.csv"));
-    let default = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml"),
-    )
-    .expect("default scenario");
+    let default = std::fs::read_to_string(repo().join("deploy/scenarios/default.toml"))
+        .expect("default scenario");
     for row in &rows {
         let policy = &row["policy"];
         let scenario = d.join(format!("{policy}.toml"));
@@ -597,10 +595,8 @@ fn a_run_with_agents_killed_is_measured_from_its_kill() {
     // time is the one recomputed here from the run's own tables. --kill-at names another.
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let default = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenarios/default.toml"),
-    )
-    .expect("default scenario");
+    let default = std::fs::read_to_string(repo().join("deploy/scenarios/default.toml"))
+        .expect("default scenario");
     let text = default
         .replace("duration_s = 120.0", "duration_s = 60.0")
         .replace("count = 12 ", "count = 8 ");

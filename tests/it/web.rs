@@ -22,7 +22,7 @@ use nodswarm_monitor_web::FRAME_EVERY;
 const WAIT: Duration = Duration::from_secs(60);
 
 fn artefacts() -> PathBuf {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/artefacts");
+    let dir = repo().join("target/artefacts");
     std::fs::create_dir_all(&dir).expect("artefacts folder");
     dir
 }
@@ -410,8 +410,12 @@ fn a_realtime_run_watched_to_its_end_by_pages_and_stalled_clients_ends_well_and_
     .arg("--out")
     .arg(&out);
     std::fs::create_dir_all(&out).expect("out");
-    let mut launcher = spawn_logged(cmd, &out, "launcher");
+    // The browser is started before the run: on a loaded machine its start can take longer
+    // than the 8 s run and its 2 s linger (the page then found the server gone).
     let d = driver(dir.path());
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    let c = rt.block_on(browser(&d));
+    let mut launcher = spawn_logged(cmd, &out, "launcher");
     let served = poll(WAIT, || {
         http_get(http, "/api/frame").filter(|(s, _)| *s == 200)
     });
@@ -424,9 +428,7 @@ fn a_realtime_run_watched_to_its_end_by_pages_and_stalled_clients_ends_well_and_
     });
     let mut never_reads = stream_client(http, true);
     let mut stalls = stream_client(http, false);
-    let rt = tokio::runtime::Runtime::new().expect("runtime");
     let c = rt.block_on(async {
-        let c = browser(&d).await;
         c.goto(&format!("http://{addr}/"))
             .await
             .expect("open the page");

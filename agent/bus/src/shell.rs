@@ -23,6 +23,8 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 use zenoh::key_expr::KeyExpr;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
@@ -117,6 +119,27 @@ impl Pace {
             return base.max(paced.min(base * MAX_SILENCE_FACTOR));
         }
         base.max(paced)
+    }
+
+    /// The silence to wait for after `input`, the last wait having been `silence`: the
+    /// first silence is noticed after `base` (or the world's pace, `Pace::silence`); each
+    /// further one in a row waits twice as long, up to `MAX_SILENCE_FACTOR` times (more
+    /// before the first observation): a world that is slow to start (thousands of agents
+    /// joining) is asked less and less often, not flooded.
+    fn next_silence(&mut self, input: &Input, silence: Duration, base: Duration) -> Duration {
+        if let Input::Observation(_) = input {
+            self.observed(Instant::now());
+        }
+        let first = self.silence(base);
+        let cap = if self.last.is_some() {
+            MAX_SILENCE_FACTOR
+        } else {
+            MAX_SILENCE_FACTOR_BEFORE_START
+        };
+        match input {
+            Input::Silence => (silence * 2).min(first * cap),
+            _ => first,
+        }
     }
 }
 
@@ -303,7 +326,72 @@ pub async fn run(
         instance: session_token(),
         claim: session_token(),
     };
-    let keys = &opts.keys;
+    let Wires {
+        _token,
+        observations,
+        mut latest,
+        commands,
+        telemetry,
+        drops,
+    } = declare(&session, &opts.keys, me).await?;
+    let grant = match join(&session, &opts, me, &shutdown).await? {
+        Joined::Granted(grant) => *grant,
+        Joined::Ended(exit) => return Ok(exit),
+    };
+    let (core, save_to) = initial_core(&opts, &grant)?;
+    let mut silence = opts.silence_before_rejoin;
+    let mut pace = Pace::default();
+    let mut agent = Agent {
+        session,
+        opts,
+        commands,
+        telemetry,
+        grant,
+        core,
+        save_to,
+        rolled_back_warned: false,
+        last: None,
+        me,
+        drops,
+        last_seen: Instant::now(),
+    };
+    let exit = loop {
+        let Some(input) = next_input(&mut latest, silence, &shutdown).await else {
+            continue;
+        };
+        silence = pace.next_silence(&input, silence, agent.opts.silence_before_rejoin);
+        let exit = match input {
+            Input::Observation(obs) => agent.on_observation(&obs).await?,
+            Input::Silence => agent.on_silence(&shutdown).await?,
+            Input::Closed => agent.on_closed(),
+            Input::Shutdown => Some(AgentExit::Interrupted),
+        };
+        if let Some(exit) = exit {
+            break exit;
+        }
+    };
+    drop(observations);
+    agent.drops.log_tally(id);
+    Ok(exit)
+}
+
+/// What an agent declares on the bus before it joins, held for as long as it runs.
+struct Wires {
+    /// Its liveliness token: the world sees it alive while this is held.
+    _token: LivelinessToken,
+    /// The subscriber to its own observations, which feeds `latest`.
+    observations: Subscriber<()>,
+    /// The newest observation that passed the filter.
+    latest: watch::Receiver<Option<Observation>>,
+    commands: KeyExpr<'static>,
+    telemetry: KeyExpr<'static>,
+    drops: Drops,
+}
+
+/// Declares agent `me`'s liveliness token, its observation subscriber and its command and
+/// telemetry keys.
+async fn declare(session: &Session, keys: &Keys, me: Me) -> Result<Wires, AgentError> {
+    let id = me.id;
     let zerr = |what: &'static str| move |source| AgentError::Zenoh { id, what, source };
     let _token = session
         .liveliness()
@@ -314,7 +402,7 @@ pub async fn run(
     // callback must never block Zenoh's receive thread. Only what passes the filter
     // replaces the latest.
     let drops = Drops::default();
-    let (latest_tx, mut latest) = watch::channel::<Option<Observation>>(None);
+    let (latest_tx, latest) = watch::channel::<Option<Observation>>(None);
     let filter_drops = drops.clone();
     let observations = session
         .declare_subscriber(keys.observation(id))
@@ -338,69 +426,31 @@ pub async fn run(
         .declare_keyexpr(keys.telemetry(id))
         .await
         .map_err(zerr("declare its telemetry key"))?;
-
-    let grant = match join(&session, &opts, me, &shutdown).await? {
-        Joined::Granted(grant) => *grant,
-        Joined::Ended(exit) => return Ok(exit),
-    };
-    let (core, save_to) = initial_core(&opts, &grant)?;
-    // The first silence is noticed after `silence_before_rejoin`; each further one in a
-    // row waits twice as long, up to `MAX_SILENCE_FACTOR` times: a world that is slow to
-    // start (thousands of agents joining) is asked less and less often, not flooded.
-    let mut silence = opts.silence_before_rejoin;
-    let mut pace = Pace::default();
-    let mut agent = Agent {
-        session,
-        opts,
+    Ok(Wires {
+        _token,
+        observations,
+        latest,
         commands,
         telemetry,
-        grant,
-        core,
-        save_to,
-        rolled_back_warned: false,
-        last: None,
-        me,
         drops,
-        last_seen: Instant::now(),
-    };
-    let exit = loop {
-        let input = tokio::select! {
-            _ = shutdown.cancelled() => Input::Shutdown,
-            changed = tokio::time::timeout(silence, latest.changed()) => match changed {
-                Ok(Ok(())) => match latest.borrow_and_update().clone() {
-                    Some(obs) => Input::Observation(obs),
-                    None => continue,
-                },
-                Ok(Err(_)) => Input::Closed,
-                Err(_elapsed) => Input::Silence,
-            },
-        };
-        if let Input::Observation(_) = input {
-            pace.observed(Instant::now());
-        }
-        let first = pace.silence(agent.opts.silence_before_rejoin);
-        let cap = if pace.last.is_some() {
-            MAX_SILENCE_FACTOR
-        } else {
-            MAX_SILENCE_FACTOR_BEFORE_START
-        };
-        silence = match input {
-            Input::Silence => (silence * 2).min(first * cap),
-            _ => first,
-        };
-        let exit = match input {
-            Input::Observation(obs) => agent.on_observation(&obs).await?,
-            Input::Silence => agent.on_silence(&shutdown).await?,
-            Input::Closed => agent.on_closed(),
-            Input::Shutdown => Some(AgentExit::Interrupted),
-        };
-        if let Some(exit) = exit {
-            break exit;
-        }
-    };
-    drop(observations);
-    agent.drops.log_tally(id);
-    Ok(exit)
+    })
+}
+
+/// The agent loop's next input: the newest observation, a silence of `silence`, the end of
+/// the subscriber or the shutdown; `None` when the latest was replaced by nothing.
+async fn next_input(
+    latest: &mut watch::Receiver<Option<Observation>>,
+    silence: Duration,
+    shutdown: &CancellationToken,
+) -> Option<Input> {
+    tokio::select! {
+        _ = shutdown.cancelled() => Some(Input::Shutdown),
+        changed = tokio::time::timeout(silence, latest.changed()) => match changed {
+            Ok(Ok(())) => latest.borrow_and_update().clone().map(Input::Observation),
+            Ok(Err(_)) => Some(Input::Closed),
+            Err(_elapsed) => Some(Input::Silence),
+        },
+    }
 }
 
 /// The agent loop's state: its grant, its decision core and what it last answered.

@@ -5,7 +5,9 @@
 //! agent process (`nodswarm-agent-bus`) and the one-process reference (`sim`) drive it.
 
 pub mod analysis;
+mod common;
 pub mod decision;
 pub mod model;
+pub mod policy;
 
 pub use crate::decision::{AgentCore, Decision};

@@ -4,9 +4,11 @@
 //! configuration and runtime), on the keys of robot 0's observation and command. The echo
 //! takes each frame as an agent takes an observation (Zenoh's callback hands it to the
 //! task that answers) and publishes it back with an agent's command publisher. So 1/RTT
-//! is what one lockstep agent could tick at if nodswarm cost nothing.
+//! is what one lockstep agent could tick at if nodswarm cost nothing. The echo is started
+//! as the launcher starts an agent process (`launch::proc`): it logs to `logs/echo.log`
+//! and ends with the benchmark however the benchmark ends.
 
-use std::process::Stdio;
+use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -18,7 +20,8 @@ use tokio::time::Instant;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::cli::bench::EchoArgs;
-use crate::cli::ZenohArgs;
+use crate::cli::{flag, ZenohArgs};
+use crate::launch::proc::{Kind, Proc};
 use crate::zenoh_cfg::{self, Role};
 
 /// The bare bus's round trip.
@@ -51,9 +54,9 @@ fn frame(tick: u64) -> Result<Vec<u8>> {
     Ok(codec::encode(&obs)?)
 }
 
-/// Times `rounds` round trips after as many to warm up; the echo process is started here
-/// and stopped at the end.
-pub(crate) async fn round_trip(rounds: u64) -> Result<RoundTrip> {
+/// Times `rounds` round trips after as many to warm up; the echo process is started here,
+/// logging into `out/logs`, and stopped at the end.
+pub(crate) async fn round_trip(rounds: u64, out: &Path) -> Result<RoundTrip> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .context("finding a free port")?
@@ -79,28 +82,17 @@ pub(crate) async fn round_trip(rounds: u64) -> Result<RoundTrip> {
         .express(true)
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let exe = std::env::current_exe().context("locating this executable")?;
-    let mut echo = tokio::process::Command::new(exe)
-        .args([
-            "bench",
-            "echo",
-            "--connect",
-            &args.listen[0],
-            "--run",
-            &args.run,
-        ])
-        .env("ZENOH_RUNTIME", crate::launch::AGENT_ZENOH_RUNTIME)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .context("starting the echo process")?;
+    let mut echo = start_echo(&args, out)?;
     // The echo is there when it answers; until then, ask every 100 ms (30 s at most).
     let ready_by = Instant::now() + Duration::from_secs(30);
     let mut tick = 0u64;
     loop {
         if Instant::now() > ready_by {
-            bail!("the echo process did not answer within 30 s");
+            bail!(
+                "the echo process did not answer within 30 s; last lines of {}:\n{}",
+                echo.log.display(),
+                echo.tail(15)
+            );
         }
         pings.put(frame(tick)?).await.map_err(|e| anyhow!("{e}"))?;
         if tokio::time::timeout(Duration::from_millis(100), pongs.recv_async())
@@ -134,11 +126,11 @@ pub(crate) async fn round_trip(rounds: u64) -> Result<RoundTrip> {
     }
     // An empty frame ends the echo.
     pings.put(Vec::new()).await.map_err(|e| anyhow!("{e}"))?;
-    if tokio::time::timeout(Duration::from_secs(5), echo.wait())
+    if tokio::time::timeout(Duration::from_secs(5), echo.child.wait())
         .await
         .is_err()
     {
-        let _ = echo.kill().await;
+        let _ = echo.child.kill().await;
     }
     let _ = session.close().await;
     let p50 = us.value_at_quantile(0.5) as f64;
@@ -149,6 +141,29 @@ pub(crate) async fn round_trip(rounds: u64) -> Result<RoundTrip> {
         p99_us: us.value_at_quantile(0.99) as f64,
         ceiling_ticks_per_s: 1e6 / p50,
     })
+}
+
+/// Starts `nodswarm bench echo` on the benchmark's router (`bus`) as the launcher starts an
+/// agent process: an agent's Zenoh runtime, its own log (`out/logs/echo.log`), and a child
+/// that ends with this process, `kill -9` included (`roles::end_with_launcher`).
+fn start_echo(bus: &ZenohArgs, out: &Path) -> Result<Proc> {
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let exe = std::env::current_exe().context("locating this executable")?;
+    let args = [
+        "bench".to_owned(),
+        "echo".to_owned(),
+        flag("--connect", &bus.listen[0]),
+        flag("--run", &bus.run),
+    ];
+    Proc::spawn(
+        &exe,
+        "the echo process".into(),
+        &args,
+        logs.join("echo.log"),
+        Kind::Agent { nice: 0 },
+        false,
+    )
 }
 
 /// `nodswarm bench echo`: answers every frame on robot 0's observation key with the same

@@ -1,6 +1,7 @@
 //! `nodswarm bench ...`, benchmarks that print figures. `scale` (its own module, with the
 //! bare bus's round trip in `bus`) runs whole swarms over the bus. The others run the
-//! cores in this process, with no bus: `filter`, how the world step
+//! cores in this process, with no bus, on the lab's one tick loop (`nodswarm_lab::swarm`,
+//! each with hooks of its own): `filter`, how the world step
 //! with collision avoidance, the filter and the closest pair grow with the number of
 //! robots at the default scenario's density (per-tick medians), `checkpoint`, what the
 //! world's per-tick commit (event log and checkpoint) costs against the tick itself, and
@@ -12,10 +13,13 @@ use std::time::Instant;
 
 use anyhow::Result;
 use nalgebra::Vector2;
+use nodswarm_lab::swarm::{Hooks, Swarm};
+use nodswarm_protocol::WorldEvent;
 use nodswarm_world_core::safety::{closest_pair, filter, SafetyParams};
+use nodswarm_world_core::World;
 
 use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs, MemoryBenchArgs};
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 mod bus;
 mod scale;
@@ -49,7 +53,7 @@ fn mib(kib: Option<u64>) -> String {
 /// the length of a run. Beside it, the most rows the aggregate held at once and its
 /// largest snapshot (what the monitor saves every 200 ms), sampled every 100 ticks.
 fn memory_bench(a: &MemoryBenchArgs) -> Result<()> {
-    use nodswarm_monitor_bus::outputs::{Committed, Streams};
+    use nodswarm_monitor_files::{Committed, Streams};
     use nodswarm_protocol::snapshot::{self, SnapshotKind};
     use nodswarm_world_core::Scenario;
     let (robots, lengths) = if a.quick {
@@ -87,7 +91,7 @@ fn memory_bench(a: &MemoryBenchArgs) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
         let mut streams = Streams::create(&dir)?;
         let (mut held, mut snap, mut tick) = (0usize, 0usize, 0u64);
-        crate::sim::simulate_into(&scenario, 1.0, a.trajectory_every, |rows, agg| {
+        nodswarm_lab::sim::simulate_into(&scenario, 1.0, a.trajectory_every, |rows, agg| {
             streams.append(&rows)?;
             held = held.max(agg.held_rows());
             if tick % 100 == 0 {
@@ -118,9 +122,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
-    use nodswarm_agent_core::AgentCore;
-    use nodswarm_world_bus::persist::Store;
-    use nodswarm_world_core::{Scenario, World};
+    use nodswarm_world_core::Scenario;
+    use nodswarm_world_files::Store;
     if a.robots
         .iter()
         .any(|n| *n == 0 || *n > nodswarm_world_core::scenario::MAX_ROBOTS)
@@ -138,42 +141,21 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
     for &n in &a.robots {
         let mut scenario = Scenario::default_scenario();
         scenario.robots.count = n;
-        let mut world = World::new(&scenario);
+        let (mut swarm, _) = Swarm::join(&scenario)?;
         let dir = base.join(format!("robots-{n}"));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut store =
-            Store::create(&dir, a.durable, world.run_id()).map_err(anyhow::Error::msg)?;
-        let mut agents: Vec<AgentCore> = (0..n)
-            .map(|id| {
-                let (grant, _) = world
-                    .join(id, crate::sim::in_process(id), u64::from(id) + 1, false)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                Ok(AgentCore::new(&grant)?)
-            })
-            .collect::<Result<_>>()?;
-        let (mut tick_us, mut commit_us) = (Vec::new(), Vec::new());
-        for _ in 0..a.ticks.min(scenario.ticks()) {
-            let t0 = Instant::now();
-            let mut events = world.begin_tick();
-            let commands = agents
-                .iter_mut()
-                .enumerate()
-                .map(|(id, agent)| {
-                    world
-                        .observation(id as u32)
-                        .map(|o| Ok(agent.step(&o)?.velocity))
-                        .transpose()
-                })
-                .collect::<Result<Vec<_>>>()?;
-            events.extend(world.end_tick(&commands));
-            let t1 = Instant::now();
-            store.commit(&world, &events).map_err(anyhow::Error::msg)?;
-            let t2 = Instant::now();
-            tick_us.push((t1 - t0).as_secs_f64() * 1e6);
-            commit_us.push((t2 - t1).as_secs_f64() * 1e6);
-        }
+        let store =
+            Store::create(&dir, a.durable, swarm.world().run_id()).map_err(anyhow::Error::msg)?;
+        let mut commits = Commits {
+            store,
+            events: Vec::new(),
+            started: Instant::now(),
+            tick_us: Vec::new(),
+            commit_us: Vec::new(),
+        };
+        swarm.run(a.ticks, &mut commits)?;
         let size = std::fs::metadata(dir.join("world-a.snap")).map_or(0, |m| m.len());
-        let (t, c) = (median(tick_us), median(commit_us));
+        let (t, c) = (median(commits.tick_us), median(commits.commit_us));
         println!(
             "{n:>8} {t:>14.1} {c:>14.1} {:>16.1} {:>8.2}",
             size as f64 / 1024.0,
@@ -185,13 +167,46 @@ fn checkpoint_bench(a: &CheckpointBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// The checkpoint bench's hooks: each tick timed from its start to the world's step, then
+/// its commit (the tick's events and the world) to the store timed apart.
+struct Commits {
+    store: nodswarm_world_files::Store,
+    events: Vec<WorldEvent>,
+    started: Instant,
+    tick_us: Vec<f64>,
+    commit_us: Vec<f64>,
+}
+
+impl Hooks for Commits {
+    fn before_tick(&mut self, _world: &mut World) -> Result<()> {
+        self.events.clear();
+        self.started = Instant::now();
+        Ok(())
+    }
+
+    fn on_event(&mut self, event: WorldEvent) -> Result<()> {
+        self.events.push(event);
+        Ok(())
+    }
+
+    fn after_tick(&mut self, world: &World) -> Result<()> {
+        let t1 = Instant::now();
+        self.store
+            .commit(world, &self.events)
+            .map_err(anyhow::Error::msg)?;
+        let t2 = Instant::now();
+        self.tick_us.push((t1 - self.started).as_secs_f64() * 1e6);
+        self.commit_us.push((t2 - t1).as_secs_f64() * 1e6);
+        Ok(())
+    }
+}
+
 /// Per size: the default scenario with the filter on, at its own density; after the
 /// warm-up, each measured tick times the closest pair and the filter on the tick's
 /// positions and commands (as the world would call them), then the world's whole step
 /// (`end_tick`: clip, filter, integrate, pickups, closest pair), and the agents' steps.
 fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
-    use nodswarm_agent_core::AgentCore;
-    use nodswarm_world_core::{Scenario, World};
+    use nodswarm_world_core::Scenario;
     let mut base = Scenario::default_scenario();
     base.safety.enabled = true;
     if a.robots.is_empty()
@@ -221,61 +236,33 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
         let scenario = base
             .at_density(n)
             .map_err(|e| UsageError(format!("scenario at {n} robots: {e}")))?;
-        let mut world = World::new(&scenario);
-        let mut agents: Vec<AgentCore> = (0..n)
-            .map(|id| {
-                let (grant, _) = world
-                    .join(id, crate::sim::in_process(id), u64::from(id) + 1, false)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                Ok(AgentCore::new(&grant)?)
-            })
-            .collect::<Result<_>>()?;
+        let (mut swarm, _) = Swarm::join(&scenario)?;
         let s = scenario.safety;
-        let params = SafetyParams {
-            safety_radius_m: s.safety_radius_m,
-            barrier_gain: s.barrier_gain,
-            class_k: s.class_k,
-            sensing_radius_m: s.sensing_radius_m,
-            arena: Some((scenario.arena.half_width_m, scenario.arena.half_height_m)),
+        let mut timed = Timed {
+            params: SafetyParams {
+                safety_radius_m: s.safety_radius_m,
+                barrier_gain: s.barrier_gain,
+                class_k: s.class_k,
+                sensing_radius_m: s.sensing_radius_m,
+                arena: Some((scenario.arena.half_width_m, scenario.arena.half_height_m)),
+            },
+            speeds: (0..n).map(|id| scenario.speed_max_for(id)).collect(),
+            warmup: a.warmup,
+            tick: 0,
+            started: Instant::now(),
+            pair_us: Vec::new(),
+            filter_us: Vec::new(),
+            step_us: Vec::new(),
+            agents_us: Vec::new(),
         };
-        let speeds: Vec<f64> = (0..n).map(|id| scenario.speed_max_for(id)).collect();
-        let (mut pair_us, mut filter_us, mut step_us, mut agents_us) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for tick in 0..a.warmup + a.ticks {
-            world.begin_tick();
-            let t0 = Instant::now();
-            let commands = agents
-                .iter_mut()
-                .enumerate()
-                .map(|(id, agent)| {
-                    world
-                        .observation(id as u32)
-                        .map(|o| Ok(agent.step(&o)?.velocity))
-                        .transpose()
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let agents_s = t0.elapsed().as_secs_f64();
-            let measured = tick >= a.warmup;
-            if measured {
-                let state = world.snapshot();
-                let pos: Vec<Vector2<f64>> = state.robots.iter().map(|r| r.position).collect();
-                let cmd: Vec<_> = commands.iter().map(|c| c.unwrap_or_default()).collect();
-                let active: Vec<bool> = commands.iter().map(Option::is_some).collect();
-                let t1 = Instant::now();
-                std::hint::black_box(closest_pair(&pos, params.sensing_radius_m));
-                let t2 = Instant::now();
-                std::hint::black_box(filter(&params, &pos, &cmd, &speeds, &active));
-                let t3 = Instant::now();
-                pair_us.push((t2 - t1).as_secs_f64() * 1e6);
-                filter_us.push((t3 - t2).as_secs_f64() * 1e6);
-                agents_us.push(agents_s * 1e6);
-            }
-            let t4 = Instant::now();
-            world.end_tick(&commands);
-            if measured {
-                step_us.push(t4.elapsed().as_secs_f64() * 1e6);
-            }
-        }
+        swarm.run(a.warmup + a.ticks, &mut timed)?;
+        let Timed {
+            pair_us,
+            filter_us,
+            step_us,
+            agents_us,
+            ..
+        } = timed;
         let step = median(step_us);
         println!(
             "{n:>8} {:>10} {:>16.1} {:>12.1} {step:>14.1} {:>16.1} {:>12.1}",
@@ -291,6 +278,63 @@ fn filter_bench(a: &FilterBenchArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The filter bench's hooks: after the warm-up, each tick times the agents' steps, the
+/// closest pair and the filter on the tick's positions and commands (as the world would
+/// call them), then the world's whole step.
+struct Timed {
+    params: SafetyParams,
+    speeds: Vec<f64>,
+    warmup: u64,
+    /// The ticks stepped so far.
+    tick: u64,
+    /// When the last phase timed began.
+    started: Instant,
+    pair_us: Vec<f64>,
+    filter_us: Vec<f64>,
+    step_us: Vec<f64>,
+    agents_us: Vec<f64>,
+}
+
+impl Hooks for Timed {
+    fn on_event(&mut self, _event: WorldEvent) -> Result<()> {
+        Ok(())
+    }
+
+    fn agents_stepping(&mut self) {
+        self.started = Instant::now();
+    }
+
+    fn agents_stepped(&mut self, world: &World, commands: &[Option<Vector2<f64>>]) -> Result<()> {
+        let agents_s = self.started.elapsed().as_secs_f64();
+        if self.tick >= self.warmup {
+            let state = world.snapshot();
+            let pos: Vec<Vector2<f64>> = state.robots.iter().map(|r| r.position).collect();
+            let cmd: Vec<_> = commands.iter().map(|c| c.unwrap_or_default()).collect();
+            let active: Vec<bool> = commands.iter().map(Option::is_some).collect();
+            let p = &self.params;
+            let t1 = Instant::now();
+            std::hint::black_box(closest_pair(&pos, p.sensing_radius_m));
+            let t2 = Instant::now();
+            std::hint::black_box(filter(p, &pos, &cmd, &self.speeds, &active));
+            let t3 = Instant::now();
+            self.pair_us.push((t2 - t1).as_secs_f64() * 1e6);
+            self.filter_us.push((t3 - t2).as_secs_f64() * 1e6);
+            self.agents_us.push(agents_s * 1e6);
+        }
+        self.started = Instant::now();
+        Ok(())
+    }
+
+    fn after_tick(&mut self, _world: &World) -> Result<()> {
+        if self.tick >= self.warmup {
+            self.step_us
+                .push(self.started.elapsed().as_secs_f64() * 1e6);
+        }
+        self.tick += 1;
+        Ok(())
+    }
 }
 
 #[cfg(test)]

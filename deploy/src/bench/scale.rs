@@ -24,9 +24,9 @@ use super::bus::{self, RoundTrip};
 use crate::cli::bench::ScaleBenchArgs;
 use crate::cli::{Cli, Command};
 use crate::config::RunConfig;
-use crate::error::UsageError;
 use crate::launch::{self, Measured, PerClass};
-use crate::plots::{self, Curve};
+use nodswarm_lab::plots::{self, Curve};
+use nodswarm_lab::UsageError;
 
 /// What one run of the table is: the one-process reference, or a swarm over the bus of
 /// null or nodswarm agents, `per_process` agents in each agent process.
@@ -63,7 +63,7 @@ struct Plan {
     rounds: u64,
     out: PathBuf,
     /// `out`, its old results (with `--replace`) to be removed first.
-    out_claim: crate::folder::Claim,
+    out_claim: nodswarm_lab::folder::Claim,
 }
 
 impl Plan {
@@ -74,8 +74,12 @@ impl Plan {
                 nodswarm_protocol::wall::now_s()
             ))
         });
-        let out_claim =
-            crate::folder::claim(&out, "--out", a.replace, crate::folder::Resumes::Never)?;
+        let out_claim = nodswarm_lab::folder::claim(
+            &out,
+            "--out",
+            a.replace,
+            nodswarm_lab::folder::Resumes::Never,
+        )?;
         let plan = if a.quick {
             Self {
                 sizes: vec![1, 4],
@@ -209,7 +213,7 @@ pub(crate) async fn scale(a: &ScaleBenchArgs) -> Result<()> {
         "{} cores ({}), zenoh {}, {}",
         machine.cores, machine.model, machine.zenoh, machine.date
     );
-    let bus = bus::round_trip(plan.rounds).await?;
+    let bus = bus::round_trip(plan.rounds, &plan.out).await?;
     println!(
         "bare bus: {}-byte frame, {} round trips: p50 {:.0} us, p99 {:.0} us -> at most {:.0} ticks/s for one agent",
         bus.frame_bytes, bus.rounds, bus.p50_us, bus.p99_us, bus.ceiling_ticks_per_s
@@ -294,7 +298,7 @@ fn run_config(plan: &Plan, n: u32, variant: Variant) -> Result<RunConfig> {
 fn sim_row(plan: &Plan, n: u32) -> Result<Row> {
     let cfg = run_config(plan, n, Variant::Sim)?;
     let (_, wall) =
-        crate::sim::simulate_into(&cfg.scenario, 1.0, cfg.trajectory_every, |_, _| Ok(()))?;
+        nodswarm_lab::sim::simulate_into(&cfg.scenario, 1.0, cfg.trajectory_every, |_, _| Ok(()))?;
     Ok(Row {
         variant: Variant::Sim.label(),
         agents: n,

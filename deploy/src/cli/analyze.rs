@@ -1,5 +1,5 @@
 //! Flags of `nodswarm analyze ...`: what clap parses, nothing else. The model parameters
-//! are checked in `config.rs`; the commands run in `analyze.rs`.
+//! are checked in `config/lab.rs`; the commands run in the lab's `analyze.rs`.
 
 use std::path::PathBuf;
 

@@ -1,11 +1,25 @@
 //! Flags of `nodswarm chaos`: what clap parses, nothing else. They are checked in
-//! `config.rs` (`ChaosConfig`); the campaign runs in `campaign.rs`.
+//! `config/chaos.rs` (`ChaosConfig`); the campaign runs in `chaos/campaign.rs`.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
+use super::{LeaseArgs, ScenarioFileArgs, ScenarioSeedArgs};
+
+/// The lease a campaign's runs have unless told otherwise. Random plans draw their hangs
+/// in leases, so every seed's plan depends on it: changing it changes every plan.
+pub const CAMPAIGN_LEASE_MS: &str = "2000";
+
+/// `--scenario`, `--seed` and `--lease-ms` are `run`'s, with the campaign's own help for
+/// the seed and the lease, and its own default lease.
 #[derive(Args, Debug)]
+#[command(
+    mut_arg("seed", |a| a.help("Seed of the scenario's random streams, the same in every run (overrides seed)")),
+    mut_arg("lease_ms", |a| a
+        .help("Agents' Zenoh lease: an agent hung longer than this and a second must be dead")
+        .default_value(CAMPAIGN_LEASE_MS)),
+)]
 pub struct ChaosArgs {
     /// How many seeds to run, one after another: each draws its own fault plan.
     #[arg(long, value_name = "N", default_value_t = 3)]
@@ -19,19 +33,16 @@ pub struct ChaosArgs {
     /// Ticks of each run: its duration is T times the scenario's dt_s.
     #[arg(long, value_name = "T", default_value_t = 4000)]
     pub ticks: u64,
-    /// Scenario file (TOML). Default: the built-in deploy/scenarios/default.toml.
-    #[arg(long, value_name = "FILE")]
-    pub scenario: Option<PathBuf>,
-    /// Seed of the scenario's random streams, the same in every run (overrides seed).
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub scenario: ScenarioFileArgs,
+    #[command(flatten)]
+    pub seed: ScenarioSeedArgs,
     /// Agents hosted by each agent process, as `run --agents-per-process`: a fault on an
     /// agent hits its whole process, and the checker expects every agent there to share it.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub agents_per_process: u32,
-    /// Agents' Zenoh lease: an agent hung longer than this and a second must be dead.
-    #[arg(long, value_name = "MS", default_value_t = 2000)]
-    pub lease_ms: u64,
+    #[command(flatten)]
+    pub lease: LeaseArgs,
     /// How long a restarted world waits for the live agents to reconnect.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     pub resume_grace_s: f64,

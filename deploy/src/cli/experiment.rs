@@ -1,5 +1,5 @@
 //! Flags of `nodswarm experiment ...`: what clap parses, nothing else. The base scenario
-//! is read in `config.rs`; the experiments run in `experiment.rs`.
+//! is read in `config/lab.rs`; the experiments run in the lab's `experiment.rs`.
 
 use std::path::PathBuf;
 

@@ -1,5 +1,5 @@
 //! Command-line flags of every command, as clap parses them: plain data, no checks and
-//! no I/O. `config.rs` turns them into a validated configuration; nothing downstream of it
+//! no I/O. `config/` turns them into a validated configuration; nothing downstream of it
 //! reads these structs. This module imports no other module of the crate.
 
 use std::path::PathBuf;
@@ -66,9 +66,8 @@ pub enum Command {
 /// The scenario and the flags that override it.
 #[derive(Args, Debug, Clone, Default)]
 pub struct ScenarioArgs {
-    /// Scenario file (TOML). Default: the built-in deploy/scenarios/default.toml.
-    #[arg(long, value_name = "FILE")]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub file: ScenarioFileArgs,
     /// Number of robots (overrides robots.count).
     #[arg(long, value_name = "N")]
     pub agents: Option<u32>,
@@ -79,9 +78,32 @@ pub struct ScenarioArgs {
     /// Simulated seconds to run (overrides duration_s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
+    #[command(flatten)]
+    pub seed: ScenarioSeedArgs,
+}
+
+/// `--scenario`, shared by every command that runs a scenario.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScenarioFileArgs {
+    /// Scenario file (TOML). Default: the built-in deploy/scenarios/default.toml.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+}
+
+/// `--seed`, shared by every command that runs a scenario.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScenarioSeedArgs {
     /// Seed of every random stream (overrides seed).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+}
+
+/// `--lease-ms`, shared by `run` and `chaos` (which keeps a default of its own).
+#[derive(Args, Debug, Clone)]
+pub struct LeaseArgs {
+    /// Agents' Zenoh lease: a hung agent counts as dead after about this long.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    pub lease_ms: u64,
 }
 
 /// How the world keeps time, shared by `run` and `world`.
@@ -115,9 +137,8 @@ pub struct RunArgs {
     /// Name of the run's key space (default: derived from the scenario, pid and time).
     #[arg(long, value_name = "NAME")]
     pub run: Option<String>,
-    /// Agents' Zenoh lease: a hung agent counts as dead after about this long.
-    #[arg(long, value_name = "MS", default_value_t = 3000)]
-    pub lease_ms: u64,
+    #[command(flatten)]
+    pub lease: LeaseArgs,
     /// Agents hosted by each agent process (consecutive ids; the last process may host
     /// fewer). A fault on one of them hits its process, so every agent it hosts.
     #[arg(long, value_name = "K", default_value_t = 1)]

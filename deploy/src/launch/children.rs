@@ -1,10 +1,12 @@
 //! The children's command lines, built from the run's configuration in one place as typed
 //! values (`WorldLine`, `MonitorLine`, `AgentLine`, and `Bus` for the flags every role
-//! takes, `--config` among them), and `Children`, which starts each child with its line.
-//! It decides no policy: when to start or restart a child is the caller's.
+//! takes, `--config` among them), and `Children`, which starts each child with its line
+//! (the world until it listens, in the one retry loop for it). It decides no policy: when
+//! to start or restart a child is the caller's.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use nodswarm_protocol::keys::RunName;
@@ -243,7 +245,7 @@ impl<'a> Children<'a> {
     }
 
     /// The line of the process hosting robots `ids`. (With `--secure` a process hosts one
-    /// agent, `config.rs` sees to it, and takes that agent's user.)
+    /// agent, `config/run.rs` sees to it, and takes that agent's user.)
     pub fn agent_line(&self, ids: Range<u32>) -> AgentLine<'_> {
         let first = ids.start;
         AgentLine {
@@ -261,7 +263,7 @@ impl<'a> Children<'a> {
 
     /// Starts the world, resuming its state folder when `resume` (waiting for the fault
     /// report `after_report` before it logs `resumed`).
-    pub fn world(&self, resume: bool, after_report: Option<u64>) -> Result<Proc> {
+    fn world(&self, resume: bool, after_report: Option<u64>) -> Result<Proc> {
         let args = self.world_line(resume, after_report)?.args();
         Proc::spawn(
             &self.exe,
@@ -273,20 +275,55 @@ impl<'a> Children<'a> {
         )
     }
 
-    /// Starts the world and waits at most `within` until it listens on the run's port. A
-    /// world that does not listen by then is stopped and handed back (`Err`) for its log.
-    pub async fn world_listening(
-        &self,
-        resume: bool,
-        after_report: Option<u64>,
-        within: std::time::Duration,
-    ) -> Result<std::result::Result<Proc, Proc>> {
-        let mut proc = self.world(resume, after_report)?;
-        if proc.listening(self.port, within).await {
-            return Ok(Ok(proc));
+    /// Starts the world and waits until it listens on the run's port: the one retry loop
+    /// for the world. A fresh world (`after_report` None) goes to a free loopback port,
+    /// and to another if a process takes the port between the probe and the world's bind:
+    /// 3 attempts of 60 s. A world restarted after a kill resumes its state folder on the
+    /// run's port, which may be briefly unavailable after the kill, and waits for the
+    /// fault report `after_report` (its restart's) before it logs `resumed`: 10 attempts
+    /// of 10 s, 200 ms apart. A world that does not listen in time is stopped, and the
+    /// last one's log is in the error.
+    pub async fn start_world(&mut self, after_report: Option<u64>) -> Result<Proc> {
+        let resume = after_report.is_some();
+        let (attempts, within, apart) = if resume {
+            (
+                10,
+                Duration::from_secs(10),
+                Some(Duration::from_millis(200)),
+            )
+        } else {
+            (3, Duration::from_secs(60), None)
+        };
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            if !resume {
+                self.set_port(free_loopback_port()?);
+                if let Some(dir) = self.world_state() {
+                    let _ = std::fs::remove_dir_all(dir);
+                }
+            }
+            let mut proc = self.world(resume, after_report)?;
+            if proc.listening(self.port, within).await {
+                return Ok(proc);
+            }
+            proc.stop(Duration::from_secs(2)).await;
+            if attempt == attempts {
+                let on = if resume {
+                    "the restarted world did not come up".to_owned()
+                } else {
+                    format!("the world did not come up on {}", self.endpoint)
+                };
+                bail!(
+                    "{on}; last lines of {}:\n{}",
+                    proc.log.display(),
+                    proc.tail(15)
+                );
+            }
+            if let Some(pause) = apart {
+                tokio::time::sleep(pause).await;
+            }
         }
-        proc.stop(std::time::Duration::from_secs(2)).await;
-        Ok(Err(proc))
     }
 
     /// Starts the monitor, resuming from its snapshot when `resume`.
@@ -326,6 +363,13 @@ pub(super) fn host_names(ids: &Range<u32>) -> (String, String) {
         let range = format!("{}..{}", ids.start, ids.end);
         (format!("agents {range}"), format!("agents-{range}"))
     }
+}
+
+/// A loopback port no socket holds now (another process may take it before the world
+/// binds it: `start_world` then tries another).
+fn free_loopback_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
 }
 
 #[cfg(test)]
@@ -378,7 +422,7 @@ mod tests {
             panic!("not a world line");
         };
         assert_eq!(
-            w.scenario.scenario,
+            w.scenario.file.scenario,
             Some(PathBuf::from("some/run/scenario.toml"))
         );
         assert_eq!(w.state_dir, Some(PathBuf::from("some/run/world-state")));
@@ -396,7 +440,7 @@ mod tests {
         };
         assert_eq!(w.resume, Some(PathBuf::from("some/run/world-state")));
         assert_eq!(w.await_fault_report, Some(17));
-        assert_eq!(w.scenario.scenario, None);
+        assert_eq!(w.scenario.file.scenario, None);
         let Command::Monitor(m) = parse(children.monitor_line(true).args()) else {
             panic!("not a monitor line");
         };
@@ -430,7 +474,7 @@ mod tests {
         };
         assert_eq!(w.zenoh.run, "-x-1-2");
         assert_eq!(
-            w.scenario.scenario,
+            w.scenario.file.scenario,
             Some(PathBuf::from("-out/run/scenario.toml"))
         );
         let Command::Monitor(m) = parse(children.monitor_line(false).args()) else {

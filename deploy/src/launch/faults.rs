@@ -2,14 +2,14 @@
 //! seed for "N agents" and "P% agents"; a fault on an agent hits the process hosting it,
 //! so every agent there, and its restart starts that whole process again), the signals,
 //! the restarts and continues when their time comes, and the reports the world logs as
-//! fault events. The plan itself was parsed and checked before the run (`chaos.rs`,
-//! `config.rs`); nothing here reads flags.
+//! fault events. The plan itself was parsed and checked before the run (`chaos/plan.rs`,
+//! `config/`); nothing here reads flags.
 
 use std::collections::{BTreeSet, VecDeque};
 use std::ops::Range;
 use std::time::Duration;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use nix::sys::signal::Signal;
 use nodswarm_protocol::keys::Keys;
 use nodswarm_protocol::{codec, FaultAck, FaultReport};
@@ -214,7 +214,11 @@ impl Chaos {
     }
 
     /// Restarts or continues whatever is due.
-    pub async fn recover_due(&mut self, children: &Children<'_>, procs: &mut Procs) -> Result<()> {
+    pub async fn recover_due(
+        &mut self,
+        children: &mut Children<'_>,
+        procs: &mut Procs,
+    ) -> Result<()> {
         let now = Instant::now();
         let due: Vec<Recovery> = self
             .recoveries
@@ -231,7 +235,7 @@ impl Chaos {
                     // Reported first, and the resumed world logs `resumed` only once it
                     // has logged this report (and so the kill's, sent before it).
                     let report = self.report("restart world (resume)".into(), Vec::new());
-                    procs.world = restart_world(children, report).await?;
+                    procs.world = children.start_world(Some(report)).await?;
                     self.world_down = false;
                 }
                 Recovery::Restart(Process::Monitor) => {
@@ -316,30 +320,6 @@ impl Chaos {
             }
             self.reports.pop_front();
         }
-    }
-}
-
-/// Starts the killed world again on its state folder; the port may be briefly unavailable
-/// after the kill, so it retries.
-async fn restart_world(children: &Children<'_>, after_report: u64) -> Result<Proc> {
-    let mut attempt = 0;
-    loop {
-        attempt += 1;
-        let proc = match children
-            .world_listening(true, Some(after_report), Duration::from_secs(10))
-            .await?
-        {
-            Ok(proc) => return Ok(proc),
-            Err(proc) => proc,
-        };
-        if attempt == 10 {
-            bail!(
-                "the restarted world did not come up; last lines of {}:\n{}",
-                proc.log.display(),
-                proc.tail(15)
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
 

@@ -27,6 +27,12 @@ use zenoh::sample::SampleKind;
 /// reported by its join timeout, not by a launcher stuck at its first window.
 const STALL: Duration = Duration::from_secs(20);
 
+/// What a run stopped by SIGINT, SIGTERM or SIGHUP while it starts reports, naming the
+/// signal (exit code 128 + its number).
+pub(super) fn stopped_by_signal() -> anyhow::Error {
+    crate::roles::interrupted("stopped every process")
+}
+
 /// The robots whose agent has put its liveliness token on the bus since the start.
 #[derive(Clone)]
 struct Seen {
@@ -125,7 +131,7 @@ impl Pacer {
                 return Ok(());
             }
             tokio::select! {
-                _ = interrupted.cancelled() => return Err(super::stopped_by_signal()),
+                _ = interrupted.cancelled() => return Err(stopped_by_signal()),
                 changed = tokio::time::timeout(self.stall, count.changed()) => match changed {
                     Ok(Ok(())) => {}
                     // No token for a while: start the next one anyway (the world's join
@@ -212,7 +218,7 @@ mod tests {
         pacer.started(0..1);
         go.cancel();
         let e = pacer.admit(&go).await.expect_err("interrupted");
-        assert_eq!(e.to_string(), super::super::stopped_by_signal().to_string());
+        assert_eq!(e.to_string(), stopped_by_signal().to_string());
     }
 
     #[tokio::test]

@@ -24,10 +24,9 @@ use crate::chaos::Process;
 pub(crate) const AGENT_ZENOH_RUNTIME: &str =
     "(rx:(handover:app),tx:(handover:app),net:(handover:app),acc:(handover:app),app:(worker_threads:1))";
 
-/// One child process of the launcher.
 /// What a child is, for how it is started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Kind {
+pub(crate) enum Kind {
     /// The world or the monitor: the default priority.
     Role,
     /// An agent process, its niceness raised by `nice` (`--agent-nice`): thousands of
@@ -36,7 +35,8 @@ pub(super) enum Kind {
     Agent { nice: i32 },
 }
 
-pub(super) struct Proc {
+/// One child process of the launcher.
+pub(crate) struct Proc {
     pub name: String,
     pub child: Child,
     pub pid: u32,
@@ -186,7 +186,7 @@ impl Proc {
 
     /// The process of `who` among the run's children, if there is one: for an agent, the
     /// process hosting it.
-    pub fn of(procs: &mut Procs, who: Process) -> Option<&mut Proc> {
+    pub(super) fn of(procs: &mut Procs, who: Process) -> Option<&mut Proc> {
         match who {
             Process::World => Some(&mut procs.world),
             Process::Monitor => Some(&mut procs.monitor),

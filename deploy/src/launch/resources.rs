@@ -252,7 +252,7 @@ impl Measured {
         let path = out.join("resources.json");
         match serde_json::to_vec_pretty(self) {
             Ok(json) => {
-                if let Err(e) = crate::outputs::write_atomic(&path, &json) {
+                if let Err(e) = nodswarm_lab::run_files::write_atomic(&path, &json) {
                     warn!("{e:#}");
                 }
             }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 /// What `run --secure` reads back.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -34,7 +34,7 @@ pub(crate) mod layout;
 use layout::{world_config, Manifest, MANIFEST};
 
 use crate::cli::secure::{InitArgs, SecureCommand};
-use crate::error::UsageError;
+use nodswarm_lab::UsageError;
 
 pub(crate) fn run(cmd: SecureCommand) -> Result<()> {
     match cmd {

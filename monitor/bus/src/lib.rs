@@ -1,6 +1,5 @@
 //! The monitor process: subscribes to the world and the agents, feeds the pure aggregate
-//! (`nodswarm-monitor-core`), publishes statistics as JSON (`shell`) and writes the run's
-//! files and reads their tables back (`outputs`).
+//! (`nodswarm-monitor-core`), publishes statistics as JSON (`shell`), and writes the run's
+//! files through `nodswarm-monitor-files`.
 
-pub mod outputs;
 pub mod shell;

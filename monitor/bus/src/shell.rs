@@ -3,9 +3,9 @@
 //! has the world's event log confirm what it took (then, at a hole, at a state claiming
 //! the end, and at the end), snapshots the aggregate every 200 ms (and resumes from it
 //! with `--resume`), streams the rows of `timeseries.csv` and `trajectories.csv` to their
-//! files at every snapshot (`outputs::Streams`: the snapshot holds how long each file was,
+//! files at every snapshot (`nodswarm_monitor_files::Streams`: the snapshot holds how long each file was,
 //! and a resumed monitor cuts them back to that), and writes the rest of the run's files
-//! (`outputs`) when the run ends or on shutdown. One loop (`Monitor`) owns all state and
+//! (`nodswarm_monitor_files::write`) when the run ends or on shutdown. One loop (`Monitor`) owns all state and
 //! has one method per input; the Zenoh callbacks only decode and `try_send`
 //! (`nodswarm_bus::Inbox`). What to take is the aggregate's decision
 //! (`nodswarm_monitor_core::vetting`): the shell only logs each kind it drops once.
@@ -28,11 +28,11 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
-use nodswarm_monitor_core::aggregate::{Aggregator, Summary, Verdict, WallClock};
+use nodswarm_monitor_core::aggregate::{Aggregator, Verdict};
+use nodswarm_monitor_core::summary::{Summary, WallClock};
 use nodswarm_monitor_web::{Feed, FRAME_EVERY};
 
-pub use crate::outputs::write as write_outputs;
-use crate::outputs::{Committed, OnDisk, OutputError, Streams};
+use nodswarm_monitor_files::{write as write_outputs, Committed, OnDisk, OutputError, Streams};
 
 #[derive(Debug, Clone)]
 pub struct MonitorOptions {

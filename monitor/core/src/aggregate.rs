@@ -2,7 +2,7 @@
 //! the trajectory store (`trajectory`), the trash ledger (`ledger`), the event feed
 //! (`feed`), what the confirmed log says (`tally`) and the gap tracker (`gaps`), plus the
 //! newest world state and telemetry, from which it computes the allocation, the live
-//! statistics and the summary. Everything in `Summary` comes from the world's
+//! statistics and the summary (`summary`). Everything in `Summary` comes from the world's
 //! authoritative snapshot, so two runs with the same scenario and seed give the same
 //! summary however the processes were scheduled; the telemetry only adds the agents'
 //! opinions to the time series and the live statistics.
@@ -15,23 +15,25 @@
 use std::collections::BTreeMap;
 
 use nodswarm_protocol::{
-    ArenaGeometry, DropKind, EventKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState,
+    DropKind, EventKind, EventLogChunk, PatchId, Telemetry, WorldEvent, WorldState,
 };
 use serde::{Deserialize, Serialize};
 
 pub use crate::gaps::{Gap, GapKind, Recovered};
 pub use crate::ledger::Piece;
 pub use crate::series::{Allocation, Sample};
+use crate::summary::{DeathSummary, PatchSummary, RowGrid, Stats, Summary, WallClock};
 
 use crate::feed::{Change, EventFeed};
 use crate::gaps::GapTracker;
 use crate::ledger::TrashLedger;
+use crate::opinions::OpinionHistory;
 use crate::series::TimeSeries;
 use crate::tables::{AgentRow, EventRow, StreamedRows};
 use crate::tally::LogTally;
-use crate::trajectory::Trajectories;
+use crate::trajectory::{Trajectories, SETTLE_TICKS};
 use crate::vetting::{self, RunFacts};
-use crate::view::{self, Frame, Notice, PatchView, RobotView};
+use crate::view::{self, Frame};
 
 /// The kinds of input the monitor drops, in the order of `summary.json`'s `dropped`
 /// (after the world's).
@@ -73,116 +75,6 @@ pub struct LogFill {
     pub dropped: Vec<DropKind>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PatchSummary {
-    pub id: u8,
-    pub agents_at_end: u32,
-    pub initial: u64,
-    pub added: u64,
-    pub collected: u64,
-    pub remaining: u64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DeathSummary {
-    pub agent: u32,
-    pub t_s: f64,
-}
-
-/// Wall-clock figures: the only part of a summary that differs between identical runs.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct WallClock {
-    pub elapsed_s: f64,
-    pub ticks_per_s: f64,
-}
-
-/// `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Summary {
-    pub finished: bool,
-    /// The tick at which the world was stopped by a signal (`interrupted` in `events.csv`),
-    /// if it was: the run ends there, not finished. Absent for a run that was not.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub interrupted_at_tick: Option<u64>,
-    pub sim_time_s: f64,
-    pub ticks: u64,
-    pub agents: u32,
-    pub agents_alive: u32,
-    /// One OS process id per robot whose agent joined (by robot id).
-    pub agent_pids: Vec<Option<u32>>,
-    pub switches_total: u64,
-    pub trash_initial_total: u64,
-    pub trash_added_total: u64,
-    pub trash_collected_total: u64,
-    pub trash_remaining_total: u64,
-    pub patches: Vec<PatchSummary>,
-    pub deaths: Vec<DeathSummary>,
-    pub missed_commands: u64,
-    pub rejoins: u64,
-    /// Observations and commands the scenario's lossy links dropped (`[links]`), over all
-    /// robots; per robot in `agents.csv`.
-    #[serde(default)]
-    pub observations_lost_total: u64,
-    #[serde(default)]
-    pub commands_lost_total: u64,
-    /// Closest two robots came over the run (among pairs within the neighbour range).
-    pub min_pair_distance_m: Option<f64>,
-    /// Ticks after which some pair was closer than the safety radius.
-    pub safety_violations: u64,
-    /// Robot-steps whose safety QP was infeasible.
-    pub infeasible_solves: u64,
-    /// Inputs the world and the monitor dropped, by kind (`DropKind::summary_key`).
-    pub dropped: BTreeMap<String, u64>,
-    /// Simulated-time spans the monitor did not see as they happened: `down` while it was
-    /// down (restarted with `--resume`; the trajectories have no telemetry there, the rows
-    /// came from the world's ring of recent states), `lost` where no state reached it, live
-    /// or from the ring (those ticks have no rows). Every total above comes from the
-    /// world's cumulative counters and is complete.
-    pub monitor_gaps: Vec<Gap>,
-    /// Spans of ticks whose states the monitor took from the world's ring after missing
-    /// them (its own stall, or its restart): their rows are complete, their opinions only
-    /// where the agents' telemetry still reached the monitor.
-    #[serde(default)]
-    pub monitor_recovered: Vec<Recovered>,
-    /// The grid of the streamed tables: which ticks have rows in `timeseries.csv` and
-    /// `trajectories.csv` (absent in summaries written before it was recorded).
-    #[serde(default)]
-    pub row_grid: Option<RowGrid>,
-    /// The arena and its patches, for a reader that draws the run (`nodswarm view`).
-    pub arena: ArenaGeometry,
-    pub wall: WallClock,
-}
-
-/// Which ticks have rows: a sample of `timeseries.csv` at the first tick at or past every
-/// multiple of `sample_every_s` (and the last tick), a row per robot in
-/// `trajectories.csv` at every multiple of `trajectory_every_ticks` (and the last tick).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct RowGrid {
-    pub sample_every_s: f64,
-    pub trajectory_every_ticks: u64,
-}
-
-/// The live statistics published as JSON on the bus.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Stats {
-    pub tick: u64,
-    pub ticks_total: u64,
-    pub t_s: f64,
-    pub finished: bool,
-    pub agents: u32,
-    pub agents_alive: u32,
-    pub allocation: Allocation,
-    pub switches_total: u64,
-    pub switches_per_agent: Vec<u64>,
-    pub collected: [u64; 2],
-    pub remaining: [u64; 2],
-    /// Pieces per simulated second over the whole run so far.
-    pub collection_rate_per_s: f64,
-    pub ticks_per_s: f64,
-    pub deaths: u32,
-    pub missed_commands: u64,
-}
-
 /// Everything the monitor knows; it serializes whole, so that a restarted monitor continues
 /// from its last snapshot.
 #[derive(Debug, Default, Clone, Serialize, Deserialize)]
@@ -207,6 +99,10 @@ pub struct Aggregator {
     /// Inputs dropped, by `DropKind::summary_key`.
     #[serde(default)]
     dropped: BTreeMap<String, u64>,
+    /// The agents' recent opinions by tick, for the samples of states taken before the
+    /// telemetry of the ticks before them.
+    #[serde(default)]
+    opinions: OpinionHistory,
     /// Ticks below this have their rows on disk already, written by an earlier monitor
     /// whose snapshot was lost (`adopt_rows`).
     #[serde(default)]
@@ -419,9 +315,17 @@ impl Aggregator {
         if due {
             let allocation = self.allocation();
             if let Some(s) = &self.state {
-                self.series.record(s, allocation);
+                // Live, the newest opinions are those before this tick; otherwise the
+                // telemetry of the ticks before it is still to come.
+                if live {
+                    self.series.record(s, allocation);
+                } else {
+                    self.series.record_unsettled(s, allocation);
+                }
             }
         }
+        let floor = self.series.oldest_unsettled().unwrap_or(self.next_tick());
+        self.opinions.forget_before(floor);
     }
 
     /// Telemetry of a robot of the run, with finite numbers, is taken; other telemetry
@@ -431,6 +335,9 @@ impl Aggregator {
             return self.drop_input(kind);
         }
         self.trajectories.on_telemetry(&t);
+        if t.tick <= self.next_tick().saturating_add(SETTLE_TICKS) {
+            self.opinions.on_telemetry(&t);
+        }
         let newer = self
             .telemetry
             .get(&t.agent)
@@ -697,7 +604,9 @@ impl Aggregator {
     pub fn drain_rows(&mut self) -> StreamedRows {
         let dt_s = self.dt_s();
         StreamedRows {
-            timeseries: self.series.drain(),
+            timeseries: self
+                .series
+                .drain(self.trajectories.settled_below(), &self.opinions),
             trajectories: self.trajectories.drain(dt_s),
         }
     }
@@ -715,7 +624,7 @@ impl Aggregator {
         }
         let dt_s = self.dt_s();
         StreamedRows {
-            timeseries: self.series.drain(),
+            timeseries: self.series.drain_all(&self.opinions),
             trajectories: self.trajectories.drain_all(dt_s),
         }
     }
@@ -759,64 +668,13 @@ impl Aggregator {
     /// What a live view draws now (none before the first state).
     pub fn frame(&self) -> Option<Frame> {
         let s = self.state.as_ref()?;
-        let robots: Vec<RobotView> = s
-            .robots
-            .iter()
-            .map(|r| {
-                let tel = self.telemetry.get(&r.id);
-                RobotView {
-                    id: r.id,
-                    x: r.position.x,
-                    y: r.position.y,
-                    z: tel.map(|t| t.z),
-                    b: tel.map(|t| t.b),
-                    q: tel.map(|t| t.q),
-                    patch: view::patch_number(r.patch),
-                    switches: r.switches,
-                    alive: r.alive,
-                }
-            })
-            .collect();
-        // The trash of the state's tick, like its counts: the ledger follows events, which
-        // can be ticks ahead of the newest state (`view::trash_at`).
-        let initial: u64 = s.patches.iter().map(|p| p.initial).sum();
-        let trash = self
-            .ledger
-            .pieces()
-            .iter()
-            .enumerate()
-            .filter(|(i, p)| {
-                view::trash_at(p, (*i as u64) < initial, s.t_s) == view::TrashAt::OnGround
-            })
-            .map(|(_, p)| [p.x, p.y])
-            .collect();
-        // Only the tail is looked at: the listed kinds among the latest events.
-        let mut notices: Vec<Notice> = self
-            .feed
-            .events()
-            .iter()
-            .rev()
-            .filter(|e| view::is_notice(&e.kind))
-            .take(view::NOTICES)
-            .map(|e| Notice::of(&EventRow::new(e)))
-            .collect();
-        notices.reverse();
-        Some(Frame {
-            tick: s.tick,
-            t_s: s.t_s,
-            ticks_total: s.ticks_total,
-            finished: s.finished,
-            arena: s.arena,
-            alive: robots.iter().filter(|r| r.alive).count() as u32,
-            robots,
-            trash,
-            patches: [0, 1].map(|i| PatchView {
-                collected: s.patches[i].collected,
-                remaining: s.patches[i].remaining,
-            }),
-            allocation: self.allocation(),
-            notices,
-        })
+        Some(view::live_frame(
+            s,
+            &self.telemetry,
+            self.ledger.pieces(),
+            self.feed.events(),
+            self.allocation(),
+        ))
     }
 
     /// The rows of `events.csv`: every event taken, in seq order.
@@ -829,7 +687,9 @@ impl Aggregator {
 mod tests {
     use super::*;
     use nalgebra::Vector2;
-    use nodswarm_protocol::{EventKind, PatchGeometry, PatchTrash, RobotSnapshot, WorldCounters};
+    use nodswarm_protocol::{
+        ArenaGeometry, EventKind, PatchGeometry, PatchTrash, RobotSnapshot, WorldCounters,
+    };
 
     const TICKS: u64 = 10;
     const RUN: u64 = 77;
@@ -1381,6 +1241,74 @@ mod tests {
             a.held_rows(),
             3 * (SETTLE_TICKS as usize + 1) + a.drain_rows().timeseries.len()
         );
+    }
+
+    /// A stall: the states of ticks 4 to 8 come from the world's ring, then the live state
+    /// of tick 9, all before the agents' telemetry of those ticks, which comes after them
+    /// behind the bus's late copies of the states. Each sample of the span counts the
+    /// opinions before its tick, as the samples of a run without the stall do, not those
+    /// the aggregate held when it took the states.
+    #[test]
+    fn the_samples_of_ticks_taken_from_the_ring_count_the_opinions_of_their_ticks() {
+        let z = |agent: u32, tick: u64| {
+            if (tick + u64::from(agent)) % 4 < 2 {
+                0.3
+            } else {
+                -0.3
+            }
+        };
+        let tell = |a: &mut Aggregator, tick: u64| {
+            for agent in 0..3 {
+                assert_eq!(
+                    a.on_telemetry(telemetry(agent, tick, z(agent, tick))),
+                    Verdict::Taken
+                );
+            }
+        };
+        let (mut live, mut stalled) = (Aggregator::new(1.0, 1), Aggregator::new(1.0, 1));
+        for tick in 0..TICKS {
+            assert_eq!(
+                publish_until(&mut live, tick),
+                Verdict::Taken,
+                "tick {tick}"
+            );
+            tell(&mut live, tick);
+        }
+        for tick in 0..=3 {
+            assert_eq!(
+                publish_until(&mut stalled, tick),
+                Verdict::Taken,
+                "tick {tick}"
+            );
+            tell(&mut stalled, tick);
+        }
+        for e in published_before(9) {
+            let _ = stalled.on_event(e);
+        }
+        for tick in 4..=8 {
+            assert_eq!(stalled.on_recovered_state(state(tick)), Verdict::Taken);
+        }
+        assert_eq!(stalled.on_state(state(9)), Verdict::Taken);
+        for tick in 4..=8 {
+            let late = Verdict::Dropped(DropKind::LateStateAfterStall);
+            assert_eq!(stalled.on_state(state(tick)), late);
+            tell(&mut stalled, tick);
+        }
+        tell(&mut stalled, 9);
+        for a in [&mut live, &mut stalled] {
+            assert_eq!(a.on_log_chunk(chunk(0, 11)).dropped, vec![]);
+            assert_eq!(a.on_state(state(TICKS)), Verdict::Taken);
+        }
+        let (want, got) = (live.drain_all_rows(), stalled.drain_all_rows());
+        let counts = |rows: &StreamedRows| -> Vec<(u64, u32, u32)> {
+            let a = |s: &Sample| (s.tick, s.allocation.z_positive, s.allocation.z_negative);
+            rows.timeseries.iter().map(a).collect()
+        };
+        // The opinions changed during the stall: at tick 6 they are not those of tick 3.
+        assert_eq!(counts(&want)[2..4], [(4, 2, 1), (6, 1, 2)]);
+        assert_eq!(counts(&got), counts(&want));
+        assert_eq!(got.timeseries, want.timeseries);
+        assert_eq!(got.trajectories, want.trajectories);
     }
 
     #[test]

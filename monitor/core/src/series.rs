@@ -1,10 +1,18 @@
 //! The simulated-time series (`timeseries.csv`): one sample of the allocation and the
 //! world's totals every `sample_every_s` of simulated time, and at the end. It owns only
 //! the grid and the samples not yet handed out (`drain`: a sample is final when taken, and
-//! is appended to the file); the allocation it records is computed by the aggregator.
+//! is appended to the file); the allocation it records is computed by the aggregator. A
+//! sample of a state taken before the telemetry of the ticks before it came (from the
+//! world's ring, after a stall or a restart) waits, with every sample after it, until
+//! that telemetry has settled, and its opinion counts are then taken from the agents'
+//! opinions of those ticks (`opinions`).
+
+use std::collections::BTreeSet;
 
 use nodswarm_protocol::WorldState;
 use serde::{Deserialize, Serialize};
+
+use crate::opinions::OpinionHistory;
 
 /// Agents per patch, by position and by sign of z.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -39,6 +47,10 @@ pub struct TimeSeries {
     last_tick: Option<u64>,
     sample_every_s: f64,
     next_sample_t_s: f64,
+    /// The ticks of the samples held whose opinion counts wait for the telemetry of the
+    /// ticks before them.
+    #[serde(default)]
+    unsettled: BTreeSet<u64>,
 }
 
 impl TimeSeries {
@@ -92,9 +104,50 @@ impl TimeSeries {
         }
     }
 
-    /// Hands out the samples taken since the last call.
-    pub fn drain(&mut self) -> Vec<Sample> {
+    /// Records the sample of a state taken before the telemetry of the ticks before it
+    /// came: its opinion counts are taken when it is handed out.
+    pub fn record_unsettled(&mut self, state: &WorldState, allocation: Allocation) {
+        let before = self.samples.len();
+        self.record(state, allocation);
+        if self.samples.len() > before {
+            self.unsettled.insert(state.tick);
+        }
+    }
+
+    /// The tick of the oldest sample whose opinion counts wait.
+    pub fn oldest_unsettled(&self) -> Option<u64> {
+        self.unsettled.first().copied()
+    }
+
+    /// Hands out the samples taken since the last call, up to the first one whose opinion
+    /// counts still wait: a waiting sample of tick k is counted from `opinions` once the
+    /// telemetry of the ticks before `settled_below` has come (k <= `settled_below`).
+    pub fn drain(&mut self, settled_below: u64, opinions: &OpinionHistory) -> Vec<Sample> {
+        self.settle(settled_below, opinions);
+        let waiting = self.oldest_unsettled().map_or(self.samples.len(), |tick| {
+            self.samples.partition_point(|s| s.tick < tick)
+        });
+        let kept = self.samples.split_off(waiting);
+        std::mem::replace(&mut self.samples, kept)
+    }
+
+    /// Hands out every sample (the end of the run, or of this monitor), the waiting ones
+    /// counted from the opinions that came.
+    pub fn drain_all(&mut self, opinions: &OpinionHistory) -> Vec<Sample> {
+        self.settle(u64::MAX, opinions);
         std::mem::take(&mut self.samples)
+    }
+
+    fn settle(&mut self, settled_below: u64, opinions: &OpinionHistory) {
+        let waiting = self.unsettled.split_off(&settled_below.saturating_add(1));
+        let settled = std::mem::replace(&mut self.unsettled, waiting);
+        for s in &mut self.samples {
+            if settled.contains(&s.tick) {
+                let (positive, negative) = opinions.counts_before(s.tick);
+                s.allocation.z_positive = positive;
+                s.allocation.z_negative = negative;
+            }
+        }
     }
 
     /// How many samples are held, not yet handed out.

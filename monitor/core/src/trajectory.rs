@@ -125,11 +125,14 @@ impl Trajectories {
     /// Hands out the rows of the settled ticks (by tick, then agent; times are
     /// `tick * dt_s`) and forgets them.
     pub fn drain(&mut self, dt_s: f64) -> Vec<TrajectoryRow> {
-        let below = self
-            .newest
+        self.drain_below(self.settled_below(), dt_s)
+    }
+
+    /// The ticks before this are settled: the telemetry of each has come.
+    pub fn settled_below(&self) -> u64 {
+        self.newest
             .min(self.live_newest)
-            .saturating_sub(SETTLE_TICKS);
-        self.drain_below(below, dt_s)
+            .saturating_sub(SETTLE_TICKS)
     }
 
     /// Hands out every recorded row (the end of the run, or of this monitor) and forgets

@@ -12,7 +12,7 @@
 
 use std::collections::BTreeMap;
 
-use nodswarm_protocol::{ArenaGeometry, EventKind, PatchId};
+use nodswarm_protocol::{ArenaGeometry, EventKind, PatchId, Telemetry, WorldEvent, WorldState};
 use serde::Serialize;
 
 use crate::ledger::Piece;
@@ -132,6 +132,70 @@ pub struct Frame {
     pub alive: u32,
     /// The latest `NOTICES` listed events, oldest first.
     pub notices: Vec<Notice>,
+}
+
+/// The frame of a live aggregate: the newest state `s`, each agent's newest telemetry,
+/// the trash the event feed placed and picked (`pieces`), the feed's events and the
+/// allocation now.
+pub fn live_frame(
+    s: &WorldState,
+    telemetry: &BTreeMap<u32, Telemetry>,
+    pieces: &[Piece],
+    events: &[WorldEvent],
+    allocation: Allocation,
+) -> Frame {
+    let robots: Vec<RobotView> = s
+        .robots
+        .iter()
+        .map(|r| {
+            let tel = telemetry.get(&r.id);
+            RobotView {
+                id: r.id,
+                x: r.position.x,
+                y: r.position.y,
+                z: tel.map(|t| t.z),
+                b: tel.map(|t| t.b),
+                q: tel.map(|t| t.q),
+                patch: patch_number(r.patch),
+                switches: r.switches,
+                alive: r.alive,
+            }
+        })
+        .collect();
+    // The trash of the state's tick, like its counts: the ledger follows events, which
+    // can be ticks ahead of the newest state (`trash_at`).
+    let initial: u64 = s.patches.iter().map(|p| p.initial).sum();
+    let trash = pieces
+        .iter()
+        .enumerate()
+        .filter(|(i, p)| trash_at(p, (*i as u64) < initial, s.t_s) == TrashAt::OnGround)
+        .map(|(_, p)| [p.x, p.y])
+        .collect();
+    // Only the tail is looked at: the listed kinds among the latest events.
+    let mut notices: Vec<Notice> = events
+        .iter()
+        .rev()
+        .filter(|e| is_notice(&e.kind))
+        .take(NOTICES)
+        .map(|e| Notice::of(&EventRow::new(e)))
+        .collect();
+    notices.reverse();
+    Frame {
+        tick: s.tick,
+        t_s: s.t_s,
+        ticks_total: s.ticks_total,
+        finished: s.finished,
+        arena: s.arena,
+        alive: robots.iter().filter(|r| r.alive).count() as u32,
+        robots,
+        trash,
+        patches: [0, 1].map(|i| PatchView {
+            collected: s.patches[i].collected,
+            remaining: s.patches[i].remaining,
+        }),
+        allocation,
+        notices,
+    }
 }
 
 /// One point of the allocation plot.

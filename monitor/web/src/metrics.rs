@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
-use nodswarm_monitor_core::aggregate::WallClock;
+use nodswarm_monitor_core::summary::WallClock;
 use nodswarm_monitor_core::Aggregator;
 use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
 use prometheus_client::metrics::counter::ConstCounter;

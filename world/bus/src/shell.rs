@@ -5,7 +5,7 @@
 //!
 //! - `inputs`: every declaration the world listens on, each feeding one bounded `Inbox`
 //!   with an `Input`; callbacks only decode and `try_send`.
-//! - `outputs`: the publishers, and the commit-then-publish of every event.
+//! - `publish`: the publishers, and the commit-then-publish of every event.
 //! - `ring`: the recent states kept for a monitor that missed some.
 //! - `world_loop`: the loop state and one method per input; start, resume and the end;
 //!   its `clock` part: the lockstep and realtime ticks.
@@ -13,7 +13,7 @@
 
 mod inputs;
 mod options;
-mod outputs;
+mod publish;
 mod ring;
 mod world_loop;
 
@@ -22,11 +22,11 @@ use nodswarm_protocol::WorldState;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-use crate::persist::Store;
 use nodswarm_world_core::World;
+use nodswarm_world_files::Store;
 
 pub use self::options::{Clock, WorldError, WorldOptions};
-use self::outputs::Outputs;
+use self::publish::Outputs;
 use self::world_loop::WorldLoop;
 
 /// Runs the world until its last tick (or `shutdown`), and returns its final state.

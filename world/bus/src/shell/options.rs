@@ -8,7 +8,7 @@ use nodswarm_bus::DeclareError;
 use nodswarm_protocol::codec;
 use nodswarm_protocol::keys::Keys;
 
-use crate::persist::PersistError;
+use nodswarm_world_files::PersistError;
 
 /// How the world keeps time.
 #[derive(Debug, Clone, Copy, PartialEq)]

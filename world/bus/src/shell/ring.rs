@@ -5,8 +5,12 @@
 //! `states-b.log`: each state appended as a frame of length, CRC-32 and the encoded state;
 //! the two files take turns, each up to half of `RING_BYTES`), so that a world killed and
 //! resumed still serves the states it published before the kill, up to its checkpoint.
-//! Not fsynced: the ring is a convenience for the monitor, the checkpoint is what a resume
-//! relies on. Nothing here publishes.
+//! A process kill keeps what was written (the kernel holds the pages); a machine crash
+//! keeps only what was fsynced. The ring is as durable as the world's store: without
+//! `durable` nothing is fsynced, with it the shell syncs the ring before each checkpoint
+//! (`sync`), and a file is synced before the other one is emptied, so that a world resumed
+//! after a crash from the checkpoint of tick k finds every state published before it on
+//! disk (all of them up to k - 1; it publishes k again itself). Nothing here publishes.
 
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -45,6 +49,10 @@ struct RingFiles {
     file: File,
     current: usize,
     len: u64,
+    /// Whether `sync` fsyncs (the store's `durable`).
+    durable: bool,
+    /// The bytes of the current file known to be on disk: fsynced, or read at the open.
+    synced_len: u64,
 }
 
 impl StateRing {
@@ -54,8 +62,14 @@ impl StateRing {
     }
 
     /// The ring of the state folder `dir`: with `resumed_at` (the checkpoint's tick) the
-    /// states a previous world of the run left there up to that tick, else empty files.
-    pub(super) fn open(dir: &Path, resumed_at: Option<u64>) -> std::io::Result<Self> {
+    /// states a previous world of the run left there up to that tick, else empty files;
+    /// `durable` as the world's store is (then the files and the folder's entries for
+    /// them are on disk before this returns).
+    pub(super) fn open(
+        dir: &Path,
+        resumed_at: Option<u64>,
+        durable: bool,
+    ) -> std::io::Result<Self> {
         let paths = FILES.map(|f| dir.join(f));
         let mut ring = Self::default();
         let mut current = 0;
@@ -101,13 +115,32 @@ impl StateRing {
         }
         let mut file = file;
         file.seek(SeekFrom::Start(keep_len))?;
+        if durable {
+            file.sync_data()?;
+            File::open(dir)?.sync_all()?;
+        }
         ring.disk = Some(RingFiles {
             paths,
             file,
             current,
             len: keep_len,
+            durable,
+            synced_len: keep_len,
         });
         Ok(ring)
+    }
+
+    /// Before a checkpoint (with `durable`): fsyncs what was appended since the last sync,
+    /// so that no checkpoint reaches the disk before the states published ahead of it. A
+    /// file that cannot be synced leaves the ring in memory only (said once), as one that
+    /// cannot be written does.
+    pub(super) fn sync(&mut self) {
+        if let Some(d) = &mut self.disk {
+            if let Err(e) = d.sync() {
+                warn!("the ring of states is kept in memory only from now on: {e}");
+                self.disk = None;
+            }
+        }
     }
 
     /// Keeps `state`, whose encoding is `encoded`, and appends it to the files. A tick
@@ -169,14 +202,26 @@ impl RingFiles {
     /// written next (so the two hold at least the newest half of the ring, at most all).
     fn append(&mut self, encoded: &[u8]) -> std::io::Result<()> {
         if self.len > (RING_BYTES / 2) as u64 {
+            // The newest half must be on disk before the older one is emptied.
+            self.sync()?;
             self.current = 1 - self.current;
             self.file = File::create(&self.paths[self.current])?;
             self.len = 0;
+            self.synced_len = 0;
         }
         let mut frame = Vec::with_capacity(8 + encoded.len());
-        crate::persist::push_frame_bytes(&mut frame, encoded);
+        nodswarm_world_files::push_frame_bytes(&mut frame, encoded);
         self.file.write_all(&frame)?;
         self.len += frame.len() as u64;
+        Ok(())
+    }
+
+    /// Fsyncs the current file if it has bytes not known to be on disk (with `durable`).
+    fn sync(&mut self) -> std::io::Result<()> {
+        if self.durable && self.synced_len < self.len {
+            self.file.sync_data()?;
+            self.synced_len = self.len;
+        }
         Ok(())
     }
 }
@@ -186,7 +231,7 @@ impl RingFiles {
 fn read_frames(bytes: &[u8]) -> (Kept, u64) {
     let mut states: Kept = Vec::new();
     let mut end = 0;
-    for (body, next) in crate::persist::intact_frames(bytes, MAX_FRAME_BYTES) {
+    for (body, next) in nodswarm_world_files::intact_frames(bytes, MAX_FRAME_BYTES) {
         let Ok(state) = codec::decode::<WorldState>(body) else {
             break;
         };
@@ -250,7 +295,7 @@ mod tests {
     #[test]
     fn a_resumed_world_serves_the_states_its_predecessor_published_up_to_its_checkpoint() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let mut ring = StateRing::open(dir.path(), None).expect("opened");
+        let mut ring = StateRing::open(dir.path(), None, false).expect("opened");
         for tick in 0..20 {
             let (s, b) = state(tick);
             ring.push(&s, &b);
@@ -262,7 +307,7 @@ mod tests {
         f.write_all(&[9, 0, 0, 0, 1, 2]).expect("write");
         drop(f);
         // The checkpoint is at tick 17: later states are dropped.
-        let mut ring = StateRing::open(dir.path(), Some(17)).expect("reopened");
+        let mut ring = StateRing::open(dir.path(), Some(17), false).expect("reopened");
         assert_eq!(
             ticks(&ring.chunk(0, u64::MAX)),
             (0..=17).collect::<Vec<_>>()
@@ -273,10 +318,37 @@ mod tests {
             ring.push(&s, &b);
         }
         drop(ring);
-        let ring = StateRing::open(dir.path(), Some(18)).expect("reopened");
+        let ring = StateRing::open(dir.path(), Some(18), false).expect("reopened");
         assert_eq!(
             ticks(&ring.chunk(0, u64::MAX)),
             (0..=18).collect::<Vec<_>>()
         );
+    }
+
+    /// What a machine crash can leave at worst: each file cut to the bytes the ring knows
+    /// to be on disk (fsynced, or read at its open).
+    fn crash(ring: StateRing) {
+        let d = ring.disk.expect("on disk");
+        d.file.set_len(d.synced_len).expect("cut");
+    }
+
+    #[test]
+    fn after_a_crash_a_durable_ring_serves_every_state_published_before_the_checkpoint() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut ring = StateRing::open(dir.path(), None, true).expect("opened");
+        // The world's order in each tick: the commit (the ring synced, then the
+        // checkpoint of the tick), then the tick's state published. The machine crashes
+        // just after the checkpoint of tick 12 reached the disk, before its state.
+        for tick in 0..12 {
+            ring.sync();
+            let (s, b) = state(tick);
+            ring.push(&s, &b);
+        }
+        ring.sync();
+        crash(ring);
+        // Resumed from that checkpoint, the world serves ticks 0 to 11 from the files (it
+        // publishes tick 12 again itself).
+        let ring = StateRing::open(dir.path(), Some(12), true).expect("reopened");
+        assert_eq!(ticks(&ring.chunk(0, u64::MAX)), (0..12).collect::<Vec<_>>());
     }
 }

@@ -1,8 +1,8 @@
 //! The world's loop: its state in one struct (`WorldLoop`) and one method per input, like
 //! a server's handler applying one command at a time; the wait before tick 0 (`start`),
 //! after a restart (`resume`), and after the last tick (`finish`); the ticks themselves
-//! are its part `clock`. It changes the world only through the core's methods, and
-//! publishes only through `Outputs`.
+//! are its part `clock`, which drives the clock's own type (`TickClock`). It changes the
+//! world only through the core's methods, and publishes only through `Outputs`.
 
 mod clock;
 mod stall;
@@ -10,7 +10,6 @@ mod stall;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::time::Duration;
 
-use nalgebra::Vector2;
 use nodswarm_bus::{InboxReceiver, Lost};
 use nodswarm_protocol::wall::session_token;
 use nodswarm_protocol::{
@@ -24,9 +23,10 @@ use tracing::{debug, info, warn};
 use zenoh::query::Query;
 use zenoh::Session;
 
+use self::clock::TickClock;
 use super::inputs::Input;
-use super::options::{Clock, WorldError, WorldOptions};
-use super::outputs::Outputs;
+use super::options::{WorldError, WorldOptions};
+use super::publish::Outputs;
 
 /// How long a finished world waits at most for a late monitor to take the final state.
 const MONITOR_LINGER: Duration = Duration::from_secs(30);
@@ -45,7 +45,7 @@ const PRESENCE_QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 const INTERRUPT_LINGER: Duration = Duration::from_secs(10);
 
 /// The world, what it writes to, what it reads from, and what the loop knows beyond the
-/// world: liveliness, drops, the latest commands.
+/// world: liveliness, drops, the clock.
 pub(super) struct WorldLoop {
     pub(super) world: World,
     pub(super) out: Outputs,
@@ -57,31 +57,18 @@ pub(super) struct WorldLoop {
     pub(super) opts: WorldOptions,
     pub(super) shutdown: CancellationToken,
     pub(super) monitor_alive: bool,
-    /// The world waited a join timeout for a gone monitor and went on without it: it
-    /// does not wait again until the monitor is back and gone once more.
-    pub(super) monitor_waived: bool,
     monitor_tokens: u32,
     /// The agent processes whose liveliness token is present, per robot id: a robot's
     /// agent is dead when its holder's instance leaves this set.
     tokens: HashMap<u32, BTreeSet<u64>>,
     drops: DropCounter,
-    /// Each robot's latest accepted command and its tick (the realtime clock uses them).
-    pub(super) latest: Vec<Option<(u64, Vector2<f64>)>>,
-    /// While a lockstep tick collects its commands: where an accepted one goes.
-    pub(super) slot: Option<TickSlot>,
-    /// When the next realtime tick ends.
-    pub(super) next_tick_at: Instant,
+    /// The lockstep or realtime clock, with the commands it collects.
+    clock: TickClock,
     /// The world's own stalls (SIGSTOP, starvation), measured by its clock.
     stalls: stall::StallWatch,
     /// Agents whose token went just after a stall of the world's own, and until when
     /// their token may come back before they count as dead (`stall`).
     suspects: BTreeMap<u32, Instant>,
-}
-
-/// The commands of the lockstep tick being collected, and the agents still owing one.
-pub(super) struct TickSlot {
-    pub(super) commands: Vec<Option<Vector2<f64>>>,
-    pub(super) pending: BTreeSet<u32>,
 }
 
 /// What a bounded wait for one input ended with.
@@ -101,7 +88,11 @@ impl WorldLoop {
         opts: WorldOptions,
         shutdown: CancellationToken,
     ) -> Self {
-        let n = world.robot_count() as usize;
+        let clock = TickClock::new(
+            opts.clock,
+            world.robot_count() as usize,
+            opts.wait_for_monitor,
+        );
         Self {
             world,
             out,
@@ -111,13 +102,10 @@ impl WorldLoop {
             opts,
             shutdown,
             monitor_alive: false,
-            monitor_waived: false,
             monitor_tokens: 0,
             tokens: HashMap::new(),
             drops: DropCounter::default(),
-            latest: vec![None; n],
-            slot: None,
-            next_tick_at: Instant::now(),
+            clock,
             stalls: stall::StallWatch::start(),
             suspects: BTreeMap::new(),
         }
@@ -140,7 +128,7 @@ impl WorldLoop {
         } else {
             self.start().await?;
         }
-        self.next_tick_at = Instant::now();
+        self.clock.start_ticks();
         while !self.world.is_finished() {
             // A tick with no live agent waits for nothing, so nothing in it looks at the
             // stop: without this a world whose agents are all gone ignored SIGINT and
@@ -198,7 +186,9 @@ impl WorldLoop {
                         "join timeout: starting with the agents present"
                     );
                     // The monitor had the same time: the ticks do not wait for it again.
-                    self.monitor_waived = !self.monitor_alive;
+                    if !self.monitor_alive {
+                        self.clock.waive_monitor();
+                    }
                     break;
                 }
             }
@@ -277,7 +267,7 @@ impl WorldLoop {
         if self.world.is_finished() {
             return self.finish().await;
         }
-        self.slot = None;
+        self.clock.abandon_tick();
         let tick = self.world.tick();
         let event = self.world.event(EventKind::Interrupted);
         self.out.commit(&self.world, vec![event]).await?;
@@ -439,22 +429,14 @@ impl WorldLoop {
         Ok(())
     }
 
-    /// Whether `cmd` is the robot's latest accepted command, for the same tick, again.
-    fn is_repeat(&self, cmd: &Command) -> bool {
-        self.latest.get(cmd.agent as usize).copied().flatten() == Some((cmd.tick, cmd.velocity))
-    }
-
     /// A command: kept as the robot's latest, and, during a lockstep tick, as its command
     /// for this tick; a refused one is dropped and counted.
     fn on_command(&mut self, cmd: Command) {
-        let max_age_ticks = match self.opts.clock {
-            Clock::Lockstep { .. } => 0,
-            Clock::Realtime { max_age_ticks } => max_age_ticks,
-        };
+        let max_age_ticks = self.clock.max_age_ticks();
         let tick = self.world.tick();
         let check = match self.world.check_command(&cmd) {
             Err(CommandRejection::StaleTick) if tick - cmd.tick <= max_age_ticks => Ok(()),
-            Err(CommandRejection::StaleTick) if self.is_repeat(&cmd) => {
+            Err(CommandRejection::StaleTick) if self.clock.is_repeat(&cmd) => {
                 // The same command again, for a tick that ended with it: a slow agent
                 // answering an observation the world re-sent while the first answer was
                 // on its way. Nothing bad came in, so nothing is dropped or counted.
@@ -469,18 +451,7 @@ impl WorldLoop {
         };
         match check {
             // `check_command` accepted it, so its robot exists: the slots do too.
-            Ok(()) => {
-                let id = cmd.agent as usize;
-                if let Some(latest) = self.latest.get_mut(id) {
-                    *latest = Some((cmd.tick, cmd.velocity));
-                }
-                if let Some(slot) = self.slot.as_mut().filter(|_| cmd.tick == tick) {
-                    if let Some(command) = slot.commands.get_mut(id) {
-                        *command = Some(cmd.velocity);
-                    }
-                    slot.pending.remove(&cmd.agent);
-                }
-            }
+            Ok(()) => self.clock.accept(&cmd, tick),
             // Future ticks cannot come from an honest agent; duplicates of the current tick
             // after a resend are harmless and accepted above.
             Err(rejection) => {
@@ -537,9 +508,7 @@ impl WorldLoop {
                 tick = self.world.tick(),
                 "its agent is gone: the robot stops"
             );
-            if let Some(slot) = &mut self.slot {
-                slot.pending.remove(&id);
-            }
+            self.clock.agent_gone(id);
             self.out.commit(&self.world, vec![event]).await?;
         }
         Ok(())
@@ -596,7 +565,7 @@ impl WorldLoop {
         }
         self.monitor_alive = self.monitor_tokens > 0;
         if self.monitor_alive {
-            self.monitor_waived = false;
+            self.clock.monitor_back();
         }
     }
 

@@ -1,21 +1,177 @@
-//! How the world's loop keeps time (a part of `WorldLoop`, split from its file): one tick of the lockstep clock (every live agent's command,
-//! or the deadline) or of the realtime clock (fixed wall-clock ticks, each agent's latest
-//! command), and the lockstep pause while the monitor is gone. The commands go to the core
-//! in robot-id order; nothing here touches the world's state except through its methods.
+//! The world's clock (`TickClock`) and the loop's ticks that drive it. The lockstep clock
+//! ends a tick when every live agent's command for it is in, or at the deadline; the
+//! realtime clock ends it after `dt_s` of wall-clock time, taking each agent's latest
+//! command; and in lockstep the clock pauses while the monitor is gone. `TickClock` owns
+//! what the clocks keep between inputs (each robot's latest command, the commands of the
+//! tick being collected, when the realtime tick ends, whether the monitor's absence was
+//! waived) and decides from it; `WorldLoop::tick` hands it every command and death and
+//! waits on the inbox while it says the tick is not over. The commands go to the core in
+//! robot-id order; nothing here touches the world's state except through its methods.
 
 use std::collections::BTreeSet;
 use std::time::Duration;
 
 use nalgebra::Vector2;
+use nodswarm_protocol::Command;
 use tokio::time::Instant;
 use tracing::{info, warn};
 
-use super::{TickSlot, Waited, WorldLoop};
+use super::{Waited, WorldLoop};
+use crate::shell::options::{Clock, WorldError};
 
 /// Inputs a tick takes from the inbox before it begins, at most: a flood delays a tick by
 /// this much work, never more.
 const WAITING_MAX: usize = 1024;
-use crate::shell::options::{Clock, WorldError};
+
+/// The clock's state: how it keeps time and what it keeps between inputs.
+pub(super) struct TickClock {
+    mode: Clock,
+    /// Whether the lockstep clock waits for a gone monitor (`WorldOptions`).
+    wait_for_monitor: bool,
+    /// The clock waited a join timeout for a gone monitor and went on without it: it
+    /// does not wait again until the monitor is back and gone once more.
+    monitor_waived: bool,
+    /// Each robot's latest accepted command and its tick (the realtime clock uses them).
+    latest: Vec<Option<(u64, Vector2<f64>)>>,
+    /// While a lockstep tick collects its commands: where an accepted one goes.
+    slot: Option<TickSlot>,
+    /// When the next realtime tick ends.
+    next_tick_at: Instant,
+}
+
+/// The commands of the lockstep tick being collected, and the agents still owing one.
+struct TickSlot {
+    commands: Vec<Option<Vector2<f64>>>,
+    pending: BTreeSet<u32>,
+}
+
+impl TickClock {
+    pub(super) fn new(mode: Clock, robots: usize, wait_for_monitor: bool) -> Self {
+        Self {
+            mode,
+            wait_for_monitor,
+            monitor_waived: false,
+            latest: vec![None; robots],
+            slot: None,
+            next_tick_at: Instant::now(),
+        }
+    }
+
+    /// The first tick starts now (after the start or the resume).
+    pub(super) fn start_ticks(&mut self) {
+        self.next_tick_at = Instant::now();
+    }
+
+    /// How many ticks old a command may be and still count (for the current tick in
+    /// lockstep, none).
+    pub(super) fn max_age_ticks(&self) -> u64 {
+        match self.mode {
+            Clock::Lockstep { .. } => 0,
+            Clock::Realtime { max_age_ticks } => max_age_ticks,
+        }
+    }
+
+    /// Whether `cmd` is the robot's latest accepted command, for the same tick, again.
+    pub(super) fn is_repeat(&self, cmd: &Command) -> bool {
+        self.latest.get(cmd.agent as usize).copied().flatten() == Some((cmd.tick, cmd.velocity))
+    }
+
+    /// An accepted command, while the world stands at `tick`: the robot's latest, and,
+    /// during a lockstep tick, its command for this tick.
+    pub(super) fn accept(&mut self, cmd: &Command, tick: u64) {
+        let id = cmd.agent as usize;
+        if let Some(latest) = self.latest.get_mut(id) {
+            *latest = Some((cmd.tick, cmd.velocity));
+        }
+        if let Some(slot) = self.slot.as_mut().filter(|_| cmd.tick == tick) {
+            if let Some(command) = slot.commands.get_mut(id) {
+                *command = Some(cmd.velocity);
+            }
+            slot.pending.remove(&cmd.agent);
+        }
+    }
+
+    /// Robot `id`'s agent is gone: the tick waits for its command no more.
+    pub(super) fn agent_gone(&mut self, id: u32) {
+        if let Some(slot) = &mut self.slot {
+            slot.pending.remove(&id);
+        }
+    }
+
+    /// The tick being collected is abandoned (the world stopped by a signal).
+    pub(super) fn abandon_tick(&mut self) {
+        self.slot = None;
+    }
+
+    /// Whether the lockstep clock waits for the monitor before the next tick.
+    fn pauses_for_monitor(&self, monitor_alive: bool) -> bool {
+        matches!(self.mode, Clock::Lockstep { .. })
+            && self.wait_for_monitor
+            && !monitor_alive
+            && !self.monitor_waived
+    }
+
+    /// The monitor had its time (a join timeout) and is not there: the ticks do not wait
+    /// for it until it is back and gone once more.
+    pub(super) fn waive_monitor(&mut self) {
+        self.monitor_waived = true;
+    }
+
+    /// The monitor is back: when it goes again, the ticks wait for it again.
+    pub(super) fn monitor_back(&mut self) {
+        self.monitor_waived = false;
+    }
+
+    /// A lockstep tick begins: `robots` commands to collect, owed by `pending`.
+    fn open_slot(&mut self, robots: usize, pending: BTreeSet<u32>) {
+        self.slot = Some(TickSlot {
+            commands: vec![None; robots],
+            pending,
+        });
+    }
+
+    /// The agents that still owe this lockstep tick a command (none outside one).
+    fn pending(&self) -> BTreeSet<u32> {
+        self.slot
+            .as_ref()
+            .map(|s| s.pending.clone())
+            .unwrap_or_default()
+    }
+
+    fn is_collecting(&self) -> bool {
+        self.slot.as_ref().is_some_and(|s| !s.pending.is_empty())
+    }
+
+    /// The lockstep tick's commands, in robot-id order; the slot is closed.
+    fn close_slot(&mut self) -> Vec<Option<Vector2<f64>>> {
+        self.slot.take().map(|s| s.commands).unwrap_or_default()
+    }
+
+    /// When the realtime tick that begins now ends: `dt_s` after the last one ended.
+    fn realtime_tick_end(&mut self, dt_s: f64) -> Instant {
+        self.next_tick_at += Duration::from_secs_f64(dt_s);
+        self.next_tick_at
+    }
+
+    /// The realtime tick `tick`'s commands, in robot-id order: each robot's latest if it
+    /// is at most `max_age_ticks` old and its agent `is_alive`.
+    fn fresh_commands(
+        &self,
+        tick: u64,
+        max_age_ticks: u64,
+        is_alive: impl Fn(u32) -> bool,
+    ) -> Vec<Option<Vector2<f64>>> {
+        let mut commands: Vec<Option<Vector2<f64>>> = vec![None; self.latest.len()];
+        for (id, latest) in self.latest.iter().enumerate() {
+            if let Some((at, v)) = latest {
+                if tick.saturating_sub(*at) <= max_age_ticks && is_alive(id as u32) {
+                    commands[id] = Some(*v);
+                }
+            }
+        }
+        commands
+    }
+}
 
 impl WorldLoop {
     /// One tick: the scheduled trash and signals, the commands as the clock collects them,
@@ -57,10 +213,7 @@ impl WorldLoop {
     /// rows, so the world waits for it to come back (a restarted monitor), at most the
     /// join timeout, once: after that it goes on without it until it is back.
     pub(super) async fn wait_for_monitor(&mut self) -> Result<(), WorldError> {
-        let waits = matches!(self.opts.clock, Clock::Lockstep { .. })
-            && self.opts.wait_for_monitor
-            && !self.monitor_alive;
-        if !waits || self.monitor_waived {
+        if !self.clock.pauses_for_monitor(self.monitor_alive) {
             return Ok(());
         }
         warn!(
@@ -77,7 +230,7 @@ impl WorldLoop {
                         tick = self.world.tick(),
                         "no monitor within the join timeout: going on without it"
                     );
-                    self.monitor_waived = true;
+                    self.clock.waive_monitor();
                     break;
                 }
             }
@@ -101,17 +254,15 @@ impl WorldLoop {
         self.out
             .observe_all(&self.world, pending.iter().copied())
             .await?;
-        self.slot = Some(TickSlot {
-            commands: vec![None; self.world.robot_count() as usize],
-            pending,
-        });
+        self.clock
+            .open_slot(self.world.robot_count() as usize, pending);
         let collected = self.collect_lockstep(deadline, resend).await;
-        let slot = self.slot.take();
+        let commands = self.clock.close_slot();
         collected?;
-        Ok(slot.map(|s| s.commands).unwrap_or_default())
+        Ok(commands)
     }
 
-    /// The wait of `lockstep`, with its slot in place.
+    /// The wait of `lockstep`, with its slot open.
     async fn collect_lockstep(
         &mut self,
         deadline: Duration,
@@ -119,7 +270,7 @@ impl WorldLoop {
     ) -> Result<(), WorldError> {
         let deadline_at = Instant::now() + deadline;
         let mut resend_at = Instant::now() + resend;
-        while self.slot.as_ref().is_some_and(|s| !s.pending.is_empty()) {
+        while self.clock.is_collecting() {
             let judge_at = self.next_judgement();
             tokio::select! {
                 biased;
@@ -142,13 +293,13 @@ impl WorldLoop {
                         // read of every token took a sixth of the world's thread, and reading
                         // at every deadline made a slow tick slower still.
                         self.account_lost_inputs().await?;
-                        let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
+                        let pending = self.clock.pending();
                         let missed = pending.len() as u64;
                         self.world.count_missed_commands(missed);
                         warn!(tick = self.world.tick(), missed, agents = ?pending, "command deadline passed");
                         break;
                     }
-                    let pending = self.slot.as_ref().map(|s| s.pending.clone()).unwrap_or_default();
+                    let pending = self.clock.pending();
                     self.out.observe_all(&self.world, pending).await?;
                     resend_at += resend;
                 }
@@ -166,8 +317,7 @@ impl WorldLoop {
     ) -> Result<Vec<Option<Vector2<f64>>>, WorldError> {
         let ids: Vec<u32> = self.world.observed_agents().collect();
         self.out.observe_all(&self.world, ids).await?;
-        self.next_tick_at += Duration::from_secs_f64(self.world.scenario().dt_s);
-        let tick_end = self.next_tick_at;
+        let tick_end = self.clock.realtime_tick_end(self.world.scenario().dt_s);
         loop {
             tokio::select! {
                 biased;
@@ -179,15 +329,10 @@ impl WorldLoop {
                 }
             }
         }
-        let k = self.world.tick();
-        let mut commands: Vec<Option<Vector2<f64>>> = vec![None; self.latest.len()];
-        for (id, latest) in self.latest.iter().enumerate() {
-            if let Some((tick, v)) = latest {
-                if k.saturating_sub(*tick) <= max_age_ticks && self.world.is_alive(id as u32) {
-                    commands[id] = Some(*v);
-                }
-            }
-        }
+        let world = &self.world;
+        let commands = self
+            .clock
+            .fresh_commands(world.tick(), max_age_ticks, |id| world.is_alive(id));
         let live = self.world.observed_agents().count() as u64;
         let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
         self.world.count_missed_commands(live.saturating_sub(fresh));

@@ -28,7 +28,7 @@ const STALL_MIN: Duration = Duration::from_millis(250);
 
 /// How long after a stall a lost token is taken for the stall's doing: the router expires
 /// the links as it wakes, at once. Under the 3 s after a world fault within which the
-/// chaos checker does not time a death (`deploy/src/invariants.rs`).
+/// chaos checker does not time a death (`deploy/src/chaos/invariants/deaths.rs`).
 const STALL_BLAME: Duration = Duration::from_secs(2);
 
 /// How long a suspect's token has to come back: an agent's client reconnects within a
