@@ -232,17 +232,14 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
     Ok(())
 }
 
-/// The instants the figures of a run of `scenario` are measured from.
+/// What the figures of a run of `scenario` are measured from: its trash events (time and
+/// patch), the kill, whether it avoided collisions, and its patches' reach regions.
 fn moments(scenario: &Scenario, kill_s: Option<f64>) -> Moments {
     Moments {
-        trash_event_s: scenario
-            .trash
-            .events
-            .iter()
-            .map(|e| e.t_s)
-            .min_by(f64::total_cmp),
+        trash_events: metrics::trash_events(scenario),
         kill_s,
         safety: scenario.safety.enabled,
+        reach: Some(metrics::reach_regions(scenario)),
     }
 }
 
