@@ -11,6 +11,7 @@ pub mod metrics;
 mod report;
 pub mod spec;
 pub mod table;
+pub mod tune;
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
@@ -27,7 +28,7 @@ use rayon::prelude::*;
 use crate::folder::Claim;
 use crate::input::UsageError;
 use crate::sweep::metrics::{Moments, RunMetrics};
-use crate::sweep::spec::{Plan, Planned, Shard};
+use crate::sweep::spec::{Plan, Planned, Shard, Stage};
 use crate::sweep::table::{Manifest, Record};
 
 /// `nodswarm sweep`: what to do, with the spec planned and every flag checked.
@@ -75,6 +76,14 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
                 print_plan(&plan);
                 return Ok(());
             }
+            if plan.tune.is_some() && shard != Shard::WHOLE {
+                return Err(UsageError(format!(
+                    "--shard {}/{}: a sweep with [tune] runs whole: its held-out runs take \
+                     the setting that won over every tuning run, which no part holds alone",
+                    shard.index, shard.count
+                ))
+                .into());
+            }
             out.prepare()?;
             sweep(&plan, out.dir(), shard, jobs)?;
             if report {
@@ -83,6 +92,16 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
             Ok(())
         }
         SweepConfig::Merge { parts, out, report } => {
+            for part in &parts {
+                if table::manifest(part).is_ok_and(|m| m.identity.tune.is_some()) {
+                    return Err(UsageError(format!(
+                        "--merge: {} holds a sweep with [tune], which runs whole (its \
+                         held-out runs depend on every tuning run): there are no parts to join",
+                        part.display()
+                    ))
+                    .into());
+                }
+            }
             // The parts are read and checked before the old results go.
             let (m, n) = table::merge(&parts, out.dir(), || out.prepare())?;
             let out = out.dir();
@@ -102,14 +121,15 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
     }
 }
 
-/// `--plan`: the runs by case, with their robots and length.
+/// `--plan`: the runs by case, with their robots and length; then, with `[tune]`, the
+/// tuning and held-out stages.
 fn print_plan(plan: &Plan) {
-    println!("sweep {}: {} runs", plan.fingerprint, plan.runs.len());
+    println!("sweep {}: {} runs", plan.fingerprint, plan.runs_total());
     let mut i = 0;
-    while let Some(first) = plan.runs.get(i) {
+    while let Some(first) = plan.runs.get(i).filter(|r| r.stage == Stage::Ordinary) {
         let n = plan.runs[i..]
             .iter()
-            .take_while(|r| r.case == first.case)
+            .take_while(|r| r.case == first.case && r.stage == Stage::Ordinary)
             .count();
         let robot_ticks: u64 = plan.runs[i..i + n]
             .iter()
@@ -126,54 +146,43 @@ fn print_plan(plan: &Plan) {
         );
         i += n;
     }
+    if let Some(t) = &plan.identity.tune {
+        print!("{}", tune::plan_text(&plan.identity, t, &plan.grid_keys));
+    }
 }
 
-/// The columns of `runs.csv`: the run's identity, then its figures.
-fn columns(grid_keys: &[String]) -> Vec<String> {
+/// The columns of `runs.csv`: the run's identity (with `stage` and `tuned` before the
+/// seed when the sweep tunes), then its figures.
+fn columns(grid_keys: &[String], tuned: bool) -> Vec<String> {
     let mut c: Vec<String> = ["run", "case"].map(String::from).into();
     c.extend(grid_keys.iter().cloned());
+    if tuned {
+        c.extend(["stage", "tuned"].map(String::from));
+    }
     c.extend(["seed", "policy", "random_rate_per_s"].map(String::from));
     c.extend(metrics::COLUMNS.iter().map(|s| s.to_string()));
     c
 }
 
-/// Runs the part `shard` of `plan` into `out`, skipping the runs already there.
+/// Runs the part `shard` of `plan` into `out`, skipping the runs already there. With
+/// `[tune]` (whole sweeps only), stage 1 runs the ordinary and tuning runs; the winners
+/// are then chosen from the rows in `runs.csv` (so a resumed sweep chooses the same), and
+/// stage 2 runs the held-out runs.
 fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
     let manifest = Manifest {
         fingerprint: plan.fingerprint.clone(),
-        runs_total: plan.runs.len(),
+        runs_total: plan.runs_total(),
         shard,
         grid_keys: plan.grid_keys.clone(),
-        columns: columns(&plan.grid_keys),
+        columns: columns(&plan.grid_keys, plan.tune.is_some()),
         identity: plan.identity.clone(),
     };
     let (mut appender, done) = table::open(out, &manifest)?;
     let mine: Vec<&Planned> = plan.runs.iter().filter(|r| shard.holds(r.index)).collect();
-    let pending: Vec<&Planned> = mine
-        .iter()
-        .copied()
-        .filter(|r| !done.contains(&r.index))
-        .collect();
-    eprintln!(
-        "sweep {}: {} runs{}, {} done, {} to run on {jobs} threads; results in {}",
-        plan.fingerprint,
-        mine.len(),
-        if shard == Shard::WHOLE {
-            String::new()
-        } else {
-            format!(
-                " in part {}/{} of {}",
-                shard.index,
-                shard.count,
-                plan.runs.len()
-            )
-        },
-        mine.len() - pending.len(),
-        pending.len(),
-        out.join(table::RUNS).display()
-    );
-    let bar =
-        ProgressBar::new(mine.len() as u64).with_position((mine.len() - pending.len()) as u64);
+    let mine_n = mine.len() + (plan.runs_total() - plan.runs.len());
+    let done_n = done.iter().filter(|r| shard.holds(**r)).count();
+    announce(plan, shard, (mine_n, done_n), jobs, out);
+    let bar = ProgressBar::new(mine_n as u64).with_position(done_n as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta}")
             .context("progress template")?
@@ -183,53 +192,118 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
         .num_threads(jobs)
         .build()
         .context("cannot start the sweep's threads")?;
-    let (tx, rx) = mpsc::channel::<(usize, Result<Record>)>();
-    let mut failures = Vec::new();
-    // Set when a row cannot be written (a full disk): the runs not started are not.
-    let stop = std::sync::atomic::AtomicBool::new(false);
-    std::thread::scope(|s| -> Result<()> {
-        s.spawn(|| {
-            pool.install(|| {
-                pending.par_iter().for_each_with(tx, |tx, run| {
-                    if stop.load(std::sync::atomic::Ordering::Relaxed) {
-                        return;
-                    }
-                    // The receiver outlives every sender; a send fails only if it is gone.
-                    let _ = tx.send((run.index, run_one(run)));
+    let columns_tuned = plan.tune.is_some();
+    let pending: Vec<&Planned> = mine
+        .into_iter()
+        .filter(|r| !done.contains(&r.index))
+        .collect();
+    let mut batch = Batch {
+        appender: &mut appender,
+        bar: &bar,
+        pool: &pool,
+        out,
+        columns_tuned,
+    };
+    batch.run(&pending)?;
+    if plan.tune.is_some() {
+        let (_, rows) = table::read(out)?;
+        let winners = tune::winners(&plan.identity, &manifest.columns, &rows)?;
+        let held_out = plan.held_out(&winners)?;
+        tune::check_held_out_rows(&held_out, &manifest.columns, &rows)?;
+        let pending: Vec<&Planned> = held_out
+            .iter()
+            .filter(|r| !done.contains(&r.index))
+            .collect();
+        batch.run(&pending)?;
+    }
+    bar.finish_and_clear();
+    table::sort(out, &manifest)?;
+    println!("{mine_n} runs in {}", out.join(table::RUNS).display());
+    Ok(())
+}
+
+/// The line a sweep starts with: its runs (`mine_n` in this part, `done_n` of them done)
+/// and where the results go.
+fn announce(plan: &Plan, shard: Shard, (mine_n, done_n): (usize, usize), jobs: usize, out: &Path) {
+    eprintln!(
+        "sweep {}: {mine_n} runs{}, {done_n} done, {} to run on {jobs} threads; results in {}",
+        plan.fingerprint,
+        if shard == Shard::WHOLE {
+            String::new()
+        } else {
+            format!(
+                " in part {}/{} of {}",
+                shard.index,
+                shard.count,
+                plan.runs_total()
+            )
+        },
+        mine_n - done_n,
+        out.join(table::RUNS).display()
+    );
+}
+
+/// What runs a batch of runs at once and appends their rows.
+struct Batch<'a> {
+    appender: &'a mut table::Appender,
+    bar: &'a ProgressBar,
+    pool: &'a rayon::ThreadPool,
+    out: &'a Path,
+    /// Whether the rows have the `stage` and `tuned` cells.
+    columns_tuned: bool,
+}
+
+impl Batch<'_> {
+    /// Runs `pending` on the pool, appending each row as its run finishes; an error names
+    /// the runs that failed once the others are done.
+    fn run(&mut self, pending: &[&Planned]) -> Result<()> {
+        let (tx, rx) = mpsc::channel::<(usize, Result<Record>)>();
+        let mut failures = Vec::new();
+        // Set when a row cannot be written (a full disk): the runs not started are not.
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let (pool, columns_tuned) = (self.pool, self.columns_tuned);
+        std::thread::scope(|s| -> Result<()> {
+            s.spawn(|| {
+                pool.install(|| {
+                    pending.par_iter().for_each_with(tx, |tx, run| {
+                        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                            return;
+                        }
+                        // The receiver outlives every sender; a send fails only if it is gone.
+                        let _ = tx.send((run.index, run_one(run, columns_tuned)));
+                    })
                 })
-            })
-        });
-        for (index, result) in rx {
-            match result {
-                Ok(record) => {
-                    if let Err(e) = appender.append(&record) {
-                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-                        return Err(e);
+            });
+            for (index, result) in rx {
+                match result {
+                    Ok(record) => {
+                        if let Err(e) = self.appender.append(&record) {
+                            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                            return Err(e);
+                        }
+                    }
+                    Err(e) => {
+                        self.bar.suspend(|| eprintln!("run {index} failed: {e:#}"));
+                        failures.push((index, e));
                     }
                 }
-                Err(e) => {
-                    bar.suspend(|| eprintln!("run {index} failed: {e:#}"));
-                    failures.push((index, e));
-                }
+                self.bar.inc(1);
             }
-            bar.inc(1);
+            Ok(())
+        })?;
+        if !failures.is_empty() {
+            self.bar.finish_and_clear();
+            let runs: Vec<String> = failures.iter().map(|(i, _)| i.to_string()).collect();
+            bail!(
+                "{} runs failed (runs {}); the others are in {}, and the failed ones run again \
+                 when the same command is given",
+                failures.len(),
+                runs.join(", "),
+                self.out.join(table::RUNS).display()
+            );
         }
         Ok(())
-    })?;
-    bar.finish_and_clear();
-    if !failures.is_empty() {
-        let runs: Vec<String> = failures.iter().map(|(i, _)| i.to_string()).collect();
-        bail!(
-            "{} runs failed (runs {}); the others are in {}, and the failed ones run again \
-             when the same command is given",
-            failures.len(),
-            runs.join(", "),
-            out.join(table::RUNS).display()
-        );
     }
-    table::sort(out, &manifest)?;
-    println!("{} runs in {}", mine.len(), out.join(table::RUNS).display());
-    Ok(())
 }
 
 /// The instants the figures of a run of `scenario` are measured from.
@@ -269,8 +343,9 @@ fn simulate(
     Ok((m, summary, agg))
 }
 
-/// One run of the sweep: its row of `runs.csv`.
-fn run_one(run: &Planned) -> Result<Record> {
+/// One run of the sweep: its row of `runs.csv` (with its `stage` and `tuned` cells if
+/// `columns_tuned`).
+fn run_one(run: &Planned, columns_tuned: bool) -> Result<Record> {
     let mut scenario = run.scenario.clone();
     let removals: Vec<(u64, u32)> = run
         .kill
@@ -298,6 +373,9 @@ fn run_one(run: &Planned) -> Result<Record> {
         .with_context(|| format!("case {} seed {}", run.case, run.seed))?;
     let mut record: Record = vec![run.index.to_string(), run.case.clone()];
     record.extend(run.point.iter().cloned());
+    if columns_tuned {
+        record.extend([run.stage.cell().to_string(), run.tuned.clone()]);
+    }
     record.push(run.seed.to_string());
     record.push(run.policy().name().to_string());
     record.push(if random {

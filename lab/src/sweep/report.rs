@@ -182,13 +182,24 @@ type Present = (&'static (&'static str, &'static str, Better), usize);
 type Estimates = BTreeMap<&'static str, Vec<(Group, PolicyEstimates)>>;
 
 pub fn write(out: &Path) -> Result<()> {
-    let (m, rows) = table::read(out)?;
+    let (m, all_rows) = table::read(out)?;
+    // --- Tuning (`[tune]`, sweep/tune.rs): the tuning runs are left out of the
+    // comparison, and a held-out run is grouped apart from the ordinary runs (`stage` in
+    // the group key), so that tuned runs are compared with tuned runs.
+    let stage = column(&m.columns, "stage");
+    let rows: BTreeMap<usize, table::Record> = all_rows
+        .iter()
+        .filter(|(_, r)| stage.is_none_or(|s| r[s] != "tuning"))
+        .map(|(k, r)| (*k, r.clone()))
+        .collect();
+    let held_out = stage.is_some_and(|s| rows.values().any(|r| r[s] == "held-out"));
+    // --- end of the tuning change.
     let (case, policy) = (
         column(&m.columns, "case").context("runs.csv: no case column")?,
         column(&m.columns, "policy").context("runs.csv: no policy column")?,
     );
     let others = other_grid_keys(&m);
-    let (order, grouped) = group_runs(&rows, case, policy, &others)?;
+    let (order, grouped) = group_runs(&rows, case, policy, &others, stage)?;
     let mut md = introduction(rows.len(), &m.fingerprint, &others);
     let mut estimates: Estimates = BTreeMap::new();
     for label in &order {
@@ -199,7 +210,8 @@ pub fn write(out: &Path) -> Result<()> {
     // it, case by case, a line per policy.
     if let [(key_column, key)] = others[..] {
         let numeric = rows.values().all(|r| r[key_column].parse::<f64>().is_ok());
-        if numeric {
+        // (Tuning: not with held-out runs, which these plots would pool with the ordinary.)
+        if numeric && !held_out {
             let against = Against {
                 rows: &rows,
                 grouped: &grouped,
@@ -210,6 +222,10 @@ pub fn write(out: &Path) -> Result<()> {
             };
             plots_against_key(&mut md, out, &against)?;
         }
+    }
+    // Tuning: the settings tried and the winners (sweep/tune.rs).
+    if let Some(section) = crate::sweep::tune::summary(&m, &all_rows)? {
+        md.push_str(&section);
     }
     let path = out.join("report.md");
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
@@ -243,6 +259,7 @@ fn group_runs<'a>(
     case: usize,
     policy: usize,
     others: &[OtherKey<'_>],
+    stage: Option<usize>,
 ) -> Result<(Vec<Group>, Grouped<'a>)> {
     let mut order: Vec<Group> = Vec::new();
     let mut grouped: Grouped = BTreeMap::new();
@@ -250,6 +267,10 @@ fn group_runs<'a>(
         let mut label = r[case].clone();
         for (i, k) in others {
             let _ = write!(label, ", {k} = {}", r[*i]);
+        }
+        // Tuning: held-out runs are a group of their own.
+        if stage.is_some_and(|s| r[s] == "held-out") {
+            label.push_str(", tuned (held-out seeds)");
         }
         if !order.contains(&label) {
             order.push(label.clone());

@@ -20,6 +20,10 @@
 //! share of the agents removed, chosen by the run's seed), `sweep.kill_at_s` (when) and
 //! `sweep.link_loss` (Bernoulli loss of this probability on both links, `[links]`).
 //!
+//! A `[tune]` section adds tuning runs (settings of some policies tried on tuning seeds)
+//! after the ordinary runs, and held-out runs (each winner on `seeds`) after those: see
+//! `TuneIdentity` and `sweep::tune`.
+//!
 //! A refused value is reported as the user wrote it: the section it was written in
 //! (`[set]`, a case's `set`, `[grid]`), the key, the value and what is allowed, and, when
 //! it fails only at some runs, the case and the grid point. The scenario every run is built
@@ -54,6 +58,23 @@ struct SpecFile {
     /// seed under NOD), unless this is false or the grid sets `model.random_rate_per_s`.
     #[serde(default = "yes")]
     match_random_rate: bool,
+    /// Tuning: settings of some policies tried on tuning seeds, the winner run on `seeds`.
+    #[serde(default)]
+    tune: Option<TuneFile>,
+}
+
+/// `[tune]` as written (`TuneSpec` once checked).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TuneFile {
+    /// A count N (seeds 1001 to 1000 + N) or a list: read by hand, so that a bad one is named.
+    seeds: toml::Value,
+    objective: String,
+    direction: String,
+    budget: i64,
+    /// Policy name to its table of keys, each with the list of values to try.
+    #[serde(default)]
+    policy: toml::Table,
 }
 
 fn yes() -> bool {
@@ -88,6 +109,40 @@ pub struct Planned {
     pub kill: Option<Kill>,
     /// Whether the random policy's rate is to be matched to NOD's twin run.
     pub match_random_rate: bool,
+    /// The stage of the sweep the run belongs to (`Stage::Ordinary` without `[tune]`).
+    pub stage: Stage,
+    /// The tuned setting the run tries, as its `tuned` cell writes it (empty if none).
+    pub tuned: String,
+}
+
+/// Which stage of a sweep a run belongs to: its cell in the `stage` column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// A run of the spec's cases, grid and seeds (an empty cell).
+    Ordinary,
+    /// A setting of a tuned policy tried on a tuning seed (`tuning`).
+    Tuning,
+    /// The winning setting on a held-out seed (`held-out`).
+    HeldOut,
+}
+
+impl Stage {
+    /// The run's cell in the `stage` column.
+    pub fn cell(self) -> &'static str {
+        match self {
+            Stage::Ordinary => "",
+            Stage::Tuning => "tuning",
+            Stage::HeldOut => "held-out",
+        }
+    }
+}
+
+/// Which way the tuning objective is better.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    Lower,
+    Higher,
 }
 
 impl Planned {
@@ -101,30 +156,217 @@ impl Planned {
 #[derive(Debug, Clone)]
 pub struct Plan {
     pub grid_keys: Vec<String>,
+    /// The ordinary runs, then the tuning runs; the held-out runs are made once the
+    /// winners are known (`Plan::held_out`).
     pub runs: Vec<Planned>,
     /// A checksum of every run's scenario and faults: two plans with the same are the
     /// same sweep (shards of one sweep must agree on it to be merged).
     pub fingerprint: String,
     /// What names each run in its row, by run number.
     pub identity: Identity,
+    /// What the held-out runs are made from, with a `[tune]` section.
+    pub tune: Option<TunePlan>,
+}
+
+/// Each tuned case and grid point's settings, ready to run on the held-out seeds.
+#[derive(Debug, Clone)]
+pub struct TunePlan {
+    /// By tuned point (in `TuneIdentity::points` order), each setting in the order drawn.
+    candidates: Vec<Vec<AtPoint>>,
+}
+
+impl Plan {
+    /// The number of runs of the sweep, held-out runs included.
+    pub fn runs_total(&self) -> usize {
+        self.identity.runs_total()
+    }
+
+    /// The held-out runs: each tuned point's setting `winners[point]` (an index into the
+    /// settings drawn) on every held-out seed; none without `[tune]`.
+    pub fn held_out(&self, winners: &[usize]) -> Result<Vec<Planned>> {
+        let Some(tune) = &self.tune else {
+            return Ok(Vec::new());
+        };
+        let mut runs = Vec::new();
+        for (point, candidates) in tune.candidates.iter().enumerate() {
+            let winner = winners.get(point).copied().unwrap_or(usize::MAX);
+            let at = candidates.get(winner).with_context(|| {
+                format!("tuned point {point}: no setting {winner} among those drawn")
+            })?;
+            for (i, &seed) in self.identity.seeds.iter().enumerate() {
+                runs.push(planned(at, seed, self.identity.held_out_run(point, i)));
+            }
+        }
+        Ok(runs)
+    }
 }
 
 /// What names each run of a sweep in its row of `runs.csv` (run number, case, grid
 /// values, seed), kept in the results folder so that a resume or a merge can tell a row
 /// of this sweep from one edited or brought from elsewhere: runs are numbered case by
 /// case, point by point (the last key fastest), seed by seed.
+///
+/// With `[tune]`, the ordinary runs are followed by the tuning runs (tuned point by
+/// point, setting by setting in the order drawn, tuning seed by tuning seed), then the
+/// held-out runs (tuned point by point, held-out seed by seed), and every row has the
+/// cells `stage` and `tuned` before its seed.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
 pub struct Identity {
     pub cases: Vec<String>,
     /// Each grid key's values, as the table writes them.
     pub grid: Vec<Vec<String>>,
+    /// The seeds of the ordinary runs, and of the held-out runs with `[tune]`.
     pub seeds: Vec<u64>,
+    /// The tuning, with a `[tune]` section (absent from `sweep.json` without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune: Option<Box<TuneIdentity>>,
+}
+
+/// What a sweep's `[tune]` asks for, as `sweep.json` keeps it: enough to name every
+/// tuning and held-out run and to choose the winners from the rows.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
+pub struct TuneIdentity {
+    /// The `runs.csv` column the settings are judged on.
+    pub objective: String,
+    pub direction: Direction,
+    /// Settings tried per tuned point.
+    pub budget: usize,
+    /// The tuning seeds.
+    pub seeds: Vec<u64>,
+    /// The tuned cases and grid points, in the order of their ordinary runs.
+    pub points: Vec<TunedPoint>,
+}
+
+/// A case and grid point whose policy is tuned, and the settings tried there.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
+pub struct TunedPoint {
+    pub case: String,
+    /// The grid's values, as the table writes them.
+    pub point: Vec<String>,
+    pub policy: String,
+    /// The settings tried, in the order drawn, as the `tuned` column writes them.
+    pub settings: Vec<String>,
+}
+
+/// Where a run beyond the ordinary ones lies: its tuned point, its setting (None for a
+/// held-out run, whose setting is the winner) and its seed.
+struct TunedRun {
+    point: usize,
+    setting: Option<usize>,
+    seed: u64,
+}
+
+impl TuneIdentity {
+    fn tuning_runs(&self) -> usize {
+        self.points.len() * self.budget * self.seeds.len()
+    }
+
+    /// The `j`-th run after the ordinary ones, `held_out` the held-out seeds.
+    fn locate(&self, j: usize, held_out: &[u64]) -> Option<TunedRun> {
+        let per_point = self.budget * self.seeds.len();
+        if j < self.tuning_runs() {
+            let within = j % per_point;
+            return Some(TunedRun {
+                point: j / per_point,
+                setting: Some(within / self.seeds.len()),
+                seed: self.seeds[within % self.seeds.len()],
+            });
+        }
+        let k = j - self.tuning_runs();
+        let point = k / held_out.len().max(1);
+        (point < self.points.len()).then(|| TunedRun {
+            point,
+            setting: None,
+            seed: held_out[k % held_out.len()],
+        })
+    }
 }
 
 impl Identity {
-    /// The first cells of run `run`'s row (run, case, one per grid key, seed), or None
-    /// if the sweep has no such run.
+    fn ordinary_runs(&self) -> usize {
+        self.cases.len() * self.grid.iter().map(Vec::len).product::<usize>() * self.seeds.len()
+    }
+
+    /// The number of runs: the ordinary ones, then the tuning and held-out runs.
+    pub fn runs_total(&self) -> usize {
+        self.ordinary_runs()
+            + self
+                .tune
+                .as_ref()
+                .map_or(0, |t| t.tuning_runs() + t.points.len() * self.seeds.len())
+    }
+
+    /// The number of the first held-out run (the number of runs without `[tune]`).
+    pub fn first_held_out_run(&self) -> usize {
+        self.ordinary_runs() + self.tune.as_ref().map_or(0, |t| t.tuning_runs())
+    }
+
+    /// The run of tuned point `point`'s setting `setting` on tuning seed number `seed`.
+    pub fn tuning_run(&self, point: usize, setting: usize, seed: usize) -> usize {
+        let (budget, seeds) = self
+            .tune
+            .as_ref()
+            .map_or((0, 0), |t| (t.budget, t.seeds.len()));
+        self.ordinary_runs() + (point * budget + setting) * seeds + seed
+    }
+
+    /// The held-out run of tuned point `point` on held-out seed number `seed`.
+    pub fn held_out_run(&self, point: usize, seed: usize) -> usize {
+        self.first_held_out_run() + point * self.seeds.len() + seed
+    }
+
+    /// The first cells of run `run`'s row (run, case, one per grid key, then with
+    /// `[tune]` its stage and setting, then its seed), or None if the sweep has no such
+    /// run. A held-out run's setting is the winner, chosen from the rows: its cell here
+    /// is empty, and `names` takes any of the settings tried at its point.
     pub fn cells(&self, run: usize) -> Option<Vec<String>> {
+        let ordinary = self.ordinary_runs();
+        if run < ordinary {
+            let mut cells = self.ordinary_cells(run)?;
+            if self.tune.is_some() {
+                let seed = cells.len() - 1;
+                cells.splice(seed..seed, [String::new(), String::new()]);
+            }
+            return Some(cells);
+        }
+        let tune = self.tune.as_ref()?;
+        let at = tune.locate(run - ordinary, &self.seeds)?;
+        let point = &tune.points[at.point];
+        let mut cells = vec![run.to_string(), point.case.clone()];
+        cells.extend(point.point.iter().cloned());
+        match at.setting {
+            Some(s) => cells.extend([Stage::Tuning.cell().into(), point.settings[s].clone()]),
+            None => cells.extend([Stage::HeldOut.cell().into(), String::new()]),
+        }
+        cells.push(at.seed.to_string());
+        Some(cells)
+    }
+
+    /// Whether `found`, the first cells of a row numbered `run`, name that run of this
+    /// sweep (`cells`; a held-out run's setting may be any of those tried at its point).
+    pub fn names(&self, run: usize, found: &[String]) -> bool {
+        let Some(cells) = self.cells(run) else {
+            return false;
+        };
+        if cells.len() != found.len() {
+            return false;
+        }
+        let held_out = self.tune.as_ref().and_then(|t| {
+            let at = t.locate(run.checked_sub(self.ordinary_runs())?, &self.seeds)?;
+            at.setting.is_none().then(|| &t.points[at.point].settings)
+        });
+        let tuned = cells.len() - 2;
+        cells
+            .iter()
+            .zip(found)
+            .enumerate()
+            .all(|(i, (want, got))| match held_out {
+                Some(settings) if i == tuned => settings.contains(got),
+                _ => want == got,
+            })
+    }
+
+    fn ordinary_cells(&self, run: usize) -> Option<Vec<String>> {
         let seeds = self.seeds.len();
         let per_case = self.grid.iter().map(Vec::len).product::<usize>() * seeds;
         if per_case == 0 {
@@ -208,6 +450,11 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
     let spec = with_flattened_tables(spec);
     let seeds = seeds_of(&spec.seeds)?;
     let grid = grid_of(&spec.grid)?;
+    let tune = spec
+        .tune
+        .as_ref()
+        .map(|t| tune_of(t, &seeds, &grid))
+        .transpose()?;
     let runs_n = bounded_run_count(&grid, spec.cases.len(), seeds.len())?;
     let named_cases = spec.cases.len();
     let cases = cases_of(spec.cases)?;
@@ -220,40 +467,30 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
         hasher: crc32fast::Hasher::new(),
         runs_n,
     };
-    for case in &cases {
-        for point in points(&grid) {
-            let settings = settings_at(&spec.set, case, &grid, &point);
-            // The case and the point, unless the refusal says all there is to say: no
-            // grid, and no case named or the refusal names its case already.
-            let (scenario, kill_share, kill_at_s) = realize(&base, &settings).map_err(|e| {
-                let own = format!("case \"{}\" set ", case.name);
-                let whole =
-                    grid.is_empty() && (named_cases == 0 || e.to_string().starts_with(&own));
-                if whole {
-                    e
-                } else {
-                    e.context(point_label(case, &grid, &point))
-                }
-            })?;
-            let at_point = AtPoint {
-                case: &case.name,
-                point: &point,
-                scenario,
-                kill_share,
-                kill_at_s,
-                match_random_rate: spec.match_random_rate
-                    && !random_rate_in_grid
-                    && !case.set.contains_key("model.random_rate_per_s"),
-            };
-            for &seed in &seeds {
-                runs.push_seed(&at_point, seed)?;
-            }
-        }
-    }
+    let parts = SpecParts {
+        base: &base,
+        set: &spec.set,
+        cases: &cases,
+        grid: &grid,
+        seeds: &seeds,
+        named_cases,
+        match_random_rate: spec.match_random_rate && !random_rate_in_grid,
+    };
+    let tuned_at = plan_ordinary(&mut runs, &parts, tune.as_ref())?;
+    let tuning = match &tune {
+        Some(t) => Some(plan_tuning(&mut runs, &parts, t, tuned_at)?),
+        None => None,
+    };
     let Runs {
         runs, mut hasher, ..
     } = runs;
     hasher.update(format!("{}", spec.match_random_rate).as_bytes());
+    let (tune_identity, tune_plan) = tuning.unzip();
+    if let Some(t) = &tune_identity {
+        // The objective, the direction, the seeds and each point's settings: the winners
+        // and the held-out runs follow from these and the tuning runs' scenarios.
+        hasher.update(serde_json::to_string(t)?.as_bytes());
+    }
     let identity = Identity {
         cases: cases.iter().map(|c| c.name.clone()).collect(),
         grid: grid
@@ -261,12 +498,98 @@ pub fn plan(text: &str, base_dir: &Path) -> Result<Plan> {
             .map(|(_, values)| values.iter().map(cell).collect())
             .collect(),
         seeds,
+        tune: tune_identity.map(Box::new),
     };
     Ok(Plan {
+        fingerprint: format!("{:08x}-{}", hasher.finalize(), identity.runs_total()),
         identity,
         grid_keys: grid.into_iter().map(|(k, _)| k).collect(),
-        fingerprint: format!("{:08x}-{}", hasher.finalize(), runs.len()),
         runs,
+        tune: tune_plan,
+    })
+}
+
+/// What the runs of a spec are planned from, checked.
+struct SpecParts<'a> {
+    base: &'a toml::Table,
+    set: &'a toml::Table,
+    cases: &'a [CaseFile],
+    grid: &'a [(String, Vec<toml::Value>)],
+    /// The seeds of the ordinary runs (and the held-out seeds).
+    seeds: &'a [u64],
+    /// The number of `[[case]]`s written.
+    named_cases: usize,
+    /// Whether random runs match NOD's rate, unless a case sets the rate itself.
+    match_random_rate: bool,
+}
+
+/// Plans the ordinary runs into `runs`: case by case, point by point, seed by seed.
+/// Returns the points whose policy `tune` tunes, in that order.
+fn plan_ordinary(
+    runs: &mut Runs,
+    parts: &SpecParts<'_>,
+    tune: Option<&TuneSpec>,
+) -> Result<Vec<TunedAt>> {
+    let mut tuned_at = Vec::new();
+    for (case_i, case) in parts.cases.iter().enumerate() {
+        for point in points(parts.grid) {
+            let settings = settings_at(parts.set, case, parts.grid, &point);
+            let (scenario, kill_share, kill_at_s) = realize_at(
+                parts.base,
+                &settings,
+                case,
+                parts.grid,
+                &point,
+                parts.named_cases,
+            )?;
+            let at_point = AtPoint {
+                case: case.name.clone(),
+                point: point.iter().map(cell).collect(),
+                scenario,
+                kill_share,
+                kill_at_s,
+                match_random_rate: parts.match_random_rate
+                    && !case.set.contains_key("model.random_rate_per_s"),
+                stage: Stage::Ordinary,
+                tuned: String::new(),
+            };
+            for &seed in parts.seeds {
+                runs.push_seed(&at_point, seed)?;
+            }
+            let policy = at_point.scenario.model.policy;
+            if let Some(t) = tune.and_then(|t| t.policy_index(policy)) {
+                tuned_at.push(TunedAt {
+                    case: case_i,
+                    point,
+                    settings,
+                    policy: t,
+                    match_random_rate: at_point.match_random_rate,
+                });
+            }
+        }
+    }
+    Ok(tuned_at)
+}
+
+/// `realize` at `point` of `case`; a refusal names the case and the point, unless it
+/// says all there is to say: no grid, and no case named or the refusal names its case
+/// already.
+fn realize_at(
+    base: &toml::Table,
+    settings: &BTreeMap<String, Setting>,
+    case: &CaseFile,
+    grid: &[(String, Vec<toml::Value>)],
+    point: &[toml::Value],
+    named_cases: usize,
+) -> Result<(Scenario, Option<f64>, f64)> {
+    realize(base, settings).map_err(|e| {
+        let own = format!("case \"{}\" set ", case.name);
+        let whole = grid.is_empty() && (named_cases == 0 || e.to_string().starts_with(&own));
+        if whole {
+            e
+        } else {
+            e.context(point_label(case, grid, point))
+        }
     })
 }
 
@@ -306,13 +629,19 @@ fn with_flattened_tables(spec: SpecFile) -> SpecFile {
 /// The grid's keys with their values, in the order written: each a non-empty list, no
 /// value listed twice.
 fn grid_of(table: &toml::Table) -> Result<Vec<(String, Vec<toml::Value>)>> {
+    lists_of(table, "grid")
+}
+
+/// The keys of `table` with their lists of values, in the order written: each a non-empty
+/// list, no value listed twice; a refusal names the key as in `where_` ("grid").
+fn lists_of(table: &toml::Table, where_: &str) -> Result<Vec<(String, Vec<toml::Value>)>> {
     let mut grid: Vec<(String, Vec<toml::Value>)> = Vec::new();
     for (key, values) in table {
         let values = match values {
             toml::Value::Array(a) if !a.is_empty() => a.clone(),
             other => anyhow::bail!(
-                "grid key \"{key}\": value {other} is not a non-empty list; a grid key takes \
-                 the list of values its runs take, as [{other}]"
+                "{where_} key \"{key}\": value {other} is not a non-empty list; a {where_} key \
+                 takes the list of values its runs take, as [{other}]"
             ),
         };
         if let Some((i, v)) = values
@@ -321,8 +650,8 @@ fn grid_of(table: &toml::Table) -> Result<Vec<(String, Vec<toml::Value>)>> {
             .find(|(i, v)| values[..*i].contains(v))
         {
             anyhow::bail!(
-                "grid key \"{key}\": value {v} is listed twice (entry {i}); its runs would be \
-                 the same runs counted twice"
+                "{where_} key \"{key}\": value {v} is listed twice (entry {i}); its runs would \
+                 be the same runs counted twice"
             );
         }
         grid.push((key.clone(), values));
@@ -433,15 +762,41 @@ fn point_label(
     }
 }
 
-/// One case at one grid point, its scenario built: what each of its seeds' runs is made
-/// from.
-struct AtPoint<'a> {
-    case: &'a str,
-    point: &'a [toml::Value],
+/// One case at one grid point (and one tuned setting), its scenario built: what each of
+/// its seeds' runs is made from.
+#[derive(Debug, Clone)]
+struct AtPoint {
+    case: String,
+    /// The grid's values, as the table writes them.
+    point: Vec<String>,
     scenario: Scenario,
     kill_share: Option<f64>,
     kill_at_s: f64,
     match_random_rate: bool,
+    stage: Stage,
+    tuned: String,
+}
+
+/// The run numbered `index`: `at`'s scenario with `seed`, its kill drawn from the seed.
+fn planned(at: &AtPoint, seed: u64, index: usize) -> Planned {
+    let scenario = Scenario {
+        seed,
+        ..at.scenario.clone()
+    };
+    let kill = at
+        .kill_share
+        .map(|share| kill_of(&scenario, share, at.kill_at_s));
+    Planned {
+        index,
+        case: at.case.clone(),
+        point: at.point.clone(),
+        seed,
+        scenario,
+        kill,
+        match_random_rate: at.match_random_rate,
+        stage: at.stage,
+        tuned: at.tuned.clone(),
+    }
 }
 
 /// The runs planned so far, and what is counted over all of them: the scenario bytes the
@@ -456,16 +811,9 @@ struct Runs {
 
 impl Runs {
     /// The next run: `at`'s scenario with `seed`, its kill drawn from the seed.
-    fn push_seed(&mut self, at: &AtPoint<'_>, seed: u64) -> Result<()> {
-        let scenario = Scenario {
-            seed,
-            ..at.scenario.clone()
-        };
-        let kill = at
-            .kill_share
-            .map(|share| kill_of(&scenario, share, at.kill_at_s));
-        let index = self.runs.len();
-        let canonical = toml::to_string(&scenario).context("scenario to TOML")?;
+    fn push_seed(&mut self, at: &AtPoint, seed: u64) -> Result<()> {
+        let run = planned(at, seed, self.runs.len());
+        let canonical = toml::to_string(&run.scenario).context("scenario to TOML")?;
         self.plan_bytes += canonical.len();
         if self.plan_bytes > MAX_PLAN_BYTES {
             anyhow::bail!(
@@ -477,16 +825,8 @@ impl Runs {
             );
         }
         self.hasher.update(canonical.as_bytes());
-        self.hasher.update(format!("{kill:?}").as_bytes());
-        self.runs.push(Planned {
-            index,
-            case: at.case.to_string(),
-            point: at.point.iter().map(cell).collect(),
-            seed,
-            scenario,
-            kill,
-            match_random_rate: at.match_random_rate,
-        });
+        self.hasher.update(format!("{:?}", run.kill).as_bytes());
+        self.runs.push(run);
         Ok(())
     }
 }
@@ -587,6 +927,8 @@ enum Source {
     Set,
     Case(String),
     Grid,
+    /// A setting tried for this policy (`[tune.policy.NAME]`).
+    Tune(&'static str),
 }
 
 impl std::fmt::Display for Source {
@@ -595,6 +937,7 @@ impl std::fmt::Display for Source {
             Source::Set => f.write_str("set"),
             Source::Case(name) => write!(f, "case \"{name}\" set"),
             Source::Grid => f.write_str("grid"),
+            Source::Tune(policy) => write!(f, "tune policy \"{policy}\""),
         }
     }
 }
@@ -893,6 +1236,303 @@ fn kill_of(scenario: &Scenario, share: f64, at_s: f64) -> Kill {
         tick: scenario.tick_at(at_s),
         ids,
     }
+}
+
+/// One setting drawn from a tuned policy's search space: (key, value) pairs, in the order
+/// of its keys.
+type Drawn = Vec<(String, toml::Value)>;
+
+/// `[tune]`, checked: the tuning seeds, the objective, and per tuned policy the settings
+/// drawn from its search space.
+#[derive(Debug)]
+struct TuneSpec {
+    seeds: Vec<u64>,
+    objective: String,
+    direction: Direction,
+    budget: usize,
+    /// Per tuned policy, in the order written, its `budget` settings in the order drawn,
+    /// each as (key, value) pairs.
+    policies: Vec<(Policy, Vec<Drawn>)>,
+}
+
+impl TuneSpec {
+    fn policy_index(&self, policy: Policy) -> Option<usize> {
+        self.policies.iter().position(|(p, _)| *p == policy)
+    }
+}
+
+/// The first tuning seed of `[tune] seeds = N`, less one: N means seeds 1001 to 1000 + N.
+const TUNE_SEEDS_FROM: u64 = 1000;
+
+/// Checks `[tune]` against the held-out `seeds` and the grid, and draws each policy's
+/// settings.
+fn tune_of(
+    file: &TuneFile,
+    held_out: &[u64],
+    grid: &[(String, Vec<toml::Value>)],
+) -> Result<TuneSpec> {
+    let seeds = tune_seeds_of(&file.seeds)?;
+    let both: Vec<String> = seeds
+        .iter()
+        .filter(|s| held_out.contains(s))
+        .map(u64::to_string)
+        .collect();
+    if !both.is_empty() {
+        anyhow::bail!(
+            "tune.seeds: seed{} {} {} also held-out (`seeds`): a setting would be judged on a \
+             seed it was chosen on; take tuning seeds apart from the held-out ones",
+            if both.len() > 1 { "s" } else { "" },
+            both.join(", "),
+            if both.len() > 1 { "are" } else { "is" },
+        );
+    }
+    if !crate::sweep::metrics::COLUMNS.contains(&file.objective.as_str()) {
+        anyhow::bail!(
+            "tune.objective: \"{}\" is not a figure of runs.csv (one of {})",
+            file.objective,
+            crate::sweep::metrics::COLUMNS.join(", ")
+        );
+    }
+    let direction = match file.direction.as_str() {
+        "lower" => Direction::Lower,
+        "higher" => Direction::Higher,
+        other => anyhow::bail!("tune.direction: \"{other}\" is not \"lower\" or \"higher\""),
+    };
+    let budget = usize::try_from(file.budget)
+        .ok()
+        .filter(|b| (1..=MAX_RUNS).contains(b))
+        .with_context(|| {
+            format!(
+                "tune.budget: value {} is not a number of settings from 1 to {MAX_RUNS}",
+                file.budget
+            )
+        })?;
+    if file.policy.is_empty() {
+        anyhow::bail!(
+            "tune: no policy to tune; add [tune.policy.NAME] with a list of values per key"
+        );
+    }
+    let mut policies = Vec::new();
+    for (name, table) in &file.policy {
+        policies.push(tuned_policy(name, table, budget, grid)?);
+    }
+    Ok(TuneSpec {
+        seeds,
+        objective: file.objective.clone(),
+        direction,
+        budget,
+        policies,
+    })
+}
+
+/// `[tune] seeds`: a count N, seeds 1001 to 1000 + N, or a list as `seeds` takes.
+fn tune_seeds_of(value: &toml::Value) -> Result<Vec<u64>> {
+    match value {
+        toml::Value::Integer(n) if (1..=MAX_SEEDS as i64).contains(n) => {
+            Ok((TUNE_SEEDS_FROM + 1..=TUNE_SEEDS_FROM + *n as u64).collect())
+        }
+        toml::Value::Integer(n) => anyhow::bail!(
+            "tune.seeds: value {n} is not a count from 1 to {MAX_SEEDS} (seeds 1001 to \
+             1000 + N) or a list of seeds"
+        ),
+        other => seeds_of(other).map_err(|e| anyhow::anyhow!("tune.{e:#}")),
+    }
+}
+
+/// One `[tune.policy.NAME]`: the policy, and `budget` settings drawn from the product of
+/// its lists by a shuffle seeded from its name (the whole space, shuffled, when it has
+/// exactly `budget` points).
+fn tuned_policy(
+    name: &str,
+    table: &toml::Value,
+    budget: usize,
+    grid: &[(String, Vec<toml::Value>)],
+) -> Result<(Policy, Vec<Drawn>)> {
+    let all: Vec<&str> = Policy::ALL.iter().map(|p| p.name()).collect();
+    let policy = Policy::from_name(name).with_context(|| {
+        format!(
+            "tune.policy: \"{name}\" is not a policy (one of {})",
+            all.join(", ")
+        )
+    })?;
+    let where_ = format!("tune policy \"{name}\"");
+    let table = table
+        .as_table()
+        .with_context(|| format!("{where_}: not a table of keys, each with a list of values"))?;
+    let space = lists_of(&flattened(table.clone()), &where_)?;
+    if space.is_empty() {
+        anyhow::bail!("{where_}: no key to tune");
+    }
+    for (key, _) in &space {
+        if key == "model.policy" {
+            anyhow::bail!("{where_} key \"{key}\": the policy is what is tuned, not a setting");
+        }
+        if grid.iter().any(|(k, _)| k == key) {
+            anyhow::bail!(
+                "{where_} key \"{key}\": is a grid key too; a setting tried would replace the \
+                 grid point's value"
+            );
+        }
+    }
+    let sizes: Vec<String> = space.iter().map(|(_, v)| v.len().to_string()).collect();
+    let size = space
+        .iter()
+        .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len()))
+        .filter(|n| *n <= u32::MAX as usize)
+        .with_context(|| {
+            format!(
+                "{where_}: a search space of {} points is too large",
+                sizes.join(" x ")
+            )
+        })?;
+    if size < budget {
+        anyhow::bail!(
+            "{where_}: its search space has {size} settings ({} values), fewer than the \
+             budget of {budget}: every tuned policy tries `budget` settings; give it more \
+             values or lower the budget",
+            sizes.join(" x ")
+        );
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(u64::from(crc32fast::hash(name.as_bytes())));
+    let mut picks = rand::seq::index::sample(&mut rng, size, budget).into_vec();
+    rand::seq::SliceRandom::shuffle(picks.as_mut_slice(), &mut rng);
+    let drawn = picks.into_iter().map(|i| space_point(&space, i)).collect();
+    Ok((policy, drawn))
+}
+
+/// Point `index` of the product of `space`'s lists, the last key varying fastest.
+fn space_point(
+    space: &[(String, Vec<toml::Value>)],
+    mut index: usize,
+) -> Vec<(String, toml::Value)> {
+    let mut point: Vec<(String, toml::Value)> = space
+        .iter()
+        .rev()
+        .map(|(key, values)| {
+            let v = values[index % values.len()].clone();
+            index /= values.len();
+            (key.clone(), v)
+        })
+        .collect();
+    point.reverse();
+    point
+}
+
+/// A setting as the `tuned` column writes it: `key = value` pairs joined by ", ".
+fn tuned_label(setting: &[(String, toml::Value)]) -> String {
+    let pairs: Vec<String> = setting
+        .iter()
+        .map(|(k, v)| format!("{k} = {}", cell(v)))
+        .collect();
+    pairs.join(", ")
+}
+
+/// An ordinary case and grid point whose policy is tuned.
+struct TunedAt {
+    case: usize,
+    point: Vec<toml::Value>,
+    settings: BTreeMap<String, Setting>,
+    /// Its policy's index in `TuneSpec::policies`.
+    policy: usize,
+    match_random_rate: bool,
+}
+
+/// Plans the tuning runs after the ordinary ones in `runs`: at each tuned point, each
+/// setting drawn, each tuning seed; returns what names them and the held-out runs'
+/// makings.
+fn plan_tuning(
+    runs: &mut Runs,
+    ctx: &SpecParts<'_>,
+    tune: &TuneSpec,
+    tuned_at: Vec<TunedAt>,
+) -> Result<(TuneIdentity, TunePlan)> {
+    for (i, (policy, _)) in tune.policies.iter().enumerate() {
+        if !tuned_at.iter().any(|t| t.policy == i) {
+            anyhow::bail!(
+                "tune policy \"{}\": no run of the spec has this policy (model.policy)",
+                policy.name()
+            );
+        }
+    }
+    let per_point = tune.budget * tune.seeds.len() + ctx.seeds.len();
+    let total = tuned_at
+        .len()
+        .checked_mul(per_point)
+        .and_then(|n| n.checked_add(runs.runs.len()))
+        .filter(|n| *n <= MAX_RUNS);
+    runs.runs_n = total.with_context(|| {
+        format!(
+            "the spec asks for {} ordinary runs and {} tuned points of {per_point} runs \
+             each; at most {MAX_RUNS} runs in one sweep",
+            runs.runs.len(),
+            tuned_at.len()
+        )
+    })?;
+    let mut points = Vec::new();
+    let mut candidates = Vec::new();
+    for t in tuned_at {
+        let (policy, drawn) = &tune.policies[t.policy];
+        let case = &ctx.cases[t.case];
+        let mut at_point = Vec::new();
+        for setting in drawn {
+            let at = candidate(ctx, &t, *policy, setting)?;
+            for &seed in &tune.seeds {
+                runs.push_seed(&at, seed)?;
+            }
+            at_point.push(AtPoint {
+                stage: Stage::HeldOut,
+                ..at
+            });
+        }
+        points.push(TunedPoint {
+            case: case.name.clone(),
+            point: t.point.iter().map(cell).collect(),
+            policy: policy.name().to_string(),
+            settings: at_point.iter().map(|a| a.tuned.clone()).collect(),
+        });
+        candidates.push(at_point);
+    }
+    let identity = TuneIdentity {
+        objective: tune.objective.clone(),
+        direction: tune.direction,
+        budget: tune.budget,
+        seeds: tune.seeds.clone(),
+        points,
+    };
+    Ok((identity, TunePlan { candidates }))
+}
+
+/// The tuned point `t` with `setting` applied over its own settings: a tuning run's
+/// making, refused as the grid's values are, with the case and the point.
+fn candidate(
+    ctx: &SpecParts<'_>,
+    t: &TunedAt,
+    policy: Policy,
+    setting: &[(String, toml::Value)],
+) -> Result<AtPoint> {
+    let case = &ctx.cases[t.case];
+    let mut settings = t.settings.clone();
+    for (key, value) in setting {
+        let s = Setting {
+            key: key.clone(),
+            value: value.clone(),
+            source: Source::Tune(policy.name()),
+        };
+        settings.insert(key.clone(), s);
+    }
+    let (scenario, kill_share, kill_at_s) = realize(ctx.base, &settings)
+        .map_err(|e| e.context(point_label(case, ctx.grid, &t.point)))?;
+    Ok(AtPoint {
+        case: case.name.clone(),
+        point: t.point.iter().map(cell).collect(),
+        scenario,
+        kill_share,
+        kill_at_s,
+        match_random_rate: t.match_random_rate
+            && !setting.iter().any(|(k, _)| k == "model.random_rate_per_s"),
+        stage: Stage::Tuning,
+        tuned: tuned_label(setting),
+    })
 }
 
 #[cfg(test)]
@@ -1228,5 +1868,149 @@ mod tests {
         // Another seed, other agents; the same seed, the same ones.
         assert_ne!(ka.ids, b.kill.as_ref().expect("a kill").ids);
         assert_eq!(ka, &kill_of(&a.scenario, 0.25, 60.0));
+    }
+    /// A small spec with a `[tune]` section `tune` (its `[tune.policy.*]` tables after it).
+    fn tuned_spec(tune: &str) -> String {
+        format!(
+            "seeds = [1, 2]\n[set]\nduration_s = 10.0\n[grid]\n\
+             \"model.policy\" = [\"nod\", \"threshold\"]\n{tune}"
+        )
+    }
+
+    const THRESHOLD: &str = "[tune]\nseeds = [11, 12, 13]\nobjective = \"wasted_travel_m\"\n\
+         direction = \"lower\"\nbudget = 2\n[tune.policy.threshold]\n\
+         \"model.q_min\" = [1.1, 1.3, 1.5]\n";
+
+    #[test]
+    fn a_tuned_spec_plans_the_ordinary_runs_as_before_then_the_tuning_runs() {
+        let plain = planned(&tuned_spec("")).expect("plans");
+        let tuned = planned(&tuned_spec(THRESHOLD)).expect("plans");
+        // 2 policies x 2 seeds ordinary; threshold's 2 settings x 3 tuning seeds; its 2
+        // held-out seeds.
+        assert_eq!(plain.runs_total(), 4);
+        assert_eq!(tuned.runs.len(), 4 + 6);
+        assert_eq!(tuned.runs_total(), 4 + 6 + 2);
+        assert!(plain.identity.tune.is_none() && plain.tune.is_none());
+        for (a, b) in plain.runs.iter().zip(&tuned.runs) {
+            assert_eq!((a.index, &a.case, a.seed), (b.index, &b.case, b.seed));
+            assert_eq!(
+                toml::to_string(&a.scenario).ok(),
+                toml::to_string(&b.scenario).ok()
+            );
+            assert_eq!(b.stage, Stage::Ordinary);
+            // The same identity, with the two empty cells before the seed.
+            let mut cells = plain.identity.cells(a.index).expect("cells");
+            cells.splice(3..3, [String::new(), String::new()]);
+            assert_eq!(tuned.identity.cells(b.index), Some(cells));
+        }
+        assert_ne!(plain.fingerprint, tuned.fingerprint);
+        let t = tuned.identity.tune.as_ref().expect("tune");
+        assert_eq!(t.points.len(), 1);
+        assert_eq!(t.points[0].policy, "threshold");
+        let settings = &t.points[0].settings;
+        assert_eq!(settings.len(), 2);
+        assert_ne!(settings[0], settings[1]);
+        for (j, r) in tuned.runs[4..].iter().enumerate() {
+            // Setting by setting, tuning seed by tuning seed.
+            assert_eq!(r.stage, Stage::Tuning);
+            assert_eq!(r.tuned, settings[j / 3]);
+            assert_eq!(r.seed, [11, 12, 13][j % 3]);
+            assert_eq!(r.policy(), Policy::Threshold);
+            let q: f64 = r.tuned["model.q_min = ".len()..].parse().expect("a value");
+            assert_eq!(r.scenario.model.q_min, q);
+            let cells = tuned.identity.cells(r.index).expect("cells");
+            assert_eq!(
+                cells[3..],
+                ["tuning".to_string(), r.tuned.clone(), r.seed.to_string()]
+            );
+        }
+        // The held-out runs take the winner; their row may name any setting tried.
+        let held = tuned.held_out(&[1]).expect("held out");
+        assert_eq!(
+            held.iter().map(|r| (r.index, r.seed)).collect::<Vec<_>>(),
+            [(10, 1), (11, 2)]
+        );
+        assert_eq!(held[0].tuned, settings[1]);
+        let mut row = tuned.identity.cells(10).expect("cells");
+        row[4] = settings[0].clone();
+        assert!(tuned.identity.names(10, &row));
+        row[4] = "model.q_min = 9".into();
+        assert!(!tuned.identity.names(10, &row));
+        // The draw is the spec's: the same again.
+        let again = planned(&tuned_spec(THRESHOLD)).expect("plans");
+        assert_eq!(again.fingerprint, tuned.fingerprint);
+        assert_eq!(again.identity, tuned.identity);
+        // A space of exactly `budget` points is tried whole.
+        let whole =
+            planned(&tuned_spec(&THRESHOLD.replace("budget = 2", "budget = 3"))).expect("plans");
+        let mut tried = whole.identity.tune.expect("tune").points[0]
+            .settings
+            .clone();
+        tried.sort();
+        assert_eq!(
+            tried,
+            [
+                "model.q_min = 1.1",
+                "model.q_min = 1.3",
+                "model.q_min = 1.5"
+            ]
+        );
+    }
+
+    #[test]
+    fn a_bad_tune_section_is_refused_naming_what_is_wrong() {
+        let spec = |tune: &str| tuned_spec(tune);
+        let cases = [
+            (
+                spec(&THRESHOLD.replace("[11, 12, 13]", "[2, 3, 1]")),
+                "tune.seeds: seeds 2, 1 are also held-out (`seeds`)".to_string(),
+            ),
+            (
+                spec(&THRESHOLD.replace("budget = 2", "budget = 4")),
+                "tune policy \"threshold\": its search space has 3 settings (3 values), fewer \
+                 than the budget of 4"
+                    .into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("policy.threshold", "policy.greedy")),
+                "tune.policy: \"greedy\" is not a policy (one of nod, threshold, \
+                 response-threshold, fixed, random)"
+                    .into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("wasted_travel_m", "travel")),
+                "tune.objective: \"travel\" is not a figure of runs.csv (one of robots,".into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("policy.threshold", "policy.fixed")),
+                "tune policy \"fixed\": no run of the spec has this policy".into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("1.3, 1.5", "1.3, -1.0")),
+                "case \"base\" at [model.policy = \"threshold\"]: tune policy \"threshold\" key \
+                 \"model.q_min\": value -1.0"
+                    .into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("1.3, 1.5", "1.3, 1.1")),
+                "tune policy \"threshold\" key \"model.q_min\": value 1.1 is listed twice".into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("\"model.q_min\"", "\"model.policy\"")),
+                "tune policy \"threshold\" key \"model.policy\": the policy is what is tuned"
+                    .into(),
+            ),
+            (
+                spec(&THRESHOLD.replace("\"lower\"", "\"less\"")),
+                "tune.direction: \"less\" is not \"lower\" or \"higher\"".into(),
+            ),
+        ];
+        for (text, needle) in &cases {
+            let msg = format!("{:#}", planned(text).expect_err(needle));
+            assert!(
+                msg.contains(needle.as_str()),
+                "{text}:\n{msg}\nwants\n{needle}"
+            );
+        }
     }
 }

@@ -97,7 +97,7 @@ fn rows(dir: &Path, m: &Manifest) -> Result<(BTreeMap<usize, Record>, bool)> {
         let run = run_of(&record, &path)?;
         let named = m.identity.cells(run);
         let found = &record[..named.as_ref().map_or(1, Vec::len).min(record.len())];
-        if named.as_deref() != Some(found) {
+        if !m.identity.names(run, found) {
             bail!(
                 "{}: row {} names run {run} as {}, which is not run {run} of this sweep ({}): \
                  the row was edited or comes from another sweep",
@@ -326,6 +326,7 @@ mod tests {
                 cases: vec!["base, with a comma".into()],
                 grid: vec![],
                 seeds: (1..=6).collect(),
+                tune: None,
             },
         }
     }
