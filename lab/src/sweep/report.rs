@@ -417,6 +417,10 @@ struct Grouping<'m> {
     seed: Option<usize>,
     /// The grid keys besides the case and the policy.
     others: Vec<OtherKey<'m>>,
+    /// A tuned spec's `stage` column (sweep/tune.rs): tuning runs are left out, and the
+    /// runs of a tuned setting on the held-out seeds are a group of their own, so that
+    /// tuned runs are compared with tuned runs.
+    stage: Option<usize>,
 }
 
 impl<'m> Grouping<'m> {
@@ -427,14 +431,31 @@ impl<'m> Grouping<'m> {
             policy: column(&m.columns, "policy").context("runs.csv: no policy column")?,
             seed: column(&m.columns, "seed"),
             others: other_grid_keys(m),
+            stage: column(&m.columns, "stage"),
         })
     }
 
-    /// Run `r`'s group, or none for a run the report leaves out (no run is, yet).
+    /// Whether run `r` is a tuning run.
+    fn is_tuning(&self, r: &table::Record) -> bool {
+        self.stage.is_some_and(|s| r[s] == "tuning")
+    }
+
+    /// Whether run `r` ran a tuned setting on a held-out seed.
+    fn is_held_out(&self, r: &table::Record) -> bool {
+        self.stage.is_some_and(|s| r[s] == "held-out")
+    }
+
+    /// Run `r`'s group, or none for a run the report leaves out (a tuning run).
     fn key(&self, r: &table::Record) -> Option<Group> {
+        if self.is_tuning(r) {
+            return None;
+        }
         let mut label = r[self.case].clone();
         for (i, k) in &self.others {
             let _ = write!(label, ", {k} = {}", r[*i]);
+        }
+        if self.is_held_out(r) {
+            label.push_str(", tuned (held-out seeds)");
         }
         Some(label)
     }
@@ -451,8 +472,16 @@ impl<'m> Grouping<'m> {
 
 /// Writes `out/report.md` and its plots from `out`'s `runs.csv`.
 pub fn write(out: &Path) -> Result<()> {
-    let (m, rows) = table::read(out)?;
+    let (m, all_rows) = table::read(out)?;
     let grouping = Grouping::new(&m)?;
+    // Tuning (`[tune]`, sweep/tune.rs): the tuning runs are left out of the comparison
+    // (`Grouping::key`) and of the plots against a grid key.
+    let rows: BTreeMap<usize, table::Record> = all_rows
+        .iter()
+        .filter(|(_, r)| !grouping.is_tuning(r))
+        .map(|(k, r)| (*k, r.clone()))
+        .collect();
+    let held_out = rows.values().any(|r| grouping.is_held_out(r));
     let (order, grouped) = group_runs(&rows, &grouping)?;
     let runs = grouped
         .values()
@@ -475,7 +504,8 @@ pub fn write(out: &Path) -> Result<()> {
     // it, case by case, a line per policy.
     if let [(key_column, key)] = grouping.others[..] {
         let numeric = rows.values().all(|r| r[key_column].parse::<f64>().is_ok());
-        if numeric {
+        // (Tuning: not with held-out runs, which these plots would pool with the ordinary.)
+        if numeric && !held_out {
             let against = Against {
                 rows: &rows,
                 grouped: &grouped,
@@ -486,6 +516,10 @@ pub fn write(out: &Path) -> Result<()> {
             };
             plots_against_key(&mut md, out, &against)?;
         }
+    }
+    // Tuning: the settings tried and the winners (sweep/tune.rs).
+    if let Some(section) = crate::sweep::tune::summary(&m, &all_rows)? {
+        md.push_str(&section);
     }
     let path = out.join("report.md");
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
