@@ -352,36 +352,48 @@ fn the_distributed_swarm_gives_the_figures_of_the_reference_run() {
 
 type CsvRow = BTreeMap<String, String>;
 
-/// The figures the report tests check: the table heading, the column, whether higher
-/// (Some(true)) or lower (Some(false)) is better.
-const CHECKED: [(&str, &str, Option<bool>); 4] = [
-    (
-        "pieces collected per minute",
-        "collection_per_min",
-        Some(true),
-    ),
-    (
-        "allocation error, mean over the run",
-        "allocation_error",
-        Some(false),
-    ),
-    (
-        "patch switches per robot per minute",
-        "patch_switches_per_robot_min",
-        None,
-    ),
-    (
-        "re-allocation after the kill (s)",
-        "realloc_after_kill_s",
-        Some(false),
-    ),
+/// Every figure the report may show: its table heading, its column, whether higher
+/// (Some(true)) or lower (Some(false)) is better, and whether it is a time of something
+/// that may not happen (a "happened" share is compared beside it). The report's own
+/// list is checked against this one: a heading not here fails the test.
+const FIGURES: [(&str, &str, Option<bool>, bool); 16] = [
+    ("pieces collected per minute", "collection_per_min", Some(true), false),
+    ("allocation error by position, mean over the run", "allocation_error", Some(false), false),
+    ("allocation error by position, last quarter", "allocation_error_end", Some(false), false),
+    ("allocation error counted by opinion", "allocation_error_opinion", Some(false), false),
+    ("intake regret", "intake_regret", Some(false), false),
+    ("intake regret after the trash event", "intake_regret_after_event", Some(false), false),
+    ("pieces collected per metre", "pieces_per_m", Some(true), false),
+    ("event pieces collected within 30 s", "event_collected_30s", Some(true), false),
+    ("event pieces collected within 60 s", "event_collected_60s", Some(true), false),
+    ("first arrival at the trash event (s)", "event_first_arrival_s", Some(false), true),
+    ("patch switches per robot per minute", "patch_switches_per_robot_min", None, false),
+    ("travel between the patches per robot (m)", "wasted_travel_m", Some(false), false),
+    ("a robot's first opinion switch (s)", "first_switch_s", None, true),
+    ("re-allocation after the trash event (s)", "realloc_after_event_s", Some(false), true),
+    ("re-allocation after the kill (s)", "realloc_after_kill_s", Some(false), true),
+    ("dispersal of the start cluster (s)", "dispersal_s", Some(false), false),
 ];
+
+/// The figure of a report heading.
+fn figure(heading: &str) -> (&'static str, Option<bool>, bool) {
+    let (_, column, higher, settling) = FIGURES
+        .iter()
+        .find(|f| f.0 == heading)
+        .unwrap_or_else(|| panic!("the report shows a figure this test does not know: {heading:?}"));
+    (column, *higher, *settling)
+}
 
 /// The 97.5 % quantile of Student's t.
 fn t975(df: f64) -> f64 {
     StudentsT::new(0.0, 1.0, df)
         .expect("a t distribution")
         .inverse_cdf(0.975)
+}
+
+/// The two-sided p of a t statistic at `df` degrees of freedom.
+fn t_p(t: f64, df: f64) -> f64 {
+    2.0 * (1.0 - StudentsT::new(0.0, 1.0, df).expect("t").cdf(t.abs()))
 }
 
 /// n, mean, sample sd and the 95 % half-width of the mean (0 for one value).
@@ -395,28 +407,69 @@ fn estimate(xs: &[f64]) -> (usize, f64, f64, f64) {
     (n, mean, sd, t975((n - 1) as f64) * sd / (n as f64).sqrt())
 }
 
+/// McNemar's exact two-sided p for b and c discordant pairs: 2 P(X <= min(b, c)) for
+/// X ~ Bin(b + c, 1/2), at most 1.
+fn mcnemar(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    let choose = |k: usize| (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64);
+    let tail: f64 = (0..=b.min(c)).map(|k| choose(k) / 2f64.powi(n as i32)).sum();
+    (2.0 * tail).min(1.0)
+}
+
+/// Holm's step-down adjustment of `ps`, in their order.
+fn holm(ps: &[f64]) -> Vec<f64> {
+    let m = ps.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|a, b| ps[*a].total_cmp(&ps[*b]));
+    let mut adjusted = vec![0.0; m];
+    let mut floor: f64 = 0.0;
+    for (rank, i) in order.into_iter().enumerate() {
+        floor = floor.max(((m - rank) as f64 * ps[i]).min(1.0));
+        adjusted[i] = floor;
+    }
+    adjusted
+}
+
 /// The report prints four significant digits.
 fn close(printed: f64, exact: f64) -> bool {
     printed == exact || (printed - exact).abs() <= 1e-3 * exact.abs() + 1e-6
 }
 
-/// "M [L, H]" (with " n = k" when runs lack the figure): M, L, H.
-fn interval(cell: &str) -> (f64, f64, f64) {
+/// "M [L, H]" (with " n = k" or ", k/n" after it): M and the interval, none for "[-]".
+fn interval(cell: &str) -> (f64, Option<(f64, f64)>) {
     let num = |t: &str| -> f64 { t.trim().parse().unwrap_or_else(|_| panic!("{cell:?}")) };
     let (m, rest) = cell.split_once(" [").unwrap_or_else(|| panic!("{cell:?}"));
     let (lo_hi, _) = rest.split_once(']').unwrap_or_else(|| panic!("{cell:?}"));
+    if lo_hi == "-" {
+        return (num(m), None);
+    }
     let (lo, hi) = lo_hi.split_once(", ").unwrap_or_else(|| panic!("{cell:?}"));
-    (num(m), num(lo), num(hi))
+    (num(m), Some((num(lo), num(hi))))
 }
 
-/// A markdown table's rows by their first cell, each with its cells by column heading.
-fn md_table(lines: &[&str]) -> BTreeMap<String, BTreeMap<String, String>> {
+/// The adjusted p a contrast cell prints: "p = 0.123" or "p = < 0.001"; none for a cell
+/// without a test.
+fn printed_p(cell: &str) -> Option<f64> {
+    let rest = cell.split_once("p = ")?.1;
+    let p = rest.split(", ").next().expect("a p");
+    if p.starts_with("none") {
+        None
+    } else if p == "< 0.001" {
+        Some(0.0)
+    } else {
+        Some(p.parse().unwrap_or_else(|_| panic!("{cell:?}")))
+    }
+}
+
+/// A markdown table's rows by their first cell, each with its cells by column heading,
+/// and the headings in order.
+fn md_table(lines: &[&str]) -> (Vec<String>, BTreeMap<String, BTreeMap<String, String>>) {
     let cells = |l: &str| -> Vec<String> {
         let inner = l.trim().trim_start_matches('|').trim_end_matches('|');
         inner.split(" | ").map(|c| c.trim().to_string()).collect()
     };
     let header = cells(lines[0]);
-    lines[2..]
+    let rows = lines[2..]
         .iter()
         .map(|l| {
             let row = cells(l);
@@ -424,12 +477,88 @@ fn md_table(lines: &[&str]) -> BTreeMap<String, BTreeMap<String, String>> {
             let by: BTreeMap<String, String> = header.iter().cloned().zip(row.clone()).collect();
             (row[0].clone(), by)
         })
-        .collect()
+        .collect();
+    (header, rows)
+}
+
+/// What a contrast cell must say, recomputed from the runs: its figures, and the raw p
+/// that Holm's adjustment over the group starts from.
+struct Expected {
+    cell: String,
+    raw_p: Option<f64>,
+    /// The difference and its direction's meaning, for the verdict.
+    diff: f64,
+    higher: Option<bool>,
+}
+
+/// NOD against `baseline` in `column` of `case`, from the runs by the textbook formulas:
+/// paired by seed on the seeds where both have the figure (at least 2), else Welch.
+fn expected_value(rows: &[CsvRow], case: &str, baseline: &str, column: &str) -> Option<Expected> {
+    let by_seed = |policy: &str| -> BTreeMap<String, Option<f64>> {
+        rows.iter()
+            .filter(|r| r["case"] == case && r["policy"] == policy)
+            .map(|r| (r["seed"].clone(), r[column].parse().ok()))
+            .collect()
+    };
+    let (a, b) = (by_seed("nod"), by_seed(baseline));
+    let defined = |m: &BTreeMap<String, Option<f64>>| m.values().flatten().count();
+    if defined(&a) == 0 || defined(&b) == 0 {
+        return None;
+    }
+    let diffs: Vec<f64> = a
+        .iter()
+        .filter_map(|(seed, x)| Some((*x)? - b.get(seed).copied().flatten()?))
+        .collect();
+    let (cell, raw_p, diff) = if diffs.len() >= 2 {
+        let (n, mean, sd, half) = estimate(&diffs);
+        let se = sd / (n as f64).sqrt();
+        let p = (se > 0.0).then(|| t_p(mean / se, (n - 1) as f64));
+        (format!("{mean} [{}, {}], paired, {n} seeds", mean - half, mean + half), p, mean)
+    } else {
+        let xs: Vec<f64> = a.values().flatten().copied().collect();
+        let ys: Vec<f64> = b.values().flatten().copied().collect();
+        if xs.len() < 2 || ys.len() < 2 {
+            return Some(Expected { cell: "too few runs".into(), raw_p: None, diff: 0.0, higher: None });
+        }
+        let ((na, ma, sa, _), (nb, mb, sb, _)) = (estimate(&xs), estimate(&ys));
+        let (va, vb) = (sa * sa / na as f64, sb * sb / nb as f64);
+        let df = (va + vb).powi(2) / (va * va / (na - 1) as f64 + vb * vb / (nb - 1) as f64);
+        let se = (va + vb).sqrt();
+        let diff = ma - mb;
+        let half = if se > 0.0 { t975(df) * se } else { 0.0 };
+        let p = (se > 0.0).then(|| t_p(diff / se, df));
+        (format!("{diff} [{}, {}], Welch, {na} and {nb} runs", diff - half, diff + half), p, diff)
+    };
+    Some(Expected { cell, raw_p, diff, higher: None })
+}
+
+/// NOD against `baseline` in how often the time in `column` happened, on their seeds,
+/// by McNemar's exact test.
+fn expected_share(rows: &[CsvRow], case: &str, baseline: &str, column: &str) -> Expected {
+    let happened = |policy: &str| -> BTreeMap<String, bool> {
+        rows.iter()
+            .filter(|r| r["case"] == case && r["policy"] == policy)
+            .map(|r| (r["seed"].clone(), !r[column].is_empty()))
+            .collect()
+    };
+    let (a, b) = (happened("nod"), happened(baseline));
+    let pairs: Vec<(bool, bool)> = a.iter().filter_map(|(s, x)| Some((*x, *b.get(s)?))).collect();
+    let count = |f: fn(&(bool, bool)) -> bool| pairs.iter().filter(|p| f(p)).count();
+    let (k_a, k_b) = (count(|p| p.0), count(|p| p.1));
+    let p = mcnemar(count(|p| p.0 && !p.1), count(|p| !p.0 && p.1));
+    Expected {
+        cell: format!("{k_a}/{n} against {k_b}/{n}, McNemar", n = pairs.len()),
+        raw_p: Some(p),
+        diff: k_a as f64 - k_b as f64,
+        higher: None,
+    }
 }
 
 /// Checks the report's tables, case by case, against the runs of `rows`: each policy's
-/// mean and 95 % interval (Student's t over its seeds), and NOD against each baseline
-/// (the difference of the means, its Welch interval, Hedges' g and the verdict).
+/// mean and 95 % interval (Student's t over its seeds; a duration's within the range of
+/// its values and never below 0), and every cell of NOD against each baseline: the
+/// difference paired by seed with its t interval, the Holm-adjusted p recomputed over the
+/// whole table, and the verdict that adjusted p gives.
 fn assert_report_figures(report: &str, rows: &[CsvRow]) {
     let sections: Vec<&str> = report.split("\n## ").skip(1).collect();
     let mut checked = 0;
@@ -442,107 +571,140 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
         let mut tables = lines
             .split(|l| !l.starts_with('|'))
             .filter(|t| !t.is_empty());
-        let estimates = md_table(tables.next().expect("the policies' table"));
-        let contrasts = md_table(tables.next().expect("NOD against the baselines"));
+        let (headings, estimates) = md_table(tables.next().expect("the policies' table"));
+        let (contrast_headings, contrasts) = md_table(tables.next().expect("NOD against the baselines"));
+        let policies = ["nod", "threshold", "fixed", "random"];
         let values = |policy: &str, column: &str| -> Vec<f64> {
             rows.iter()
                 .filter(|r| r["case"] == case && r["policy"] == policy)
                 .filter_map(|r| r[column].parse().ok())
                 .collect()
         };
-        for (heading, column, higher) in CHECKED {
-            let policies = ["nod", "threshold", "fixed", "random"];
-            if policies.iter().all(|p| values(p, column).is_empty()) {
-                // A figure no run has (no kill in this case) is left out of the table.
-                assert!(!estimates["nod"].contains_key(heading), "{case}: {heading}");
-                continue;
-            }
+        // Every figure some run of the case has is in the table, and none other.
+        for (heading, column, _, _) in FIGURES {
+            let any = policies.iter().any(|p| !values(p, column).is_empty());
+            let has_column = rows[0].contains_key(column);
+            assert_eq!(headings.contains(&heading.to_string()), any && has_column, "{case}: {heading}");
+        }
+        for heading in &headings[2..] {
+            let (column, _, settling) = figure(heading);
             for policy in policies {
                 let xs = values(policy, column);
                 let cell = &estimates[policy][heading];
                 if xs.is_empty() {
-                    assert_eq!(cell, "-", "{case} {policy} {column}");
+                    assert!(cell.starts_with('-'), "{case} {policy} {column}: {cell}");
                     continue;
                 }
                 let (n, mean, _, half) = estimate(&xs);
-                let (m, lo, hi) = interval(cell);
-                assert!(
-                    close(m, mean) && close(lo, mean - half) && close(hi, mean + half),
-                    "{case}, {policy}, {column}: {cell} against {mean} +- {half}"
-                );
-                // "n = k" marks runs that lack the figure, of the 2 of each policy.
-                assert_eq!(
-                    cell.contains(" n = "),
-                    n < 2,
-                    "{case} {policy} {column}: {cell}"
-                );
-                checked += 1;
-            }
-            for baseline in ["threshold", "fixed", "random"] {
-                let (a, b) = (values("nod", column), values(baseline, column));
-                let cell = &contrasts[baseline][heading];
-                if a.is_empty() || b.is_empty() {
-                    assert_eq!(cell, "-", "{case} {baseline} {column}");
-                    continue;
+                let (m, bounds) = interval(cell);
+                assert!(close(m, mean), "{case}, {policy}, {column}: {cell} against {mean}");
+                match bounds {
+                    None => assert_eq!(n, 1, "{case} {policy} {column}: {cell}"),
+                    Some((lo, hi)) if column.ends_with("_s") => {
+                        // The bootstrap's interval: inside the values' range, about the mean.
+                        let (min, max) = xs.iter().fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(*x), b.max(*x)));
+                        assert!(lo >= 0.0 && close(lo.max(min), lo) && close(hi.min(max), hi), "{case} {policy} {column}: {cell} for {xs:?}");
+                        assert!(lo <= m && m <= hi, "{case} {policy} {column}: {cell}");
+                    }
+                    Some((lo, hi)) => assert!(
+                        close(lo, mean - half) && close(hi, mean + half),
+                        "{case}, {policy}, {column}: {cell} against {mean} +- {half}"
+                    ),
                 }
-                if a.len() < 2 || b.len() < 2 {
-                    assert_eq!(cell, "too few runs", "{case} {baseline} {column}");
-                    continue;
-                }
-                let ((na, ma, sa, _), (nb, mb, sb, _)) = (estimate(&a), estimate(&b));
-                let (na, nb) = (na as f64, nb as f64);
-                let (va, vb) = (sa * sa / na, sb * sb / nb);
-                let diff = ma - mb;
-                let half = if va + vb > 0.0 {
-                    let df = (va + vb).powi(2) / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
-                    t975(df) * (va + vb).sqrt()
+                let runs = rows.iter().filter(|r| r["case"] == case && r["policy"] == policy).count();
+                if settling {
+                    assert!(cell.ends_with(&format!(", {n}/{runs}")), "{case} {policy} {column}: {cell}");
                 } else {
-                    0.0
-                };
-                let (d, lo, hi) = interval(cell);
-                assert!(
-                    close(d, diff) && close(lo, diff - half) && close(hi, diff + half),
-                    "{case}, NOD against {baseline}, {column}: {cell} against {diff} +- {half}"
-                );
-                let pooled =
-                    (((na - 1.0) * sa * sa + (nb - 1.0) * sb * sb) / (na + nb - 2.0)).sqrt();
-                if pooled > 0.0 {
-                    let g = diff / pooled * (1.0 - 3.0 / (4.0 * (na + nb) - 9.0));
-                    let printed: f64 = cell
-                        .split(", g = ")
-                        .nth(1)
-                        .and_then(|r| r.split(", ").next())
-                        .and_then(|g| g.parse().ok())
-                        .unwrap_or_else(|| panic!("no g in {cell:?}"));
-                    assert!(
-                        close(printed, g),
-                        "{case} {baseline} {column}: g {printed} against {g}"
-                    );
+                    assert_eq!(cell.contains(&format!(" n = {n}")), n < runs, "{case} {policy} {column}: {cell}");
                 }
-                let verdict = match (diff.abs() > half, higher) {
-                    (false, _) => "no clear difference",
-                    (true, None) if diff > 0.0 => "NOD higher",
-                    (true, None) => "NOD lower",
-                    (true, Some(up)) if up == (diff > 0.0) => "**NOD better**",
-                    (true, Some(_)) => "**NOD worse**",
-                };
-                assert!(
-                    cell.ends_with(&format!(", {verdict}")),
-                    "{case}, NOD against {baseline}, {column}: {cell}, wants {verdict}"
-                );
                 checked += 1;
             }
+        }
+        // NOD against each baseline: every cell recomputed, then Holm over the table's
+        // p-values in its order (row by row), as the report's family.
+        let mut expected: Vec<(String, String, Expected)> = Vec::new();
+        for baseline in ["threshold", "fixed", "random"] {
+            for heading in &contrast_headings[1..] {
+                let (column, higher, share) = match heading.strip_suffix(": happened") {
+                    Some(h) => {
+                        let (c, higher, _) = figure(h);
+                        // Happening is better where a shorter time is.
+                        (c, (higher == Some(false)).then_some(true), true)
+                    }
+                    None => {
+                        let (c, higher, _) = figure(heading);
+                        (c, higher, false)
+                    }
+                };
+                let e = if share {
+                    Some(expected_share(rows, case, baseline, column))
+                } else {
+                    expected_value(rows, case, baseline, column)
+                };
+                let cell = &contrasts[baseline][heading];
+                match e {
+                    None => assert_eq!(cell, "-", "{case} {baseline} {heading}"),
+                    Some(e) => expected.push((baseline.to_string(), heading.clone(), Expected { higher, ..e })),
+                }
+            }
+        }
+        let raw: Vec<f64> = expected.iter().filter_map(|e| e.2.raw_p).collect();
+        let mut adjusted = holm(&raw).into_iter();
+        for (baseline, heading, e) in &expected {
+            let cell = &contrasts[baseline][heading];
+            let what = format!("{case}, NOD against {baseline}, {heading}: {cell}, wants {}", e.cell);
+            if e.cell == "too few runs" {
+                assert_eq!(cell, "too few runs", "{what}");
+                continue;
+            }
+            match e.cell.split_once(" [") {
+                // A share: the counts as written.
+                None => assert!(cell.starts_with(&format!("{} p = ", e.cell)), "{what}"),
+                // A difference: the same numbers to four digits, then the design.
+                Some((want_m, rest)) => {
+                    let (want, design) = rest.split_once("], ").expect("an expected interval");
+                    let (wl, wh) = want.split_once(", ").expect("bounds");
+                    let num = |t: &str| t.parse::<f64>().expect("a number");
+                    let (m, bounds) = interval(cell);
+                    let (lo, hi) = bounds.unwrap_or_else(|| panic!("{what}: no interval"));
+                    assert!(
+                        close(m, num(want_m)) && close(lo, num(wl)) && close(hi, num(wh)),
+                        "{what}"
+                    );
+                    assert!(cell.contains(&format!("], {design}, ")), "{what}");
+                }
+            }
+            let p = e.raw_p.map(|_| adjusted.next().expect("an adjusted p"));
+            match (p, printed_p(cell)) {
+                (None, printed) => assert_eq!(printed, None, "{what}"),
+                (Some(p), Some(printed)) => assert!(
+                    (p < 0.001 && printed == 0.0) || (p - printed).abs() <= 0.0005 + 1e-9,
+                    "{what}: adjusted p {p}"
+                ),
+                (Some(p), None) => panic!("{what}: no p, wants {p}"),
+            }
+            let verdict = match (p, e.higher) {
+                (None, _) => "no test",
+                (Some(p), _) if p >= 0.05 => "no clear difference",
+                (Some(_), None) if e.diff > 0.0 => "NOD higher",
+                (Some(_), None) => "NOD lower",
+                (Some(_), Some(up)) if up == (e.diff > 0.0) => "**NOD better**",
+                (Some(_), Some(_)) => "**NOD worse**",
+            };
+            assert!(cell.ends_with(&format!(", {verdict}")), "{what}: wants {verdict}");
+            checked += 1;
         }
     }
     assert!(checked >= 40, "only {checked} figures checked");
 }
 
 /// Re-allocation after `t0` by the definition of docs/experiments.md, recomputed from a
-/// run's tables: at each recorded tick the allocation error |n1 / n - r1 / r| (n live
-/// robots with an opinion, n1 of them with z > 0; r pieces lying in the world, placed by
-/// then and not yet picked, r1 of them in patch 1), and the time from t0 to the first tick
-/// at or after it from which the error stays within max(0.1, 1 / n) for 10 s, the 10 s
-/// ending within the run.
+/// run's tables: at each recorded tick the allocation error by position, the total
+/// variation distance 1/2 (|w1 / n - r1 / r| + |w2 / n - r2 / r| + w0 / n) between the
+/// live robots' split over patch 1, patch 2 and between them (the `patch` column) and
+/// the trash's (r pieces lying in the world, placed by then and not yet picked, r_i of
+/// them in patch i), and the time from t0 to the first tick at or after it from which
+/// the error stays within max(0.1, 1 / n) for 10 s, the 10 s ending within the run.
 fn realloc_after(run: &Path, t0: f64) -> Option<f64> {
     let trash: Vec<(String, f64, Option<f64>)> = csv_rows(&run.join("trash.csv"))
         .iter()
@@ -558,10 +720,10 @@ fn realloc_after(run: &Path, t0: f64) -> Option<f64> {
     let rows = csv_rows(&run.join("trajectories.csv"));
     for tick in rows.chunk_by(|a, b| a["tick"] == b["tick"]) {
         let t: f64 = tick[0]["t_s"].parse().expect("t_s");
-        let z: Vec<f64> = tick
+        let live: Vec<&str> = tick
             .iter()
             .filter(|r| r["alive"] == "true")
-            .filter_map(|r| r["z"].parse().ok())
+            .map(|r| r["patch"].as_str())
             .collect();
         let lying = |patch: &str| {
             trash
@@ -572,9 +734,13 @@ fn realloc_after(run: &Path, t0: f64) -> Option<f64> {
                 .count() as f64
         };
         let (r1, r2) = (lying("1"), lying("2"));
-        let n = z.len() as f64;
-        let n1 = z.iter().filter(|z| **z > 0.0).count() as f64;
-        let error = (n > 0.0 && r1 + r2 > 0.0).then(|| (n1 / n - r1 / (r1 + r2)).abs());
+        let n = live.len() as f64;
+        let w = |patch: &str| live.iter().filter(|p| **p == patch).count() as f64;
+        let (w1, w2) = (w("1"), w("2"));
+        let error = (n > 0.0 && r1 + r2 > 0.0).then(|| {
+            let r = r1 + r2;
+            0.5 * ((w1 / n - r1 / r).abs() + (w2 / n - r2 / r).abs() + (n - w1 - w2) / n)
+        });
         frames.push((t, error, (1.0 / n.max(1.0)).max(0.1)));
     }
     let end: f64 = summary(run)["sim_time_s"].as_f64().expect("sim_time_s");

@@ -407,6 +407,10 @@ type Present = (&'static Figure, usize);
 /// are drawn from.
 type Estimates = BTreeMap<&'static str, Vec<(Group, PolicyEstimates)>>;
 
+/// The end of a tuned group's label: the held-out runs of the tuned settings, with the
+/// ordinary runs of the policies that have nothing tuned.
+const TUNED_GROUP: &str = ", tuned (held-out seeds)";
+
 /// How runs are grouped: which columns name a run's group, and which runs are left out.
 /// The one place that decides a run's group from the manifest's columns.
 #[derive(Debug)]
@@ -455,7 +459,7 @@ impl<'m> Grouping<'m> {
             let _ = write!(label, ", {k} = {}", r[*i]);
         }
         if self.is_held_out(r) {
-            label.push_str(", tuned (held-out seeds)");
+            label.push_str(TUNED_GROUP);
         }
         Some(label)
     }
@@ -574,6 +578,20 @@ fn group_runs<'a>(
             .or_insert((p, Vec::new()))
             .1
             .push(r);
+    }
+    // A policy with nothing tuned (no held-out runs in a tuned group) joins the tuned group
+    // with its ordinary runs: the same scenario on the same seeds, at its only setting.
+    for label in &order {
+        let Some(base) = label.strip_suffix(TUNED_GROUP) else {
+            continue;
+        };
+        let untuned: Vec<(usize, PolicyRuns<'a>)> = grouped.get(base).map_or(Vec::new(), |b| {
+            b.iter()
+                .filter(|(rank, _)| !grouped[label].contains_key(rank))
+                .map(|(rank, runs)| (*rank, runs.clone()))
+                .collect()
+        });
+        grouped.entry(label.clone()).or_default().extend(untuned);
     }
     Ok((order, grouped))
 }
