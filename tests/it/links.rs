@@ -234,11 +234,28 @@ u = 0.9
     let last: f64 = reference[&239].parse().expect("z");
     assert!(last - first > 0.2, "z drifted only from {first} to {last}");
     let answered = opinions(&run_dir);
-    // The hang took effect: a run of ticks without an answer, most of the 2 s (40 ticks).
+    // The hang took effect: a run of ticks without an answer as long as the world ticked
+    // between the stop and the cont it logged (on a loaded machine a realtime world may
+    // tick fewer than the 40 ticks of 2 s), give or take the ticks each report took to
+    // reach the world's log.
+    let fault_at = |prefix: &str| -> f64 {
+        csv_rows(&run_dir.join("events.csv"))
+            .into_iter()
+            .find(|r| r["event"] == "fault" && r["detail"].starts_with(prefix))
+            .unwrap_or_else(|| panic!("no fault {prefix:?} in events.csv"))["t_s"]
+            .parse()
+            .expect("t_s")
+    };
+    let dt_s = 0.05; // the scenario's dt_s
+    let hung_ticks = ((fault_at("cont agent 1") - fault_at("stop agent 1")) / dt_s).round() as u64;
+    assert!(
+        hung_ticks >= 8,
+        "the world ticked {hung_ticks} times in the hang"
+    );
     let longest_gap = answered.windows(2).map(|w| w[1].0 - w[0].0).max();
     assert!(
-        longest_gap.is_some_and(|g| g >= 25),
-        "no gap of the hang: longest {longest_gap:?}"
+        longest_gap.is_some_and(|g| g + 4 >= hung_ticks),
+        "no gap of the hang: longest {longest_gap:?}, the world ticked {hung_ticks} times"
     );
     assert!(answered.len() > 100, "{} ticks answered", answered.len());
     for (tick, z) in &answered {
