@@ -257,6 +257,13 @@ fn interrupting_the_launcher_stops_every_child_and_keeps_the_partial_files() {
         ),
         "the world never started"
     );
+    // Interrupted once the swarm has ticked and the monitor has written a row of it (on a
+    // loaded machine the first tick may come seconds after the world's start).
+    let until = std::time::Instant::now() + Duration::from_secs(120);
+    while std::fs::read_to_string(out.join("timeseries.csv")).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(std::time::Instant::now() < until, "the swarm never ticked");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let pid = launcher.id().to_string();
     assert!(std::process::Command::new("kill")
         .args(["-INT", &pid])

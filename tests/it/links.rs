@@ -234,35 +234,37 @@ u = 0.9
     let last: f64 = reference[&239].parse().expect("z");
     assert!(last - first > 0.2, "z drifted only from {first} to {last}");
     let answered = opinions(&run_dir);
-    // The hang took effect: a run of ticks without an answer as long as the world ticked
-    // between the stop and the cont it logged (on a loaded machine a realtime world may
-    // tick fewer than the 40 ticks of 2 s), give or take the ticks each report took to
-    // reach the world's log.
-    let fault_at = |prefix: &str| -> f64 {
-        csv_rows(&run_dir.join("events.csv"))
+    // The hang took effect: a run of ticks without an answer, inside the span between the
+    // stop and the cont the world logged. How many ticks the agent misses in 2 s depends
+    // on how fast a loaded machine lets the realtime world tick (40 unloaded, 15 seen
+    // under two parallel builds), and the logged span also holds the reports' delivery:
+    // at least 8 ticks (0.4 s) is asked, enough for the opinion to be carried over a gap.
+    let fault_tick = |prefix: &str| -> u64 {
+        let t_s: f64 = csv_rows(&run_dir.join("events.csv"))
             .into_iter()
             .find(|r| r["event"] == "fault" && r["detail"].starts_with(prefix))
             .unwrap_or_else(|| panic!("no fault {prefix:?} in events.csv"))["t_s"]
             .parse()
-            .expect("t_s")
+            .expect("t_s");
+        (t_s / 0.05).round() as u64 // the scenario's dt_s
     };
-    let dt_s = 0.05; // the scenario's dt_s
-    let hung_ticks = ((fault_at("cont agent 1") - fault_at("stop agent 1")) / dt_s).round() as u64;
+    let (stop, cont) = (fault_tick("stop agent 1"), fault_tick("cont agent 1"));
+    let gap = answered
+        .windows(2)
+        .map(|w| (w[0].0, w[1].0))
+        .max_by_key(|(a, b)| b - a)
+        .expect("answers");
     assert!(
-        hung_ticks >= 8,
-        "the world ticked {hung_ticks} times in the hang"
-    );
-    let longest_gap = answered.windows(2).map(|w| w[1].0 - w[0].0).max();
-    assert!(
-        longest_gap.is_some_and(|g| g + 4 >= hung_ticks),
-        "no gap of the hang: longest {longest_gap:?}, the world ticked {hung_ticks} times"
+        gap.1 - gap.0 >= 8 && gap.1 >= stop && gap.0 <= cont,
+        "no gap of the hang: the longest is ticks {gap:?}, the stop and cont were logged at \
+         ticks {stop} and {cont}"
     );
     assert!(answered.len() > 100, "{} ticks answered", answered.len());
     for (tick, z) in &answered {
         assert_eq!(
             Some(z),
             reference.get(tick),
-            "robot 1 at tick {tick}, after its gap of {longest_gap:?} ticks"
+            "robot 1 at tick {tick}, after its gap over ticks {gap:?}"
         );
     }
 }
