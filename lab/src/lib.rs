@@ -11,16 +11,19 @@
 //!   equilibria, folds, diagrams and the safety filter on one scene.
 //! - `report`, `plots`, `declustering`: a run's report and pictures and the cluster
 //!   figures they share with the sweep.
+//! - `env`: the world as a multi-agent environment (one robot one agent, many worlds at
+//!   once) for a Gymnasium or PettingZoo binding, with NOD and the baselines as policies.
 //! - `folder`: the one rule for results folders; `run_files`: the files a run leaves
 //!   besides the monitor's (`scenario.toml`, the summary on stdout); `input`: reading what
 //!   a user hands the lab, and `UsageError`.
 //!
 //! Imports run one way: the commands (`sweep`, `experiment`) -> `sim` -> `report` ->
-//! `plots`, `declustering`, and `sim` -> `swarm`; every module may use the leaves
+//! `plots`, `declustering`, and `sim` -> `swarm`, `env` -> `swarm`; every module may use the leaves
 //! `input`, `folder` and `run_files`, which import nothing of the crate but `input`.
 
 pub mod analyze;
 pub mod declustering;
+pub mod env;
 pub mod experiment;
 pub mod folder;
 pub mod input;

@@ -9,7 +9,7 @@
 //! (`Implausible`) and leaves the agent as it was.
 
 use nalgebra::Vector2;
-use nodswarm_protocol::{JoinGrant, Observation, Policy, Telemetry};
+use nodswarm_protocol::{JoinGrant, Observation, PatchId, Policy, Telemetry};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -201,6 +201,19 @@ impl AgentCore {
         c.waypoint_best_t_s = grant.tick as f64 * grant.dt_s;
         c.z_tick = grant.tick;
         c.held_x_m = grant.position.x;
+    }
+
+    /// Commits the robot to `patch` from the tick at `t_s` on, as a baseline's rule
+    /// switches it (z takes the patch's sign, a new waypoint is drawn in it; nothing
+    /// happens if already committed to it): the patch choice of a learned policy, which
+    /// the committed motion then carries out. Under `Policy::Fixed` nothing else ever
+    /// switches the robot. NOD's opinion is its dynamics' alone: refused, with the policy.
+    pub fn commit_to(&mut self, patch: PatchId, t_s: f64) -> Result<(), Policy> {
+        if self.policy.commit_to(&mut self.common, patch.sign(), t_s) {
+            Ok(())
+        } else {
+            Err(self.policy())
+        }
     }
 
     /// The current waypoint in metres, (x_bar, y_bar): x_bar is the policy's

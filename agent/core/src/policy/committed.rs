@@ -80,13 +80,24 @@ impl<S: Switch> Rule for Committed<S> {
     fn pass_tick(&mut self, c: &mut Common, inputs: Inputs, t_s: f64, dt_s: f64) {
         let working = c.s != 0.0 && c.s == self.commitment;
         if self.rule.switches(c, working, inputs.q, dt_s) {
-            self.commitment = -self.commitment;
-            c.z = self.commitment * c.params.z0_abs;
-            c.opinion_switches += 1;
-            // The new patch's waypoint, drawn now so that the robot heads there at once.
-            c.draw_waypoint();
-            c.waypoint_best_t_s = t_s;
+            self.commit_to(c, -self.commitment, t_s);
         }
+    }
+}
+
+impl<S> Committed<S> {
+    /// Commits the robot to `commitment` (+1 patch 1, -1 patch 2) at `t_s`; a change is a
+    /// switch, as when the rule decides one: z takes the new sign and the new patch's
+    /// waypoint is drawn now, so that the robot heads there at once. No change, no draw.
+    pub(crate) fn commit_to(&mut self, c: &mut Common, commitment: f64, t_s: f64) {
+        if commitment == self.commitment {
+            return;
+        }
+        self.commitment = commitment;
+        c.z = self.commitment * c.params.z0_abs;
+        c.opinion_switches += 1;
+        c.draw_waypoint();
+        c.waypoint_best_t_s = t_s;
     }
 }
 

@@ -83,6 +83,19 @@ impl PolicyState {
         }
     }
 
+    /// Commits a baseline's robot to `commitment` (+1 or -1) at `t_s`, as its own rule
+    /// would switch it; false for NOD, whose opinion no one but its dynamics sets.
+    pub(crate) fn commit_to(&mut self, c: &mut Common, commitment: f64, t_s: f64) -> bool {
+        match self {
+            Self::Nod(_) => return false,
+            Self::Threshold(r) => r.commit_to(c, commitment, t_s),
+            Self::ResponseThreshold(r) => r.commit_to(c, commitment, t_s),
+            Self::Fixed(r) => r.commit_to(c, commitment, t_s),
+            Self::Random(r) => r.commit_to(c, commitment, t_s),
+        }
+        true
+    }
+
     pub(crate) fn rule(&self) -> &dyn Rule {
         match self {
             Self::Nod(r) => r,
