@@ -357,105 +357,30 @@ type CsvRow = BTreeMap<String, String>;
 /// that may not happen (a "happened" share is compared beside it). The report's own
 /// list is checked against this one: a heading not here fails the test.
 const FIGURES: [(&str, &str, Option<bool>, bool); 16] = [
-    (
-        "pieces collected per minute",
-        "collection_per_min",
-        Some(true),
-        false,
-    ),
-    (
-        "allocation error by position, mean over the run",
-        "allocation_error",
-        Some(false),
-        false,
-    ),
-    (
-        "allocation error by position, last quarter",
-        "allocation_error_end",
-        Some(false),
-        false,
-    ),
-    (
-        "allocation error counted by opinion",
-        "allocation_error_opinion",
-        Some(false),
-        false,
-    ),
+    ("pieces collected per minute", "collection_per_min", Some(true), false),
+    ("allocation error by position, mean over the run", "allocation_error", Some(false), false),
+    ("allocation error by position, last quarter", "allocation_error_end", Some(false), false),
+    ("allocation error counted by opinion", "allocation_error_opinion", Some(false), false),
     ("intake regret", "intake_regret", Some(false), false),
-    (
-        "intake regret after the trash event",
-        "intake_regret_after_event",
-        Some(false),
-        false,
-    ),
-    (
-        "pieces collected per metre",
-        "pieces_per_m",
-        Some(true),
-        false,
-    ),
-    (
-        "event pieces collected within 30 s",
-        "event_collected_30s",
-        Some(true),
-        false,
-    ),
-    (
-        "event pieces collected within 60 s",
-        "event_collected_60s",
-        Some(true),
-        false,
-    ),
-    (
-        "first arrival at the trash event (s)",
-        "event_first_arrival_s",
-        Some(false),
-        true,
-    ),
-    (
-        "patch switches per robot per minute",
-        "patch_switches_per_robot_min",
-        None,
-        false,
-    ),
-    (
-        "travel between the patches per robot (m)",
-        "wasted_travel_m",
-        Some(false),
-        false,
-    ),
-    (
-        "a robot's first opinion switch (s)",
-        "first_switch_s",
-        None,
-        true,
-    ),
-    (
-        "re-allocation after the trash event (s)",
-        "realloc_after_event_s",
-        Some(false),
-        true,
-    ),
-    (
-        "re-allocation after the kill (s)",
-        "realloc_after_kill_s",
-        Some(false),
-        true,
-    ),
-    (
-        "dispersal of the start cluster (s)",
-        "dispersal_s",
-        Some(false),
-        false,
-    ),
+    ("intake regret after the trash event", "intake_regret_after_event", Some(false), false),
+    ("pieces collected per metre", "pieces_per_m", Some(true), false),
+    ("event pieces collected within 30 s", "event_collected_30s", Some(true), false),
+    ("event pieces collected within 60 s", "event_collected_60s", Some(true), false),
+    ("first arrival at the trash event (s)", "event_first_arrival_s", Some(false), true),
+    ("patch switches per robot per minute", "patch_switches_per_robot_min", None, false),
+    ("travel between the patches per robot (m)", "wasted_travel_m", Some(false), false),
+    ("a robot's first opinion switch (s)", "first_switch_s", None, true),
+    ("re-allocation after the trash event (s)", "realloc_after_event_s", Some(false), true),
+    ("re-allocation after the kill (s)", "realloc_after_kill_s", Some(false), true),
+    ("dispersal of the start cluster (s)", "dispersal_s", Some(false), false),
 ];
 
 /// The figure of a report heading.
 fn figure(heading: &str) -> (&'static str, Option<bool>, bool) {
-    let (_, column, higher, settling) =
-        FIGURES.iter().find(|f| f.0 == heading).unwrap_or_else(|| {
-            panic!("the report shows a figure this test does not know: {heading:?}")
-        });
+    let (_, column, higher, settling) = FIGURES
+        .iter()
+        .find(|f| f.0 == heading)
+        .unwrap_or_else(|| panic!("the report shows a figure this test does not know: {heading:?}"));
     (column, *higher, *settling)
 }
 
@@ -487,9 +412,7 @@ fn estimate(xs: &[f64]) -> (usize, f64, f64, f64) {
 fn mcnemar(b: usize, c: usize) -> f64 {
     let n = b + c;
     let choose = |k: usize| (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64);
-    let tail: f64 = (0..=b.min(c))
-        .map(|k| choose(k) / 2f64.powi(n as i32))
-        .sum();
+    let tail: f64 = (0..=b.min(c)).map(|k| choose(k) / 2f64.powi(n as i32)).sum();
     (2.0 * tail).min(1.0)
 }
 
@@ -590,25 +513,12 @@ fn expected_value(rows: &[CsvRow], case: &str, baseline: &str, column: &str) -> 
         let (n, mean, sd, half) = estimate(&diffs);
         let se = sd / (n as f64).sqrt();
         let p = (se > 0.0).then(|| t_p(mean / se, (n - 1) as f64));
-        (
-            format!(
-                "{mean} [{}, {}], paired, {n} seeds",
-                mean - half,
-                mean + half
-            ),
-            p,
-            mean,
-        )
+        (format!("{mean} [{}, {}], paired, {n} seeds", mean - half, mean + half), p, mean)
     } else {
         let xs: Vec<f64> = a.values().flatten().copied().collect();
         let ys: Vec<f64> = b.values().flatten().copied().collect();
         if xs.len() < 2 || ys.len() < 2 {
-            return Some(Expected {
-                cell: "too few runs".into(),
-                raw_p: None,
-                diff: 0.0,
-                higher: None,
-            });
+            return Some(Expected { cell: "too few runs".into(), raw_p: None, diff: 0.0, higher: None });
         }
         let ((na, ma, sa, _), (nb, mb, sb, _)) = (estimate(&xs), estimate(&ys));
         let (va, vb) = (sa * sa / na as f64, sb * sb / nb as f64);
@@ -617,22 +527,9 @@ fn expected_value(rows: &[CsvRow], case: &str, baseline: &str, column: &str) -> 
         let diff = ma - mb;
         let half = if se > 0.0 { t975(df) * se } else { 0.0 };
         let p = (se > 0.0).then(|| t_p(diff / se, df));
-        (
-            format!(
-                "{diff} [{}, {}], Welch, {na} and {nb} runs",
-                diff - half,
-                diff + half
-            ),
-            p,
-            diff,
-        )
+        (format!("{diff} [{}, {}], Welch, {na} and {nb} runs", diff - half, diff + half), p, diff)
     };
-    Some(Expected {
-        cell,
-        raw_p,
-        diff,
-        higher: None,
-    })
+    Some(Expected { cell, raw_p, diff, higher: None })
 }
 
 /// NOD against `baseline` in how often the time in `column` happened, on their seeds,
@@ -645,10 +542,7 @@ fn expected_share(rows: &[CsvRow], case: &str, baseline: &str, column: &str) -> 
             .collect()
     };
     let (a, b) = (happened("nod"), happened(baseline));
-    let pairs: Vec<(bool, bool)> = a
-        .iter()
-        .filter_map(|(s, x)| Some((*x, *b.get(s)?)))
-        .collect();
+    let pairs: Vec<(bool, bool)> = a.iter().filter_map(|(s, x)| Some((*x, *b.get(s)?))).collect();
     let count = |f: fn(&(bool, bool)) -> bool| pairs.iter().filter(|p| f(p)).count();
     let (k_a, k_b) = (count(|p| p.0), count(|p| p.1));
     let p = mcnemar(count(|p| p.0 && !p.1), count(|p| !p.0 && p.1));
@@ -678,8 +572,7 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
             .split(|l| !l.starts_with('|'))
             .filter(|t| !t.is_empty());
         let (headings, estimates) = md_table(tables.next().expect("the policies' table"));
-        let (contrast_headings, contrasts) =
-            md_table(tables.next().expect("NOD against the baselines"));
+        let (contrast_headings, contrasts) = md_table(tables.next().expect("NOD against the baselines"));
         let policies = ["nod", "threshold", "fixed", "random"];
         let values = |policy: &str, column: &str| -> Vec<f64> {
             rows.iter()
@@ -691,11 +584,7 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
         for (heading, column, _, _) in FIGURES {
             let any = policies.iter().any(|p| !values(p, column).is_empty());
             let has_column = rows[0].contains_key(column);
-            assert_eq!(
-                headings.contains(&heading.to_string()),
-                any && has_column,
-                "{case}: {heading}"
-            );
+            assert_eq!(headings.contains(&heading.to_string()), any && has_column, "{case}: {heading}");
         }
         for heading in &headings[2..] {
             let (column, _, settling) = figure(heading);
@@ -708,21 +597,13 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
                 }
                 let (n, mean, _, half) = estimate(&xs);
                 let (m, bounds) = interval(cell);
-                assert!(
-                    close(m, mean),
-                    "{case}, {policy}, {column}: {cell} against {mean}"
-                );
+                assert!(close(m, mean), "{case}, {policy}, {column}: {cell} against {mean}");
                 match bounds {
                     None => assert_eq!(n, 1, "{case} {policy} {column}: {cell}"),
                     Some((lo, hi)) if column.ends_with("_s") => {
                         // The bootstrap's interval: inside the values' range, about the mean.
-                        let (min, max) = xs
-                            .iter()
-                            .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(*x), b.max(*x)));
-                        assert!(
-                            lo >= 0.0 && close(lo.max(min), lo) && close(hi.min(max), hi),
-                            "{case} {policy} {column}: {cell} for {xs:?}"
-                        );
+                        let (min, max) = xs.iter().fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(*x), b.max(*x)));
+                        assert!(lo >= 0.0 && close(lo.max(min), lo) && close(hi.min(max), hi), "{case} {policy} {column}: {cell} for {xs:?}");
                         assert!(lo <= m && m <= hi, "{case} {policy} {column}: {cell}");
                     }
                     Some((lo, hi)) => assert!(
@@ -730,21 +611,11 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
                         "{case}, {policy}, {column}: {cell} against {mean} +- {half}"
                     ),
                 }
-                let runs = rows
-                    .iter()
-                    .filter(|r| r["case"] == case && r["policy"] == policy)
-                    .count();
+                let runs = rows.iter().filter(|r| r["case"] == case && r["policy"] == policy).count();
                 if settling {
-                    assert!(
-                        cell.ends_with(&format!(", {n}/{runs}")),
-                        "{case} {policy} {column}: {cell}"
-                    );
+                    assert!(cell.ends_with(&format!(", {n}/{runs}")), "{case} {policy} {column}: {cell}");
                 } else {
-                    assert_eq!(
-                        cell.contains(&format!(" n = {n}")),
-                        n < runs,
-                        "{case} {policy} {column}: {cell}"
-                    );
+                    assert_eq!(cell.contains(&format!(" n = {n}")), n < runs, "{case} {policy} {column}: {cell}");
                 }
                 checked += 1;
             }
@@ -773,11 +644,7 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
                 let cell = &contrasts[baseline][heading];
                 match e {
                     None => assert_eq!(cell, "-", "{case} {baseline} {heading}"),
-                    Some(e) => expected.push((
-                        baseline.to_string(),
-                        heading.clone(),
-                        Expected { higher, ..e },
-                    )),
+                    Some(e) => expected.push((baseline.to_string(), heading.clone(), Expected { higher, ..e })),
                 }
             }
         }
@@ -785,10 +652,7 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
         let mut adjusted = holm(&raw).into_iter();
         for (baseline, heading, e) in &expected {
             let cell = &contrasts[baseline][heading];
-            let what = format!(
-                "{case}, NOD against {baseline}, {heading}: {cell}, wants {}",
-                e.cell
-            );
+            let what = format!("{case}, NOD against {baseline}, {heading}: {cell}, wants {}", e.cell);
             if e.cell == "too few runs" {
                 assert_eq!(cell, "too few runs", "{what}");
                 continue;
@@ -827,10 +691,7 @@ fn assert_report_figures(report: &str, rows: &[CsvRow]) {
                 (Some(_), Some(up)) if up == (e.diff > 0.0) => "**NOD better**",
                 (Some(_), Some(_)) => "**NOD worse**",
             };
-            assert!(
-                cell.ends_with(&format!(", {verdict}")),
-                "{what}: wants {verdict}"
-            );
+            assert!(cell.ends_with(&format!(", {verdict}")), "{what}: wants {verdict}");
             checked += 1;
         }
     }
