@@ -25,16 +25,17 @@ impl Hooks for Quiet {
     }
 }
 
-/// One whole run of the sim loop; returns its robot-steps.
+/// One whole run of the sim loop (runs with seeds 0, 1, ... in every case); returns its
+/// robot-steps.
 fn sim_run(s: &Scenario) -> Result<u64> {
     let (mut swarm, _) = Swarm::join(s)?;
     swarm.run(u64::MAX, &mut Quiet)?;
     Ok(swarm.world().tick() * u64::from(s.robots.count))
 }
 
-/// One whole episode of `Env` under NOD's agents; returns its robot-steps.
-fn env_run(env: &mut Env) -> Result<u64> {
-    let mut obs: Observations = env.reset(None, None)?;
+/// One whole episode of `Env` with `seed` under NOD's agents; returns its robot-steps.
+fn env_run(env: &mut Env, seed: u64) -> Result<u64> {
+    let mut obs: Observations = env.reset(Some(seed), None)?;
     let mut agents = PolicyAgent::for_every_robot(env, None)?;
     let n = env.n_robots();
     let mut actions = vec![0.0; 2 * n];
@@ -73,17 +74,17 @@ fn main() -> Result<()> {
     let runs = 10;
     let started = Instant::now();
     let mut total = 0;
-    for _ in 0..runs {
-        total += sim_run(&s)?;
+    for seed in 0..runs {
+        total += sim_run(&Scenario { seed, ..s.clone() })?;
     }
     report("sim loop, 1 core", total, started);
 
     let started = Instant::now();
-    let total: u64 = (0..runs * threads)
+    let total: u64 = (0..runs * threads as u64)
         .into_par_iter()
         .map(|seed| {
             let mut t = s.clone();
-            t.seed = seed as u64;
+            t.seed = seed;
             sim_run(&t)
         })
         .sum::<Result<u64>>()?;
@@ -96,8 +97,8 @@ fn main() -> Result<()> {
     let mut env = Env::new(&s, Control::Velocity)?;
     let started = Instant::now();
     let mut total = 0;
-    for _ in 0..runs {
-        total += env_run(&mut env)?;
+    for seed in 0..runs {
+        total += env_run(&mut env, seed)?;
     }
     report("Env + NOD PolicyAgents, 1 core", total, started);
 
