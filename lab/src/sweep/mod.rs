@@ -14,6 +14,7 @@ pub mod table;
 pub mod tune;
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
@@ -62,7 +63,15 @@ pub enum SweepConfig {
     },
 }
 
+/// Runs `cfg` to its end.
 pub fn run(cfg: SweepConfig) -> Result<()> {
+    run_until(cfg, &AtomicBool::new(false))
+}
+
+/// Runs `cfg` until `stop` is set (from another thread: a front end's Ctrl-C): the runs
+/// under way finish and their rows are kept, no other run starts, and the sweep returns
+/// an error saying so (the same command resumes it).
+pub fn run_until(cfg: SweepConfig, stop: &AtomicBool) -> Result<()> {
     match cfg {
         SweepConfig::Run {
             plan,
@@ -85,7 +94,7 @@ pub fn run(cfg: SweepConfig) -> Result<()> {
                 .into());
             }
             out.prepare()?;
-            sweep(&plan, out.dir(), shard, jobs)?;
+            sweep(&plan, out.dir(), shard, jobs, stop)?;
             if report {
                 report::write(out.dir())?;
             }
@@ -168,7 +177,7 @@ fn columns(grid_keys: &[String], tuned: bool) -> Vec<String> {
 /// `[tune]` (whole sweeps only), stage 1 runs the ordinary and tuning runs; the winners
 /// are then chosen from the rows in `runs.csv` (so a resumed sweep chooses the same), and
 /// stage 2 runs the held-out runs.
-fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
+fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize, stop: &AtomicBool) -> Result<()> {
     let manifest = Manifest {
         fingerprint: plan.fingerprint.clone(),
         runs_total: plan.runs_total(),
@@ -203,6 +212,7 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize) -> Result<()> {
         pool: &pool,
         out,
         columns_tuned,
+        stopped: stop,
     };
     batch.run(&pending)?;
     if plan.tune.is_some() {
@@ -251,6 +261,8 @@ struct Batch<'a> {
     out: &'a Path,
     /// Whether the rows have the `stage` and `tuned` cells.
     columns_tuned: bool,
+    /// Set from outside to start no more runs (`run_until`).
+    stopped: &'a AtomicBool,
 }
 
 impl Batch<'_> {
@@ -261,12 +273,14 @@ impl Batch<'_> {
         let mut failures = Vec::new();
         // Set when a row cannot be written (a full disk): the runs not started are not.
         let stop = std::sync::atomic::AtomicBool::new(false);
-        let (pool, columns_tuned) = (self.pool, self.columns_tuned);
+        let (pool, columns_tuned, stopped) = (self.pool, self.columns_tuned, self.stopped);
         std::thread::scope(|s| -> Result<()> {
             s.spawn(|| {
                 pool.install(|| {
                     pending.par_iter().for_each_with(tx, |tx, run| {
-                        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        if stop.load(std::sync::atomic::Ordering::Relaxed)
+                            || stopped.load(std::sync::atomic::Ordering::Relaxed)
+                        {
                             return;
                         }
                         // The receiver outlives every sender; a send fails only if it is gone.
@@ -299,6 +313,14 @@ impl Batch<'_> {
                  when the same command is given",
                 failures.len(),
                 runs.join(", "),
+                self.out.join(table::RUNS).display()
+            );
+        }
+        if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+            self.bar.finish_and_clear();
+            bail!(
+                "the sweep was stopped; the runs that finished are in {}, and the same \
+                 sweep into the same folder runs the rest",
                 self.out.join(table::RUNS).display()
             );
         }

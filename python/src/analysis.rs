@@ -1,0 +1,159 @@
+//! `nodswarm analyze thresholds|pitchfork|diagram --json`: the parameters checked by the
+//! lab's `Model::params` (the binary's messages, named by their flags), the numbers from
+//! the agent core's own analysis, and the JSON object the binary prints, as text.
+
+use nodswarm_agent_core::analysis::{self, Params, PitchforkKind};
+use nodswarm_lab::analyze::Model;
+use pyo3::prelude::*;
+use serde_json::json;
+
+use crate::errors::{to_py, usage};
+
+/// The model's parameters as `analyze` takes them (one argument per flag), checked.
+#[allow(clippy::too_many_arguments)]
+fn params(
+    d: f64,
+    u: f64,
+    b: f64,
+    kx: f64,
+    kz: f64,
+    k: f64,
+    sigma: f64,
+    rho: f64,
+) -> PyResult<Params> {
+    let model = Model {
+        d,
+        u,
+        b,
+        kx,
+        kz,
+        k,
+        sigma,
+        rho,
+        json: true,
+        out: None,
+    };
+    model.params().map_err(to_py)
+}
+
+/// The parameters as the JSON objects show them.
+fn params_json(p: &Params) -> serde_json::Value {
+    json!({"d": p.d, "u": p.u, "kx": p.kx, "kz": p.kz, "k": p.k, "sigma": p.sigma, "rho": p.rho})
+}
+
+/// `nodswarm analyze thresholds --json`: the fold points of b = B(z) and which are the
+/// switches, as JSON text.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (d=1.0, u=1.3, kx=3.0, kz=2.0, k=10.0, sigma=0.1, rho=0.5))]
+pub fn thresholds_json(
+    d: f64,
+    u: f64,
+    kx: f64,
+    kz: f64,
+    k: f64,
+    sigma: f64,
+    rho: f64,
+) -> PyResult<String> {
+    let p = params(d, u, 0.0, kx, kz, k, sigma, rho)?;
+    let t = analysis::thresholds(&p);
+    Ok(json!({
+        "params": params_json(&p),
+        "folds": t.folds.iter().map(|f| json!({"z": f.z, "b": f.b})).collect::<Vec<_>>(),
+        "switch_down_b": t.switch_down_b,
+        "switch_up_b": t.switch_up_b,
+    })
+    .to_string())
+}
+
+/// The pitchfork's type as the binary names it.
+fn kind_name(k: PitchforkKind) -> &'static str {
+    match k {
+        PitchforkKind::Supercritical => "supercritical",
+        PitchforkKind::Subcritical => "subcritical",
+        PitchforkKind::Degenerate => "degenerate",
+    }
+}
+
+/// `nodswarm analyze pitchfork --json`: the pitchfork of (0, 0) at u* = d, its cubic
+/// coefficient three ways and its type, as JSON text.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (d=1.0, u=1.3, kx=3.0, kz=2.0, k=10.0, sigma=0.1, rho=0.5))]
+pub fn pitchfork_json(
+    d: f64,
+    u: f64,
+    kx: f64,
+    kz: f64,
+    k: f64,
+    sigma: f64,
+    rho: f64,
+) -> PyResult<String> {
+    let p = params(d, u, 0.0, kx, kz, k, sigma, rho)?;
+    let pf = analysis::pitchfork(&p);
+    Ok(json!({
+        "params": params_json(&p),
+        "u_star": pf.u_star,
+        "cubic": pf.cubic,
+        "cubic_closed_form": pf.cubic_closed_form,
+        "cubic_paper_printed": pf.cubic_paper_printed,
+        "kind": kind_name(pf.kind),
+    })
+    .to_string())
+}
+
+/// `nodswarm analyze diagram --param PARAM --from FROM --to TO --steps STEPS --json`:
+/// every equilibrium at each of `steps` values of `param` ("u", "b" or "kx"), with its
+/// stability, as JSON text; the same checks and messages as the binary's.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (param, from_, to, steps=400, d=1.0, u=1.3, b=0.0, kx=3.0, kz=2.0, k=10.0, sigma=0.1, rho=0.5))]
+pub fn diagram_json(
+    py: Python<'_>,
+    param: &str,
+    from_: f64,
+    to: f64,
+    steps: usize,
+    d: f64,
+    u: f64,
+    b: f64,
+    kx: f64,
+    kz: f64,
+    k: f64,
+    sigma: f64,
+    rho: f64,
+) -> PyResult<String> {
+    let p = params(d, u, b, kx, kz, k, sigma, rho)?;
+    if !["u", "b", "kx"].contains(&param) {
+        return Err(usage(format!(
+            "--param: value {param:?} is not one of \"u\", \"b\", \"kx\""
+        )));
+    }
+    if !(from_.is_finite() && to.is_finite() && from_ < to) {
+        return Err(usage(format!(
+            "--from {from_} --to {to}: need finite numbers with from < to"
+        )));
+    }
+    if !(2..=100_000).contains(&steps) {
+        return Err(usage(format!("--steps {steps}: must be 2 to 100000")));
+    }
+    if param != "b" && from_ <= 0.0 {
+        return Err(usage(format!("--from {from_}: u and kx must stay > 0")));
+    }
+    let points = py.allow_threads(|| {
+        let mut points = Vec::new();
+        for i in 0..steps {
+            let v = from_ + (to - from_) * i as f64 / (steps - 1) as f64;
+            let (q, at_b) = match param {
+                "u" => (Params { u: v, ..p }, b),
+                "kx" => (Params { kx: v, ..p }, b),
+                _ => (p, v),
+            };
+            for e in analysis::equilibria_at(&q, at_b) {
+                points.push(json!({"param": v, "z": e.z, "x": e.x, "stable": e.stable}));
+            }
+        }
+        points
+    });
+    Ok(json!({"params": params_json(&p), "param": param, "points": points}).to_string())
+}

@@ -1,0 +1,40 @@
+//! `nodswarm._core`: the Python package's binding to the offline lab (`nodswarm_lab`) and
+//! the scenario (`nodswarm_world_core`). It implements nothing of the model or the runs:
+//! each function fills the lab's configuration as the `nodswarm` binary does from its
+//! flags, with the same checks and messages, and calls the same code. The Python package
+//! (`python/nodswarm`) wraps it into data frames.
+//!
+//! - `scenario`: `Scenario`, its fields read and set by their dotted names in the file;
+//! - `runs`: the one-process reference into a folder, and a run's folder read back;
+//! - `sweeping`: a sweep of runs into a results folder;
+//! - `analysis`: the model's thresholds, pitchfork and diagram as the CLI's `--json`;
+//! - `errors`: the lab's errors as Python exceptions; `watch`: Ctrl-C and progress while
+//!   a long call runs with the GIL released.
+
+mod analysis;
+mod errors;
+mod runs;
+mod scenario;
+mod sweeping;
+mod watch;
+
+pub use scenario::{FieldPath, Segment};
+
+use pyo3::prelude::*;
+
+/// The module `nodswarm._core`.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<scenario::Scenario>()?;
+    m.add_function(wrap_pyfunction!(runs::simulate_into_folder, m)?)?;
+    m.add_function(wrap_pyfunction!(runs::read_run_files, m)?)?;
+    m.add_function(wrap_pyfunction!(sweeping::sweep_into_folder, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::thresholds_json, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::pitchfork_json, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::diagram_json, m)?)?;
+    m.add(
+        "DEFAULT_SCENARIO_TOML",
+        nodswarm_world_core::scenario::DEFAULT_SCENARIO_TOML,
+    )?;
+    Ok(())
+}
