@@ -105,3 +105,21 @@ def test_sim_into_a_folder_keeps_it_and_refuses_one_holding_results_as_the_cli_d
         nodswarm.sim(short(), out=out, progress=False)
     again = nodswarm.sim(short(), seed=4, out=out, replace=True, progress=False)
     assert again.scenario["seed"] == 4
+
+
+def test_to_polars_reads_the_same_bytes_into_the_same_columns():
+    pl = pytest.importorskip("polars", reason="polars is not installed")
+    r = nodswarm.sim(short(), seed=3, progress=False)
+    frames = r.to_polars()
+    for name in nodswarm.TABLES:
+        assert isinstance(frames[name], pl.DataFrame)
+        assert frames[name].columns == list(r.table(name).columns)
+        assert frames[name].height == len(r.table(name))
+
+
+def test_a_tqdm_bar_counts_the_ticks_when_tqdm_is_installed(capsys):
+    pytest.importorskip("tqdm", reason="tqdm is not installed")
+    r = nodswarm.sim(short(), seed=3, progress=True)
+    assert r.summary["ticks"] == 400
+    # tqdm draws on stderr; leave=False clears the bar at the end.
+    assert "ticks" in capsys.readouterr().err
