@@ -28,13 +28,12 @@ use nalgebra::Vector2;
 use nodswarm_agent_core::AgentCore;
 use nodswarm_protocol::{JoinGrant, Observation, PatchId, Policy};
 use nodswarm_world_core::{Scenario, World};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 pub use self::policies::PolicyAgent;
 pub use self::spaces::{ActionSpace, ObservationSpace, OBSERVATION_DIM, OBSERVATION_NAMES};
 pub use self::vector::VecEnv;
 use crate::swarm::in_process;
+use crate::sweep::spec::Kill;
 
 /// What an agent's action sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,13 +96,6 @@ pub struct StepOut<'a> {
     pub rewards: &'a mut [f64],
     pub terminated: &'a mut [bool],
     pub truncated: &'a mut [bool],
-}
-
-/// The robots a kill removes and the tick at whose start it removes them.
-#[derive(Debug, Clone, PartialEq)]
-struct Kill {
-    tick: u64,
-    ids: Vec<u32>,
 }
 
 /// One world of a scenario as a multi-agent environment (see the module).
@@ -453,25 +445,12 @@ fn patch_of(action: f64) -> Result<PatchId> {
     }
 }
 
-/// The robots a kill of `share` removes: round(share n) ids drawn without replacement by
-/// a stream of the scenario's seed that no agent or world uses, at the first tick at or
-/// after `at_s`. The same draw as a sweep's `sweep.kill_share` (its `kill_of`).
+/// The robots a kill of `share` removes, drawn as a sweep's `sweep.kill_share` draws
+/// them (`sweep::spec::kill_of`), after the share is checked.
 fn kill_of(scenario: &Scenario, share: f64, at_s: f64) -> Result<Kill> {
     ensure!(
         (0.0..=1.0).contains(&share),
         "kill share {share} is not a share in [0, 1]"
     );
-    let n = scenario.robots.count;
-    let k = (share * f64::from(n)).round() as usize;
-    let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
-    rng.set_stream(u64::MAX);
-    let mut ids: Vec<u32> = rand::seq::index::sample(&mut rng, n as usize, k)
-        .into_iter()
-        .map(|i| i as u32)
-        .collect();
-    ids.sort_unstable();
-    Ok(Kill {
-        tick: scenario.tick_at(at_s),
-        ids,
-    })
+    Ok(crate::sweep::spec::kill_of(scenario, share, at_s))
 }

@@ -1221,7 +1221,7 @@ fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(
 
 /// The agents a kill of `share` removes: round(share n) ids drawn without replacement by a
 /// stream of the run's seed that no agent or world uses.
-fn kill_of(scenario: &Scenario, share: f64, at_s: f64) -> Kill {
+pub(crate) fn kill_of(scenario: &Scenario, share: f64, at_s: f64) -> Kill {
     let n = scenario.robots.count;
     let k = (share * f64::from(n)).round() as usize;
     let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
