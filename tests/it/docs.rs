@@ -17,6 +17,8 @@
 //!   (it sets `name`) is run by `sim`; anything else is a part of a scenario, appended to
 //!   the shipped default and run by `sim`.
 //! - `text` or no info string: output, diagrams and listings, shown and not run.
+//! - `python`: run by the Python package's tests (`python/tests/test_docs.py`, in
+//!   `.ci/run`), against the installed package; not here.
 //!
 //! Any other info string is an error, so that no example goes unchecked by accident, and
 //! so is a command to run here that names an absolute path (it would write outside the
@@ -227,10 +229,11 @@ fn check_page(page: &str) {
         match b.info.as_str() {
             "sh" => check_shell(b),
             "toml" => check_toml(b),
-            "text" | "" => {}
+            // python/tests/test_docs.py runs these against the installed package.
+            "text" | "" | "python" => {}
             other => panic!(
-                "{}:{}: info string {other:?}: use sh, toml or text (docs.rs says how each \
-                 is checked)",
+                "{}:{}: info string {other:?}: use sh, toml, python or text (docs.rs says \
+                 how each is checked)",
                 b.page, b.line
             ),
         }
@@ -238,7 +241,7 @@ fn check_page(page: &str) {
 }
 
 /// Every page whose examples are checked; `every_page_is_checked` keeps it complete.
-const PAGES: [&str; 12] = [
+const PAGES: [&str; 13] = [
     "README.md",
     "docs/claims.md",
     "docs/deploying.md",
@@ -246,6 +249,7 @@ const PAGES: [&str; 12] = [
     "docs/failures.md",
     "docs/model.md",
     "docs/performance.md",
+    "docs/python.md",
     "docs/running.md",
     "docs/safety.md",
     "docs/scenarios.md",
@@ -337,6 +341,7 @@ fn the_examples_of_the_other_pages_run_as_written() {
         "docs/claims.md",
         "docs/deploying.md",
         "docs/model.md",
+        "docs/python.md",
         "docs/safety.md",
         "docs/scenarios.md",
         "docs/security.md",
