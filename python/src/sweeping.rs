@@ -6,49 +6,13 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nodswarm_lab::folder::{self, Resumes};
-use nodswarm_lab::sweep::spec::{self as sweep_spec, Plan, Shard};
+use nodswarm_lab::folder;
+use nodswarm_lab::sweep::spec::{self as sweep_spec, Shard};
 use nodswarm_lab::sweep::{table, SweepConfig};
 use nodswarm_lab::UsageError;
 use pyo3::prelude::*;
 
 use crate::watch::{Watch, POLL_EVERY};
-
-/// Runs at once per core at most, as `nodswarm sweep --jobs` allows.
-const MAX_JOBS_PER_CORE: usize = 4;
-
-/// `--jobs`, or one run per core; at least 1, at most `MAX_JOBS_PER_CORE` per core (the
-/// binary's check and messages).
-fn check_jobs(jobs: Option<usize>, cores: usize) -> anyhow::Result<usize> {
-    let most = MAX_JOBS_PER_CORE * cores;
-    match jobs {
-        None => Ok(cores),
-        Some(0) => Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
-        Some(j) if j > most => Err(UsageError(format!(
-            "--jobs: value {j} must be at most {most}, {MAX_JOBS_PER_CORE} runs at once per \
-             core of the {cores} this machine has"
-        ))
-        .into()),
-        Some(j) => Ok(j),
-    }
-}
-
-/// Whether `out` may take this sweep: the same sweep resumes, another's is refused
-/// unless `replace` (the binary's rule for `sweep SPEC --out DIR`).
-fn resumes(plan: &Plan, out: &Path) -> Resumes {
-    match table::manifest(out) {
-        Ok(m) if m.fingerprint == plan.fingerprint && m.shard == Shard::WHOLE => Resumes::Same,
-        Ok(m) if m.fingerprint == plan.fingerprint => Resumes::Other(format!(
-            "part {}/{} of this sweep, not {}/{}",
-            m.shard.index, m.shard.count, 1, 1
-        )),
-        Ok(m) => Resumes::Other(format!(
-            "of another sweep (fingerprint {}, this one {})",
-            m.fingerprint, plan.fingerprint
-        )),
-        Err(_) => Resumes::Never,
-    }
-}
 
 /// The sweep's configuration: `spec` is the spec file's path, or with `is_text` its text
 /// (whose scenario path is relative to the working folder).
@@ -60,14 +24,14 @@ fn config(
     replace: bool,
 ) -> anyhow::Result<SweepConfig> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let jobs = check_jobs(jobs, cores)?;
+    let jobs = nodswarm_lab::sweep::check_jobs(jobs, cores)?;
     let plan = if is_text {
         sweep_spec::plan(spec, Path::new("."))
             .map_err(|e| UsageError(format!("sweep spec: {e:#}")))?
     } else {
         sweep_spec::load(Path::new(spec))?
     };
-    let resumes = resumes(&plan, out);
+    let resumes = nodswarm_lab::sweep::resumes(&plan, out, Shard::WHOLE);
     Ok(SweepConfig::Run {
         out: folder::claim(out, "--out", replace, resumes)?,
         plan,

@@ -146,7 +146,7 @@ fn run_config(args: SweepArgs, spec: &Path) -> Result<SweepConfig> {
         None => Shard::WHOLE,
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let jobs = check_jobs(args.jobs, cores)?;
+    let jobs = nodswarm_lab::sweep::check_jobs(args.jobs, cores)?;
     let plan = sweep_spec::load(spec)?;
     let out = args.out.unwrap_or_else(|| {
         let stem = spec
@@ -156,18 +156,10 @@ fn run_config(args: SweepArgs, spec: &Path) -> Result<SweepConfig> {
     });
     // The same part of the same sweep resumes; anything else is another run's. A plan
     // only printed writes nothing.
-    let resumes = match nodswarm_lab::sweep::table::manifest(&out) {
-        _ if args.plan => Resumes::Same,
-        Ok(m) if m.fingerprint == plan.fingerprint && m.shard == shard => Resumes::Same,
-        Ok(m) if m.fingerprint == plan.fingerprint => Resumes::Other(format!(
-            "part {}/{} of this sweep, not {}/{}",
-            m.shard.index, m.shard.count, shard.index, shard.count
-        )),
-        Ok(m) => Resumes::Other(format!(
-            "of another sweep (fingerprint {}, this one {})",
-            m.fingerprint, plan.fingerprint
-        )),
-        Err(_) => Resumes::Never,
+    let resumes = if args.plan {
+        Resumes::Same
+    } else {
+        nodswarm_lab::sweep::resumes(&plan, &out, shard)
     };
     let out = folder::claim(&out, "--out", args.replace, resumes)?;
     Ok(SweepConfig::Run {
@@ -185,25 +177,6 @@ pub(super) fn same_folder(a: &Path, b: &Path) -> bool {
     match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
         (Ok(a), Ok(b)) => a == b,
         _ => false,
-    }
-}
-
-/// Runs at once per core at most (`sweep --jobs`): each run is one busy thread, so more
-/// than one per core only shares the cores, and each holds a world in memory.
-pub(super) const MAX_JOBS_PER_CORE: usize = 4;
-
-/// `--jobs`, or one run per core; at least 1, at most `MAX_JOBS_PER_CORE` per core.
-pub(super) fn check_jobs(jobs: Option<usize>, cores: usize) -> Result<usize> {
-    let most = MAX_JOBS_PER_CORE * cores;
-    match jobs {
-        None => Ok(cores),
-        Some(0) => Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
-        Some(j) if j > most => Err(UsageError(format!(
-            "--jobs: value {j} must be at most {most}, {MAX_JOBS_PER_CORE} runs at once per \
-             core of the {cores} this machine has"
-        ))
-        .into()),
-        Some(j) => Ok(j),
     }
 }
 

@@ -10,9 +10,9 @@ use crate::chaos::{self};
 
 use nodswarm_lab::input::MAX_INPUT_BYTES;
 
-use super::lab::check_jobs;
 use super::shared::{run_name, split_ids};
 use super::*;
+use nodswarm_lab::sweep::check_jobs;
 
 use crate::cli::{Cli, Command};
 

@@ -406,6 +406,45 @@ fn run_one(run: &Planned, columns_tuned: bool) -> Result<Record> {
     Ok(record)
 }
 
+/// Runs at once per core at most (`sweep --jobs`): each run is one busy thread, so more
+/// than one per core only shares the cores, and each holds a world in memory.
+pub const MAX_JOBS_PER_CORE: usize = 4;
+
+/// `--jobs`, or one run per core; at least 1, at most `MAX_JOBS_PER_CORE` per core. The
+/// refusal names the flag, as every front end reports it.
+pub fn check_jobs(jobs: Option<usize>, cores: usize) -> Result<usize> {
+    let most = MAX_JOBS_PER_CORE * cores;
+    match jobs {
+        None => Ok(cores),
+        Some(0) => Err(UsageError("--jobs: value 0 must be at least 1".into()).into()),
+        Some(j) if j > most => Err(UsageError(format!(
+            "--jobs: value {j} must be at most {most}, {MAX_JOBS_PER_CORE} runs at once per \
+             core of the {cores} this machine has"
+        ))
+        .into()),
+        Some(j) => Ok(j),
+    }
+}
+
+/// Whether the results folder `out` may take part `shard` of `plan`: the same part of the
+/// same sweep resumes; another part, another sweep's results or anything else that is a
+/// results folder is another run's (refused unless replaced, `folder::claim`).
+pub fn resumes(plan: &Plan, out: &Path, shard: Shard) -> crate::folder::Resumes {
+    use crate::folder::Resumes;
+    match table::manifest(out) {
+        Ok(m) if m.fingerprint == plan.fingerprint && m.shard == shard => Resumes::Same,
+        Ok(m) if m.fingerprint == plan.fingerprint => Resumes::Other(format!(
+            "part {}/{} of this sweep, not {}/{}",
+            m.shard.index, m.shard.count, shard.index, shard.count
+        )),
+        Ok(m) => Resumes::Other(format!(
+            "of another sweep (fingerprint {}, this one {})",
+            m.fingerprint, plan.fingerprint
+        )),
+        Err(_) => Resumes::Never,
+    }
+}
+
 /// When agents were first killed in a run, by what its folder records: the simulated time
 /// at which the world logged the first fault of the chaos plan that killed agents
 /// (`events.csv`, event `fault`, detail `kill agent N ...` or `kill K agents ...`; the
