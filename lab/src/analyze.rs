@@ -262,15 +262,22 @@ fn write_curve(
     )
 }
 
-fn thresholds(a: &Model) -> Result<()> {
-    let p = a.params()?;
-    let t = analysis::thresholds(&p);
-    let value = json!({
-        "params": params_json(&p),
+/// `analyze thresholds --json`'s value: the parameters, the folds of b = B(z) and the
+/// switches among them.
+pub fn thresholds_json(p: &Params) -> serde_json::Value {
+    let t = analysis::thresholds(p);
+    json!({
+        "params": params_json(p),
         "folds": t.folds.iter().map(|f| json!({"z": f.z, "b": f.b})).collect::<Vec<_>>(),
         "switch_down_b": t.switch_down_b,
         "switch_up_b": t.switch_up_b,
-    });
+    })
+}
+
+fn thresholds(a: &Model) -> Result<()> {
+    let p = a.params()?;
+    let t = analysis::thresholds(&p);
+    let value = thresholds_json(&p);
     if let Some(dir) = &a.out {
         let mut csv = String::from("z,b,switch\n");
         for f in &t.folds {
@@ -321,7 +328,8 @@ fn thresholds(a: &Model) -> Result<()> {
     Ok(())
 }
 
-fn params_json(p: &Params) -> serde_json::Value {
+/// The model's parameters as the `--json` outputs give them.
+pub fn params_json(p: &Params) -> serde_json::Value {
     json!({"d": p.d, "u": p.u, "kx": p.kx, "kz": p.kz, "k": p.k, "sigma": p.sigma, "rho": p.rho})
 }
 
@@ -340,17 +348,24 @@ fn kind_name(k: PitchforkKind) -> &'static str {
     }
 }
 
-fn pitchfork(a: &Model) -> Result<()> {
-    let p = a.params()?;
-    let pf = analysis::pitchfork(&p);
-    let value = json!({
-        "params": params_json(&p),
+/// `analyze pitchfork --json`'s value: the parameters, u*, the cubic coefficient three
+/// ways and the pitchfork's type.
+pub fn pitchfork_json(p: &Params) -> serde_json::Value {
+    let pf = analysis::pitchfork(p);
+    json!({
+        "params": params_json(p),
         "u_star": pf.u_star,
         "cubic": pf.cubic,
         "cubic_closed_form": pf.cubic_closed_form,
         "cubic_paper_printed": pf.cubic_paper_printed,
         "kind": kind_name(pf.kind),
-    });
+    })
+}
+
+fn pitchfork(a: &Model) -> Result<()> {
+    let p = a.params()?;
+    let pf = analysis::pitchfork(&p);
+    let value = pitchfork_json(&p);
     if let Some(dir) = &a.out {
         write_file(
             dir,

@@ -2,8 +2,8 @@
 //! lab's `Model::params` (the binary's messages, named by their flags), the numbers from
 //! the agent core's own analysis, and the JSON object the binary prints, as text.
 
-use nodswarm_agent_core::analysis::{self, Params, PitchforkKind};
-use nodswarm_lab::analyze::Model;
+use nodswarm_agent_core::analysis::{self, Params};
+use nodswarm_lab::analyze::{params_json, Model};
 use pyo3::prelude::*;
 use serde_json::json;
 
@@ -36,11 +36,6 @@ fn params(
     model.params().map_err(to_py)
 }
 
-/// The parameters as the JSON objects show them.
-fn params_json(p: &Params) -> serde_json::Value {
-    json!({"d": p.d, "u": p.u, "kx": p.kx, "kz": p.kz, "k": p.k, "sigma": p.sigma, "rho": p.rho})
-}
-
 /// `nodswarm analyze thresholds --json`: the fold points of b = B(z) and which are the
 /// switches, as JSON text.
 #[pyfunction]
@@ -56,23 +51,7 @@ pub fn thresholds_json(
     rho: f64,
 ) -> PyResult<String> {
     let p = params(d, u, 0.0, kx, kz, k, sigma, rho)?;
-    let t = analysis::thresholds(&p);
-    Ok(json!({
-        "params": params_json(&p),
-        "folds": t.folds.iter().map(|f| json!({"z": f.z, "b": f.b})).collect::<Vec<_>>(),
-        "switch_down_b": t.switch_down_b,
-        "switch_up_b": t.switch_up_b,
-    })
-    .to_string())
-}
-
-/// The pitchfork's type as the binary names it.
-fn kind_name(k: PitchforkKind) -> &'static str {
-    match k {
-        PitchforkKind::Supercritical => "supercritical",
-        PitchforkKind::Subcritical => "subcritical",
-        PitchforkKind::Degenerate => "degenerate",
-    }
+    Ok(nodswarm_lab::analyze::thresholds_json(&p).to_string())
 }
 
 /// `nodswarm analyze pitchfork --json`: the pitchfork of (0, 0) at u* = d, its cubic
@@ -90,16 +69,7 @@ pub fn pitchfork_json(
     rho: f64,
 ) -> PyResult<String> {
     let p = params(d, u, 0.0, kx, kz, k, sigma, rho)?;
-    let pf = analysis::pitchfork(&p);
-    Ok(json!({
-        "params": params_json(&p),
-        "u_star": pf.u_star,
-        "cubic": pf.cubic,
-        "cubic_closed_form": pf.cubic_closed_form,
-        "cubic_paper_printed": pf.cubic_paper_printed,
-        "kind": kind_name(pf.kind),
-    })
-    .to_string())
+    Ok(nodswarm_lab::analyze::pitchfork_json(&p).to_string())
 }
 
 /// `nodswarm analyze diagram --param PARAM --from FROM --to TO --steps STEPS --json`:
