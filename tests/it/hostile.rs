@@ -221,8 +221,10 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
         agent_logs[1]
     );
 
-    // The outcome is the one-process reference's: same summary but for the drop counters,
-    // same trajectories.
+    // The outcome is the one-process reference's: same summary but for the drop counters
+    // and the states the monitor fetched again from the world's ring (under the flood it
+    // may miss a state on the bus and recover it: how its rows arrived, not what they
+    // say), same trajectories.
     let sim_dir = sim(&[
         "--scenario",
         scenario,
@@ -234,7 +236,9 @@ async fn forgeries_and_floods_from_a_second_client_are_counted_and_change_nothin
     let mut attacked = comparable(s.clone());
     let mut reference = comparable(summary(sim_dir.path()));
     for v in [&mut attacked, &mut reference] {
-        v.as_object_mut().expect("object").remove("dropped");
+        let o = v.as_object_mut().expect("object");
+        o.remove("dropped");
+        o.remove("monitor_recovered");
     }
     assert_eq!(attacked, reference, "the attacks changed the run's outcome");
     let read = |d: &std::path::Path| {
