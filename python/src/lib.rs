@@ -8,10 +8,14 @@
 //! - `runs`: the one-process reference into a folder, and a run's folder read back;
 //! - `sweeping`: a sweep of runs into a results folder;
 //! - `analysis`: the model's thresholds, pitchfork and diagram as the CLI's `--json`;
+//! - `bench`: the Rust loops `nodswarm.bench` times;
+//! - `env`: the lab's environment (`Env`, `VecEnv`, `PolicyAgent`) with NumPy arrays;
 //! - `errors`: the lab's errors as Python exceptions; `watch`: Ctrl-C and progress while
 //!   a long call runs with the GIL released.
 
 mod analysis;
+mod bench;
+mod env;
 mod errors;
 mod runs;
 mod scenario;
@@ -26,6 +30,13 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<scenario::Scenario>()?;
+    m.add_class::<env::PyEnv>()?;
+    m.add_class::<env::PyVecEnv>()?;
+    m.add_class::<env::PyPolicyAgent>()?;
+    m.add_function(wrap_pyfunction!(bench::time_sim_loop, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::time_env_with_agents, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::time_vec_env, m)?)?;
+    m.add("OBSERVATION_NAMES", env::observation_names())?;
     m.add_function(wrap_pyfunction!(runs::simulate_into_folder, m)?)?;
     m.add_function(wrap_pyfunction!(runs::read_run_files, m)?)?;
     m.add_function(wrap_pyfunction!(sweeping::sweep_into_folder, m)?)?;

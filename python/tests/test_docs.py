@@ -1,5 +1,6 @@
 """Every ```python example of docs/python.md runs as written."""
 
+import os
 import pathlib
 import re
 
@@ -15,5 +16,7 @@ def test_the_page_has_examples():
 
 @pytest.mark.parametrize("index", range(len(EXAMPLES)))
 def test_the_example_runs(index, tmp_path, monkeypatch):
+    if "NODSWARM_BIN" in EXAMPLES[index] and not os.environ.get("NODSWARM_BIN"):
+        pytest.skip("NODSWARM_BIN is not set: this example runs the nodswarm binary")
     monkeypatch.chdir(tmp_path)
     exec(compile(EXAMPLES[index], f"{DOC.name} example {index + 1}", "exec"), {})

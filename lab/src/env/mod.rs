@@ -9,6 +9,8 @@
 //! - `vector`: `VecEnv`, many worlds stepped at once on every core, flat buffers.
 //! - `policies`: NOD and the baselines as `PolicyAgent`s from an observation vector to a
 //!   velocity action, the command the agent core would send.
+//! - `measure`: robot-steps per second of the one-process loop and of these, for the
+//!   benchmarks.
 //!
 //! An agent observes what its process receives over the bus, one `Observation` message a
 //! tick, plus the efficiency q the agent core computes from those messages (`spaces`
@@ -16,6 +18,7 @@
 //! tick is not `observed`: its vector stays the last one it received, and its action is
 //! ignored (its process would send no command), as a killed robot's is.
 
+pub mod measure;
 pub mod policies;
 pub mod spaces;
 pub mod vector;
