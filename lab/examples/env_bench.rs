@@ -8,6 +8,7 @@
 
 use anyhow::Result;
 use nodswarm_lab::env::measure::{self, Rate};
+use nodswarm_lab::env::Control;
 use nodswarm_protocol::Policy;
 use nodswarm_world_core::Scenario;
 
@@ -45,8 +46,13 @@ fn main() -> Result<()> {
         let steps = 3_000_000 / (num_envs as u64 * u64::from(s.robots.count));
         report(
             &format!("VecEnv, {num_envs} worlds, fixed actions"),
-            measure::vec_env(&s, num_envs, steps)?,
+            measure::vec_env(&s, Control::Velocity, num_envs, steps)?,
         );
     }
+    let steps = 3_000_000 / (1024 * u64::from(s.robots.count));
+    report(
+        "VecEnv, 1024 worlds, patch control",
+        measure::vec_env(&s, Control::Patch, 1024, steps)?,
+    );
     Ok(())
 }

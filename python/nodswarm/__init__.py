@@ -11,6 +11,11 @@ Rust code as the ``nodswarm`` binary (no second implementation of anything).
   as a DataFrame.
 - :mod:`nodswarm.analyze`: the model's thresholds, pitchfork and diagram
   (``nodswarm analyze ... --json``).
+- :mod:`nodswarm.env` (import it; it needs numpy, gymnasium and pettingzoo): the world as
+  a PettingZoo ``ParallelEnv``, each robot an agent, and ``VecEnv``, many worlds stepped
+  at once in Rust; :mod:`nodswarm.policies`: NOD and the baselines as policies there.
+- ``python -m nodswarm.bench``: robot-steps per second of the environment against the
+  Rust loop.
 
 Long calls release the GIL, stop with ``KeyboardInterrupt`` on Ctrl-C, and show a
 progress bar if ``tqdm`` is installed.

@@ -16,7 +16,8 @@ Rows, each the median of ``--repeat`` measurements (3) taken back to back:
 - ``VecEnv`` from Python at 1, 64 and 1 024 worlds on one fixed action array (drawn once
   within the speed limit: the environment's cost alone, as under a policy evaluated
   elsewhere), and the same vector stepped in Rust alone (no arrays in or out) at the
-  largest count.
+  largest count, also under patch control (fixed patch choices, every robot driven by
+  its committed agent core in Rust, as much work per robot as the sim loop's).
 
 The last lines compare the largest ``VecEnv`` with the Rust loop on every core.
 """
@@ -100,6 +101,11 @@ def measure(scenario: Scenario, quick: bool = False, repeat: int = 3) -> List[Di
     largest = worlds[-1]
     steps = max(budget // (largest * n), 10)
     row(f"VecEnv in Rust alone, {largest} worlds", cores, lambda: _core.time_vec_env(scenario, largest, steps))
+    row(
+        f"VecEnv in Rust alone, {largest} worlds, patch control",
+        cores,
+        lambda: _core.time_vec_env(scenario, largest, steps, "patch"),
+    )
     return rows
 
 

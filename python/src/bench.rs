@@ -4,7 +4,7 @@
 use nodswarm_lab::env::measure::{self, Rate};
 use pyo3::prelude::*;
 
-use crate::env::policy_of;
+use crate::env::{control_of, policy_of};
 use crate::errors::to_py;
 use crate::scenario::Scenario;
 
@@ -43,17 +43,20 @@ pub fn time_env_with_agents(
         .map_err(to_py)
 }
 
-/// `steps` steps of a vector of `num_envs` worlds on one fixed action array, in Rust
-/// (no NumPy arrays in or out).
+/// `steps` steps of a vector of `num_envs` worlds under `control` on one fixed action
+/// array, in Rust (no NumPy arrays in or out).
 #[pyfunction]
+#[pyo3(signature = (scenario, num_envs, steps, control="velocity"))]
 pub fn time_vec_env(
     py: Python<'_>,
     scenario: &Scenario,
     num_envs: usize,
     steps: u64,
+    control: &str,
 ) -> PyResult<(u64, f64)> {
+    let control = control_of(control)?;
     let s = scenario.inner.clone();
-    py.allow_threads(|| measure::vec_env(&s, num_envs, steps))
+    py.allow_threads(|| measure::vec_env(&s, control, num_envs, steps))
         .map(pair)
         .map_err(to_py)
 }

@@ -17,7 +17,7 @@ use crate::errors::usage;
 use crate::scenario::Scenario;
 
 /// `control` by its name, `"velocity"` or `"patch"`.
-fn control_of(name: &str) -> PyResult<Control> {
+pub fn control_of(name: &str) -> PyResult<Control> {
     match name {
         "velocity" => Ok(Control::Velocity),
         "patch" => Ok(Control::Patch),

@@ -26,6 +26,7 @@ def test_the_quick_bench_prints_every_row_with_the_robot_steps_it_did(capsys):
     assert by[("VecEnv from Python, 64 worlds", cores)]["robot_steps"] == 260 * 64 * 12
     assert by[("VecEnv from Python, 1024 worlds", cores)]["robot_steps"] == 16 * 1024 * 12
     assert by[("VecEnv in Rust alone, 1024 worlds", cores)]["robot_steps"] == 16 * 1024 * 12
+    assert by[("VecEnv in Rust alone, 1024 worlds, patch control", cores)]["robot_steps"] == 16 * 1024 * 12
     for r in rows:
         assert r["robot_steps_per_s"] > 0
         assert r["us_per_robot_step"] == pytest.approx(1e6 / r["robot_steps_per_s"])

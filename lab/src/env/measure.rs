@@ -6,8 +6,8 @@
 //!   run per thread at a time, seeds 0, 1, ...;
 //! - `env_with_agents`: whole episodes of `Env` under velocity control, each robot driven
 //!   by its `PolicyAgent`, on the calling thread;
-//! - `vec_env`: `VecEnv` stepped on one fixed action array (drawn once, in the speed
-//!   limit), autoresets included.
+//! - `vec_env`: `VecEnv` stepped on one fixed action array (velocities drawn once in the
+//!   speed limit, or patch choices), autoresets included.
 
 use std::time::Instant;
 
@@ -109,16 +109,20 @@ pub fn env_with_agents(scenario: &Scenario, runs: u64, policy: Option<Policy>) -
     Ok(Rate::since(steps, started))
 }
 
-/// `steps` steps of a `VecEnv` of `num_envs` worlds under velocity control on one fixed
-/// action array, drawn once from seed 1 within the speed limit (the environment's cost
-/// alone, as under a policy evaluated elsewhere).
-pub fn vec_env(scenario: &Scenario, num_envs: usize, steps: u64) -> Result<Rate> {
-    let mut vec = VecEnv::new(scenario, Control::Velocity, num_envs, None)?;
+/// `steps` steps of a `VecEnv` of `num_envs` worlds under `control` on one fixed action
+/// array, drawn once from seed 1: velocities within the speed limit (the environment's
+/// cost alone, as under a policy evaluated elsewhere), or patch choices (each robot then
+/// driven by its committed agent core, in Rust).
+pub fn vec_env(scenario: &Scenario, control: Control, num_envs: usize, steps: u64) -> Result<Rate> {
+    let mut vec = VecEnv::new(scenario, control, num_envs, None)?;
     let n = vec.n_robots();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let v = scenario.robots.speed_max_mps;
-    let actions: Vec<f64> = (0..num_envs * n * 2)
-        .map(|_| rng.random_range(-v..=v))
+    let actions: Vec<f64> = (0..num_envs * n * control.action_dim())
+        .map(|_| match control {
+            Control::Velocity => rng.random_range(-v..=v),
+            Control::Patch => f64::from(rng.random_range(1u8..=2)),
+        })
         .collect();
     let started = Instant::now();
     for _ in 0..steps {
