@@ -48,6 +48,7 @@ def sweep_into_folder(
     is_text: bool = False,
     jobs: Optional[int] = None,
     replace: bool = False,
+    progress: Optional[Callable[[int, int], Any]] = None,
 ) -> str: ...
 def thresholds_json(
     d: float = 1.0,

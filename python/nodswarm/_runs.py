@@ -27,9 +27,10 @@ def _scenario_of(scenario: Union[None, Scenario, PathLike, Mapping[str, Any]]) -
     return Scenario.load(os.fspath(scenario))
 
 
-def _progress_bar(progress: Progress, total: int, unit: str):
+def _progress_bar(progress: Progress, total: Optional[int], unit: str):
     """``(callback, close)``: tqdm's bar if ``progress`` is True, or None and tqdm is
-    installed; ``progress`` itself if it is a callable; nothing if False."""
+    installed; ``progress`` itself if it is a callable; nothing if False. A bar of no
+    ``total`` takes the one the callback is given."""
     if callable(progress):
         return progress, lambda: None
     if progress is False:
@@ -42,7 +43,9 @@ def _progress_bar(progress: Progress, total: int, unit: str):
         return None, lambda: None
     bar = tqdm(total=total, unit=unit, leave=False)
 
-    def update(done: int, _total: int) -> None:
+    def update(done: int, of: int) -> None:
+        if of and bar.total != of:
+            bar.total = of
         bar.update(done - bar.n)
 
     return update, bar.close
@@ -119,6 +122,7 @@ def sweep(
     jobs: Optional[int] = None,
     *,
     replace: bool = False,
+    progress: Progress = None,
 ) -> pd.DataFrame:
     """Runs the sweep ``spec`` (a spec file's path, or its TOML text) on every core, as
     ``nodswarm sweep SPEC --out OUT [--jobs JOBS] [--replace]``, and returns its runs
@@ -128,13 +132,19 @@ def sweep(
     folder, removed afterwards). ``jobs``: runs at once (default one per core). With the
     text of a spec, its ``scenario`` path is relative to the working folder. The GIL is
     released while it runs; Ctrl-C lets the runs under way finish and raises
-    ``KeyboardInterrupt`` (the same sweep into the same ``out`` resumes).
+    ``KeyboardInterrupt`` (the same sweep into the same ``out`` resumes). ``progress``: a
+    bar of runs if tqdm is installed (None), always (True), never (False), or a callable
+    ``progress(runs_done, runs_total)`` (the runs a resumed sweep found counted as done).
     """
     text = isinstance(spec, str) and _is_spec_text(spec)
     spec = spec if text else os.fspath(spec)
-    if out is not None:
-        runs = _core.sweep_into_folder(spec, os.fspath(out), text, jobs, replace)
-        return pd.read_csv(runs)
-    with tempfile.TemporaryDirectory(prefix="nodswarm-sweep-") as tmp:
-        runs = _core.sweep_into_folder(spec, tmp, text, jobs, replace)
-        return pd.read_csv(runs)
+    callback, close = _progress_bar(progress, None, "runs")
+    try:
+        if out is not None:
+            runs = _core.sweep_into_folder(spec, os.fspath(out), text, jobs, replace, callback)
+            return pd.read_csv(runs)
+        with tempfile.TemporaryDirectory(prefix="nodswarm-sweep-") as tmp:
+            runs = _core.sweep_into_folder(spec, tmp, text, jobs, replace, callback)
+            return pd.read_csv(runs)
+    finally:
+        close()

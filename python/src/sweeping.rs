@@ -2,13 +2,15 @@
 //! folder claimed as the binary does (same checks, same messages), then the lab's sweep on
 //! its own threads, with the GIL released; Ctrl-C lets the runs under way finish, starts
 //! no other, and raises `KeyboardInterrupt` (the same sweep into the same folder resumes).
+//! The progress callback hears the runs done (those a resumed sweep found included) of
+//! the runs in all.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 
 use nodswarm_lab::folder;
 use nodswarm_lab::sweep::spec::{self as sweep_spec, Shard};
-use nodswarm_lab::sweep::{table, SweepConfig};
+use nodswarm_lab::sweep::{table, Remote, SweepConfig};
 use nodswarm_lab::UsageError;
 use pyo3::prelude::*;
 
@@ -46,8 +48,9 @@ fn config(
 /// the results folder `out`, as `nodswarm sweep SPEC --out OUT [--jobs JOBS]
 /// [--replace]`; returns the path of its `runs.csv`. The GIL is released while it runs;
 /// Ctrl-C raises `KeyboardInterrupt` once the runs under way have finished.
+/// `progress(runs_done, runs_total)` is called about every 0.1 s if given.
 #[pyfunction]
-#[pyo3(signature = (spec, out, is_text=false, jobs=None, replace=false))]
+#[pyo3(signature = (spec, out, is_text=false, jobs=None, replace=false, progress=None))]
 pub fn sweep_into_folder(
     py: Python<'_>,
     spec: &str,
@@ -55,19 +58,26 @@ pub fn sweep_into_folder(
     is_text: bool,
     jobs: Option<usize>,
     replace: bool,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<PathBuf> {
     let cfg = config(spec, is_text, &out, jobs, replace).map_err(crate::errors::to_py)?;
-    let stop = AtomicBool::new(false);
-    let mut watch = Watch::new(None);
+    let remote = Remote::default();
+    let mut watch = Watch::new(progress);
     let result = py.allow_threads(|| {
         std::thread::scope(|s| {
-            let sweep = s.spawn(|| nodswarm_lab::sweep::run_until(cfg, &stop));
+            let sweep = s.spawn(|| nodswarm_lab::sweep::run_until(cfg, &remote));
             while !sweep.is_finished() {
                 std::thread::sleep(POLL_EVERY);
-                if watch.poll(0, 0, true).is_err() {
-                    stop.store(true, Ordering::Relaxed);
+                let done = remote.done.load(Ordering::Relaxed) as u64;
+                let total = remote.total.load(Ordering::Relaxed) as u64;
+                if watch.poll(done, total, true).is_err() {
+                    remote.stop.store(true, Ordering::Relaxed);
                 }
             }
+            // The last count, so that a bar ends full.
+            let done = remote.done.load(Ordering::Relaxed) as u64;
+            let total = remote.total.load(Ordering::Relaxed) as u64;
+            let _ = watch.poll(done, total, true);
             sweep
                 .join()
                 .unwrap_or_else(|_| Err(anyhow::anyhow!("the sweep's thread panicked")))

@@ -29,6 +29,18 @@ def test_a_tiny_sweep_returns_one_row_per_run(tmp_path):
     assert again.equals(runs)
 
 
+def test_a_sweep_reports_its_runs_done_of_its_runs_in_all(tmp_path):
+    seen = []
+    nodswarm.sweep(TINY, out=tmp_path / "s", jobs=2, progress=lambda done, of: seen.append((done, of)))
+    counts = [done for done, of in seen if of]
+    assert seen[-1] == (4, 4)
+    assert counts == sorted(counts) and all(of == 4 for _, of in seen if of)
+    # Resumed: the runs found are done from the start.
+    again = []
+    nodswarm.sweep(TINY, out=tmp_path / "s", progress=lambda done, of: again.append((done, of)))
+    assert again and all(x == (4, 4) for x in again if x[1])
+
+
 def test_a_sweep_from_a_spec_file_into_a_temporary_folder(tmp_path):
     spec = tmp_path / "tiny.toml"
     spec.write_text(TINY)

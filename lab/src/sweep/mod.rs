@@ -14,7 +14,7 @@ pub mod table;
 pub mod tune;
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
@@ -65,13 +65,27 @@ pub enum SweepConfig {
 
 /// Runs `cfg` to its end.
 pub fn run(cfg: SweepConfig) -> Result<()> {
-    run_until(cfg, &AtomicBool::new(false))
+    run_until(cfg, &Remote::default())
 }
 
-/// Runs `cfg` until `stop` is set (from another thread: a front end's Ctrl-C): the runs
-/// under way finish and their rows are kept, no other run starts, and the sweep returns
-/// an error saying so (the same command resumes it).
-pub fn run_until(cfg: SweepConfig, stop: &AtomicBool) -> Result<()> {
+/// What a front end shares with a sweep it runs on another thread: a flag that stops it,
+/// and how far it is.
+#[derive(Debug, Default)]
+pub struct Remote {
+    /// Set to stop the sweep (see `run_until`).
+    pub stop: AtomicBool,
+    /// Runs of this part with their row in `runs.csv` (those a resumed sweep found
+    /// included).
+    pub done: AtomicUsize,
+    /// Runs in this part, once the sweep has started (0 before).
+    pub total: AtomicUsize,
+}
+
+/// Runs `cfg` until `remote.stop` is set (from another thread: a front end's Ctrl-C):
+/// the runs under way finish and their rows are kept, no other run starts, and the sweep
+/// returns an error saying so (the same command resumes it). `remote.done` and
+/// `remote.total` follow its runs.
+pub fn run_until(cfg: SweepConfig, remote: &Remote) -> Result<()> {
     match cfg {
         SweepConfig::Run {
             plan,
@@ -94,7 +108,7 @@ pub fn run_until(cfg: SweepConfig, stop: &AtomicBool) -> Result<()> {
                 .into());
             }
             out.prepare()?;
-            sweep(&plan, out.dir(), shard, jobs, stop)?;
+            sweep(&plan, out.dir(), shard, jobs, remote)?;
             if report {
                 report::write(out.dir())?;
             }
@@ -177,7 +191,7 @@ fn columns(grid_keys: &[String], tuned: bool) -> Vec<String> {
 /// `[tune]` (whole sweeps only), stage 1 runs the ordinary and tuning runs; the winners
 /// are then chosen from the rows in `runs.csv` (so a resumed sweep chooses the same), and
 /// stage 2 runs the held-out runs.
-fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize, stop: &AtomicBool) -> Result<()> {
+fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize, remote: &Remote) -> Result<()> {
     let manifest = Manifest {
         fingerprint: plan.fingerprint.clone(),
         runs_total: plan.runs_total(),
@@ -191,6 +205,8 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize, stop: &AtomicBool) 
     let mine_n = mine.len() + (plan.runs_total() - plan.runs.len());
     let done_n = done.iter().filter(|r| shard.holds(**r)).count();
     announce(plan, shard, (mine_n, done_n), jobs, out);
+    remote.done.store(done_n, Ordering::Relaxed);
+    remote.total.store(mine_n, Ordering::Relaxed);
     let bar = ProgressBar::new(mine_n as u64).with_position(done_n as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta}")
@@ -212,7 +228,7 @@ fn sweep(plan: &Plan, out: &Path, shard: Shard, jobs: usize, stop: &AtomicBool) 
         pool: &pool,
         out,
         columns_tuned,
-        stopped: stop,
+        remote,
     };
     batch.run(&pending)?;
     if plan.tune.is_some() {
@@ -261,8 +277,9 @@ struct Batch<'a> {
     out: &'a Path,
     /// Whether the rows have the `stage` and `tuned` cells.
     columns_tuned: bool,
-    /// Set from outside to start no more runs (`run_until`).
-    stopped: &'a AtomicBool,
+    /// Its flag set from outside starts no more runs (`run_until`); its count of runs
+    /// done follows the bar.
+    remote: &'a Remote,
 }
 
 impl Batch<'_> {
@@ -272,15 +289,13 @@ impl Batch<'_> {
         let (tx, rx) = mpsc::channel::<(usize, Result<Record>)>();
         let mut failures = Vec::new();
         // Set when a row cannot be written (a full disk): the runs not started are not.
-        let stop = std::sync::atomic::AtomicBool::new(false);
-        let (pool, columns_tuned, stopped) = (self.pool, self.columns_tuned, self.stopped);
+        let stop = AtomicBool::new(false);
+        let (pool, columns_tuned, stopped) = (self.pool, self.columns_tuned, &self.remote.stop);
         std::thread::scope(|s| -> Result<()> {
             s.spawn(|| {
                 pool.install(|| {
                     pending.par_iter().for_each_with(tx, |tx, run| {
-                        if stop.load(std::sync::atomic::Ordering::Relaxed)
-                            || stopped.load(std::sync::atomic::Ordering::Relaxed)
-                        {
+                        if stop.load(Ordering::Relaxed) || stopped.load(Ordering::Relaxed) {
                             return;
                         }
                         // The receiver outlives every sender; a send fails only if it is gone.
@@ -292,7 +307,7 @@ impl Batch<'_> {
                 match result {
                     Ok(record) => {
                         if let Err(e) = self.appender.append(&record) {
-                            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                            stop.store(true, Ordering::Relaxed);
                             return Err(e);
                         }
                     }
@@ -302,6 +317,7 @@ impl Batch<'_> {
                     }
                 }
                 self.bar.inc(1);
+                self.remote.done.fetch_add(1, Ordering::Relaxed);
             }
             Ok(())
         })?;
@@ -316,7 +332,7 @@ impl Batch<'_> {
                 self.out.join(table::RUNS).display()
             );
         }
-        if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+        if stopped.load(Ordering::Relaxed) {
             self.bar.finish_and_clear();
             bail!(
                 "the sweep was stopped; the runs that finished are in {}, and the same \
