@@ -87,6 +87,7 @@ def diagram_json(
 
 
 OBSERVATION_NAMES: List[str]
+VEC_WARM_UP_STEPS: int
 
 class PolicyAgent:
     """One robot's agent core as a policy from its observation to its velocity."""

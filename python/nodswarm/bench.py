@@ -70,6 +70,8 @@ def _vec_env(scenario: Scenario, num_envs: int, steps: int) -> Timing:
     speed = scenario["robots.speed_max_mps"]
     actions = np.random.default_rng(1).uniform(-speed, speed, (num_envs, v.n_robots, 2))
     v.reset(seed=0)
+    for _ in range(_core.VEC_WARM_UP_STEPS):  # as the Rust loop: a new vector's first touches
+        v.step(actions)
     started = time.perf_counter()
     for _ in range(steps):
         v.step(actions)

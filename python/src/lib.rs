@@ -36,6 +36,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench::time_sim_loop, m)?)?;
     m.add_function(wrap_pyfunction!(bench::time_env_with_agents, m)?)?;
     m.add_function(wrap_pyfunction!(bench::time_vec_env, m)?)?;
+    m.add(
+        "VEC_WARM_UP_STEPS",
+        nodswarm_lab::env::measure::WARM_UP_STEPS,
+    )?;
     m.add("OBSERVATION_NAMES", env::observation_names())?;
     m.add_function(wrap_pyfunction!(runs::simulate_into_folder, m)?)?;
     m.add_function(wrap_pyfunction!(runs::read_run_files, m)?)?;

@@ -7,7 +7,7 @@
 //! - `env_with_agents`: whole episodes of `Env` under velocity control, each robot driven
 //!   by its `PolicyAgent`, on the calling thread;
 //! - `vec_env`: `VecEnv` stepped on one fixed action array (velocities drawn once in the
-//!   speed limit, or patch choices), autoresets included.
+//!   speed limit, or patch choices), autoresets included, after `WARM_UP_STEPS`.
 
 use std::time::Instant;
 
@@ -20,6 +20,10 @@ use rayon::prelude::*;
 
 use super::{Control, Env, PolicyAgent, VecEnv};
 use crate::swarm::{Hooks, Swarm};
+
+/// Steps of a new vector taken before the clock starts: its first steps also touch its
+/// memory for the first time.
+pub const WARM_UP_STEPS: u64 = 10;
 
 /// What a measurement did and how long it took.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -124,6 +128,9 @@ pub fn vec_env(scenario: &Scenario, control: Control, num_envs: usize, steps: u6
             Control::Patch => f64::from(rng.random_range(1u8..=2)),
         })
         .collect();
+    for _ in 0..WARM_UP_STEPS {
+        vec.step(&actions)?;
+    }
     let started = Instant::now();
     for _ in 0..steps {
         vec.step(&actions)?;
