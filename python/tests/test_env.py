@@ -239,3 +239,32 @@ def test_the_vector_under_patch_control_takes_one_patch_per_robot():
     assert np.all(obs[:, :, 0] < 0.0)
     with pytest.raises(ValueError, match="actions: 24 values, expected 48"):
         env_mod.VecEnv(short(), 2).step(np.zeros((2, 12)))
+
+
+def closest_pair_m(xy):
+    d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
+    return d[np.triu_indices(len(xy), 1)].min()
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_velocity_actions_pass_the_safety_filter_when_the_scenario_enables_it(enabled):
+    """Every robot is commanded straight at the arena's centre at full speed for 10 s
+    (0.2 m/s: 2 m, more than any robot's distance to it). The random placement puts some
+    pairs closer than the safety radius at the start, which the filter pushes apart; from
+    3 s on, with the filter on, no two are closer than the radius (less one tick's travel
+    of both, 0.02 m); with it off, they pile up at the centre."""
+    s = short(10.0)
+    s.update({"safety.enabled": enabled, "safety.safety_radius_m": 0.15})
+    e = env_mod.parallel_env(s)
+    e.reset(seed=2)
+    closest = np.inf
+    while e.agents:
+        xy = e.state()
+        to_centre = -xy / np.maximum(np.linalg.norm(xy, axis=1, keepdims=True), 1e-9)
+        e.step({f"robot_{i}": 0.2 * to_centre[i] for i in range(12)})
+        if e.unwrapped_core.tick >= 60:
+            closest = min(closest, closest_pair_m(e.state()))
+    if enabled:
+        assert closest >= 0.15 - 2 * 0.2 * 0.05, closest
+    else:
+        assert closest < 0.05, closest
