@@ -133,12 +133,18 @@ struct SceneArena {
     half_height_m: f64,
 }
 
-fn safety_filter(a: &SafetyFilter) -> Result<()> {
+/// A scene's commands and what the safety filter makes of them.
+struct Filtered {
+    cmds: Vec<nalgebra::Vector2<f64>>,
+    out: nodswarm_world_core::safety::Filtered,
+}
+
+/// The scene in the JSON `text` (from `source`, named in errors as `--scene SOURCE`)
+/// checked, and the world's safety filter applied to it.
+fn filter_scene(text: &str, source: &str) -> Result<Filtered> {
     use nalgebra::Vector2;
-    let text = crate::input::read_bounded(&a.scene)
-        .map_err(|why| UsageError(format!("--scene {}: {why}", a.scene.display())))?;
-    let scene: Scene = serde_json::from_str(&text)
-        .map_err(|e| UsageError(format!("--scene {}: {e}", a.scene.display())))?;
+    let scene: Scene =
+        serde_json::from_str(text).map_err(|e| UsageError(format!("--scene {source}: {e}")))?;
     let bad = |field: String, why: &str| -> anyhow::Error {
         UsageError(format!("scene: {field}: {why}")).into()
     };
@@ -185,17 +191,35 @@ fn safety_filter(a: &SafetyFilter) -> Result<()> {
         .map(|r| Vector2::new(r.v_cmd[0], r.v_cmd[1]))
         .collect();
     let speeds: Vec<_> = scene.robots.iter().map(|r| r.speed_max_mps).collect();
-    let f = nodswarm_world_core::safety::filter(
+    let out = nodswarm_world_core::safety::filter(
         &params,
         &positions,
         &cmds,
         &speeds,
         &vec![true; positions.len()],
     );
-    let value = json!({
+    Ok(Filtered { cmds, out })
+}
+
+/// `analyze safety-filter --json`'s value for the scene in the JSON `text` (see
+/// `filter_scene`): the safe velocities and the count of infeasible solves.
+pub fn safety_filter_json(text: &str, source: &str) -> Result<serde_json::Value> {
+    Ok(filtered_json(&filter_scene(text, source)?.out))
+}
+
+fn filtered_json(f: &nodswarm_world_core::safety::Filtered) -> serde_json::Value {
+    json!({
         "v_safe": f.velocities.iter().map(|v| [v.x, v.y]).collect::<Vec<_>>(),
         "infeasible": f.infeasible,
-    });
+    })
+}
+
+fn safety_filter(a: &SafetyFilter) -> Result<()> {
+    let source = a.scene.display().to_string();
+    let text = crate::input::read_bounded(&a.scene)
+        .map_err(|why| UsageError(format!("--scene {source}: {why}")))?;
+    let Filtered { cmds, out: f } = filter_scene(&text, &source)?;
+    let value = filtered_json(&f);
     if a.json {
         println!("{value}");
     } else {
@@ -413,11 +437,21 @@ fn pitchfork(a: &Model) -> Result<()> {
     Ok(())
 }
 
-fn sensitivity(a: &Model) -> Result<()> {
-    let p = a.params()?;
-    let t = analysis::thresholds(&p);
+/// The switching fold's sensitivities to u and K_x, by finite differences and by the
+/// implicit function theorem.
+struct Sensitivity {
+    fold: analysis::Fold,
+    du_fd: Option<f64>,
+    dk_fd: Option<f64>,
+    du_ift: f64,
+    dk_ift: f64,
+}
+
+/// The sensitivities at `p` (an error if the model has no switching fold there).
+fn sensitivity_of(p: &Params) -> Result<Sensitivity> {
+    let t = analysis::thresholds(p);
     let Some(b_star) = t.switch_down_b else {
-        return Err(UsageError(format!("no switching fold for {}", describe(&p))).into());
+        return Err(UsageError(format!("no switching fold for {}", describe(p))).into());
     };
     let fold = *t
         .folds
@@ -431,24 +465,55 @@ fn sensitivity(a: &Model) -> Result<()> {
     };
     let hu = 1e-5 * p.u;
     let hk = 1e-5 * p.kx;
-    let du_fd = fd(
-        switch_of(Params { u: p.u - hu, ..p }),
-        switch_of(Params { u: p.u + hu, ..p }),
-        hu,
-    );
-    let dk_fd = fd(
-        switch_of(Params { kx: p.kx - hk, ..p }),
-        switch_of(Params { kx: p.kx + hk, ..p }),
-        hk,
-    );
-    let du_ift = analysis::db_du_at_fold(&fold);
-    let dk_ift = analysis::db_dkx_at_fold(&p, &fold);
-    let value = json!({
-        "params": params_json(&p),
-        "switch_fold": {"z": fold.z, "b": fold.b},
-        "db_du": {"finite_difference": du_fd, "implicit_function": du_ift},
-        "db_dkx": {"finite_difference": dk_fd, "implicit_function": dk_ift},
-    });
+    Ok(Sensitivity {
+        fold,
+        du_fd: fd(
+            switch_of(Params { u: p.u - hu, ..*p }),
+            switch_of(Params { u: p.u + hu, ..*p }),
+            hu,
+        ),
+        dk_fd: fd(
+            switch_of(Params {
+                kx: p.kx - hk,
+                ..*p
+            }),
+            switch_of(Params {
+                kx: p.kx + hk,
+                ..*p
+            }),
+            hk,
+        ),
+        du_ift: analysis::db_du_at_fold(&fold),
+        dk_ift: analysis::db_dkx_at_fold(p, &fold),
+    })
+}
+
+/// `analyze sensitivity --json`'s value: db*/du and db*/dK_x at the switching fold, two
+/// ways; an error if there is no switching fold at `p`.
+pub fn sensitivity_json(p: &Params) -> Result<serde_json::Value> {
+    Ok(sensitivity_value(p, &sensitivity_of(p)?))
+}
+
+fn sensitivity_value(p: &Params, s: &Sensitivity) -> serde_json::Value {
+    json!({
+        "params": params_json(p),
+        "switch_fold": {"z": s.fold.z, "b": s.fold.b},
+        "db_du": {"finite_difference": s.du_fd, "implicit_function": s.du_ift},
+        "db_dkx": {"finite_difference": s.dk_fd, "implicit_function": s.dk_ift},
+    })
+}
+
+fn sensitivity(a: &Model) -> Result<()> {
+    let p = a.params()?;
+    let s = sensitivity_of(&p)?;
+    let value = sensitivity_value(&p, &s);
+    let Sensitivity {
+        fold,
+        du_fd,
+        dk_fd,
+        du_ift,
+        dk_ift,
+    } = s;
     if let Some(dir) = &a.out {
         // Fig. 4 style: the implicit-function db*/dK_x evaluated along z.
         let zmax = 1.0f64.max(2.0 * fold.z.abs());

@@ -68,6 +68,16 @@ def pitchfork_json(
     sigma: float = 0.1,
     rho: float = 0.5,
 ) -> str: ...
+def sensitivity_json(
+    d: float = 1.0,
+    u: float = 1.3,
+    kx: float = 3.0,
+    kz: float = 2.0,
+    k: float = 10.0,
+    sigma: float = 0.1,
+    rho: float = 0.5,
+) -> str: ...
+def safety_filter_json(scene: str, source: str = "<scene>") -> str: ...
 def diagram_json(
     param: str,
     from_: float,

@@ -7,7 +7,8 @@ k 10, sigma 0.1, rho/l 0.5.
 from __future__ import annotations
 
 import json
-from typing import Any, Dict
+import os
+from typing import Any, Dict, Union
 
 import pandas as pd
 
@@ -74,3 +75,38 @@ def diagram(
     frame = frame.rename(columns={"param": value["param"]})
     frame.attrs["params"] = value["params"]
     return frame
+
+
+def sensitivity(
+    d: float = 1.0,
+    u: float = 1.3,
+    kx: float = 3.0,
+    kz: float = 2.0,
+    k: float = 10.0,
+    sigma: float = 0.1,
+    rho: float = 0.5,
+) -> Dict[str, Any]:
+    """``nodswarm analyze sensitivity --json``: how the switching threshold b* moves with
+    u (``db_du``) and with K_x (``db_dkx``), each by finite differences and by the
+    implicit function theorem, at the switching fold (``switch_fold``). A model with no
+    switching fold raises ``ValueError``.
+
+    >>> s = sensitivity()
+    >>> abs(s["db_du"]["finite_difference"] - s["db_du"]["implicit_function"]) < 1e-6
+    True
+    """
+    return json.loads(_core.sensitivity_json(d, u, kx, kz, k, sigma, rho))
+
+
+def safety_filter(scene: Union[Dict[str, Any], str, "os.PathLike[str]"]) -> Dict[str, Any]:
+    """``nodswarm analyze safety-filter --scene SCENE --json``: the world's collision
+    filter applied once to a scene (a dict shaped as the scene file, or the path of a
+    JSON scene file): ``v_safe``, each robot's filtered velocity, and ``infeasible``,
+    the solves that had no safe answer. A bad scene raises ``ValueError`` naming what is
+    wrong, as the CLI does.
+    """
+    if isinstance(scene, dict):
+        return json.loads(_core.safety_filter_json(json.dumps(scene), "<dict>"))
+    path = os.fspath(scene)
+    with open(path, encoding="utf-8") as f:
+        return json.loads(_core.safety_filter_json(f.read(), path))

@@ -127,3 +127,35 @@ pub fn diagram_json(
     });
     Ok(json!({"params": params_json(&p), "param": param, "points": points}).to_string())
 }
+
+/// `nodswarm analyze sensitivity --json`: db*/du and db*/dK_x at the switching fold, by
+/// finite differences and by the implicit function theorem, as JSON text; a
+/// `ValueError` if the model has no switching fold.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (d=1.0, u=1.3, kx=3.0, kz=2.0, k=10.0, sigma=0.1, rho=0.5))]
+pub fn sensitivity_json(
+    d: f64,
+    u: f64,
+    kx: f64,
+    kz: f64,
+    k: f64,
+    sigma: f64,
+    rho: f64,
+) -> PyResult<String> {
+    let p = params(d, u, 0.0, kx, kz, k, sigma, rho)?;
+    nodswarm_lab::analyze::sensitivity_json(&p)
+        .map(|v| v.to_string())
+        .map_err(to_py)
+}
+
+/// `nodswarm analyze safety-filter --scene SCENE --json` on the scene in the JSON text
+/// `scene` (named `source` in errors): the safe velocities and the infeasible solves, as
+/// JSON text.
+#[pyfunction]
+#[pyo3(signature = (scene, source="<scene>"))]
+pub fn safety_filter_json(scene: &str, source: &str) -> PyResult<String> {
+    nodswarm_lab::analyze::safety_filter_json(scene, source)
+        .map(|v| v.to_string())
+        .map_err(to_py)
+}

@@ -7,7 +7,8 @@
 //! - `scenario`: `Scenario`, its fields read and set by their dotted names in the file;
 //! - `runs`: the one-process reference into a folder, and a run's folder read back;
 //! - `sweeping`: a sweep of runs into a results folder;
-//! - `analysis`: the model's thresholds, pitchfork and diagram as the CLI's `--json`;
+//! - `analysis`: the model's thresholds, pitchfork, diagram, sensitivity and the safety
+//!   filter on a scene, as the CLI's `--json`;
 //! - `bench`: the Rust loops `nodswarm.bench` times;
 //! - `env`: the lab's environment (`Env`, `VecEnv`, `PolicyAgent`) with NumPy arrays;
 //! - `errors`: the lab's errors as Python exceptions; `watch`: Ctrl-C and progress while
@@ -47,6 +48,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::thresholds_json, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::pitchfork_json, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::diagram_json, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::sensitivity_json, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::safety_filter_json, m)?)?;
     m.add(
         "DEFAULT_SCENARIO_TOML",
         nodswarm_world_core::scenario::DEFAULT_SCENARIO_TOML,

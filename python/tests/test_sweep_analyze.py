@@ -89,7 +89,7 @@ def test_the_diagram_has_the_origin_and_two_committed_branches_past_the_pitchfor
         nodswarm.analyze.diagram("u", 0.5, 2.0, steps=1)
 
 
-@pytest.mark.parametrize("command", ["thresholds", "pitchfork"])
+@pytest.mark.parametrize("command", ["thresholds", "pitchfork", "sensitivity"])
 def test_the_analysis_equals_the_clis_json(nodswarm_bin, command):
     cli = json.loads(run_cli(nodswarm_bin, "analyze", command, "--u", "1.6", "--kx", "0.11", "--json").stdout)
     assert getattr(nodswarm.analyze, command)(u=1.6, kx=0.11) == cli
@@ -110,3 +110,44 @@ def test_the_sweep_equals_the_clis_runs_table(nodswarm_bin, tmp_path):
     ours = nodswarm.sweep(spec, out=tmp_path / "py", jobs=2)
     assert (tmp_path / "py" / "runs.csv").read_bytes() == (tmp_path / "cli" / "runs.csv").read_bytes()
     assert len(ours) == 4
+
+
+def test_the_sensitivity_to_u_is_the_slope_of_the_switching_threshold():
+    s = nodswarm.analyze.sensitivity()
+    # The slope of b*(u) from two thresholds computed here, 1e-4 either side of u = 1.3.
+    lo = nodswarm.analyze.thresholds(u=1.3 - 1e-4)["switch_down_b"]
+    hi = nodswarm.analyze.thresholds(u=1.3 + 1e-4)["switch_down_b"]
+    assert s["db_du"]["implicit_function"] == pytest.approx((hi - lo) / 2e-4, abs=1e-6)
+    assert s["switch_fold"]["b"] == pytest.approx(nodswarm.analyze.thresholds()["switch_down_b"])
+
+
+HEAD_ON = {
+    "safety_radius_m": 0.15,
+    "barrier_gain": 100,
+    "robots": [
+        {"p": [0, 0], "v_cmd": [0.2, 0.0], "speed_max_mps": 0.2},
+        {"p": [0.17, 0.0], "v_cmd": [-0.2, 0.0], "speed_max_mps": 0.2},
+        {"p": [1, 1], "v_cmd": [0.05, 0.01], "speed_max_mps": 0.2},
+    ],
+}
+
+
+def test_the_safety_filter_slows_a_head_on_pair_and_leaves_a_free_robot_alone():
+    v = nodswarm.analyze.safety_filter(HEAD_ON)
+    assert v["infeasible"] == 0
+    (v0x, _), (v1x, _), free = v["v_safe"]
+    # The barrier on the pair, h = |d|^2 - r^2 with d = p0 - p1 = (-0.17, 0):
+    # dh/dt = 2 d . (v0 - v1) >= -gamma h^3.
+    h = 0.17**2 - 0.15**2
+    assert 2 * -0.17 * (v0x - v1x) >= -100 * h**3 - 1e-12
+    assert v0x < 0.2 and v1x > -0.2
+    assert free == [0.05, 0.01]
+    with pytest.raises(ValueError, match="safety_radius_m: must be a finite number > 0"):
+        nodswarm.analyze.safety_filter({**HEAD_ON, "safety_radius_m": -1})
+
+
+def test_the_safety_filter_equals_the_clis_json(nodswarm_bin, tmp_path):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(HEAD_ON))
+    cli = json.loads(run_cli(nodswarm_bin, "analyze", "safety-filter", "--scene", str(scene), "--json").stdout)
+    assert nodswarm.analyze.safety_filter(scene) == cli
