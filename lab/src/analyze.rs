@@ -567,7 +567,9 @@ fn sensitivity(a: &Model) -> Result<()> {
     Ok(())
 }
 
-fn diagram(a: &Diagram) -> Result<()> {
+/// The diagram's parameters checked (with the binary's messages, named by its flags) and
+/// every equilibrium at each of its points: `(value of the parameter, equilibrium)`.
+fn diagram_rows(a: &Diagram) -> Result<(Params, Vec<(f64, analysis::Equilibrium)>)> {
     let p = a.model.params()?;
     if !(a.from.is_finite() && a.to.is_finite() && a.from < a.to) {
         return Err(UsageError(format!(
@@ -594,11 +596,43 @@ fn diagram(a: &Diagram) -> Result<()> {
             rows.push((v, e));
         }
     }
-    let name = match a.param {
-        DiagramParam::U => "u",
-        DiagramParam::B => "b",
-        DiagramParam::Kx => "kx",
-    };
+    Ok((p, rows))
+}
+
+impl DiagramParam {
+    /// The name `--param` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            DiagramParam::U => "u",
+            DiagramParam::B => "b",
+            DiagramParam::Kx => "kx",
+        }
+    }
+}
+
+/// `analyze diagram --json`'s value for `p` and its `rows`.
+fn diagram_value(
+    p: &Params,
+    param: DiagramParam,
+    rows: &[(f64, analysis::Equilibrium)],
+) -> serde_json::Value {
+    json!({
+        "params": params_json(p),
+        "param": param.name(),
+        "points": rows.iter().map(|(v, e)| json!({"param": v, "z": e.z, "x": e.x, "stable": e.stable})).collect::<Vec<_>>(),
+    })
+}
+
+/// `analyze diagram --json`'s value: every equilibrium at each point of the diagram, with
+/// its stability; the parameters checked as the binary checks its flags.
+pub fn diagram_json(a: &Diagram) -> Result<serde_json::Value> {
+    let (p, rows) = diagram_rows(a)?;
+    Ok(diagram_value(&p, a.param, &rows))
+}
+
+fn diagram(a: &Diagram) -> Result<()> {
+    let (p, rows) = diagram_rows(a)?;
+    let name = a.param.name();
     let mut csv = format!("{name},z,x,stable,eig1_re,eig2_re\n");
     for (v, e) in &rows {
         csv.push_str(&format!(
@@ -611,12 +645,7 @@ fn diagram(a: &Diagram) -> Result<()> {
         crate::plots::diagram(dir, name, &rows, p.d, a.param == DiagramParam::U)?;
     }
     if a.model.json {
-        let v = json!({
-            "params": params_json(&p),
-            "param": name,
-            "points": rows.iter().map(|(v, e)| json!({"param": v, "z": e.z, "x": e.x, "stable": e.stable})).collect::<Vec<_>>(),
-        });
-        println!("{v}");
+        println!("{}", diagram_value(&p, a.param, &rows));
     } else {
         let stable = rows.iter().filter(|r| r.1.stable).count();
         println!(

@@ -1,11 +1,10 @@
-//! `nodswarm analyze thresholds|pitchfork|diagram --json`: the parameters checked by the
-//! lab's `Model::params` (the binary's messages, named by their flags), the numbers from
-//! the agent core's own analysis, and the JSON object the binary prints, as text.
+//! `nodswarm analyze thresholds|pitchfork|diagram|sensitivity|safety-filter --json`: the
+//! parameters checked by the lab's `Model::params` (the binary's messages, named by its
+//! flags) and the lab's JSON values, the ones the binary prints, as text.
 
-use nodswarm_agent_core::analysis::{self, Params};
-use nodswarm_lab::analyze::{params_json, Model};
+use nodswarm_agent_core::analysis::Params;
+use nodswarm_lab::analyze::{Diagram, DiagramParam, Model};
 use pyo3::prelude::*;
-use serde_json::json;
 
 use crate::errors::{to_py, usage};
 
@@ -21,7 +20,15 @@ fn params(
     sigma: f64,
     rho: f64,
 ) -> PyResult<Params> {
-    let model = Model {
+    model(d, u, b, kx, kz, k, sigma, rho)
+        .params()
+        .map_err(to_py)
+}
+
+/// The model as `analyze` takes it (one argument per flag), unchecked, for `--json`.
+#[allow(clippy::too_many_arguments)]
+fn model(d: f64, u: f64, b: f64, kx: f64, kz: f64, k: f64, sigma: f64, rho: f64) -> Model {
+    Model {
         d,
         u,
         b,
@@ -32,8 +39,7 @@ fn params(
         rho,
         json: true,
         out: None,
-    };
-    model.params().map_err(to_py)
+    }
 }
 
 /// `nodswarm analyze thresholds --json`: the fold points of b = B(z) and which are the
@@ -74,7 +80,8 @@ pub fn pitchfork_json(
 
 /// `nodswarm analyze diagram --param PARAM --from FROM --to TO --steps STEPS --json`:
 /// every equilibrium at each of `steps` values of `param` ("u", "b" or "kx"), with its
-/// stability, as JSON text; the same checks and messages as the binary's.
+/// stability, as JSON text; the same checks and messages as the binary's. The GIL is
+/// released while it runs.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 #[pyo3(signature = (param, from_, to, steps=400, d=1.0, u=1.3, b=0.0, kx=3.0, kz=2.0, k=10.0, sigma=0.1, rho=0.5))]
@@ -93,39 +100,26 @@ pub fn diagram_json(
     sigma: f64,
     rho: f64,
 ) -> PyResult<String> {
-    let p = params(d, u, b, kx, kz, k, sigma, rho)?;
-    if !["u", "b", "kx"].contains(&param) {
-        return Err(usage(format!(
-            "--param: value {param:?} is not one of \"u\", \"b\", \"kx\""
-        )));
-    }
-    if !(from_.is_finite() && to.is_finite() && from_ < to) {
-        return Err(usage(format!(
-            "--from {from_} --to {to}: need finite numbers with from < to"
-        )));
-    }
-    if !(2..=100_000).contains(&steps) {
-        return Err(usage(format!("--steps {steps}: must be 2 to 100000")));
-    }
-    if param != "b" && from_ <= 0.0 {
-        return Err(usage(format!("--from {from_}: u and kx must stay > 0")));
-    }
-    let points = py.allow_threads(|| {
-        let mut points = Vec::new();
-        for i in 0..steps {
-            let v = from_ + (to - from_) * i as f64 / (steps - 1) as f64;
-            let (q, at_b) = match param {
-                "u" => (Params { u: v, ..p }, b),
-                "kx" => (Params { kx: v, ..p }, b),
-                _ => (p, v),
-            };
-            for e in analysis::equilibria_at(&q, at_b) {
-                points.push(json!({"param": v, "z": e.z, "x": e.x, "stable": e.stable}));
-            }
+    let param = match param {
+        "u" => DiagramParam::U,
+        "b" => DiagramParam::B,
+        "kx" => DiagramParam::Kx,
+        _ => {
+            return Err(usage(format!(
+                "--param: value {param:?} is not one of \"u\", \"b\", \"kx\""
+            )))
         }
-        points
-    });
-    Ok(json!({"params": params_json(&p), "param": param, "points": points}).to_string())
+    };
+    let diagram = Diagram {
+        model: model(d, u, b, kx, kz, k, sigma, rho),
+        param,
+        from: from_,
+        to,
+        steps,
+    };
+    py.allow_threads(|| nodswarm_lab::analyze::diagram_json(&diagram))
+        .map(|v| v.to_string())
+        .map_err(to_py)
 }
 
 /// `nodswarm analyze sensitivity --json`: db*/du and db*/dK_x at the switching fold, by
