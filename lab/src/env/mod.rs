@@ -239,10 +239,7 @@ impl Env {
         self.world.end_tick(&self.commands);
         for (id, reward) in out.rewards.iter_mut().enumerate() {
             // Not subject to the lossy links: the world's own count of the step.
-            let picked = self
-                .world
-                .over_observation(id as u32)
-                .map_or(0, |o| o.picked);
+            let picked = self.world.picked_last_tick(id as u32).unwrap_or(0);
             *reward = f64::from(picked);
         }
         let finished = self.world.is_finished();

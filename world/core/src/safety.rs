@@ -15,8 +15,9 @@
 //! the candidate that violates the constraints least and the solve counts as infeasible.
 //! A pure function of positions, velocities and limits: it keeps no state between ticks and
 //! has no clock, I/O or randomness; the world calls it once per tick. The robots' QPs are
-//! solved in parallel with rayon: each depends only on the inputs, so the result does not
-//! depend on the number of threads.
+//! solved in parallel with rayon once a swarm is large enough to pay for it
+//! (`PARALLEL_FROM` robots): each depends only on the inputs, so the result does not depend
+//! on the number of threads, nor on whether they ran in parallel at all.
 
 use nalgebra::Vector2;
 use rayon::prelude::*;
@@ -177,28 +178,82 @@ pub struct Filtered {
     pub infeasible: u32,
 }
 
+/// Swarms of at least this many robots have their QPs solved and their closest pair
+/// searched in parallel (rayon); smaller ones on the calling thread, where handing a few
+/// microseconds of work to the thread pool (waking a worker, waiting on a latch) would
+/// cost more than the work. Either way the result is the same, bit for bit.
+pub const PARALLEL_FROM: usize = 256;
+
+/// Swarms of fewer robots than this have their closest pair found by checking every pair,
+/// which costs less than building the grid for them and gives the same answer.
+pub const BRUTE_FORCE_BELOW: usize = 32;
+
 /// The distance of the closest pair among pairs closer than `range` (None if none is).
-/// Through the neighbour grid, O(N) expected at bounded density; each robot's search runs
-/// in parallel (rayon), and the minimum does not depend on the order the searches end in.
+/// Through the neighbour grid, O(N) expected at bounded density (every pair for fewer than
+/// `BRUTE_FORCE_BELOW` robots); each robot's search runs in parallel (rayon) from
+/// `PARALLEL_FROM` robots on, and the minimum does not depend on the order the searches
+/// end in: every distance is a finite number, and the minimum of a set of them is one of
+/// them whatever the order.
 pub fn closest_pair(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
+    if positions.len() < BRUTE_FORCE_BELOW {
+        return closest_pair_of_all(positions, range);
+    }
+    closest_pair_through_grid(positions, range, positions.len() >= PARALLEL_FROM)
+}
+
+/// The closest pair through the neighbour grid, each robot's search in parallel if
+/// `parallel`, else on the calling thread.
+fn closest_pair_through_grid(
+    positions: &[Vector2<f64>],
+    range: f64,
+    parallel: bool,
+) -> Option<f64> {
     let grid = Grid::new(positions, range);
-    positions
-        .par_iter()
-        .enumerate()
-        .filter_map(|(i, &pi)| {
-            let mut best: Option<f64> = None;
-            for &j in grid.around(pi).into_iter().flatten() {
-                let j = j as usize;
-                if j > i {
-                    let d = (pi - positions[j]).norm();
-                    if d <= range {
-                        best = Some(best.map_or(d, |b| b.min(d)));
-                    }
+    let nearest_above = |(i, &pi): (usize, &Vector2<f64>)| {
+        let mut best: Option<f64> = None;
+        for &j in grid.around(pi).into_iter().flatten() {
+            let j = j as usize;
+            if j > i {
+                let d = (pi - positions[j]).norm();
+                if d <= range {
+                    best = Some(best.map_or(d, |b| b.min(d)));
                 }
             }
-            best
-        })
-        .reduce_with(f64::min)
+        }
+        best
+    };
+    if !parallel {
+        positions
+            .iter()
+            .enumerate()
+            .filter_map(nearest_above)
+            .reduce(f64::min)
+    } else {
+        positions
+            .par_iter()
+            .enumerate()
+            .filter_map(nearest_above)
+            .reduce_with(f64::min)
+    }
+}
+
+/// `closest_pair_brute_force` with one square root instead of one per pair: a distance is
+/// the square root of its square (`norm` is `norm_squared().sqrt()`), and the square root
+/// is monotone, so the least distance is the root of the least square, and no pair lies
+/// within `range` unless that one does. Pairs whose square is NaN (a non-finite position)
+/// are left out, as they are there. The same value, bit for bit.
+fn closest_pair_of_all(positions: &[Vector2<f64>], range: f64) -> Option<f64> {
+    let mut least = f64::INFINITY;
+    for (i, &pi) in positions.iter().enumerate() {
+        for &pj in &positions[i + 1..] {
+            let d2 = (pi - pj).norm_squared();
+            if d2 < least {
+                least = d2;
+            }
+        }
+    }
+    let d = least.sqrt();
+    (d <= range).then_some(d)
 }
 
 /// The closest pair within `range` by checking every pair, O(N^2): the reference the
@@ -219,8 +274,8 @@ pub fn closest_pair_brute_force(positions: &[Vector2<f64>], range: f64) -> Optio
 /// Filters every robot's commanded velocity. `active[i]` false: robot i does not move
 /// (it still constrains the others, and takes the whole of each constraint it shares).
 /// Each robot's QP depends only on the positions, commands, limits and flags handed in,
-/// so the robots are solved in parallel (rayon) and the result is the same, bit for bit,
-/// on any number of threads.
+/// so the robots are solved in parallel (rayon, from `PARALLEL_FROM` robots on) and the
+/// result is the same, bit for bit, on any number of threads or on the calling one.
 pub fn filter(
     p: &SafetyParams,
     positions: &[Vector2<f64>],
@@ -228,19 +283,38 @@ pub fn filter(
     speed_max: &[f64],
     active: &[bool],
 ) -> Filtered {
+    let parallel = positions.len() >= PARALLEL_FROM;
+    filter_on(p, positions, v_cmd, speed_max, active, parallel)
+}
+
+/// `filter`, the robots' QPs solved in parallel if `parallel`, else on the calling thread.
+fn filter_on(
+    p: &SafetyParams,
+    positions: &[Vector2<f64>],
+    v_cmd: &[Vector2<f64>],
+    speed_max: &[f64],
+    active: &[bool],
+    parallel: bool,
+) -> Filtered {
     let n = positions.len();
     assert!(v_cmd.len() == n && speed_max.len() == n && active.len() == n);
     let grid = Grid::new(positions, p.sensing_radius_m.max(p.safety_radius_m));
-    let solved: Vec<(Vector2<f64>, bool)> = (0..n)
-        .into_par_iter()
-        .map_init(Constraints::default, |cons, i| {
-            if !active[i] {
-                return (Vector2::zeros(), true);
-            }
-            constraints_of(p, &grid, positions, active, i, speed_max[i], cons);
-            solve(cons, v_cmd[i])
-        })
-        .collect();
+    let solve_one = |cons: &mut Constraints, i: usize| {
+        if !active[i] {
+            return (Vector2::zeros(), true);
+        }
+        constraints_of(p, &grid, positions, active, i, speed_max[i], cons);
+        solve(cons, v_cmd[i])
+    };
+    let solved: Vec<(Vector2<f64>, bool)> = if !parallel {
+        let mut cons = Constraints::default();
+        (0..n).map(|i| solve_one(&mut cons, i)).collect()
+    } else {
+        (0..n)
+            .into_par_iter()
+            .map_init(Constraints::default, solve_one)
+            .collect()
+    };
     let infeasible = solved.iter().filter(|(_, ok)| !ok).count() as u32;
     Filtered {
         velocities: solved.into_iter().map(|(v, _)| v).collect(),
@@ -452,6 +526,81 @@ mod tests {
             let d = two.install(|| closest_pair(&pos, 0.5));
             assert_eq!(c.map(f64::to_bits), d.map(f64::to_bits));
         }
+    }
+
+    #[test]
+    fn small_swarms_on_the_calling_thread_get_the_same_bits_as_in_parallel() {
+        // What the thresholds rely on: where the work runs changes no bit of the result.
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        let p = SafetyParams {
+            arena: Some((6.0, 6.0)),
+            ..params()
+        };
+        for n in [2, 31, 40, 300] {
+            let (pos, cmd) = scene(&mut rng, n, 0.2);
+            let speed: Vec<f64> = (0..n).map(|i| 0.1 + 0.01 * (i % 10) as f64).collect();
+            let active: Vec<bool> = (0..n).map(|i| i % 5 != 2).collect();
+            let here = filter_on(&p, &pos, &cmd, &speed, &active, false);
+            let parallel = filter_on(&p, &pos, &cmd, &speed, &active, true);
+            assert_eq!(here.infeasible, parallel.infeasible, "{n} robots");
+            for (a, b) in here.velocities.iter().zip(&parallel.velocities) {
+                assert_eq!(
+                    (a.x.to_bits(), a.y.to_bits()),
+                    (b.x.to_bits(), b.y.to_bits())
+                );
+            }
+            let bits = |d: Option<f64>| d.map(f64::to_bits);
+            for range in [0.15, 0.5] {
+                let through_grid = closest_pair_through_grid(&pos, range, false);
+                assert_eq!(
+                    bits(through_grid),
+                    bits(closest_pair_through_grid(&pos, range, true))
+                );
+                assert_eq!(bits(through_grid), bits(closest_pair(&pos, range)));
+            }
+        }
+    }
+
+    #[test]
+    fn the_closest_pair_of_a_few_robots_is_the_brute_force_one_to_the_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        for trial in 0..2000 {
+            let n = rng.random_range(0..BRUTE_FORCE_BELOW);
+            let side = [0.3, 2.0, 10.0][trial % 3];
+            let mut pos = random_scene(&mut rng, n, side);
+            if trial % 2 == 0 {
+                // Without random_scene's pair at distance 0.
+                pos.iter_mut()
+                    .for_each(|p| p.x = rng.random_range(-side..side));
+            }
+            // Ranges below, at and just around the closest distance itself (one unit in
+            // the last place), where the range test decides.
+            let exact = closest_pair_brute_force(&pos, f64::INFINITY).unwrap_or(1.0);
+            let ulp = |d: f64, up: bool| {
+                f64::from_bits(if up {
+                    d.to_bits() + 1
+                } else {
+                    d.to_bits().saturating_sub(1)
+                })
+            };
+            for range in [0.15, 0.5, exact, ulp(exact, false), ulp(exact, true)] {
+                assert_eq!(
+                    closest_pair(&pos, range).map(f64::to_bits),
+                    closest_pair_brute_force(&pos, range).map(f64::to_bits),
+                    "trial {trial}: {n} robots in {side} m, range {range}"
+                );
+            }
+        }
+        // A non-finite position has no neighbour, as in the brute force.
+        let with_nan = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(f64::NAN, 0.0),
+            Vector2::new(3.0, 4.0),
+        ];
+        // |(3, 4)| = sqrt(9 + 16) = 5, exactly.
+        assert_eq!(closest_pair(&with_nan, 10.0), Some(5.0));
+        assert_eq!(closest_pair(&with_nan, 4.9), None);
+        assert_eq!(closest_pair(&with_nan[..2], 10.0), None);
     }
 
     #[test]

@@ -119,6 +119,42 @@ pub struct World {
     run_id: u64,
     /// The fates of the messages on the links (`links.rs`), drawn from nowhere else.
     links_rng: ChaCha8Rng,
+    /// The neighbour grids over `trash`, kept from tick to tick while the pieces lie
+    /// still: derived state, neither saved nor compared.
+    #[serde(skip)]
+    trash_grids: TrashGrids,
+}
+
+/// Per patch, the neighbour grid over its pieces (`trash_grid`), if built since the
+/// pieces last changed. A grid is a function of the pieces alone, so a kept one is the
+/// one a rebuild would give: keeping it changes nothing but the time a tick takes.
+#[derive(Clone, Default)]
+struct TrashGrids([Option<Grid>; 2]);
+
+impl TrashGrids {
+    /// The grid over `pieces`, the pieces of patch `k`, built if it is not kept.
+    fn of(&mut self, k: usize, pieces: &[Vector2<f64>], reach: f64) -> &Grid {
+        self.0[k].get_or_insert_with(|| trash_grid(pieces, reach))
+    }
+
+    /// Patch `k`'s pieces changed: its grid must be built again.
+    fn forget(&mut self, k: usize) {
+        self.0[k] = None;
+    }
+}
+
+/// Two worlds with the same pieces have the same grids, kept or not.
+impl PartialEq for TrashGrids {
+    fn eq(&self, _other: &Self) -> bool {
+        true
+    }
+}
+
+/// Derived state: left out of a world's debug output, which shows the pieces.
+impl std::fmt::Debug for TrashGrids {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TrashGrids")
+    }
 }
 
 /// The stream of the links' fates: the world's seed, a stream no agent or other part of
@@ -247,6 +283,7 @@ impl World {
             next_event_seq: 0,
             run_id: 0,
             links_rng: links_rng(scenario.seed),
+            trash_grids: TrashGrids::default(),
         }
     }
 
@@ -445,6 +482,7 @@ impl World {
                         count,
                     );
                     self.trash[patch.index()].extend(placed.iter().copied());
+                    self.trash_grids.forget(patch.index());
                     let acc = &mut self.accounting[patch.index()];
                     acc.added += u64::from(count);
                     acc.remaining += u64::from(count);
@@ -477,6 +515,15 @@ impl World {
     /// subject to the lossy links: it is no tick's message.
     pub fn over_observation(&self, id: u32) -> Option<Observation> {
         self.observation_saying(id, true)
+    }
+
+    /// The pieces robot `id` picked up in the last tick, as its observation says them
+    /// (`Observation::picked`, lossy links aside), without building the observation: None
+    /// when it would have none (no live agent holds the robot).
+    pub fn picked_last_tick(&self, id: u32) -> Option<u32> {
+        let r = self.robot(id)?;
+        r.instance.filter(|_| r.session.is_some())?;
+        Some(r.picked_last_step)
     }
 
     /// Robot `id`'s observation, `finished` as given.
@@ -560,6 +607,7 @@ impl World {
             &step,
             &mut self.robots,
             &mut self.trash,
+            &mut self.trash_grids,
             &mut self.accounting,
         );
         measure_closest_pair(&safety, &self.robots, &mut self.safety);
@@ -773,17 +821,19 @@ fn track_patches(step: &StepParams, robots: &mut [Robot]) {
 /// Each live robot in a patch takes the pieces within reach, in robot-id order: of two
 /// robots within reach of one piece, the lower id gets it. The candidates come from a
 /// neighbour grid over each patch's pieces (cells of about one piece each, at least the
-/// pickup radius), so the phase is O(robots + pieces) rather than their product; a robot's
-/// pieces are taken in the order they are stored, and the rest keep theirs.
+/// pickup radius; kept while the pieces lie still), so the phase is O(robots + pieces)
+/// rather than their product; a robot's pieces are taken in the order they are stored,
+/// and the rest keep theirs.
 fn pick_up(
     step: &StepParams,
     robots: &mut [Robot],
     trash: &mut [Vec<Vector2<f64>>; 2],
+    grids: &mut TrashGrids,
     accounting: &mut [PatchTrash; 2],
 ) -> Vec<Pickup> {
     let reach = step.pickup_radius2_m2.sqrt();
-    let grids = [0, 1].map(|k| trash_grid(&trash[k], reach));
-    let mut taken_flags = [vec![false; trash[0].len()], vec![false; trash[1].len()]];
+    // Per patch, which pieces are taken this tick: empty until one is.
+    let mut taken_flags: [Vec<bool>; 2] = [Vec::new(), Vec::new()];
     let mut pickups = Vec::new();
     let mut near = Vec::new();
     for (id, robot) in robots.iter_mut().enumerate() {
@@ -795,10 +845,16 @@ fn pick_up(
         let at = robot.position;
         let (pieces, flags) = (&trash[p.index()], &mut taken_flags[p.index()]);
         near.clear();
-        for &k in grids[p.index()].around(at).into_iter().flatten() {
+        for &k in grids
+            .of(p.index(), pieces, reach)
+            .around(at)
+            .into_iter()
+            .flatten()
+        {
             let k = k as usize;
             // Positions and pieces are finite, so this is the old scan's "not out of reach".
-            if !flags[k] && (pieces[k] - at).norm_squared() <= step.pickup_radius2_m2 {
+            let taken = flags.get(k).copied().unwrap_or(false);
+            if !taken && (pieces[k] - at).norm_squared() <= step.pickup_radius2_m2 {
                 near.push(k);
             }
         }
@@ -806,6 +862,9 @@ fn pick_up(
             continue;
         }
         near.sort_unstable();
+        if flags.is_empty() {
+            flags.resize(pieces.len(), false);
+        }
         let taken: Vec<_> = near
             .iter()
             .map(|&k| {
@@ -826,12 +885,16 @@ fn pick_up(
             pieces: taken,
         });
     }
-    for (pieces, flags) in trash.iter_mut().zip(&taken_flags) {
+    for (patch, (pieces, flags)) in trash.iter_mut().zip(&taken_flags).enumerate() {
+        if flags.is_empty() {
+            continue;
+        }
         let mut k = 0;
         pieces.retain(|_| {
             k += 1;
             !flags[k - 1]
         });
+        grids.forget(patch);
     }
     pickups
 }
@@ -1135,6 +1198,36 @@ mod tests {
             .patches
             .iter()
             .all(|p| p.initial + p.added == p.collected + p.remaining)
+    }
+
+    #[test]
+    fn a_world_that_keeps_its_trash_grids_steps_as_one_that_rebuilds_them_every_tick() {
+        // The grids are derived state: a world that keeps them across ticks (as `end_tick`
+        // does) and one made to forget them before every tick (as a world restored from
+        // its bytes starts) pick up the same pieces and log the same events, through the
+        // pickups and the trash added at 60 s.
+        let s = scenario();
+        let (mut kept, mut rebuilt) = (joined_world(&s), joined_world(&s));
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut pickups = 0;
+        while !kept.is_finished() {
+            rebuilt.trash_grids = TrashGrids::default();
+            assert_eq!(kept.begin_tick(), rebuilt.begin_tick());
+            let cmds: Vec<_> = (0..kept.robot_count())
+                .map(|_| {
+                    Some(Vector2::new(
+                        rng.random_range(-0.3..0.3),
+                        rng.random_range(-0.3..0.3),
+                    ))
+                })
+                .collect();
+            let events = kept.end_tick(&cmds);
+            pickups += events.len();
+            assert_eq!(events, rebuilt.end_tick(&cmds), "tick {}", kept.tick());
+            assert_eq!(kept.trash, rebuilt.trash);
+        }
+        assert!(pickups > 0, "random motion over 120 s picked nothing");
+        assert_eq!(kept.snapshot(), rebuilt.snapshot());
     }
 
     #[test]
