@@ -51,6 +51,44 @@ pub(crate) struct Common {
     /// The x the opinion holds over those ticks, in metres: the last measured one (the
     /// grant's position before the first observation).
     pub(crate) held_x_m: f64,
+    /// tanh(q_min), the bias's constant term, kept from step to step: derived from
+    /// `params`, so neither saved nor compared (a restored state computes it again).
+    #[serde(skip)]
+    pub(crate) tanh_q_min: TanhOnce,
+}
+
+/// tanh of one argument, computed the first time it is asked for and kept while the
+/// argument (compared bit for bit) stays the same: the very value `f64::tanh` gives.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct TanhOnce(Option<(u64, f64)>);
+
+impl TanhOnce {
+    /// tanh(x).
+    pub(crate) fn of(&mut self, x: f64) -> f64 {
+        match self.0 {
+            Some((bits, tanh)) if bits == x.to_bits() => tanh,
+            _ => {
+                let tanh = x.tanh();
+                self.0 = Some((x.to_bits(), tanh));
+                tanh
+            }
+        }
+    }
+}
+
+/// A kept value is the one a new computation would give: two states are equal whether
+/// they kept it or not.
+impl PartialEq for TanhOnce {
+    fn eq(&self, _other: &Self) -> bool {
+        true
+    }
+}
+
+/// Derived state: left out of an agent's debug output.
+impl std::fmt::Debug for TanhOnce {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TanhOnce")
+    }
 }
 
 /// What counts as progress toward a waypoint, in units of l (1 cm at l = 1 m).
@@ -83,6 +121,7 @@ impl Common {
             opinion_switches: 0,
             z_tick: grant.tick,
             held_x_m: grant.position.x,
+            tanh_q_min: TanhOnce::default(),
         }
     }
 
@@ -112,22 +151,27 @@ impl Common {
         }
         self.previous = Some((position, obs.patch));
         let q = self.efficiency();
-        (q, model::bias(q, self.s, self.params.q_min))
+        let tanh_q_min = self.tanh_q_min.of(self.params.q_min);
+        (q, model::bias_from_tanh(q, self.s, tanh_q_min))
     }
 
     /// Keeps the progress toward `waypoint`, and draws a new one once the robot has
-    /// arrived or made no progress for `stall_s` (the way is blocked).
-    pub(crate) fn track_waypoint(&mut self, obs: &Observation, waypoint: Vector2<f64>) {
+    /// arrived or made no progress for `stall_s` (the way is blocked); returns whether it
+    /// drew one (if not, the waypoint is still `waypoint`: only the progress changed).
+    pub(crate) fn track_waypoint(&mut self, obs: &Observation, waypoint: Vector2<f64>) -> bool {
         let p = self.params;
         let to_waypoint = (obs.position - waypoint).norm();
         if to_waypoint < self.waypoint_best_m - PROGRESS * self.l() {
             self.waypoint_best_m = to_waypoint;
             self.waypoint_best_t_s = obs.t_s;
         }
-        if to_waypoint < p.arrive_radius_m || obs.t_s - self.waypoint_best_t_s > p.stall_s {
+        let redraw =
+            to_waypoint < p.arrive_radius_m || obs.t_s - self.waypoint_best_t_s > p.stall_s;
+        if redraw {
             self.draw_waypoint();
             self.waypoint_best_t_s = obs.t_s;
         }
+        redraw
     }
 
     pub(crate) fn draw_waypoint(&mut self) {
@@ -198,6 +242,54 @@ impl Common {
             waypoint,
             position: obs.position,
             opinion_switches: self.opinion_switches,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nodswarm_protocol::Observation;
+
+    use super::TanhOnce;
+    use crate::decision::testing::grant;
+    use crate::decision::AgentCore;
+
+    #[test]
+    fn a_kept_tanh_is_the_tanh_of_the_argument_asked_for() {
+        let mut once = TanhOnce::default();
+        for x in [1.5, 1.5, -0.25, 1.5, 0.0, -0.0, 30.0] {
+            assert_eq!(once.of(x).to_bits(), x.tanh().to_bits(), "tanh({x})");
+        }
+    }
+
+    #[test]
+    fn an_agent_that_keeps_tanh_q_min_decides_as_one_that_computes_it_at_every_step() {
+        // A restored state has not kept it: it must decide exactly as the one that did,
+        // through the pickups that move q, and so b, at every tick.
+        let g = grant(0.75);
+        let mut kept = AgentCore::new(&g).expect("plausible grant");
+        let mut fresh = kept.clone();
+        let mut p = g.position;
+        for tick in 0..400 {
+            let obs = Observation {
+                agent: 0,
+                holder: 1,
+                tick,
+                t_s: tick as f64 * g.dt_s,
+                dt_s: g.dt_s,
+                position: p,
+                picked: u32::from(tick % 7 == 0),
+                picked_total: tick / 7 + 1,
+                patch: g.patches.patch_at(p),
+                u_signal: None,
+                finished: false,
+            };
+            fresh.common.tanh_q_min = TanhOnce::default();
+            let a = kept.step(&obs).expect("plausible observation");
+            let b = fresh.step(&obs).expect("plausible observation");
+            // Debug prints every f64 to the bit (the shortest form that reads back).
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "tick {tick}");
+            p += a.velocity.cap_magnitude(0.2) * g.dt_s;
         }
     }
 }

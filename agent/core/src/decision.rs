@@ -250,8 +250,13 @@ impl AgentCore {
         c.z_tick = obs.tick + 1;
         c.held_x_m = obs.position.x;
         let (q, b) = c.sense(obs);
-        self.common.track_waypoint(obs, self.waypoint());
-        let waypoint = self.waypoint();
+        let tracked = self.waypoint();
+        // Unless a new waypoint was drawn, the waypoint is the one just computed.
+        let waypoint = if self.common.track_waypoint(obs, tracked) {
+            self.waypoint()
+        } else {
+            tracked
+        };
         let rule = self.policy.rule_mut();
         let inputs = Inputs {
             x_m: obs.position.x,

@@ -93,7 +93,13 @@ impl Coupled {
 
 /// The bias b(q) = s (tanh(q) - tanh(q_min)) of Section IV.
 pub fn bias(q: f64, s: f64, q_min: f64) -> f64 {
-    s * (q.tanh() - q_min.tanh())
+    bias_from_tanh(q, s, q_min.tanh())
+}
+
+/// The bias b(q) = s (tanh(q) - tanh_q_min), with tanh(q_min) computed by the caller
+/// once for many steps: the same value as `bias`, bit for bit.
+pub fn bias_from_tanh(q: f64, s: f64, tanh_q_min: f64) -> f64 {
+    s * (q.tanh() - tanh_q_min)
 }
 
 /// The efficiency q = (pieces collected in the patch + q0) / (distance travelled in the
