@@ -27,7 +27,10 @@ fn main() -> ExitCode {
     );
     // So does a run started by `nodswarm chaos`, and its own children with it, and the
     // echo process of `bench scale`, started the same way.
-    let echo = matches!(cli.command, Command::Bench(BenchCommand::Echo(_)));
+    let echo = matches!(
+        cli.command,
+        Command::Bench(BenchCommand::Echo(_) | BenchCommand::EchoAgent(_))
+    );
     if role || echo || matches!(cli.command, Command::Run(_)) {
         if let Err(e) = nodswarm::end_with_launcher() {
             say(&format!("nodswarm: {e:#}"));
@@ -73,6 +76,10 @@ fn main() -> ExitCode {
         } else {
             AGENT_WORKER_THREADS
         });
+    }
+    if let Command::Bench(BenchCommand::EchoAgent(_)) = &cli.command {
+        // The echo floor's agents run as a single-agent process does.
+        builder.worker_threads(AGENT_WORKER_THREADS);
     }
     let runtime = match builder.enable_all().build() {
         Ok(rt) => rt,

@@ -1,7 +1,7 @@
 //! `nodswarm bench scale --quick`: the benchmark keeps working end to end (no figure is
 //! asserted: machines are shared and noisy). Every variant runs at every size, each run
-//! is a whole swarm that finishes with every agent joined, and the table's figures are
-//! consistent with one another and with the runs' own files.
+//! is a whole swarm that finishes with every agent joined (the echo floor's included),
+//! and the table's figures are consistent with one another and with the runs' own files.
 
 use std::time::Duration;
 
@@ -48,9 +48,11 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         .collect();
     let want = [
         ("sim", 1, 0),
+        ("echo", 1, 1),
         ("null", 1, 1),
         ("nodswarm", 1, 1),
         ("sim", 4, 0),
+        ("echo", 4, 4),
         ("null", 4, 4),
         ("nodswarm", 4, 4),
         ("null-k2", 4, 2),
@@ -77,6 +79,7 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         }
         // A real swarm: everyone joined before the first tick, nobody died or rejoined.
         assert_eq!(r["all_joined"], true, "{what}");
+        assert_eq!(r["deaths"], 0, "{what}");
         assert!(r["startup_s"].as_f64().expect("startup") > 0.0, "{what}");
         assert!(
             r["tick_p99_ms"].as_f64() >= r["tick_p50_ms"].as_f64(),
@@ -90,6 +93,17 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         for class in ["world", "monitor", "agents", "launcher"] {
             assert!(cpu[class].as_f64().expect(class) >= 0.0, "{what}: {class}");
         }
+        if r["variant"] == "echo" {
+            // The echo floor is no `run`: it has no summary, only its processes' logs.
+            let logs = out.join("runs").join(format!("echo-{}", r["agents"]));
+            for i in 0..r["agents"].as_u64().expect("agents") {
+                assert!(
+                    logs.join(format!("logs/echo-{i}.log")).exists(),
+                    "{what}: {i}"
+                );
+            }
+            continue;
+        }
         // The run's own folder holds the monitor's summary of the same run.
         let run = out.join("runs").join(format!(
             "{}-{}",
@@ -100,6 +114,25 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         assert_eq!(s["finished"], true, "{what}");
         assert_eq!(s["ticks"], r["ticks"], "{what}");
         assert_trash_conserved(&s);
+    }
+    // `null` and `nodswarm` (one agent per process) are set against the echo of their
+    // size: their ticks/s divided by its; no other row is.
+    let find = |variant: &str, agents: u64| {
+        rows.iter()
+            .find(|r| r["variant"] == variant && r["agents"] == agents)
+            .expect(variant)
+    };
+    for agents in [1, 4] {
+        let echo = find("echo", agents)["ticks_per_s"].as_f64().expect("echo");
+        for variant in ["null", "nodswarm"] {
+            let r = find(variant, agents);
+            let ratio = r["vs_echo"].as_f64().expect("vs_echo");
+            let want = r["ticks_per_s"].as_f64().expect("ticks/s") / echo;
+            assert!((ratio - want).abs() < 1e-9 * want, "{variant} at {agents}");
+        }
+    }
+    for variant in ["sim", "echo", "null-k2", "nodswarm-k2"] {
+        assert!(find(variant, 4)["vs_echo"].is_null(), "{variant}");
     }
     // Null agents hold still: no robot ever changes patch.
     for null in ["null-1", "null-4", "null-k2-4"] {

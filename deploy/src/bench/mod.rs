@@ -1,5 +1,6 @@
 //! `nodswarm bench ...`, benchmarks that print figures. `scale` (its own module, with the
-//! bare bus's round trip in `bus`) runs whole swarms over the bus. The others run the
+//! bare bus's round trip in `bus` and the minimal echo swarm over Zenoh's default
+//! configuration in `echo`) runs whole swarms over the bus. The others run the
 //! cores in this process, with no bus, on the lab's one tick loop (`nodswarm_lab::swarm`,
 //! each with hooks of its own): `filter`, how the world step
 //! with collision avoidance, the filter and the closest pair grow with the number of
@@ -22,6 +23,7 @@ use crate::cli::bench::{BenchCommand, CheckpointBenchArgs, FilterBenchArgs, Memo
 use nodswarm_lab::UsageError;
 
 mod bus;
+mod echo;
 mod scale;
 
 pub async fn run(cmd: BenchCommand) -> Result<()> {
@@ -31,6 +33,7 @@ pub async fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Memory(a) => memory_bench(&a),
         BenchCommand::Scale(a) => scale::scale(&a).await,
         BenchCommand::Echo(a) => bus::echo(&a).await,
+        BenchCommand::EchoAgent(a) => echo::echo_agent(&a).await,
     }
 }
 

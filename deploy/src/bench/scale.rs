@@ -2,17 +2,20 @@
 //! the bus itself allows, in one run. For each swarm size N, in this order:
 //! - `sim`: the one-process reference (world, agents and the monitor's aggregate in one
 //!   loop, no bus): the ceiling without a bus;
+//! - `echo`: a minimal lockstep echo over Zenoh's default configuration, one process per
+//!   agent (`echo.rs`): the bus's real floor at N, with nothing of nodswarm in it;
 //! - `null`: a real `run` whose agents only answer each observation with a fixed command
 //!   (`agent --null`): the floor of the bus at N;
 //! - `nodswarm`: a real `run`, one agent per process;
 //! - `null-kK`, `nodswarm-kK`: the same with K agents per process, for N >= `--multi-from`
-//!   (sizes above `--single-up-to` run only these).
+//!   (sizes above `--single-up-to` run only these, and no `echo`).
 //!
 //! Before them, once: the bare bus's round trip (`bus.rs`), whose inverse is the ceiling
 //! for one agent. Every `run` is the launcher's own (`launch::swarm`), measured from
 //! outside every process (`resources.json`: start-up, a steady window's ticks/s and tick
-//! periods, CPU by class of process, memory). Prints a table and the targets, writes
-//! `bench.json` and `scale.png`/`scale.svg`.
+//! periods, CPU by class of process, memory); the echo floor measures itself the same
+//! way. Prints a table (with `null` and `nodswarm` against `echo` at the same N) and the
+//! targets, writes `bench.json` and `scale.png`/`scale.svg`.
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +24,7 @@ use clap::Parser;
 use serde::Serialize;
 
 use super::bus::{self, RoundTrip};
+use super::echo::{self, EchoRun};
 use crate::cli::bench::ScaleBenchArgs;
 use crate::cli::{Cli, Command};
 use crate::config::RunConfig;
@@ -28,11 +32,13 @@ use crate::launch::{self, Measured, PerClass};
 use nodswarm_lab::plots::{self, Curve};
 use nodswarm_lab::UsageError;
 
-/// What one run of the table is: the one-process reference, or a swarm over the bus of
-/// null or nodswarm agents, `per_process` agents in each agent process.
+/// What one run of the table is: the one-process reference, the minimal echo swarm, or
+/// a swarm over the bus of null or nodswarm agents, `per_process` agents in each agent
+/// process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Variant {
     Sim,
+    Echo,
     Null { per_process: u32 },
     Nodswarm { per_process: u32 },
 }
@@ -41,6 +47,7 @@ impl Variant {
     fn label(self) -> String {
         let (name, k) = match self {
             Variant::Sim => return "sim".into(),
+            Variant::Echo => return "echo".into(),
             Variant::Null { per_process } => ("null", per_process),
             Variant::Nodswarm { per_process } => ("nodswarm", per_process),
         };
@@ -116,11 +123,13 @@ impl Plan {
             .unwrap_or_else(|| (40_000 / u64::from(n)).clamp(200, 4000))
     }
 
-    /// The reference, then each process split's floor and nodswarm.
+    /// The reference, the echo floor (single-agent processes only), then each process
+    /// split's null agents and nodswarm.
     fn variants(&self, n: u32) -> Vec<Variant> {
         let mut v = vec![Variant::Sim];
         let mut splits = Vec::new();
         if n <= self.single_up_to {
+            v.push(Variant::Echo);
             splits.push(1);
         }
         if n >= self.multi_from && self.per_process < n {
@@ -158,6 +167,9 @@ struct Row {
     deaths: usize,
     rejoins: u64,
     missed_commands: u64,
+    /// Ticks/s against the echo floor's at the same N (`null` and `nodswarm`, one agent
+    /// per process, as the echo runs).
+    vs_echo: Option<f64>,
 }
 
 /// This machine, for the record.
@@ -222,10 +234,12 @@ pub(crate) async fn scale(a: &ScaleBenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     for &n in &plan.sizes {
         for variant in plan.variants(n) {
-            let row = match variant {
+            let mut row = match variant {
                 Variant::Sim => sim_row(&plan, n)?,
+                Variant::Echo => echo_row(&plan, n).await?,
                 _ => swarm_row(&plan, n, variant).await?,
             };
+            row.vs_echo = vs_echo(&rows, &row);
             print_row(&row);
             rows.push(row);
         }
@@ -279,7 +293,7 @@ fn run_config(plan: &Plan, n: u32, variant: Variant) -> Result<RunConfig> {
         Variant::Nodswarm { per_process } => {
             line.extend(["--agents-per-process".into(), per_process.to_string()]);
         }
-        Variant::Sim => {}
+        Variant::Sim | Variant::Echo => {}
     }
     let Command::Run(args) = Cli::try_parse_from(&line)?.command else {
         unreachable!("a run line parses as a run");
@@ -317,7 +331,42 @@ fn sim_row(plan: &Plan, n: u32) -> Result<Row> {
         deaths: 0,
         rejoins: 0,
         missed_commands: 0,
+        vs_echo: None,
     })
+}
+
+/// The echo floor at `n` agents for the plan's ticks, its processes logging into the
+/// run's own folder.
+async fn echo_row(plan: &Plan, n: u32) -> Result<Row> {
+    let dir = plan.out.join("runs").join(format!("echo-{n}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = echo::floor(n, plan.ticks(n), &dir).await?;
+    Ok(echo_row_of(&run))
+}
+
+/// The table's row of an echo run: its steady window's figures per agent-step.
+fn echo_row_of(e: &EchoRun) -> Row {
+    let steps = (e.ticks * 3 / 4 - e.ticks / 4) as f64 * f64::from(e.agents);
+    Row {
+        variant: Variant::Echo.label(),
+        agents: e.agents,
+        processes: e.agents as usize,
+        ticks: e.ticks,
+        ticks_per_s: e.ticks_per_s,
+        agent_steps_per_s: e.ticks_per_s * f64::from(e.agents),
+        tick_p50_ms: Some(e.tick_p50_ms),
+        tick_p99_ms: Some(e.tick_p99_ms),
+        startup_s: Some(e.join_s),
+        all_joined: Some(true),
+        pss_kib_per_process: e.pss_kib_median,
+        pss_kib_per_agent: e.pss_kib_total.map(|t| t as f64 / f64::from(e.agents)),
+        cpu_us_per_agent_step: (steps > 0.0).then(|| e.cpu_s.scaled(1e6 / steps)),
+        switches_per_agent_step: (steps > 0.0).then(|| e.switches.scaled(1.0 / steps)),
+        deaths: 0,
+        rejoins: 0,
+        missed_commands: 0,
+        vs_echo: None,
+    }
 }
 
 async fn swarm_row(plan: &Plan, n: u32, variant: Variant) -> Result<Row> {
@@ -367,12 +416,25 @@ fn row_of(
         deaths: summary.deaths.len(),
         rejoins: summary.rejoins,
         missed_commands: summary.missed_commands,
+        vs_echo: None,
     })
+}
+
+/// A `null` or `nodswarm` row's ticks/s against the echo floor's among `rows` at the same
+/// N (the echo runs one agent per process, as these do); `None` for any other row.
+fn vs_echo(rows: &[Row], row: &Row) -> Option<f64> {
+    if !matches!(row.variant.as_str(), "null" | "nodswarm") {
+        return None;
+    }
+    rows.iter()
+        .find(|r| r.variant == "echo" && r.agents == row.agents)
+        .filter(|e| e.ticks_per_s > 0.0)
+        .map(|e| row.ticks_per_s / e.ticks_per_s)
 }
 
 fn print_header() {
     println!(
-        "{:<14} {:>6} {:>5} {:>9} {:>11} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7}",
+        "{:<14} {:>6} {:>5} {:>9} {:>11} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7} {:>7}",
         "variant",
         "agents",
         "procs",
@@ -385,7 +447,8 @@ fn print_header() {
         "PSS/agent",
         "CPU us/agent-step w/m/a/l",
         "switches/agent-step w/m/a/l",
-        "deaths"
+        "deaths",
+        "/echo"
     );
 }
 
@@ -405,7 +468,7 @@ fn print_row(r: &Row) {
         )
     });
     println!(
-        "{:<14} {:>6} {:>5} {:>9.1} {:>11.0} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7}",
+        "{:<14} {:>6} {:>5} {:>9.1} {:>11.0} {:>8} {:>8} {:>8} {:>9} {:>9} {:>26} {:>28} {:>7} {:>7}",
         r.variant,
         r.agents,
         r.processes,
@@ -418,7 +481,8 @@ fn print_row(r: &Row) {
         kib(r.pss_kib_per_agent),
         cpu,
         switches,
-        r.deaths
+        r.deaths,
+        r.vs_echo.map_or("-".into(), |x| format!("{:.0}%", 100.0 * x))
     );
 }
 
@@ -560,7 +624,7 @@ mod tests {
     }
 
     #[test]
-    fn each_size_runs_sim_null_and_nodswarm_and_big_ones_also_in_shared_processes() {
+    fn each_size_runs_sim_echo_null_and_nodswarm_and_big_ones_also_in_shared_processes() {
         let plan =
             Plan::from_args(&args(&["--agents", "10,1000,10000", "--out", "o"])).expect("valid");
         let labels = |n| {
@@ -569,11 +633,19 @@ mod tests {
                 .map(Variant::label)
                 .collect::<Vec<_>>()
         };
-        assert_eq!(labels(10), ["sim", "null", "nodswarm"]);
+        assert_eq!(labels(10), ["sim", "echo", "null", "nodswarm"]);
         assert_eq!(
             labels(1000),
-            ["sim", "null", "nodswarm", "null-k100", "nodswarm-k100"]
+            [
+                "sim",
+                "echo",
+                "null",
+                "nodswarm",
+                "null-k100",
+                "nodswarm-k100"
+            ]
         );
+        // 10 000 is above --single-up-to: no single-agent processes, so no echo.
         assert_eq!(labels(10000), ["sim", "null-k100", "nodswarm-k100"]);
         // About 40 000 agent-steps, within 200 to 4 000 ticks.
         assert_eq!(
@@ -618,7 +690,22 @@ mod tests {
             deaths: 0,
             rejoins: 0,
             missed_commands: 0,
+            vs_echo: None,
         }
+    }
+
+    #[test]
+    fn null_and_nodswarm_are_set_against_the_echo_of_their_own_size_only() {
+        let rows = [row("echo", 10, 200.0), row("echo", 100, 40.0)];
+        let ratio = |variant: &str, agents: u32, ticks_per_s: f64| {
+            vs_echo(&rows, &row(variant, agents, ticks_per_s))
+        };
+        assert_eq!(ratio("nodswarm", 10, 150.0), Some(0.75)); // 150 / 200
+        assert_eq!(ratio("null", 100, 50.0), Some(1.25)); // 50 / 40
+                                                          // No echo at 1 000; shared processes and the reference are not set against it.
+        assert_eq!(ratio("nodswarm", 1000, 8.0), None);
+        assert_eq!(ratio("nodswarm-k2", 10, 300.0), None);
+        assert_eq!(ratio("sim", 10, 9000.0), None);
     }
 
     #[test]

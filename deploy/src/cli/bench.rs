@@ -17,7 +17,8 @@ pub enum BenchCommand {
     /// aggregator, the rows streamed to files) for runs of increasing length.
     Memory(MemoryBenchArgs),
     /// How the swarm scales on this machine, side by side with the bus's own floor: for
-    /// each swarm size, the bare bus's round trip, null agents, nodswarm's agents (one per
+    /// each swarm size, the bare bus's round trip, a minimal echo swarm over Zenoh's
+    /// default configuration, null agents, nodswarm's agents (one per
     /// process, and many per process for big swarms) and the one-process reference;
     /// prints a table, writes bench.json and a plot.
     Scale(ScaleBenchArgs),
@@ -25,6 +26,10 @@ pub enum BenchCommand {
     /// the ping key back on the pong key. Started by `scale`, not by hand.
     #[command(hide = true)]
     Echo(EchoArgs),
+    /// One agent of the echo floor `scale` runs: answers every frame on its key with a
+    /// small reply, over Zenoh's default configuration. Started by `scale`, not by hand.
+    #[command(hide = true)]
+    EchoAgent(EchoAgentArgs),
 }
 
 #[derive(Args, Debug)]
@@ -70,6 +75,19 @@ pub struct EchoArgs {
     /// The key space of this measurement.
     #[arg(long, value_name = "NAME")]
     pub run: String,
+}
+
+#[derive(Args, Debug)]
+pub struct EchoAgentArgs {
+    /// The echo floor's router to connect to.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: String,
+    /// The key space of this echo run.
+    #[arg(long, value_name = "NAME")]
+    pub run: String,
+    /// This agent's id: the key it answers on.
+    #[arg(long, value_name = "I")]
+    pub agent: u32,
 }
 
 #[derive(Args, Debug)]

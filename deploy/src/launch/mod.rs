@@ -30,7 +30,7 @@ use tracing::info;
 
 use crate::config::RunConfig;
 use nodswarm_lab::run_files::{print_summary, write_scenario};
-pub(crate) use resources::{Measured, PerClass};
+pub(crate) use resources::{cpu_of, pss_kib_of, switches_of, Measured, PerClass};
 use swarm::Swarm;
 
 pub(crate) async fn run(cfg: RunConfig) -> Result<()> {

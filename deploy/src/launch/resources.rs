@@ -40,6 +40,11 @@ fn memory_of(pid: u32) -> Option<Memory> {
     parse_smaps_rollup(&text)
 }
 
+/// The proportional memory (PSS) of process `pid` in KiB, if it can be read.
+pub(crate) fn pss_kib_of(pid: u32) -> Option<u64> {
+    memory_of(pid).map(|m| m.pss_kib)
+}
+
 fn parse_smaps_rollup(text: &str) -> Option<Memory> {
     let field = |name: &str| {
         text.lines()
@@ -54,7 +59,7 @@ fn parse_smaps_rollup(text: &str) -> Option<Memory> {
 }
 
 /// User plus system CPU seconds of process `pid` so far.
-fn cpu_of(pid: u32) -> Option<f64> {
+pub(crate) fn cpu_of(pid: u32) -> Option<f64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     parse_stat_cpu(&text)
 }
@@ -72,7 +77,7 @@ fn parse_stat_cpu(text: &str) -> Option<f64> {
 
 /// Context switches (voluntary and not) of every thread of process `pid` so far: each
 /// voluntary one is a thread going to sleep, so about one wake-up.
-fn switches_of(pid: u32) -> Option<f64> {
+pub(crate) fn switches_of(pid: u32) -> Option<f64> {
     let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
     let mut total = 0u64;
     for task in tasks.flatten() {
@@ -130,7 +135,8 @@ impl PerClass {
         }
     }
 
-    fn minus(self, earlier: Self) -> Self {
+    /// Each figure less `earlier`'s.
+    pub fn minus(self, earlier: Self) -> Self {
         Self {
             world: self.world - earlier.world,
             monitor: self.monitor - earlier.monitor,
