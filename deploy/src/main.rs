@@ -43,6 +43,9 @@ fn main() -> ExitCode {
     ) {
         end_on_closed_stdout();
     }
+    // Zenoh's unix-socket link warns of every connection attempt that fails, which a
+    // client retries (the TCP link does not warn of them): while the world starts or
+    // after it ended, that is noise; a world that is never there fails the run anyway.
     let default_filter = match cli.command {
         Command::Run(_)
         | Command::Chaos(_)
@@ -50,10 +53,10 @@ fn main() -> ExitCode {
         | Command::Sim(_)
         | Command::Experiment(_)
         | Command::Sweep(_)
-        | Command::Secure(_) => "warn,nodswarm=info",
+        | Command::Secure(_) => "warn,nodswarm=info,zenoh_link_unixsock_stream=error",
         // Benchmarks print their own figures; the swarms they run log only trouble.
-        Command::Bench(_) => "warn",
-        _ => "warn,nodswarm=info,nodswarm_world_bus=info,nodswarm_agent_bus=info,nodswarm_monitor_bus=info",
+        Command::Bench(_) => "warn,zenoh_link_unixsock_stream=error",
+        _ => "warn,nodswarm=info,nodswarm_world_bus=info,nodswarm_agent_bus=info,nodswarm_monitor_bus=info,zenoh_link_unixsock_stream=error",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));

@@ -1,5 +1,6 @@
-//! `nodswarm bench scale --quick`: the benchmark keeps working end to end (no figure is
-//! asserted: machines are shared and noisy). Every variant runs at every size, each run
+//! `nodswarm bench scale --quick --transport tcp,unix`: the benchmark keeps working end to
+//! end (no figure is asserted: machines are shared and noisy). Every variant runs at
+//! every size, over loopback TCP and over the world's unix socket, each run
 //! is a whole swarm that finishes with every agent joined (the echo floor's included),
 //! and the table's figures are consistent with one another and with the runs' own files.
 
@@ -14,7 +15,15 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("bench");
     let mut cmd = nodswarm();
-    cmd.args(["bench", "scale", "--quick", "--out"]).arg(&out);
+    cmd.args([
+        "bench",
+        "scale",
+        "--quick",
+        "--transport",
+        "tcp,unix",
+        "--out",
+    ])
+    .arg(&out);
     let r = finish(
         spawn_logged(cmd, dir.path(), "bench"),
         dir.path(),
@@ -51,12 +60,18 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         ("echo", 1, 1),
         ("null", 1, 1),
         ("nodswarm", 1, 1),
+        ("null/unix", 1, 1),
+        ("nodswarm/unix", 1, 1),
         ("sim", 4, 0),
         ("echo", 4, 4),
         ("null", 4, 4),
         ("nodswarm", 4, 4),
+        ("null/unix", 4, 4),
+        ("nodswarm/unix", 4, 4),
         ("null-k2", 4, 2),
         ("nodswarm-k2", 4, 2),
+        ("null-k2/unix", 4, 2),
+        ("nodswarm-k2/unix", 4, 2),
     ];
     assert_eq!(
         variants,
@@ -105,9 +120,10 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
             continue;
         }
         // The run's own folder holds the monitor's summary of the same run.
+        // `null/unix` runs in `runs/null-unix-N`.
         let run = out.join("runs").join(format!(
             "{}-{}",
-            r["variant"].as_str().expect("variant"),
+            r["variant"].as_str().expect("variant").replace('/', "-"),
             r["agents"]
         ));
         let s = summary(&run);
@@ -124,7 +140,7 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
     };
     for agents in [1, 4] {
         let echo = find("echo", agents)["ticks_per_s"].as_f64().expect("echo");
-        for variant in ["null", "nodswarm"] {
+        for variant in ["null", "nodswarm", "null/unix", "nodswarm/unix"] {
             let r = find(variant, agents);
             let ratio = r["vs_echo"].as_f64().expect("vs_echo");
             let want = r["ticks_per_s"].as_f64().expect("ticks/s") / echo;
@@ -135,7 +151,14 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         assert!(find(variant, 4)["vs_echo"].is_null(), "{variant}");
     }
     // Null agents hold still: no robot ever changes patch.
-    for null in ["null-1", "null-4", "null-k2-4"] {
+    for null in [
+        "null-1",
+        "null-4",
+        "null-k2-4",
+        "null-unix-1",
+        "null-unix-4",
+        "null-k2-unix-4",
+    ] {
         assert_eq!(
             summary(&out.join("runs").join(null))["switches_total"],
             0,

@@ -153,6 +153,14 @@ fn flags_with_bad_values_are_refused_naming_the_flag_the_value_and_what_is_allow
             vec!["--agents-per-process 0: must be 1 or more"],
         ),
         (
+            vec!["run", "--transport", "unix", "--secure", "no/such/folder"],
+            vec!["--transport unix: not supported with --secure, whose links are TLS over TCP"],
+        ),
+        (
+            vec!["run", "--transport", "udp"],
+            vec!["--transport", "'udp'", "tcp, unix"],
+        ),
+        (
             vec!["chaos", "--seeds", "0"],
             vec!["--seeds 0: must be 1 to 100000"],
         ),

@@ -127,6 +127,28 @@ fn a_realtime_run_paces_ticks_by_the_wall_clock() {
 
 #[test]
 fn the_distributed_run_equals_the_one_process_reference() {
+    run_equals_sim(&[]);
+}
+
+/// The same over the world's unix socket (`--transport unix`); the socket and Zenoh's
+/// lock file beside it are gone once the run has ended.
+#[test]
+fn a_run_over_a_unix_socket_equals_the_one_process_reference() {
+    let run = format!("unix-eq-sim-{}", std::process::id());
+    run_equals_sim(&["--transport", "unix", "--run", &run]);
+    let prefix = format!("nodswarm-{run}-");
+    let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+        .expect("temp dir")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "the run left {left:?} behind");
+}
+
+/// `run` with `run_flags` on six agents gives the same summary, trajectories and world
+/// columns as `sim` of the same scenario.
+fn run_equals_sim(run_flags: &[&str]) {
     let scenario = scenario("empty-start.toml");
     let scenario = scenario.to_str().expect("utf-8");
     let args = [
@@ -143,6 +165,7 @@ fn the_distributed_run_equals_the_one_process_reference() {
     // `sim` has no bus to lose an agent on or miss a tick: neither may `run`.
     let mut run_args = args.to_vec();
     run_args.extend(PATIENT);
+    run_args.extend(run_flags);
     let r = run_swarm(&run_args, run_dir.path(), LIMIT);
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
     let sim_dir = tempfile::tempdir().expect("tempdir");

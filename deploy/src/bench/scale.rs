@@ -26,7 +26,7 @@ use serde::Serialize;
 use super::bus::{self, RoundTrip};
 use super::echo::{self, EchoRun};
 use crate::cli::bench::ScaleBenchArgs;
-use crate::cli::{Cli, Command};
+use crate::cli::{Cli, Command, Transport};
 use crate::config::RunConfig;
 use crate::launch::{self, Measured, PerClass};
 use nodswarm_lab::plots::{self, Curve};
@@ -34,27 +34,44 @@ use nodswarm_lab::UsageError;
 
 /// What one run of the table is: the one-process reference, the minimal echo swarm, or
 /// a swarm over the bus of null or nodswarm agents, `per_process` agents in each agent
-/// process.
+/// process, reaching the world over `transport` (`run --transport`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Variant {
     Sim,
     Echo,
-    Null { per_process: u32 },
-    Nodswarm { per_process: u32 },
+    Null {
+        per_process: u32,
+        transport: Transport,
+    },
+    Nodswarm {
+        per_process: u32,
+        transport: Transport,
+    },
 }
 
 impl Variant {
+    /// `null`, `nodswarm-k100`, and `/unix` after it over a unix socket.
     fn label(self) -> String {
-        let (name, k) = match self {
+        let (name, k, transport) = match self {
             Variant::Sim => return "sim".into(),
             Variant::Echo => return "echo".into(),
-            Variant::Null { per_process } => ("null", per_process),
-            Variant::Nodswarm { per_process } => ("nodswarm", per_process),
+            Variant::Null {
+                per_process,
+                transport,
+            } => ("null", per_process, transport),
+            Variant::Nodswarm {
+                per_process,
+                transport,
+            } => ("nodswarm", per_process, transport),
         };
-        if k == 1 {
-            name.into()
+        let split = if k == 1 {
+            name.to_owned()
         } else {
             format!("{name}-k{k}")
+        };
+        match transport {
+            Transport::Tcp => split,
+            Transport::Unix => format!("{split}/unix"),
         }
     }
 }
@@ -67,6 +84,8 @@ struct Plan {
     multi_from: u32,
     single_up_to: u32,
     per_process: u32,
+    /// The transports every swarm runs over, one after the other.
+    transports: Vec<Transport>,
     rounds: u64,
     out: PathBuf,
     /// `out`, its old results (with `--replace`) to be removed first.
@@ -94,6 +113,7 @@ impl Plan {
                 multi_from: 4,
                 single_up_to: 4,
                 per_process: 2,
+                transports: a.transport.clone(),
                 rounds: 100,
                 out,
                 out_claim,
@@ -105,6 +125,7 @@ impl Plan {
                 multi_from: a.multi_from,
                 single_up_to: a.single_up_to,
                 per_process: a.agents_per_process,
+                transports: a.transport.clone(),
                 rounds: a.rounds,
                 out,
                 out_claim,
@@ -113,6 +134,9 @@ impl Plan {
         let max = nodswarm_world_core::scenario::MAX_ROBOTS;
         if plan.sizes.is_empty() || plan.sizes.iter().any(|n| *n == 0 || *n > max) {
             return Err(UsageError(format!("--agents: 1 to {max} each")).into());
+        }
+        if plan.transports.is_empty() {
+            return Err(UsageError("--transport: name tcp, unix or both".into()).into());
         }
         Ok(plan)
     }
@@ -136,8 +160,16 @@ impl Plan {
             splits.push(self.per_process);
         }
         for per_process in splits {
-            v.push(Variant::Null { per_process });
-            v.push(Variant::Nodswarm { per_process });
+            for &transport in &self.transports {
+                v.push(Variant::Null {
+                    per_process,
+                    transport,
+                });
+                v.push(Variant::Nodswarm {
+                    per_process,
+                    transport,
+                });
+            }
         }
         v
     }
@@ -278,22 +310,33 @@ fn run_config(plan: &Plan, n: u32, variant: Variant) -> Result<RunConfig> {
     let dir = plan
         .out
         .join("runs")
-        .join(format!("{}-{n}", variant.label()));
+        .join(format!("{}-{n}", variant.label().replace('/', "-")));
     let _ = std::fs::remove_dir_all(&dir);
     let mut line: Vec<String> = ["nodswarm", "run", "--quiet", "--keep-density"]
         .map(String::from)
         .into();
     line.extend(["--agents".into(), n.to_string()]);
     line.extend(["--out".into(), dir.display().to_string()]);
-    match variant {
-        Variant::Null { per_process } => {
+    let transport = match variant {
+        Variant::Null {
+            per_process,
+            transport,
+        } => {
             line.push("--null-agents".into());
             line.extend(["--agents-per-process".into(), per_process.to_string()]);
+            transport
         }
-        Variant::Nodswarm { per_process } => {
+        Variant::Nodswarm {
+            per_process,
+            transport,
+        } => {
             line.extend(["--agents-per-process".into(), per_process.to_string()]);
+            transport
         }
-        Variant::Sim | Variant::Echo => {}
+        Variant::Sim | Variant::Echo => Transport::Tcp,
+    };
+    if transport == Transport::Unix {
+        line.extend(["--transport".into(), "unix".into()]);
     }
     let Command::Run(args) = Cli::try_parse_from(&line)?.command else {
         unreachable!("a run line parses as a run");
@@ -423,7 +466,10 @@ fn row_of(
 /// A `null` or `nodswarm` row's ticks/s against the echo floor's among `rows` at the same
 /// N (the echo runs one agent per process, as these do); `None` for any other row.
 fn vs_echo(rows: &[Row], row: &Row) -> Option<f64> {
-    if !matches!(row.variant.as_str(), "null" | "nodswarm") {
+    if !matches!(
+        row.variant.as_str(),
+        "null" | "nodswarm" | "null/unix" | "nodswarm/unix"
+    ) {
         return None;
     }
     rows.iter()
@@ -510,12 +556,19 @@ fn targets(bus: &RoundTrip, rows: &[Row]) -> Vec<Target> {
     for null in rows.iter().filter(|r| r.variant.starts_with("null")) {
         let ours_label = null.variant.replacen("null", "nodswarm", 1);
         let ours = find(&ours_label, null.agents);
-        let split = match null.variant.strip_prefix("null-k") {
+        let (base, over) = match null.variant.split_once('/') {
+            Some((base, transport)) => (base, format!(" over {transport}")),
+            None => (null.variant.as_str(), String::new()),
+        };
+        let split = match base.strip_prefix("null-k") {
             Some(k) => format!(" ({k} per process)"),
             None => String::new(),
         };
         t.push(Target {
-            what: format!("{} agents{split} against the null-agent floor", null.agents),
+            what: format!(
+                "{} agents{split}{over} against the null-agent floor",
+                null.agents
+            ),
             wanted: format!(">= 70% of {:.1} ticks/s", null.ticks_per_s),
             measured: ours.map_or("-".into(), |r| {
                 format!(
@@ -645,6 +698,27 @@ mod tests {
                 "nodswarm-k100"
             ]
         );
+        let both = Plan::from_args(&args(&[
+            "--agents",
+            "10",
+            "--transport",
+            "tcp,unix",
+            "--out",
+            "o",
+        ]))
+        .expect("valid");
+        let both: Vec<String> = both.variants(10).into_iter().map(Variant::label).collect();
+        assert_eq!(
+            both,
+            [
+                "sim",
+                "echo",
+                "null",
+                "nodswarm",
+                "null/unix",
+                "nodswarm/unix"
+            ]
+        );
         // 10 000 is above --single-up-to: no single-agent processes, so no echo.
         assert_eq!(labels(10000), ["sim", "null-k100", "nodswarm-k100"]);
         // About 40 000 agent-steps, within 200 to 4 000 ticks.
@@ -662,13 +736,31 @@ mod tests {
         let out = tmp.path().display().to_string();
         let plan = Plan::from_args(&args(&["--agents", "48", "--ticks", "120", "--out", &out]))
             .expect("valid");
-        let cfg = run_config(&plan, 48, Variant::Null { per_process: 1 }).expect("valid");
+        let cfg = run_config(
+            &plan,
+            48,
+            Variant::Null {
+                per_process: 1,
+                transport: Transport::Tcp,
+            },
+        )
+        .expect("valid");
         assert!(cfg.null_agents && cfg.quiet);
         assert_eq!((cfg.scenario.robots.count, cfg.scenario.ticks()), (48, 120));
         let default = nodswarm_world_core::Scenario::default_scenario();
         assert!(cfg.scenario.arena.half_width_m > default.arena.half_width_m);
-        let multi = run_config(&plan, 48, Variant::Nodswarm { per_process: 8 }).expect("valid");
+        let multi = run_config(
+            &plan,
+            48,
+            Variant::Nodswarm {
+                per_process: 8,
+                transport: Transport::Unix,
+            },
+        )
+        .expect("valid");
         assert_eq!(multi.agent_hosts().len(), 6);
+        assert_eq!(multi.transport, Transport::Unix);
+        assert!(multi.out.ends_with("runs/nodswarm-k8-unix-48"));
     }
 
     fn row(variant: &str, agents: u32, ticks_per_s: f64) -> Row {

@@ -50,6 +50,11 @@ pub struct ScaleBenchArgs {
     /// Agents per process in those runs.
     #[arg(long, value_name = "K", default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..))]
     pub agents_per_process: u32,
+    /// The transports the `null` and `nodswarm` runs reach the world over, each in turn
+    /// (`run --transport`): tcp, unix, or tcp,unix to compare them in one run (rows over
+    /// unix are labelled `/unix`).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [super::Transport::Tcp])]
+    pub transport: Vec<super::Transport>,
     /// Round trips timed on the bare bus (after as many to warm up).
     #[arg(long, value_name = "N", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(10..))]
     pub rounds: u64,

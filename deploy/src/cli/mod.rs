@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 
 pub mod analyze;
 pub mod bench;
@@ -12,6 +12,17 @@ pub mod chaos;
 pub mod experiment;
 pub mod secure;
 pub mod sweep;
+
+/// How the processes of a run on one machine reach the world's router: loopback TCP, or
+/// a unix socket beside it (`unixsock-stream`, no TLS).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+pub enum Transport {
+    /// Loopback TCP (TLS with `--secure`).
+    #[default]
+    Tcp,
+    /// A unix socket in the system's temporary folder; the world listens on TCP too.
+    Unix,
+}
 
 /// `--name=value`, as the launcher writes a flag with its value on a child's command line:
 /// joined, so that no value (a path or a name starting with `-`) is read as a flag.
@@ -186,6 +197,11 @@ pub struct RunArgs {
     /// one user per process, access control. Used on loopback too.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
+    /// How the monitor, the agents and the launcher reach the world's router: tcp
+    /// (loopback) or unix (a unix socket; the world listens on loopback TCP as well).
+    /// Not unix with --secure, whose links are TLS over TCP.
+    #[arg(long, value_enum, default_value_t = Transport::Tcp)]
+    pub transport: Transport,
     #[command(flatten)]
     pub http: HttpArgs,
 }

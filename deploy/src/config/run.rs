@@ -15,7 +15,10 @@ use super::shared::{
     secure_dir, split_ids, ClockConfig, HttpConfig,
 };
 use crate::chaos::{self, Action, Fault, Process, Target};
-use crate::cli::RunArgs;
+use crate::cli::{RunArgs, Transport};
+
+/// The longest path a unix socket takes (`sun_path` is 108 bytes, the last one NUL).
+const SOCKET_PATH_MAX: usize = 107;
 
 /// `nodswarm run`: one swarm on this machine.
 #[derive(Debug)]
@@ -49,6 +52,8 @@ pub(crate) struct RunConfig {
     pub secure: Option<PathBuf>,
     /// Where the monitor serves metrics and the live view (`--http`).
     pub http: Option<HttpConfig>,
+    /// How the children and the launcher reach the world's router (`--transport`).
+    pub transport: Transport,
 }
 
 impl RunConfig {
@@ -67,6 +72,14 @@ impl RunConfig {
             return Err(UsageError(
                 "--agents-per-process: above 1 is not supported with --secure, whose \
                  users each hold one agent's keys"
+                    .into(),
+            )
+            .into());
+        }
+        if args.transport == Transport::Unix && args.secure.is_some() {
+            return Err(UsageError(
+                "--transport unix: not supported with --secure, whose links are TLS over \
+                 TCP (a unix socket carries no TLS); drop one of the two"
                     .into(),
             )
             .into());
@@ -97,7 +110,7 @@ impl RunConfig {
         }
         let out_claim = folder::claim(&out, "--out", args.replace, Resumes::Never)?;
         let run_name = run_name(args.run, &scenario, stamp)?;
-        Ok(Self {
+        let cfg = Self {
             scenario,
             clock,
             out,
@@ -119,7 +132,26 @@ impl RunConfig {
             http: HttpConfig::from_args(&args.http)?
                 .map(HttpConfig::with_free_port)
                 .transpose()?,
-        })
+            transport: args.transport,
+        };
+        cfg.check_socket_path()?;
+        Ok(cfg)
+    }
+
+    /// With `--transport unix`, the world's socket path fits a unix socket's 107 bytes
+    /// on any port.
+    fn check_socket_path(&self) -> Result<()> {
+        let longest = self.socket_path(u16::MAX);
+        if self.transport == Transport::Unix && longest.as_os_str().len() > SOCKET_PATH_MAX {
+            return Err(UsageError(format!(
+                "--transport unix: the world's socket {} would be longer than the {} bytes \
+                 a unix socket's path takes; set TMPDIR to a shorter folder",
+                longest.display(),
+                SOCKET_PATH_MAX
+            ))
+            .into());
+        }
+        Ok(())
     }
 
     /// The agent processes, each as the robots it hosts: consecutive ranges of
@@ -141,6 +173,15 @@ impl RunConfig {
     /// The world's state folder, unless `--no-checkpoint`.
     pub fn world_state(&self) -> Option<PathBuf> {
         self.checkpoint.then(|| self.out.join("world-state"))
+    }
+
+    /// The unix socket of the world on loopback `port` with `--transport unix`, in the
+    /// system's temporary folder (a run's own folder may be too deep for the 107 bytes a
+    /// socket's path may take): `nodswarm-<run>-<port>.sock`, the run's name cut to 32
+    /// bytes. The port, which no other world holds, makes it the run's own.
+    pub fn socket_path(&self, port: u16) -> PathBuf {
+        let name: String = self.run_name.as_str().chars().take(32).collect();
+        std::env::temp_dir().join(format!("nodswarm-{name}-{port}.sock"))
     }
 
     /// The agents' state folder, with `--agent-state`.

@@ -14,7 +14,7 @@ use super::shared::{run_name, split_ids};
 use super::*;
 use nodswarm_lab::sweep::check_jobs;
 
-use crate::cli::{Cli, Command};
+use crate::cli::{Cli, Command, Transport};
 
 fn run_config(flags: &[&str]) -> Result<RunConfig> {
     let argv = ["nodswarm", "run"].iter().chain(flags);
@@ -195,6 +195,21 @@ fn the_agents_are_split_into_consecutive_ranges_the_last_one_shorter() {
     let e = run_config(&flags).expect_err("several agents per secure process accepted");
     assert!(usage_message(e)
         .starts_with("--agents-per-process: above 1 is not supported with --secure"),);
+}
+
+#[test]
+fn a_unix_socket_is_refused_with_secure_whose_links_are_tls() {
+    let flags = ["--transport", "unix", "--secure", "no/such/folder"];
+    let e = run_config(&flags).expect_err("--transport unix accepted with --secure");
+    assert!(usage_message(e)
+        .starts_with("--transport unix: not supported with --secure, whose links are TLS"));
+    let cfg = run_config(&["--transport", "unix", "--run", "r1"]).expect("valid");
+    // nodswarm-r1-7447.sock in the system's temporary folder.
+    assert_eq!(
+        cfg.socket_path(7447),
+        std::env::temp_dir().join("nodswarm-r1-7447.sock")
+    );
+    assert_eq!(run_config(&[]).expect("valid").transport, Transport::Tcp);
 }
 
 #[test]

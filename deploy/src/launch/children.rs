@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use nodswarm_protocol::keys::RunName;
 
 use super::proc::{Kind, Proc};
-use crate::cli::flag;
+use crate::cli::{flag, Transport};
 use crate::config::{ClockConfig, RunConfig};
 
 /// How a child reaches the bus: `--listen` (the world) or `--connect` the endpoint, the
@@ -21,14 +21,23 @@ use crate::config::{ClockConfig, RunConfig};
 pub(super) struct Bus<'a> {
     pub listen: bool,
     pub endpoint: &'a str,
+    /// A second endpoint the world listens on, before `endpoint`: the run's unix socket
+    /// with `--transport unix`.
+    pub also_listen: Option<&'a str>,
     pub run: &'a RunName,
     pub config: Option<PathBuf>,
 }
 
 impl Bus<'_> {
     fn push_to(&self, a: &mut Vec<String>) {
+        // The unix socket first: Zenoh opens the listeners in order, so once the world's
+        // TCP port answers (what the launcher waits for) its socket is bound as well.
+        if let Some(socket) = self.also_listen.filter(|_| self.listen) {
+            a.push(flag("--listen", socket));
+        }
         let side = if self.listen { "--listen" } else { "--connect" };
-        a.extend([flag(side, self.endpoint), flag("--run", self.run)]);
+        a.push(flag(side, self.endpoint));
+        a.push(flag("--run", self.run));
         if let Some(file) = &self.config {
             a.push(flag("--config", file.display()));
         }
@@ -168,6 +177,9 @@ pub(super) struct Children<'a> {
     /// The world's loopback port, and the endpoint on it.
     pub port: u16,
     pub endpoint: String,
+    /// The world's unix socket with `--transport unix` (its file, and its endpoint),
+    /// which the monitor, the agents and the launcher connect to instead.
+    socket: Option<(PathBuf, String)>,
 }
 
 impl<'a> Children<'a> {
@@ -180,6 +192,7 @@ impl<'a> Children<'a> {
             agent_state: cfg.agent_state_dir(),
             port: 0,
             endpoint: String::new(),
+            socket: None,
         })
     }
 
@@ -192,6 +205,31 @@ impl<'a> Children<'a> {
         };
         self.port = port;
         self.endpoint = format!("{link}/127.0.0.1:{port}");
+        self.remove_socket();
+        self.socket = (self.cfg.transport == Transport::Unix).then(|| {
+            let file = self.cfg.socket_path(port);
+            let endpoint = format!("unixsock-stream/{}", file.display());
+            (file, endpoint)
+        });
+    }
+
+    /// The endpoint the monitor, the agents and the launcher connect to: the world's
+    /// unix socket with `--transport unix`, else its loopback port.
+    pub fn client_endpoint(&self) -> &str {
+        self.socket
+            .as_ref()
+            .map_or(self.endpoint.as_str(), |(_, endpoint)| endpoint.as_str())
+    }
+
+    /// Removes the world's unix socket and Zenoh's lock file beside it, which a world
+    /// that was killed leaves behind (one that ends cleanly removes both itself).
+    pub fn remove_socket(&self) {
+        if let Some((file, _)) = &self.socket {
+            let _ = std::fs::remove_file(file);
+            let mut lock = file.clone().into_os_string();
+            lock.push(".lock");
+            let _ = std::fs::remove_file(lock);
+        }
     }
 
     /// The agent processes the run starts, each as the robots it hosts, in id order.
@@ -205,9 +243,15 @@ impl<'a> Children<'a> {
     }
 
     fn bus(&self, listen: bool, config: impl Fn(&Path) -> PathBuf) -> Bus<'_> {
+        let socket = self.socket.as_ref().map(|(_, endpoint)| endpoint.as_str());
         Bus {
             listen,
-            endpoint: &self.endpoint,
+            endpoint: if listen {
+                &self.endpoint
+            } else {
+                self.client_endpoint()
+            },
+            also_listen: socket.filter(|_| listen),
             run: &self.cfg.run_name,
             config: self.cfg.secure.as_deref().map(config),
         }
@@ -534,12 +578,50 @@ mod tests {
     }
 
     #[test]
+    fn over_a_unix_socket_the_world_listens_on_both_and_the_others_connect_to_it() {
+        let cfg = config(&[
+            "--out",
+            "u",
+            "--run",
+            "ru",
+            "--agents",
+            "2",
+            "--transport",
+            "unix",
+        ]);
+        let mut children = Children::new(&cfg).expect("children");
+        children.set_port(7502);
+        let socket = format!(
+            "unixsock-stream/{}",
+            std::env::temp_dir().join("nodswarm-ru-7502.sock").display()
+        );
+        let Command::World(w) = parse(children.world_line(false, None).expect("line").args())
+        else {
+            panic!("not a world line");
+        };
+        assert_eq!(
+            w.zenoh.listen,
+            vec![socket.clone(), "tcp/127.0.0.1:7502".to_owned()]
+        );
+        let Command::Monitor(m) = parse(children.monitor_line(false).args()) else {
+            panic!("not a monitor line");
+        };
+        assert_eq!(m.zenoh.connect, vec![socket.clone()]);
+        let Command::Agent(a) = parse(children.agent_line(0..1).args()) else {
+            panic!("not an agent line");
+        };
+        assert_eq!(a.zenoh.connect, vec![socket.clone()]);
+        assert_eq!(children.client_endpoint(), socket);
+    }
+
+    #[test]
     fn each_child_gets_its_own_secure_configuration_once() {
         let secure = PathBuf::from("/s");
         let run = RunName::new("r").expect("valid");
         let bus = |config: Option<PathBuf>| Bus {
             listen: false,
             endpoint: "tls/127.0.0.1:1",
+            also_listen: None,
             run: &run,
             config,
         };

@@ -59,13 +59,14 @@ impl<'a> Swarm<'a> {
         };
         let mut meter = Meter::new(Instant::now(), cfg.scenario.ticks());
         let opened = tokio::select! {
-            opened = Observer::open(cfg, &children.endpoint, meter.clock()) => opened,
+            opened = Observer::open(cfg, children.client_endpoint(), meter.clock()) => opened,
             _ = interrupted.cancelled() => Err(stopped_by_signal()),
         };
         let observer = match opened {
             Ok(observer) => observer,
             Err(e) => {
                 world.stop(Duration::from_secs(5)).await;
+                children.remove_socket();
                 return Err(e);
             }
         };
@@ -80,11 +81,14 @@ impl<'a> Swarm<'a> {
             Ok(pacer) => pacer,
             Err(e) => {
                 world.stop(Duration::from_secs(5)).await;
+                children.remove_socket();
                 return Err(e);
             }
         };
         meter.launching(Instant::now());
-        let procs = start_monitor_and_agents(&children, world, &mut pacer, interrupted).await?;
+        let procs = start_monitor_and_agents(&children, world, &mut pacer, interrupted)
+            .await
+            .inspect_err(|_| children.remove_socket())?;
         info!(
             agents = procs.hosts.iter().map(|h| h.len()).sum::<usize>(),
             processes = procs.agents.len(),
@@ -176,10 +180,10 @@ impl<'a> Swarm<'a> {
     pub async fn stop(self, outcome: &Result<Ended>) -> Measured {
         let Self {
             cfg,
+            children,
             mut procs,
             pacer,
             meter,
-            ..
         } = self;
         // The pacer's subscription to the agents' tokens ends with the observer's session,
         // not when the last agent has started: the router answers a subscription with a
@@ -194,6 +198,7 @@ impl<'a> Swarm<'a> {
         } else {
             procs.stop_all().await;
         }
+        children.remove_socket();
         measured
     }
 }
