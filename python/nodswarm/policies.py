@@ -63,11 +63,11 @@ def for_env(env: Any, policy: Optional[str] = None) -> Dict[str, AgentPolicy]:
     current episode: ``policy`` by name (one of :data:`NAMES`), or each robot's own in
     the scenario without one. Call after ``reset``."""
     core = env.unwrapped_core
-    out = {}
-    for i, agent in enumerate(env.possible_agents):
-        x = core.positions()[i, 0]
-        out[agent] = AgentPolicy(core.policy_agent(i, policy), env.control, 1 if x >= 0.0 else 2)
-    return out
+    x = core.positions()[:, 0]
+    return {
+        agent: AgentPolicy(core.policy_agent(i, policy), env.control, 1 if x[i] >= 0.0 else 2)
+        for i, agent in enumerate(env.possible_agents)
+    }
 
 
 def act(
