@@ -18,7 +18,6 @@ use nodswarm_protocol::wall::session_token;
 use nodswarm_protocol::{
     codec, Command, DropCounter, DropKind, JoinGrant, JoinReply, JoinRequest, Observation,
 };
-use tokio::sync::watch;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
@@ -26,7 +25,7 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 use nodswarm_protocol::slots::Slots;
 use nodswarm_protocol::snapshot::SnapshotKind;
@@ -121,25 +120,18 @@ impl Pace {
         base.max(paced)
     }
 
-    /// The silence to wait for after `input`, the last wait having been `silence`: the
-    /// first silence is noticed after `base` (or the world's pace, `Pace::silence`); each
-    /// further one in a row waits twice as long, up to `MAX_SILENCE_FACTOR` times (more
-    /// before the first observation): a world that is slow to start (thousands of agents
-    /// joining) is asked less and less often, not flooded.
-    fn next_silence(&mut self, input: &Input, silence: Duration, base: Duration) -> Duration {
-        if let Input::Observation(_) = input {
-            self.observed(Instant::now());
-        }
-        let first = self.silence(base);
+    /// The silence to wait for after a silence of `silence` (none observed meanwhile):
+    /// twice as long, up to `MAX_SILENCE_FACTOR` times the first (more before the first
+    /// observation): a world that is slow to start (thousands of agents joining) is asked
+    /// less and less often, not flooded. After an observation the wait is the first
+    /// silence again (`Pace::silence`).
+    fn after_silence(&self, silence: Duration, base: Duration) -> Duration {
         let cap = if self.last.is_some() {
             MAX_SILENCE_FACTOR
         } else {
             MAX_SILENCE_FACTOR_BEFORE_START
         };
-        match input {
-            Input::Silence => (silence * 2).min(first * cap),
-            _ => first,
-        }
+        (silence * 2).min(self.silence(base) * cap)
     }
 }
 
@@ -230,16 +222,6 @@ pub enum AgentExit {
     Interrupted,
 }
 
-/// What the loop waits for.
-enum Input {
-    Observation(Observation),
-    /// No observation for `silence_before_rejoin`.
-    Silence,
-    /// The observation subscriber ended.
-    Closed,
-    Shutdown,
-}
-
 /// This agent: its robot, and its public instance and secret claim (see `JoinRequest`),
 /// drawn when it starts; each agent draws its own, also when one process hosts several
 /// (`host`), so to the world each is a holder of its own.
@@ -315,6 +297,12 @@ fn accept_observation(me: Me, bytes: &[u8], drops: &Drops) -> Option<Observation
 }
 
 /// Runs agent `opts.id` until the world finishes the run or `shutdown` fires.
+///
+/// The agent steps in Zenoh's callback: an observation that passes the filter is answered
+/// there, on the thread that received it, with no hand-off to a task (a wake-up and a
+/// context switch per step saved). This task only joins, watches for silences (a timer,
+/// not woken by observations) and re-joins; while it asks the world, the agent is away
+/// from the callback, which keeps the newest observation for it, as one loop did.
 pub async fn run(
     session: Session,
     opts: AgentOptions,
@@ -326,22 +314,20 @@ pub async fn run(
         instance: session_token(),
         claim: session_token(),
     };
+    let shared = Arc::new(Shared::default());
     let Wires {
         _token,
         observations,
-        mut latest,
         commands,
         telemetry,
         drops,
-    } = declare(&session, &opts.keys, me).await?;
+    } = declare(&session, &opts.keys, me, &shared).await?;
     let grant = match join(&session, &opts, me, &shutdown).await? {
         Joined::Granted(grant) => *grant,
         Joined::Ended(exit) => return Ok(exit),
     };
     let (core, save_to) = initial_core(&opts, &grant)?;
-    let mut silence = opts.silence_before_rejoin;
-    let mut pace = Pace::default();
-    let mut agent = Agent {
+    let agent = Agent {
         session,
         opts,
         commands,
@@ -352,45 +338,213 @@ pub async fn run(
         rolled_back_warned: false,
         last: None,
         me,
-        drops,
+        drops: drops.clone(),
         last_seen: Instant::now(),
     };
-    let exit = loop {
-        let Some(input) = next_input(&mut latest, silence, &shutdown).await else {
+    let base = agent.opts.silence_before_rejoin;
+    shared.attend(agent);
+    let exit = watch(&shared, base, &shutdown).await;
+    shared.close();
+    drop(observations);
+    drops.log_tally(id);
+    exit
+}
+
+/// Until the run ends: the end the callback reports, a shutdown, or a silence of the
+/// world, which it asks whether it still knows this agent (`Agent::on_silence`). The
+/// first silence is noticed `Pace::silence` after the last observation; each further one
+/// in a row waits `Pace::after_silence`.
+async fn watch(
+    shared: &Shared,
+    base: Duration,
+    shutdown: &CancellationToken,
+) -> Result<AgentExit, AgentError> {
+    let mut silence = base;
+    let mut seen = shared.seen();
+    let mut deadline = Instant::now() + silence;
+    loop {
+        tokio::select! {
+            biased;
+            _ = shutdown.cancelled() => return Ok(AgentExit::Interrupted),
+            _ = shared.ended.notified() => {
+                if let Some(end) = shared.take_end() {
+                    return end;
+                }
+                continue;
+            }
+            _ = tokio::time::sleep_until(deadline) => {}
+        }
+        let (now_seen, first, last) = shared.pace(base);
+        if now_seen != seen {
+            seen = now_seen;
+            silence = first;
+            deadline = last.unwrap_or_else(Instant::now) + silence;
+            if deadline > Instant::now() {
+                continue;
+            }
+        }
+        silence = shared.after_silence(silence, base);
+        let Some(mut agent) = shared.away() else {
+            // Only this task takes the agent away: it ended meanwhile.
             continue;
         };
-        silence = pace.next_silence(&input, silence, agent.opts.silence_before_rejoin);
-        let exit = match input {
-            Input::Observation(obs) => agent.on_observation(&obs).await?,
-            Input::Silence => agent.on_silence(&shutdown).await?,
-            Input::Closed => agent.on_closed(),
-            Input::Shutdown => Some(AgentExit::Interrupted),
-        };
-        if let Some(exit) = exit {
-            break exit;
+        match agent.on_silence(shutdown).await {
+            Ok(None) => shared.attend(agent),
+            Ok(Some(exit)) => return Ok(exit),
+            Err(e) => return Err(e),
         }
-    };
-    drop(observations);
-    agent.drops.log_tally(id);
-    Ok(exit)
+        deadline = Instant::now() + silence;
+    }
+}
+
+/// What the callback and the agent's task share: the agent itself while it attends to
+/// observations, and how its run ended if the callback saw the end.
+#[derive(Default)]
+struct Shared {
+    state: Mutex<Stepping>,
+    /// Woken once the callback has set `Stepping::end`.
+    ended: tokio::sync::Notify,
+}
+
+#[derive(Default)]
+struct Stepping {
+    /// The joined agent; `None` before the join and while it asks the world again.
+    agent: Option<Agent>,
+    /// The newest observation that arrived while the agent was away.
+    pending: Option<Observation>,
+    /// Observations accepted so far.
+    seen: u64,
+    pace: Pace,
+    /// How the run ended, seen in the callback (the world finished it, or a step failed).
+    end: Option<Result<AgentExit, AgentError>>,
+    /// The task is done: nothing more is stepped.
+    closed: bool,
+}
+
+impl Shared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Stepping> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// An observation that passed the filter, in Zenoh's callback: stepped at once if the
+    /// agent attends, else kept (the newest only) until it does.
+    fn observe(&self, obs: Observation) {
+        let mut s = self.lock();
+        if s.closed || s.end.is_some() {
+            return;
+        }
+        s.seen += 1;
+        s.pace.observed(Instant::now());
+        match s.agent.as_mut() {
+            Some(agent) => {
+                let stepped = agent.on_observation(&obs);
+                self.settle(&mut s, stepped);
+            }
+            None => s.pending = Some(obs),
+        }
+    }
+
+    /// The agent attends to observations (again): the one kept meanwhile first.
+    fn attend(&self, mut agent: Agent) {
+        let mut s = self.lock();
+        if let Some(obs) = s.pending.take() {
+            let stepped = agent.on_observation(&obs);
+            self.settle(&mut s, stepped);
+        }
+        s.agent = Some(agent);
+    }
+
+    /// The agent leaves the callback (to ask the world); `None` once the run has ended.
+    fn away(&self) -> Option<Agent> {
+        let mut s = self.lock();
+        if s.end.is_some() {
+            return None;
+        }
+        s.agent.take()
+    }
+
+    /// A step's outcome: the end of the run, if it is one, for the task.
+    fn settle(&self, s: &mut Stepping, stepped: Result<Option<AgentExit>, AgentError>) {
+        let end = match stepped {
+            Ok(None) => return,
+            Ok(Some(exit)) => Ok(exit),
+            Err(e) => Err(e),
+        };
+        s.end = Some(end);
+        self.ended.notify_one();
+    }
+
+    fn take_end(&self) -> Option<Result<AgentExit, AgentError>> {
+        self.lock().end.take()
+    }
+
+    fn seen(&self) -> u64 {
+        self.lock().seen
+    }
+
+    /// Observations so far, the first silence after one, and when the last arrived.
+    fn pace(&self, base: Duration) -> (u64, Duration, Option<Instant>) {
+        let s = self.lock();
+        (s.seen, s.pace.silence(base), s.pace.last)
+    }
+
+    fn after_silence(&self, silence: Duration, base: Duration) -> Duration {
+        self.lock().pace.after_silence(silence, base)
+    }
+
+    /// The task is done: the callback steps nothing more.
+    fn close(&self) {
+        let mut s = self.lock();
+        s.closed = true;
+        s.agent = None;
+    }
+
+    /// The subscriber ended (its session closed) before the task was done.
+    fn subscriber_closed(&self, id: u32) {
+        let mut s = self.lock();
+        if s.closed || s.end.is_some() {
+            return;
+        }
+        warn!(agent = id, "observation channel closed");
+        s.end = Some(Ok(AgentExit::Interrupted));
+        self.ended.notify_one();
+    }
+}
+
+/// Held by the observation callback: when Zenoh drops the callback (the subscriber or its
+/// session closed), the task learns that no observation will come.
+struct OnClose {
+    shared: Arc<Shared>,
+    id: u32,
+}
+
+impl Drop for OnClose {
+    fn drop(&mut self) {
+        self.shared.subscriber_closed(self.id);
+    }
 }
 
 /// What an agent declares on the bus before it joins, held for as long as it runs.
 struct Wires {
     /// Its liveliness token: the world sees it alive while this is held.
     _token: LivelinessToken,
-    /// The subscriber to its own observations, which feeds `latest`.
+    /// The subscriber to its own observations, which steps the agent in `shared`.
     observations: Subscriber<()>,
-    /// The newest observation that passed the filter.
-    latest: watch::Receiver<Option<Observation>>,
     commands: KeyExpr<'static>,
     telemetry: KeyExpr<'static>,
     drops: Drops,
 }
 
-/// Declares agent `me`'s liveliness token, its observation subscriber and its command and
-/// telemetry keys.
-async fn declare(session: &Session, keys: &Keys, me: Me) -> Result<Wires, AgentError> {
+/// Declares agent `me`'s liveliness token, its observation subscriber (feeding `shared`)
+/// and its command and telemetry keys.
+async fn declare(
+    session: &Session,
+    keys: &Keys,
+    me: Me,
+    shared: &Arc<Shared>,
+) -> Result<Wires, AgentError> {
     let id = me.id;
     let zerr = |what: &'static str| move |source| AgentError::Zenoh { id, what, source };
     let _token = session
@@ -398,18 +552,20 @@ async fn declare(session: &Session, keys: &Keys, me: Me) -> Result<Wires, AgentE
         .declare_token(keys.alive_agent(id, me.instance))
         .await
         .map_err(zerr("declare its liveliness token"))?;
-    // Latest-wins: an agent that fell behind wants the newest observation, and the
-    // callback must never block Zenoh's receive thread. Only what passes the filter
-    // replaces the latest.
+    // Latest-wins: what passes the filter is stepped at once, or kept as the newest
+    // while the agent is away. The callback never waits for the task.
     let drops = Drops::default();
-    let (latest_tx, latest) = watch::channel::<Option<Observation>>(None);
     let filter_drops = drops.clone();
+    let on_close = OnClose {
+        shared: shared.clone(),
+        id,
+    };
     let observations = session
         .declare_subscriber(keys.observation(id))
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
             if let Some(obs) = accept_observation(me, &bytes, &filter_drops) {
-                latest_tx.send_replace(Some(obs));
+                on_close.shared.observe(obs);
             }
         })
         .await
@@ -429,31 +585,13 @@ async fn declare(session: &Session, keys: &Keys, me: Me) -> Result<Wires, AgentE
     Ok(Wires {
         _token,
         observations,
-        latest,
         commands,
         telemetry,
         drops,
     })
 }
 
-/// The agent loop's next input: the newest observation, a silence of `silence`, the end of
-/// the subscriber or the shutdown; `None` when the latest was replaced by nothing.
-async fn next_input(
-    latest: &mut watch::Receiver<Option<Observation>>,
-    silence: Duration,
-    shutdown: &CancellationToken,
-) -> Option<Input> {
-    tokio::select! {
-        _ = shutdown.cancelled() => Some(Input::Shutdown),
-        changed = tokio::time::timeout(silence, latest.changed()) => match changed {
-            Ok(Ok(())) => latest.borrow_and_update().clone().map(Input::Observation),
-            Ok(Err(_)) => Some(Input::Closed),
-            Err(_elapsed) => Some(Input::Silence),
-        },
-    }
-}
-
-/// The agent loop's state: its grant, its decision core and what it last answered.
+/// The agent's state: its grant, its decision core and what it last answered.
 struct Agent {
     session: Session,
     opts: AgentOptions,
@@ -473,14 +611,16 @@ struct Agent {
 impl Agent {
     /// One observation (filtered already) in, one command out; `Some` when the world says
     /// the run is over.
-    async fn on_observation(&mut self, obs: &Observation) -> Result<Option<AgentExit>, AgentError> {
+    /// Runs in Zenoh's callback: nothing in it waits (a put only queues the bytes for
+    /// Zenoh's transmission, and the state file is written without fsync).
+    fn on_observation(&mut self, obs: &Observation) -> Result<Option<AgentExit>, AgentError> {
         let id = self.opts.id;
         self.last_seen = Instant::now();
         if obs.finished {
             info!(agent = id, tick = obs.tick, "the world finished the run");
             return Ok(Some(AgentExit::Finished));
         }
-        let Some(bytes) = self.command_for(obs).await? else {
+        let Some(bytes) = self.command_for(obs)? else {
             return Ok(None);
         };
         self.session
@@ -488,7 +628,7 @@ impl Agent {
             .congestion_control(CongestionControl::Block)
             .priority(Priority::InteractiveHigh)
             .express(self.opts.express)
-            .await
+            .wait()
             .map_err(|source| AgentError::Zenoh {
                 id,
                 what: "publish its command",
@@ -499,7 +639,7 @@ impl Agent {
 
     /// The command bytes for `obs`: the ones already sent for its tick, or a new step of
     /// the core (saved, and its telemetry published on the telemetry grid).
-    async fn command_for(&mut self, obs: &Observation) -> Result<Option<Vec<u8>>, AgentError> {
+    fn command_for(&mut self, obs: &Observation) -> Result<Option<Vec<u8>>, AgentError> {
         let id = self.opts.id;
         if let Some((tick, bytes)) = &self.last {
             // Asked again for a tick it answered (a resend, or a world resumed from its
@@ -560,7 +700,7 @@ impl Agent {
                 .session
                 .put(&self.telemetry, t)
                 .congestion_control(CongestionControl::Block)
-                .await;
+                .wait();
             if let Err(e) = sent {
                 debug!(agent = id, "telemetry not sent: {e}");
             }
@@ -618,11 +758,6 @@ impl Agent {
             self.grant = g;
         }
         Ok(None)
-    }
-
-    fn on_closed(&self) -> Option<AgentExit> {
-        warn!(agent = self.opts.id, "observation channel closed");
-        Some(AgentExit::Interrupted)
     }
 }
 
