@@ -363,6 +363,7 @@ pub(crate) async fn agent(cfg: AgentConfig) -> Result<()> {
         state_dir: state_dir.clone(),
         null,
         express: alone,
+        step_in_callback: alone,
     };
     if ids.len() > 1 {
         info!(agents = ?ids, "hosting {} agents", ids.len());

@@ -56,6 +56,15 @@ pub struct AgentOptions {
     /// commands of one tick share batches (Zenoh sends a batch when it is full or after
     /// about a millisecond) instead of costing the router one read and one wake-up each.
     pub express: bool,
+    /// Step in Zenoh's callback, on the thread that received the observation, and publish
+    /// from there: no hand-off to a task, one wake-up and one context switch less per
+    /// step. Right for an agent alone in its process, which sends at most a command and a
+    /// telemetry per observation. Agents hosted many to a process leave it off: their
+    /// commands of one tick, put back to back from Zenoh's one receiving thread, fill the
+    /// link's sending queue, which only Zenoh's transmission (handed over to that same
+    /// thread) would empty, and the put blocks until Zenoh closes the link (measured: 1 000
+    /// agents in a process all lost at the first tick). Their steps run in the agent's task.
+    pub step_in_callback: bool,
 }
 
 const STATE_KIND: SnapshotKind = SnapshotKind::AgentState;
@@ -298,11 +307,13 @@ fn accept_observation(me: Me, bytes: &[u8], drops: &Drops) -> Option<Observation
 
 /// Runs agent `opts.id` until the world finishes the run or `shutdown` fires.
 ///
-/// The agent steps in Zenoh's callback: an observation that passes the filter is answered
-/// there, on the thread that received it, with no hand-off to a task (a wake-up and a
-/// context switch per step saved). This task only joins, watches for silences (a timer,
-/// not woken by observations) and re-joins; while it asks the world, the agent is away
-/// from the callback, which keeps the newest observation for it, as one loop did.
+/// With `step_in_callback`, the agent steps in Zenoh's callback: an observation that
+/// passes the filter is answered there, on the thread that received it, with no hand-off
+/// to a task (a wake-up and a context switch per step saved), and this task only joins,
+/// watches for silences (a timer, not woken by observations) and re-joins. Without it,
+/// the callback keeps the newest observation and wakes this task, which steps it. While
+/// the task asks the world, the agent is away, and the newest observation waits for it,
+/// as one loop did.
 pub async fn run(
     session: Session,
     opts: AgentOptions,
@@ -314,7 +325,7 @@ pub async fn run(
         instance: session_token(),
         claim: session_token(),
     };
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared::new(opts.step_in_callback));
     let Wires {
         _token,
         observations,
@@ -366,8 +377,8 @@ async fn watch(
         tokio::select! {
             biased;
             _ = shutdown.cancelled() => return Ok(AgentExit::Interrupted),
-            _ = shared.ended.notified() => {
-                if let Some(end) = shared.take_end() {
+            _ = shared.wake.notified() => {
+                if let Some(end) = shared.step_pending() {
                     return end;
                 }
                 continue;
@@ -398,12 +409,14 @@ async fn watch(
 }
 
 /// What the callback and the agent's task share: the agent itself while it attends to
-/// observations, and how its run ended if the callback saw the end.
-#[derive(Default)]
+/// observations, the newest observation not stepped yet, and how its run ended if a step
+/// saw the end.
 struct Shared {
     state: Mutex<Stepping>,
-    /// Woken once the callback has set `Stepping::end`.
-    ended: tokio::sync::Notify,
+    /// Woken when an observation waits for the task, or a step set `Stepping::end`.
+    wake: tokio::sync::Notify,
+    /// `AgentOptions::step_in_callback`.
+    in_callback: bool,
 }
 
 #[derive(Default)]
@@ -422,6 +435,14 @@ struct Stepping {
 }
 
 impl Shared {
+    fn new(in_callback: bool) -> Self {
+        Self {
+            state: Mutex::default(),
+            wake: tokio::sync::Notify::new(),
+            in_callback,
+        }
+    }
+
     fn lock(&self) -> std::sync::MutexGuard<'_, Stepping> {
         self.state
             .lock()
@@ -429,7 +450,8 @@ impl Shared {
     }
 
     /// An observation that passed the filter, in Zenoh's callback: stepped at once if the
-    /// agent attends, else kept (the newest only) until it does.
+    /// agent attends and steps in the callback; else kept (the newest only), and the task
+    /// woken if the agent attends.
     fn observe(&self, obs: Observation) {
         let mut s = self.lock();
         if s.closed || s.end.is_some() {
@@ -438,12 +460,31 @@ impl Shared {
         s.seen += 1;
         s.pace.observed(Instant::now());
         match s.agent.as_mut() {
-            Some(agent) => {
+            Some(agent) if self.in_callback => {
                 let stepped = agent.on_observation(&obs);
                 self.settle(&mut s, stepped);
             }
+            Some(_) => {
+                s.pending = Some(obs);
+                self.wake.notify_one();
+            }
             None => s.pending = Some(obs),
         }
+    }
+
+    /// In the task: steps the observation waiting, if the agent attends; how the run
+    /// ended, if it has.
+    fn step_pending(&self) -> Option<Result<AgentExit, AgentError>> {
+        let mut s = self.lock();
+        if s.end.is_none() && s.agent.is_some() {
+            if let Some(obs) = s.pending.take() {
+                let stepped = s.agent.as_mut().map(|agent| agent.on_observation(&obs));
+                if let Some(stepped) = stepped {
+                    self.settle(&mut s, stepped);
+                }
+            }
+        }
+        s.end.take()
     }
 
     /// The agent attends to observations (again): the one kept meanwhile first.
@@ -473,11 +514,7 @@ impl Shared {
             Err(e) => Err(e),
         };
         s.end = Some(end);
-        self.ended.notify_one();
-    }
-
-    fn take_end(&self) -> Option<Result<AgentExit, AgentError>> {
-        self.lock().end.take()
+        self.wake.notify_one();
     }
 
     fn seen(&self) -> u64 {
@@ -509,7 +546,7 @@ impl Shared {
         }
         warn!(agent = id, "observation channel closed");
         s.end = Some(Ok(AgentExit::Interrupted));
-        self.ended.notify_one();
+        self.wake.notify_one();
     }
 }
 
@@ -611,8 +648,9 @@ struct Agent {
 impl Agent {
     /// One observation (filtered already) in, one command out; `Some` when the world says
     /// the run is over.
-    /// Runs in Zenoh's callback: nothing in it waits (a put only queues the bytes for
-    /// Zenoh's transmission, and the state file is written without fsync).
+    /// Runs in Zenoh's callback with `step_in_callback`: nothing in it waits (a put only
+    /// queues the bytes for Zenoh's transmission, whose queue one command and one
+    /// telemetry cannot fill, and the state file is written without fsync).
     fn on_observation(&mut self, obs: &Observation) -> Result<Option<AgentExit>, AgentError> {
         let id = self.opts.id;
         self.last_seen = Instant::now();
