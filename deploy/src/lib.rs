@@ -7,7 +7,8 @@
 //! Imports run one way, never back: `main` -> `dispatch` -> the commands (`launch`,
 //! `roles`, `chaos::campaign`, `bench`, `secure`, `view`, and the lab's) -> `config` ->
 //! `cli`, `chaos` (the plans), `zenoh_cfg`, `secure::layout`, the lab, the cores and the
-//! protocol. Besides `config`, commands use the leaves `chaos::invariants` and `error`;
+//! protocol. Besides `config`, commands use the leaves `chaos::invariants`, `error` and
+//! `realtime_report` (the world's `realtime.json`, which `bench realtime` reads);
 //! `launch` takes the signal
 //! token from `roles`, and `bench` runs swarms through `launch` and the lab's `sim`.
 //! `cli` imports nothing of the crate.
@@ -18,6 +19,7 @@ pub mod cli;
 mod config;
 mod error;
 mod launch;
+mod realtime_report;
 mod roles;
 mod secure;
 mod view;

@@ -285,6 +285,7 @@ fn open_world(cfg: &WorldConfig) -> Result<(World, Store, bool)> {
 
 pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     let (world, store, resumed) = open_world(&cfg)?;
+    let report_to = cfg.realtime_report.clone();
     let opts = WorldOptions {
         keys: cfg.keys,
         clock: cfg.clock.world_clock(),
@@ -327,7 +328,7 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
     else {
         return Ok(());
     };
-    let state = match state {
+    let ran = match state {
         Err(nodswarm_world_bus::shell::WorldError::Interrupted) => {
             return Err(interrupted(
                 "the world stopped at the tick it stood at, and logged it (interrupted before \
@@ -336,7 +337,28 @@ pub(crate) async fn world(cfg: WorldConfig) -> Result<()> {
         }
         other => other.context("world")?,
     };
-    info!(ticks = state.tick, "world done");
+    if let (Some(path), Some(lateness)) = (&report_to, &ran.lateness) {
+        write_realtime_report(path, lateness)?;
+    }
+    info!(ticks = ran.state.tick, "world done");
+    Ok(())
+}
+
+/// The realtime ticks' lateness, in `path` (`--realtime-report`).
+fn write_realtime_report(
+    path: &std::path::Path,
+    lateness: &nodswarm_world_bus::shell::TickLateness,
+) -> Result<()> {
+    let report = crate::realtime_report::RealtimeReport::of(lateness);
+    report
+        .write(path)
+        .with_context(|| format!("--realtime-report {}", path.display()))?;
+    info!(
+        ticks = report.ticks,
+        late = report.late_ticks,
+        p99_ms = report.lateness_p99_ms,
+        "realtime ticks' lateness written"
+    );
     Ok(())
 }
 

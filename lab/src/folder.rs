@@ -24,6 +24,7 @@ const RESULT_FILES: &[&str] = &[
     "summary.json",
     "sweep.json",
     "resources.json",
+    "realtime.json",
     "bench.json",
     "report.md",
     "events.log",

@@ -1,5 +1,6 @@
-//! `nodswarm bench scale --quick --transport tcp,unix`: the benchmark keeps working end to
-//! end (no figure is asserted: machines are shared and noisy). Every variant runs at
+//! `nodswarm bench scale --quick --transport tcp,unix` and `nodswarm bench realtime
+//! --quick`: the benchmarks keep working end to end (no figure is asserted: machines are
+//! shared and noisy). Every variant runs at
 //! every size, over loopback TCP and over the world's unix socket, each run
 //! is a whole swarm that finishes with every agent joined (the echo floor's included),
 //! and the table's figures are consistent with one another and with the runs' own files.
@@ -177,6 +178,127 @@ fn the_quick_scale_bench_runs_every_variant_and_writes_its_table() {
         }
     }
     assert!(out.join("scale.png").exists() && out.join("scale.svg").exists());
+}
+
+/// A probe's figures pass by the bench's rule: at most 0.1 % of its ticks late, no
+/// command missed, no agent dead, and the run finished.
+fn passes_by_the_rule(probe: &Value) -> bool {
+    let ticks = probe["ticks"].as_u64().expect("ticks");
+    let late = probe["late_ticks"].as_u64().expect("late_ticks");
+    ticks > 0
+        && late * 1000 <= ticks
+        && probe["missed_commands"] == 0
+        && probe["deaths"] == 0
+        && probe["finished"] == true
+}
+
+/// `nodswarm bench realtime --quick`: for each layout at 10 Hz, a search from 1 to 8
+/// agents of 3 s realtime runs. No capacity is asserted (machines are shared and noisy):
+/// only that every row is there, that the size found passed by the rule with the
+/// figures of its own run, that a failing probe failed by it, and that the table names
+/// its columns.
+#[test]
+fn the_quick_realtime_bench_finds_a_passing_size_per_layout_and_rate() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("bench");
+    let mut cmd = nodswarm();
+    cmd.args(["bench", "realtime", "--quick", "--out"])
+        .arg(&out);
+    let r = finish(
+        spawn_logged(cmd, dir.path(), "bench"),
+        dir.path(),
+        "bench",
+        Duration::from_secs(600),
+    );
+    assert!(r.status.success(), "{}\n{}", r.stdout, r.stderr);
+    for column in [
+        "layout",
+        "Hz",
+        "N found",
+        "ticks",
+        "late ticks",
+        "p99 lateness ms",
+        "missed commands",
+        "deaths",
+        "CPU cores w/m/a/l",
+    ] {
+        assert!(
+            r.stdout.contains(column),
+            "no column {column}:\n{}",
+            r.stdout
+        );
+    }
+    let bench: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).expect("bench.json"))
+            .expect("bench.json is JSON");
+    assert_eq!(bench["method"]["seconds"], 3.0);
+    let rows = bench["rows"].as_array().expect("rows");
+    let layouts: Vec<(&str, u64)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["layout"].as_str().expect("layout"),
+                r["hz"].as_u64().expect("hz"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        layouts,
+        [("single", 10), ("k100", 10)],
+        "a row per layout and rate"
+    );
+    for row in rows {
+        let what = format!("{} at {} Hz", row["layout"], row["hz"]);
+        let probes = row["probes"].as_array().expect("probes");
+        let smallest = probes
+            .iter()
+            .map(|p| p["agents"].as_u64().expect("agents"))
+            .min()
+            .expect("a probe");
+        // The search starts at 1 agent, at most 8.
+        assert_eq!(smallest, 1, "{what}");
+        let found = row["agents"].as_u64().expect("agents");
+        assert!((smallest..=8).contains(&found), "{what}: found {found}");
+        let probe = &row["found"];
+        assert_eq!(probe["agents"].as_u64(), Some(found), "{what}");
+        assert!(passes_by_the_rule(probe), "{what}: {probe}");
+        assert_eq!(probe["passed"], true, "{what}");
+        // 3 s at 10 Hz: 30 realtime ticks, as the world's own report of that run says.
+        assert_eq!(probe["ticks"], 30, "{what}");
+        let run = out.join("runs").join(format!(
+            "{}-10hz-{found}",
+            row["layout"].as_str().expect("layout")
+        ));
+        let report: Value = serde_json::from_str(
+            &std::fs::read_to_string(run.join("realtime.json")).expect("realtime.json"),
+        )
+        .expect("realtime.json is JSON");
+        assert_eq!(report["ticks"], probe["ticks"], "{what}");
+        assert_eq!(report["late_ticks"], probe["late_ticks"], "{what}");
+        let s = summary(&run);
+        assert_eq!(s["finished"], true, "{what}");
+        assert_eq!(s["missed_commands"], probe["missed_commands"], "{what}");
+        // Every probe's verdict is the rule's, and the smallest failing one failed by it.
+        for p in probes {
+            assert_eq!(p["passed"], passes_by_the_rule(p), "{what}: {p}");
+        }
+        if let Some(failing) = row["smallest_failing"].as_u64() {
+            assert!(failing > found, "{what}");
+            let p = probes
+                .iter()
+                .find(|p| p["agents"] == failing)
+                .expect("the failing probe");
+            assert!(!passes_by_the_rule(p), "{what}: {p}");
+        } else {
+            // No failure: the search reached the most agents and passed there.
+            assert_eq!(
+                (found, row["at_max_agents"].as_bool()),
+                (8, Some(true)),
+                "{what}"
+            );
+        }
+    }
+    assert!(out.join("realtime.png").exists() && out.join("realtime.svg").exists());
 }
 
 /// Whether process `pid` still runs (a zombie has ended; only its parent's wait is

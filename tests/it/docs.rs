@@ -9,7 +9,7 @@
 //!   outputs land in the scratch folder), and must succeed. The same overrides keep every
 //!   command short: `run` gets at most 12 agents, `chaos` one seed, `sweep SPEC` adds
 //!   `--plan` (every run's scenario is built and validated, none run) and `bench scale`
-//!   adds `--quick`. A command for other machines, one that names an endpoint other than
+//!   and `bench realtime` add `--quick`. A command for other machines, one that names an endpoint other than
 //!   loopback (`tcp/10.0.0.5:7447`), cannot run here: it is parsed by the binary's own
 //!   parser, so that a flag or value it would refuse is caught.
 //! - `toml`: a sweep spec (it sets `seeds`) is saved at the top of the scratch folder
@@ -142,7 +142,7 @@ fn shortened(mut args: Vec<String>) -> Vec<String> {
         Some("chaos") => set(&mut args, "--seeds", 1),
         Some("sweep") if !args.iter().any(|a| a == "--plan") => args.push("--plan".into()),
         Some("bench")
-            if args.get(1).map(String::as_str) == Some("scale")
+            if matches!(args.get(1).map(String::as_str), Some("scale" | "realtime"))
                 && !args.iter().any(|a| a == "--quick") =>
         {
             args.push("--quick".into())

@@ -118,6 +118,24 @@ fn a_realtime_run_paces_ticks_by_the_wall_clock() {
     // loaded machine may take longer).
     let elapsed = s["wall"]["elapsed_s"].as_f64().expect("elapsed_s");
     assert!(elapsed >= 2.8, "60 realtime ticks took only {elapsed} s");
+    // The world measured every tick's lateness against its schedule: 60 ticks, on time
+    // within a quarter of 50 ms (12.5 ms), each tick in one bucket of the histogram.
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("realtime.json")).expect("realtime.json"),
+    )
+    .expect("realtime.json is JSON");
+    assert_eq!(u(&report, "ticks"), 60);
+    assert!(u(&report, "late_ticks") <= 60);
+    assert!((report["on_time_ms"].as_f64().expect("on_time_ms") - 12.5).abs() < 1e-9);
+    let p99 = report["lateness_p99_ms"].as_f64().expect("p99");
+    assert!(p99 >= 0.0 && p99 <= report["lateness_max_ms"].as_f64().expect("max"));
+    let in_buckets: u64 = report["histogram"]
+        .as_array()
+        .expect("histogram")
+        .iter()
+        .map(|b| u(b, "ticks"))
+        .sum();
+    assert_eq!(in_buckets, 60);
     // Agents' commands arrived and moved the robots.
     let agents = csv_rows(&out.join("agents.csv"));
     assert!(agents
@@ -168,6 +186,8 @@ fn run_equals_sim(run_flags: &[&str]) {
     run_args.extend(run_flags);
     let r = run_swarm(&run_args, run_dir.path(), LIMIT);
     assert!(r.status.success(), "run failed: {}\n{}", r.stdout, r.stderr);
+    // Lockstep measures no tick lateness: the run's files are the lockstep ones only.
+    assert!(!run_dir.path().join("realtime.json").exists());
     let sim_dir = tempfile::tempdir().expect("tempdir");
     let mut cmd = nodswarm();
     cmd.arg("sim").args(args).arg("--out").arg(sim_dir.path());

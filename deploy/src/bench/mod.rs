@@ -1,6 +1,7 @@
 //! `nodswarm bench ...`, benchmarks that print figures. `scale` (its own module, with the
 //! bare bus's round trip in `bus` and the minimal echo swarm over Zenoh's default
-//! configuration in `echo`) runs whole swarms over the bus. The others run the
+//! configuration in `echo`) runs whole swarms over the bus, and so does `realtime` (its
+//! own module: the largest swarm a realtime run keeps on time, by bisection). The others run the
 //! cores in this process, with no bus, on the lab's one tick loop (`nodswarm_lab::swarm`,
 //! each with hooks of its own): `filter`, how the world step
 //! with collision avoidance, the filter and the closest pair grow with the number of
@@ -24,6 +25,7 @@ use nodswarm_lab::UsageError;
 
 mod bus;
 mod echo;
+mod realtime;
 mod scale;
 
 pub async fn run(cmd: BenchCommand) -> Result<()> {
@@ -32,6 +34,7 @@ pub async fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Checkpoint(a) => checkpoint_bench(&a),
         BenchCommand::Memory(a) => memory_bench(&a),
         BenchCommand::Scale(a) => scale::scale(&a).await,
+        BenchCommand::Realtime(a) => realtime::realtime(&a).await,
         BenchCommand::Echo(a) => bus::echo(&a).await,
         BenchCommand::EchoAgent(a) => echo::echo_agent(&a).await,
     }

@@ -206,15 +206,16 @@ struct Row {
 
 /// This machine, for the record.
 #[derive(Debug, Serialize)]
-struct Machine {
-    cores: usize,
-    model: String,
-    zenoh: &'static str,
-    date: String,
+pub(super) struct Machine {
+    pub cores: usize,
+    pub model: String,
+    pub zenoh: &'static str,
+    pub date: String,
 }
 
 impl Machine {
-    fn here() -> Self {
+    /// The cores, the CPU's model, Zenoh's version and the date.
+    pub(super) fn here() -> Self {
         let model = std::fs::read_to_string("/proc/cpuinfo")
             .ok()
             .and_then(|t| {

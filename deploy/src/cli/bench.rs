@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -22,6 +22,11 @@ pub enum BenchCommand {
     /// process, and many per process for big swarms) and the one-process reference;
     /// prints a table, writes bench.json and a plot.
     Scale(ScaleBenchArgs),
+    /// The largest swarm `run --realtime` keeps on time at each rate: for each tick rate
+    /// and process layout, a bisection over the swarm size of real realtime runs, each
+    /// passing when at most 0.1 % of its ticks were late, no command was missed and no
+    /// agent died; prints a table, writes bench.json and a plot.
+    Realtime(RealtimeBenchArgs),
     /// The far end of the bare-bus round trip `scale` measures: echoes every frame on
     /// the ping key back on the pong key. Started by `scale`, not by hand.
     #[command(hide = true)]
@@ -68,6 +73,50 @@ pub struct ScaleBenchArgs {
     pub replace: bool,
     /// A small version that runs in seconds: 1 and 4 agents, 4 of them also 2 per process,
     /// 100 ticks, 100 round trips.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// How `bench realtime` splits a swarm's agents into processes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Layout {
+    /// One agent per process.
+    Single,
+    /// 100 agents per process (`run --agents-per-process 100`).
+    K100,
+}
+
+#[derive(Args, Debug)]
+pub struct RealtimeBenchArgs {
+    /// Tick rates, each a search of its own (the scenario's dt_s is 1 / Hz).
+    #[arg(long, value_delimiter = ',', default_values_t = [10u32, 20, 30])]
+    pub hz: Vec<u32>,
+    /// Process layouts, each a search of its own: single (one agent per process), k100
+    /// (100 agents per process).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Layout::Single, Layout::K100])]
+    pub layouts: Vec<Layout>,
+    /// The first swarm size probed: a lower bound expected to pass (the search goes
+    /// below it if it does not).
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    pub from: u32,
+    /// The largest swarm size probed: a layout and rate that pass at it are reported at
+    /// it, as at least that.
+    #[arg(long, value_name = "N", default_value_t = 10_000)]
+    pub max_agents: u32,
+    /// Wall-clock seconds of ticks in every probe (rate x seconds ticks), after its agents
+    /// have joined (the join is not counted).
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub seconds: f64,
+    /// Folder for bench.json, the plot and every probe's own run folder (default:
+    /// out/bench-realtime-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Remove the results an earlier run left in the output folder before writing (a
+    /// folder holding results is otherwise refused).
+    #[arg(long)]
+    pub replace: bool,
+    /// A small version that runs in a minute: 10 Hz only, 1 to 8 agents, 3 s probes (the
+    /// layouts as --layouts says).
     #[arg(long)]
     pub quick: bool,
 }

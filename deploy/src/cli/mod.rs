@@ -251,6 +251,11 @@ pub struct WorldArgs {
     /// robot + 1024): what a flood pushes beyond it is shed and counted.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1 << 24))]
     pub inbox: Option<u64>,
+    /// With --realtime: once the last tick is done, write how late the ticks were against
+    /// their schedule (ticks, late ticks, percentiles, a histogram) to FILE as JSON
+    /// (`run --realtime` writes realtime.json in the run's folder).
+    #[arg(long, value_name = "FILE", requires = "realtime")]
+    pub realtime_report: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

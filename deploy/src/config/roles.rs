@@ -37,6 +37,8 @@ pub(crate) struct WorldConfig {
     pub resume_grace_s: f64,
     pub await_fault_report: Option<u64>,
     pub inbox: Option<usize>,
+    /// Where the realtime clock's tick lateness goes at the end (`--realtime-report`).
+    pub realtime_report: Option<PathBuf>,
 }
 
 impl WorldConfig {
@@ -78,6 +80,7 @@ impl WorldConfig {
             resume_grace_s: args.resume_grace_s,
             await_fault_report: args.await_fault_report,
             inbox: args.inbox.map(|n| n as usize),
+            realtime_report: args.realtime_report,
         })
     }
 }

@@ -63,6 +63,9 @@ pub(super) struct WorldLine<'a> {
     /// A resumed world's `--await-fault-report`: the id of the report of its restart.
     pub await_fault_report: Option<u64>,
     pub durable: bool,
+    /// With the realtime clock: where the world writes its ticks' lateness at the end
+    /// (`realtime.json` in the run's folder).
+    pub realtime_report: Option<PathBuf>,
     pub bus: Bus<'a>,
 }
 
@@ -92,6 +95,9 @@ impl WorldLine<'_> {
         }
         if self.clock.realtime {
             a.push("--realtime".into());
+        }
+        if let Some(file) = &self.realtime_report {
+            a.push(flag("--realtime-report", file.display()));
         }
         if self.durable {
             a.push("--durable".into());
@@ -274,6 +280,11 @@ impl<'a> Children<'a> {
             resume_grace_s: self.cfg.resume_grace_s,
             await_fault_report: after_report.filter(|_| resume),
             durable: self.cfg.durable,
+            realtime_report: self
+                .cfg
+                .clock
+                .realtime
+                .then(|| self.cfg.out.join(crate::realtime_report::FILE)),
             bus: self.bus(true, crate::secure::layout::world_config),
         })
     }
@@ -477,6 +488,8 @@ mod tests {
         assert_eq!(w.zenoh.config, None);
         assert!(w.wait_monitor && w.durable && !w.clock.realtime);
         assert_eq!((w.clock.deadline_ms, w.clock.join_timeout_s), (900, 7.5));
+        // In lockstep the world measures no lateness, and writes no realtime.json.
+        assert_eq!(w.realtime_report, None);
         assert_eq!(w.resume_grace_s, 4.0);
         let Command::World(w) = parse(children.world_line(true, Some(17)).expect("line").args())
         else {
@@ -574,6 +587,11 @@ mod tests {
             }
         );
         assert!(line.args().contains(&"--realtime".to_owned()));
+        // The realtime world writes its ticks' lateness in the run's folder.
+        let Command::World(w) = parse(line.args()) else {
+            panic!("not a world line");
+        };
+        assert_eq!(w.realtime_report, Some(PathBuf::from("x/realtime.json")));
         assert!(children.world_line(true, None).is_err());
     }
 

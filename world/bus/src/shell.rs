@@ -9,9 +9,11 @@
 //! - `ring`: the recent states kept for a monitor that missed some.
 //! - `world_loop`: the loop state and one method per input; start, resume and the end;
 //!   its `clock` part: the lockstep and realtime ticks.
+//! - `lateness`: how late the realtime ticks were against their schedule.
 //! - `options`: the loop's configuration and its error, imported by the others.
 
 mod inputs;
+mod lateness;
 mod options;
 mod publish;
 mod ring;
@@ -25,13 +27,25 @@ use zenoh::Session;
 use nodswarm_world_core::World;
 use nodswarm_world_files::Store;
 
+pub use self::lateness::{LatenessBucket, TickLateness, ON_TIME_FRACTION};
 pub use self::options::{Clock, WorldError, WorldOptions};
 use self::publish::Outputs;
 use self::world_loop::WorldLoop;
 
-/// Runs the world until its last tick (or `shutdown`), and returns its final state.
-/// `store` holds the event log; `resumed` says that `world` and `store` come from a
-/// checkpoint, so that the run continues instead of starting.
+/// What a world that ran to its end returns.
+#[derive(Debug)]
+pub struct Ran {
+    /// The final state.
+    pub state: WorldState,
+    /// With the realtime clock: how late its ticks were (since it started or resumed);
+    /// `None` in lockstep.
+    pub lateness: Option<TickLateness>,
+}
+
+/// Runs the world until its last tick (or `shutdown`), and returns its final state and,
+/// with the realtime clock, its ticks' lateness. `store` holds the event log; `resumed`
+/// says that `world` and `store` come from a checkpoint, so that the run continues
+/// instead of starting.
 pub async fn run(
     world: World,
     store: Store,
@@ -39,7 +53,7 @@ pub async fn run(
     session: Session,
     opts: WorldOptions,
     shutdown: CancellationToken,
-) -> Result<WorldState, WorldError> {
+) -> Result<Ran, WorldError> {
     let n = world.robot_count();
     let (inbox, rx) = Inbox::new(opts.inbox.unwrap_or(4 * n as usize + 1024));
     // The outputs first: declaring a key per robot takes seconds at thousands of robots,

@@ -27,6 +27,7 @@ use self::clock::TickClock;
 use super::inputs::Input;
 use super::options::{WorldError, WorldOptions};
 use super::publish::Outputs;
+use super::Ran;
 
 /// How long a finished world waits at most for a late monitor to take the final state.
 const MONITOR_LINGER: Duration = Duration::from_secs(30);
@@ -92,6 +93,7 @@ impl WorldLoop {
             opts.clock,
             world.robot_count() as usize,
             opts.wait_for_monitor,
+            world.scenario().dt_s,
         );
         Self {
             world,
@@ -113,12 +115,16 @@ impl WorldLoop {
 
     /// Starts or resumes, runs every tick, then ends the run: see `shell::run`. Stopped
     /// by a signal first, it stands at its tick and says so (`interrupted`).
-    pub(super) async fn run(mut self, resumed: bool) -> Result<WorldState, WorldError> {
-        match self.run_ticks(resumed).await {
+    pub(super) async fn run(mut self, resumed: bool) -> Result<Ran, WorldError> {
+        let ticked = self.run_ticks(resumed).await;
+        // Every tick is over: what comes after (the linger) is no tick of the clock's.
+        let lateness = self.clock.take_lateness();
+        let state = match ticked {
             Ok(()) => self.finish().await,
             Err(WorldError::Interrupted) => self.interrupted().await,
             Err(e) => Err(e),
-        }
+        }?;
+        Ok(Ran { state, lateness })
     }
 
     /// The start or the resume, and every tick.

@@ -7,6 +7,8 @@
 //! waived) and decides from it; `WorldLoop::tick` hands it every command and death and
 //! waits on the inbox while it says the tick is not over. The commands go to the core in
 //! robot-id order; nothing here touches the world's state except through its methods.
+//! The realtime clock also measures how late each tick took its commands against its
+//! schedule (`TickLateness`), outside the world's state.
 
 use std::collections::BTreeSet;
 use std::time::Duration;
@@ -17,6 +19,7 @@ use tokio::time::Instant;
 use tracing::{info, warn};
 
 use super::{Waited, WorldLoop};
+use crate::shell::lateness::TickLateness;
 use crate::shell::options::{Clock, WorldError};
 
 /// Inputs a tick takes from the inbox before it begins, at most: a flood delays a tick by
@@ -37,6 +40,8 @@ pub(super) struct TickClock {
     slot: Option<TickSlot>,
     /// When the next realtime tick ends.
     next_tick_at: Instant,
+    /// How late each realtime tick took its commands (`None` in lockstep).
+    lateness: Option<TickLateness>,
 }
 
 /// The commands of the lockstep tick being collected, and the agents still owing one.
@@ -46,7 +51,9 @@ struct TickSlot {
 }
 
 impl TickClock {
-    pub(super) fn new(mode: Clock, robots: usize, wait_for_monitor: bool) -> Self {
+    /// A clock of `mode` for `robots` robots, whose realtime ticks last `dt_s`.
+    pub(super) fn new(mode: Clock, robots: usize, wait_for_monitor: bool, dt_s: f64) -> Self {
+        let lateness = matches!(mode, Clock::Realtime { .. }).then(|| TickLateness::new(dt_s));
         Self {
             mode,
             wait_for_monitor,
@@ -54,7 +61,21 @@ impl TickClock {
             latest: vec![None; robots],
             slot: None,
             next_tick_at: Instant::now(),
+            lateness,
         }
+    }
+
+    /// The realtime tick scheduled to end at `tick_end` took its commands at `taken`: its
+    /// lateness is the time between (none if it was early).
+    fn tick_taken(&mut self, tick_end: Instant, taken: Instant) {
+        if let Some(lateness) = &mut self.lateness {
+            lateness.record(taken.saturating_duration_since(tick_end));
+        }
+    }
+
+    /// The lateness of the realtime ticks so far (`None` in lockstep), taken out.
+    pub(super) fn take_lateness(&mut self) -> Option<TickLateness> {
+        self.lateness.take()
     }
 
     /// The first tick starts now (after the start or the resume).
@@ -310,7 +331,9 @@ impl WorldLoop {
 
     /// Sends every live agent its observation, handles inputs until the tick's wall-clock
     /// end, then takes each live robot's latest command if it is at most `max_age_ticks`
-    /// old (the others are counted as missed).
+    /// old (the others are counted as missed), and records how late after the tick's
+    /// scheduled end that was. A world that fell behind finds the end already past, and
+    /// takes the commands at once: late.
     async fn realtime(
         &mut self,
         max_age_ticks: u64,
@@ -329,6 +352,7 @@ impl WorldLoop {
                 }
             }
         }
+        self.clock.tick_taken(tick_end, Instant::now());
         let world = &self.world;
         let commands = self
             .clock
@@ -337,5 +361,56 @@ impl WorldLoop {
         let fresh = commands.iter().filter(|c| c.is_some()).count() as u64;
         self.world.count_missed_commands(live.saturating_sub(fresh));
         Ok(commands)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn realtime_clock(dt_s: f64) -> TickClock {
+        TickClock::new(Clock::Realtime { max_age_ticks: 5 }, 4, true, dt_s)
+    }
+
+    #[test]
+    fn a_realtime_tick_taken_at_or_before_its_end_is_on_time_and_one_past_the_margin_is_late() {
+        // 20 Hz: on time within a quarter of 50 ms, 12.5 ms.
+        let mut clock = realtime_clock(0.05);
+        let end = Instant::now();
+        clock.tick_taken(end, end);
+        // Early (a world woken before its timer): 0 late, on time.
+        clock.tick_taken(end + Duration::from_millis(5), end);
+        clock.tick_taken(end, end + Duration::from_millis(12));
+        clock.tick_taken(end, end + Duration::from_millis(13));
+        // A world that fell a whole tick behind.
+        clock.tick_taken(end, end + Duration::from_millis(60));
+        let l = clock.take_lateness().expect("a realtime clock measures");
+        assert_eq!((l.ticks(), l.late_ticks()), (5, 2));
+        assert!((l.max_ms() - 60.0).abs() < 0.1);
+        assert!(clock.take_lateness().is_none(), "taken out once");
+    }
+
+    #[test]
+    fn the_lockstep_clock_measures_no_lateness() {
+        let lockstep = Clock::Lockstep {
+            deadline: Duration::from_secs(2),
+            resend: Duration::from_millis(500),
+        };
+        let mut clock = TickClock::new(lockstep, 4, true, 0.05);
+        let end = Instant::now();
+        clock.tick_taken(end, end + Duration::from_secs(1));
+        assert!(clock.take_lateness().is_none());
+    }
+
+    #[test]
+    fn each_realtime_tick_ends_dt_after_the_last_schedule_not_after_the_last_end() {
+        let mut clock = realtime_clock(0.1);
+        clock.start_ticks();
+        let start = clock.next_tick_at;
+        let first = clock.realtime_tick_end(0.1);
+        let second = clock.realtime_tick_end(0.1);
+        // However late the first was taken, the second is due 200 ms after the start.
+        assert_eq!(first - start, Duration::from_millis(100));
+        assert_eq!(second - start, Duration::from_millis(200));
     }
 }
