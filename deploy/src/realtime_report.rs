@@ -105,4 +105,21 @@ mod tests {
         r.write(&tmp.path().join(FILE)).expect("written");
         assert_eq!(RealtimeReport::read(tmp.path()).expect("read"), r);
     }
+
+    #[test]
+    fn only_a_realtime_world_takes_a_realtime_report() {
+        use clap::Parser;
+        let parse = |line: &[&str]| crate::cli::Cli::try_parse_from(line).map(|_| ());
+        assert!(parse(&[
+            "nodswarm",
+            "world",
+            "--realtime",
+            "--realtime-report",
+            "r.json"
+        ])
+        .is_ok());
+        // A lockstep world measures no lateness: the flag alone is refused.
+        let e = parse(&["nodswarm", "world", "--realtime-report", "r.json"]).expect_err("refused");
+        assert!(e.to_string().contains("--realtime"), "{e}");
+    }
 }

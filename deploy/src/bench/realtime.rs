@@ -14,7 +14,8 @@
 //! the largest passing and the smallest failing N until they are within 10 % of the
 //! passing one (at least 1 agent). Prints each probe as it ends, then a table of the N
 //! found with that probe's figures and CPU by class of process (`resources.json`), and
-//! writes `bench.json` and `realtime.png`/`realtime.svg` in `--out`.
+//! writes `bench.json` and `realtime.png`/`realtime.svg` (every probe's p99 lateness
+//! against its size) in `--out`.
 
 use std::path::PathBuf;
 
@@ -330,7 +331,7 @@ pub(crate) async fn realtime(a: &RealtimeBenchArgs) -> Result<()> {
     }
     println!();
     print_table(&rows);
-    plot(&plan, &rows)?;
+    let plotted = plot(&plan, &rows)?;
     let bench = Bench {
         machine,
         method: method(&plan),
@@ -339,7 +340,11 @@ pub(crate) async fn realtime(a: &RealtimeBenchArgs) -> Result<()> {
     let path = plan.out.join("bench.json");
     std::fs::write(&path, serde_json::to_vec_pretty(&bench)?)
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
-    println!("wrote {} and realtime.png", path.display());
+    if plotted {
+        println!("wrote {} and realtime.png", path.display());
+    } else {
+        println!("wrote {} (no plot: no probes of two sizes)", path.display());
+    }
     Ok(())
 }
 
@@ -511,28 +516,42 @@ fn print_table(rows: &[Row]) {
     }
 }
 
-/// The size found against the rate, one curve per layout.
-fn plot(plan: &Plan, rows: &[Row]) -> Result<()> {
-    let curves: Vec<Curve<'_>> = plan
-        .layouts
+/// Every probe's p99 lateness against its swarm size (log10), one curve per layout and
+/// rate: how the lateness grows towards the edge. `false` (and no plot) when no curve
+/// has two sizes.
+fn plot(plan: &Plan, rows: &[Row]) -> Result<bool> {
+    let labels: Vec<String> = rows
         .iter()
-        .map(|layout| Curve {
-            label: layout.label(),
-            points: rows
+        .map(|r| format!("{} {} Hz", r.layout, r.hz))
+        .collect();
+    let curves: Vec<Curve<'_>> = rows
+        .iter()
+        .zip(&labels)
+        .map(|(r, label)| {
+            let mut points: Vec<(f64, f64)> = r
+                .probes
                 .iter()
-                .filter(|r| r.layout == layout.label())
-                .map(|r| (f64::from(r.hz), f64::from(r.agents)))
-                .collect(),
+                .filter_map(|p| Some((f64::from(p.agents).log10(), p.lateness_p99_ms?)))
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            Curve { label, points }
         })
         .collect();
+    let spread = curves
+        .iter()
+        .any(|c| c.points.windows(2).any(|w| w[0].0 < w[1].0));
+    if !spread {
+        return Ok(false);
+    }
     plots::lines(
         &plan.out,
         "realtime",
-        "the largest swarm run --realtime keeps on time",
-        ("ticks per second", "agents"),
+        "p99 tick lateness of run --realtime against the swarm size",
+        ("log10 agents", "p99 lateness ms"),
         &curves,
         &[],
-    )
+    )?;
+    Ok(true)
 }
 
 #[cfg(test)]
