@@ -42,6 +42,24 @@ pub async fn run(cmd: BenchCommand) -> Result<()> {
 
 /// A field of `/proc/self/status` in KiB (`VmHWM`: peak resident, `VmRSS`: resident now);
 /// `None` where there is no such file (not Linux).
+/// A benchmark's output folder: `out`, or `out/bench-<name>-<now>`, claimed for `--out`
+/// (its old results removed first with `replace`).
+fn claim_out(
+    out: Option<&std::path::Path>,
+    name: &str,
+    replace: bool,
+) -> Result<(std::path::PathBuf, nodswarm_lab::folder::Claim)> {
+    let out = out.map(std::path::Path::to_path_buf).unwrap_or_else(|| {
+        std::path::PathBuf::from(format!(
+            "out/bench-{name}-{}",
+            nodswarm_protocol::wall::now_s()
+        ))
+    });
+    let claim =
+        nodswarm_lab::folder::claim(&out, "--out", replace, nodswarm_lab::folder::Resumes::Never)?;
+    Ok((out, claim))
+}
+
 fn status_kib(field: &str) -> Option<u64> {
     let text = std::fs::read_to_string("/proc/self/status").ok()?;
     text.lines()

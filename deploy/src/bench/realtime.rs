@@ -71,18 +71,7 @@ struct Plan {
 
 impl Plan {
     fn from_args(a: &RealtimeBenchArgs) -> Result<Self> {
-        let out = a.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "out/bench-realtime-{}",
-                nodswarm_protocol::wall::now_s()
-            ))
-        });
-        let out_claim = nodswarm_lab::folder::claim(
-            &out,
-            "--out",
-            a.replace,
-            nodswarm_lab::folder::Resumes::Never,
-        )?;
+        let (out, out_claim) = super::claim_out(a.out.as_deref(), "realtime", a.replace)?;
         let (hz, from, max_agents, seconds) = if a.quick {
             (vec![10], 1, 8, 3.0)
         } else {

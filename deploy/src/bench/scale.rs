@@ -94,18 +94,7 @@ struct Plan {
 
 impl Plan {
     fn from_args(a: &ScaleBenchArgs) -> Result<Self> {
-        let out = a.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "out/bench-scale-{}",
-                nodswarm_protocol::wall::now_s()
-            ))
-        });
-        let out_claim = nodswarm_lab::folder::claim(
-            &out,
-            "--out",
-            a.replace,
-            nodswarm_lab::folder::Resumes::Never,
-        )?;
+        let (out, out_claim) = super::claim_out(a.out.as_deref(), "scale", a.replace)?;
         let plan = if a.quick {
             Self {
                 sizes: vec![1, 4],
